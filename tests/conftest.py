@@ -1,0 +1,49 @@
+"""Shared fixtures: the shipped atlas and small hand-made patterns."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.atlas import Atlas
+from pipeline.pattern import Arc, CrackPattern
+from pipeline.profile import ProfileCurve
+from pipeline.template import CrackTemplate, NodeProfiles
+
+REPO = Path(__file__).resolve().parent.parent
+ATLAS_ROOT = REPO / "atlas"
+
+
+@pytest.fixture(scope="session")
+def atlas() -> Atlas:
+    return Atlas(ATLAS_ROOT)
+
+
+@pytest.fixture(scope="session")
+def shipped_templates(atlas: Atlas) -> dict[str, CrackTemplate]:
+    return {key: atlas.load(key) for key in atlas.keys()}
+
+
+V_PROFILE = ProfileCurve(np.array([[-0.01, 0.0], [0.0, 0.02], [0.01, 0.0]]))
+
+
+def template_of(pattern: CrackPattern, name: str = "test", material: str = "stone") -> CrackTemplate:
+    """``pattern`` with the V profile on every way."""
+    profiles = tuple(NodeProfiles.uniform(pattern.ways(n), V_PROFILE) for n in range(pattern.node_count))
+    return CrackTemplate(name, material, pattern, profiles, description="a test template")
+
+
+@pytest.fixture
+def y_pattern() -> CrackPattern:
+    """A Y: root -> 1 (length 1 along +x), then 1 -> 2 (+45 deg) and 1 -> 3 (-45 deg)."""
+    return CrackPattern(4, (Arc(0, 1, 1.0, 0.0), Arc(1, 2, 0.5, np.pi / 4), Arc(1, 3, 0.5, -np.pi / 4)))
+
+
+@pytest.fixture
+def square_pattern() -> CrackPattern:
+    """A unit square walked counter-clockwise from the root, closed by a closing arc 3 -> 0."""
+    quarter = np.pi / 2
+    arcs = (Arc(0, 1, 1.0, 0.0), Arc(1, 2, 1.0, quarter), Arc(2, 3, 1.0, quarter), Arc(3, 0, 1.0, quarter, closing=True))
+    return CrackPattern(4, arcs)

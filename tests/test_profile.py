@@ -1,0 +1,154 @@
+"""Profile curves (paper, Section 2.2): splines, radius, scaling, interpolation."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from pipeline.errors import ProfileError
+from pipeline.profile import ProfileCurve, interpolate, matched_samples, polygon_is_simple, resample_polyline
+from pipeline.synthesis import MATERIAL_STYLES, NAMED_PROFILES
+
+RECTANGLE = ProfileCurve(np.array([[-1.0, -0.5], [1.0, -0.5], [1.0, 4.0], [-1.0, 4.0]]), closed=True, corners=(0, 1, 2, 3))
+V = ProfileCurve(np.array([[-1.0, 0.0], [0.0, 2.0], [1.0, 0.0]]))
+
+
+@pytest.mark.parametrize("curve", [V, RECTANGLE, NAMED_PROFILES["undercut"], MATERIAL_STYLES["wood"].profile])
+def test_spline_interpolates_every_control_point(curve: ProfileCurve) -> None:
+    dense = curve.polyline(samples_per_segment=8)
+    for point in curve.points:
+        assert np.min(np.linalg.norm(dense - point, axis=1)) < 1e-12
+
+
+def test_corners_keep_a_rectangle_rectangular() -> None:
+    dense = RECTANGLE.polyline()
+    assert dense[:, 0].min() == pytest.approx(-1.0) and dense[:, 0].max() == pytest.approx(1.0)
+    assert dense[:, 1].min() == pytest.approx(-0.5) and dense[:, 1].max() == pytest.approx(4.0)
+    assert RECTANGLE.width == pytest.approx(2.0)
+    assert RECTANGLE.signed_area() == pytest.approx(2.0 * 4.5)
+
+
+def test_without_corners_the_spline_rounds_the_rectangle() -> None:
+    rounded = ProfileCurve(RECTANGLE.points, closed=True)
+    assert rounded.width > RECTANGLE.width
+
+
+def test_radius_encloses_the_profile_around_the_skeleton_vertex() -> None:
+    assert V.radius == pytest.approx(2.0)
+    assert RECTANGLE.radius == pytest.approx(np.hypot(1.0, 4.0))
+    assert np.all(np.linalg.norm(V.resample(200), axis=1) <= V.radius + 1e-12)
+
+
+@pytest.mark.parametrize("factor", [0.25, 1.0, 3.0])
+def test_scaling_scales_points_and_radius(factor: float) -> None:
+    scaled = V.scaled(factor)
+    np.testing.assert_allclose(scaled.points, V.points * factor)
+    assert scaled.radius == pytest.approx(V.radius * factor)
+    assert scaled.closed == V.closed
+
+
+def test_scaling_to_zero_gives_the_single_point_profile() -> None:
+    point = V.scaled(0.0)
+    assert point.is_point and point == ProfileCurve.point()
+    assert point.radius == 0.0
+    np.testing.assert_array_equal(point.resample(5), np.zeros((5, 2)))
+
+
+def test_mirrored_flips_across_the_crack() -> None:
+    np.testing.assert_array_equal(NAMED_PROFILES["undercut"].mirrored().points[:, 0], -NAMED_PROFILES["undercut"].points[:, 0])
+
+
+def test_resample_is_even_by_arc_length() -> None:
+    samples = V.resample(50)
+    steps = np.linalg.norm(np.diff(samples, axis=0), axis=1)
+    assert steps.std() / steps.mean() < 0.02
+    np.testing.assert_allclose(samples[0], V.points[0])
+    np.testing.assert_allclose(samples[-1], V.points[-1])
+
+
+@pytest.mark.parametrize("start,end", [(V, V.scaled(0.3)), (RECTANGLE, RECTANGLE.scaled(0.5)), (V, ProfileCurve.point())])
+def test_interpolation_end_points_are_the_profiles(start: ProfileCurve, end: ProfileCurve) -> None:
+    a, b = matched_samples(start, end, 40)
+    np.testing.assert_allclose(interpolate(start, end, 0.0, 40), a)
+    np.testing.assert_allclose(interpolate(start, end, 1.0, 40), b)
+    np.testing.assert_allclose(a, start.resample(40))
+    # The end samples are the end profile's own points, whatever shift aligned them.
+    for point in b:
+        assert np.min(np.linalg.norm(end.resample(40) - point, axis=1)) < 1e-12
+
+
+def test_interpolating_to_a_point_shrinks_towards_it() -> None:
+    halfway = interpolate(V, ProfileCurve.point(), 0.5, 30)
+    np.testing.assert_allclose(halfway, 0.5 * V.resample(30))
+
+
+def _atlas_profile_pairs() -> list[tuple[ProfileCurve, ProfileCurve]]:
+    shapes = list(NAMED_PROFILES.values())
+    shapes += [s.scaled(0.4) for s in shapes] + [s.mirrored() for s in shapes]
+    return [(a, b) for a, b in itertools.product(shapes, repeat=2) if a.closed == b.closed]
+
+
+PAIRS = _atlas_profile_pairs()
+
+
+@settings(max_examples=300, deadline=None)
+@given(pair=st.sampled_from(PAIRS), s=st.floats(0.0, 1.0))
+def test_interpolants_of_atlas_profiles_never_self_intersect(pair: tuple[ProfileCurve, ProfileCurve], s: float) -> None:
+    start, end = pair
+    section = interpolate(start, end, s, 48)
+    assert polygon_is_simple(section, closed=start.closed)
+
+
+def test_polygon_is_simple_detects_a_bow_tie() -> None:
+    bow_tie = np.array([[0.0, 0.0], [1.0, 1.0], [1.0, 0.0], [0.0, 1.0]])
+    assert not polygon_is_simple(bow_tie, closed=True)
+    assert polygon_is_simple(np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]), closed=True)
+
+
+def test_resample_polyline_of_a_point_repeats_it() -> None:
+    np.testing.assert_array_equal(resample_polyline(np.array([[1.0, 2.0], [1.0, 2.0]]), 3, closed=False), [[1.0, 2.0]] * 3)
+
+
+@pytest.mark.parametrize(
+    "points,closed,corners,message",
+    [
+        ([], False, (), "needs at least 2 points"),
+        ([[0.0, 0.0, 1.0]], False, (), "list of [u, v] pairs"),
+        ([[0.0, 0.0], [1.0, np.nan]], False, (), "finite"),
+        ([[0.0, 0.0], [1.0, 1.0]], True, (), "closed profile needs at least 3 points"),
+        ([[0.0, 0.0], [0.0, 0.0], [1.0, 1.0]], False, (), "are equal"),
+        ([[0.0, 0.0], [1.0, 1.0], [1.0, 0.0], [0.0, 1.0]], True, (0, 1, 2, 3), "crosses itself"),
+        ([[0.0, 0.0], [1.0, 1.0], [2.0, 0.0]], False, (5,), "corners: index 5"),
+    ],
+)
+def test_invalid_profiles_are_rejected(points: list, closed: bool, corners: tuple, message: str) -> None:
+    with pytest.raises(ProfileError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        ProfileCurve(np.array(points, dtype=float).reshape(-1, len(points[0]) if points else 2), closed, corners)
+
+
+@pytest.mark.parametrize("factor", [-1.0, float("inf")])
+def test_bad_scale_factors_are_rejected(factor: float) -> None:
+    with pytest.raises(ProfileError, match="scale factor"):
+        V.scaled(factor)
+
+
+def test_bad_interpolation_arguments_are_rejected() -> None:
+    with pytest.raises(ProfileError, match=r"\[0, 1\]"):
+        interpolate(V, V, 1.5)
+    with pytest.raises(ProfileError, match="open profile with a closed one"):
+        interpolate(V, RECTANGLE, 0.5)
+    with pytest.raises(ProfileError, match="count >= 2"):
+        V.resample(1)
+
+
+def test_profiles_are_immutable_and_comparable() -> None:
+    with pytest.raises(ValueError):
+        V.points[0, 0] = 5.0
+    assert V == ProfileCurve(V.points.copy())
+    assert V != V.scaled(2.0)
+    assert hash(V) == hash(ProfileCurve(V.points.copy()))
+    assert "ProfileCurve" in repr(V)
