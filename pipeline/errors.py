@@ -42,3 +42,7 @@ class SynthesisError(CrackleError):
 
 class AtlasError(CrackleError):
     """An atlas file is invalid, or a template or material name is unknown."""
+
+
+class MeshError(CrackleError):
+    """A mesh cannot be used (non-finite, degenerate, non-manifold) or an anchor is off it."""

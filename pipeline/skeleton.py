@@ -1,0 +1,286 @@
+"""The skeleton on the surface: a pattern marched over a triangle mesh (paper, Section 3.1).
+
+From an anchor point ``c0`` and a direction ``u0`` (projected onto the tangent plane), every tree
+arc of the pattern is walked as a *straightest geodesic* of length ``δ · scale``: inside a face
+the walk is a straight line; crossing an edge, the direction is unfolded into the next face
+about the shared edge, which keeps the angle to the edge (Polthier and Schmies). A walk that
+reaches a vertex passes it on the side it leaned to. Each arc turns from the direction in which
+the tree arc into its tail arrived, by α about the surface normal (counter-clockwise seen from
+outside).
+
+Each arc becomes a polyline whose inner vertices ``s_k`` are its crossings with mesh edges, with
+a local frame ``R_k = (s_k, d_k, t_k, n_k)``: ``n_k`` is the face normal inside a face and the
+average of the two faces' normals on an edge, ``d_k`` the direction of travel made orthogonal to
+``n_k``, ``t_k = n_k × d_k``.
+
+* A closing arc joins its two mapped end nodes: it is walked from its tail towards the head's
+  position over the chord's length, and its last vertex is the head itself.
+* On an open mesh a walk that reaches a boundary stops there: the arc ends on the boundary
+  (``SkeletonArc.truncated``) and its head's subtree is not mapped (``Skeleton.reached``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.errors import MeshError
+from pipeline.pattern import CrackPattern
+from pipeline.surface import SurfaceMesh, barycentric
+
+#: A crossing closer than this (relative to the edge length) to a vertex is moved off it.
+VERTEX_NUDGE = 1e-7
+
+
+@dataclass(frozen=True)
+class SurfacePoint:
+    """A point on the mesh: face index and barycentric coordinates ``(3,)``."""
+
+    face: int
+    barycentric: np.ndarray
+
+    def position(self, mesh: SurfaceMesh) -> np.ndarray:
+        return self.barycentric @ mesh.corners[self.face]
+
+
+@dataclass(frozen=True)
+class SkeletonArc:
+    """One pattern arc on the surface.
+
+    Attributes:
+        arc: index of the pattern arc.
+        points: ``(k, 3)`` polyline: tail node, edge crossings, head node (object units).
+        normals: ``(k, 3)`` frame normals ``n_k``.
+        directions: ``(k, 3)`` frame directions ``d_k`` (unit, orthogonal to ``n_k``).
+        faces: ``(k,)`` face each point lies in (for a crossing: the face entered).
+        truncated: the walk stopped on an open boundary before its length.
+    """
+
+    arc: int
+    points: np.ndarray
+    normals: np.ndarray
+    directions: np.ndarray
+    faces: np.ndarray
+    truncated: bool = False
+
+    @property
+    def binormals(self) -> np.ndarray:
+        """``(k, 3)`` ``t_k = n_k × d_k``: across the crack, to the left of travel."""
+        return np.cross(self.normals, self.directions)
+
+    @property
+    def length(self) -> float:
+        return float(np.sum(np.linalg.norm(np.diff(self.points, axis=0), axis=1)))
+
+    @property
+    def arc_lengths(self) -> np.ndarray:
+        """``(k,)`` distance along the polyline from its first point."""
+        return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(self.points, axis=0), axis=1))])
+
+
+@dataclass(frozen=True)
+class Skeleton:
+    """A pattern mapped onto a mesh.
+
+    Attributes:
+        nodes: ``(n, 3)`` node positions ``c_i`` (NaN where not reached).
+        node_normals: ``(n, 3)`` surface normal at each node.
+        reached: ``(n,)`` whether the node was mapped (False beyond an open boundary).
+        arcs: one :class:`SkeletonArc` per mapped pattern arc, in pattern order.
+    """
+
+    nodes: np.ndarray
+    node_normals: np.ndarray
+    reached: np.ndarray
+    arcs: tuple[SkeletonArc, ...]
+
+    @property
+    def vertex_count(self) -> int:
+        """Skeleton vertices: nodes plus inner crossings of every arc."""
+        return int(self.reached.sum()) + sum(max(len(a.points) - 2, 0) for a in self.arcs)
+
+
+def _rotate(direction: np.ndarray, normal: np.ndarray, angle: float) -> np.ndarray:
+    """``direction`` turned by ``angle`` about ``normal`` (counter-clockwise seen from the normal's tip)."""
+    return np.cos(angle) * direction + np.sin(angle) * np.cross(normal, direction)
+
+
+def _tangent(direction: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    projected = direction - (direction @ normal) * normal
+    length = np.linalg.norm(projected)
+    if length < 1e-12:
+        raise MeshError("the direction is along the surface normal at the anchor; give a direction along the surface")
+    return projected / length
+
+
+@dataclass(frozen=True)
+class _Walk:
+    points: list[np.ndarray]
+    normals: list[np.ndarray]
+    directions: list[np.ndarray]
+    faces: list[int]
+    end: SurfacePoint
+    end_direction: np.ndarray
+    truncated: bool
+
+
+def walk(mesh: SurfaceMesh, start: SurfacePoint, direction: np.ndarray, length: float) -> _Walk:
+    """Walk a straightest geodesic of ``length`` from ``start`` along ``direction``.
+
+    Args:
+        mesh: the surface.
+        start: where to start.
+        direction: ``(3,)`` any vector; its projection onto the start face's plane is used.
+        length: distance to walk, object units (>= 0).
+    """
+    corners_all, normals_all, neighbours = mesh.corners, mesh.face_normals, mesh.neighbours
+    face = start.face
+    n = normals_all[face]
+    d = _tangent(np.asarray(direction, dtype=np.float64), n)
+    p = start.barycentric @ corners_all[face]
+    points, normals, directions, faces = [p], [n], [d], [face]
+    remaining = float(length)
+    entry_edge = -1
+    truncated = False
+    for _ in range(10_000_000):
+        corners = corners_all[face]
+        best_t, best_edge, best_s = np.inf, -1, 0.0
+        for k in range(3):
+            if k == entry_edge:
+                continue
+            p0, p1 = corners[k], corners[(k + 1) % 3]
+            edge = p1 - p0
+            # Solve p + t d = p0 + s edge in the face plane (cross products along the normal).
+            denominator = np.cross(d, edge) @ n
+            # Only edges the walk leaves through: d points out of the face across them.
+            if denominator <= 1e-300:
+                continue
+            offset = p0 - p
+            t = (np.cross(offset, edge) @ n) / denominator
+            s = (np.cross(offset, d) @ n) / denominator
+            if t > -1e-12 * mesh.scale and -1e-9 <= s <= 1 + 1e-9 and t < best_t:
+                best_t, best_edge, best_s = t, k, s
+        if best_edge < 0 or best_t >= remaining:
+            # No exit found only by round-off at a corner: stop where we are rather than leave the face.
+            end = p + remaining * d if best_edge >= 0 else p
+            points.append(end)
+            normals.append(n)
+            directions.append(d)
+            faces.append(face)
+            break
+        s = min(max(best_s, VERTEX_NUDGE), 1.0 - VERTEX_NUDGE)
+        p0, p1 = corners[best_edge], corners[(best_edge + 1) % 3]
+        crossing = p0 + s * (p1 - p0)
+        remaining -= max(float(np.linalg.norm(crossing - p)), 0.0)
+        following = int(neighbours[face, best_edge])
+        if following < 0:
+            points.append(crossing)
+            normals.append(n)
+            directions.append(d)
+            faces.append(face)
+            truncated = True
+            break
+        n_next = normals_all[following]
+        axis = (p1 - p0) / np.linalg.norm(p1 - p0)
+        # Unfold: keep the component along the edge, swing the rest into the next face.
+        d_next = (d @ axis) * axis + (d @ np.cross(n, axis)) * np.cross(n_next, axis)
+        d_next = _tangent(d_next, n_next)
+        edge_normal = n + n_next
+        edge_normal /= np.linalg.norm(edge_normal)
+        points.append(crossing)
+        normals.append(edge_normal)
+        directions.append(_tangent(d + d_next, edge_normal))
+        faces.append(following)
+        # The edge just crossed, seen from the next face.
+        a, b = mesh.faces[face, best_edge], mesh.faces[face, (best_edge + 1) % 3]
+        row = mesh.faces[following]
+        entry_edge = next(k for k in range(3) if {row[k], row[(k + 1) % 3]} == {a, b})
+        face, n, d, p = following, n_next, d_next, crossing
+    end_point = points[-1]
+    end = SurfacePoint(face, _clamped_barycentric(corners_all[face], end_point))
+    return _Walk(points, normals, directions, faces, end, d, truncated)
+
+
+def _clamped_barycentric(triangle: np.ndarray, point: np.ndarray) -> np.ndarray:
+    weights = np.clip(barycentric(triangle, point), 0.0, None)
+    return weights / weights.sum()
+
+
+def map_pattern(
+    mesh: SurfaceMesh,
+    pattern: CrackPattern,
+    anchor: SurfacePoint,
+    direction: np.ndarray,
+    scale: float,
+) -> Skeleton:
+    """March ``pattern`` over ``mesh`` from ``anchor`` with reference direction ``direction``.
+
+    Args:
+        mesh: the surface.
+        pattern: the crack pattern (lengths in pattern units).
+        anchor: where the root goes.
+        direction: ``(3,)`` the reference direction ``u0`` (projected onto the tangent plane).
+        scale: object units per pattern unit.
+
+    Returns:
+        The skeleton; arcs beyond an open boundary are absent.
+    """
+    if not (np.isfinite(scale) and scale > 0):
+        raise MeshError(f"scale must be a number > 0, got {scale}")
+    n_nodes = pattern.node_count
+    nodes = np.full((n_nodes, 3), np.nan)
+    node_normals = np.full((n_nodes, 3), np.nan)
+    reached = np.zeros(n_nodes, dtype=bool)
+    surface_points: list[SurfacePoint | None] = [None] * n_nodes
+    arrival: list[np.ndarray | None] = [None] * n_nodes
+    root_normal = mesh.face_normals[anchor.face]
+    arrival[0] = _tangent(np.asarray(direction, dtype=np.float64), root_normal)
+    surface_points[0] = anchor
+    nodes[0] = anchor.position(mesh)
+    node_normals[0] = root_normal
+    reached[0] = True
+    arcs: list[SkeletonArc] = []
+    for index, arc in enumerate(pattern.arcs):
+        if not reached[arc.tail] or (arc.closing and not reached[arc.head]):
+            continue
+        start = surface_points[arc.tail]
+        normal = mesh.face_normals[start.face]
+        if arc.closing:
+            chord = nodes[arc.head] - nodes[arc.tail]
+            result = walk(mesh, start, chord - (chord @ normal) * normal, float(np.linalg.norm(chord)))
+            result.points[-1] = nodes[arc.head]
+            result.normals[-1] = node_normals[arc.head]
+        else:
+            heading = _rotate(_tangent(arrival[arc.tail], normal), normal, arc.angle)
+            result = walk(mesh, start, heading, arc.length * scale)
+            if not result.truncated:
+                reached[arc.head] = True
+                surface_points[arc.head] = result.end
+                arrival[arc.head] = result.end_direction
+                nodes[arc.head] = result.points[-1]
+                node_normals[arc.head] = mesh.face_normals[result.end.face]
+        arcs.append(SkeletonArc(index, np.array(result.points), np.array(result.normals),
+                                np.array(result.directions), np.array(result.faces), result.truncated))
+    return Skeleton(nodes, node_normals, reached, tuple(arcs))
+
+
+def anchor_at(mesh: SurfaceMesh, point: np.ndarray, tolerance: float | None = None) -> SurfacePoint:
+    """The surface point at ``point``; an error if it is farther than ``tolerance`` from the surface
+    (default: 1e-3 of the mesh's bounding-box diagonal), never a silent snap."""
+    face, weights, distance = mesh.closest_point(np.asarray(point, dtype=np.float64))
+    limit = 1e-3 * mesh.scale if tolerance is None else tolerance
+    if distance > limit:
+        raise MeshError(
+            f"anchor {np.asarray(point).tolist()} is {distance:.4g} from the surface (tolerance {limit:.4g}); "
+            "give a point on the surface, or a ray to cast onto it"
+        )
+    return SurfacePoint(face, weights)
+
+
+def anchor_by_ray(mesh: SurfaceMesh, origin: np.ndarray, direction: np.ndarray) -> SurfacePoint:
+    """Where the ray from ``origin`` along ``direction`` first hits the surface (a staff striking ice)."""
+    hit = mesh.cast_ray(origin, direction)
+    if hit is None:
+        raise MeshError(f"the ray from {np.asarray(origin).tolist()} along {np.asarray(direction).tolist()} misses the mesh")
+    return SurfacePoint(*hit)

@@ -1,0 +1,181 @@
+"""Triangle meshes as surfaces to march on: adjacency, normals, anchors (paper, Section 3.1).
+
+Pure numpy; arrays are float64 positions in object units and int64 indices.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from pipeline.errors import MeshError
+
+
+@dataclass(frozen=True)
+class SurfaceMesh:
+    """A triangle mesh with the adjacency a surface walker needs.
+
+    Attributes:
+        vertices: ``(n, 3)`` float64 positions.
+        faces: ``(m, 3)`` int64 vertex indices, counter-clockwise seen from outside.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+
+    def __post_init__(self) -> None:
+        vertices = np.array(self.vertices, dtype=np.float64).reshape(-1, 3)
+        faces = np.array(self.faces, dtype=np.int64).reshape(-1, 3)
+        if len(faces) == 0:
+            raise MeshError("the mesh has no faces")
+        if not np.all(np.isfinite(vertices)):
+            bad = int(np.flatnonzero(~np.all(np.isfinite(vertices), axis=1))[0])
+            raise MeshError(f"vertex {bad} is not finite (NaN or infinity); fix or remove it")
+        if faces.min() < 0 or faces.max() >= len(vertices):
+            raise MeshError(f"faces refer to vertices outside 0..{len(vertices) - 1}")
+        vertices.setflags(write=False)
+        faces.setflags(write=False)
+        object.__setattr__(self, "vertices", vertices)
+        object.__setattr__(self, "faces", faces)
+        degenerate = np.flatnonzero(self.face_areas <= 1e-14 * self.scale**2)
+        if len(degenerate):
+            raise MeshError(f"{len(degenerate)} degenerate face(s) (zero area), e.g. face {degenerate[0]}; remove them")
+
+    @cached_property
+    def scale(self) -> float:
+        """Length of the bounding box diagonal: the mesh's own unit of size."""
+        return float(np.linalg.norm(np.ptp(self.vertices, axis=0)))
+
+    @cached_property
+    def corners(self) -> np.ndarray:
+        """``(m, 3, 3)`` positions of each face's three vertices."""
+        return self.vertices[self.faces]
+
+    @cached_property
+    def face_areas(self) -> np.ndarray:
+        c = self.vertices[self.faces]
+        return 0.5 * np.linalg.norm(np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]), axis=1)
+
+    @cached_property
+    def face_normals(self) -> np.ndarray:
+        """``(m, 3)`` unit normals (right-hand rule on the face's vertex order)."""
+        c = self.corners
+        n = np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0])
+        return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+    @cached_property
+    def vertex_normals(self) -> np.ndarray:
+        """``(n, 3)`` unit averages of the normals of the faces around each vertex."""
+        sums = np.zeros_like(self.vertices)
+        for k in range(3):
+            np.add.at(sums, self.faces[:, k], self.face_normals)
+        length = np.linalg.norm(sums, axis=1, keepdims=True)
+        return sums / np.where(length == 0, 1.0, length)
+
+    @cached_property
+    def neighbours(self) -> np.ndarray:
+        """``(m, 3)`` the face across edge k of each face (edge k runs from corner k to corner
+        k+1); -1 on a boundary. Edges shared by more than two faces raise :class:`MeshError`."""
+        m = len(self.faces)
+        a = self.faces
+        b = np.roll(self.faces, -1, axis=1)
+        lo, hi = np.minimum(a, b).ravel(), np.maximum(a, b).ravel()
+        key = lo * (len(self.vertices) + 1) + hi
+        order = np.argsort(key, kind="stable")
+        sorted_key = key[order]
+        counts = np.diff(np.flatnonzero(np.concatenate([[True], sorted_key[1:] != sorted_key[:-1], [True]])))
+        if np.any(counts > 2):
+            raise MeshError(f"{int(np.sum(counts > 2))} edge(s) are shared by more than two faces (non-manifold)")
+        neighbours = np.full(3 * m, -1, dtype=np.int64)
+        same = np.flatnonzero(sorted_key[1:] == sorted_key[:-1])
+        first, second = order[same], order[same + 1]
+        neighbours[first] = second // 3
+        neighbours[second] = first // 3
+        neighbours = neighbours.reshape(m, 3)
+        neighbours.setflags(write=False)
+        return neighbours
+
+    @property
+    def boundary_edge_count(self) -> int:
+        return int(np.sum(self.neighbours < 0))
+
+    def closest_point(self, point: np.ndarray) -> tuple[int, np.ndarray, float]:
+        """The surface point nearest ``point``: ``(face, barycentric (3,), distance)``."""
+        point = np.asarray(point, dtype=np.float64)
+        closest = closest_points_on_triangles(point, self.corners)
+        distance = np.linalg.norm(closest - point, axis=1)
+        face = int(np.argmin(distance))
+        return face, barycentric(self.corners[face], closest[face]), float(distance[face])
+
+    def cast_ray(self, origin: np.ndarray, direction: np.ndarray) -> tuple[int, np.ndarray] | None:
+        """First hit of the ray ``origin + t direction`` (t > 0): ``(face, barycentric)`` or None."""
+        origin = np.asarray(origin, dtype=np.float64)
+        direction = np.asarray(direction, dtype=np.float64)
+        direction = direction / np.linalg.norm(direction)
+        c = self.corners
+        e1, e2 = c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]
+        p = np.cross(direction, e2)
+        det = np.einsum("ij,ij->i", e1, p)
+        ok = np.abs(det) > 1e-300
+        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+        s = origin - c[:, 0]
+        u = np.einsum("ij,ij->i", s, p) * inv
+        q = np.cross(s, e1)
+        v = (q @ direction) * inv
+        t = np.einsum("ij,ij->i", e2, q) * inv
+        hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 1e-12 * self.scale)
+        if not hit.any():
+            return None
+        face = int(np.flatnonzero(hit)[np.argmin(t[hit])])
+        return face, np.array([1.0 - u[face] - v[face], u[face], v[face]])
+
+
+def barycentric(triangle: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """Barycentric coordinates ``(3,)`` of ``point`` projected into ``triangle`` ``(3, 3)``."""
+    a, b, c = triangle
+    v0, v1, v2 = b - a, c - a, point - a
+    d00, d01, d11 = v0 @ v0, v0 @ v1, v1 @ v1
+    d20, d21 = v2 @ v0, v2 @ v1
+    denominator = d00 * d11 - d01 * d01
+    v = (d11 * d20 - d01 * d21) / denominator
+    w = (d00 * d21 - d01 * d20) / denominator
+    return np.array([1.0 - v - w, v, w])
+
+
+def closest_points_on_triangles(point: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Closest point to ``point`` ``(3,)`` on each triangle ``(m, 3, 3)``: ``(m, 3)``.
+
+    Ericson, Real-Time Collision Detection, 5.1.5, vectorized over triangles.
+    """
+    a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]
+    ab, ac, ap = b - a, c - a, point - a
+    d1, d2 = np.einsum("ij,ij->i", ab, ap), np.einsum("ij,ij->i", ac, ap)
+    bp = point - b
+    d3, d4 = np.einsum("ij,ij->i", ab, bp), np.einsum("ij,ij->i", ac, bp)
+    cp = point - c
+    d5, d6 = np.einsum("ij,ij->i", ab, cp), np.einsum("ij,ij->i", ac, cp)
+    va = d3 * d6 - d5 * d4
+    vb = d5 * d2 - d1 * d6
+    vc = d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denominator = 1.0 / (va + vb + vc)
+        v = vb * denominator
+        w = vc * denominator
+        result = a + ab * v[:, None] + ac * w[:, None]
+        # Edge regions.
+        t_ab = d1 / (d1 - d3)
+        on_ab = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
+        result = np.where(on_ab[:, None], a + t_ab[:, None] * ab, result)
+        t_ac = d2 / (d2 - d6)
+        on_ac = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
+        result = np.where(on_ac[:, None], a + t_ac[:, None] * ac, result)
+        t_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        on_bc = (va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0)
+        result = np.where(on_bc[:, None], b + t_bc[:, None] * (c - b), result)
+    # Vertex regions last: they win.
+    result = np.where(((d1 <= 0) & (d2 <= 0))[:, None], a, result)
+    result = np.where(((d3 >= 0) & (d4 <= d3))[:, None], b, result)
+    result = np.where(((d6 >= 0) & (d5 <= d6))[:, None], c, result)
+    return result
