@@ -27,7 +27,6 @@ import difflib
 import math
 import os
 import re
-import tempfile
 import tomllib
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -36,6 +35,7 @@ from typing import Any
 
 import tomli_w
 
+from pipeline.atomic import write_atomically
 from pipeline.errors import AtlasError, CrackleError
 from pipeline.pattern import Arc, CrackPattern
 from pipeline.profile import ProfileCurve
@@ -295,22 +295,6 @@ def template_to_toml(template: CrackTemplate) -> str:
     if template.synthesis:
         text += "\n" + tomli_w.dumps({"synthesis": dict(template.synthesis)})
     return text
-
-
-def write_atomically(path: Path, content: str | bytes) -> None:
-    """Write ``content`` to ``path`` through a temporary file and a rename, so that a reader
-    never sees half a file and a failure leaves nothing behind."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    data = content.encode("utf-8") if isinstance(content, str) else content
-    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(handle, "wb") as stream:
-            stream.write(data)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
 
 
 # --- the atlas ----------------------------------------------------------------------------

@@ -7,10 +7,13 @@ exit code 2, never a traceback.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+
+import numpy as np
 
 from pipeline import __version__
 from pipeline.errors import CrackleError
@@ -58,6 +61,49 @@ def command_atlas_build(arguments: argparse.Namespace) -> int:
     return 0
 
 
+def _vector(text: str, size: int = 3) -> np.ndarray:
+    """``"X,Y,Z"`` as a float array (argparse type)."""
+    try:
+        values = [float(part) for part in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != size or not all(np.isfinite(values)):
+        raise argparse.ArgumentTypeError(f"expected {size} comma-separated numbers, got {text!r}")
+    return np.array(values)
+
+
+def command_carve(arguments: argparse.Namespace) -> int:
+    from pipeline.cracking import CrackRequest, crack_object
+    from pipeline.mesh_files import check_output_path, write_mesh
+
+    output = check_output_path(Path(arguments.output))
+    for extra in (arguments.volume_out, arguments.skeleton_out):
+        if extra:
+            check_output_path(Path(extra))
+    request = CrackRequest(
+        template=arguments.template,
+        at=arguments.at,
+        ray=arguments.ray,
+        toward=arguments.toward,
+        scale=arguments.scale,
+        seed=arguments.seed,
+        carrier=arguments.carrier,
+        resample=not arguments.no_resample,
+    )
+    result = crack_object(Path(arguments.mesh), request, atlas=_atlas(arguments), repair=arguments.repair)
+    for line in result.notices:
+        print(f"crackle: {line}", file=sys.stderr)
+    write_mesh(output, result.cracked.vertices, result.cracked.faces, result.cracked.crack)
+    if arguments.volume_out:
+        vertices, faces = result.volume_mesh()
+        write_mesh(Path(arguments.volume_out), vertices, faces)
+    if arguments.skeleton_out:
+        vertices, faces = result.skeleton_mesh()
+        write_mesh(Path(arguments.skeleton_out), vertices, faces)
+    print(json.dumps(result.summary()))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="crackle",
@@ -82,12 +128,56 @@ def build_parser() -> argparse.ArgumentParser:
     build = atlas_commands.add_parser("build", help="synthesize the atlas from its recipes (atlas/recipes.toml)")
     build.add_argument("--recipes", metavar="FILE", help="recipe file (default: ATLAS/recipes.toml)")
     build.set_defaults(run=command_atlas_build)
+
+    carve = commands.add_parser(
+        "carve", help="crack a mesh: map a template onto it, sweep the carving volume, subtract it",
+        description="Map an atlas template onto a closed mesh from an anchor and a direction, sweep its "
+                    "profiles into a carving volume and carve it out. Prints one line of JSON.")
+    carve.add_argument("mesh", metavar="MESH", help="closed triangle mesh (.off .ply .obj .stl .glb)")
+    carve.add_argument("--template", required=True, metavar="MATERIAL/NAME")
+    anchor = carve.add_mutually_exclusive_group(required=True)
+    anchor.add_argument("--at", type=_vector, metavar="X,Y,Z", help="anchor point on the surface")
+    anchor.add_argument("--ray", type=lambda t: _vector(t, 6), metavar="OX,OY,OZ,DX,DY,DZ",
+                        help="anchor where this ray first hits the surface (e.g. a staff striking ice)")
+    carve.add_argument("--toward", type=_vector, required=True, metavar="DX,DY,DZ",
+                       help="direction of the pattern's reference axis (projected onto the surface)")
+    carve.add_argument("--scale", type=float, help="object units per pattern unit (default: 0.25 of the "
+                       "mesh's bounding-box diagonal, so a template spans about half the object)")
+    carve.add_argument("--seed", type=int, help="re-synthesize the template from its recipe with this seed")
+    carve.add_argument("--carrier", action="store_true", help="map onto a smooth carrier surface (bumpy meshes)")
+    carve.add_argument("--repair", action="store_true", help="cap holes of an open mesh with flat fans first")
+    carve.add_argument("--no-resample", action="store_true", help="skip the adaptive resampling of the skeleton")
+    carve.add_argument("-o", "--output", required=True, metavar="OUT.ply|.obj|.glb")
+    carve.add_argument("--volume-out", metavar="FILE", help="also write the carving volume")
+    carve.add_argument("--skeleton-out", metavar="FILE", help="also write the skeleton (as thin ribbons)")
+    carve.add_argument("--atlas", metavar="DIR", help="atlas folder (default: $CRACKLE_ATLAS or the repository's atlas/)")
+    carve.set_defaults(run=command_carve)
     return parser
+
+
+VECTOR_OPTIONS = ("--at", "--ray", "--toward")
+
+
+def _join_negative_vectors(argv: Sequence[str]) -> list[str]:
+    """``--at -1,2,3`` as ``--at=-1,2,3``: argparse would take ``-1,2,3`` for an option."""
+    joined: list[str] = []
+    tokens = list(argv)
+    k = 0
+    while k < len(tokens):
+        token = tokens[k]
+        following = tokens[k + 1] if k + 1 < len(tokens) else ""
+        if token in VECTOR_OPTIONS and following[:1] == "-" and following[1:2].replace(".", "0").isdigit():
+            joined.append(f"{token}={following}")
+            k += 2
+            continue
+        joined.append(token)
+        k += 1
+    return joined
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    arguments = parser.parse_args(argv)
+    arguments = parser.parse_args(_join_negative_vectors(sys.argv[1:] if argv is None else argv))
     try:
         return arguments.run(arguments)
     except CrackleError as error:

@@ -13,7 +13,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
 
-from pipeline.atlas import write_atomically  # noqa: E402
+from pipeline.atomic import write_atomically  # noqa: E402
 from pipeline.template import CrackTemplate  # noqa: E402
 
 

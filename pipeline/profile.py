@@ -146,9 +146,16 @@ class ProfileCurve:
         """
         if count < 2:
             raise ProfileError(f"resample needs count >= 2, got {count}")
-        if self.is_point:
-            return np.repeat(self.points, count, axis=0)
-        return resample_polyline(self.polyline(), count, self.closed)
+        # Memoized per curve (curves are immutable): sweeping asks for the same samples per arc.
+        cache = self.__dict__.setdefault("_resampled", {})
+        if count not in cache:
+            if self.is_point:
+                samples = np.repeat(self.points, count, axis=0)
+            else:
+                samples = resample_polyline(self.polyline(), count, self.closed)
+            samples.setflags(write=False)
+            cache[count] = samples
+        return cache[count]
 
     def signed_area(self) -> float:
         """Signed area of the closed profile (counter-clockwise positive); 0 for open ones."""
@@ -332,7 +339,13 @@ def matched_samples(start: ProfileCurve, end: ProfileCurve, count: int) -> tuple
         if np.sign(start.signed_area()) != np.sign(end.signed_area()):
             b = b[::-1]
         # The cyclic shift of b closest to a: the morph then neither twists nor folds.
-        shifts = np.stack([np.roll(b, -k, axis=0) for k in range(count)])
-        best = int(np.argmin(np.sum((shifts - a[None]) ** 2, axis=(1, 2))))
-        b = shifts[best]
+        b = np.roll(b, -best_cyclic_shift(a, b), axis=0)
     return a, b
+
+
+def best_cyclic_shift(reference: np.ndarray, ring: np.ndarray) -> int:
+    """The ``k`` for which ``np.roll(ring, -k, axis=0)`` is closest to ``reference`` (both ``(p, 2)``
+    or ``(p, 3)``), in the sum of squared distances."""
+    p = len(ring)
+    index = (np.arange(p)[None, :] + np.arange(p)[:, None]) % p
+    return int(np.argmin(np.sum((ring[index] - reference[None]) ** 2, axis=(1, 2))))

@@ -21,6 +21,7 @@ average of the two faces' normals on an edge, ``d_k`` the direction of travel ma
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -125,6 +126,29 @@ class _Walk:
     truncated: bool
 
 
+def _sub(a: list[float], b: list[float]) -> list[float]:
+    return [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+
+
+def _dot(a: list[float], b: list[float]) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _cross(a: list[float], b: list[float]) -> list[float]:
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def _unit(a: list[float]) -> list[float]:
+    length = math.sqrt(_dot(a, a))
+    return [a[0] / length, a[1] / length, a[2] / length]
+
+
+def _flat(a: list[float], normal: list[float]) -> list[float]:
+    """``a`` projected onto the plane orthogonal to ``normal``, normalized."""
+    k = _dot(a, normal)
+    return _unit([a[0] - k * normal[0], a[1] - k * normal[1], a[2] - k * normal[2]])
+
+
 def walk(mesh: SurfaceMesh, start: SurfacePoint, direction: np.ndarray, length: float) -> _Walk:
     """Walk a straightest geodesic of ``length`` from ``start`` along ``direction``.
 
@@ -134,36 +158,38 @@ def walk(mesh: SurfaceMesh, start: SurfacePoint, direction: np.ndarray, length: 
         direction: ``(3,)`` any vector; its projection onto the start face's plane is used.
         length: distance to walk, object units (>= 0).
     """
-    corners_all, normals_all, neighbours = mesh.corners, mesh.face_normals, mesh.neighbours
-    face = start.face
-    n = normals_all[face]
-    d = _tangent(np.asarray(direction, dtype=np.float64), n)
-    p = start.barycentric @ corners_all[face]
+    # Plain floats: a walk takes a handful of steps, where numpy's per-call cost would dominate.
+    corners_all, normals_all, neighbours, entry_all = mesh.corners, mesh.face_normals, mesh.neighbours, mesh.entry_edges
+    face = int(start.face)
+    n = normals_all[face].tolist()
+    d = _tangent(np.asarray(direction, dtype=np.float64), normals_all[face]).tolist()
+    corners = corners_all[face].tolist()
+    w = start.barycentric.tolist()
+    p = [w[0] * corners[0][i] + w[1] * corners[1][i] + w[2] * corners[2][i] for i in range(3)]
     points, normals, directions, faces = [p], [n], [d], [face]
     remaining = float(length)
     entry_edge = -1
     truncated = False
-    for _ in range(10_000_000):
-        corners = corners_all[face]
-        best_t, best_edge, best_s = np.inf, -1, 0.0
+    tiny = 1e-12 * mesh.scale
+    while True:
+        best_t, best_edge, best_s = math.inf, -1, 0.0
         for k in range(3):
             if k == entry_edge:
                 continue
             p0, p1 = corners[k], corners[(k + 1) % 3]
-            edge = p1 - p0
-            # Solve p + t d = p0 + s edge in the face plane (cross products along the normal).
-            denominator = np.cross(d, edge) @ n
-            # Only edges the walk leaves through: d points out of the face across them.
-            if denominator <= 1e-300:
+            edge = _sub(p1, p0)
+            outward = _cross(edge, n)  # in the face plane, pointing out across edge k
+            leaving = _dot(d, outward)
+            if leaving <= 0.0:  # only edges the walk leaves through
                 continue
-            offset = p0 - p
-            t = (np.cross(offset, edge) @ n) / denominator
-            s = (np.cross(offset, d) @ n) / denominator
-            if t > -1e-12 * mesh.scale and -1e-9 <= s <= 1 + 1e-9 and t < best_t:
+            offset = _sub(p0, p)
+            t = _dot(offset, outward) / leaving
+            s = -_dot(offset, edge) / _dot(edge, edge) + t * _dot(d, edge) / _dot(edge, edge)
+            if t > -tiny and -1e-9 <= s <= 1 + 1e-9 and t < best_t:
                 best_t, best_edge, best_s = t, k, s
         if best_edge < 0 or best_t >= remaining:
-            # No exit found only by round-off at a corner: stop where we are rather than leave the face.
-            end = p + remaining * d if best_edge >= 0 else p
+            # No exit found happens only by round-off at a corner: stop rather than leave the face.
+            end = [p[i] + remaining * d[i] for i in range(3)] if best_edge >= 0 else p
             points.append(end)
             normals.append(n)
             directions.append(d)
@@ -171,8 +197,9 @@ def walk(mesh: SurfaceMesh, start: SurfacePoint, direction: np.ndarray, length: 
             break
         s = min(max(best_s, VERTEX_NUDGE), 1.0 - VERTEX_NUDGE)
         p0, p1 = corners[best_edge], corners[(best_edge + 1) % 3]
-        crossing = p0 + s * (p1 - p0)
-        remaining -= max(float(np.linalg.norm(crossing - p)), 0.0)
+        crossing = [p0[i] + s * (p1[i] - p0[i]) for i in range(3)]
+        step = _sub(crossing, p)
+        remaining -= math.sqrt(_dot(step, step))
         following = int(neighbours[face, best_edge])
         if following < 0:
             points.append(crossing)
@@ -181,25 +208,23 @@ def walk(mesh: SurfaceMesh, start: SurfacePoint, direction: np.ndarray, length: 
             faces.append(face)
             truncated = True
             break
-        n_next = normals_all[following]
-        axis = (p1 - p0) / np.linalg.norm(p1 - p0)
+        n_next = normals_all[following].tolist()
+        axis = _unit(_sub(p1, p0))
         # Unfold: keep the component along the edge, swing the rest into the next face.
-        d_next = (d @ axis) * axis + (d @ np.cross(n, axis)) * np.cross(n_next, axis)
-        d_next = _tangent(d_next, n_next)
-        edge_normal = n + n_next
-        edge_normal /= np.linalg.norm(edge_normal)
+        along, across = _dot(d, axis), _dot(d, _cross(n, axis))
+        swing = _cross(n_next, axis)
+        d_next = _flat([along * axis[i] + across * swing[i] for i in range(3)], n_next)
+        edge_normal = _unit([n[i] + n_next[i] for i in range(3)])
         points.append(crossing)
         normals.append(edge_normal)
-        directions.append(_tangent(d + d_next, edge_normal))
+        directions.append(_flat([d[i] + d_next[i] for i in range(3)], edge_normal))
         faces.append(following)
-        # The edge just crossed, seen from the next face.
-        a, b = mesh.faces[face, best_edge], mesh.faces[face, (best_edge + 1) % 3]
-        row = mesh.faces[following]
-        entry_edge = next(k for k in range(3) if {row[k], row[(k + 1) % 3]} == {a, b})
+        entry_edge = int(entry_all[face, best_edge])
         face, n, d, p = following, n_next, d_next, crossing
-    end_point = points[-1]
-    end = SurfacePoint(face, _clamped_barycentric(corners_all[face], end_point))
-    return _Walk(points, normals, directions, faces, end, d, truncated)
+        corners = corners_all[face].tolist()
+    end_point = np.array(points[-1])
+    end_surface = SurfacePoint(face, _clamped_barycentric(corners_all[face], end_point))
+    return _Walk(points, normals, directions, faces, end_surface, np.array(d), truncated)
 
 
 def _clamped_barycentric(triangle: np.ndarray, point: np.ndarray) -> np.ndarray:

@@ -97,6 +97,26 @@ class SurfaceMesh:
         neighbours.setflags(write=False)
         return neighbours
 
+    @cached_property
+    def entry_edges(self) -> np.ndarray:
+        """``(m, 3)`` for edge k of each face, the index of the same edge in the face across it
+        (-1 on a boundary): where a walk that crosses edge k enters the next face."""
+        following = self.neighbours
+        m = len(self.faces)
+        entry = np.full((m, 3), -1, dtype=np.int64)
+        a = self.faces
+        b = np.roll(self.faces, -1, axis=1)
+        for k in range(3):
+            has = following[:, k] >= 0
+            g = following[has, k]
+            row_a, row_b = self.faces[g], np.roll(self.faces[g], -1, axis=1)
+            # Consistent winding: the neighbour runs the shared edge the other way round.
+            match = (row_a == b[has, k][:, None]) & (row_b == a[has, k][:, None])
+            match |= (row_a == a[has, k][:, None]) & (row_b == b[has, k][:, None])
+            entry[np.flatnonzero(has), k] = np.argmax(match, axis=1)
+        entry.setflags(write=False)
+        return entry
+
     @property
     def boundary_edge_count(self) -> int:
         return int(np.sum(self.neighbours < 0))

@@ -18,8 +18,8 @@ from pipeline.atlas import (
     read_template,
     template_from_document,
     template_to_toml,
-    write_atomically,
 )
+from pipeline.atomic import write_atomically
 from pipeline.errors import AtlasError
 from pipeline.pattern import CrackPattern
 from pipeline.profile import polygon_is_simple

@@ -1,0 +1,59 @@
+"""Carrier surfaces for bumpy meshes (paper, Section 3.5).
+
+On bark or rough stone the skeleton mapped onto the exact surface folds over every bump. The
+pattern is mapped instead onto a smooth *carrier* that embeds the object: the mesh smoothed, then
+pushed out wherever it fell inside. The carrier keeps the mesh's faces (same connectivity), so a
+point maps one to one between the two.
+
+Smoothing is uniform Laplacian smoothing. Embedding is a one-sided offset along the original
+vertex normals: each vertex needs at least the depth by which it sank below its original
+position, plus a margin; that requirement is dilated to the vertex's neighbours and diffused so
+the offset stays smooth. (Every smoother leaves part of the original outside the smoothed mesh;
+pushing back along the normals is what makes the carrier embed it.)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse
+
+from pipeline.errors import MeshError
+from pipeline.surface import SurfaceMesh
+
+
+def _adjacency(mesh: SurfaceMesh) -> scipy.sparse.csr_matrix:
+    f = mesh.faces
+    rows = np.concatenate([f[:, 0], f[:, 1], f[:, 2], f[:, 1], f[:, 2], f[:, 0]])
+    cols = np.concatenate([f[:, 1], f[:, 2], f[:, 0], f[:, 0], f[:, 1], f[:, 2]])
+    matrix = scipy.sparse.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(mesh.vertices),) * 2).tocsr()
+    matrix.data[:] = 1.0
+    return matrix
+
+
+def carrier_surface(mesh: SurfaceMesh, iterations: int = 20, margin: float = 2e-3, diffusion: int = 3) -> SurfaceMesh:
+    """A smooth surface that embeds ``mesh``, with the same faces.
+
+    Args:
+        mesh: the bumpy object.
+        iterations: Laplacian smoothing passes (each moves a vertex half way to its neighbours' mean).
+        margin: extra outward offset, relative to the mesh's bounding-box diagonal.
+        diffusion: passes that spread the required offset over neighbours.
+    """
+    if iterations < 1:
+        raise MeshError(f"carrier smoothing needs at least 1 iteration, got {iterations}")
+    adjacency = _adjacency(mesh)
+    degree = np.asarray(adjacency.sum(axis=1)).ravel()
+    mean = scipy.sparse.diags(1.0 / np.maximum(degree, 1)) @ adjacency
+    original = mesh.vertices
+    smooth = original.copy()
+    for _ in range(iterations):
+        smooth = 0.5 * smooth + 0.5 * (mean @ smooth)
+    normals = mesh.vertex_normals
+    sunk = np.einsum("ij,ij->i", original - smooth, normals)  # > 0 where the carrier fell inside
+    # Push out so that every vertex ends at least ``margin`` outside its original position.
+    need = np.maximum(sunk + margin * mesh.scale, 0.0)
+    for _ in range(diffusion):
+        # Dilate (a vertex needs at least what its neighbours need), then average to keep it smooth.
+        dilated = np.maximum(need, adjacency.multiply(need[None, :]).max(axis=1).toarray().ravel())
+        need = np.maximum(need, mean @ dilated)
+    return SurfaceMesh(smooth + need[:, None] * normals, mesh.faces)

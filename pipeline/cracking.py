@@ -1,0 +1,180 @@
+"""One crack on one object, stage by stage: template -> skeleton -> carving volume -> cracked mesh.
+
+:func:`crack_mesh` is pure (arrays in, new arrays out); :func:`crack_object` adds the file and
+atlas lookups the command line needs.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.atlas import Atlas
+from pipeline.carrier import carrier_surface
+from pipeline.carve import CrackedMesh, carve
+from pipeline.errors import MeshError
+from pipeline.mesh_files import load_mesh, signed_volume
+from pipeline.skeleton import Skeleton, SurfacePoint, anchor_at, anchor_by_ray, map_pattern
+from pipeline.surface import SurfaceMesh
+from pipeline.synthesis import synthesize
+from pipeline.template import CrackTemplate
+from pipeline.volume import CarvingVolume, build_chains, carving_volume, folded_segments
+
+#: Default crack size: object units per pattern unit, relative to the bounding-box diagonal.
+DEFAULT_SCALE = 0.25
+
+
+@dataclass(frozen=True)
+class CrackRequest:
+    """Where and how to crack an object.
+
+    Attributes:
+        template: ``"material/name"`` in the atlas.
+        at: ``(3,)`` anchor on the surface, or None when ``ray`` is given.
+        ray: ``(6,)`` origin and direction of a ray cast onto the surface, or None.
+        toward: ``(3,)`` the pattern's reference direction ``u0``.
+        scale: object units per pattern unit; None for :data:`DEFAULT_SCALE` of the mesh's size.
+        seed: re-synthesize the template from its recipe with this seed (None: as stored).
+        carrier: map onto a smooth carrier surface (Section 3.5).
+        resample: adaptive resampling of the skeleton (Section 3.4).
+    """
+
+    template: str
+    at: np.ndarray | None = None
+    ray: np.ndarray | None = None
+    toward: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0]))
+    scale: float | None = None
+    seed: int | None = None
+    carrier: bool = False
+    resample: bool = True
+
+
+@dataclass(frozen=True)
+class CrackResult:
+    """Everything a crack produced, with per-stage timings (seconds)."""
+
+    mesh: SurfaceMesh
+    skeleton: Skeleton
+    volume: CarvingVolume
+    cracked: CrackedMesh
+    seconds: dict[str, float]
+    notices: tuple[str, ...]
+
+    def summary(self) -> dict[str, object]:
+        """The ``crackle carve`` JSON line."""
+        return {
+            "triangles_in": int(len(self.mesh.faces)),
+            "triangles_out": int(self.cracked.triangle_count),
+            "volume_in": signed_volume(self.mesh.vertices, self.mesh.faces),
+            "volume_out": self.cracked.volume,
+            "watertight": self.cracked.is_watertight(),
+            "skeleton_vertices": int(self.skeleton.vertex_count),
+            "seconds": {k: round(v, 4) for k, v in self.seconds.items()},
+        }
+
+    def volume_mesh(self) -> tuple[np.ndarray, np.ndarray]:
+        """All tubes as one mesh (overlapping solids, for inspection)."""
+        vertices, faces, offset = [], [], 0
+        for v, f in self.volume.tubes:
+            vertices.append(v)
+            faces.append(f + offset)
+            offset += len(v)
+        return np.concatenate(vertices), np.concatenate(faces)
+
+    def skeleton_mesh(self, width: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The skeleton as thin ribbons lying on the surface (a mesh file cannot hold lines)."""
+        width = 2e-3 * self.mesh.scale if width is None else width
+        vertices, faces, offset = [], [], 0
+        for arc in self.skeleton.arcs:
+            side = arc.binormals * (0.5 * width)
+            lift = arc.normals * (0.1 * width)
+            strip = np.stack([arc.points - side + lift, arc.points + side + lift], axis=1).reshape(-1, 3)
+            k = np.arange(len(arc.points) - 1) * 2 + offset
+            faces.append(np.concatenate([np.column_stack([k, k + 2, k + 1]), np.column_stack([k + 1, k + 2, k + 3])]))
+            vertices.append(strip)
+            offset += len(strip)
+        return np.concatenate(vertices), np.concatenate(faces)
+
+
+def resolve_anchor(mesh: SurfaceMesh, at: np.ndarray | None, ray: np.ndarray | None) -> SurfacePoint:
+    """The anchor surface point of a request (a point within tolerance, or a ray's first hit)."""
+    if (at is None) == (ray is None):
+        raise MeshError("give exactly one anchor: a point on the surface (--at) or a ray (--ray)")
+    if ray is not None:
+        return anchor_by_ray(mesh, ray[:3], ray[3:])
+    return anchor_at(mesh, at)
+
+
+def crack_mesh(mesh: SurfaceMesh, template: CrackTemplate, anchor: SurfacePoint, toward: np.ndarray, scale: float,
+               carrier: bool = False, resample: bool = True) -> CrackResult:
+    """Map, sweep and carve one crack (pure: no files).
+
+    Args:
+        mesh: the closed, outward object.
+        template: the crack template.
+        anchor: the root's place on ``mesh``.
+        toward: ``(3,)`` reference direction.
+        scale: object units per pattern unit.
+        carrier: map and sweep on a smooth carrier surface that embeds ``mesh``.
+        resample: adaptive resampling (Section 3.4).
+    """
+    if not template.pattern.arcs:
+        raise MeshError(f"template {template.key} has no arcs: there is nothing to carve")
+    notices: list[str] = []
+    started = time.perf_counter()
+    surface, start = mesh, anchor
+    if carrier:
+        surface = carrier_surface(mesh)
+        start = anchor_at(surface, anchor.position(mesh), tolerance=np.inf)
+    skeleton = map_pattern(surface, template.pattern, start, toward, scale)
+    mapped = time.perf_counter()
+    if not carrier:
+        raw_folds = sum(folded_segments(chain) for chain in build_chains(skeleton, template, scale))
+        if raw_folds:
+            notices.append(
+                f"the mapped skeleton folds at {raw_folds} segment(s) (high curvature or bumps)"
+                + ("; resampling removed them, --carrier would give a smoother crack" if resample else "; resampling or --carrier would help")
+            )
+    volume = carving_volume(skeleton, template, scale, resample=resample)
+    swept = time.perf_counter()
+    cracked = carve(mesh, volume)
+    finished = time.perf_counter()
+    if any(arc.truncated for arc in skeleton.arcs):
+        notices.append("the crack reached an open boundary and stops there")
+    seconds = {"map": mapped - started, "sweep": swept - mapped, "boolean": finished - swept, "total": finished - started}
+    return CrackResult(mesh, skeleton, volume, cracked, seconds, tuple(notices))
+
+
+def load_template(atlas: Atlas, key: str, seed: int | None) -> CrackTemplate:
+    """An atlas template, re-synthesized from its recipe with ``seed`` when one is given."""
+    template = atlas.load(key)
+    if seed is None:
+        return template
+    recipe = dict(template.synthesis)
+    if "generator" not in recipe:
+        raise MeshError(f"template {key} has no recipe to re-synthesize with --seed; leave --seed out")
+    recipe.update(name=template.name, material=template.material, description=template.description, seed=seed)
+    return synthesize(recipe)
+
+
+def crack_object(path: Path, request: CrackRequest, atlas: Atlas, repair: bool = False) -> CrackResult:
+    """Load a mesh file and crack it as ``request`` says."""
+    started = time.perf_counter()
+    template = load_template(atlas, request.template, request.seed)
+    loaded = load_mesh(path, repair=repair)
+    anchor = resolve_anchor(loaded.mesh, request.at, request.ray)
+    scale = DEFAULT_SCALE * loaded.mesh.scale if request.scale is None else request.scale
+    if not (np.isfinite(scale) and scale > 0):
+        raise MeshError(f"--scale must be a number > 0, got {scale}")
+    result = crack_mesh(loaded.mesh, template, anchor, request.toward, scale, request.carrier, request.resample)
+    notices = list(result.notices)
+    if loaded.flipped:
+        notices.insert(0, f"{path}: the mesh was inside out; it has been turned the right way")
+    if loaded.holes:
+        notices.insert(0, f"{path}: --repair capped {loaded.holes} hole(s) with flat fans")
+    seconds = dict(result.seconds)
+    seconds["total"] = time.perf_counter() - started
+    return CrackResult(result.mesh, result.skeleton, result.volume, result.cracked, seconds, tuple(notices))

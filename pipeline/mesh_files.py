@@ -1,0 +1,200 @@
+"""Reading, checking, repairing and writing triangle meshes.
+
+Input meshes must be closed, consistently oriented 2-manifolds: the carving Boolean needs a
+solid. A mesh that is inside out is turned the right way (and the caller is told); one with
+holes is an error unless ``repair`` caps them with flat fans around each hole's centroid. Cracked
+meshes are written with their face provenance: PLY gets a per-face ``crack`` property (1 on crack
+walls), OBJ two groups (``surface`` and ``crack``), glTF two meshes of those names.
+"""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.atomic import write_atomically
+from pipeline.errors import MeshError
+from pipeline.surface import SurfaceMesh
+
+READ_SUFFIXES = (".off", ".ply", ".obj", ".stl", ".glb", ".gltf")
+WRITE_SUFFIXES = (".ply", ".obj", ".glb")
+
+
+@dataclass(frozen=True)
+class LoadedMesh:
+    """A checked input mesh.
+
+    Attributes:
+        mesh: the surface, outward oriented.
+        flipped: it was inside out and has been turned.
+        capped_faces: ``(m,)`` bool, faces added by ``repair`` to close holes.
+        holes: number of holes that were capped.
+    """
+
+    mesh: SurfaceMesh
+    flipped: bool
+    capped_faces: np.ndarray
+    holes: int
+
+
+def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
+    """Volume enclosed by a closed mesh, positive when its faces point outward."""
+    a, b, c = vertices[faces[:, 0]], vertices[faces[:, 1]], vertices[faces[:, 2]]
+    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+
+
+def boundary_loops(faces: np.ndarray) -> list[np.ndarray]:
+    """The holes of a mesh: each a loop of vertex indices following its boundary half-edges."""
+    a = faces.ravel()
+    b = np.roll(faces, -1, axis=1).ravel()
+    edges = set(zip(a.tolist(), b.tolist()))
+    boundary = {(x, y) for x, y in edges if (y, x) not in edges}
+    following = {x: y for x, y in boundary}
+    loops: list[np.ndarray] = []
+    seen: set[int] = set()
+    for start in sorted(following):
+        if start in seen:
+            continue
+        loop = [start]
+        seen.add(start)
+        node = following[start]
+        while node != start and node not in seen and node in following:
+            loop.append(node)
+            seen.add(node)
+            node = following[node]
+        loops.append(np.array(loop, dtype=np.int64))
+    return loops
+
+
+def cap_holes(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """Close every hole with a fan around its centroid.
+
+    Returns:
+        ``vertices (n', 3)``, ``faces (m', 3)``, ``capped (m',)`` bool for the new faces, and the
+        number of holes closed.
+    """
+    loops = boundary_loops(faces)
+    new_vertices, new_faces = [vertices], [faces]
+    count = len(vertices)
+    for loop in loops:
+        centre = vertices[loop].mean(axis=0)
+        new_vertices.append(centre[None])
+        # The boundary half-edge x -> y belongs to a face; the cap runs it the other way, y -> x.
+        nxt = np.roll(loop, -1)
+        new_faces.append(np.column_stack([nxt, loop, np.full(len(loop), count)]))
+        count += 1
+    all_faces = np.concatenate(new_faces)
+    capped = np.zeros(len(all_faces), dtype=bool)
+    capped[len(faces):] = True
+    return np.concatenate(new_vertices), all_faces, capped, len(loops)
+
+
+def load_mesh(path: Path, repair: bool = False) -> LoadedMesh:
+    """Read and check a mesh file.
+
+    Raises:
+        MeshError: unreadable or unknown format, NaN or infinite vertices, degenerate faces,
+            non-manifold edges, or holes (without ``repair``); each message names the file.
+    """
+    import trimesh  # heavy; only loaders need it
+
+    path = Path(path)
+    if path.suffix.lower() not in READ_SUFFIXES:
+        raise MeshError(f"{path}: unknown mesh format {path.suffix!r}; use one of {', '.join(READ_SUFFIXES)}")
+    if not path.is_file():
+        raise MeshError(f"{path}: no such file")
+    try:
+        loaded = trimesh.load(path, process=False, force="mesh")
+    except Exception as error:  # trimesh raises many types for broken files
+        raise MeshError(f"{path}: cannot read the mesh: {error}") from None
+    vertices = np.asarray(loaded.vertices, dtype=np.float64)
+    faces = np.asarray(loaded.faces, dtype=np.int64)
+    try:
+        if len(faces) == 0:
+            raise MeshError("the mesh has no faces")
+        if not np.all(np.isfinite(vertices)):
+            bad = int(np.count_nonzero(~np.all(np.isfinite(vertices), axis=1)))
+            raise MeshError(f"{bad} vertex position(s) are NaN or infinite; fix or remove them")
+        holes = 0
+        capped = np.zeros(len(faces), dtype=bool)
+        mesh = SurfaceMesh(vertices, faces)
+        if mesh.boundary_edge_count:
+            if not repair:
+                raise MeshError(
+                    f"the mesh is not watertight: {mesh.boundary_edge_count} boundary edges in "
+                    f"{len(boundary_loops(faces))} hole(s); close it, or pass --repair to cap the holes with flat fans"
+                )
+            vertices, faces, capped, holes = cap_holes(vertices, faces)
+            mesh = SurfaceMesh(vertices, faces)
+            if mesh.boundary_edge_count:
+                raise MeshError(f"--repair could not close every hole ({mesh.boundary_edge_count} boundary edges remain)")
+        flipped = False
+        if signed_volume(mesh.vertices, mesh.faces) < 0:
+            mesh = SurfaceMesh(mesh.vertices, mesh.faces[:, ::-1])
+            flipped = True
+    except MeshError as error:
+        raise MeshError([f"{path}: {problem}" for problem in error.problems]) from None
+    return LoadedMesh(mesh, flipped, capped, holes)
+
+
+def check_output_path(path: Path) -> Path:
+    """The output path, or a :class:`MeshError` naming the formats that can be written."""
+    path = Path(path)
+    if path.suffix.lower() not in WRITE_SUFFIXES:
+        raise MeshError(f"-o {path}: cannot write {path.suffix!r}; use one of {', '.join(WRITE_SUFFIXES)}")
+    return path
+
+
+def ply_bytes(vertices: np.ndarray, faces: np.ndarray, crack: np.ndarray | None = None) -> bytes:
+    """Binary little-endian PLY: double vertices, int faces, optional per-face ``uchar crack``."""
+    header = [
+        "ply", "format binary_little_endian 1.0", "comment written by crackle",
+        f"element vertex {len(vertices)}", "property double x", "property double y", "property double z",
+        f"element face {len(faces)}", "property list uchar int vertex_indices",
+    ]
+    if crack is not None:
+        header.append("property uchar crack")
+    header.append("end_header")
+    fields = [("n", "u1"), ("v", "<i4", (3,))] + ([("crack", "u1")] if crack is not None else [])
+    records = np.zeros(len(faces), dtype=np.dtype(fields))
+    records["n"] = 3
+    records["v"] = faces
+    if crack is not None:
+        records["crack"] = crack.astype(np.uint8)
+    return ("\n".join(header) + "\n").encode("ascii") + np.asarray(vertices, dtype="<f8").tobytes() + records.tobytes()
+
+
+def obj_bytes(vertices: np.ndarray, faces: np.ndarray, crack: np.ndarray | None = None) -> bytes:
+    """Wavefront OBJ with groups ``surface`` and ``crack`` (1-based indices)."""
+    out = io.StringIO()
+    out.write("# written by crackle\n")
+    np.savetxt(out, vertices, fmt="v %.17g %.17g %.17g")
+    groups = [("surface", np.ones(len(faces), bool))] if crack is None else [("surface", ~crack), ("crack", crack)]
+    for name, mask in groups:
+        if mask.any():
+            out.write(f"g {name}\nusemtl {name}\n")
+            np.savetxt(out, faces[mask] + 1, fmt="f %d %d %d")
+    return out.getvalue().encode("ascii")
+
+
+def glb_bytes(vertices: np.ndarray, faces: np.ndarray, crack: np.ndarray | None = None) -> bytes:
+    """Binary glTF with one mesh per provenance (``surface``, ``crack``)."""
+    import trimesh
+
+    scene = trimesh.Scene()
+    groups = [("surface", np.ones(len(faces), bool))] if crack is None else [("surface", ~crack), ("crack", crack)]
+    for name, mask in groups:
+        if mask.any():
+            scene.add_geometry(trimesh.Trimesh(vertices, faces[mask], process=False), geom_name=name, node_name=name)
+    return trimesh.exchange.gltf.export_glb(scene)
+
+
+def write_mesh(path: Path, vertices: np.ndarray, faces: np.ndarray, crack: np.ndarray | None = None) -> Path:
+    """Write a mesh atomically in the format its suffix names (see :data:`WRITE_SUFFIXES`)."""
+    path = check_output_path(path)
+    writer = {".ply": ply_bytes, ".obj": obj_bytes, ".glb": glb_bytes}[path.suffix.lower()]
+    write_atomically(path, writer(vertices, faces, crack))
+    return path

@@ -1,0 +1,448 @@
+"""The carving volume: cross sections swept along the skeleton (paper, Sections 3.2-3.4).
+
+The skeleton's arcs are joined into *chains*: maximal runs of arcs through binary nodes. Each
+chain becomes one closed tube (a piecewise generalized cylinder joining consecutive cross
+sections) with an end volume at each end, so the Boolean sees a few large solids instead of one
+per segment. Tubes of chains that meet at an n-ary node overlap there; the Boolean difference
+takes their union.
+
+Cross sections (Section 3.2): along an arc from ``c_i`` to ``c_j`` the section at ``s_k`` is the
+profile interpolated by arc length, ``X_k = (1 - λ_k) C_i + λ_k C_j``, placed in the frame
+``R_k``: ``u`` along ``t_k``, ``v`` along ``-n_k``. Open profiles are closed with a lid above the
+surface (half the section's radius high) so that the tube cuts through the surface cleanly.
+
+End volumes (Fig. 6): the end section swept forward about the end vertex's normal axis, as a
+quarter-ellipse dome of a few rings, then closed by a flat triangulated cap. A section that has
+shrunk to a point (leaves of animated patterns) ends in an apex instead.
+
+Adaptive resampling (Section 3.4), per chain with its end vertices fixed:
+
+* merge two consecutive vertices when ``δ_ij < r_i + r_j`` into
+  ``s_k = (r_i s_i + r_j s_j) / (r_i + r_j)``, ``X_k = (r_i X_i + r_j X_j) / (r_i + r_j)``;
+* split a segment that is too long for its sections. The paper prints the split condition as
+  ``r_i + r_j < 2 δ_ij``, which with the merge condition leaves no stable length at all; we read
+  it as ``2 (r_i + r_j) < δ_ij`` and split into the fewest equal pieces no longer than
+  ``2 (r_i + r_j)`` (each then at least ``r_i + r_j``, so merging does not undo it).
+
+A segment *folds* when some point of its start section lies ahead of the matching point of its
+end section along the segment: the generalized cylinder then turns inside out and intersects
+itself (Fig. 7). Resampled chains have none: after merging every segment is at least
+``r_i + r_j`` long while sections stay within their circles.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import manifold3d
+import numpy as np
+
+from pipeline.errors import CrackleError
+from pipeline.profile import ProfileCurve, best_cyclic_shift, matched_samples
+from pipeline.skeleton import Skeleton, SkeletonArc
+from pipeline.template import CrackTemplate
+
+#: Points sampled along each profile curve (open profiles get two lid points more).
+SECTION_POINTS = 16
+#: Rings of each end dome.
+DOME_RINGS = 3
+#: Angle (degrees) the end dome sweeps before its flat cap.
+DOME_ANGLE = 75.0
+
+
+class VolumeError(CrackleError):
+    """A carving volume cannot be built (a tube is not a valid solid)."""
+
+
+@dataclass(frozen=True)
+class Chain:
+    """A run of skeleton arcs through binary nodes, with a cross section at every vertex.
+
+    Attributes:
+        points: ``(k, 3)`` skeleton vertices ``s_k``, object units.
+        normals: ``(k, 3)`` unit ``n_k``.
+        directions: ``(k, 3)`` unit ``d_k``, orthogonal to ``n_k``.
+        sections: ``(k, p, 2)`` cross sections ``(u, v)`` in object units, counter-clockwise.
+        loop: the chain closes on itself (a cycle of binary nodes): no end volumes.
+    """
+
+    points: np.ndarray
+    normals: np.ndarray
+    directions: np.ndarray
+    sections: np.ndarray
+    loop: bool = False
+
+    @property
+    def radii(self) -> np.ndarray:
+        """``(k,)`` radius ``r_k`` of the circle around ``s_k`` enclosing each section."""
+        return np.linalg.norm(self.sections, axis=2).max(axis=1)
+
+    @property
+    def binormals(self) -> np.ndarray:
+        return np.cross(self.normals, self.directions)
+
+    def rings(self) -> np.ndarray:
+        """``(k, p, 3)`` the sections placed in their frames."""
+        u, v = self.sections[..., :1], self.sections[..., 1:]
+        return self.points[:, None, :] + u * self.binormals[:, None, :] - v * self.normals[:, None, :]
+
+
+# --- sections ------------------------------------------------------------------------------------
+
+
+def _closed_samples(start: ProfileCurve, end: ProfileCurve, count: int) -> tuple[np.ndarray, np.ndarray, bool]:
+    """Matched samples of two profiles, ``(count, 2)`` each, counter-clockwise for closed ones."""
+    a, b = matched_samples(start, end, count)
+    closed = start.closed if not start.is_point else end.closed
+    if closed:
+        area = 0.5 * np.sum(a[:, 0] * np.roll(a[:, 1], -1) - np.roll(a[:, 0], -1) * a[:, 1])
+        if area == 0.0:
+            area = 0.5 * np.sum(b[:, 0] * np.roll(b[:, 1], -1) - np.roll(b[:, 0], -1) * b[:, 1])
+        if area < 0:
+            a, b = a[::-1], b[::-1]
+    return a, b, closed
+
+
+def _with_lid(section: np.ndarray) -> np.ndarray:
+    """Close open sections ``(..., p, 2)`` with two points half a radius above the surface."""
+    radius = np.linalg.norm(section, axis=-1).max(axis=-1, keepdims=True)
+    height = -0.5 * radius
+    first, last = section[..., 0, :], section[..., -1, :]
+    lid = np.stack([np.concatenate([last[..., :1], height], axis=-1), np.concatenate([first[..., :1], height], axis=-1)], axis=-2)
+    ring = np.concatenate([section, lid], axis=-2)
+    # Counter-clockwise in (u, v): reverse where the curve ran the other way.
+    area = 0.5 * np.sum(ring[..., 0] * np.roll(ring[..., 1], -1, axis=-1) - np.roll(ring[..., 0], -1, axis=-1) * ring[..., 1], axis=-1)
+    flip = area < 0
+    ring[flip] = ring[flip][..., ::-1, :]
+    return ring
+
+
+@dataclass(frozen=True)
+class _OrientedArc:
+    points: np.ndarray
+    normals: np.ndarray
+    directions: np.ndarray
+    start: ProfileCurve
+    end: ProfileCurve
+    full_length: float  # object units: λ runs 0..1 over the arc's full length
+
+
+def _orient(arc: SkeletonArc, template: CrackTemplate, scale: float, forward: bool) -> _OrientedArc:
+    """The arc as a chain walks it, with the profiles of that traversal (the ways ``C_ijk``)."""
+    pattern_arc = template.pattern.arcs[arc.arc]
+    tail, head = pattern_arc.tail, pattern_arc.head
+    walked = float(arc.arc_lengths[-1])
+    at_tail_out, at_head_in = template.profiles[tail].leaving_to(head), template.profiles[head].arriving_from(tail)
+    at_head_out, at_tail_in = template.profiles[head].leaving_to(tail), template.profiles[tail].arriving_from(head)
+    if forward:
+        # A walk cut by a boundary stops short: λ still runs over the arc's full length δ.
+        full = pattern_arc.length * scale if arc.truncated else walked
+        return _OrientedArc(arc.points, arc.normals, arc.directions, at_tail_out, at_head_in, full)
+    start = at_head_out
+    if arc.truncated:
+        fraction = min(walked / (pattern_arc.length * scale), 1.0)
+        start = _blend_profile(at_tail_in, at_head_out, fraction)
+    return _OrientedArc(arc.points[::-1], arc.normals[::-1], -arc.directions[::-1], start, at_tail_in, walked)
+
+
+def _blend_profile(at_zero: ProfileCurve, at_one: ProfileCurve, fraction: float) -> ProfileCurve:
+    """A profile a fraction of the way between two (used where an arc was cut by a boundary)."""
+    a, b, closed = _closed_samples(at_zero, at_one, SECTION_POINTS)
+    points = (1 - fraction) * a + fraction * b
+    if np.allclose(points, points[0]):
+        return ProfileCurve.point(*points[0])
+    return ProfileCurve._trusted(points, closed)
+
+
+def _arc_sections(oriented: _OrientedArc, count: int) -> np.ndarray:
+    a, b, closed = _closed_samples(oriented.start, oriented.end, count)
+    lengths = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(oriented.points, axis=0), axis=1))])
+    fraction = np.clip(lengths / oriented.full_length, 0.0, 1.0) if oriented.full_length > 0 else np.zeros(len(lengths))
+    sections = (1.0 - fraction)[:, None, None] * a[None] + fraction[:, None, None] * b[None]
+    return sections if closed else _with_lid(sections)
+
+
+def _align_cyclic(previous: np.ndarray, rings: np.ndarray) -> np.ndarray:
+    """``rings`` ``(k, p, 2)`` rotated cyclically so that the first matches ``previous`` ``(p, 2)`` best."""
+    return np.roll(rings, -best_cyclic_shift(previous, rings[0]), axis=1)
+
+
+# --- chains --------------------------------------------------------------------------------------
+
+
+def build_chains(skeleton: Skeleton, template: CrackTemplate, scale: float, count: int = SECTION_POINTS) -> list[Chain]:
+    """Join the skeleton's arcs into chains through binary nodes and compute their sections.
+
+    Args:
+        skeleton: the pattern on the surface.
+        template: the template that was mapped (profiles).
+        scale: object units per pattern unit.
+        count: points per profile sample.
+    """
+    pattern = template.pattern
+    # Ends of mapped arcs: pattern nodes, or a boundary stop (its own key).
+    ends: list[tuple[int, int]] = []
+    incident: dict[int, list[tuple[int, bool]]] = {}
+    for index, arc in enumerate(skeleton.arcs):
+        pattern_arc = pattern.arcs[arc.arc]
+        head = pattern_arc.head if not arc.truncated else -(index + 1)
+        ends.append((pattern_arc.tail, head))
+        incident.setdefault(pattern_arc.tail, []).append((index, True))
+        incident.setdefault(head, []).append((index, False))
+    used = np.zeros(len(skeleton.arcs), dtype=bool)
+    chains: list[Chain] = []
+
+    def follow(start_key: int, first: tuple[int, bool]) -> tuple[list[tuple[int, bool]], bool]:
+        run = [first]
+        used[first[0]] = True
+        key = ends[first[0]][1] if first[1] else ends[first[0]][0]
+        while len(incident.get(key, ())) == 2 and key != start_key:
+            following = next(((i, f) for i, f in incident[key] if not used[i]), None)
+            if following is None:
+                break
+            run.append(following)
+            used[following[0]] = True
+            key = ends[following[0]][1] if following[1] else ends[following[0]][0]
+        return run, key == start_key and len(incident.get(key, ())) == 2
+
+    breaks = [key for key, around in incident.items() if len(around) != 2]
+    runs: list[tuple[list[tuple[int, bool]], bool]] = []
+    for key in breaks:
+        for index, leaves_here in incident[key]:
+            if not used[index]:
+                # Leave ``key`` along the arc: forward if the arc's tail is here.
+                runs.append(follow(key, (index, ends[index][0] == key and leaves_here)))
+    for index in range(len(skeleton.arcs)):
+        if not used[index]:
+            runs.append(follow(ends[index][0], (index, True)))
+    for run, loop in runs:
+        chains.append(_chain_of(run, skeleton, template, scale, count, loop))
+    return chains
+
+
+def _chain_of(run: list[tuple[int, bool]], skeleton: Skeleton, template: CrackTemplate, scale: float,
+              count: int, loop: bool) -> Chain:
+    points, normals, directions, sections = [], [], [], []
+    for position, (index, forward) in enumerate(run):
+        oriented = _orient(skeleton.arcs[index], template, scale, forward)
+        arc_sections = _arc_sections(oriented, count)
+        if sections and arc_sections.shape[1] == sections[-1].shape[1]:
+            arc_sections = _align_cyclic(sections[-1][-1], arc_sections)
+        if position > 0:
+            # The shared binary node: one vertex, its direction the bisector of the two arcs'.
+            normal = normals[-1][-1] + oriented.normals[0]
+            normal /= np.linalg.norm(normal)
+            direction = directions[-1][-1] + oriented.directions[0]
+            direction -= (direction @ normal) * normal
+            length = np.linalg.norm(direction)
+            direction = direction / length if length > 1e-12 else oriented.directions[0]
+            normals[-1][-1], directions[-1][-1] = normal, direction
+            sections[-1][-1] = arc_sections[0]
+            points.append(oriented.points[1:])
+            normals.append(oriented.normals[1:].copy())
+            directions.append(oriented.directions[1:].copy())
+            sections.append(arc_sections[1:])
+        else:
+            points.append(oriented.points.copy())
+            normals.append(oriented.normals.copy())
+            directions.append(oriented.directions.copy())
+            sections.append(arc_sections.copy())
+    chain_points = np.concatenate(points)
+    chain_sections = np.concatenate(sections)
+    if loop and len(chain_points) > 2:
+        chain_points, chain_sections = chain_points[:-1], chain_sections[:-1]
+        return Chain(chain_points, np.concatenate(normals)[:-1], np.concatenate(directions)[:-1], chain_sections, loop=True)
+    return Chain(chain_points, np.concatenate(normals), np.concatenate(directions), chain_sections)
+
+
+# --- adaptive resampling (Section 3.4) ------------------------------------------------------------
+
+
+def _frame_blend(normal_a: np.ndarray, normal_b: np.ndarray, direction_a: np.ndarray, direction_b: np.ndarray,
+                 weight_a: float, weight_b: float) -> tuple[np.ndarray, np.ndarray]:
+    normal = weight_a * normal_a + weight_b * normal_b
+    normal /= np.linalg.norm(normal)
+    direction = weight_a * direction_a + weight_b * direction_b
+    direction -= (direction @ normal) * normal
+    length = np.linalg.norm(direction)
+    return normal, (direction / length if length > 1e-12 else direction_a)
+
+
+def resample_chain(chain: Chain) -> Chain:
+    """Merge vertices whose sections may intersect, then split segments too long for their
+    sections (see the module docstring). The chain's end vertices stay where they are."""
+    points, normals, directions, sections = list(chain.points), list(chain.normals), list(chain.directions), list(chain.sections)
+    radii = list(chain.radii)
+    last = len(points) - 1
+    # Merging, greedily from the start; an end vertex absorbs its neighbour instead of moving.
+    keep_p, keep_n, keep_d, keep_x, keep_r = [points[0]], [normals[0]], [directions[0]], [sections[0]], [radii[0]]
+    fixed = [True]
+    for k in range(1, len(points)):
+        gap = np.linalg.norm(points[k] - keep_p[-1])
+        if gap < keep_r[-1] + radii[k] and not (fixed[-1] and k == last and len(keep_p) == 1):
+            if k == last and not chain.loop:
+                # Keep the end vertex; drop the interior one before it (unless that is the start).
+                if fixed[-1]:
+                    keep_p.append(points[k]); keep_n.append(normals[k]); keep_d.append(directions[k])  # noqa: E702
+                    keep_x.append(sections[k]); keep_r.append(radii[k]); fixed.append(True)  # noqa: E702
+                else:
+                    keep_p[-1], keep_n[-1], keep_d[-1], keep_x[-1], keep_r[-1] = points[k], normals[k], directions[k], sections[k], radii[k]
+                    fixed[-1] = True
+                continue
+            if fixed[-1]:
+                continue  # the start absorbs it
+            total = keep_r[-1] + radii[k]
+            wa, wb = (keep_r[-1] / total, radii[k] / total) if total > 0 else (0.5, 0.5)
+            keep_p[-1] = wa * keep_p[-1] + wb * points[k]
+            keep_n[-1], keep_d[-1] = _frame_blend(keep_n[-1], normals[k], keep_d[-1], directions[k], wa, wb)
+            keep_x[-1] = wa * keep_x[-1] + wb * sections[k]
+            keep_r[-1] = float(np.linalg.norm(keep_x[-1], axis=1).max())
+        else:
+            keep_p.append(points[k]); keep_n.append(normals[k]); keep_d.append(directions[k])  # noqa: E702
+            keep_x.append(sections[k]); keep_r.append(radii[k]); fixed.append(k == last)  # noqa: E702
+    # Splitting.
+    out_p, out_n, out_d, out_x = [keep_p[0]], [keep_n[0]], [keep_d[0]], [keep_x[0]]
+    for k in range(1, len(keep_p)):
+        gap = float(np.linalg.norm(keep_p[k] - keep_p[k - 1]))
+        reach = keep_r[k - 1] + keep_r[k]
+        pieces = int(np.ceil(gap / (2 * reach))) if reach > 0 and gap > 2 * reach else 1
+        for piece in range(1, pieces):
+            lam = piece / pieces
+            out_p.append((1 - lam) * keep_p[k - 1] + lam * keep_p[k])
+            normal, direction = _frame_blend(keep_n[k - 1], keep_n[k], keep_d[k - 1], keep_d[k], 1 - lam, lam)
+            out_n.append(normal)
+            out_d.append(direction)
+            out_x.append((1 - lam) * keep_x[k - 1] + lam * keep_x[k])
+        out_p.append(keep_p[k]); out_n.append(keep_n[k]); out_d.append(keep_d[k]); out_x.append(keep_x[k])  # noqa: E702
+    return Chain(np.array(out_p), np.array(out_n), np.array(out_d), np.array(out_x), chain.loop)
+
+
+def folded_segments(chain: Chain) -> int:
+    """Number of segments whose generalized cylinder turns inside out (see the module docstring)."""
+    if len(chain.points) < 2:
+        return 0
+    rings = chain.rings()
+    chords = np.diff(chain.points, axis=0)
+    moves = np.einsum("kpi,ki->kp", rings[1:] - rings[:-1], chords)
+    folded = np.any(moves <= 0.0, axis=1)
+    if chain.loop:
+        closing = np.einsum("pi,i->p", rings[0] - rings[-1], chain.points[0] - chain.points[-1])
+        folded = np.append(folded, np.any(closing <= 0.0))
+    return int(np.sum(folded))
+
+
+# --- tubes ----------------------------------------------------------------------------------------
+
+
+def _dome(point: np.ndarray, normal: np.ndarray, direction: np.ndarray, section: np.ndarray, forward: float) -> list[np.ndarray]:
+    """Rings of the end volume beyond a chain end, ordered away from the chain: ``(p, 3)`` each."""
+    across = np.cross(normal, direction)
+    u, v = section[:, 0], section[:, 1]
+    reach = np.abs(u)
+    rings = []
+    for j in range(1, DOME_RINGS + 1):
+        phi = np.radians(DOME_ANGLE) * j / DOME_RINGS
+        rings.append(point + np.outer(u * np.cos(phi), across) - np.outer(v, normal)
+                     + forward * np.outer(reach * np.sin(phi), direction))
+    return rings
+
+
+def _cap(section: np.ndarray, phi: float) -> np.ndarray:
+    """Triangles ``(t, 3)`` over a ring's points, counter-clockwise in its (u, v) plane."""
+    flat = np.column_stack([section[:, 0] * np.cos(phi), section[:, 1]])
+    return np.asarray(manifold3d.triangulate([flat]), dtype=np.int64).reshape(-1, 3)
+
+
+def chain_tube(chain: Chain) -> tuple[np.ndarray, np.ndarray]:
+    """The closed tube of a chain: ``vertices (v, 3)`` and outward ``faces (f, 3)``."""
+    rings = list(chain.rings())
+    p = chain.sections.shape[1]
+    tiny = 1e-9 * max(1.0, float(np.abs(chain.points).max()))
+    radii = chain.radii
+    apex_start = not chain.loop and radii[0] <= tiny
+    apex_end = not chain.loop and radii[-1] <= tiny
+    start_rings: list[np.ndarray] = []
+    end_rings: list[np.ndarray] = []
+    if not chain.loop:
+        if not apex_start:
+            start_rings = _dome(chain.points[0], chain.normals[0], chain.directions[0], chain.sections[0], -1.0)[::-1]
+        if not apex_end:
+            end_rings = _dome(chain.points[-1], chain.normals[-1], chain.directions[-1], chain.sections[-1], 1.0)
+    body = rings[1 if apex_start else 0: len(rings) - (1 if apex_end else 0)]
+    all_rings = start_rings + body + end_rings
+    vertices = [np.concatenate(all_rings)]
+    faces = []
+    count = len(all_rings)
+    i = np.arange(p)
+    j = (i + 1) % p
+    for k in range(count - 1 + (1 if chain.loop else 0)):
+        a, b = k * p, ((k + 1) % count) * p
+        faces.append(np.column_stack([a + i, b + i, b + j]))
+        faces.append(np.column_stack([a + i, b + j, a + j]))
+    last = (count - 1) * p
+    if not chain.loop:
+        phi = np.radians(DOME_ANGLE)
+        if apex_start:
+            apex = count * p
+            vertices.append(chain.points[:1] - chain.sections[0, :1, 1:] * chain.normals[:1])
+            faces.append(np.column_stack([np.full(p, apex), i, j]))
+        else:
+            faces.append(_cap(chain.sections[0], phi))
+        if apex_end:
+            apex = count * p + (1 if apex_start else 0)
+            vertices.append(chain.points[-1:] - chain.sections[-1, :1, 1:] * chain.normals[-1:])
+            faces.append(np.column_stack([np.full(p, apex), last + j, last + i]))
+        else:
+            faces.append(_cap(chain.sections[-1], phi)[:, ::-1] + last)
+    return np.concatenate(vertices), np.concatenate(faces)
+
+
+@dataclass(frozen=True)
+class CarvingVolume:
+    """The solids to subtract from the object.
+
+    Attributes:
+        tubes: ``(vertices (v, 3), faces (f, 3))`` of each closed, outward-oriented tube.
+        chains: the chains they were swept from.
+        folds: folded segments left after resampling (0 unless resampling was off).
+    """
+
+    tubes: tuple[tuple[np.ndarray, np.ndarray], ...]
+    chains: tuple[Chain, ...]
+    folds: int
+
+    @property
+    def triangle_count(self) -> int:
+        return sum(len(f) for _, f in self.tubes)
+
+    def volume(self) -> float:
+        """Sum of the tubes' volumes (overlaps at junctions counted twice)."""
+        return float(sum(_signed_volume(v, f) for v, f in self.tubes))
+
+
+def _signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
+    a, b, c = vertices[faces[:, 0]], vertices[faces[:, 1]], vertices[faces[:, 2]]
+    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+
+
+def carving_volume(skeleton: Skeleton, template: CrackTemplate, scale: float, resample: bool = True,
+                   count: int = SECTION_POINTS) -> CarvingVolume:
+    """Sweep the template's profiles along ``skeleton`` into closed tubes.
+
+    Args:
+        skeleton: the pattern on the surface.
+        template: the template that was mapped.
+        scale: object units per pattern unit.
+        resample: apply the paper's adaptive resampling (Section 3.4).
+        count: points per profile sample.
+    """
+    chains = build_chains(skeleton, template, scale, count)
+    if resample:
+        chains = [resample_chain(chain) for chain in chains]
+    tubes = []
+    for chain in chains:
+        vertices, faces = chain_tube(chain)
+        if _signed_volume(vertices, faces) < 0:
+            faces = faces[:, ::-1]
+        tubes.append((vertices, faces))
+    return CarvingVolume(tuple(tubes), tuple(chains), sum(folded_segments(c) for c in chains))

@@ -1,0 +1,322 @@
+"""Cracks on objects end to end (paper, Section 3): map, sweep, carve, with face provenance."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import manifold3d
+import numpy as np
+import pytest
+import trimesh
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from conftest import ATLAS_ROOT, REPO
+from pipeline.atlas import Atlas
+from pipeline.carrier import carrier_surface
+from pipeline.carve import CarveError, carve
+from pipeline.cracking import DEFAULT_SCALE, CrackRequest, crack_mesh, crack_object, load_template, resolve_anchor
+from pipeline.errors import MeshError
+from pipeline.mesh_files import boundary_loops, cap_holes, load_mesh, ply_bytes, signed_volume, write_mesh
+from pipeline.skeleton import SurfacePoint, anchor_at
+from pipeline.surface import SurfaceMesh
+from pipeline.volume import CarvingVolume
+
+DATA = REPO / "tests" / "data"
+CLOSED_MESHES = ["cube", "eight", "knot1", "fandisk", "bunny00"]
+ONE_PER_MATERIAL = ["glass/star", "ice/impact", "stone/branching", "wood/grain", "clay/network", "metal/fatigue"]
+
+
+def three_anchors(mesh: SurfaceMesh) -> list[np.ndarray]:
+    """Surface points far apart: the highest vertex, the lowest, and one at the +x extreme."""
+    v = mesh.vertices
+    return [v[np.argmax(v[:, 2])], v[np.argmin(v[:, 2])], v[np.argmax(v[:, 0])]]
+
+
+def assert_valid_crack(mesh: SurfaceMesh, result) -> None:
+    cracked = result.cracked
+    assert cracked.is_watertight()
+    solid = manifold3d.Manifold(manifold3d.Mesh64(np.array(cracked.vertices, order="C"),
+                                                  np.array(cracked.faces, dtype=np.uint64, order="C")))
+    assert solid.status() == manifold3d.Error.NoError
+    volume_in = signed_volume(mesh.vertices, mesh.faces)
+    assert signed_volume(cracked.vertices, cracked.faces) == pytest.approx(cracked.volume, rel=1e-6)
+    assert cracked.volume < volume_in
+    assert cracked.volume > volume_in - result.volume.volume()
+    assert cracked.crack.any() and (~cracked.crack).any()
+
+
+@pytest.fixture(scope="module")
+def meshes() -> dict[str, SurfaceMesh]:
+    return {name: load_mesh(DATA / f"{name}.off").mesh for name in CLOSED_MESHES}
+
+
+@pytest.mark.parametrize("mesh_name", CLOSED_MESHES)
+@pytest.mark.parametrize("key", ONE_PER_MATERIAL)
+def test_every_closed_mesh_carves_with_every_material_at_three_anchors(
+    meshes: dict[str, SurfaceMesh], shipped_templates: dict, mesh_name: str, key: str
+) -> None:
+    mesh = meshes[mesh_name]
+    for k, point in enumerate(three_anchors(mesh)):
+        toward = np.array([[1.0, 0.2, 0.1], [0.3, 1.0, 0.0], [0.0, 0.4, 1.0]][k])
+        result = crack_mesh(mesh, shipped_templates[key], anchor_at(mesh, point), toward, DEFAULT_SCALE * mesh.scale)
+        assert_valid_crack(mesh, result)
+
+
+def test_thin_glass_cracks_carve_cleanly(meshes: dict[str, SurfaceMesh], shipped_templates: dict) -> None:
+    mesh = meshes["cube"]
+    template = shipped_templates["glass/star"]
+    result = crack_mesh(mesh, template, anchor_at(mesh, [0.0, 0.0, 1.0]), np.array([1.0, 0, 0]), 0.8)
+    assert_valid_crack(mesh, result)
+    width = max(c.width for p in template.profiles for c in p.curves) * 0.8
+    assert width < 1e-4 * mesh.scale
+    assert result.cracked.crack.sum() > 1000
+
+
+def test_the_open_mesh_fails_clearly_and_repairs(shipped_templates: dict) -> None:
+    path = DATA / "elephant-with-holes.off"
+    with pytest.raises(MeshError, match=r"elephant-with-holes.off: the mesh is not watertight: \d+ boundary edges in \d+ hole"):
+        load_mesh(path)
+    loaded = load_mesh(path, repair=True)
+    assert loaded.holes > 0 and loaded.capped_faces.any()
+    assert loaded.mesh.boundary_edge_count == 0
+    mesh = loaded.mesh
+    result = crack_mesh(mesh, shipped_templates["stone/branching"], anchor_at(mesh, mesh.vertices[0]), np.array([1.0, 0, 0]), 0.2)
+    assert_valid_crack(mesh, result)
+
+
+def test_cap_holes_closes_a_box_with_a_missing_face() -> None:
+    box = trimesh.creation.box()
+    faces = np.asarray(box.faces)[2:]
+    assert len(boundary_loops(faces)) == 1
+    vertices, capped_faces, capped, holes = cap_holes(np.asarray(box.vertices), faces)
+    assert holes == 1 and capped.sum() == len(boundary_loops(faces)[0])
+    assert SurfaceMesh(vertices, capped_faces).boundary_edge_count == 0
+    assert 0.8 < signed_volume(vertices, capped_faces) <= 1.0 + 1e-12  # the fan spans the hole, outward
+
+
+def test_an_inside_out_mesh_is_turned_and_reported(tmp_path: Path) -> None:
+    box = trimesh.creation.box()
+    path = tmp_path / "inside_out.ply"
+    write_mesh(path, np.asarray(box.vertices), np.asarray(box.faces)[:, ::-1])
+    loaded = load_mesh(path)
+    assert loaded.flipped and signed_volume(loaded.mesh.vertices, loaded.mesh.faces) > 0
+    result = crack_object(path, CrackRequest("stone/branching", at=np.array([0.0, 0.0, 0.5]), toward=np.array([1.0, 0, 0])),
+                          Atlas(ATLAS_ROOT))
+    assert any("inside out" in notice for notice in result.notices)
+
+
+def write_off(path: Path, vertices: list, faces: list) -> Path:
+    lines = ["OFF", f"{len(vertices)} {len(faces)} 0"] + [" ".join(map(str, v)) for v in vertices] + [f"3 {a} {b} {c}" for a, b, c in faces]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+TETRA_FACES = [[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]]
+
+
+@pytest.mark.parametrize(
+    "vertices,faces,message",
+    [
+        ([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, "nan"]], TETRA_FACES, "NaN or infinite"),
+        ([[0, 0, 0], [1, 0, 0], [2, 0, 0], [0, 0, 1]], TETRA_FACES, "degenerate face"),
+        ([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], TETRA_FACES[:3], "not watertight: 3 boundary edges"),
+    ],
+)
+def test_bad_meshes_are_rejected(tmp_path: Path, vertices: list, faces: list, message: str) -> None:
+    path = write_off(tmp_path / "bad.off", vertices, faces)
+    with pytest.raises(MeshError, match=rf"bad.off: .*{message}"):
+        load_mesh(path)
+
+
+def test_unreadable_and_unknown_mesh_files(tmp_path: Path) -> None:
+    with pytest.raises(MeshError, match="no such file"):
+        load_mesh(tmp_path / "missing.off")
+    with pytest.raises(MeshError, match="unknown mesh format"):
+        load_mesh(tmp_path / "mesh.xyz")
+    broken = tmp_path / "broken.off"
+    broken.write_text("OFF\n3 1 0\n0 0 0\n")
+    with pytest.raises(MeshError, match="broken.off: "):
+        load_mesh(broken)
+    empty = tmp_path / "empty.off"
+    empty.write_text("OFF\n0 0 0\n")
+    with pytest.raises(MeshError, match="empty.off: "):
+        load_mesh(empty)
+
+
+def test_anchor_and_template_errors(meshes: dict[str, SurfaceMesh]) -> None:
+    mesh = meshes["cube"]
+    with pytest.raises(MeshError, match="exactly one anchor"):
+        resolve_anchor(mesh, None, None)
+    with pytest.raises(MeshError, match="exactly one anchor"):
+        resolve_anchor(mesh, np.zeros(3), np.zeros(6))
+    hit = resolve_anchor(mesh, None, np.array([0.1, 0.2, 5.0, 0, 0, -1.0]))
+    np.testing.assert_allclose(hit.position(mesh), [0.1, 0.2, 1.0], atol=1e-12)
+    atlas = Atlas(ATLAS_ROOT)
+    varied = load_template(atlas, "stone/branching", seed=99)
+    assert varied.pattern != atlas.load("stone/branching").pattern
+    assert load_template(atlas, "stone/branching", seed=99).pattern == varied.pattern
+
+
+def test_an_empty_pattern_is_an_error(meshes: dict[str, SurfaceMesh], shipped_templates: dict) -> None:
+    from pipeline.pattern import CrackPattern
+    from pipeline.template import CrackTemplate, NodeProfiles
+
+    lonely = CrackPattern(1, ())
+    template = CrackTemplate("lonely", "stone", lonely, (NodeProfiles(lonely.ways(0), (shipped_templates["stone/branching"].profiles[0].curves[0],)),))
+    mesh = meshes["cube"]
+    with pytest.raises(MeshError, match="has no arcs"):
+        crack_mesh(mesh, template, anchor_at(mesh, [0, 0, 1.0]), np.array([1.0, 0, 0]), 1.0)
+
+
+def test_invalid_cutters_are_refused(meshes: dict[str, SurfaceMesh]) -> None:
+    mesh = meshes["cube"]
+    open_tube = (np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0.0]]), np.array([[0, 1, 2]]))
+    with pytest.raises(CarveError, match="carving tube 0 is not a valid solid"):
+        carve(mesh, CarvingVolume((open_tube,), (), 0))
+    with pytest.raises(CarveError, match="the object mesh is not a valid solid"):
+        carve(SurfaceMesh(*open_tube), CarvingVolume((), (), 0))
+
+
+def torus() -> SurfaceMesh:
+    shape = trimesh.creation.torus(major_radius=1.0, minor_radius=0.4, major_sections=48, minor_sections=24)
+    return SurfaceMesh(shape.vertices, shape.faces)
+
+
+def icosphere() -> SurfaceMesh:
+    ball = trimesh.creation.icosphere(subdivisions=3)
+    return SurfaceMesh(ball.vertices, ball.faces)
+
+
+SURFACES = {"sphere": icosphere(), "torus": torus()}
+
+
+@settings(max_examples=12, deadline=None)
+@given(
+    surface=st.sampled_from(sorted(SURFACES)),
+    key=st.sampled_from(ONE_PER_MATERIAL),
+    face=st.integers(0, 10_000),
+    heading=st.floats(0.0, 6.28),
+    seed=st.integers(0, 1000),
+)
+def test_random_cracks_on_a_sphere_and_a_torus_are_manifold(surface: str, key: str, face: int, heading: float, seed: int) -> None:
+    mesh = SURFACES[surface]
+    face = face % len(mesh.faces)
+    template = load_template(Atlas(ATLAS_ROOT), key, seed)
+    anchor = SurfacePoint(face, np.array([0.3, 0.3, 0.4]))
+    normal = mesh.face_normals[face]
+    helper = np.array([1.0, 0, 0]) if abs(normal[0]) < 0.9 else np.array([0, 1.0, 0])
+    first = np.cross(normal, helper)
+    first /= np.linalg.norm(first)
+    toward = np.cos(heading) * first + np.sin(heading) * np.cross(normal, first)
+    result = crack_mesh(mesh, template, anchor, toward, 0.3 * mesh.scale)
+    assert_valid_crack(mesh, result)
+
+
+def bumpy_sphere() -> SurfaceMesh:
+    ball = trimesh.creation.icosphere(subdivisions=4)
+    v = np.asarray(ball.vertices)
+    bumps = 1.0 + 0.03 * np.sin(25 * v[:, 0]) * np.sin(25 * v[:, 1]) * np.sin(25 * v[:, 2] + 1.0)
+    return SurfaceMesh(v * bumps[:, None], ball.faces)
+
+
+def test_the_carrier_is_smooth_and_embeds_the_object() -> None:
+    mesh = bumpy_sphere()
+    carrier = carrier_surface(mesh)
+    assert np.array_equal(carrier.faces, mesh.faces)
+    def solid(m: SurfaceMesh) -> manifold3d.Manifold:
+        return manifold3d.Manifold(manifold3d.Mesh64(np.array(m.vertices, order="C"), np.array(m.faces, dtype=np.uint64, order="C")))
+    outer, inner = solid(carrier), solid(mesh)
+    # Embedding: nothing of the object sticks out of the carrier.
+    assert (inner - outer).volume() < 1e-9 * inner.volume()
+    # Smoother: neighbouring normals agree better than on the bumpy mesh.
+    def roughness(m: SurfaceMesh) -> float:
+        n = m.face_normals
+        return float(np.mean(1.0 - np.einsum("ij,ij->i", n[:, None, :].repeat(3, 1).reshape(-1, 3), n[m.neighbours.ravel()])))
+    assert roughness(carrier) < 0.5 * roughness(mesh)
+
+
+def test_cracking_on_the_carrier(shipped_templates: dict) -> None:
+    mesh = bumpy_sphere()
+    template = shipped_templates["stone/branching"]
+    anchor = anchor_at(mesh, mesh.vertices[np.argmax(mesh.vertices[:, 2])])
+    direct = crack_mesh(mesh, template, anchor, np.array([1.0, 0, 0]), 0.4)
+    carried = crack_mesh(mesh, template, anchor, np.array([1.0, 0, 0]), 0.4, carrier=True)
+    assert_valid_crack(mesh, carried)
+    assert any("folds" in notice for notice in direct.notices)
+    assert carried.skeleton.vertex_count > 0
+
+
+def read_ply_crack(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    data = path.read_bytes()
+    header, body = data.split(b"end_header\n", 1)
+    lines = header.decode().splitlines()
+    n_vertices = int(next(l for l in lines if l.startswith("element vertex")).split()[-1])
+    n_faces = int(next(l for l in lines if l.startswith("element face")).split()[-1])
+    vertices = np.frombuffer(body[: 24 * n_vertices], dtype="<f8").reshape(-1, 3)
+    records = np.frombuffer(body[24 * n_vertices:], dtype=np.dtype([("n", "u1"), ("v", "<i4", (3,)), ("crack", "u1")]))
+    assert len(records) == n_faces
+    return vertices, records["v"].astype(np.int64), records["crack"].astype(bool)
+
+
+@pytest.mark.parametrize("suffix", [".ply", ".obj", ".glb"])
+def test_cli_carve_writes_the_mesh_and_one_json_line(tmp_path: Path, suffix: str) -> None:
+    output = tmp_path / f"cube{suffix}"
+    result = subprocess.run(
+        [sys.executable, "-m", "pipeline.cli", "carve", str(DATA / "cube.off"), "--template", "stone/branching",
+         "--at", "0,0,1", "--toward", "-1,0.2,0", "-o", str(output), "--volume-out", str(tmp_path / "v.ply"),
+         "--skeleton-out", str(tmp_path / "s.obj")],
+        capture_output=True, text=True, env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)}, check=False)
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout.strip().splitlines()[-1])
+    assert set(summary) == {"triangles_in", "triangles_out", "volume_in", "volume_out", "watertight", "skeleton_vertices", "seconds"}
+    assert set(summary["seconds"]) == {"map", "sweep", "boolean", "total"}
+    assert summary["watertight"] and summary["volume_out"] < summary["volume_in"] and summary["triangles_in"] == 12
+    assert output.stat().st_size > 0 and (tmp_path / "v.ply").exists() and (tmp_path / "s.obj").exists()
+    if suffix == ".ply":
+        vertices, faces, crack = read_ply_crack(output)
+        assert len(faces) == summary["triangles_out"] and crack.any() and (~crack).any()
+    if suffix == ".obj":
+        text = output.read_text()
+        assert "g surface" in text and "g crack" in text
+
+
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["MESH_OPEN", "--template", "wood/grain", "--at", "0,0,0", "--toward", "1,0,0"], "not watertight"),
+        (["MESH", "--template", "stone/brnching", "--at", "0,0,1", "--toward", "1,0,0"], "did you mean 'branching'"),
+        (["MESH", "--template", "stone/branching", "--at", "0,0,3", "--toward", "1,0,0"], "from the surface"),
+        (["MESH", "--template", "stone/branching", "--ray", "5,5,5,1,0,0", "--toward", "1,0,0"], "misses the mesh"),
+        (["MESH", "--template", "stone/branching", "--at", "0,0,1", "--toward", "0,0,1"], "along the surface normal"),
+        (["MESH", "--template", "stone/branching", "--at", "0,0,1", "--toward", "1,0,0", "--scale", "-1"], "--scale must be"),
+        (["MESH", "--template", "stone/branching", "--at", "0,0,1", "--toward", "1,0,0", "--format"], "unrecognized arguments"),
+        (["MESH", "--template", "stone/branching", "--at", "0,0", "--toward", "1,0,0"], "expected 3 comma-separated"),
+        (["MISSING", "--template", "stone/branching", "--at", "0,0,1", "--toward", "1,0,0"], "no such file"),
+    ],
+)
+def test_cli_carve_bad_input_exits_2_without_output(tmp_path: Path, args: list[str], message: str) -> None:
+    replace = {"MESH": str(DATA / "cube.off"), "MESH_OPEN": str(DATA / "elephant-with-holes.off"), "MISSING": str(tmp_path / "none.off")}
+    output = tmp_path / "out.ply"
+    result = subprocess.run([sys.executable, "-m", "pipeline.cli", "carve", *[replace.get(a, a) for a in args], "-o", str(output)],
+                            capture_output=True, text=True, env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)}, check=False)
+    assert result.returncode == 2
+    assert message in result.stderr and "Traceback" not in result.stderr
+    assert not output.exists()
+
+
+def test_cli_carve_refuses_an_unknown_output_format(tmp_path: Path) -> None:
+    result = subprocess.run([sys.executable, "-m", "pipeline.cli", "carve", str(DATA / "cube.off"), "--template", "stone/branching",
+                             "--at", "0,0,1", "--toward", "1,0,0", "-o", str(tmp_path / "out.stl")],
+                            capture_output=True, text=True, env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)}, check=False)
+    assert result.returncode == 2 and "cannot write '.stl'" in result.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_ply_without_provenance() -> None:
+    data = ply_bytes(np.zeros((3, 3)), np.array([[0, 1, 2]]))
+    assert b"property uchar crack" not in data
