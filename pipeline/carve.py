@@ -75,6 +75,8 @@ def carve(mesh: SurfaceMesh, volume: CarvingVolume, solid: manifold3d.Manifold |
     """
     base = object_solid(mesh) if solid is None else solid
     base_id = base.original_id()
+    # One batch: manifold unions the cutters pairwise, then subtracts once. (Composing tubes that
+    # cannot touch into fewer operands was measured slower: a union's cost follows operand size.)
     cutters = [_manifold(v, f, f"carving tube {k}") for k, (v, f) in enumerate(volume.tubes)]
     result = manifold3d.Manifold.batch_boolean([base] + cutters, manifold3d.OpType.Subtract) if cutters else base
     status = result.status()

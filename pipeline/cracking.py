@@ -21,7 +21,7 @@ from pipeline.skeleton import Skeleton, SurfacePoint, anchor_at, anchor_by_ray, 
 from pipeline.surface import SurfaceMesh
 from pipeline.synthesis import synthesize
 from pipeline.template import CrackTemplate
-from pipeline.volume import CarvingVolume, build_chains, carving_volume, folded_segments
+from pipeline.volume import CarvingVolume, carving_volume
 
 #: Default crack size: object units per pattern unit, relative to the bounding-box diagonal.
 DEFAULT_SCALE = 0.25
@@ -131,15 +131,13 @@ def crack_mesh(mesh: SurfaceMesh, template: CrackTemplate, anchor: SurfacePoint,
         start = anchor_at(surface, anchor.position(mesh), tolerance=np.inf)
     skeleton = map_pattern(surface, template.pattern, start, toward, scale)
     mapped = time.perf_counter()
-    if not carrier:
-        raw_folds = sum(folded_segments(chain) for chain in build_chains(skeleton, template, scale))
-        if raw_folds:
-            notices.append(
-                f"the mapped skeleton folds at {raw_folds} segment(s) (high curvature or bumps)"
-                + ("; resampling removed them, --carrier would give a smoother crack" if resample else "; resampling or --carrier would help")
-            )
     volume = carving_volume(skeleton, template, scale, resample=resample)
     swept = time.perf_counter()
+    if volume.raw_folds and not carrier:
+        notices.append(
+            f"the mapped skeleton folds at {volume.raw_folds} segment(s) (high curvature or bumps)"
+            + ("; resampling removed them, --carrier would give a smoother crack" if resample else "; resampling or --carrier would help")
+        )
     cracked = carve(mesh, volume)
     finished = time.perf_counter()
     if any(arc.truncated for arc in skeleton.arcs):

@@ -146,24 +146,30 @@ class ProfileCurve:
         """
         if count < 2:
             raise ProfileError(f"resample needs count >= 2, got {count}")
-        # Memoized per curve (curves are immutable): sweeping asks for the same samples per arc.
+        # Memoized per curve, and per shape: arc-length resampling commutes with scaling, so the
+        # tapered copies of one profile in a large template share one evaluation.
         cache = self.__dict__.setdefault("_resampled", {})
         if count not in cache:
             if self.is_point:
                 samples = np.repeat(self.points, count, axis=0)
             else:
-                samples = resample_polyline(self.polyline(), count, self.closed)
+                key, size = self._shape_key()
+                samples = _unit_resample(key, self.closed, self.corners, count) * size
             samples.setflags(write=False)
             cache[count] = samples
         return cache[count]
 
+    def _shape_key(self) -> tuple[bytes, float]:
+        """Control points scaled to unit size (as bytes) and the size they were divided by."""
+        size = float(np.max(np.abs(self.points)))
+        return (self.points / size).tobytes(), size
+
     def signed_area(self) -> float:
         """Signed area of the closed profile (counter-clockwise positive); 0 for open ones."""
-        if not self.closed:
+        if not self.closed or self.is_point:
             return 0.0
-        curve = self.polyline()
-        x, y = curve[:, 0], curve[:, 1]
-        return float(0.5 * np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+        key, size = self._shape_key()
+        return _unit_area(key, self.corners) * size * size
 
 
 @functools.lru_cache(maxsize=4096)
@@ -173,6 +179,27 @@ def _shape_is_simple(normalized_points: bytes, closed: bool, corners: tuple[int,
     keeps a curve simple)."""
     points = np.frombuffer(normalized_points, dtype=np.float64).reshape(-1, 2)
     return polygon_is_simple(catmull_rom(points, closed, DENSE_SAMPLES_PER_SEGMENT, corners), closed=closed)
+
+
+@functools.lru_cache(maxsize=4096)
+def _unit_resample(normalized_points: bytes, closed: bool, corners: tuple[int, ...], count: int) -> np.ndarray:
+    points = np.frombuffer(normalized_points, dtype=np.float64).reshape(-1, 2)
+    samples = resample_polyline(catmull_rom(points, closed, DENSE_SAMPLES_PER_SEGMENT, corners), count, closed)
+    samples.setflags(write=False)
+    return samples
+
+
+@functools.lru_cache(maxsize=4096)
+def _unit_area(normalized_points: bytes, corners: tuple[int, ...]) -> float:
+    return polygon_area(catmull_rom(np.frombuffer(normalized_points, dtype=np.float64).reshape(-1, 2), True,
+                                    DENSE_SAMPLES_PER_SEGMENT, corners))
+
+
+def polygon_area(ring: np.ndarray) -> np.ndarray | float:
+    """Signed area (counter-clockwise positive) of closed polygons ``(..., p, 2)``."""
+    x, y = ring[..., 0], ring[..., 1]
+    inner = np.sum(x[..., :-1] * y[..., 1:] - x[..., 1:] * y[..., :-1], axis=-1)
+    return 0.5 * (inner + x[..., -1] * y[..., 0] - x[..., 0] * y[..., -1])
 
 
 def catmull_rom(points: np.ndarray, closed: bool, samples_per_segment: int, corners: tuple[int, ...] = ()) -> np.ndarray:

@@ -38,7 +38,7 @@ import manifold3d
 import numpy as np
 
 from pipeline.errors import CrackleError
-from pipeline.profile import ProfileCurve, best_cyclic_shift, matched_samples
+from pipeline.profile import ProfileCurve, best_cyclic_shift, matched_samples, polygon_area
 from pipeline.skeleton import Skeleton, SkeletonArc
 from pipeline.template import CrackTemplate
 
@@ -95,9 +95,9 @@ def _closed_samples(start: ProfileCurve, end: ProfileCurve, count: int) -> tuple
     a, b = matched_samples(start, end, count)
     closed = start.closed if not start.is_point else end.closed
     if closed:
-        area = 0.5 * np.sum(a[:, 0] * np.roll(a[:, 1], -1) - np.roll(a[:, 0], -1) * a[:, 1])
+        area = polygon_area(a)
         if area == 0.0:
-            area = 0.5 * np.sum(b[:, 0] * np.roll(b[:, 1], -1) - np.roll(b[:, 0], -1) * b[:, 1])
+            area = polygon_area(b)
         if area < 0:
             a, b = a[::-1], b[::-1]
     return a, b, closed
@@ -111,8 +111,7 @@ def _with_lid(section: np.ndarray) -> np.ndarray:
     lid = np.stack([np.concatenate([last[..., :1], height], axis=-1), np.concatenate([first[..., :1], height], axis=-1)], axis=-2)
     ring = np.concatenate([section, lid], axis=-2)
     # Counter-clockwise in (u, v): reverse where the curve ran the other way.
-    area = 0.5 * np.sum(ring[..., 0] * np.roll(ring[..., 1], -1, axis=-1) - np.roll(ring[..., 0], -1, axis=-1) * ring[..., 1], axis=-1)
-    flip = area < 0
+    flip = polygon_area(ring) < 0
     ring[flip] = ring[flip][..., ::-1, :]
     return ring
 
@@ -405,11 +404,13 @@ class CarvingVolume:
         tubes: ``(vertices (v, 3), faces (f, 3))`` of each closed, outward-oriented tube.
         chains: the chains they were swept from.
         folds: folded segments left after resampling (0 unless resampling was off).
+        raw_folds: folded segments of the skeleton as mapped, before resampling.
     """
 
     tubes: tuple[tuple[np.ndarray, np.ndarray], ...]
     chains: tuple[Chain, ...]
     folds: int
+    raw_folds: int = 0
 
     @property
     def triangle_count(self) -> int:
@@ -437,6 +438,7 @@ def carving_volume(skeleton: Skeleton, template: CrackTemplate, scale: float, re
         count: points per profile sample.
     """
     chains = build_chains(skeleton, template, scale, count)
+    raw_folds = sum(folded_segments(c) for c in chains)
     if resample:
         chains = [resample_chain(chain) for chain in chains]
     tubes = []
@@ -445,4 +447,6 @@ def carving_volume(skeleton: Skeleton, template: CrackTemplate, scale: float, re
         if _signed_volume(vertices, faces) < 0:
             faces = faces[:, ::-1]
         tubes.append((vertices, faces))
-    return CarvingVolume(tuple(tubes), tuple(chains), sum(folded_segments(c) for c in chains))
+    folds = sum(folded_segments(c) for c in chains) if resample else raw_folds
+    return CarvingVolume(tuple(tubes), tuple(chains), folds, raw_folds)
+

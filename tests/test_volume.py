@@ -108,3 +108,4 @@ def test_resampling_splits_long_segments_and_keeps_the_ends() -> None:
     assert len(resampled.points) > len(chain.points)
     np.testing.assert_allclose(resampled.points[0], chain.points[0])
     np.testing.assert_allclose(resampled.points[-1], chain.points[-1])
+

@@ -1,0 +1,182 @@
+"""Benchmarks of cracking objects (paper, Section 3). Prints one JSON object per benchmark.
+
+    .venv/bin/python tests/bench/bench_carve.py [bunny] [pane] [mesh-size] [pattern-size]
+
+Not unit tests: timings on a shared machine are noisy, so each benchmark reports ratios
+measured within one run (our stages against the Boolean, the Boolean against a reference
+subtraction) next to the absolute seconds.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import manifold3d
+import numpy as np
+import trimesh
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+from bench_synthesis import PANE_RECIPE  # noqa: E402
+
+from pipeline.carve import carve, object_solid  # noqa: E402
+from pipeline.cracking import crack_mesh  # noqa: E402
+from pipeline.mesh_files import load_mesh  # noqa: E402
+from pipeline.pattern import Arc, CrackPattern  # noqa: E402
+from pipeline.skeleton import anchor_at, anchor_by_ray, map_pattern  # noqa: E402
+from pipeline.surface import SurfaceMesh  # noqa: E402
+from pipeline.synthesis import synthesize  # noqa: E402
+from pipeline.template import CrackTemplate, NodeProfiles  # noqa: E402
+from pipeline.volume import Chain, build_chains, carving_volume, chain_tube  # noqa: E402
+
+DATA = HERE.parent / "data"
+
+
+def stone_template(segment_length: float = 0.02, seed: int = 3) -> CrackTemplate:
+    return synthesize({"name": "bench", "material": "stone", "seed": seed, "generator": "branching",
+                       "parameters": {"branch_count": 4, "generations": 3, "branch_probability": 0.12,
+                                      "segment_length": segment_length}})
+
+
+def top_anchor(mesh: SurfaceMesh):
+    return anchor_by_ray(mesh, mesh.vertices.mean(axis=0) + [0, 0, 10 * mesh.scale], [0, 0, -1.0])
+
+
+def densify(chain: Chain, count: int) -> Chain:
+    """The chain resampled to ``count`` vertices by linear interpolation along its index."""
+    old = np.arange(len(chain.points))
+    new = np.linspace(0, len(chain.points) - 1, count)
+    def along(values: np.ndarray) -> np.ndarray:
+        flat = values.reshape(len(values), -1)
+        return np.stack([np.interp(new, old, flat[:, j]) for j in range(flat.shape[1])], axis=1).reshape((count,) + values.shape[1:])
+    normals = along(chain.normals)
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    directions = along(chain.directions)
+    directions -= np.einsum("ij,ij->i", directions, normals)[:, None] * normals
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    return Chain(along(chain.points), normals, directions, along(chain.sections))
+
+
+def single_tube_reference(mesh: SurfaceMesh, template: CrackTemplate, scale: float, triangles: int) -> float:
+    """Seconds manifold3d takes to subtract one tube of about ``triangles`` triangles from ``mesh``."""
+    line = CrackPattern(2, (Arc(0, 1, 2.0, 0.0),))
+    profile = template.profiles[0].curves[0]
+    line_template = CrackTemplate("line", "stone", line, tuple(NodeProfiles.uniform(line.ways(n), profile) for n in range(2)))
+    skeleton = map_pattern(mesh, line, top_anchor(mesh), np.array([1.0, 0.0, 0.0]), scale)
+    chain = build_chains(skeleton, line_template, scale)[0]
+    ring = chain.sections.shape[1]
+    tube = chain_tube(densify(chain, max(2, triangles // (2 * ring))))
+    cutter = manifold3d.Manifold(manifold3d.Mesh64(np.array(tube[0], order="C"), np.array(tube[1], dtype=np.uint64, order="C")))
+    base = object_solid(mesh)
+    started = time.perf_counter()
+    result = manifold3d.Manifold.batch_boolean([base, cutter], manifold3d.OpType.Subtract)
+    result.to_mesh64()
+    return time.perf_counter() - started, len(tube[1])
+
+
+def spiral_tube_reference(mesh: SurfaceMesh, template: CrackTemplate, scale: float, length: float, triangles: int) -> tuple[float, int, float]:
+    """Seconds to subtract one spiral tube as long as the whole crack (pattern units ``length``)
+    and of about ``triangles`` triangles: the same amount of surface cut by a single operand."""
+    from pipeline.pattern import LayoutGraph
+
+    spacing = 4.0 * template.max_radius()          # turns far enough apart not to touch
+    b = spacing / (2 * np.pi)
+    theta_end = np.sqrt(2 * length / b)            # arc length of r = b θ is about b θ² / 2
+    theta = np.sqrt(np.linspace(0.0, theta_end**2, 4000))[1:] + 2 * np.pi
+    points = np.column_stack([b * theta * np.cos(theta), b * theta * np.sin(theta)])
+    points = np.vstack([[0.0, 0.0], points - points[0]])[1:]
+    layout = LayoutGraph(points - points[0], np.column_stack([np.arange(len(points) - 1), np.arange(1, len(points))]))
+    spiral = CrackPattern.from_layout(layout)
+    profile = template.profiles[0].curves[0]
+    spiral_template = CrackTemplate("spiral", "stone", spiral, tuple(NodeProfiles.uniform(spiral.ways(n), profile) for n in range(spiral.node_count)))
+    skeleton = map_pattern(mesh, spiral, top_anchor(mesh), np.array([1.0, 0.0, 0.0]), scale)
+    chain = build_chains(skeleton, spiral_template, scale)[0]
+    ring = chain.sections.shape[1]
+    tube = chain_tube(densify(chain, max(2, triangles // (2 * ring))))
+    cutter = manifold3d.Manifold(manifold3d.Mesh64(np.array(tube[0], order="C"), np.array(tube[1], dtype=np.uint64, order="C")))
+    base = object_solid(mesh)
+    started = time.perf_counter()
+    result = manifold3d.Manifold.batch_boolean([base, cutter], manifold3d.OpType.Subtract)
+    result.to_mesh64()
+    return time.perf_counter() - started, len(tube[1]), float(sum(skeleton.arcs[k].length for k in range(len(skeleton.arcs))))
+
+
+def stage_times(mesh: SurfaceMesh, template: CrackTemplate, scale: float, repeats: int = 3) -> dict[str, float]:
+    """Median seconds per stage over ``repeats`` runs."""
+    runs = [crack_mesh(mesh, template, top_anchor(mesh), np.array([1.0, 0.0, 0.0]), scale) for _ in range(repeats)]
+    return {stage: float(np.median([r.seconds[stage] for r in runs])) for stage in runs[0].seconds} | {
+        "cutter_triangles": runs[0].volume.triangle_count, "triangles_out": runs[0].cracked.triangle_count,
+        "skeleton_vertices": runs[0].skeleton.vertex_count}
+
+
+def bench_bunny() -> dict:
+    mesh = load_mesh(DATA / "bunny00.off").mesh
+    template = stone_template()
+    scale = 0.25 * mesh.scale
+    times = stage_times(mesh, template, scale)
+    reference, reference_triangles = single_tube_reference(mesh, template, scale, times["cutter_triangles"])
+    crack_length = sum(a.length for a in template.pattern.arcs)
+    spiral, spiral_triangles, spiral_length = spiral_tube_reference(mesh, template, scale, crack_length, times["cutter_triangles"])
+    ours = times["map"] + times["sweep"]
+    return {"benchmark": "bunny-stone", "triangles_in": len(mesh.faces), "pattern_nodes": template.pattern.node_count, **times,
+            "crack_length": crack_length * scale,
+            "single_tube_boolean": reference, "single_tube_triangles": reference_triangles,
+            "spiral_tube_boolean": spiral, "spiral_tube_triangles": spiral_triangles, "spiral_tube_length": spiral_length,
+            "ours_over_boolean": ours / times["boolean"], "boolean_over_single_tube": times["boolean"] / reference,
+            "boolean_over_spiral_tube": times["boolean"] / spiral}
+
+
+def bench_pane() -> dict:
+    box = trimesh.creation.box(extents=(1.0, 1.0, 0.02))
+    mesh = SurfaceMesh(box.vertices, box.faces)
+    template = synthesize(PANE_RECIPE)
+    started = time.perf_counter()
+    result = crack_mesh(mesh, template, anchor_at(mesh, [0.02, -0.01, 0.01]), np.array([1.0, 0.0, 0.0]), 0.45)
+    total = time.perf_counter() - started
+    return {"benchmark": "pane-glass", "triangles_in": len(mesh.faces), "pattern_nodes": template.pattern.node_count,
+            "triangles_out": result.cracked.triangle_count, "watertight": result.cracked.is_watertight(),
+            "seconds": {k: round(v, 3) for k, v in result.seconds.items()}, "total_with_setup": round(total, 3)}
+
+
+def bench_mesh_size() -> dict:
+    template = stone_template()
+    rows = []
+    for subdivisions in (4, 5, 6, 7):
+        ball = trimesh.creation.icosphere(subdivisions=subdivisions)
+        mesh = SurfaceMesh(ball.vertices, ball.faces)
+        times = stage_times(mesh, template, 0.5, repeats=1)
+        rows.append({"triangles_in": len(mesh.faces), **{k: round(v, 3) if isinstance(v, float) else v for k, v in times.items()}})
+    return {"benchmark": "mesh-size", "pattern_nodes": template.pattern.node_count, "rows": rows}
+
+
+def bench_pattern_size() -> dict:
+    mesh = load_mesh(DATA / "bunny00.off").mesh
+    rows = []
+    for segment_length, smoothing in ((0.12, 0), (0.04, 0), (0.02, 1), (0.01, 1)):
+        recipe = {"name": "bench", "material": "stone", "seed": 3, "generator": "branching",
+                  "parameters": {"branch_count": 4, "generations": 3, "branch_probability": 0.12, "segment_length": segment_length},
+                  "steps": [{"op": "smooth", "iterations": smoothing}] if smoothing else []}
+        template = synthesize(recipe)
+        times = stage_times(mesh, template, 0.25 * mesh.scale, repeats=1)
+        rows.append({"pattern_nodes": template.pattern.node_count, **{k: round(v, 3) if isinstance(v, float) else v for k, v in times.items()}})
+    pane = synthesize(PANE_RECIPE)
+    times = stage_times(mesh, pane, 0.25 * mesh.scale, repeats=1)
+    rows.append({"pattern_nodes": pane.pattern.node_count, "template": "glass pane star",
+                 **{k: round(v, 3) if isinstance(v, float) else v for k, v in times.items()}})
+    return {"benchmark": "pattern-size", "triangles_in": len(mesh.faces), "rows": rows}
+
+
+BENCHMARKS = {"bunny": bench_bunny, "pane": bench_pane, "mesh-size": bench_mesh_size, "pattern-size": bench_pattern_size}
+
+
+def main(names: list[str]) -> None:
+    for name in names or list(BENCHMARKS):
+        print(json.dumps(BENCHMARKS[name]()), flush=True)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
