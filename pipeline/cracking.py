@@ -25,6 +25,9 @@ from pipeline.volume import CarvingVolume, carving_volume
 
 #: Default crack size: object units per pattern unit, relative to the bounding-box diagonal.
 DEFAULT_SCALE = 0.25
+#: Share of folded skeleton segments (before resampling) above which the carrier is suggested:
+#: smooth meshes fold at a few percent of segments (where crossings bunch up), rough ones far more.
+FOLD_NOTICE_FRACTION = 0.05
 
 
 @dataclass(frozen=True)
@@ -133,10 +136,12 @@ def crack_mesh(mesh: SurfaceMesh, template: CrackTemplate, anchor: SurfacePoint,
     mapped = time.perf_counter()
     volume = carving_volume(skeleton, template, scale, resample=resample)
     swept = time.perf_counter()
-    if volume.raw_folds and not carrier:
+    segments = sum(len(arc.points) - 1 for arc in skeleton.arcs)
+    if not carrier and volume.raw_folds > FOLD_NOTICE_FRACTION * segments:
         notices.append(
-            f"the mapped skeleton folds at {volume.raw_folds} segment(s) (high curvature or bumps)"
-            + ("; resampling removed them, --carrier would give a smoother crack" if resample else "; resampling or --carrier would help")
+            f"the mapped skeleton folds at {volume.raw_folds} of {segments} segments: the surface is rough at the "
+            "crack's scale" + ("; resampling removed the folds, --carrier would give a smoother crack"
+                               if resample else "; resampling or --carrier would help")
         )
     cracked = carve(mesh, volume)
     finished = time.perf_counter()

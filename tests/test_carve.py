@@ -247,8 +247,12 @@ def test_cracking_on_the_carrier(shipped_templates: dict) -> None:
     direct = crack_mesh(mesh, template, anchor, np.array([1.0, 0, 0]), 0.4)
     carried = crack_mesh(mesh, template, anchor, np.array([1.0, 0, 0]), 0.4, carrier=True)
     assert_valid_crack(mesh, carried)
-    assert any("folds" in notice for notice in direct.notices)
+    assert any("folds" in notice and "--carrier" in notice for notice in direct.notices)
+    assert not any("folds" in notice for notice in carried.notices)
     assert carried.skeleton.vertex_count > 0
+    smooth = icosphere()
+    calm = crack_mesh(smooth, template, anchor_at(smooth, [0, 0, 1.0], tolerance=0.01), np.array([1.0, 0, 0]), 0.4)
+    assert not any("folds" in notice for notice in calm.notices)
 
 
 def read_ply_crack(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
