@@ -45,7 +45,7 @@ from pipeline.template import CrackTemplate
 #: Points sampled along each profile curve (open profiles get two lid points more).
 SECTION_POINTS = 16
 #: Rings of each end dome.
-DOME_RINGS = 3
+DOME_RINGS = 2
 #: Angle (degrees) the end dome sweeps before its flat cap.
 DOME_ANGLE = 75.0
 
