@@ -72,6 +72,12 @@ def _vector(text: str, size: int = 3) -> np.ndarray:
     return np.array(values)
 
 
+def _timing_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--speed", type=_positive, metavar="V", help="propagation speed, object units per second "
+                        "(default: the farthest node is reached after one second)")
+    parser.add_argument("--growth-time", type=_positive, metavar="TAU", help="seconds a cross section takes to grow (default 0.25)")
+
+
 def command_carve(arguments: argparse.Namespace) -> int:
     from pipeline.cracking import CrackRequest, crack_object
     from pipeline.mesh_files import check_output_path, write_mesh
@@ -89,18 +95,87 @@ def command_carve(arguments: argparse.Namespace) -> int:
         seed=arguments.seed,
         carrier=arguments.carrier,
         resample=not arguments.no_resample,
+        time=arguments.time,
+        speed=arguments.speed,
+        growth_time=arguments.growth_time,
     )
     result = crack_object(Path(arguments.mesh), request, atlas=_atlas(arguments), repair=arguments.repair)
     for line in result.notices:
         print(f"crackle: {line}", file=sys.stderr)
     write_mesh(output, result.cracked.vertices, result.cracked.faces, result.cracked.crack)
-    if arguments.volume_out:
+    if arguments.volume_out and result.volume.tubes:
         vertices, faces = result.volume_mesh()
         write_mesh(Path(arguments.volume_out), vertices, faces)
-    if arguments.skeleton_out:
+    if arguments.skeleton_out and result.skeleton.arcs:
         vertices, faces = result.skeleton_mesh()
         write_mesh(Path(arguments.skeleton_out), vertices, faces)
     print(json.dumps(result.summary()))
+    return 0
+
+
+def _frames(text: str) -> tuple[int, int]:
+    """``"A-B"`` (inclusive, A <= B, both >= 0) or a single frame ``"A"`` (argparse type)."""
+    parts = text.split("-")
+    try:
+        first, last = (int(parts[0]), int(parts[-1])) if len(parts) in (1, 2) else (None, None)
+    except ValueError:
+        first, last = None, None
+    if first is None or last is None or first < 0 or last < first:
+        raise argparse.ArgumentTypeError(f"expected a frame range A-B with 0 <= A <= B, got {text!r}")
+    return first, last
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (np.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
+    return value
+
+
+def _progress(done: int, total: int, message: str) -> None:
+    width = 30
+    filled = int(width * done / total)
+    print(f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} {message}", end="" if done < total else "\n",
+          file=sys.stderr, flush=True)
+
+
+def command_grow(arguments: argparse.Namespace) -> int:
+    from pipeline.cracking import DEFAULT_SCALE, default_timing, grow, load_template, resolve_anchor
+    from pipeline.mesh_files import load_mesh, write_mesh
+
+    started = time.perf_counter()
+    out_dir = Path(arguments.output)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise CrackleError(f"-o {out_dir}: exists and is not a folder; give a folder for the frames")
+    template = load_template(_atlas(arguments), arguments.template, arguments.seed)
+    loaded = load_mesh(Path(arguments.mesh), repair=arguments.repair)
+    mesh = loaded.mesh
+    if loaded.flipped:
+        print(f"crackle: {arguments.mesh}: the mesh was inside out; it has been turned the right way", file=sys.stderr)
+    anchor = resolve_anchor(mesh, arguments.at, arguments.ray)
+    scale = DEFAULT_SCALE * mesh.scale if arguments.scale is None else arguments.scale
+    if not (np.isfinite(scale) and scale > 0):
+        raise CrackleError(f"--scale must be a number > 0, got {scale}")
+    timing = default_timing(template, scale, arguments.speed, arguments.growth_time)
+    first, last = arguments.frames
+    frames = list(range(first, last + 1))
+    times = [frame / arguments.fps for frame in frames]
+    stem = Path(arguments.mesh).stem
+    written: list[Path] = []
+    per_frame: list[float] = []
+    for number, frame in zip(frames, grow(mesh, timing, anchor, arguments.toward, scale, times, arguments.carrier,
+                                           not arguments.no_resample)):
+        path = write_mesh(out_dir / f"{stem}.{number:04d}.ply", frame.cracked.vertices, frame.cracked.faces, frame.cracked.crack)
+        written.append(path)
+        per_frame.append(frame.seconds["total"])
+        _progress(len(written), len(frames), f"frame {number} t={frame.time:.3f}s {frame.cracked.triangle_count} triangles")
+    total = time.perf_counter() - started
+    print(f"wrote {len(written)} frames to {out_dir}/ ({written[0].name} .. {written[-1].name}); "
+          f"crack from t={timing.start[0]:.3f}s to t={timing.end_time:.3f}s; "
+          f"{np.mean(per_frame):.3f} s per frame, {total:.1f} s in all")
     return 0
 
 
@@ -150,8 +225,32 @@ def build_parser() -> argparse.ArgumentParser:
     carve.add_argument("-o", "--output", required=True, metavar="OUT.ply|.obj|.glb")
     carve.add_argument("--volume-out", metavar="FILE", help="also write the carving volume")
     carve.add_argument("--skeleton-out", metavar="FILE", help="also write the skeleton (as thin ribbons)")
+    carve.add_argument("--time", type=float, metavar="T", help="carve the crack as grown at T seconds (F(T))")
+    _timing_options(carve)
     carve.add_argument("--atlas", metavar="DIR", help="atlas folder (default: $CRACKLE_ATLAS or the repository's atlas/)")
     carve.set_defaults(run=command_carve)
+
+    grow = commands.add_parser(
+        "grow", help="animate a growing crack: one cracked mesh per frame",
+        description="Map a template once, then write the object cracked as the crack has grown at each "
+                    "frame: DIR/<mesh>.<frame:04d>.ply.")
+    grow.add_argument("mesh", metavar="MESH")
+    grow.add_argument("--template", required=True, metavar="MATERIAL/NAME")
+    grow_anchor = grow.add_mutually_exclusive_group(required=True)
+    grow_anchor.add_argument("--at", type=_vector, metavar="X,Y,Z")
+    grow_anchor.add_argument("--ray", type=lambda t: _vector(t, 6), metavar="OX,OY,OZ,DX,DY,DZ")
+    grow.add_argument("--toward", type=_vector, required=True, metavar="DX,DY,DZ")
+    grow.add_argument("--frames", type=_frames, required=True, metavar="A-B", help="frame range, inclusive")
+    grow.add_argument("--fps", type=_positive, required=True, metavar="F", help="frames per second (frame n is at n / F s)")
+    _timing_options(grow)
+    grow.add_argument("--scale", type=float)
+    grow.add_argument("--seed", type=int)
+    grow.add_argument("--carrier", action="store_true")
+    grow.add_argument("--repair", action="store_true")
+    grow.add_argument("--no-resample", action="store_true")
+    grow.add_argument("-o", "--output", required=True, metavar="DIR/")
+    grow.add_argument("--atlas", metavar="DIR")
+    grow.set_defaults(run=command_grow)
     return parser
 
 

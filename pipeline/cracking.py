@@ -7,6 +7,7 @@ atlas lookups the command line needs.
 from __future__ import annotations
 
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -14,9 +15,10 @@ import numpy as np
 
 from pipeline.atlas import Atlas
 from pipeline.carrier import carrier_surface
-from pipeline.carve import CrackedMesh, carve
+from pipeline.carve import CrackedMesh, carve, object_solid
 from pipeline.errors import MeshError
 from pipeline.mesh_files import load_mesh, signed_volume
+from pipeline.propagation import TimedTemplate, TimingError, instance, instance_skeleton, timed
 from pipeline.skeleton import Skeleton, SurfacePoint, anchor_at, anchor_by_ray, map_pattern
 from pipeline.surface import SurfaceMesh
 from pipeline.synthesis import synthesize
@@ -43,6 +45,9 @@ class CrackRequest:
         seed: re-synthesize the template from its recipe with this seed (None: as stored).
         carrier: map onto a smooth carrier surface (Section 3.5).
         resample: adaptive resampling of the skeleton (Section 3.4).
+        time: carve the crack as grown at this time, seconds (``F(t0)``); None for all of it.
+        speed: propagation speed, object units per second (None: see :func:`default_timing`).
+        growth_time: growth time of a cross section, seconds (None: see :func:`default_timing`).
     """
 
     template: str
@@ -53,6 +58,9 @@ class CrackRequest:
     seed: int | None = None
     carrier: bool = False
     resample: bool = True
+    time: float | None = None
+    speed: float | None = None
+    growth_time: float | None = None
 
 
 @dataclass(frozen=True)
@@ -151,6 +159,70 @@ def crack_mesh(mesh: SurfaceMesh, template: CrackTemplate, anchor: SurfacePoint,
     return CrackResult(mesh, skeleton, volume, cracked, seconds, tuple(notices))
 
 
+#: Default growth time τ of a cross section, seconds.
+DEFAULT_GROWTH_TIME = 0.25
+
+
+def default_timing(template: CrackTemplate, scale: float, speed: float | None, growth_time: float | None) -> TimedTemplate:
+    """Timing from a speed in object units per second (default: the farthest node is reached
+    after one second) and a growth time in seconds (default :data:`DEFAULT_GROWTH_TIME`)."""
+    if speed is None:
+        distances = template.pattern.distances_from(0)
+        speed = float(np.max(distances[np.isfinite(distances)])) * scale or scale
+    if not (np.isfinite(speed) and speed > 0):
+        raise TimingError(f"--speed must be a number > 0 (object units per second), got {speed}")
+    return timed(template, speed / scale, DEFAULT_GROWTH_TIME if growth_time is None else growth_time)
+
+
+@dataclass(frozen=True)
+class GrowthFrame:
+    """One frame of a growing crack: the object at ``time`` (unchanged before the crack starts)."""
+
+    time: float
+    cracked: CrackedMesh
+    skeleton_vertices: int
+    seconds: dict[str, float]
+
+
+def grow(mesh: SurfaceMesh, timing: TimedTemplate, anchor: SurfacePoint, toward: np.ndarray, scale: float,
+         times: list[float], carrier: bool = False, resample: bool = True) -> Iterator[GrowthFrame]:
+    """Frames of a growing crack. The whole pattern is mapped once; each frame cuts the mapped
+    skeleton to ``F(t)`` (paper, Section 4), sweeps it and carves it.
+
+    Args:
+        mesh: the closed, outward object.
+        timing: the timed template.
+        anchor, toward, scale: as for :func:`crack_mesh`.
+        times: seconds, one per frame.
+        carrier: map onto a smooth carrier surface.
+        resample: adaptive resampling.
+    """
+    if not timing.template.pattern.arcs:
+        raise MeshError(f"template {timing.template.key} has no arcs: there is nothing to grow")
+    surface, start = mesh, anchor
+    if carrier:
+        surface = carrier_surface(mesh)
+        start = anchor_at(surface, anchor.position(mesh), tolerance=np.inf)
+    full = map_pattern(surface, timing.template.pattern, start, toward, scale)
+    solid = object_solid(mesh)
+    untouched = CrackedMesh(mesh.vertices, mesh.faces, np.zeros(len(mesh.faces), dtype=bool),
+                            signed_volume(mesh.vertices, mesh.faces))
+    for t in times:
+        began = time.perf_counter()
+        frame = instance(timing, t)
+        if frame.template is None or not frame.template.pattern.arcs:
+            yield GrowthFrame(t, untouched, 0, {"instance": 0.0, "sweep": 0.0, "boolean": 0.0, "total": time.perf_counter() - began})
+            continue
+        skeleton = instance_skeleton(surface, full, frame, scale)
+        cut = time.perf_counter()
+        volume = carving_volume(skeleton, frame.template, scale, resample=resample)
+        swept = time.perf_counter()
+        cracked = carve(mesh, volume, solid) if volume.tubes else untouched
+        done = time.perf_counter()
+        yield GrowthFrame(t, cracked, skeleton.vertex_count,
+                          {"instance": cut - began, "sweep": swept - cut, "boolean": done - swept, "total": done - began})
+
+
 def load_template(atlas: Atlas, key: str, seed: int | None) -> CrackTemplate:
     """An atlas template, re-synthesized from its recipe with ``seed`` when one is given."""
     template = atlas.load(key)
@@ -163,6 +235,14 @@ def load_template(atlas: Atlas, key: str, seed: int | None) -> CrackTemplate:
     return synthesize(recipe)
 
 
+def _untouched(mesh: SurfaceMesh, seconds: float, notices: tuple[str, ...]) -> CrackResult:
+    """The result of a crack that has not started: the object as it was."""
+    cracked = CrackedMesh(mesh.vertices, mesh.faces, np.zeros(len(mesh.faces), dtype=bool), signed_volume(mesh.vertices, mesh.faces))
+    skeleton = Skeleton(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=bool), ())
+    return CrackResult(mesh, skeleton, CarvingVolume((), (), 0), cracked,
+                       {"map": 0.0, "sweep": 0.0, "boolean": 0.0, "total": seconds}, notices)
+
+
 def crack_object(path: Path, request: CrackRequest, atlas: Atlas, repair: bool = False) -> CrackResult:
     """Load a mesh file and crack it as ``request`` says."""
     started = time.perf_counter()
@@ -172,6 +252,12 @@ def crack_object(path: Path, request: CrackRequest, atlas: Atlas, repair: bool =
     scale = DEFAULT_SCALE * loaded.mesh.scale if request.scale is None else request.scale
     if not (np.isfinite(scale) and scale > 0):
         raise MeshError(f"--scale must be a number > 0, got {scale}")
+    if request.time is not None:
+        frame = instance(default_timing(template, scale, request.speed, request.growth_time), request.time)
+        if frame.template is None or not frame.template.pattern.arcs:
+            return _untouched(loaded.mesh, time.perf_counter() - started,
+                              (f"at t = {request.time} s the crack has not started: the object is unchanged",))
+        template = frame.template
     result = crack_mesh(loaded.mesh, template, anchor, request.toward, scale, request.carrier, request.resample)
     notices = list(result.notices)
     if loaded.flipped:

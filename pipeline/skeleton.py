@@ -13,8 +13,10 @@ a local frame ``R_k = (s_k, d_k, t_k, n_k)``: ``n_k`` is the face normal inside 
 average of the two faces' normals on an edge, ``d_k`` the direction of travel made orthogonal to
 ``n_k``, ``t_k = n_k × d_k``.
 
-* A closing arc joins its two mapped end nodes: it is walked from its tail towards the head's
-  position over the chord's length, and its last vertex is the head itself.
+* A closing arc is marched like any arc (δ and α from its tail) and then joined to its head node
+  by one more segment (or its end moved there when the walk ends on it), closing the cycle. Marching it by δ and α rather than towards the
+  head keeps every arc of a pattern a prefix of the same walk, so a growing crack (Section 4)
+  can cut arcs of the mapped skeleton instead of mapping each frame again.
 * On an open mesh a walk that reaches a boundary stops there: the arc ends on the boundary
   (``SkeletonArc.truncated``) and its head's subtree is not mapped (``Skeleton.reached``).
 """
@@ -271,14 +273,21 @@ def map_pattern(
             continue
         start = surface_points[arc.tail]
         normal = mesh.face_normals[start.face]
-        if arc.closing:
-            chord = nodes[arc.head] - nodes[arc.tail]
-            result = walk(mesh, start, chord - (chord @ normal) * normal, float(np.linalg.norm(chord)))
-            result.points[-1] = nodes[arc.head]
+        heading = _rotate(_tangent(arrival[arc.tail], normal), normal, arc.angle)
+        result = walk(mesh, start, heading, arc.length * scale)
+        if arc.closing and not result.truncated:
+            # Join the head node: a last segment from where the walk ended (the walk itself stays
+            # intact, so that a growing crack can cut it anywhere), or a replaced end when it is there.
+            gap = float(np.linalg.norm(np.asarray(result.points[-1]) - nodes[arc.head]))
+            if gap <= 1e-9 * mesh.scale:
+                result.points[-1] = nodes[arc.head]
+            else:
+                result.points.append(nodes[arc.head])
+                result.directions.append(result.directions[-1])
+                result.faces.append(surface_points[arc.head].face)
+                result.normals.append(node_normals[arc.head])
             result.normals[-1] = node_normals[arc.head]
         else:
-            heading = _rotate(_tangent(arrival[arc.tail], normal), normal, arc.angle)
-            result = walk(mesh, start, heading, arc.length * scale)
             if not result.truncated:
                 reached[arc.head] = True
                 surface_points[arc.head] = result.end

@@ -1,0 +1,291 @@
+"""Crack propagation: timed patterns and their instances ``F(t0)`` (paper, Section 4).
+
+Timing (4.1). Every node carries ``(t_i, Δt_i)``: when the crack starts growing there and how
+long its cross section takes to reach full size. From a propagation speed ``v`` (pattern units
+per second) and a growth time ``τ``, starting at the root: ``t_j = t_i + δ_ij / v`` along tree arcs
+and ``Δt_j = τ``. Times can be edited per node; a whole subtree can be delayed or advanced, and
+its growth sped up or slowed down.
+
+Instancing (4.2). We write ``a_i = t_i`` and ``b_i = t_i + Δt_i``. The printed conditions have
+typos (``a_i > t0`` for kept nodes, ``a_i < t0 < b_j`` for cut arcs); we read them as:
+
+* node ``N_i`` is in ``G(t0)`` when ``a_i <= t0``; its profile is ``C_i`` scaled by
+  ``(t0 - a_i) / (b_i - a_i)`` while ``t0 < b_i`` and ``C_i`` itself from ``b_i`` on;
+* a tree arc ``A_ij`` with ``a_i <= t0`` is kept whole when ``t0 >= a_j``; when ``t0 < a_j`` it is cut
+  by a new leaf ``N_k`` with ``δ_ik = (t0 - a_i) / (a_j - a_i) · δ_ij`` and ``α_ik = α_ij``;
+* a closing arc ``A_ij`` travels from its tail and arrives at ``a_i + δ_ij / v``: it is whole
+  from then on (and closes its cycle), cut like a tree arc before;
+* the new leaves (the crack tips in flight) carry single-point profiles; the pattern's own
+  leaves keep their profiles, so that ``F(t_end) = F``. Arcs cut at zero length are left out.
+
+Mapping once (the skeleton of ``F(t0)`` is a prefix of that of ``F``): :func:`instance_skeleton`
+cuts the polylines of the whole mapped pattern at arc length instead of marching again.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from pipeline.errors import CrackleError
+from pipeline.pattern import Arc, CrackPattern
+from pipeline.profile import ProfileCurve
+from pipeline.skeleton import Skeleton, SkeletonArc
+from pipeline.surface import SurfaceMesh
+from pipeline.template import CrackTemplate, NodeProfiles
+
+#: Smallest growth factor given to a node that is not a leaf of ``G(t0)``: a zero-size cross
+#: section in the middle of a crack would pinch its carving volume into a non-manifold point.
+MIN_GROWTH = 1e-3
+
+
+class TimingError(CrackleError):
+    """Propagation parameters or edits that make no sense (negative speed, time running backwards)."""
+
+
+@dataclass(frozen=True)
+class TimedTemplate:
+    """A template whose nodes carry start times and growth durations.
+
+    Attributes:
+        template: the static template ``F``.
+        start: ``(n,)`` ``t_i`` in seconds.
+        duration: ``(n,)`` ``Δt_i`` in seconds (> 0).
+        speed: the propagation speed ``v`` closing arcs travel at, pattern units per second.
+    """
+
+    template: CrackTemplate
+    start: np.ndarray
+    duration: np.ndarray
+    speed: float
+
+    def __post_init__(self) -> None:
+        start = np.array(self.start, dtype=np.float64)
+        duration = np.array(self.duration, dtype=np.float64)
+        n = self.template.pattern.node_count
+        if start.shape != (n,) or duration.shape != (n,):
+            raise TimingError(f"start and duration need one value per node ({n})")
+        if not (np.all(np.isfinite(start)) and np.all(np.isfinite(duration))):
+            raise TimingError("start times and durations must be finite")
+        if np.any(duration <= 0):
+            raise TimingError(f"growth durations must be > 0 (node {int(np.argmin(duration))} has {duration.min()})")
+        if not (np.isfinite(self.speed) and self.speed > 0):
+            raise TimingError(f"speed must be a number > 0, got {self.speed}")
+        for k, arc in enumerate(self.template.pattern.arcs):
+            if not arc.closing and start[arc.head] < start[arc.tail]:
+                raise TimingError(
+                    f"arcs[{k}]: node {arc.head} would start at {start[arc.head]:.4g} s, before its parent node "
+                    f"{arc.tail} at {start[arc.tail]:.4g} s; a crack cannot reach a node before the node it comes from"
+                )
+        start.setflags(write=False)
+        duration.setflags(write=False)
+        object.__setattr__(self, "start", start)
+        object.__setattr__(self, "duration", duration)
+
+    @property
+    def end_time(self) -> float:
+        """When every node has finished growing and every closing arc has arrived."""
+        ends = [float(np.max(self.start + self.duration))]
+        ends += [self.arrival(k) for k, a in enumerate(self.template.pattern.arcs) if a.closing]
+        return max(ends)
+
+    def arrival(self, arc_index: int) -> float:
+        """When the crack reaches the head of arc ``arc_index``."""
+        arc = self.template.pattern.arcs[arc_index]
+        if arc.closing:
+            return float(self.start[arc.tail] + arc.length / self.speed)
+        return float(self.start[arc.head])
+
+    def delayed(self, node: int, seconds: float) -> TimedTemplate:
+        """The subtree of ``node`` starting ``seconds`` later (earlier when negative)."""
+        inside = self.template.pattern.subtree(node)
+        start = self.start.copy()
+        start[inside] += seconds
+        return TimedTemplate(self.template, start, self.duration, self.speed)
+
+    def growth_scaled(self, node: int, factor: float) -> TimedTemplate:
+        """The subtree of ``node`` growing ``factor`` times as long (``factor < 1`` is faster)."""
+        if not (np.isfinite(factor) and factor > 0):
+            raise TimingError(f"growth factor must be a number > 0, got {factor}")
+        inside = self.template.pattern.subtree(node)
+        duration = self.duration.copy()
+        duration[inside] *= factor
+        return TimedTemplate(self.template, self.start, duration, self.speed)
+
+
+def timed(template: CrackTemplate, speed: float, growth_time: float, start_time: float = 0.0) -> TimedTemplate:
+    """Times from a constant speed (pattern units per second) and growth time (seconds):
+    ``t_j = t_i + δ_ij / v``, ``Δt_j = τ``, the root starting at ``start_time``."""
+    if not (np.isfinite(speed) and speed > 0):
+        raise TimingError(f"speed must be a number > 0, got {speed}")
+    if not (np.isfinite(growth_time) and growth_time > 0):
+        raise TimingError(f"growth time must be a number > 0, got {growth_time}")
+    pattern = template.pattern
+    start = np.zeros(pattern.node_count)
+    start[0] = start_time
+    for arc in pattern.arcs:
+        if not arc.closing:
+            start[arc.head] = start[arc.tail] + arc.length / speed
+    return TimedTemplate(template, start, np.full(pattern.node_count, float(growth_time)), float(speed))
+
+
+@dataclass(frozen=True)
+class Instance:
+    """``F(t0)`` and how it relates to ``F``.
+
+    Attributes:
+        template: the instance ``F(t0)`` (None before the root starts: nothing to carve).
+        time: ``t0``.
+        node_of: ``(n',)`` the node of ``F`` behind each node of ``F(t0)`` (for a cut leaf: the
+            head of the arc it cuts).
+        arc_of: ``(m',)`` the arc of ``F`` behind each arc of ``F(t0)``.
+        fraction: ``(m',)`` share of that arc's length present (1 for whole arcs).
+    """
+
+    template: CrackTemplate | None
+    time: float
+    node_of: np.ndarray
+    arc_of: np.ndarray
+    fraction: np.ndarray
+
+
+def _growth(timing: TimedTemplate, node: int, t0: float) -> float:
+    a, b = timing.start[node], timing.start[node] + timing.duration[node]
+    return 1.0 if t0 >= b else max(0.0, (t0 - a) / (b - a))
+
+
+def instance(timing: TimedTemplate, t0: float) -> Instance:
+    """The crack model at time ``t0`` (see the module docstring for the rules)."""
+    template = timing.template
+    pattern = template.pattern
+    empty = Instance(None, float(t0), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0))
+    if t0 < timing.start[0]:
+        return empty
+    reached = timing.start <= t0
+    new_id = np.full(pattern.node_count, -1, dtype=np.int64)
+    node_of: list[int] = []
+    arcs: list[Arc] = []
+    arc_of: list[int] = []
+    fraction: list[float] = []
+    tips: list[int] = []
+
+    def add_node(original: int) -> int:
+        node_of.append(original)
+        return len(node_of) - 1
+
+    new_id[0] = add_node(0)
+    for k, arc in enumerate(pattern.arcs):
+        if not reached[arc.tail] or new_id[arc.tail] < 0:
+            continue
+        a_tail, a_head = float(timing.start[arc.tail]), timing.arrival(k)
+        if t0 >= a_head and (arc.closing or reached[arc.head]):
+            if arc.closing:
+                if new_id[arc.head] < 0:
+                    continue
+                arcs.append(Arc(int(new_id[arc.tail]), int(new_id[arc.head]), arc.length, arc.angle, closing=True))
+            else:
+                new_id[arc.head] = add_node(arc.head)
+                arcs.append(Arc(int(new_id[arc.tail]), int(new_id[arc.head]), arc.length, arc.angle))
+            arc_of.append(k)
+            fraction.append(1.0)
+            continue
+        share = (t0 - a_tail) / (a_head - a_tail) if a_head > a_tail else 1.0
+        if share <= 0.0:
+            continue  # cut at zero length: nothing of it exists yet
+        tip = add_node(arc.head)
+        tips.append(tip)
+        arcs.append(Arc(int(new_id[arc.tail]), tip, arc.length * share, arc.angle))
+        arc_of.append(k)
+        fraction.append(share)
+    # Number the nodes as in F (kept nodes in their original order, the root first), then the
+    # tips: F(t_end) is then F itself, node for node.
+    tip_set = set(tips)
+    kept = sorted((i for i in range(len(node_of)) if i not in tip_set), key=lambda i: node_of[i])
+    order = kept + [i for i in range(len(node_of)) if i in tip_set]
+    renumber = np.empty(len(order), dtype=np.int64)
+    renumber[order] = np.arange(len(order))
+    arcs = [Arc(int(renumber[a.tail]), int(renumber[a.head]), a.length, a.angle, a.closing) for a in arcs]
+    node_of = [node_of[i] for i in order]
+    tip_set = {int(renumber[i]) for i in tips}
+    cut = CrackPattern.measured(len(node_of), tuple(arcs))
+    point = ProfileCurve.point()
+    profiles = []
+    for node, original in enumerate(node_of):
+        ways = cut.ways(node)
+        if node in tip_set:
+            profiles.append(NodeProfiles.uniform(ways, point))
+            continue
+        source = template.profiles[original]
+        growth = _growth(timing, original, t0)
+        if cut.degrees[node] >= 2 or template.pattern.degrees[original] >= 2:
+            growth = max(growth, MIN_GROWTH)
+        curves = []
+        for arrive, leave in ways:
+            if arrive >= 0:
+                curve = source.arriving_from(node_of[arrive]) if node_of[arrive] in pattern.neighbours[original] else source.curves[0]
+            elif leave >= 0:
+                curve = source.leaving_to(node_of[leave]) if node_of[leave] in pattern.neighbours[original] else source.curves[0]
+            else:
+                curve = source.curves[0]
+            curves.append(curve if growth >= 1.0 else curve.scaled(growth))
+        profiles.append(NodeProfiles(ways, tuple(curves)))
+    frame = CrackTemplate(template.name, template.material, cut, tuple(profiles), template.description, template.synthesis)
+    return Instance(frame, float(t0), np.array(node_of, dtype=np.int64), np.array(arc_of, dtype=np.int64), np.array(fraction))
+
+
+def cut_arc(mesh: SurfaceMesh, arc: SkeletonArc, length: float, index: int) -> SkeletonArc:
+    """The first ``length`` (object units) of a skeleton arc, renumbered as arc ``index``: what
+    walking only that far would have given (the walk is the same up to the cut)."""
+    lengths = arc.arc_lengths
+    if length >= lengths[-1]:
+        return replace(arc, arc=index)
+    k = max(int(np.searchsorted(lengths, length, side="right")), 1)  # points[:k] come before the cut
+    span = lengths[k] - lengths[k - 1]
+    s = (length - lengths[k - 1]) / span if span > 0 else 0.0
+    end = arc.points[k - 1] + s * (arc.points[k] - arc.points[k - 1])
+    face = int(arc.faces[k - 1])  # the face the segment k-1 .. k crosses
+    direction = arc.points[k] - arc.points[k - 1]
+    direction = direction / np.linalg.norm(direction) if span > 0 else arc.directions[k - 1]
+    return SkeletonArc(
+        index,
+        np.vstack([arc.points[:k], end[None]]),
+        np.vstack([arc.normals[:k], mesh.face_normals[face][None]]),
+        np.vstack([arc.directions[:k], direction[None]]),
+        np.append(arc.faces[:k], face),
+        False,
+    )
+
+
+def instance_skeleton(mesh: SurfaceMesh, skeleton: Skeleton, frame: Instance, scale: float) -> Skeleton:
+    """The skeleton of ``F(t0)`` from the skeleton of ``F`` mapped once: whole arcs are copied,
+    cut arcs are their prefix of length ``δ_ik · scale``.
+
+    Args:
+        mesh: the surface ``skeleton`` was mapped on.
+        skeleton: ``F`` mapped onto it.
+        frame: ``instance(timing, t0)`` of the same template.
+        scale: object units per pattern unit (as mapped).
+    """
+    if frame.template is None:
+        return Skeleton(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=bool), ())
+    mapped = {arc.arc: arc for arc in skeleton.arcs}
+    pattern = frame.template.pattern
+    nodes = np.full((pattern.node_count, 3), np.nan)
+    normals = np.full((pattern.node_count, 3), np.nan)
+    reached = np.zeros(pattern.node_count, dtype=bool)
+    nodes[0], normals[0], reached[0] = skeleton.nodes[0], skeleton.node_normals[0], True
+    arcs = []
+    for index, (original, share) in enumerate(zip(frame.arc_of.tolist(), frame.fraction.tolist())):
+        source = mapped.get(original)
+        if source is None or not reached[pattern.arcs[index].tail]:
+            continue  # beyond an open boundary
+        wanted = pattern.arcs[index].length * scale
+        piece = cut_arc(mesh, source, wanted, index) if share < 1.0 else replace(source, arc=index)
+        arcs.append(piece)
+        head = pattern.arcs[index].head
+        if not pattern.arcs[index].closing and not piece.truncated:
+            nodes[head] = piece.points[-1]
+            normals[head] = mesh.face_normals[int(piece.faces[-1])]
+            reached[head] = True
+    return Skeleton(nodes, normals, reached, tuple(arcs))

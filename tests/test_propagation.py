@@ -1,0 +1,230 @@
+"""Crack propagation (paper, Section 4): timing, subtree edits, F(t0), mapping once per sequence."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from conftest import ATLAS_ROOT, REPO, V_PROFILE, template_of
+from pipeline.atlas import Atlas
+from pipeline.cracking import grow
+from pipeline.mesh_files import load_mesh, signed_volume
+from pipeline.pattern import CrackPattern
+from pipeline.propagation import TimedTemplate, TimingError, instance, instance_skeleton, timed
+from pipeline.skeleton import anchor_at, map_pattern
+from test_skeleton import sphere
+
+DATA = REPO / "tests" / "data"
+
+
+def test_times_follow_speed_and_growth_time(y_pattern: CrackPattern) -> None:
+    timing = timed(template_of(y_pattern), speed=2.0, growth_time=0.2)
+    np.testing.assert_allclose(timing.start, [0.0, 0.5, 0.75, 0.75])
+    np.testing.assert_allclose(timing.duration, 0.2)
+    assert timing.end_time == pytest.approx(0.95)
+    later = timed(template_of(y_pattern), speed=2.0, growth_time=0.2, start_time=1.0)
+    np.testing.assert_allclose(later.start, [1.0, 1.5, 1.75, 1.75])
+
+
+def test_subtree_edits(y_pattern: CrackPattern) -> None:
+    timing = timed(template_of(y_pattern), speed=2.0, growth_time=0.2)
+    delayed = timing.delayed(2, 0.3)
+    np.testing.assert_allclose(delayed.start, [0.0, 0.5, 1.05, 0.75])
+    whole = timing.delayed(1, 0.1)
+    np.testing.assert_allclose(whole.start, [0.0, 0.6, 0.85, 0.85])
+    slower = timing.growth_scaled(1, 2.0)
+    np.testing.assert_allclose(slower.duration, [0.2, 0.4, 0.4, 0.4])
+    assert timing.start[2] == 0.75  # edits give new values; the original stays
+
+
+@pytest.mark.parametrize(
+    "make,message",
+    [
+        (lambda t: t.delayed(2, -0.5), "before its parent"),
+        (lambda t: t.growth_scaled(1, 0.0), "growth factor"),
+        (lambda t: TimedTemplate(t.template, t.start, np.zeros(4), 2.0), "durations must be > 0"),
+        (lambda t: TimedTemplate(t.template, t.start[:2], t.duration, 2.0), "one value per node"),
+        (lambda t: TimedTemplate(t.template, t.start * np.nan, t.duration, 2.0), "finite"),
+        (lambda t: TimedTemplate(t.template, t.start, t.duration, -1.0), "speed must be"),
+        (lambda t: timed(t.template, 0.0, 0.2), "speed must be"),
+        (lambda t: timed(t.template, 1.0, -0.2), "growth time"),
+    ],
+)
+def test_bad_timings_are_rejected(y_pattern: CrackPattern, make, message: str) -> None:
+    timing = timed(template_of(y_pattern), speed=2.0, growth_time=0.2)
+    with pytest.raises(TimingError, match=message):
+        make(timing)
+
+
+def test_instances_by_hand(y_pattern: CrackPattern) -> None:
+    timing = timed(template_of(y_pattern), speed=2.0, growth_time=0.2)
+    assert instance(timing, -0.01).template is None
+    at_start = instance(timing, 0.0).template
+    assert at_start.pattern.node_count == 1 and not at_start.pattern.arcs
+    # t0 = 0.25: the first arc is half way (δ_ik = 0.25 / 0.5 · 1), the root's section full grown.
+    early = instance(timing, 0.25)
+    assert early.template.pattern.node_count == 2
+    assert early.template.pattern.arcs[0].length == pytest.approx(0.5)
+    assert early.template.profiles[0].curves[0] == V_PROFILE
+    assert early.template.profiles[1].curves[0].is_point       # the crack tip
+    # t0 = 0.6: node 1 reached at 0.5, growing until 0.7 (scale 0.5); both branches cut at 0.4.
+    middle = instance(timing, 0.6)
+    pattern = middle.template.pattern
+    assert pattern.node_count == 4 and list(middle.node_of) == [0, 1, 2, 3]
+    assert [a.length for a in pattern.arcs] == pytest.approx([1.0, 0.2, 0.2])
+    assert [a.angle for a in pattern.arcs] == pytest.approx([a.angle for a in y_pattern.arcs])
+    assert middle.template.profiles[1].curves[0].width == pytest.approx(0.5 * V_PROFILE.width)
+    assert list(middle.fraction) == pytest.approx([1.0, 0.4, 0.4])
+    assert instance(timing, 0.95).template.pattern == y_pattern
+
+
+def test_closing_arcs_are_cut_until_they_arrive(square_pattern: CrackPattern) -> None:
+    timing = timed(template_of(square_pattern, material="clay"), speed=1.0, growth_time=0.1)
+    # Node 3 is reached at t = 3; the closing arc 3 -> 0 leaves it then and arrives at t = 4.
+    flying = instance(timing, 3.5)
+    assert not any(a.closing for a in flying.template.pattern.arcs)
+    assert flying.template.pattern.arcs[-1].length == pytest.approx(0.5)
+    closed = instance(timing, 4.2)
+    assert closed.template.pattern.has_cycles
+
+
+KEYS = ["glass/star", "clay/network", "stone/branching", "wood/grain", "ice/impact", "metal/fatigue"]
+
+
+@settings(max_examples=25, deadline=None)
+@given(key=st.sampled_from(KEYS), speed=st.floats(0.2, 5.0), tau=st.floats(0.01, 1.0),
+       t1=st.floats(-0.5, 8.0), dt=st.floats(0.0, 2.0))
+def test_growth_is_monotonic_ends_at_f_and_starts_empty(key: str, speed: float, tau: float, t1: float, dt: float) -> None:
+    template = Atlas(ATLAS_ROOT).load(key)
+    timing = timed(template, speed, tau)
+    end = instance(timing, timing.end_time)
+    assert end.template.pattern == template.pattern and end.template.profiles == template.profiles
+    assert instance(timing, -1e-9).template is None
+    first, second = instance(timing, t1), instance(timing, t1 + dt)
+    if first.template is None:
+        return
+    later = {(int(a), f) for a, f in zip(second.arc_of, second.fraction)}
+    share_later = dict(zip(second.arc_of.tolist(), second.fraction.tolist()))
+    for arc, share in zip(first.arc_of.tolist(), first.fraction.tolist()):
+        assert arc in share_later and share_later[arc] >= share - 1e-12
+    assert set(first.node_of[: first.template.pattern.node_count].tolist()) <= set(second.node_of.tolist()) | set()
+    assert later is not None
+
+
+@settings(max_examples=20, deadline=None)
+@given(key=st.sampled_from(KEYS), t=st.floats(0.0, 3.0))
+def test_results_are_continuous_in_time(key: str, t: float) -> None:
+    template = Atlas(ATLAS_ROOT).load(key)
+    timing = timed(template, 1.0, 0.3)
+    def total_length(t0: float) -> float:
+        frame = instance(timing, t0)
+        return sum(a.length for a in frame.template.pattern.arcs) if frame.template else 0.0
+    def total_width(t0: float) -> float:
+        frame = instance(timing, t0)
+        return sum(c.width for p in frame.template.profiles for c in p.curves) if frame.template else 0.0
+    eps = 1e-6
+    active = template.pattern.arc_count
+    assert abs(total_length(t + eps) - total_length(t)) <= 1.0 * eps * active + 1e-12
+    # Sections grow linearly; a node that appears starts at MIN_GROWTH of its size (a pinch-free
+    # floor), the only jump, and a tiny one.
+    full = total_width(timing.end_time)
+    assert abs(total_width(t + eps) - total_width(t)) <= 2e-3 * full + eps / 0.3 * full
+
+
+@pytest.mark.parametrize("key", ["glass/star", "clay/network", "stone/eggshell"])
+def test_mapping_once_equals_mapping_each_frame(key: str) -> None:
+    template = Atlas(ATLAS_ROOT).load(key)
+    timing = timed(template, 1.5, 0.2)
+    mesh = sphere(4)
+    anchor = anchor_at(mesh, [0.0, 0.0, 1.0], tolerance=0.01)
+    full = map_pattern(mesh, template.pattern, anchor, np.array([1.0, 0.0, 0.0]), 0.6)
+    for t0 in (0.05, 0.2, 0.45, 0.8, timing.end_time):
+        frame = instance(timing, t0)
+        cut = instance_skeleton(mesh, full, frame, 0.6)
+        fresh = map_pattern(mesh, frame.template.pattern, anchor, np.array([1.0, 0.0, 0.0]), 0.6)
+        assert len(cut.arcs) == len(fresh.arcs)
+        for a, b in zip(cut.arcs, fresh.arcs):
+            assert a.arc == b.arc and len(a.points) == len(b.points)
+            np.testing.assert_allclose(a.points, b.points, atol=1e-12)
+            np.testing.assert_allclose(a.normals, b.normals, atol=1e-9)
+        np.testing.assert_allclose(cut.nodes[cut.reached], fresh.nodes[fresh.reached], atol=1e-12)
+
+
+def test_the_carved_volume_never_shrinks() -> None:
+    mesh = load_mesh(DATA / "eight.off").mesh
+    template = Atlas(ATLAS_ROOT).load("stone/branching")
+    scale = 0.25 * mesh.scale
+    from pipeline.cracking import default_timing
+
+    timing = default_timing(template, scale, None, 0.2)
+    anchor = anchor_at(mesh, mesh.vertices[np.argmax(mesh.vertices[:, 2])])
+    times = list(np.linspace(-0.1, timing.end_time + 0.1, 9))
+    frames = list(grow(mesh, timing, anchor, np.array([1.0, 0.0, 0.0]), scale, times))
+    volumes = [f.cracked.volume for f in frames]
+    assert volumes[0] == pytest.approx(signed_volume(mesh.vertices, mesh.faces))  # before the crack: unchanged
+    assert not frames[0].cracked.crack.any()
+    assert all(b <= a + 1e-12 for a, b in zip(volumes, volumes[1:]))
+    assert volumes[-1] < volumes[0]
+    assert all(f.cracked.is_watertight() for f in frames)
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "pipeline.cli", *args], capture_output=True, text=True,
+                          env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)}, check=False)
+
+
+TOPS = {"cube": "-1,-1,1", "eight": "0.037186,-0.014824,0.499314", "knot1": "-0.0773191,-0.274627,0.232322",
+        "fandisk": "-0.045,-0.1683,0.5", "bunny00": "0.0881171,-0.227776,0.386086"}
+
+
+@pytest.mark.parametrize("name", sorted(TOPS))
+def test_grow_writes_one_mesh_per_frame_on_every_closed_mesh(tmp_path: Path, name: str) -> None:
+    result = run_cli("grow", str(DATA / f"{name}.off"), "--template", "stone/branching", "--at", TOPS[name],
+                     "--toward", "1,0.2,0", "--frames", "0-3", "--fps", "3", "-o", str(tmp_path / "frames"))
+    assert result.returncode == 0, result.stderr
+    files = sorted((tmp_path / "frames").iterdir())
+    assert [f.name for f in files] == [f"{name}.{k:04d}.ply" for k in range(4)]
+    assert result.stdout.startswith("wrote 4 frames") and "per frame" in result.stdout
+    assert "4/4" in result.stderr
+
+
+def test_carve_at_a_time(tmp_path: Path) -> None:
+    before = run_cli("carve", str(DATA / "cube.off"), "--template", "stone/branching", "--at", "0,0,1", "--toward", "1,0,0",
+                     "--time", "-1", "-o", str(tmp_path / "before.ply"))
+    assert before.returncode == 0 and "has not started" in before.stderr
+    assert '"triangles_out": 12' in before.stdout
+    during = run_cli("carve", str(DATA / "cube.off"), "--template", "stone/branching", "--at", "0,0,1", "--toward", "1,0,0",
+                     "--time", "0.3", "--speed", "0.5", "--growth-time", "0.1", "-o", str(tmp_path / "during.ply"))
+    assert during.returncode == 0, during.stderr
+
+
+@pytest.mark.parametrize(
+    "extra,message",
+    [
+        (["--frames", "5-2", "--fps", "24"], "frame range A-B"),
+        (["--frames", "x", "--fps", "24"], "frame range A-B"),
+        (["--frames", "0-3", "--fps", "0"], "number > 0"),
+        (["--frames", "0-3", "--fps", "24", "--speed", "-2"], "number > 0"),
+        (["--frames", "0-3", "--fps", "24", "--growth-time", "0"], "number > 0"),
+    ],
+)
+def test_grow_bad_arguments_exit_2(tmp_path: Path, extra: list[str], message: str) -> None:
+    result = run_cli("grow", str(DATA / "cube.off"), "--template", "stone/branching", "--at", "0,0,1", "--toward", "1,0,0",
+                     *extra, "-o", str(tmp_path / "frames"))
+    assert result.returncode == 2 and message in result.stderr and "Traceback" not in result.stderr
+    assert not (tmp_path / "frames").exists()
+
+
+def test_grow_refuses_a_file_as_output_folder(tmp_path: Path) -> None:
+    target = tmp_path / "taken"
+    target.write_text("x")
+    result = run_cli("grow", str(DATA / "cube.off"), "--template", "stone/branching", "--at", "0,0,1", "--toward", "1,0,0",
+                     "--frames", "0-1", "--fps", "24", "-o", str(target))
+    assert result.returncode == 2 and "is not a folder" in result.stderr
