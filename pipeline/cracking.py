@@ -23,7 +23,7 @@ from pipeline.skeleton import Skeleton, SurfacePoint, anchor_at, anchor_by_ray, 
 from pipeline.surface import SurfaceMesh
 from pipeline.synthesis import synthesize
 from pipeline.template import CrackTemplate
-from pipeline.volume import CarvingVolume, carving_volume
+from pipeline.volume import CarvingVolume, SweepCache, carving_volume
 
 #: Default crack size: object units per pattern unit, relative to the bounding-box diagonal.
 DEFAULT_SCALE = 0.25
@@ -207,7 +207,9 @@ def grow(mesh: SurfaceMesh, timing: TimedTemplate, anchor: SurfacePoint, toward:
     solid = object_solid(mesh)
     untouched = CrackedMesh(mesh.vertices, mesh.faces, np.zeros(len(mesh.faces), dtype=bool),
                             signed_volume(mesh.vertices, mesh.faces))
+    tubes_cache = SweepCache()  # chains that stopped changing are swept once per sequence
     for t in times:
+        tubes_cache.next_frame()
         began = time.perf_counter()
         frame = instance(timing, t)
         if frame.template is None or not frame.template.pattern.arcs:
@@ -215,7 +217,7 @@ def grow(mesh: SurfaceMesh, timing: TimedTemplate, anchor: SurfacePoint, toward:
             continue
         skeleton = instance_skeleton(surface, full, frame, scale)
         cut = time.perf_counter()
-        volume = carving_volume(skeleton, frame.template, scale, resample=resample)
+        volume = carving_volume(skeleton, frame.template, scale, resample=resample, cache=tubes_cache)
         swept = time.perf_counter()
         cracked = carve(mesh, volume, solid) if volume.tubes else untouched
         done = time.perf_counter()

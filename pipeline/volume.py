@@ -169,6 +169,9 @@ def _align_cyclic(previous: np.ndarray, rings: np.ndarray) -> np.ndarray:
 # --- chains --------------------------------------------------------------------------------------
 
 
+Run = tuple[list[tuple[int, bool]], bool]
+
+
 def build_chains(skeleton: Skeleton, template: CrackTemplate, scale: float, count: int = SECTION_POINTS) -> list[Chain]:
     """Join the skeleton's arcs into chains through binary nodes and compute their sections.
 
@@ -178,6 +181,11 @@ def build_chains(skeleton: Skeleton, template: CrackTemplate, scale: float, coun
         scale: object units per pattern unit.
         count: points per profile sample.
     """
+    return [_chain_of(run, skeleton, template, scale, count, loop) for run, loop in chain_runs(skeleton, template)]
+
+
+def chain_runs(skeleton: Skeleton, template: CrackTemplate) -> list[Run]:
+    """The chains as runs of ``(skeleton arc index, walked forward)``, each with its loop flag."""
     pattern = template.pattern
     # Ends of mapped arcs: pattern nodes, or a boundary stop (its own key).
     ends: list[tuple[int, int]] = []
@@ -189,7 +197,6 @@ def build_chains(skeleton: Skeleton, template: CrackTemplate, scale: float, coun
         incident.setdefault(pattern_arc.tail, []).append((index, True))
         incident.setdefault(head, []).append((index, False))
     used = np.zeros(len(skeleton.arcs), dtype=bool)
-    chains: list[Chain] = []
 
     def follow(start_key: int, first: tuple[int, bool]) -> tuple[list[tuple[int, bool]], bool]:
         run = [first]
@@ -214,9 +221,7 @@ def build_chains(skeleton: Skeleton, template: CrackTemplate, scale: float, coun
     for index in range(len(skeleton.arcs)):
         if not used[index]:
             runs.append(follow(ends[index][0], (index, True)))
-    for run, loop in runs:
-        chains.append(_chain_of(run, skeleton, template, scale, count, loop))
-    return chains
+    return runs
 
 
 def _chain_of(run: list[tuple[int, bool]], skeleton: Skeleton, template: CrackTemplate, scale: float,
@@ -426,8 +431,37 @@ def _signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
     return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
 
 
+class SweepCache:
+    """Swept chains of the previous frame of a sequence, reused while they do not change.
+
+    Entries not used during a frame are dropped at :meth:`next_frame`, so memory stays bounded
+    by one frame's chains however long the sequence (a chain that changed never comes back).
+    """
+
+    def __init__(self) -> None:
+        self._previous: dict = {}
+        self._current: dict = {}
+
+    def get(self, key: tuple) -> tuple | None:
+        value = self._current.get(key)
+        if value is None:
+            value = self._previous.get(key)
+            if value is not None:
+                self._current[key] = value
+        return value
+
+    def put(self, key: tuple, value: tuple) -> None:
+        self._current[key] = value
+
+    def next_frame(self) -> None:
+        self._previous, self._current = self._current, {}
+
+    def __len__(self) -> int:
+        return len(self._current) + len(self._previous)
+
+
 def carving_volume(skeleton: Skeleton, template: CrackTemplate, scale: float, resample: bool = True,
-                   count: int = SECTION_POINTS) -> CarvingVolume:
+                   count: int = SECTION_POINTS, cache: SweepCache | None = None) -> CarvingVolume:
     """Sweep the template's profiles along ``skeleton`` into closed tubes.
 
     Args:
@@ -436,17 +470,37 @@ def carving_volume(skeleton: Skeleton, template: CrackTemplate, scale: float, re
         scale: object units per pattern unit.
         resample: apply the paper's adaptive resampling (Section 3.4).
         count: points per profile sample.
+        cache: kept by the caller across the frames of a sequence: chains that have stopped
+            changing (arcs whole, sections full grown) are swept once, not once per frame.
     """
-    chains = build_chains(skeleton, template, scale, count)
-    raw_folds = sum(folded_segments(c) for c in chains)
-    if resample:
-        chains = [resample_chain(chain) for chain in chains]
-    tubes = []
-    for chain in chains:
+    chains, tubes = [], []
+    raw_folds = folds = 0
+    for run, loop in chain_runs(skeleton, template):
+        key = None
+        if cache is not None:
+            # A chain is the same solid when its arcs' polylines, directions and end profiles are.
+            key = (resample, count, scale, loop) + tuple(
+                (skeleton.arcs[i].points.tobytes(), forward) + template.arc_profiles(skeleton.arcs[i].arc)
+                for i, forward in run)
+            hit = cache.get(key)
+            if hit is not None:
+                chain, tube, chain_raw_folds, chain_folds = hit
+                chains.append(chain)
+                tubes.append(tube)
+                raw_folds, folds = raw_folds + chain_raw_folds, folds + chain_folds
+                continue
+        chain = _chain_of(run, skeleton, template, scale, count, loop)
+        chain_raw_folds = folded_segments(chain)
+        if resample:
+            chain = resample_chain(chain)
+        chain_folds = folded_segments(chain) if resample else chain_raw_folds
         vertices, faces = chain_tube(chain)
         if _signed_volume(vertices, faces) < 0:
             faces = faces[:, ::-1]
+        chains.append(chain)
         tubes.append((vertices, faces))
-    folds = sum(folded_segments(c) for c in chains) if resample else raw_folds
+        raw_folds, folds = raw_folds + chain_raw_folds, folds + chain_folds
+        if cache is not None:
+            cache.put(key, (chain, (vertices, faces), chain_raw_folds, chain_folds))
     return CarvingVolume(tuple(tubes), tuple(chains), folds, raw_folds)
 

@@ -109,3 +109,21 @@ def test_resampling_splits_long_segments_and_keeps_the_ends() -> None:
     np.testing.assert_allclose(resampled.points[0], chain.points[0])
     np.testing.assert_allclose(resampled.points[-1], chain.points[-1])
 
+
+
+def test_the_sweep_cache_reuses_unchanged_chains_and_forgets_old_ones(shipped_templates: dict) -> None:
+    from pipeline.volume import SweepCache
+
+    template = shipped_templates["stone/branching"]
+    mesh = sphere(3)
+    skeleton = map_pattern(mesh, template.pattern, anchor_at(mesh, [0, 0, 1.0], tolerance=0.02), np.array([1.0, 0, 0]), 0.4)
+    cache = SweepCache()
+    first = carving_volume(skeleton, template, 0.4, cache=cache)
+    cache.next_frame()
+    again = carving_volume(skeleton, template, 0.4, cache=cache)
+    assert all(a[0] is b[0] for a, b in zip(first.tubes, again.tubes))  # reused, not recomputed
+    plain = carving_volume(skeleton, template, 0.4)
+    assert all(np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1]) for a, b in zip(first.tubes, plain.tubes))
+    cache.next_frame()
+    cache.next_frame()
+    assert len(cache) == 0
