@@ -179,6 +179,59 @@ def command_grow(arguments: argparse.Namespace) -> int:
     return 0
 
 
+def _resolution(text: str) -> tuple[int, int]:
+    try:
+        width, height = (int(part) for part in text.lower().split("x"))
+    except ValueError:
+        width = height = 0
+    if not (0 < width <= 16384 and 0 < height <= 16384):
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT, e.g. 640x360, got {text!r}")
+    return width, height
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number > 0, got {text!r}")
+    return value
+
+
+def command_validate(arguments: argparse.Namespace) -> int:
+    from pipeline.frames import prepare
+    from pipeline.scene import load_scene
+
+    problems: list[str] = []
+    for path in arguments.scenes:
+        try:
+            scene = load_scene(Path(path), _atlas(arguments))
+            prepare(scene, _atlas(arguments))  # geometry checks: meshes, anchors on their surfaces
+            print(f"{path}: ok ({len(scene.objects)} objects, frames {scene.render.frames[0]}-{scene.render.frames[1]})")
+        except CrackleError as error:
+            problems.extend(error.problems)
+    if problems:
+        raise CrackleError(problems)
+    return 0
+
+
+def command_render(arguments: argparse.Namespace) -> int:
+    from pipeline.render_mitsuba import choose_variant
+    from pipeline.scene import load_scene
+    from pipeline.sequence import render_sequence
+
+    scene = load_scene(Path(arguments.scene), _atlas(arguments))
+    frames = arguments.frames or scene.render.frames
+    out_dir = Path(arguments.out) if arguments.out else Path("renders") / scene.name
+    if out_dir.exists() and not out_dir.is_dir():
+        raise CrackleError(f"--out {out_dir}: exists and is not a folder")
+    variant = choose_variant(arguments.variant or scene.render.variant)
+    summary = render_sequence(scene, frames, out_dir, variant, arguments.resolution, arguments.spp, _atlas(arguments), _progress)
+    print(summary.line())
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="crackle",
@@ -251,6 +304,21 @@ def build_parser() -> argparse.ArgumentParser:
     grow.add_argument("-o", "--output", required=True, metavar="DIR/")
     grow.add_argument("--atlas", metavar="DIR")
     grow.set_defaults(run=command_grow)
+
+    validate = commands.add_parser("validate", help="check scene files; print every problem and exit 2 if any")
+    validate.add_argument("scenes", nargs="+", metavar="SCENE")
+    validate.add_argument("--atlas", metavar="DIR")
+    validate.set_defaults(run=command_validate)
+
+    render = commands.add_parser("render", help="render a scene to an EXR sequence (renders/<scene>/<scene>.<frame>.exr)")
+    render.add_argument("scene", metavar="SCENE")
+    render.add_argument("--frames", type=_frames, metavar="A-B", help="frames to render (default: the scene's)")
+    render.add_argument("--spp", type=_positive_int, metavar="N")
+    render.add_argument("--resolution", type=_resolution, metavar="WxH")
+    render.add_argument("--out", metavar="DIR", help="output folder (default: renders/<scene>/)")
+    render.add_argument("--variant", choices=("auto", "cuda_ad_rgb", "llvm_ad_rgb", "scalar_rgb"))
+    render.add_argument("--atlas", metavar="DIR")
+    render.set_defaults(run=command_render)
     return parser
 
 

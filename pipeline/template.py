@@ -136,6 +136,14 @@ class CrackTemplate:
         arc = self.pattern.arcs[arc_index]
         return self.profiles[arc.tail].leaving_to(arc.head), self.profiles[arc.head].arriving_from(arc.tail)
 
+    def with_depth_scaled(self, factor: float) -> CrackTemplate:
+        """The template with every profile's depth (``v``) multiplied by ``factor`` > 0."""
+        scaled = tuple(
+            NodeProfiles(p.ways, tuple(c if c.is_point else ProfileCurve._trusted(c.points * [1.0, factor], c.closed, c.corners)
+                                       for c in p.curves))
+            for p in self.profiles)
+        return CrackTemplate(self.name, self.material, self.pattern, scaled, self.description, self.synthesis)
+
     def max_radius(self) -> float:
         """Largest profile radius in the template (pattern units)."""
         return max(c.radius for p in self.profiles for c in p.curves)

@@ -1,0 +1,181 @@
+"""Per-frame geometry of a scene: objects, their growing cracks, carved, in world space.
+
+Renderer-agnostic (numpy only). :func:`prepare` does the per-sequence work once (meshes loaded,
+every crack's whole pattern mapped, object solids built); :func:`frame_geometry` gives one
+frame. Geometry problems (an anchor off its mesh, a mesh with holes) are reported with the
+scene path and the object's dotted path.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import manifold3d
+import numpy as np
+import trimesh
+
+from pipeline.atlas import Atlas, read_template
+from pipeline.carve import CrackedMesh, carve, object_solid
+from pipeline.carrier import carrier_surface
+from pipeline.cracking import DEFAULT_SCALE, default_timing, load_template, resolve_anchor
+from pipeline.errors import CrackleError
+from pipeline.mesh_files import load_mesh, signed_volume
+from pipeline.propagation import TimedTemplate, instance, instance_skeleton
+from pipeline.scene import Scene, SceneError, SceneObject
+from pipeline.skeleton import Skeleton, anchor_at, map_pattern
+from pipeline.surface import SurfaceMesh
+from pipeline.volume import CarvingVolume, SweepCache, carving_volume
+
+
+def primitive_mesh(kind: str, size: tuple[float, ...]) -> SurfaceMesh:
+    """A built-in closed mesh in object space.
+
+    * ``box``: ``size = [x, y, z]`` extents (default 1, 1, 1); ``pane``: a box, default 1 x 1 x 0.02.
+    * ``sphere``: ``size = [radius]`` (default 1), an icosphere of 5,120 triangles.
+    * ``vase``: ``size = [radius, height, wall]`` (default 0.5, 1.2, 0.04), a cup turned on the z axis.
+    """
+    if kind in ("box", "pane"):
+        extents = size if len(size) == 3 else ((1.0, 1.0, 1.0) if kind == "box" else (1.0, 1.0, 0.02))
+        mesh = trimesh.creation.box(extents=extents)
+    elif kind == "sphere":
+        mesh = trimesh.creation.icosphere(subdivisions=4, radius=size[0] if size else 1.0)
+    elif kind == "vase":
+        radius, height, wall = size if len(size) == 3 else (0.5, 1.2, 0.04)
+        profile = np.array([[0.0, 0.0], [0.55 * radius, 0.0], [0.8 * radius, 0.25 * height], [radius, 0.75 * height],
+                            [0.9 * radius, height], [0.9 * radius - wall, height], [radius - wall, 0.75 * height],
+                            [0.8 * radius - wall, 0.25 * height], [0.55 * radius - wall, wall], [0.0, wall]])
+        mesh = trimesh.creation.revolve(profile, sections=96)
+    else:
+        raise SceneError(f"unknown primitive {kind!r}")
+    return SurfaceMesh(np.asarray(mesh.vertices), np.asarray(mesh.faces))
+
+
+@dataclass(frozen=True)
+class PreparedCrack:
+    timing: TimedTemplate
+    skeleton: Skeleton
+    surface: SurfaceMesh
+    scale: float
+
+
+@dataclass(frozen=True)
+class PreparedObject:
+    spec: SceneObject
+    mesh: SurfaceMesh
+    to_world: np.ndarray
+    solid: manifold3d.Manifold | None
+    cracks: tuple[PreparedCrack, ...]
+    caches: tuple[SweepCache, ...] = field(default=())
+
+
+@dataclass(frozen=True)
+class ObjectFrame:
+    """One object at one frame, world space: its surface faces and its crack walls."""
+
+    name: str
+    surface_vertices: np.ndarray
+    surface_faces: np.ndarray
+    crack_vertices: np.ndarray
+    crack_faces: np.ndarray
+
+
+def _apply(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
+    return points @ matrix[:3, :3].T + matrix[:3, 3]
+
+
+def prepare(scene: Scene, atlas: Atlas | None = None) -> tuple[PreparedObject, ...]:
+    """Load meshes, map every crack once and build the solids: the per-sequence work.
+
+    Raises:
+        SceneError: every geometry problem, each with the scene path and the field.
+    """
+    atlas = atlas or Atlas.default()
+    problems: list[str] = []
+    prepared = []
+    for index, spec in enumerate(scene.objects):
+        where = f"{scene.path}: objects[{index}]"
+        try:
+            mesh = load_mesh(spec.mesh).mesh if spec.mesh is not None else primitive_mesh(spec.primitive, spec.size)
+        except CrackleError as error:
+            problems.extend(f"{where}.mesh: {p}" for p in error.problems)
+            continue
+        to_world = spec.to_world()
+        to_object = np.linalg.inv(to_world)
+        linear = to_object[:3, :3]
+        cracks = []
+        for k, crack in enumerate(spec.cracks):
+            at = f"{where}.cracks[{k}]"
+            try:
+                template = read_template(crack.template_file) if crack.template_file else load_template(atlas, crack.template, crack.seed)
+                point = _apply(to_object, np.array(crack.at)) if crack.at is not None else None
+                ray = (np.concatenate([_apply(to_object, np.array(crack.ray[:3])), linear @ np.array(crack.ray[3:])])
+                       if crack.ray is not None else None)
+                anchor = resolve_anchor(mesh, point, ray)
+                scale = crack.scale / spec.scale if crack.scale else DEFAULT_SCALE * mesh.scale
+                if crack.depth:
+                    # Deepest cross section (at the root) made ``depth`` deep, in world units.
+                    root_depth = max(c.depth for c in template.profiles[0].curves) * scale
+                    template = template.with_depth_scaled(crack.depth / spec.scale / root_depth)
+                speed = crack.speed / spec.scale if crack.speed else None
+                timing = default_timing(template, scale, speed, crack.growth_time)
+                if crack.start_time:
+                    timing = timing.delayed(0, crack.start_time)
+                for edit in crack.edits:
+                    if edit.delay:
+                        timing = timing.delayed(edit.node, edit.delay)
+                    if edit.growth_scale != 1.0:
+                        timing = timing.growth_scaled(edit.node, edit.growth_scale)
+                surface, start = mesh, anchor
+                if crack.carrier:
+                    surface = carrier_surface(mesh)
+                    start = anchor_at(surface, anchor.position(mesh), tolerance=np.inf)
+                toward = linear @ np.array(crack.toward)
+                skeleton = map_pattern(surface, template.pattern, start, toward, scale)
+                cracks.append(PreparedCrack(timing, skeleton, surface, scale))
+            except CrackleError as error:
+                field_name = "at" if crack.at is not None else "ray"
+                problems.extend(f"{at}.{field_name}: {p}" for p in error.problems)
+        solid = object_solid(mesh) if cracks else None
+        prepared.append(PreparedObject(spec, mesh, to_world, solid, tuple(cracks), tuple(SweepCache() for _ in cracks)))
+    if problems:
+        raise SceneError(problems)
+    return tuple(prepared)
+
+
+def frame_geometry(prepared: tuple[PreparedObject, ...], time: float) -> list[ObjectFrame]:
+    """Every object at ``time`` (seconds), carved by its cracks as grown then."""
+    frames = []
+    for item in prepared:
+        tubes = []
+        for crack, cache in zip(item.cracks, item.caches):
+            cache.next_frame()
+            frame = instance(crack.timing, time)
+            if frame.template is None or not frame.template.pattern.arcs:
+                continue
+            skeleton = instance_skeleton(crack.surface, crack.skeleton, frame, crack.scale)
+            tubes.extend(carving_volume(skeleton, frame.template, crack.scale, cache=cache).tubes)
+        if tubes:
+            cracked = carve(item.mesh, CarvingVolume(tuple(tubes), (), 0), item.solid)
+        else:
+            mesh = item.mesh
+            cracked = CrackedMesh(mesh.vertices, mesh.faces, np.zeros(len(mesh.faces), dtype=bool), signed_volume(mesh.vertices, mesh.faces))
+        frames.append(_split(item, cracked))
+    return frames
+
+
+def _split(item: PreparedObject, cracked: CrackedMesh) -> ObjectFrame:
+    """The cracked mesh as two vertex-compact meshes in world space: surface and crack walls."""
+    vertices = _apply(item.to_world, cracked.vertices)
+    if np.linalg.det(item.to_world[:3, :3]) < 0:
+        faces = cracked.faces[:, ::-1]
+    else:
+        faces = cracked.faces
+
+    def compact(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        chosen = faces[mask]
+        used, inverse = np.unique(chosen.ravel(), return_inverse=True)
+        return vertices[used], inverse.reshape(-1, 3)
+
+    surface_vertices, surface_faces = compact(~cracked.crack)
+    crack_vertices, crack_faces = compact(cracked.crack)
+    return ObjectFrame(item.spec.name, surface_vertices, surface_faces, crack_vertices, crack_faces)
