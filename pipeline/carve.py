@@ -65,19 +65,30 @@ def object_solid(mesh: SurfaceMesh) -> manifold3d.Manifold:
     return _manifold(mesh.vertices, mesh.faces, "the object mesh")
 
 
-def carve(mesh: SurfaceMesh, volume: CarvingVolume, solid: manifold3d.Manifold | None = None) -> CrackedMesh:
+def carve(mesh: SurfaceMesh, volume: CarvingVolume, solid: manifold3d.Manifold | None = None,
+          tube_solids: dict[int, manifold3d.Manifold] | None = None) -> CrackedMesh:
     """``mesh`` minus every tube of ``volume``.
 
     Args:
         mesh: the closed, outward object.
         volume: the carving volume (tubes in the object's units).
         solid: ``object_solid(mesh)`` when the caller already has it (animation reuses it).
+        tube_solids: solids of tubes already converted, by ``id`` of the tube's vertex array; a
+            caller that reuses tube arrays across frames (see SweepCache) keeps it, and new
+            solids are added.
     """
     base = object_solid(mesh) if solid is None else solid
     base_id = base.original_id()
     # One batch: manifold unions the cutters pairwise, then subtracts once. (Composing tubes that
     # cannot touch into fewer operands was measured slower: a union's cost follows operand size.)
-    cutters = [_manifold(v, f, f"carving tube {k}") for k, (v, f) in enumerate(volume.tubes)]
+    cutters = []
+    for k, (vertices, faces) in enumerate(volume.tubes):
+        cutter = tube_solids.get(id(vertices)) if tube_solids is not None else None
+        if cutter is None:
+            cutter = _manifold(vertices, faces, f"carving tube {k}")
+            if tube_solids is not None:
+                tube_solids[id(vertices)] = cutter
+        cutters.append(cutter)
     result = manifold3d.Manifold.batch_boolean([base] + cutters, manifold3d.OpType.Subtract) if cutters else base
     status = result.status()
     if status != manifold3d.Error.NoError:

@@ -66,6 +66,9 @@ class PreparedObject:
     solid: manifold3d.Manifold | None
     cracks: tuple[PreparedCrack, ...]
     caches: tuple[SweepCache, ...] = field(default=())
+    #: The last frame's tubes and carving: a frame whose tubes are all unchanged (the crack has
+    #: finished, or has not started yet) reuses it instead of carving again.
+    last: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -154,8 +157,15 @@ def frame_geometry(prepared: tuple[PreparedObject, ...], time: float) -> list[Ob
                 continue
             skeleton = instance_skeleton(crack.surface, crack.skeleton, frame, crack.scale)
             tubes.extend(carving_volume(skeleton, frame.template, crack.scale, cache=cache).tubes)
-        if tubes:
-            cracked = carve(item.mesh, CarvingVolume(tuple(tubes), (), 0), item.solid)
+        identity = tuple(id(vertices) for vertices, _ in tubes)
+        if tubes and item.last.get("identity") == identity:
+            cracked = item.last["cracked"]
+        elif tubes:
+            # Solids of tubes unchanged since the last frame are reused; only this frame's are kept.
+            previous = item.last.get("solids", {})
+            solids = {key: previous[key] for key in identity if key in previous}
+            cracked = carve(item.mesh, CarvingVolume(tuple(tubes), (), 0), item.solid, solids)
+            item.last.update(identity=identity, cracked=cracked, tubes=tubes, solids=solids)  # tubes kept alive: ids stay unique
         else:
             mesh = item.mesh
             cracked = CrackedMesh(mesh.vertices, mesh.faces, np.zeros(len(mesh.faces), dtype=bool), signed_volume(mesh.vertices, mesh.faces))

@@ -239,7 +239,10 @@ class MitsubaRenderer:
             layers["depth"] = parts["depth"].reshape(beauty.shape[0], beauty.shape[1], 1)
         if "crack" in self.aovs:
             layers["crack"] = self._crack_mask(seed + 1)
-        return Frame(beauty, layers, clock.perf_counter() - started)
+        seconds = clock.perf_counter() - started
+        # Meshes change size every frame: Dr.Jit's allocation cache would keep every size it saw.
+        self.dr.flush_malloc_cache()
+        return Frame(beauty, layers, seconds)
 
 
 def _non_empty(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

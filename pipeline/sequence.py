@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from pipeline import __version__
 from pipeline.atlas import Atlas
@@ -36,6 +39,25 @@ class SequenceSummary:
                 f"{self.total_seconds:.1f} s in all")
 
 
+class FrameWriter:
+    """Writes EXRs on a background thread while the next frame is computed and rendered: OpenEXR
+    compresses without holding the GIL, so the write overlaps with the render. :meth:`close`
+    waits for every write and re-raises the first failure."""
+
+    def __init__(self) -> None:
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="exr")
+        self._pending: list[Future] = []
+
+    def submit(self, path: Path, beauty: np.ndarray, layers: dict[str, np.ndarray], attributes: dict) -> None:
+        self._pending.append(self._pool.submit(write_exr, path, beauty, layers, attributes))
+
+    def close(self) -> list[Path]:
+        try:
+            return [future.result() for future in self._pending]
+        finally:
+            self._pool.shutdown(wait=True)
+
+
 def output_path(scene: Scene, out_dir: Path, frame: int) -> Path:
     """``<out>/<scene>.<frame:04d>.exr``."""
     return Path(out_dir) / f"{scene.name}.{frame:04d}.exr"
@@ -62,7 +84,7 @@ def render_sequence(scene: Scene, frames: tuple[int, int], out_dir: Path, varian
     renderer = MitsubaRenderer(scene, variant, resolution, spp)
     prepare_seconds = time.perf_counter() - started
     numbers = list(range(frames[0], frames[1] + 1))
-    paths: list[Path] = []
+    writer = FrameWriter()
     geometry_seconds = render_seconds = write_seconds = 0.0
     for done, number in enumerate(numbers, start=1):
         t = scene.frame_time(number)
@@ -78,9 +100,10 @@ def render_sequence(scene: Scene, frames: tuple[int, int], out_dir: Path, varian
             "seed": seed, "spp": int(renderer.spp), "variant": variant, "sceneHash": scene.digest,
             "scene": scene.name,
         }
-        paths.append(write_exr(output_path(scene, out_dir, number), frame.beauty, frame.layers, attributes))
+        writer.submit(output_path(scene, out_dir, number), frame.beauty, frame.layers, attributes)
         write_seconds += time.perf_counter() - wrote
         if progress:
             progress(done, len(numbers), f"frame {number} ({frame.render_seconds:.2f} s render)")
+    paths = writer.close()
     return SequenceSummary(tuple(paths), variant, prepare_seconds, geometry_seconds, render_seconds, write_seconds,
                            time.perf_counter() - started)
