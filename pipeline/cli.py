@@ -136,10 +136,14 @@ def _positive(text: str) -> float:
 
 
 def _progress(done: int, total: int, message: str) -> None:
+    """A progress bar on a terminal; one line per step in logs (render farms read those)."""
     width = 30
     filled = int(width * done / total)
-    print(f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} {message}", end="" if done < total else "\n",
-          file=sys.stderr, flush=True)
+    bar = f"[{'#' * filled}{'.' * (width - filled)}] {done}/{total} {message}"
+    if sys.stderr.isatty():
+        print(f"\r{bar}", end="" if done < total else "\n", file=sys.stderr, flush=True)
+    else:
+        print(bar, file=sys.stderr, flush=True)
 
 
 def command_grow(arguments: argparse.Namespace) -> int:
