@@ -61,26 +61,36 @@ def densify(chain: Chain, count: int) -> Chain:
     return Chain(along(chain.points), normals, directions, along(chain.sections))
 
 
-def single_tube_reference(mesh: SurfaceMesh, template: CrackTemplate, scale: float, triangles: int) -> float:
-    """Seconds manifold3d takes to subtract one tube of about ``triangles`` triangles from ``mesh``."""
-    line = CrackPattern(2, (Arc(0, 1, 2.0, 0.0),))
+def _subtract_one_tube(mesh: SurfaceMesh, pattern: CrackPattern, template: CrackTemplate, scale: float,
+                       triangles: int) -> tuple[float, int, float]:
+    """Map a single-chain ``pattern`` with the template's root profile, sweep it into one tube of
+    about ``triangles`` triangles, and time manifold3d subtracting it from ``mesh``.
+
+    Returns: seconds, the tube's triangle count, the chain's length on the surface.
+    """
     profile = template.profiles[0].curves[0]
-    line_template = CrackTemplate("line", "stone", line, tuple(NodeProfiles.uniform(line.ways(n), profile) for n in range(2)))
-    skeleton = map_pattern(mesh, line, top_anchor(mesh), np.array([1.0, 0.0, 0.0]), scale)
-    chain = build_chains(skeleton, line_template, scale)[0]
+    single = CrackTemplate("reference", "stone", pattern,
+                           tuple(NodeProfiles.uniform(pattern.ways(n), profile) for n in range(pattern.node_count)))
+    skeleton = map_pattern(mesh, pattern, top_anchor(mesh), np.array([1.0, 0.0, 0.0]), scale)
+    chain = build_chains(skeleton, single, scale)[0]
     ring = chain.sections.shape[1]
-    tube = chain_tube(densify(chain, max(2, triangles // (2 * ring))))
-    cutter = manifold3d.Manifold(manifold3d.Mesh64(np.array(tube[0], order="C"), np.array(tube[1], dtype=np.uint64, order="C")))
+    vertices, faces = chain_tube(densify(chain, max(2, triangles // (2 * ring))))
+    cutter = manifold3d.Manifold(manifold3d.Mesh64(np.array(vertices, order="C"), np.array(faces, dtype=np.uint64, order="C")))
     base = object_solid(mesh)
     started = time.perf_counter()
-    result = manifold3d.Manifold.batch_boolean([base, cutter], manifold3d.OpType.Subtract)
-    result.to_mesh64()
-    return time.perf_counter() - started, len(tube[1])
+    manifold3d.Manifold.batch_boolean([base, cutter], manifold3d.OpType.Subtract).to_mesh64()
+    return time.perf_counter() - started, len(faces), float(sum(arc.length for arc in skeleton.arcs))
+
+
+def single_tube_reference(mesh: SurfaceMesh, template: CrackTemplate, scale: float, triangles: int) -> tuple[float, int]:
+    """One straight tube (a single arc of two pattern units) of about ``triangles`` triangles."""
+    seconds, count, _ = _subtract_one_tube(mesh, CrackPattern(2, (Arc(0, 1, 2.0, 0.0),)), template, scale, triangles)
+    return seconds, count
 
 
 def spiral_tube_reference(mesh: SurfaceMesh, template: CrackTemplate, scale: float, length: float, triangles: int) -> tuple[float, int, float]:
-    """Seconds to subtract one spiral tube as long as the whole crack (pattern units ``length``)
-    and of about ``triangles`` triangles: the same amount of surface cut by a single operand."""
+    """One spiral tube as long as the whole crack (pattern units ``length``) and of about
+    ``triangles`` triangles: the same amount of surface cut, by a single operand."""
     from pipeline.pattern import LayoutGraph
 
     spacing = 4.0 * template.max_radius()          # turns far enough apart not to touch
@@ -88,21 +98,8 @@ def spiral_tube_reference(mesh: SurfaceMesh, template: CrackTemplate, scale: flo
     theta_end = np.sqrt(2 * length / b)            # arc length of r = b θ is about b θ² / 2
     theta = np.sqrt(np.linspace(0.0, theta_end**2, 4000))[1:] + 2 * np.pi
     points = np.column_stack([b * theta * np.cos(theta), b * theta * np.sin(theta)])
-    points = np.vstack([[0.0, 0.0], points - points[0]])[1:]
     layout = LayoutGraph(points - points[0], np.column_stack([np.arange(len(points) - 1), np.arange(1, len(points))]))
-    spiral = CrackPattern.from_layout(layout)
-    profile = template.profiles[0].curves[0]
-    spiral_template = CrackTemplate("spiral", "stone", spiral, tuple(NodeProfiles.uniform(spiral.ways(n), profile) for n in range(spiral.node_count)))
-    skeleton = map_pattern(mesh, spiral, top_anchor(mesh), np.array([1.0, 0.0, 0.0]), scale)
-    chain = build_chains(skeleton, spiral_template, scale)[0]
-    ring = chain.sections.shape[1]
-    tube = chain_tube(densify(chain, max(2, triangles // (2 * ring))))
-    cutter = manifold3d.Manifold(manifold3d.Mesh64(np.array(tube[0], order="C"), np.array(tube[1], dtype=np.uint64, order="C")))
-    base = object_solid(mesh)
-    started = time.perf_counter()
-    result = manifold3d.Manifold.batch_boolean([base, cutter], manifold3d.OpType.Subtract)
-    result.to_mesh64()
-    return time.perf_counter() - started, len(tube[1]), float(sum(skeleton.arcs[k].length for k in range(len(skeleton.arcs))))
+    return _subtract_one_tube(mesh, CrackPattern.from_layout(layout), template, scale, triangles)
 
 
 def stage_times(mesh: SurfaceMesh, template: CrackTemplate, scale: float, repeats: int = 3) -> dict[str, float]:
