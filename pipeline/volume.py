@@ -153,8 +153,10 @@ def _blend_profile(at_zero: ProfileCurve, at_one: ProfileCurve, fraction: float)
     return ProfileCurve._trusted(points, closed)
 
 
-def _arc_sections(oriented: _OrientedArc, count: int) -> np.ndarray:
+def _arc_sections(oriented: _OrientedArc, count: int, scale: float) -> np.ndarray:
+    """Sections ``(k, p, 2)`` at the arc's vertices, in object units (profiles are in pattern units)."""
     a, b, closed = _closed_samples(oriented.start, oriented.end, count)
+    a, b = a * scale, b * scale
     lengths = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(oriented.points, axis=0), axis=1))])
     fraction = np.clip(lengths / oriented.full_length, 0.0, 1.0) if oriented.full_length > 0 else np.zeros(len(lengths))
     sections = (1.0 - fraction)[:, None, None] * a[None] + fraction[:, None, None] * b[None]
@@ -229,7 +231,7 @@ def _chain_of(run: list[tuple[int, bool]], skeleton: Skeleton, template: CrackTe
     points, normals, directions, sections = [], [], [], []
     for position, (index, forward) in enumerate(run):
         oriented = _orient(skeleton.arcs[index], template, scale, forward)
-        arc_sections = _arc_sections(oriented, count)
+        arc_sections = _arc_sections(oriented, count, scale)
         if sections and arc_sections.shape[1] == sections[-1].shape[1]:
             arc_sections = _align_cyclic(sections[-1][-1], arc_sections)
         if position > 0:
