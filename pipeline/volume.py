@@ -32,6 +32,7 @@ itself (Fig. 7). Resampled chains have none: after merging every segment is at l
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import manifold3d
@@ -103,16 +104,19 @@ def _closed_samples(start: ProfileCurve, end: ProfileCurve, count: int) -> tuple
     return a, b, closed
 
 
-def _with_lid(section: np.ndarray) -> np.ndarray:
-    """Close open sections ``(..., p, 2)`` with two points half a radius above the surface."""
-    radius = np.linalg.norm(section, axis=-1).max(axis=-1, keepdims=True)
-    height = -0.5 * radius
-    first, last = section[..., 0, :], section[..., -1, :]
-    lid = np.stack([np.concatenate([last[..., :1], height], axis=-1), np.concatenate([first[..., :1], height], axis=-1)], axis=-2)
-    ring = np.concatenate([section, lid], axis=-2)
-    # Counter-clockwise in (u, v): reverse where the curve ran the other way.
-    flip = polygon_area(ring) < 0
-    ring[flip] = ring[flip][..., ::-1, :]
+def _with_lid(sections: np.ndarray) -> np.ndarray:
+    """Close the open sections ``(k, p, 2)`` of one arc with two points half a radius above the
+    surface, counter-clockwise in ``(u, v)``. The sections of an arc are blends of two matched
+    samplings, so they all run the same way round: one orientation test serves them all."""
+    k, p = sections.shape[:2]
+    ring = np.empty((k, p + 2, 2))
+    ring[:, :p] = sections
+    height = -0.5 * np.sqrt((sections**2).sum(axis=2).max(axis=1))
+    ring[:, p, 0], ring[:, p + 1, 0] = sections[:, -1, 0], sections[:, 0, 0]
+    ring[:, p, 1] = ring[:, p + 1, 1] = height
+    largest = int(np.argmax(height * -1.0))
+    if polygon_area(ring[largest]) < 0:
+        ring = ring[:, ::-1]
     return ring
 
 
@@ -277,50 +281,59 @@ def _frame_blend(normal_a: np.ndarray, normal_b: np.ndarray, direction_a: np.nda
 def resample_chain(chain: Chain) -> Chain:
     """Merge vertices whose sections may intersect, then split segments too long for their
     sections (see the module docstring). The chain's end vertices stay where they are."""
-    points, normals, directions, sections = list(chain.points), list(chain.normals), list(chain.directions), list(chain.sections)
-    radii = list(chain.radii)
+    points = chain.points.tolist()  # plain floats: the merge loop is sequential
+    radii = chain.radii.tolist()
+    normals, directions, sections = chain.normals, chain.directions, chain.sections
     last = len(points) - 1
     # Merging, greedily from the start; an end vertex absorbs its neighbour instead of moving.
-    keep_p, keep_n, keep_d, keep_x, keep_r = [points[0]], [normals[0]], [directions[0]], [sections[0]], [radii[0]]
-    fixed = [True]
+    # Each kept vertex is an original one (``source``) or a blend of two kept ones (``blends``).
+    keep_p, keep_r, fixed = [points[0]], [radii[0]], [True]
+    keep_n, keep_d, keep_x = [normals[0]], [directions[0]], [sections[0]]
     for k in range(1, len(points)):
-        gap = np.linalg.norm(points[k] - keep_p[-1])
+        gap = math.dist(points[k], keep_p[-1])
         if gap < keep_r[-1] + radii[k] and not (fixed[-1] and k == last and len(keep_p) == 1):
             if k == last and not chain.loop:
                 # Keep the end vertex; drop the interior one before it (unless that is the start).
-                if fixed[-1]:
-                    keep_p.append(points[k]); keep_n.append(normals[k]); keep_d.append(directions[k])  # noqa: E702
-                    keep_x.append(sections[k]); keep_r.append(radii[k]); fixed.append(True)  # noqa: E702
-                else:
-                    keep_p[-1], keep_n[-1], keep_d[-1], keep_x[-1], keep_r[-1] = points[k], normals[k], directions[k], sections[k], radii[k]
-                    fixed[-1] = True
+                if not fixed[-1]:
+                    keep_p.pop(); keep_r.pop(); fixed.pop(); keep_n.pop(); keep_d.pop(); keep_x.pop()  # noqa: E702
+                keep_p.append(points[k]); keep_r.append(radii[k]); fixed.append(True)  # noqa: E702
+                keep_n.append(normals[k]); keep_d.append(directions[k]); keep_x.append(sections[k])  # noqa: E702
                 continue
             if fixed[-1]:
                 continue  # the start absorbs it
             total = keep_r[-1] + radii[k]
             wa, wb = (keep_r[-1] / total, radii[k] / total) if total > 0 else (0.5, 0.5)
-            keep_p[-1] = wa * keep_p[-1] + wb * points[k]
+            keep_p[-1] = [wa * a + wb * b for a, b in zip(keep_p[-1], points[k])]
             keep_n[-1], keep_d[-1] = _frame_blend(keep_n[-1], normals[k], keep_d[-1], directions[k], wa, wb)
             keep_x[-1] = wa * keep_x[-1] + wb * sections[k]
-            keep_r[-1] = float(np.linalg.norm(keep_x[-1], axis=1).max())
+            keep_r[-1] = float(np.sqrt((keep_x[-1] ** 2).sum(axis=1).max()))
         else:
-            keep_p.append(points[k]); keep_n.append(normals[k]); keep_d.append(directions[k])  # noqa: E702
-            keep_x.append(sections[k]); keep_r.append(radii[k]); fixed.append(k == last)  # noqa: E702
-    # Splitting.
-    out_p, out_n, out_d, out_x = [keep_p[0]], [keep_n[0]], [keep_d[0]], [keep_x[0]]
-    for k in range(1, len(keep_p)):
-        gap = float(np.linalg.norm(keep_p[k] - keep_p[k - 1]))
-        reach = keep_r[k - 1] + keep_r[k]
-        pieces = int(np.ceil(gap / (2 * reach))) if reach > 0 and gap > 2 * reach else 1
-        for piece in range(1, pieces):
-            lam = piece / pieces
-            out_p.append((1 - lam) * keep_p[k - 1] + lam * keep_p[k])
-            normal, direction = _frame_blend(keep_n[k - 1], keep_n[k], keep_d[k - 1], keep_d[k], 1 - lam, lam)
-            out_n.append(normal)
-            out_d.append(direction)
-            out_x.append((1 - lam) * keep_x[k - 1] + lam * keep_x[k])
-        out_p.append(keep_p[k]); out_n.append(keep_n[k]); out_d.append(keep_d[k]); out_x.append(keep_x[k])  # noqa: E702
-    return Chain(np.array(out_p), np.array(out_n), np.array(out_d), np.array(out_x), chain.loop)
+            keep_p.append(points[k]); keep_r.append(radii[k]); fixed.append(k == last)  # noqa: E702
+            keep_n.append(normals[k]); keep_d.append(directions[k]); keep_x.append(sections[k])  # noqa: E702
+    p, r = np.array(keep_p), np.array(keep_r)
+    n, d, x = np.array(keep_n), np.array(keep_d), np.array(keep_x)
+    # Splitting, all segments at once: the fewest equal pieces no longer than 2 (r_i + r_j).
+    gaps = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    reach = r[:-1] + r[1:]
+    pieces = np.where((reach > 0) & (gaps > 2 * reach), np.ceil(gaps / np.where(reach > 0, 2 * reach, 1.0)), 1).astype(np.int64)
+    if len(pieces) == 0 or pieces.max() == 1:
+        return Chain(p, n, d, x, chain.loop)
+    segment = np.repeat(np.arange(len(pieces)), pieces)            # the segment each output vertex starts in
+    lam = (np.arange(len(segment)) - np.repeat(np.cumsum(pieces) - pieces, pieces)) / pieces[segment]
+    a, b = segment, segment + 1
+    out_p = (1 - lam)[:, None] * p[a] + lam[:, None] * p[b]
+    out_x = (1 - lam)[:, None, None] * x[a] + lam[:, None, None] * x[b]
+    out_n = (1 - lam)[:, None] * n[a] + lam[:, None] * n[b]
+    out_n /= np.linalg.norm(out_n, axis=1, keepdims=True)
+    out_d = (1 - lam)[:, None] * d[a] + lam[:, None] * d[b]
+    out_d -= np.einsum("ij,ij->i", out_d, out_n)[:, None] * out_n
+    length = np.linalg.norm(out_d, axis=1, keepdims=True)
+    out_d = np.where(length > 1e-12, out_d / np.where(length > 1e-12, length, 1.0), d[a])
+    # Vertices at λ = 0 are the kept ones themselves: copy them exactly.
+    exact = lam == 0
+    out_p[exact], out_n[exact], out_d[exact], out_x[exact] = p[a[exact]], n[a[exact]], d[a[exact]], x[a[exact]]
+    return Chain(np.vstack([out_p, p[-1:]]), np.vstack([out_n, n[-1:]]), np.vstack([out_d, d[-1:]]),
+                 np.concatenate([out_x, x[-1:]]), chain.loop)
 
 
 def folded_segments(chain: Chain) -> int:

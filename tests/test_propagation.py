@@ -110,12 +110,10 @@ def test_growth_is_monotonic_ends_at_f_and_starts_empty(key: str, speed: float, 
     first, second = instance(timing, t1), instance(timing, t1 + dt)
     if first.template is None:
         return
-    later = {(int(a), f) for a, f in zip(second.arc_of, second.fraction)}
     share_later = dict(zip(second.arc_of.tolist(), second.fraction.tolist()))
     for arc, share in zip(first.arc_of.tolist(), first.fraction.tolist()):
-        assert arc in share_later and share_later[arc] >= share - 1e-12
-    assert set(first.node_of[: first.template.pattern.node_count].tolist()) <= set(second.node_of.tolist()) | set()
-    assert later is not None
+        assert arc in share_later and share_later[arc] >= share - 1e-12  # arcs only grow
+    assert set(first.node_of.tolist()) <= set(second.node_of.tolist())  # nodes only appear
 
 
 @settings(max_examples=20, deadline=None)
