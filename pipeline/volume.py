@@ -394,10 +394,11 @@ def chain_tube(chain: Chain) -> tuple[np.ndarray, np.ndarray]:
     count = len(all_rings)
     i = np.arange(p)
     j = (i + 1) % p
-    for k in range(count - 1 + (1 if chain.loop else 0)):
-        a, b = k * p, ((k + 1) % count) * p
-        faces.append(np.column_stack([a + i, b + i, b + j]))
-        faces.append(np.column_stack([a + i, b + j, a + j]))
+    strips = np.arange(count - 1 + (1 if chain.loop else 0))
+    a = (strips * p)[:, None]
+    b = (((strips + 1) % count) * p)[:, None]
+    faces.append(np.stack([a + i, b + i, b + j], axis=-1).reshape(-1, 3))
+    faces.append(np.stack([a + i, b + j, a + j], axis=-1).reshape(-1, 3))
     last = (count - 1) * p
     if not chain.loop:
         phi = np.radians(DOME_ANGLE)
