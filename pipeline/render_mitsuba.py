@@ -139,8 +139,7 @@ class MitsubaRenderer:
         props["bsdf"] = mi.load_dict(bsdf_dict(material))
         mesh = mi.Mesh(name, len(vertices), len(faces), props=props, has_vertex_normals=False)
         params = mi.traverse(mesh)
-        params[POSITIONS_KEY] = mi.Float(np.ascontiguousarray(vertices, dtype=np.float32).ravel())
-        params[FACES_KEY] = mi.UInt32(np.ascontiguousarray(faces, dtype=np.uint32).ravel())
+        _assign(params, POSITIONS_KEY, FACES_KEY, vertices, faces)
         params.update()
         return mesh
 
@@ -194,8 +193,7 @@ class MitsubaRenderer:
             for part, vertices, faces in (("surface", item.surface_vertices, item.surface_faces),
                                           ("crack", item.crack_vertices, item.crack_faces)):
                 vertices, faces = _non_empty(vertices, faces)
-                params[f"{item.name}_{part}.{POSITIONS_KEY}"] = mi.Float(np.ascontiguousarray(vertices, dtype=np.float32).ravel())
-                params[f"{item.name}_{part}.{FACES_KEY}"] = mi.UInt32(np.ascontiguousarray(faces, dtype=np.uint32).ravel())
+                _assign(params, f"{item.name}_{part}.{POSITIONS_KEY}", f"{item.name}_{part}.{FACES_KEY}", vertices, faces)
         params["sensor.to_world"] = mi.Transform4f(self._camera_transform(time))
         params.update()
 
@@ -204,9 +202,14 @@ class MitsubaRenderer:
         if self._mask is None:
             crack_shapes = [s for s in self._mi_scene.shapes() if s.id().endswith("_crack")]
 
+            scalar = self.variant.startswith("scalar")
+
             class CrackMask(mi.SamplingIntegrator):
                 def sample(self, scene, sampler, ray, medium=None, active=True):
                     si = scene.ray_intersect(ray, active)
+                    if scalar:  # one sample at a time: plain Python values
+                        hit = bool(si.is_valid()) and any(si.shape == shape for shape in crack_shapes)
+                        return mi.Spectrum(1.0 if hit else 0.0), bool(si.is_valid()), []
                     hit = mi.Bool(False)
                     for shape in crack_shapes:
                         hit |= si.shape == mi.ShapePtr(shape)
@@ -243,6 +246,13 @@ class MitsubaRenderer:
         # Meshes change size every frame: Dr.Jit's allocation cache would keep every size it saw.
         self.dr.flush_malloc_cache()
         return Frame(beauty, layers, seconds)
+
+
+def _assign(params, positions_key: str, faces_key: str, vertices: np.ndarray, faces: np.ndarray) -> None:
+    """Set a mesh's positions and faces together, in the array types of the current variant
+    (Dr.Jit arrays on llvm/cuda, dynamic scalar arrays on scalar variants)."""
+    params[positions_key] = type(params[positions_key])(np.ascontiguousarray(vertices, dtype=np.float32).ravel())
+    params[faces_key] = type(params[faces_key])(np.ascontiguousarray(faces, dtype=np.uint32).ravel())
 
 
 def _non_empty(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -148,3 +148,13 @@ def test_cli_render_bad_options(tmp_path: Path, args: list[str], message: str) -
     result = run("render", str(TINY), *args, "--out", str(tmp_path / "x"))
     assert result.returncode == 2 and message in result.stderr
     assert not (tmp_path / "x").exists()
+
+
+def test_the_scalar_fallback_rebuilds_the_scene_per_frame(tmp_path: Path) -> None:
+    scene = load_scene(TINY, Atlas(ATLAS_ROOT))
+    summary = render_sequence(scene, (0, 2), tmp_path, "scalar_rgb", resolution=(16, 12), spp=2, atlas=Atlas(ATLAS_ROOT))
+    assert len(summary.paths) == 3
+    first, header = read_exr(tmp_path / "tiny_ice.0000.exr")
+    last, _ = read_exr(tmp_path / "tiny_ice.0002.exr")
+    assert header["variant"] == "scalar_rgb" and first["R"].shape == (12, 16)
+    assert first["crack.Y"].sum() == 0.0 and last["crack.Y"].sum() > 0.0
