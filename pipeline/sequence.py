@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ctypes
 import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -37,6 +38,26 @@ class SequenceSummary:
         return (f"wrote {frames} frame(s) to {where}/ ({names}) with {self.variant}: {per_frame:.2f} s per frame "
                 f"(render {self.render_seconds / max(frames, 1):.2f} s, geometry {self.geometry_seconds / max(frames, 1):.2f} s), "
                 f"{self.total_seconds:.1f} s in all")
+
+
+def release_free_memory() -> None:
+    """Give freed heap memory back to the system (glibc's ``malloc_trim``; a no-op elsewhere).
+
+    Each frame allocates and frees meshes, tubes and Boolean scratch of a different size; glibc
+    keeps freed blocks in its arenas, so without this a long sequence's resident memory creeps up
+    although nothing leaks.
+    """
+    global _LIBC
+    if _LIBC is None:
+        try:
+            _LIBC = ctypes.CDLL("libc.so.6")
+        except OSError:
+            _LIBC = False
+    if _LIBC:
+        _LIBC.malloc_trim(0)
+
+
+_LIBC: ctypes.CDLL | bool | None = None
 
 
 class FrameWriter:
@@ -101,6 +122,7 @@ def render_sequence(scene: Scene, frames: tuple[int, int], out_dir: Path, varian
             "scene": scene.name,
         }
         writer.submit(output_path(scene, out_dir, number), frame.beauty, frame.layers, attributes)
+        release_free_memory()
         write_seconds += time.perf_counter() - wrote
         if progress:
             progress(done, len(numbers), f"frame {number} ({frame.render_seconds:.2f} s render)")

@@ -32,7 +32,7 @@ def main(scene_path: Path, frames: int) -> None:
     from pipeline.frames import frame_geometry, prepare
     from pipeline.render_mitsuba import MitsubaRenderer, choose_variant
     from pipeline.scene import load_scene
-    from pipeline.sequence import FrameWriter, output_path
+    from pipeline.sequence import FrameWriter, output_path, release_free_memory
 
     scene = load_scene(scene_path)
     variant = choose_variant(scene.render.variant)
@@ -54,6 +54,7 @@ def main(scene_path: Path, frames: int) -> None:
             frame = renderer.render(objects, t, scene.frame_seed(number))
             wrote = time.perf_counter()
             writer.submit(output_path(scene, Path(out), number), frame.beauty, frame.layers, {"frame": number})
+            release_free_memory()  # as render_sequence does after every frame
             total = time.perf_counter() - began
             rows.append({"render": frame.render_seconds, "outside": total - frame.render_seconds, "geometry": geometry,
                          "write": time.perf_counter() - wrote})
