@@ -30,7 +30,7 @@ import numpy as np
 
 from pipeline.errors import MeshError
 from pipeline.pattern import CrackPattern
-from pipeline.surface import SurfaceMesh, barycentric
+from pipeline.surface import SurfaceMesh
 
 #: A crossing closer than this (relative to the edge length) to a vertex is moved off it.
 VERTEX_NUDGE = 1e-7
@@ -106,7 +106,10 @@ class Skeleton:
 
 def _rotate(direction: np.ndarray, normal: np.ndarray, angle: float) -> np.ndarray:
     """``direction`` turned by ``angle`` about ``normal`` (counter-clockwise seen from the normal's tip)."""
-    return np.cos(angle) * direction + np.sin(angle) * np.cross(normal, direction)
+    d, n = direction.tolist(), normal.tolist()
+    c, s = math.cos(angle), math.sin(angle)
+    side = _cross(n, d)
+    return np.array([c * d[0] + s * side[0], c * d[1] + s * side[1], c * d[2] + s * side[2]])
 
 
 def _tangent(direction: np.ndarray, normal: np.ndarray) -> np.ndarray:
@@ -230,8 +233,16 @@ def walk(mesh: SurfaceMesh, start: SurfacePoint, direction: np.ndarray, length: 
 
 
 def _clamped_barycentric(triangle: np.ndarray, point: np.ndarray) -> np.ndarray:
-    weights = np.clip(barycentric(triangle, point), 0.0, None)
-    return weights / weights.sum()
+    """Barycentric coordinates ``(3,)`` of ``point`` in ``triangle``, clamped into it."""
+    (a, b, c), p = triangle.tolist(), point.tolist()
+    v0, v1, v2 = _sub(b, a), _sub(c, a), _sub(p, a)
+    d00, d01, d11, d20, d21 = _dot(v0, v0), _dot(v0, v1), _dot(v1, v1), _dot(v2, v0), _dot(v2, v1)
+    denominator = d00 * d11 - d01 * d01
+    v = (d11 * d20 - d01 * d21) / denominator
+    w = (d00 * d21 - d01 * d20) / denominator
+    weights = [max(1.0 - v - w, 0.0), max(v, 0.0), max(w, 0.0)]
+    total = weights[0] + weights[1] + weights[2]
+    return np.array([weights[0] / total, weights[1] / total, weights[2] / total])
 
 
 def map_pattern(

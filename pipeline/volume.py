@@ -157,21 +157,6 @@ def _blend_profile(at_zero: ProfileCurve, at_one: ProfileCurve, fraction: float)
     return ProfileCurve._trusted(points, closed)
 
 
-def _arc_sections(oriented: _OrientedArc, count: int, scale: float) -> np.ndarray:
-    """Sections ``(k, p, 2)`` at the arc's vertices, in object units (profiles are in pattern units)."""
-    a, b, closed = _closed_samples(oriented.start, oriented.end, count)
-    a, b = a * scale, b * scale
-    lengths = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(oriented.points, axis=0), axis=1))])
-    fraction = np.clip(lengths / oriented.full_length, 0.0, 1.0) if oriented.full_length > 0 else np.zeros(len(lengths))
-    sections = (1.0 - fraction)[:, None, None] * a[None] + fraction[:, None, None] * b[None]
-    return sections if closed else _with_lid(sections)
-
-
-def _align_cyclic(previous: np.ndarray, rings: np.ndarray) -> np.ndarray:
-    """``rings`` ``(k, p, 2)`` rotated cyclically so that the first matches ``previous`` ``(p, 2)`` best."""
-    return np.roll(rings, -best_cyclic_shift(previous, rings[0]), axis=1)
-
-
 # --- chains --------------------------------------------------------------------------------------
 
 
@@ -204,12 +189,40 @@ def chain_runs(skeleton: Skeleton, template: CrackTemplate) -> list[Run]:
         incident.setdefault(head, []).append((index, False))
     used = np.zeros(len(skeleton.arcs), dtype=bool)
 
+    passed: set[int] = set()
+
+    def arriving(step: tuple[int, bool]) -> np.ndarray:
+        arc = skeleton.arcs[step[0]]
+        return arc.directions[-1] if step[1] else -arc.directions[0]
+
+    def leaving(step: tuple[int, bool]) -> np.ndarray:
+        arc = skeleton.arcs[step[0]]
+        return arc.directions[0] if step[1] else -arc.directions[-1]
+
+    def straightest(key: int, previous: tuple[int, bool]) -> tuple[int, bool] | None:
+        """At an n-ary node, the unused arc that continues ``previous`` most nearly straight
+        (within 45 degrees): a crack runs through a junction and the branches leave it."""
+        if key in passed or key < 0:
+            return None
+        candidates = [(i, ends[i][0] == key and forward) for i, forward in incident[key] if not used[i]]
+        if not candidates:
+            return None
+        incoming = arriving(previous)
+        best = max(candidates, key=lambda step: float(incoming @ leaving(step)))
+        if float(incoming @ leaving(best)) < np.cos(np.radians(45.0)):
+            return None
+        passed.add(key)
+        return best
+
     def follow(start_key: int, first: tuple[int, bool]) -> tuple[list[tuple[int, bool]], bool]:
         run = [first]
         used[first[0]] = True
         key = ends[first[0]][1] if first[1] else ends[first[0]][0]
-        while len(incident.get(key, ())) == 2 and key != start_key:
-            following = next(((i, f) for i, f in incident[key] if not used[i]), None)
+        while key != start_key and len(incident.get(key, ())) >= 2:
+            if len(incident[key]) == 2:
+                following = next(((i, f) for i, f in incident[key] if not used[i]), None)
+            else:
+                following = straightest(key, run[-1])
             if following is None:
                 break
             run.append(following)
@@ -232,37 +245,45 @@ def chain_runs(skeleton: Skeleton, template: CrackTemplate) -> list[Run]:
 
 def _chain_of(run: list[tuple[int, bool]], skeleton: Skeleton, template: CrackTemplate, scale: float,
               count: int, loop: bool) -> Chain:
-    points, normals, directions, sections = [], [], [], []
-    for position, (index, forward) in enumerate(run):
-        oriented = _orient(skeleton.arcs[index], template, scale, forward)
-        arc_sections = _arc_sections(oriented, count, scale)
-        if sections and arc_sections.shape[1] == sections[-1].shape[1]:
-            arc_sections = _align_cyclic(sections[-1][-1], arc_sections)
-        if position > 0:
-            # The shared binary node: one vertex, its direction the bisector of the two arcs'.
-            normal = normals[-1][-1] + oriented.normals[0]
-            normal /= np.linalg.norm(normal)
-            direction = directions[-1][-1] + oriented.directions[0]
-            direction -= (direction @ normal) * normal
-            length = np.linalg.norm(direction)
-            direction = direction / length if length > 1e-12 else oriented.directions[0]
-            normals[-1][-1], directions[-1][-1] = normal, direction
-            sections[-1][-1] = arc_sections[0]
-            points.append(oriented.points[1:])
-            normals.append(oriented.normals[1:].copy())
-            directions.append(oriented.directions[1:].copy())
-            sections.append(arc_sections[1:])
-        else:
-            points.append(oriented.points.copy())
-            normals.append(oriented.normals.copy())
-            directions.append(oriented.directions.copy())
-            sections.append(arc_sections.copy())
-    chain_points = np.concatenate(points)
-    chain_sections = np.concatenate(sections)
-    if loop and len(chain_points) > 2:
-        chain_points, chain_sections = chain_points[:-1], chain_sections[:-1]
-        return Chain(chain_points, np.concatenate(normals)[:-1], np.concatenate(directions)[:-1], chain_sections, loop=True)
-    return Chain(chain_points, np.concatenate(normals), np.concatenate(directions), chain_sections)
+    """Concatenate a run's arcs into a chain and compute every vertex's section at once.
+
+    Each arc gives its end profiles' matched samples (scaled to object units) and the arc-length
+    fraction λ of each of its vertices; the node shared by two arcs is one vertex, with the next
+    arc's section (the same way through the node) and the bisector of the two arcs' frames.
+    """
+    oriented = [_orient(skeleton.arcs[index], template, scale, forward) for index, forward in run]
+    starts, ends, lams = [], [], []
+    closed = False
+    for k, arc in enumerate(oriented):
+        a, b, closed = _closed_samples(arc.start, arc.end, count)
+        a, b = a * scale, b * scale
+        if closed and k > 0:
+            # Start each arc's rings where the previous arc's end ring starts: no twist at the node.
+            shift = best_cyclic_shift(ends[-1], a)
+            a, b = np.roll(a, -shift, axis=0), np.roll(b, -shift, axis=0)
+        starts.append(a)
+        ends.append(b)
+        lengths = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(arc.points, axis=0), axis=1))])
+        lams.append(np.clip(lengths / arc.full_length, 0.0, 1.0) if arc.full_length > 0 else np.zeros(len(lengths)))
+    last = len(oriented) - 1
+    # Every arc but the last gives all its vertices except its end node, which the next arc starts at.
+    take = [slice(None) if k == last else slice(0, -1) for k in range(len(oriented))]
+    points = np.concatenate([arc.points[t] for arc, t in zip(oriented, take)])
+    normals = np.concatenate([arc.normals[t] for arc, t in zip(oriented, take)])
+    directions = np.concatenate([arc.directions[t] for arc, t in zip(oriented, take)])
+    lam = np.concatenate([l[t] for l, t in zip(lams, take)])
+    which = np.concatenate([np.full(len(l[t]), k) for k, (l, t) in enumerate(zip(lams, take))])
+    offsets = np.concatenate([[0], np.cumsum([len(l[t]) for l, t in zip(lams, take)])[:-1]])
+    for k in range(1, len(oriented)):
+        normals[offsets[k]], directions[offsets[k]] = _frame_blend(
+            oriented[k - 1].normals[-1], oriented[k].normals[0], oriented[k - 1].directions[-1], oriented[k].directions[0], 0.5, 0.5)
+    a_all, b_all = np.stack(starts)[which], np.stack(ends)[which]
+    sections = (1.0 - lam)[:, None, None] * a_all + lam[:, None, None] * b_all
+    if not closed:
+        sections = _with_lid(sections)
+    if loop and len(points) > 2:
+        return Chain(points[:-1], normals[:-1], directions[:-1], sections[:-1], loop=True)
+    return Chain(points, normals, directions, sections)
 
 
 # --- adaptive resampling (Section 3.4) ------------------------------------------------------------
@@ -270,12 +291,16 @@ def _chain_of(run: list[tuple[int, bool]], skeleton: Skeleton, template: CrackTe
 
 def _frame_blend(normal_a: np.ndarray, normal_b: np.ndarray, direction_a: np.ndarray, direction_b: np.ndarray,
                  weight_a: float, weight_b: float) -> tuple[np.ndarray, np.ndarray]:
-    normal = weight_a * normal_a + weight_b * normal_b
-    normal /= np.linalg.norm(normal)
-    direction = weight_a * direction_a + weight_b * direction_b
-    direction -= (direction @ normal) * normal
-    length = np.linalg.norm(direction)
-    return normal, (direction / length if length > 1e-12 else direction_a)
+    """The weighted mean of two frames, re-orthonormalized (plain floats: called per vertex)."""
+    na, nb, da, db = normal_a.tolist(), normal_b.tolist(), direction_a.tolist(), direction_b.tolist()
+    n = [weight_a * a + weight_b * b for a, b in zip(na, nb)]
+    length = math.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
+    n = [x / length for x in n]
+    d = [weight_a * a + weight_b * b for a, b in zip(da, db)]
+    along = d[0] * n[0] + d[1] * n[1] + d[2] * n[2]
+    d = [x - along * y for x, y in zip(d, n)]
+    length = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    return np.array(n), (np.array([x / length for x in d]) if length > 1e-12 else direction_a)
 
 
 def resample_chain(chain: Chain) -> Chain:

@@ -41,7 +41,11 @@ def test_chains_run_through_binary_nodes(y_pattern: CrackPattern, square_pattern
     anchor = anchor_at(mesh, [0.0, 0.0, 0.0])
     template = uniform_template(y_pattern, V_PROFILE)
     chains = build_chains(map_pattern(mesh, y_pattern, anchor, np.array([1.0, 0, 0]), 1.0), template, 1.0)
-    assert len(chains) == 3  # the Y's three branches meet at its n-ary node
+    # The crack runs straight on through the Y's n-ary node (turning 45 degrees at most): two chains.
+    assert len(chains) == 2 and sorted(len(c.points) for c in chains)[1] > sorted(len(c.points) for c in chains)[0]
+    sharp = CrackPattern(4, (Arc(0, 1, 1.0, 0.0), Arc(1, 2, 0.5, 1.2), Arc(1, 3, 0.5, -1.2)))
+    chains = build_chains(map_pattern(mesh, sharp, anchor, np.array([1.0, 0, 0]), 1.0), uniform_template(sharp, V_PROFILE), 1.0)
+    assert len(chains) == 3  # no branch continues within 45 degrees: three chains meet there
     straight = CrackPattern(4, (Arc(0, 1, 0.5, 0.0), Arc(1, 2, 0.5, 0.2), Arc(2, 3, 0.5, -0.2)))
     chains = build_chains(map_pattern(mesh, straight, anchor, np.array([1.0, 0, 0]), 1.0), uniform_template(straight, V_PROFILE), 1.0)
     assert len(chains) == 1 and not chains[0].loop
