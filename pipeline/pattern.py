@@ -24,6 +24,7 @@ Leaf nodes have one incident arc, binary nodes two, n-ary nodes more.
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
 from functools import cached_property
@@ -262,6 +263,10 @@ class CrackPattern:
         headings.setflags(write=False)
         return headings
 
+    @cached_property
+    def _position_list(self) -> list[list[float]]:
+        return self.positions.tolist()
+
     def layout_graph(self) -> LayoutGraph:
         """The pattern as plane positions and undirected edges."""
         edges = np.array([(a.tail, a.head) for a in self.arcs], dtype=np.int64).reshape(-1, 2)
@@ -374,6 +379,12 @@ class CrackPattern:
             return ((-1, -1),)
         if len(around) == 1:
             return ((around[0], -1), (-1, around[0]))
+        if len(around) == 2:  # the general rule below, without numpy: it runs once per node per frame
+            points = self._position_list
+            x, y = points[node]
+            angles = [math.atan2(points[k][1] - y, points[k][0] - x) for k in around]
+            first, second = (around[0], around[1]) if angles[0] <= angles[1] else (around[1], around[0])
+            return ((first, second), (second, first))
         offsets = self.positions[list(around)] - self.positions[node]
         order = np.argsort(np.arctan2(offsets[:, 1], offsets[:, 0]), kind="stable")
         ring = [around[i] for i in order]

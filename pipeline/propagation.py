@@ -230,7 +230,8 @@ def instance(timing: TimedTemplate, t0: float) -> Instance:
                 curve = source.curves[0]
             curves.append(curve if growth >= 1.0 else curve.scaled(growth))
         profiles.append(NodeProfiles(ways, tuple(curves)))
-    frame = CrackTemplate(template.name, template.material, cut, tuple(profiles), template.description, template.synthesis)
+    # Consistent by construction (ways from the cut pattern, profiles from F): no re-validation.
+    frame = CrackTemplate._trusted(template.name, template.material, cut, tuple(profiles), template.description, template.synthesis)
     return Instance(frame, float(t0), np.array(node_of, dtype=np.int64), np.array(arc_of, dtype=np.int64), np.array(fraction))
 
 

@@ -108,6 +108,17 @@ class CrackTemplate:
         if problems:
             raise TemplateError(problems)
 
+    @classmethod
+    def _trusted(cls, name: str, material: str, pattern: CrackPattern, profiles: tuple[NodeProfiles, ...],
+                 description: str = "", synthesis: Mapping[str, Any] | None = None) -> CrackTemplate:
+        """A template built by code that guarantees its consistency (an instance F(t0) of a valid
+        template): skips the per-node checks, which would dominate a frame's cost."""
+        template = object.__new__(cls)
+        for key, value in (("name", name), ("material", material), ("pattern", pattern), ("profiles", tuple(profiles)),
+                           ("description", description), ("synthesis", synthesis or {})):
+            object.__setattr__(template, key, value)
+        return template
+
     def problems(self) -> list[str]:
         """Every inconsistency between pattern and profiles, as ``nodes[i].profiles: ...`` lines."""
         problems: list[str] = []

@@ -226,3 +226,15 @@ def test_grow_refuses_a_file_as_output_folder(tmp_path: Path) -> None:
     result = run_cli("grow", str(DATA / "cube.off"), "--template", "stone/branching", "--at", "0,0,1", "--toward", "1,0,0",
                      "--frames", "0-1", "--fps", "24", "-o", str(target))
     assert result.returncode == 2 and "is not a folder" in result.stderr
+
+
+@pytest.mark.parametrize("key", KEYS)
+def test_instances_are_valid_templates(key: str) -> None:
+    from pipeline.template import CrackTemplate
+
+    template = Atlas(ATLAS_ROOT).load(key)
+    timing = timed(template, 1.0, 0.3)
+    for t0 in np.linspace(0.0, timing.end_time, 7):
+        frame = instance(timing, float(t0)).template
+        # Built without re-validation: re-validating must find nothing.
+        CrackTemplate(frame.name, frame.material, frame.pattern, frame.profiles, frame.description, frame.synthesis)
