@@ -353,7 +353,7 @@ def _render(table: Any, problems: _Problems) -> RenderSettings | None:
         aovs = list(AOVS)
     for k, aov in enumerate(aovs):
         if aov not in AOVS:
-            problems.add(f"render.aovs", f"unknown AOV {aov!r}{did_you_mean(aov, AOVS)}; known: {', '.join(AOVS)}")
+            problems.add("render.aovs", f"unknown AOV {aov!r}{did_you_mean(aov, AOVS)}; known: {', '.join(AOVS)}")
     return RenderSettings((resolution[0], resolution[1]), spp, depth, (frames[0], frames[1]), float(fps), variant,
                           tuple(a for a in aovs if a in AOVS))
 

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from conftest import REPO
 from pipeline.errors import MeshError
 from pipeline.pattern import Arc, CrackPattern
-from pipeline.skeleton import SurfacePoint, anchor_at, anchor_by_ray, map_pattern, walk
+from pipeline.skeleton import anchor_at, anchor_by_ray, map_pattern, walk
 from pipeline.surface import SurfaceMesh
 
 

@@ -23,7 +23,7 @@ sys.path.insert(0, str(HERE))
 
 from bench_synthesis import PANE_RECIPE  # noqa: E402
 
-from pipeline.carve import carve, object_solid  # noqa: E402
+from pipeline.carve import object_solid  # noqa: E402
 from pipeline.cracking import crack_mesh  # noqa: E402
 from pipeline.mesh_files import load_mesh  # noqa: E402
 from pipeline.pattern import Arc, CrackPattern  # noqa: E402
@@ -31,7 +31,7 @@ from pipeline.skeleton import anchor_at, anchor_by_ray, map_pattern  # noqa: E40
 from pipeline.surface import SurfaceMesh  # noqa: E402
 from pipeline.synthesis import synthesize  # noqa: E402
 from pipeline.template import CrackTemplate, NodeProfiles  # noqa: E402
-from pipeline.volume import Chain, build_chains, carving_volume, chain_tube  # noqa: E402
+from pipeline.volume import Chain, build_chains, chain_tube  # noqa: E402
 
 DATA = HERE.parent / "data"
 
