@@ -7,12 +7,12 @@ Files are written to a temporary name and renamed: a reader never sees half a fr
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import OpenEXR
+
+from pipeline.atomic import replacing
 
 #: Layer name -> channel suffixes, in file order.
 LAYERS = {"albedo": ("R", "G", "B"), "N": ("X", "Y", "Z"), "depth": ("Z",), "crack": ("Y",)}
@@ -37,15 +37,8 @@ def write_exr(path: Path, beauty: np.ndarray, layers: dict[str, np.ndarray], att
     header.update({key: (value if isinstance(value, str) else float(value) if isinstance(value, float) else int(value))
                    for key, value in attributes.items()})
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".exr", dir=path.parent)
-    os.close(handle)
-    try:
-        OpenEXR.File(header, channels).write(temporary)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
+    with replacing(path) as temporary:
+        OpenEXR.File(header, channels).write(str(temporary))
     return path
 
 
