@@ -13,7 +13,7 @@ import manifold3d
 import numpy as np
 
 from pipeline.errors import CrackleError
-from pipeline.surface import SurfaceMesh
+from pipeline.surface import SurfaceMesh, signed_volume
 from pipeline.volume import CarvingVolume
 
 
@@ -36,6 +36,11 @@ class CrackedMesh:
     faces: np.ndarray
     crack: np.ndarray
     volume: float
+
+    @classmethod
+    def untouched(cls, mesh: SurfaceMesh) -> CrackedMesh:
+        """The object as it is: no crack (yet), every face original surface."""
+        return cls(mesh.vertices, mesh.faces, np.zeros(len(mesh.faces), dtype=bool), signed_volume(mesh.vertices, mesh.faces))
 
     @property
     def triangle_count(self) -> int:

@@ -17,10 +17,10 @@ from pipeline.atlas import Atlas
 from pipeline.carrier import carrier_surface
 from pipeline.carve import CrackedMesh, carve, object_solid
 from pipeline.errors import MeshError
-from pipeline.mesh_files import load_mesh, signed_volume
+from pipeline.mesh_files import load_mesh
 from pipeline.propagation import TimedTemplate, TimingError, instance, instance_skeleton, timed
 from pipeline.skeleton import Skeleton, SurfacePoint, anchor_at, anchor_by_ray, map_pattern
-from pipeline.surface import SurfaceMesh
+from pipeline.surface import SurfaceMesh, signed_volume
 from pipeline.synthesis import synthesize
 from pipeline.template import CrackTemplate
 from pipeline.volume import CarvingVolume, SweepCache, carving_volume
@@ -205,8 +205,7 @@ def grow(mesh: SurfaceMesh, timing: TimedTemplate, anchor: SurfacePoint, toward:
         start = anchor_at(surface, anchor.position(mesh), tolerance=np.inf)
     full = map_pattern(surface, timing.template.pattern, start, toward, scale)
     solid = object_solid(mesh)
-    untouched = CrackedMesh(mesh.vertices, mesh.faces, np.zeros(len(mesh.faces), dtype=bool),
-                            signed_volume(mesh.vertices, mesh.faces))
+    untouched = CrackedMesh.untouched(mesh)
     tubes_cache = SweepCache()  # chains that stopped changing are swept once per sequence
     for t in times:
         tubes_cache.next_frame()
@@ -239,7 +238,7 @@ def load_template(atlas: Atlas, key: str, seed: int | None) -> CrackTemplate:
 
 def _untouched(mesh: SurfaceMesh, seconds: float, notices: tuple[str, ...]) -> CrackResult:
     """The result of a crack that has not started: the object as it was."""
-    cracked = CrackedMesh(mesh.vertices, mesh.faces, np.zeros(len(mesh.faces), dtype=bool), signed_volume(mesh.vertices, mesh.faces))
+    cracked = CrackedMesh.untouched(mesh)
     skeleton = Skeleton(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=bool), ())
     return CrackResult(mesh, skeleton, CarvingVolume((), (), 0), cracked,
                        {"map": 0.0, "sweep": 0.0, "boolean": 0.0, "total": seconds}, notices)

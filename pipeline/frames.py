@@ -19,7 +19,7 @@ from pipeline.carve import CrackedMesh, carve, object_solid
 from pipeline.carrier import carrier_surface
 from pipeline.cracking import DEFAULT_SCALE, default_timing, load_template, resolve_anchor
 from pipeline.errors import CrackleError
-from pipeline.mesh_files import load_mesh, signed_volume
+from pipeline.mesh_files import load_mesh
 from pipeline.propagation import TimedTemplate, instance, instance_skeleton
 from pipeline.scene import Scene, SceneError, SceneObject
 from pipeline.skeleton import Skeleton, anchor_at, map_pattern
@@ -167,8 +167,7 @@ def frame_geometry(prepared: tuple[PreparedObject, ...], time: float) -> list[Ob
             cracked = carve(item.mesh, CarvingVolume(tuple(tubes), (), 0), item.solid, solids)
             item.last.update(identity=identity, cracked=cracked, tubes=tubes, solids=solids)  # tubes kept alive: ids stay unique
         else:
-            mesh = item.mesh
-            cracked = CrackedMesh(mesh.vertices, mesh.faces, np.zeros(len(mesh.faces), dtype=bool), signed_volume(mesh.vertices, mesh.faces))
+            cracked = CrackedMesh.untouched(item.mesh)
         frames.append(_split(item, cracked))
     return frames
 

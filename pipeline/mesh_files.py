@@ -17,7 +17,7 @@ import numpy as np
 
 from pipeline.atomic import write_atomically
 from pipeline.errors import MeshError
-from pipeline.surface import SurfaceMesh
+from pipeline.surface import SurfaceMesh, signed_volume
 
 READ_SUFFIXES = (".off", ".ply", ".obj", ".stl", ".glb", ".gltf")
 WRITE_SUFFIXES = (".ply", ".obj", ".glb")
@@ -38,12 +38,6 @@ class LoadedMesh:
     flipped: bool
     capped_faces: np.ndarray
     holes: int
-
-
-def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
-    """Volume enclosed by a closed mesh, positive when its faces point outward."""
-    a, b, c = vertices[faces[:, 0]], vertices[faces[:, 1]], vertices[faces[:, 2]]
-    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
 
 
 def boundary_loops(faces: np.ndarray) -> list[np.ndarray]:

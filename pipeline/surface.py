@@ -152,6 +152,12 @@ class SurfaceMesh:
         return face, np.array([1.0 - u[face] - v[face], u[face], v[face]])
 
 
+def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
+    """Volume enclosed by a closed mesh, positive when its faces point outward."""
+    a, b, c = vertices[faces[:, 0]], vertices[faces[:, 1]], vertices[faces[:, 2]]
+    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+
+
 def barycentric(triangle: np.ndarray, point: np.ndarray) -> np.ndarray:
     """Barycentric coordinates ``(3,)`` of ``point`` projected into ``triangle`` ``(3, 3)``."""
     a, b, c = triangle

@@ -41,6 +41,7 @@ import numpy as np
 from pipeline.errors import CrackleError
 from pipeline.profile import ProfileCurve, best_cyclic_shift, matched_samples, polygon_area
 from pipeline.skeleton import Skeleton, SkeletonArc
+from pipeline.surface import signed_volume
 from pipeline.template import CrackTemplate
 
 #: Points sampled along each profile curve (open profiles get two lid points more).
@@ -464,12 +465,7 @@ class CarvingVolume:
 
     def volume(self) -> float:
         """Sum of the tubes' volumes (overlaps at junctions counted twice)."""
-        return float(sum(_signed_volume(v, f) for v, f in self.tubes))
-
-
-def _signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
-    a, b, c = vertices[faces[:, 0]], vertices[faces[:, 1]], vertices[faces[:, 2]]
-    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+        return float(sum(signed_volume(v, f) for v, f in self.tubes))
 
 
 class SweepCache:
@@ -536,7 +532,7 @@ def carving_volume(skeleton: Skeleton, template: CrackTemplate, scale: float, re
             chain = resample_chain(chain)
         chain_folds = folded_segments(chain) if resample else chain_raw_folds
         vertices, faces = chain_tube(chain)
-        if _signed_volume(vertices, faces) < 0:
+        if signed_volume(vertices, faces) < 0:
             faces = faces[:, ::-1]
         chains.append(chain)
         tubes.append((vertices, faces))

@@ -21,9 +21,9 @@ from pipeline.carrier import carrier_surface
 from pipeline.carve import CarveError, carve
 from pipeline.cracking import DEFAULT_SCALE, CrackRequest, crack_mesh, crack_object, load_template, resolve_anchor
 from pipeline.errors import MeshError
-from pipeline.mesh_files import boundary_loops, cap_holes, load_mesh, ply_bytes, signed_volume, write_mesh
+from pipeline.mesh_files import boundary_loops, cap_holes, load_mesh, ply_bytes, write_mesh
 from pipeline.skeleton import SurfacePoint, anchor_at
-from pipeline.surface import SurfaceMesh
+from pipeline.surface import SurfaceMesh, signed_volume
 from pipeline.volume import CarvingVolume
 
 DATA = REPO / "tests" / "data"

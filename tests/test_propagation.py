@@ -15,7 +15,8 @@ from hypothesis import strategies as st
 from conftest import ATLAS_ROOT, REPO, V_PROFILE, template_of
 from pipeline.atlas import Atlas
 from pipeline.cracking import grow
-from pipeline.mesh_files import load_mesh, signed_volume
+from pipeline.mesh_files import load_mesh
+from pipeline.surface import signed_volume
 from pipeline.pattern import CrackPattern
 from pipeline.propagation import TimedTemplate, TimingError, instance, instance_skeleton, timed
 from pipeline.skeleton import anchor_at, map_pattern

@@ -112,7 +112,7 @@ def test_camera_keys_interpolate(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("kind,size", [("box", ()), ("pane", (2.0, 1.0, 0.1)), ("sphere", (0.5,)), ("vase", ())])
 def test_primitives_are_closed_solids(kind: str, size: tuple) -> None:
-    from pipeline.mesh_files import signed_volume
+    from pipeline.surface import signed_volume
 
     mesh = primitive_mesh(kind, size)
     assert mesh.boundary_edge_count == 0 and signed_volume(mesh.vertices, mesh.faces) > 0
