@@ -20,7 +20,7 @@ from pipeline.errors import CrackleError
 
 
 def _atlas(arguments: argparse.Namespace):  # -> Atlas; imported lazily to keep --help fast
-    from pipeline.atlas import Atlas
+    from pipeline.crack.atlas import Atlas
 
     return Atlas(Path(arguments.atlas)) if arguments.atlas else Atlas.default()
 
@@ -37,7 +37,7 @@ def command_atlas_list(arguments: argparse.Namespace) -> int:
 
 
 def command_atlas_show(arguments: argparse.Namespace) -> int:
-    from pipeline.preview import draw_template
+    from pipeline.crack.drawing import draw_template
 
     template = _atlas(arguments).load(arguments.template)
     output = Path(arguments.output)
@@ -49,7 +49,7 @@ def command_atlas_show(arguments: argparse.Namespace) -> int:
 
 
 def command_atlas_build(arguments: argparse.Namespace) -> int:
-    from pipeline.atlas import build_atlas, read_recipes
+    from pipeline.crack.atlas import build_atlas, read_recipes
 
     atlas = _atlas(arguments)
     recipes_path = Path(arguments.recipes) if arguments.recipes else atlas.root / "recipes.toml"
@@ -79,8 +79,8 @@ def _timing_options(parser: argparse.ArgumentParser) -> None:
 
 
 def command_carve(arguments: argparse.Namespace) -> int:
-    from pipeline.cracking import CrackRequest, crack_object
-    from pipeline.mesh_files import check_output_path, write_mesh
+    from pipeline.geometry.mesh_files import check_output_path, write_mesh
+    from pipeline.stages.cracking import CrackRequest, crack_object
 
     output = check_output_path(Path(arguments.output))
     for extra in (arguments.volume_out, arguments.skeleton_out):
@@ -147,8 +147,14 @@ def _progress(done: int, total: int, message: str) -> None:
 
 
 def command_grow(arguments: argparse.Namespace) -> int:
-    from pipeline.cracking import DEFAULT_SCALE, default_timing, grow, load_template, resolve_anchor
-    from pipeline.mesh_files import load_mesh, write_mesh
+    from pipeline.geometry.mesh_files import load_mesh, write_mesh
+    from pipeline.stages.cracking import (
+        DEFAULT_SCALE,
+        default_timing,
+        grow,
+        load_template,
+        resolve_anchor,
+    )
 
     started = time.perf_counter()
     out_dir = Path(arguments.output)
@@ -204,8 +210,8 @@ def _positive_int(text: str) -> int:
 
 
 def command_validate(arguments: argparse.Namespace) -> int:
-    from pipeline.frames import prepare
-    from pipeline.scene import load_scene
+    from pipeline.scene.loader import load_scene
+    from pipeline.stages.frames import prepare
 
     problems: list[str] = []
     for path in arguments.scenes:
@@ -221,9 +227,9 @@ def command_validate(arguments: argparse.Namespace) -> int:
 
 
 def command_render(arguments: argparse.Namespace) -> int:
-    from pipeline.render_mitsuba import choose_variant
-    from pipeline.scene import load_scene
-    from pipeline.sequence import render_sequence
+    from pipeline.render.mitsuba_backend import choose_variant
+    from pipeline.scene.loader import load_scene
+    from pipeline.stages.sequence import render_sequence
 
     scene = load_scene(Path(arguments.scene), _atlas(arguments))
     frames = arguments.frames or scene.render.frames

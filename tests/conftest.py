@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.atlas import Atlas
-from pipeline.pattern import Arc, CrackPattern
-from pipeline.profile import ProfileCurve
-from pipeline.template import CrackTemplate, NodeProfiles
+from pipeline.crack.atlas import Atlas
+from pipeline.crack.pattern import Arc, CrackPattern
+from pipeline.crack.profile import ProfileCurve
+from pipeline.crack.template import CrackTemplate, NodeProfiles
 
 REPO = Path(__file__).resolve().parent.parent
 ATLAS_ROOT = REPO / "atlas"

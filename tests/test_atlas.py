@@ -9,9 +9,10 @@ from typing import Any
 
 import numpy as np
 import pytest
-
 from conftest import ATLAS_ROOT, template_of
-from pipeline.atlas import (
+
+from pipeline.atomic import write_atomically
+from pipeline.crack.atlas import (
     Atlas,
     build_atlas,
     read_recipes,
@@ -19,12 +20,11 @@ from pipeline.atlas import (
     template_from_document,
     template_to_toml,
 )
-from pipeline.atomic import write_atomically
+from pipeline.crack.pattern import CrackPattern
+from pipeline.crack.profile import polygon_is_simple
+from pipeline.crack.synthesis import synthesize
+from pipeline.crack.template import MATERIALS, CrackTemplate
 from pipeline.errors import AtlasError
-from pipeline.pattern import CrackPattern
-from pipeline.profile import polygon_is_simple
-from pipeline.synthesis import synthesize
-from pipeline.template import MATERIALS, CrackTemplate
 
 
 def test_the_atlas_ships_at_least_twelve_templates_over_six_materials(shipped_templates: dict[str, CrackTemplate]) -> None:

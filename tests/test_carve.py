@@ -12,19 +12,32 @@ import manifold3d
 import numpy as np
 import pytest
 import trimesh
+from conftest import ATLAS_ROOT, REPO
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conftest import ATLAS_ROOT, REPO
-from pipeline.atlas import Atlas
-from pipeline.carrier import carrier_surface
-from pipeline.carve import CarveError, carve
-from pipeline.cracking import DEFAULT_SCALE, CrackRequest, crack_mesh, crack_object, load_template, resolve_anchor
+from pipeline.crack.atlas import Atlas
 from pipeline.errors import MeshError
-from pipeline.mesh_files import boundary_loops, cap_holes, load_mesh, ply_bytes, write_mesh
-from pipeline.skeleton import SurfacePoint, anchor_at
-from pipeline.surface import SurfaceMesh, signed_volume
-from pipeline.volume import CarvingVolume
+from pipeline.geometry.carrier import carrier_surface
+from pipeline.geometry.carve import CarveError, carve
+from pipeline.geometry.mesh_files import (
+    boundary_loops,
+    cap_holes,
+    load_mesh,
+    ply_bytes,
+    write_mesh,
+)
+from pipeline.geometry.skeleton import SurfacePoint, anchor_at
+from pipeline.geometry.surface import SurfaceMesh, signed_volume
+from pipeline.geometry.volume import CarvingVolume
+from pipeline.stages.cracking import (
+    DEFAULT_SCALE,
+    CrackRequest,
+    crack_mesh,
+    crack_object,
+    load_template,
+    resolve_anchor,
+)
 
 DATA = REPO / "tests" / "data"
 CLOSED_MESHES = ["cube", "eight", "knot1", "fandisk", "bunny00"]
@@ -163,8 +176,8 @@ def test_anchor_and_template_errors(meshes: dict[str, SurfaceMesh]) -> None:
 
 
 def test_an_empty_pattern_is_an_error(meshes: dict[str, SurfaceMesh], shipped_templates: dict) -> None:
-    from pipeline.pattern import CrackPattern
-    from pipeline.template import CrackTemplate, NodeProfiles
+    from pipeline.crack.pattern import CrackPattern
+    from pipeline.crack.template import CrackTemplate, NodeProfiles
 
     lonely = CrackPattern(1, ())
     template = CrackTemplate("lonely", "stone", lonely, (NodeProfiles(lonely.ways(0), (shipped_templates["stone/branching"].profiles[0].curves[0],)),))

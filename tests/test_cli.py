@@ -8,8 +8,8 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from conftest import ATLAS_ROOT
+
 from pipeline.cli import main
 
 

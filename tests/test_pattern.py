@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from pipeline.crack.pattern import Arc, CrackPattern, LayoutGraph, wrap_angle
 from pipeline.errors import PatternError
-from pipeline.pattern import Arc, CrackPattern, LayoutGraph, wrap_angle
 
 
 def test_lengths_and_angles_land_nodes_where_expected(y_pattern: CrackPattern) -> None:

@@ -9,9 +9,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from pipeline.crack.profile import (
+    ProfileCurve,
+    interpolate,
+    matched_samples,
+    polygon_is_simple,
+    resample_polyline,
+)
+from pipeline.crack.synthesis import MATERIAL_STYLES, NAMED_PROFILES
 from pipeline.errors import ProfileError
-from pipeline.profile import ProfileCurve, interpolate, matched_samples, polygon_is_simple, resample_polyline
-from pipeline.synthesis import MATERIAL_STYLES, NAMED_PROFILES
 
 RECTANGLE = ProfileCurve(np.array([[-1.0, -0.5], [1.0, -0.5], [1.0, 4.0], [-1.0, 4.0]]), closed=True, corners=(0, 1, 2, 3))
 V = ProfileCurve(np.array([[-1.0, 0.0], [0.0, 2.0], [1.0, 0.0]]))

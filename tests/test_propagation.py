@@ -9,18 +9,24 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import ATLAS_ROOT, REPO, V_PROFILE, template_of
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from conftest import ATLAS_ROOT, REPO, V_PROFILE, template_of
-from pipeline.atlas import Atlas
-from pipeline.cracking import grow
-from pipeline.mesh_files import load_mesh
-from pipeline.surface import signed_volume
-from pipeline.pattern import CrackPattern
-from pipeline.propagation import TimedTemplate, TimingError, instance, instance_skeleton, timed
-from pipeline.skeleton import anchor_at, map_pattern
 from test_skeleton import sphere
+
+from pipeline.crack.atlas import Atlas
+from pipeline.crack.pattern import CrackPattern
+from pipeline.geometry.mesh_files import load_mesh
+from pipeline.geometry.propagation import (
+    TimedTemplate,
+    TimingError,
+    instance,
+    instance_skeleton,
+    timed,
+)
+from pipeline.geometry.skeleton import anchor_at, map_pattern
+from pipeline.geometry.surface import signed_volume
+from pipeline.stages.cracking import grow
 
 DATA = REPO / "tests" / "data"
 
@@ -160,7 +166,7 @@ def test_the_carved_volume_never_shrinks() -> None:
     mesh = load_mesh(DATA / "eight.off").mesh
     template = Atlas(ATLAS_ROOT).load("stone/branching")
     scale = 0.25 * mesh.scale
-    from pipeline.cracking import default_timing
+    from pipeline.stages.cracking import default_timing
 
     timing = default_timing(template, scale, None, 0.2)
     anchor = anchor_at(mesh, mesh.vertices[np.argmax(mesh.vertices[:, 2])])
@@ -231,7 +237,7 @@ def test_grow_refuses_a_file_as_output_folder(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("key", KEYS)
 def test_instances_are_valid_templates(key: str) -> None:
-    from pipeline.template import CrackTemplate
+    from pipeline.crack.template import CrackTemplate
 
     template = Atlas(ATLAS_ROOT).load(key)
     timing = timed(template, 1.0, 0.3)

@@ -16,13 +16,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import ATLAS_ROOT, REPO
-from pipeline.atlas import Atlas
-from pipeline.exr import read_exr
-from pipeline.render_mitsuba import bsdf_dict, choose_variant, probe_variant
-from pipeline.scene import Material, load_scene
-from pipeline.sequence import render_sequence
+
+from pipeline.crack.atlas import Atlas
+from pipeline.render.exr import read_exr
+from pipeline.render.mitsuba_backend import bsdf_dict, choose_variant, probe_variant
+from pipeline.scene.loader import load_scene
+from pipeline.scene.model import Material
+from pipeline.stages.sequence import render_sequence
 
 TINY = REPO / "tests" / "data" / "scenes" / "tiny_ice.toml"
 GOLDEN = REPO / "tests" / "data" / "golden"

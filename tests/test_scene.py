@@ -9,12 +9,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import ATLAS_ROOT, REPO
-from pipeline.atlas import Atlas
+
+from pipeline.crack.atlas import Atlas
 from pipeline.errors import CrackleError
-from pipeline.frames import frame_geometry, prepare, primitive_mesh
-from pipeline.scene import SceneError, load_scene
+from pipeline.geometry.primitives import primitive_mesh
+from pipeline.scene.loader import load_scene
+from pipeline.scene.model import SceneError
+from pipeline.stages.frames import frame_geometry, prepare
 
 BAD = REPO / "tests" / "data" / "bad_scenes"
 
@@ -112,7 +114,7 @@ def test_camera_keys_interpolate(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("kind,size", [("box", ()), ("pane", (2.0, 1.0, 0.1)), ("sphere", (0.5,)), ("vase", ())])
 def test_primitives_are_closed_solids(kind: str, size: tuple) -> None:
-    from pipeline.surface import signed_volume
+    from pipeline.geometry.surface import signed_volume
 
     mesh = primitive_mesh(kind, size)
     assert mesh.boundary_edge_count == 0 and signed_volume(mesh.vertices, mesh.faces) > 0

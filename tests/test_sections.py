@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 import numpy as np
-
 from conftest import V_PROFILE
-from pipeline.pattern import Arc, CrackPattern
-from pipeline.profile import matched_samples
-from pipeline.skeleton import anchor_at, map_pattern
-from pipeline.template import CrackTemplate, NodeProfiles
-from pipeline.volume import build_chains
 from test_skeleton import grid, sphere
+
+from pipeline.crack.pattern import Arc, CrackPattern
+from pipeline.crack.profile import matched_samples
+from pipeline.crack.template import CrackTemplate, NodeProfiles
+from pipeline.geometry.skeleton import anchor_at, map_pattern
+from pipeline.geometry.volume import build_chains
 
 
 def straight_template() -> CrackTemplate:

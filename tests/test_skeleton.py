@@ -5,14 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
+from conftest import REPO
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conftest import REPO
+from pipeline.crack.pattern import Arc, CrackPattern
 from pipeline.errors import MeshError
-from pipeline.pattern import Arc, CrackPattern
-from pipeline.skeleton import anchor_at, anchor_by_ray, map_pattern, walk
-from pipeline.surface import SurfaceMesh
+from pipeline.geometry.skeleton import anchor_at, anchor_by_ray, map_pattern, walk
+from pipeline.geometry.surface import SurfaceMesh
 
 
 def grid(n: int = 20, size: float = 4.0) -> SurfaceMesh:

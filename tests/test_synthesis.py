@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from pipeline.atlas import template_to_toml
-from pipeline.errors import SynthesisError
-from pipeline.pattern import CrackPattern, LayoutGraph
-from pipeline.synthesis import (
+from pipeline.crack.atlas import template_to_toml
+from pipeline.crack.pattern import CrackPattern, LayoutGraph
+from pipeline.crack.synthesis import (
     GENERATORS,
+    MATERIAL_STYLES,
     assign_profiles,
     branching,
     coarse,
@@ -22,7 +22,7 @@ from pipeline.synthesis import (
     smooth,
     synthesize,
 )
-from pipeline.synthesis import MATERIAL_STYLES
+from pipeline.errors import SynthesisError
 
 RECIPE = {
     "name": "t", "material": "glass", "seed": 5, "generator": "radial_star",

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from conftest import V_PROFILE, template_of
+
+from pipeline.crack.pattern import CrackPattern
+from pipeline.crack.profile import ProfileCurve
+from pipeline.crack.template import CrackTemplate, NodeProfiles
 from pipeline.errors import TemplateError
-from pipeline.pattern import CrackPattern
-from pipeline.profile import ProfileCurve
-from pipeline.template import CrackTemplate, NodeProfiles
 
 RECTANGLE = ProfileCurve(np.array([[-1e-3, -1e-3], [1e-3, -1e-3], [1e-3, 1e-2], [-1e-3, 1e-2]]), closed=True)
 

@@ -5,14 +5,20 @@ from __future__ import annotations
 import manifold3d
 import numpy as np
 import pytest
-
 from conftest import V_PROFILE
-from pipeline.pattern import Arc, CrackPattern
-from pipeline.profile import ProfileCurve
-from pipeline.skeleton import anchor_at, map_pattern
-from pipeline.template import CrackTemplate, NodeProfiles
-from pipeline.volume import build_chains, carving_volume, chain_tube, folded_segments, resample_chain
 from test_skeleton import grid, sphere
+
+from pipeline.crack.pattern import Arc, CrackPattern
+from pipeline.crack.profile import ProfileCurve
+from pipeline.crack.template import CrackTemplate, NodeProfiles
+from pipeline.geometry.skeleton import anchor_at, map_pattern
+from pipeline.geometry.volume import (
+    build_chains,
+    carving_volume,
+    chain_tube,
+    folded_segments,
+    resample_chain,
+)
 
 
 def solid(vertices: np.ndarray, faces: np.ndarray) -> manifold3d.Manifold:
@@ -116,7 +122,7 @@ def test_resampling_splits_long_segments_and_keeps_the_ends() -> None:
 
 
 def test_the_sweep_cache_reuses_unchanged_chains_and_forgets_old_ones(shipped_templates: dict) -> None:
-    from pipeline.volume import SweepCache
+    from pipeline.geometry.volume import SweepCache
 
     template = shipped_templates["stone/branching"]
     mesh = sphere(3)

@@ -23,15 +23,15 @@ sys.path.insert(0, str(HERE))
 
 from bench_synthesis import PANE_RECIPE  # noqa: E402
 
-from pipeline.carve import object_solid  # noqa: E402
-from pipeline.cracking import crack_mesh  # noqa: E402
-from pipeline.mesh_files import load_mesh  # noqa: E402
-from pipeline.pattern import Arc, CrackPattern  # noqa: E402
-from pipeline.skeleton import anchor_at, anchor_by_ray, map_pattern  # noqa: E402
-from pipeline.surface import SurfaceMesh  # noqa: E402
-from pipeline.synthesis import synthesize  # noqa: E402
-from pipeline.template import CrackTemplate, NodeProfiles  # noqa: E402
-from pipeline.volume import Chain, build_chains, chain_tube  # noqa: E402
+from pipeline.crack.pattern import Arc, CrackPattern  # noqa: E402
+from pipeline.crack.synthesis import synthesize  # noqa: E402
+from pipeline.crack.template import CrackTemplate, NodeProfiles  # noqa: E402
+from pipeline.geometry.carve import object_solid  # noqa: E402
+from pipeline.geometry.mesh_files import load_mesh  # noqa: E402
+from pipeline.geometry.skeleton import anchor_at, anchor_by_ray, map_pattern  # noqa: E402
+from pipeline.geometry.surface import SurfaceMesh  # noqa: E402
+from pipeline.geometry.volume import Chain, build_chains, chain_tube  # noqa: E402
+from pipeline.stages.cracking import crack_mesh  # noqa: E402
 
 DATA = HERE.parent / "data"
 
@@ -91,7 +91,7 @@ def single_tube_reference(mesh: SurfaceMesh, template: CrackTemplate, scale: flo
 def spiral_tube_reference(mesh: SurfaceMesh, template: CrackTemplate, scale: float, length: float, triangles: int) -> tuple[float, int, float]:
     """One spiral tube as long as the whole crack (pattern units ``length``) and of about
     ``triangles`` triangles: the same amount of surface cut, by a single operand."""
-    from pipeline.pattern import LayoutGraph
+    from pipeline.crack.pattern import LayoutGraph
 
     spacing = 4.0 * template.max_radius()          # turns far enough apart not to touch
     b = spacing / (2 * np.pi)

@@ -20,9 +20,9 @@ sys.path.insert(0, str(HERE))
 
 from bench_carve import stone_template, top_anchor  # noqa: E402
 
-from pipeline.cracking import default_timing, grow  # noqa: E402
-from pipeline.mesh_files import load_mesh  # noqa: E402
-from pipeline.skeleton import map_pattern  # noqa: E402
+from pipeline.geometry.mesh_files import load_mesh  # noqa: E402
+from pipeline.geometry.skeleton import map_pattern  # noqa: E402
+from pipeline.stages.cracking import default_timing, grow  # noqa: E402
 
 FRAMES = 48
 

@@ -29,10 +29,10 @@ def resident_mib() -> float:
 
 def main(scene_path: Path, frames: int) -> None:
     sys.path.insert(0, str(REPO))
-    from pipeline.frames import frame_geometry, prepare
-    from pipeline.render_mitsuba import MitsubaRenderer, choose_variant
-    from pipeline.scene import load_scene
-    from pipeline.sequence import FrameWriter, output_path, release_free_memory
+    from pipeline.render.mitsuba_backend import MitsubaRenderer, choose_variant
+    from pipeline.scene.loader import load_scene
+    from pipeline.stages.frames import frame_geometry, prepare
+    from pipeline.stages.sequence import FrameWriter, output_path, release_free_memory
 
     scene = load_scene(scene_path)
     variant = choose_variant(scene.render.variant)

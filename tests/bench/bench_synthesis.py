@@ -10,7 +10,7 @@ import json
 import statistics
 import time
 
-from pipeline.synthesis import synthesize
+from pipeline.crack.synthesis import synthesize
 
 PANE_RECIPE = {
     "name": "pane",

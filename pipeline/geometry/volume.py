@@ -38,11 +38,16 @@ from dataclasses import dataclass
 import manifold3d
 import numpy as np
 
+from pipeline.crack.profile import (
+    ProfileCurve,
+    best_cyclic_shift,
+    matched_samples,
+    polygon_area,
+)
+from pipeline.crack.template import CrackTemplate
 from pipeline.errors import CrackleError
-from pipeline.profile import ProfileCurve, best_cyclic_shift, matched_samples, polygon_area
-from pipeline.skeleton import Skeleton, SkeletonArc
-from pipeline.surface import signed_volume
-from pipeline.template import CrackTemplate
+from pipeline.geometry.skeleton import Skeleton, SkeletonArc
+from pipeline.geometry.surface import signed_volume
 
 #: Points sampled along each profile curve (open profiles get two lid points more).
 SECTION_POINTS = 16

@@ -13,8 +13,8 @@ import manifold3d
 import numpy as np
 
 from pipeline.errors import CrackleError
-from pipeline.surface import SurfaceMesh, signed_volume
-from pipeline.volume import CarvingVolume
+from pipeline.geometry.surface import SurfaceMesh, signed_volume
+from pipeline.geometry.volume import CarvingVolume
 
 
 class CarveError(CrackleError):

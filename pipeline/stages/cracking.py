@@ -13,17 +13,29 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.atlas import Atlas
-from pipeline.carrier import carrier_surface
-from pipeline.carve import CrackedMesh, carve, object_solid
+from pipeline.crack.atlas import Atlas
+from pipeline.crack.synthesis import synthesize
+from pipeline.crack.template import CrackTemplate
 from pipeline.errors import MeshError
-from pipeline.mesh_files import load_mesh
-from pipeline.propagation import TimedTemplate, TimingError, instance, instance_skeleton, timed
-from pipeline.skeleton import Skeleton, SurfacePoint, anchor_at, anchor_by_ray, map_pattern
-from pipeline.surface import SurfaceMesh, signed_volume
-from pipeline.synthesis import synthesize
-from pipeline.template import CrackTemplate
-from pipeline.volume import CarvingVolume, SweepCache, carving_volume
+from pipeline.geometry.carrier import carrier_surface
+from pipeline.geometry.carve import CrackedMesh, carve, object_solid
+from pipeline.geometry.mesh_files import load_mesh
+from pipeline.geometry.propagation import (
+    TimedTemplate,
+    TimingError,
+    instance,
+    instance_skeleton,
+    timed,
+)
+from pipeline.geometry.skeleton import (
+    Skeleton,
+    SurfacePoint,
+    anchor_at,
+    anchor_by_ray,
+    map_pattern,
+)
+from pipeline.geometry.surface import SurfaceMesh, signed_volume
+from pipeline.geometry.volume import CarvingVolume, SweepCache, carving_volume
 
 #: Default crack size: object units per pattern unit, relative to the bounding-box diagonal.
 DEFAULT_SCALE = 0.25

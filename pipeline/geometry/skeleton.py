@@ -28,9 +28,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline.crack.pattern import CrackPattern
 from pipeline.errors import MeshError
-from pipeline.pattern import CrackPattern
-from pipeline.surface import SurfaceMesh
+from pipeline.geometry.surface import SurfaceMesh
 
 #: A crossing closer than this (relative to the edge length) to a vertex is moved off it.
 VERTEX_NUDGE = 1e-7

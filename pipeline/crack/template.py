@@ -6,9 +6,9 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from pipeline.crack.pattern import CrackPattern
+from pipeline.crack.profile import ProfileCurve
 from pipeline.errors import TemplateError
-from pipeline.pattern import CrackPattern
-from pipeline.profile import ProfileCurve
 
 #: The materials of the atlas, in the order the atlas lists them.
 MATERIALS: tuple[str, ...] = ("glass", "ice", "stone", "wood", "clay", "metal")

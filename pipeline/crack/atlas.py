@@ -36,11 +36,11 @@ from typing import Any
 import tomli_w
 
 from pipeline.atomic import write_atomically
+from pipeline.crack.pattern import Arc, CrackPattern
+from pipeline.crack.profile import ProfileCurve
+from pipeline.crack.synthesis import synthesize
+from pipeline.crack.template import MATERIALS, CrackTemplate, NodeProfiles
 from pipeline.errors import AtlasError, CrackleError
-from pipeline.pattern import Arc, CrackPattern
-from pipeline.profile import ProfileCurve
-from pipeline.synthesis import synthesize
-from pipeline.template import MATERIALS, CrackTemplate, NodeProfiles
 
 FORMAT = "crackle.template"
 VERSION = 1
@@ -55,7 +55,7 @@ ARC_FIELDS = ("tail", "head", "length", "angle", "closes")
 def default_atlas_root() -> Path:
     """The atlas to use: ``$CRACKLE_ATLAS`` if set, else the repository's ``atlas/``."""
     configured = os.environ.get("CRACKLE_ATLAS")
-    return Path(configured) if configured else Path(__file__).resolve().parent.parent / "atlas"
+    return Path(configured) if configured else Path(__file__).resolve().parents[2] / "atlas"
 
 
 def did_you_mean(word: str, choices: Iterable[str]) -> str:

@@ -12,42 +12,25 @@ from dataclasses import dataclass, field
 
 import manifold3d
 import numpy as np
-import trimesh
 
-from pipeline.atlas import Atlas, read_template
-from pipeline.carve import CrackedMesh, carve, object_solid
-from pipeline.carrier import carrier_surface
-from pipeline.cracking import DEFAULT_SCALE, default_timing, load_template, resolve_anchor
+from pipeline.crack.atlas import Atlas, read_template
 from pipeline.errors import CrackleError
-from pipeline.mesh_files import load_mesh
-from pipeline.propagation import TimedTemplate, instance, instance_skeleton
-from pipeline.scene import Scene, SceneError, SceneObject
-from pipeline.skeleton import Skeleton, anchor_at, map_pattern
-from pipeline.surface import SurfaceMesh
-from pipeline.volume import CarvingVolume, SweepCache, carving_volume
-
-
-def primitive_mesh(kind: str, size: tuple[float, ...]) -> SurfaceMesh:
-    """A built-in closed mesh in object space.
-
-    * ``box``: ``size = [x, y, z]`` extents (default 1, 1, 1); ``pane``: a box, default 1 x 1 x 0.02.
-    * ``sphere``: ``size = [radius]`` (default 1), an icosphere of 5,120 triangles.
-    * ``vase``: ``size = [radius, height, wall]`` (default 0.5, 1.2, 0.04), a cup turned on the z axis.
-    """
-    if kind in ("box", "pane"):
-        extents = size if len(size) == 3 else ((1.0, 1.0, 1.0) if kind == "box" else (1.0, 1.0, 0.02))
-        mesh = trimesh.creation.box(extents=extents)
-    elif kind == "sphere":
-        mesh = trimesh.creation.icosphere(subdivisions=4, radius=size[0] if size else 1.0)
-    elif kind == "vase":
-        radius, height, wall = size if len(size) == 3 else (0.5, 1.2, 0.04)
-        profile = np.array([[0.0, 0.0], [0.55 * radius, 0.0], [0.8 * radius, 0.25 * height], [radius, 0.75 * height],
-                            [0.9 * radius, height], [0.9 * radius - wall, height], [radius - wall, 0.75 * height],
-                            [0.8 * radius - wall, 0.25 * height], [0.55 * radius - wall, wall], [0.0, wall]])
-        mesh = trimesh.creation.revolve(profile, sections=96)
-    else:
-        raise SceneError(f"unknown primitive {kind!r}")
-    return SurfaceMesh(np.asarray(mesh.vertices), np.asarray(mesh.faces))
+from pipeline.geometry.carrier import carrier_surface
+from pipeline.geometry.carve import CrackedMesh, carve, object_solid
+from pipeline.geometry.mesh_files import load_mesh
+from pipeline.geometry.object_frame import ObjectFrame, apply_transform, posed
+from pipeline.geometry.primitives import primitive_mesh
+from pipeline.geometry.propagation import TimedTemplate, instance, instance_skeleton
+from pipeline.geometry.skeleton import Skeleton, anchor_at, map_pattern
+from pipeline.geometry.surface import SurfaceMesh
+from pipeline.geometry.volume import CarvingVolume, SweepCache, carving_volume
+from pipeline.scene.model import Scene, SceneError, SceneObject
+from pipeline.stages.cracking import (
+    DEFAULT_SCALE,
+    default_timing,
+    load_template,
+    resolve_anchor,
+)
 
 
 @dataclass(frozen=True)
@@ -69,21 +52,6 @@ class PreparedObject:
     #: The last frame's tubes and carving: a frame whose tubes are all unchanged (the crack has
     #: finished, or has not started yet) reuses it instead of carving again.
     last: dict = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class ObjectFrame:
-    """One object at one frame, world space: its surface faces and its crack walls."""
-
-    name: str
-    surface_vertices: np.ndarray
-    surface_faces: np.ndarray
-    crack_vertices: np.ndarray
-    crack_faces: np.ndarray
-
-
-def _apply(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
-    return points @ matrix[:3, :3].T + matrix[:3, 3]
 
 
 def prepare(scene: Scene, atlas: Atlas | None = None) -> tuple[PreparedObject, ...]:
@@ -110,8 +78,8 @@ def prepare(scene: Scene, atlas: Atlas | None = None) -> tuple[PreparedObject, .
             at = f"{where}.cracks[{k}]"
             try:
                 template = read_template(crack.template_file) if crack.template_file else load_template(atlas, crack.template, crack.seed)
-                point = _apply(to_object, np.array(crack.at)) if crack.at is not None else None
-                ray = (np.concatenate([_apply(to_object, np.array(crack.ray[:3])), linear @ np.array(crack.ray[3:])])
+                point = apply_transform(to_object, np.array(crack.at)) if crack.at is not None else None
+                ray = (np.concatenate([apply_transform(to_object, np.array(crack.ray[:3])), linear @ np.array(crack.ray[3:])])
                        if crack.ray is not None else None)
                 anchor = resolve_anchor(mesh, point, ray)
                 scale = crack.scale / spec.scale if crack.scale else DEFAULT_SCALE * mesh.scale
@@ -168,23 +136,5 @@ def frame_geometry(prepared: tuple[PreparedObject, ...], time: float) -> list[Ob
             item.last.update(identity=identity, cracked=cracked, tubes=tubes, solids=solids)  # tubes kept alive: ids stay unique
         else:
             cracked = CrackedMesh.untouched(item.mesh)
-        frames.append(_split(item, cracked))
+        frames.append(posed(item.spec.name, cracked, item.to_world))
     return frames
-
-
-def _split(item: PreparedObject, cracked: CrackedMesh) -> ObjectFrame:
-    """The cracked mesh as two vertex-compact meshes in world space: surface and crack walls."""
-    vertices = _apply(item.to_world, cracked.vertices)
-    if np.linalg.det(item.to_world[:3, :3]) < 0:
-        faces = cracked.faces[:, ::-1]
-    else:
-        faces = cracked.faces
-
-    def compact(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        chosen = faces[mask]
-        used, inverse = np.unique(chosen.ravel(), return_inverse=True)
-        return vertices[used], inverse.reshape(-1, 3)
-
-    surface_vertices, surface_faces = compact(~cracked.crack)
-    crack_vertices, crack_faces = compact(cracked.crack)
-    return ObjectFrame(item.spec.name, surface_vertices, surface_faces, crack_vertices, crack_faces)

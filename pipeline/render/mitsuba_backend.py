@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.errors import CrackleError
-from pipeline.frames import ObjectFrame
-from pipeline.scene import Material, Scene
+from pipeline.geometry.object_frame import ObjectFrame
+from pipeline.scene.model import Material, Scene
 
 LLVM19 = "/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1"
 PREFERENCE = ("cuda_ad_rgb", "llvm_ad_rgb", "scalar_rgb")

@@ -14,7 +14,7 @@ import numpy as np  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
 
 from pipeline.atomic import write_atomically  # noqa: E402
-from pipeline.template import CrackTemplate  # noqa: E402
+from pipeline.crack.template import CrackTemplate  # noqa: E402
 
 
 def _profile_samples(template: CrackTemplate, count: int = 4) -> list[tuple[str, int]]:

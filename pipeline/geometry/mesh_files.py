@@ -17,7 +17,7 @@ import numpy as np
 
 from pipeline.atomic import write_atomically
 from pipeline.errors import MeshError
-from pipeline.surface import SurfaceMesh, signed_volume
+from pipeline.geometry.surface import SurfaceMesh, signed_volume
 
 READ_SUFFIXES = (".off", ".ply", ".obj", ".stl", ".glb", ".gltf")
 WRITE_SUFFIXES = (".ply", ".obj", ".glb")

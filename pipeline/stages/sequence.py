@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 
 from pipeline import __version__
-from pipeline.atlas import Atlas
-from pipeline.exr import write_exr
-from pipeline.frames import frame_geometry, prepare
-from pipeline.scene import Scene
+from pipeline.crack.atlas import Atlas
+from pipeline.render.exr import write_exr
+from pipeline.scene.model import Scene
+from pipeline.stages.frames import frame_geometry, prepare
 
 
 @dataclass(frozen=True)
@@ -93,12 +93,12 @@ def render_sequence(scene: Scene, frames: tuple[int, int], out_dir: Path, varian
         scene: the validated scene.
         frames: first and last frame.
         out_dir: where the EXRs go.
-        variant: a working Mitsuba variant (see :func:`pipeline.render_mitsuba.choose_variant`).
+        variant: a working Mitsuba variant (see :func:`pipeline.render.mitsuba_backend.choose_variant`).
         resolution, spp: overrides of the scene's render settings.
         atlas: where templates come from.
         progress: called after each frame with (done, total, message).
     """
-    from pipeline.render_mitsuba import MitsubaRenderer
+    from pipeline.render.mitsuba_backend import MitsubaRenderer
 
     started = time.perf_counter()
     prepared = prepare(scene, atlas)

@@ -28,12 +28,12 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from pipeline.crack.pattern import Arc, CrackPattern
+from pipeline.crack.profile import ProfileCurve
+from pipeline.crack.template import CrackTemplate, NodeProfiles
 from pipeline.errors import CrackleError
-from pipeline.pattern import Arc, CrackPattern
-from pipeline.profile import ProfileCurve
-from pipeline.skeleton import Skeleton, SkeletonArc
-from pipeline.surface import SurfaceMesh
-from pipeline.template import CrackTemplate, NodeProfiles
+from pipeline.geometry.skeleton import Skeleton, SkeletonArc
+from pipeline.geometry.surface import SurfaceMesh
 
 #: Smallest growth factor given to a node that is not a leaf of ``G(t0)``: a zero-size cross
 #: section in the middle of a crack would pinch its carving volume into a non-manifold point.

@@ -18,7 +18,7 @@ import numpy as np
 import scipy.sparse
 
 from pipeline.errors import MeshError
-from pipeline.surface import SurfaceMesh
+from pipeline.geometry.surface import SurfaceMesh
 
 
 def _adjacency(mesh: SurfaceMesh) -> scipy.sparse.csr_matrix:

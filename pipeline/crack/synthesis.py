@@ -1,7 +1,7 @@
 """Pattern synthesis: from a designer's coarse pattern, or a procedural generator, to the final
 template (paper, Sections 1.2 and 5).
 
-Everything here works on :class:`~pipeline.pattern.LayoutGraph` (plane positions and edges,
+Everything here works on :class:`~pipeline.crack.pattern.LayoutGraph` (plane positions and edges,
 node 0 the root) and is pure: every random choice comes from a generator seeded explicitly, so
 the same parameters and seed give the same pattern bit for bit.
 
@@ -27,11 +27,10 @@ from typing import Any
 import numpy as np
 import scipy.spatial
 
+from pipeline.crack.pattern import CrackPattern, LayoutGraph
+from pipeline.crack.profile import ProfileCurve
+from pipeline.crack.template import MATERIALS, CrackTemplate, NodeProfiles
 from pipeline.errors import CrackleError, SynthesisError
-from pipeline.pattern import CrackPattern, LayoutGraph
-from pipeline.profile import ProfileCurve
-from pipeline.template import MATERIALS, CrackTemplate, NodeProfiles
-
 
 # --- per-material defaults --------------------------------------------------------------------
 
