@@ -1,5 +1,6 @@
-"""Rendering with Mitsuba to EXR: variants, per-frame mesh updates, AOVs, headers, determinism,
-standard tools, and a golden image.
+"""Rendering with Mitsuba to EXR: variants, per-frame updates, the sample count of every frame,
+headers that say what was done, denoised and raw layers, determinism, standard tools, the
+renderer interface, and a golden image.
 
 Golden images belong to a variant (scalar and llvm images differ): tests/data/golden/<variant>/.
 A missing reference fails; regenerate with
@@ -8,6 +9,7 @@ A missing reference fails; regenerate with
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import shutil
 import subprocess
@@ -19,14 +21,16 @@ import pytest
 from conftest import ATLAS_ROOT, REPO
 
 from pipeline.crack.atlas import Atlas
+from pipeline.render import backend
+from pipeline.render.backend import RenderedFrame, RenderError, open_renderer
 from pipeline.render.exr import read_exr
-from pipeline.render.mitsuba_backend import bsdf_dict, choose_variant, probe_variant
+from pipeline.render.mitsuba_backend import choose_variant, probe_variant
 from pipeline.scene.loader import load_scene
-from pipeline.scene.model import Material
 from pipeline.stages.sequence import render_sequence
 
 TINY = REPO / "tests" / "data" / "scenes" / "tiny_ice.toml"
 GOLDEN = REPO / "tests" / "data" / "golden"
+BEAUTY = ("R", "G", "B", "A")
 
 
 @pytest.fixture(scope="module")
@@ -45,6 +49,8 @@ def rendered(tmp_path_factory: pytest.TempPathFactory, variant: str) -> tuple[Pa
 def test_the_variant_is_probed_and_preferred(variant: str) -> None:
     assert variant in ("cuda_ad_rgb", "llvm_ad_rgb")  # CI installs libllvm19: scalar would be a regression
     assert not probe_variant("no_such_variant")
+    with pytest.raises(RenderError, match="does not work on this machine"):
+        choose_variant("no_such_variant")
 
 
 def test_a_sequence_is_written_with_every_layer(rendered: tuple[Path, object], variant: str) -> None:
@@ -57,6 +63,14 @@ def test_a_sequence_is_written_with_every_layer(rendered: tuple[Path, object], v
     assert header["frame"] == 3 and header["spp"] == 4 and header["variant"] == variant
     assert header["software"].startswith("crackle ") and len(header["sceneHash"]) == 16 and header["fps"] == 4.0
     assert "wrote 4 frame(s)" in summary.line()
+
+
+def test_the_header_says_what_was_done(rendered: tuple[Path, object], variant: str) -> None:
+    out, _ = rendered
+    _, header = read_exr(out / "tiny_ice.0002.exr")
+    assert header["sampler"] == "multijitter" and header["integrator"] == "path" and header["maxDepth"] == 16
+    assert header["denoiser"] == "none" and header["layers"].startswith("RGBA=raw render")
+    assert header["renderer"].startswith("mitsuba 3.") and header["auxNormal"] in ("chain", "first")
 
 
 def test_the_crack_mask_grows_from_nothing(rendered: tuple[Path, object]) -> None:
@@ -78,6 +92,46 @@ def test_a_re_render_is_bit_identical(rendered: tuple[Path, object], variant: st
             assert np.array_equal(first[name], second[name]), name
 
 
+@pytest.mark.parametrize("spp", [24, 40])
+def test_every_frame_of_a_sequence_is_rendered_at_its_samples(variant: str, tmp_path: Path, spp: int) -> None:
+    """Frame N of a sequence is bit-identical to frame N rendered alone, and its header's spp is
+    the count used (the crack-mask pass once reset every later frame to 16 samples)."""
+    scene = load_scene(TINY, Atlas(ATLAS_ROOT))
+    render_sequence(scene, (1, 3), tmp_path / "sequence", variant, spp=spp, atlas=Atlas(ATLAS_ROOT))
+    render_sequence(scene, (3, 3), tmp_path / "alone", variant, spp=spp, atlas=Atlas(ATLAS_ROOT))
+    together, header = read_exr(tmp_path / "sequence" / "tiny_ice.0003.exr")
+    alone, alone_header = read_exr(tmp_path / "alone" / "tiny_ice.0003.exr")
+    assert header["spp"] == alone_header["spp"] == (spp if spp == 24 else 42)  # multijitter: 40 -> 42
+    for name in alone:
+        if name.split(".")[0] in ("albedo", "N"):
+            # The auxiliary layers are normalized sums whose float32 rounding can differ by an ulp
+            # between a kernel compiled fresh and one replayed (measured: 1-2 pixels of 1536, 1e-7).
+            np.testing.assert_allclose(together[name], alone[name], rtol=0, atol=1e-6, err_msg=name)
+        else:
+            assert np.array_equal(together[name], alone[name]), name
+    # And the samples really were taken: fewer samples are measurably noisier than these.
+    render_sequence(scene, (3, 3), tmp_path / "few", variant, spp=4, atlas=Atlas(ATLAS_ROOT))
+    few, _ = read_exr(tmp_path / "few" / "tiny_ice.0003.exr")
+    assert not np.array_equal(few["R"], alone["R"])
+
+
+def test_denoised_frames_keep_the_raw_render(variant: str, tmp_path: Path) -> None:
+    scene = load_scene(TINY, Atlas(ATLAS_ROOT))
+    render_sequence(scene, (3, 3), tmp_path / "raw", variant, atlas=Atlas(ATLAS_ROOT))
+    render_sequence(scene, (3, 3), tmp_path / "clean", variant, atlas=Atlas(ATLAS_ROOT), denoise_frames=True)
+    raw, _ = read_exr(tmp_path / "raw" / "tiny_ice.0003.exr")
+    clean, header = read_exr(tmp_path / "clean" / "tiny_ice.0003.exr")
+    assert {f"noisy.{c}" for c in BEAUTY} <= set(clean)
+    assert header["denoiser"].startswith("oidn 2.") and "albedo+normal" in header["denoiser"]
+    assert header["layers"].startswith("RGBA=denoised beauty; noisy.RGBA=raw render")
+    for c in BEAUTY:  # the raw layer is exactly what an undenoised render writes as its beauty
+        assert np.array_equal(clean[f"noisy.{c}"], raw[c]), c
+    assert not np.array_equal(clean["R"], raw["R"])
+    # Denoising removes noise: the image is smoother (less pixel-to-pixel variation).
+    rough = lambda c: float(np.abs(np.diff(c.astype(np.float64), axis=1)).mean())  # noqa: E731
+    assert rough(clean["G"]) < rough(raw["G"])
+
+
 def _tool(name: str) -> str:
     path = shutil.which(name)
     assert path, f"{name} is missing: install Debian's openexr and openimageio-tools (.ci/setup does)"
@@ -88,7 +142,7 @@ def test_standard_tools_read_the_names(rendered: tuple[Path, object]) -> None:
     out, _ = rendered
     frame = out / "tiny_ice.0003.exr"
     header = subprocess.run([_tool("exrheader"), str(frame)], capture_output=True, text=True, check=True).stdout
-    for needle in ("albedo.R", "N.X", "depth.Z", "crack.Y", "zip", "sceneHash", "variant", "software"):
+    for needle in ("albedo.R", "N.X", "depth.Z", "crack.Y", "zip", "sceneHash", "variant", "software", "sampler", "denoiser"):
         assert needle in header, needle
     info = subprocess.run([_tool("oiiotool"), "--info", "-v", str(frame)], capture_output=True, text=True, check=True).stdout
     assert " ".join(info.split()).count("48 x 32, 12 channel") == 1
@@ -113,20 +167,38 @@ def test_golden_image(rendered: tuple[Path, object], variant: str) -> None:
     assert overlap > 0.9
 
 
-@pytest.mark.parametrize(
-    "material,expected",
-    [
-        (Material("glass"), {"type": "dielectric", "int_ior": 1.5}),
-        (Material("ice"), {"type": "dielectric", "int_ior": 1.31}),
-        (Material("ice", frosted=True, roughness=0.3), {"type": "roughdielectric", "alpha": 0.3}),
-        (Material("stone"), {"type": "diffuse"}),
-        (Material("clay", roughness=0.4), {"type": "roughplastic", "alpha": 0.4}),
-        (Material("metal"), {"type": "roughconductor"}),
-    ],
-)
-def test_materials(material: Material, expected: dict) -> None:
-    bsdf = bsdf_dict(material)
-    assert all(bsdf[k] == v for k, v in expected.items())
+class FakeRenderer:
+    """A second backend, for the interface: flat images of the objects' triangle counts."""
+
+    def __init__(self, scene, layers, variant, resolution=None, spp=None) -> None:
+        self.size = resolution or scene.render.resolution
+        self.layers = layers
+        self.closed = False
+
+    def settings(self) -> dict:
+        return {"renderer": "fake 1.0", "variant": "none", "sampler": "none", "spp": 1, "integrator": "none", "maxDepth": 0}
+
+    def render(self, objects, time, seed) -> RenderedFrame:
+        width, height = self.size
+        level = sum(len(o.crack.faces) for o in objects) / 1e4
+        layers = {name: np.full((height, width, {"albedo": 3, "N": 3}.get(name, 1)), 0.5, np.float32) for name in self.layers}
+        return RenderedFrame(np.full((height, width, 4), level, np.float32), layers, 0.0)
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def test_the_sequence_loop_takes_any_backend(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(backend.BACKENDS, "fake", f"{__name__}:FakeRenderer")
+    scene = load_scene(TINY, Atlas(ATLAS_ROOT))
+    summary = render_sequence(scene, (0, 3), tmp_path, "none", atlas=Atlas(ATLAS_ROOT), backend="fake")
+    channels, header = read_exr(summary.paths[-1])
+    assert header["renderer"] == "fake 1.0" and header["spp"] == 1 and header["denoiser"] == "none"
+    assert set(channels) >= {"R", "albedo.R", "crack.Y"}
+    first, _ = read_exr(summary.paths[0])
+    assert first["R"].max() == 0.0 < channels["R"].max()  # the crack grew between frame 0 and 3
+    with pytest.raises(RenderError, match="unknown renderer backend 'nope'"):
+        open_renderer(scene, (), "none", backend="nope")
 
 
 def run(*args: str) -> subprocess.CompletedProcess[str]:
@@ -135,12 +207,13 @@ def run(*args: str) -> subprocess.CompletedProcess[str]:
 
 
 def test_cli_render_overrides_and_summary(tmp_path: Path) -> None:
-    result = run("render", str(TINY), "--frames", "2-3", "--spp", "2", "--resolution", "24x16", "--out", str(tmp_path))
+    result = run("render", str(TINY), "--frames", "2-3", "--spp", "2", "--resolution", "24x16", "--out", str(tmp_path),
+                 "--denoise")
     assert result.returncode == 0, result.stderr
-    assert "wrote 2 frame(s)" in result.stdout and "per frame" in result.stdout
+    assert "wrote 2 frame(s)" in result.stdout and "per frame" in result.stdout and "denoise" in result.stdout
     assert "2/2" in result.stderr
     channels, header = read_exr(tmp_path / "tiny_ice.0002.exr")
-    assert channels["R"].shape == (16, 24) and header["spp"] == 2
+    assert channels["R"].shape == (16, 24) and header["spp"] == 2 and "noisy.R" in channels
 
 
 @pytest.mark.parametrize("args,message", [(["--resolution", "big"], "WIDTHxHEIGHT"), (["--spp", "0"], "whole number > 0"),
@@ -159,3 +232,10 @@ def test_the_scalar_fallback_rebuilds_the_scene_per_frame(tmp_path: Path) -> Non
     last, _ = read_exr(tmp_path / "tiny_ice.0002.exr")
     assert header["variant"] == "scalar_rgb" and first["R"].shape == (12, 16)
     assert first["crack.Y"].sum() == 0.0 and last["crack.Y"].sum() > 0.0
+    assert last["albedo.G"].max() > 0.0
+
+
+def test_scene_overrides_keep_the_model_frozen() -> None:
+    scene = load_scene(TINY, Atlas(ATLAS_ROOT))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        scene.render.spp = 3  # type: ignore[misc]

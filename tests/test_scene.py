@@ -26,7 +26,7 @@ BAD_SCENES = {
     "empty.toml": "the scene is empty",
     "unknown_material.toml": "objects[0].material.type: unknown material 'glas' (did you mean 'glass'?)",
     "missing_mesh.toml": "objects[0].mesh: no mesh file at",
-    "negative_spp.toml": "render.spp: must be a whole number > 0, got -4",
+    "negative_spp.toml": "render.spp: must be a whole number in 1..2147483647, got -4",
     "bad_frames.toml": "render.frames: must be [first, last]",
     "misspelt_template.toml": "objects[0].cracks[0].template: template 'ice/impakt': not in the atlas (did you mean 'impact'?)",
     "anchor_off_mesh.toml": "objects[0].cracks[0].at: anchor [0.0, 0.0, 5.0] is 4 from the surface",
@@ -43,12 +43,38 @@ BAD_SCENES = {
     "bad_edit_node.toml": "objects[0].cracks[0].edits[0].node: must be a node of the template (0..195)",
     "unknown_primitive.toml": "objects[0].primitive: unknown primitive 'cube'",
     "open_mesh.toml": "the mesh is not watertight",
+    # issue 8: render settings, lights, environments, materials, lenses
+    "bad_sampler.toml": "render.sampler: unknown sampler 'sobol'; known: multijitter, stratified, independent",
+    "bad_denoise.toml": "render.denoise: must be true or false, got 'yes'",
+    "bad_denoise_quality.toml": "render.denoise_quality: unknown denoiser quality 'best'",
+    "missing_hdr.toml": "environment.file: no file at",
+    "envmap_not_hdr.toml": "environment.file: '../cube.off' is not an HDR image (.exr or .hdr)",
+    "bad_environment_type.toml": "environment.type: unknown environment type 'skydome'",
+    "envmap_field_on_constant.toml": "environment.file: unknown field",
+    "bad_turbidity.toml": "environment.turbidity: must be a finite number >= 1 and <= 10, got 40",
+    "unknown_light.toml": "lights[0].type: unknown light 'laser'",
+    "spot_beam_wider_than_cutoff.toml": "lights[0].beam_width: must not exceed cutoff_angle (20), got 30",
+    "area_light_without_size.toml": "lights[0].size: a rectangle light needs size",
+    "area_light_facing_itself.toml": "lights[0].target: must differ from position",
+    "zero_light_direction.toml": "lights[0].direction: must not be the zero vector",
+    "tinted_stone.toml": "objects[0].material.tint: only glass and ice absorb light inside",
+    "textured_glass.toml": "objects[0].material.texture: glass is clear and takes no colour texture",
+    "missing_texture_file.toml": "objects[0].material.texture.file: no file at",
+    "unknown_texture.toml": "objects[0].material.texture.type: unknown texture 'granite'",
+    "frosted_stone.toml": "objects[0].material.frosted: only glass and ice can be frosted",
+    "two_sided_glass.toml": "objects[0].material.two_sided: glass lets light through both sides already",
+    "black_tint.toml": "objects[0].material.tint: every channel must be > 0",
+    "aperture_and_f_number.toml": "camera.f_number: give aperture_radius or f_number, not both",
+    "focus_behind_camera.toml": "camera.focus_point: lies behind the camera",
+    "bad_focus_distance.toml": "camera.keys[0].focus_distance: must be a finite number > 0, got -1.0",
+    "sphere_with_three_sizes.toml": "objects[1].size: a sphere takes size = [radius] (1 number(s)), got 3",
+    "bad_crease_angle.toml": "objects[0].crease_angle: must be a finite number >= 0 and <= 180, got 270",
 }
 
 
 def test_the_corpus_is_complete() -> None:
     assert sorted(p.name for p in BAD.glob("*.toml")) == sorted(BAD_SCENES)
-    assert len(BAD_SCENES) >= 15
+    assert len(BAD_SCENES) >= 45
 
 
 def run(*args: str) -> subprocess.CompletedProcess[str]:
@@ -98,7 +124,7 @@ def test_shipped_scenes_load_and_make_geometry(name: str) -> None:
     last = scene.frame_time(scene.render.frames[1])
     frames = frame_geometry(prepared, last)
     assert {f.name for f in frames} == {o.name for o in scene.objects}
-    cracked = [f for f in frames if len(f.crack_faces)]
+    cracked = [f for f in frames if len(f.crack.faces)]
     assert cracked, "the cracked object has crack walls at the last frame"
     assert scene.frame_seed(3) == scene.frame_seed(3) != scene.frame_seed(4)
     assert len(scene.digest) == 16

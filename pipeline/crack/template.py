@@ -9,9 +9,10 @@ from typing import Any
 from pipeline.crack.pattern import CrackPattern
 from pipeline.crack.profile import ProfileCurve
 from pipeline.errors import TemplateError
+from pipeline.materials import ATLAS_MATERIALS
 
-#: The materials of the atlas, in the order the atlas lists them.
-MATERIALS: tuple[str, ...] = ("glass", "ice", "stone", "wood", "clay", "metal")
+#: The materials of the atlas, in the order the atlas lists them (from the one registry).
+MATERIALS: tuple[str, ...] = ATLAS_MATERIALS
 
 Way = tuple[int, int]
 

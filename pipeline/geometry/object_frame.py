@@ -1,4 +1,4 @@
-"""One object at one frame, in world space: the renderer's input (numpy only)."""
+"""One object at one frame, in world space: what a renderer receives (numpy only)."""
 
 from __future__ import annotations
 
@@ -7,17 +7,22 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.geometry.carve import CrackedMesh
+from pipeline.geometry.shading import ShadedMesh, shaded
 
 
 @dataclass(frozen=True)
 class ObjectFrame:
-    """One object at one frame, world space: its surface faces and its crack walls."""
+    """One object at one frame, world space.
+
+    Attributes:
+        name: the scene object's name.
+        surface: its outer surface, with smooth normals where the object is smooth.
+        crack: its crack walls (flat shaded); may have no faces.
+    """
 
     name: str
-    surface_vertices: np.ndarray
-    surface_faces: np.ndarray
-    crack_vertices: np.ndarray
-    crack_faces: np.ndarray
+    surface: ShadedMesh
+    crack: ShadedMesh
 
 
 def apply_transform(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -25,19 +30,26 @@ def apply_transform(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
     return points @ matrix[:3, :3].T + matrix[:3, 3]
 
 
-def posed(name: str, cracked: CrackedMesh, to_world: np.ndarray) -> ObjectFrame:
-    """The cracked mesh as two vertex-compact meshes in world space: surface and crack walls."""
-    vertices = apply_transform(to_world, cracked.vertices)
-    if np.linalg.det(to_world[:3, :3]) < 0:
-        faces = cracked.faces[:, ::-1]
-    else:
-        faces = cracked.faces
+def posed(name: str, cracked: CrackedMesh, to_world: np.ndarray, smooth: bool = False, crease_angle: float = 40.0,
+          surface_uv_scale: float | None = None, crack_uv_scale: float | None = None) -> ObjectFrame:
+    """The cracked mesh in world space, split into surface and crack walls, with shading attributes.
 
-    def compact(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    Args:
+        name: the object's name.
+        cracked: the carved object, object space.
+        to_world: ``(4, 4)`` object-to-world matrix.
+        smooth: smooth normals (crease angle) on the surface; crack walls always stay flat.
+        crease_angle: degrees.
+        surface_uv_scale, crack_uv_scale: object units per texture repeat of box-projected texture
+            coordinates (from object space, so a texture moves with its object); None for none.
+    """
+    vertices = apply_transform(to_world, cracked.vertices)
+    faces = cracked.faces[:, ::-1] if np.linalg.det(to_world[:3, :3]) < 0 else cracked.faces
+
+    def part(mask: np.ndarray, part_smooth: bool, uv_scale: float | None) -> ShadedMesh:
         chosen = faces[mask]
         used, inverse = np.unique(chosen.ravel(), return_inverse=True)
-        return vertices[used], inverse.reshape(-1, 3)
+        compact = inverse.reshape(-1, 3)
+        return shaded(vertices[used], compact, part_smooth, crease_angle, uv_scale, cracked.vertices[used])
 
-    surface_vertices, surface_faces = compact(~cracked.crack)
-    crack_vertices, crack_faces = compact(cracked.crack)
-    return ObjectFrame(name, surface_vertices, surface_faces, crack_vertices, crack_faces)
+    return ObjectFrame(name, part(~cracked.crack, smooth, surface_uv_scale), part(cracked.crack, False, crack_uv_scale))

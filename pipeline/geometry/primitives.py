@@ -1,32 +1,99 @@
-"""Built-in closed meshes for scenes: boxes, panes, spheres and a turned vase (object space)."""
+"""Built-in closed meshes for scenes: boxes, panes, spheres and turned solids (object space).
+
+Turned solids are profiles revolved about the z axis: a closed outline in the ``(r, z)``
+half-plane from the axis at the bottom to the axis at the top (the outer wall up, the inner wall
+back down for a cup), drawn as a centripetal Catmull-Rom spline through control points with
+sharp corners where listed, so that the surface is smooth enough for smooth shading.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 import trimesh
 
+from pipeline.crack.profile import catmull_rom, resample_polyline
 from pipeline.errors import MeshError
 from pipeline.geometry.surface import SurfaceMesh
 
+#: Sizes each primitive takes, and their defaults.
+PRIMITIVE_SIZES: dict[str, tuple[str, tuple[float, ...]]] = {
+    "box": ("[x, y, z] extents", (1.0, 1.0, 1.0)),
+    "pane": ("[x, y, z] extents", (1.0, 1.0, 0.02)),
+    "sphere": ("[radius]", (1.0,)),
+    "vase": ("[radius, height, wall]", (0.5, 1.2, 0.04)),
+}
+
+
+def primitive_size_problem(kind: str, size: tuple[float, ...]) -> str | None:
+    """What is wrong with ``size`` for primitive ``kind`` (None when it makes a valid solid)."""
+    what, default = PRIMITIVE_SIZES[kind]
+    if size and len(size) != len(default):
+        return f"a {kind} takes size = {what} ({len(default)} number(s)), got {len(size)}"
+    if kind == "vase" and size:
+        radius, height, wall = size
+        if not wall < 0.5 * radius:
+            return f"the vase's wall ({wall:g}) must be thinner than half its radius ({0.5 * radius:g})"
+        if not wall < 0.5 * height:
+            return f"the vase's wall ({wall:g}) must be thinner than half its height ({0.5 * height:g})"
+    return None
+
+
+def turned(outline: np.ndarray, corners: tuple[int, ...] = (), sections: int = 128, samples: int = 96) -> trimesh.Trimesh:
+    """A solid of revolution about z.
+
+    Args:
+        outline: ``(k, 2)`` control points ``(r, z)``, from ``(0, z_bottom)`` on the axis round to
+            ``(0, z_top)`` on the axis; ``r > 0`` in between.
+        corners: indices of sharp control points.
+        sections: segments around the axis.
+        samples: points along the outline (evenly spaced by length, control points kept exactly).
+    """
+    dense = catmull_rom(outline, closed=False, samples_per_segment=32, corners=corners)
+    # Even spacing along the outline, with every control point kept so corners stay sharp.
+    pieces = []
+    lengths = np.linalg.norm(np.diff(outline, axis=0), axis=1)
+    for k in range(len(outline) - 1):
+        segment = dense[32 * k: 32 * (k + 1) + 1]
+        count = max(2, int(round(samples * lengths[k] / lengths.sum())) + 1)
+        pieces.append(resample_polyline(segment, count, closed=False)[:-1])
+    line = np.vstack(pieces + [outline[-1:]])
+    line[0, 0] = line[-1, 0] = 0.0  # exactly on the axis: revolve closes the poles
+    return trimesh.creation.revolve(line, sections=sections)
+
+
+def vase_outline(radius: float, height: float, wall: float) -> tuple[np.ndarray, tuple[int, ...]]:
+    """The vase's outline (a cup with a flat foot, a belly and a narrower rim) and its sharp corners."""
+    outline = np.array([
+        [0.0, 0.0], [0.55 * radius, 0.0],                                  # the foot
+        [0.8 * radius, 0.25 * height], [radius, 0.7 * height], [0.9 * radius, height],  # outer wall up
+        [0.9 * radius - wall, height],                                      # the rim
+        [radius - wall, 0.7 * height], [0.8 * radius - wall, 0.25 * height],  # inner wall down
+        [0.55 * radius - wall, wall], [0.0, wall],                          # the inside bottom
+    ])
+    return outline, (0, 1, 4, 5, 9)
+
 
 def primitive_mesh(kind: str, size: tuple[float, ...]) -> SurfaceMesh:
-    """A built-in closed mesh in object space.
+    """A built-in closed mesh in object space (see :data:`PRIMITIVE_SIZES`).
 
-    * ``box``: ``size = [x, y, z]`` extents (default 1, 1, 1); ``pane``: a box, default 1 x 1 x 0.02.
-    * ``sphere``: ``size = [radius]`` (default 1), an icosphere of 5,120 triangles.
-    * ``vase``: ``size = [radius, height, wall]`` (default 0.5, 1.2, 0.04), a cup turned on the z axis.
+    * ``box``: ``size = [x, y, z]`` extents; ``pane``: a box, default 1 x 1 x 0.02.
+    * ``sphere``: ``size = [radius]``, an icosphere of 5,120 triangles.
+    * ``vase``: ``size = [radius, height, wall]``, a cup turned on the z axis.
+
+    Raises:
+        MeshError: an unknown kind, or a size that does not make a valid solid.
     """
+    if kind not in PRIMITIVE_SIZES:
+        raise MeshError(f"unknown primitive {kind!r}; known: {', '.join(PRIMITIVE_SIZES)}")
+    problem = primitive_size_problem(kind, size)
+    if problem:
+        raise MeshError(problem)
+    size = size or PRIMITIVE_SIZES[kind][1]
     if kind in ("box", "pane"):
-        extents = size if len(size) == 3 else ((1.0, 1.0, 1.0) if kind == "box" else (1.0, 1.0, 0.02))
-        mesh = trimesh.creation.box(extents=extents)
+        mesh = trimesh.creation.box(extents=size)
     elif kind == "sphere":
-        mesh = trimesh.creation.icosphere(subdivisions=4, radius=size[0] if size else 1.0)
-    elif kind == "vase":
-        radius, height, wall = size if len(size) == 3 else (0.5, 1.2, 0.04)
-        profile = np.array([[0.0, 0.0], [0.55 * radius, 0.0], [0.8 * radius, 0.25 * height], [radius, 0.75 * height],
-                            [0.9 * radius, height], [0.9 * radius - wall, height], [radius - wall, 0.75 * height],
-                            [0.8 * radius - wall, 0.25 * height], [0.55 * radius - wall, wall], [0.0, wall]])
-        mesh = trimesh.creation.revolve(profile, sections=96)
+        mesh = trimesh.creation.icosphere(subdivisions=4, radius=size[0])
     else:
-        raise MeshError(f"unknown primitive {kind!r}")
+        outline, corners = vase_outline(*size)
+        mesh = turned(outline, corners)
     return SurfaceMesh(np.asarray(mesh.vertices), np.asarray(mesh.faces))

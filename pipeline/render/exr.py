@@ -1,7 +1,6 @@
-"""Writing EXR frames: one part, ``R,G,B,A`` in half, data layers in float, ZIP compression.
+"""EXR frames: one part, the layers of :mod:`pipeline.layers` (beauty ``R,G,B,A`` and ``noisy.*``
+in half, data layers in float), ZIP compression (lossless: frames are compared as references).
 
-Channel names follow VFX conventions so that standard tools read them: ``albedo.R/G/B``,
-``N.X/Y/Z``, ``depth.Z`` and the crack mask ``crack.Y`` (coverage of crack-wall first hits).
 Files are written to a temporary name and renamed: a reader never sees half a frame.
 """
 
@@ -13,29 +12,43 @@ import numpy as np
 import OpenEXR
 
 from pipeline.atomic import replacing
-
-#: Layer name -> channel suffixes, in file order.
-LAYERS = {"albedo": ("R", "G", "B"), "N": ("X", "Y", "Z"), "depth": ("Z",), "crack": ("Y",)}
+from pipeline.layers import LAYERS
 
 
-def write_exr(path: Path, beauty: np.ndarray, layers: dict[str, np.ndarray], attributes: dict[str, int | float | str]) -> Path:
+def exr_channels(layers: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Channel name -> ``(h, w)`` array in its stored type, for layers by name (``beauty`` first)."""
+    channels: dict[str, np.ndarray] = {}
+    for name, layer in LAYERS.items():
+        if name not in layers:
+            continue
+        values = np.asarray(layers[name])
+        values = values.reshape(values.shape[0], values.shape[1], -1)
+        if values.shape[2] != len(layer.channels):
+            raise ValueError(f"layer {name!r} has {values.shape[2]} channels, expected {len(layer.channels)}")
+        dtype = np.float16 if layer.half else np.float32
+        for k, channel in enumerate(layer.channel_names()):
+            channels[channel] = np.ascontiguousarray(values[..., k], dtype=dtype)
+    unknown = set(layers) - set(LAYERS)
+    if unknown:
+        raise ValueError(f"unknown layer(s) {sorted(unknown)}; known: {', '.join(LAYERS)}")
+    return channels
+
+
+def write_exr(path: Path, layers: dict[str, np.ndarray], attributes: dict[str, int | float | str]) -> Path:
     """Write one frame.
 
     Args:
         path: the ``.exr`` file.
-        beauty: ``(h, w, 4)`` RGBA, written as half.
-        layers: name -> ``(h, w, c)`` float arrays (names and channel counts of :data:`LAYERS`).
+        layers: layer name (a key of :data:`pipeline.layers.LAYERS`; ``beauty`` is required) ->
+            ``(h, w, c)`` float array.
         attributes: extra header attributes (plain ints, floats, strings).
     """
-    channels = {name: np.ascontiguousarray(beauty[..., k], dtype=np.float16) for k, name in enumerate("RGBA")}
-    for name, values in layers.items():
-        suffixes = LAYERS[name]
-        values = values.reshape(values.shape[0], values.shape[1], -1)
-        for k, suffix in enumerate(suffixes):
-            channels[f"{name}.{suffix}"] = np.ascontiguousarray(values[..., k], dtype=np.float32)
+    if "beauty" not in layers:
+        raise ValueError("a frame needs its beauty layer")
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
     header.update({key: (value if isinstance(value, str) else float(value) if isinstance(value, float) else int(value))
                    for key, value in attributes.items()})
+    channels = exr_channels(layers)
     path = Path(path)
     with replacing(path) as temporary:
         OpenEXR.File(header, channels).write(str(temporary))
@@ -47,3 +60,14 @@ def read_exr(path: Path) -> tuple[dict[str, np.ndarray], dict]:
     with OpenEXR.File(str(path), separate_channels=True) as image:
         channels = {name: np.array(channel.pixels) for name, channel in image.channels().items()}
         return channels, dict(image.header())
+
+
+def write_image(path: Path, image: np.ndarray) -> Path:
+    """A float RGB image ``(h, w, 3)`` as a single-layer float EXR (environment maps, textures)."""
+    image = np.asarray(image, dtype=np.float32)
+    channels = {c: np.ascontiguousarray(image[..., k], dtype=np.float32) for k, c in enumerate("RGB")}
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    path = Path(path)
+    with replacing(path) as temporary:
+        OpenEXR.File(header, channels).write(str(temporary))
+    return path

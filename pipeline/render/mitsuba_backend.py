@@ -4,13 +4,23 @@
   probed in a subprocess first: Dr.Jit's LLVM backend aborts the whole process on the image's
   default LLVM 15, so a probe that dies must not take crackle with it. LLVM 19 is preferred via
   ``DRJIT_LIBLLVM_PATH`` when Debian's libllvm19 is installed.
-* The scene is loaded once per sequence; per frame only the cracked meshes change, through
-  ``mi.traverse`` and ``params.update()`` (vertex positions and faces together). A mesh with no
-  faces breaks the LLVM variant, so an empty one is a degenerate one-triangle placeholder. In
-  scalar variants mesh sizes cannot change in place, so the scene is rebuilt per frame there.
-* Each object is two shapes with their own BSDFs: its surface and its crack walls (one closed
-  dielectric split in two is still one solid for the light). The crack mask is a second, cheap
-  pass with an integrator that reports whether the first hit is a crack-wall shape.
+* The scene is loaded once per sequence; per frame the cracked meshes (positions, faces, normals,
+  texture coordinates together) and the camera change through ``mi.traverse`` and
+  ``params.update()``. A mesh with no faces breaks the LLVM variant, so an empty one is a
+  degenerate one-triangle placeholder. In scalar variants mesh sizes cannot change in place, so
+  the scene is rebuilt per frame there.
+* Each object is two shapes with the same interior: its surface and its crack walls (one closed
+  dielectric split in two is still one solid for the light).
+* Every ``mi.render`` call passes the sample count: ``mi.render(spp=...)`` changes the sensor's
+  sampler for all later calls, so an explicit count on every call is what keeps frame N of a
+  sequence identical to frame N rendered alone.
+* Auxiliary layers come from the same camera samples as the beauty (:class:`AuxiliaryIntegrator`,
+  which wraps Mitsuba's ``path`` or ``volpath``): the specular chain of each camera ray (smooth
+  dielectrics and conductors) is followed to its first non-specular hit, whose albedo (times the
+  chain's tint: Fresnel transmittance and absorption) and normal are what a denoiser needs; the
+  crack mask records whether that chain meets a crack wall. The chain takes the transmitted ray at
+  glass (the reflected one under total internal reflection) rather than a random one, so the
+  guides carry no noise of their own and can be handed to the denoiser as clean.
 * Deterministic: a box reconstruction filter and a per-frame seed.
 """
 
@@ -19,28 +29,36 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import time as clock
 import warnings
-from dataclasses import dataclass
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
-from pipeline.errors import CrackleError
-from pipeline.geometry.object_frame import ObjectFrame
-from pipeline.scene.model import Material, Scene
-
 LLVM19 = "/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1"
+if "DRJIT_LIBLLVM_PATH" not in os.environ and Path(LLVM19).exists():
+    # Before Dr.Jit starts its LLVM backend: the image's default LLVM 15 aborts the process.
+    os.environ["DRJIT_LIBLLVM_PATH"] = LLVM19
+
+import drjit as dr  # noqa: E402  (after the environment above)
+import mitsuba as mi  # noqa: E402
+
+from pipeline.geometry.object_frame import ObjectFrame
+from pipeline.geometry.shading import ShadedMesh
+from pipeline.layers import LAYERS
+from pipeline.materials import KINDS
+from pipeline.render.backend import RenderedFrame, RenderError
+from pipeline.scene import procedural
+from pipeline.scene.model import AreaLight, DirectionalLight, Environment, Material, PointLight, Scene, SpotLight
+
 PREFERENCE = ("cuda_ad_rgb", "llvm_ad_rgb", "scalar_rgb")
-#: Parameter key names (Mitsuba's master renamed vertex_positions to positions): kept in one place.
-POSITIONS_KEY, FACES_KEY = "vertex_positions", "faces"
-
-IOR = {"glass": 1.5, "ice": 1.31}
-COLOURS = {"stone": (0.55, 0.53, 0.5), "clay": (0.62, 0.38, 0.26), "wood": (0.5, 0.33, 0.18), "diffuse": (0.7, 0.7, 0.7),
-           "plastic": (0.6, 0.6, 0.6), "metal": (0.9, 0.9, 0.9)}
-
-
-class RenderError(CrackleError):
-    """Rendering cannot proceed (no usable Mitsuba variant, a failed render)."""
+#: Mesh parameter key names (Mitsuba's master renamed vertex_positions to positions): kept in one place.
+POSITIONS_KEY, FACES_KEY, NORMALS_KEY, UVS_KEY = "vertex_positions", "faces", "vertex_normals", "vertex_texcoords"
+#: Longest specular chain the auxiliary layers follow.
+MAX_SPECULAR_CHAIN = 8
+#: Which normal the N layer (and the denoiser) gets: the first non-specular hit's, or the first hit's.
+NORMAL_MODES = ("chain", "first")
 
 
 def llvm_environment() -> dict[str, str]:
@@ -85,178 +103,416 @@ def choose_variant(requested: str = "auto") -> str:
     raise RenderError("no Mitsuba variant works on this machine (tried " + ", ".join(PREFERENCE) + ")")
 
 
+def _rgb(value: Sequence[float]) -> dict:
+    return {"type": "rgb", "value": [float(c) for c in value]}
+
+
 def bsdf_dict(material: Material) -> dict:
-    """A Mitsuba BSDF for a scene material."""
-    kind = material.type
-    if kind in IOR:
-        ior = material.ior or IOR[kind]
-        if material.frosted:
-            return {"type": "roughdielectric", "int_ior": ior, "ext_ior": 1.0, "alpha": material.roughness or 0.15}
-        return {"type": "dielectric", "int_ior": ior, "ext_ior": 1.0}
-    colour = list(material.color or COLOURS[kind])
-    if kind == "metal":
-        return {"type": "roughconductor", "material": "Al", "alpha": material.roughness or 0.2,
-                "specular_reflectance": {"type": "rgb", "value": colour}}
-    if kind == "plastic" or material.roughness is not None:
-        return {"type": "roughplastic", "alpha": material.roughness or 0.3, "diffuse_reflectance": {"type": "rgb", "value": colour}}
-    return {"type": "diffuse", "reflectance": {"type": "rgb", "value": colour}}
+    """A Mitsuba BSDF for a resolved scene material (textures as bitmaps, baked when procedural)."""
+    bsdf = _one_sided_bsdf_dict(material)
+    return {"type": "twosided", "bsdf": bsdf} if material.two_sided else bsdf
 
 
-@dataclass
-class Frame:
-    """One rendered frame as arrays: ``beauty (h, w, 4)`` and AOV layers by name."""
+def _one_sided_bsdf_dict(material: Material) -> dict:
+    kind = KINDS[material.type]
+    family = kind.family
+    if family == "dielectric":
+        if material.roughness is not None:
+            return {"type": "roughdielectric", "int_ior": material.ior, "ext_ior": 1.0, "alpha": material.roughness}
+        return {"type": "dielectric", "int_ior": material.ior, "ext_ior": 1.0}
+    colour = _texture_dict(material) or _rgb(material.color)
+    if family == "conductor":
+        if material.roughness is None:
+            return {"type": "conductor", "material": kind.conductor, "specular_reflectance": colour}
+        return {"type": "roughconductor", "material": kind.conductor, "alpha": material.roughness, "specular_reflectance": colour}
+    if family == "plastic":
+        if material.roughness is None:
+            return {"type": "plastic", "int_ior": material.ior, "diffuse_reflectance": colour}
+        return {"type": "roughplastic", "int_ior": material.ior, "alpha": material.roughness, "diffuse_reflectance": colour}
+    return {"type": "diffuse", "reflectance": colour}
 
-    beauty: np.ndarray
-    layers: dict[str, np.ndarray]
-    render_seconds: float
+
+def _texture_dict(material: Material) -> dict | None:
+    texture = material.texture
+    if texture is None:
+        return None
+    if texture.kind == "file":
+        return {"type": "bitmap", "filename": str(texture.file), "filter_type": "bilinear", "wrap_mode": "repeat"}
+    bake = procedural.marble if texture.kind == "marble" else procedural.wood
+    image = bake(texture.resolution, texture.seed, material.color)
+    return {"type": "bitmap", "bitmap": mi.Bitmap(image), "raw": True, "filter_type": "bilinear", "wrap_mode": "repeat"}
+
+
+def medium_dict(material: Material) -> dict | None:
+    """An absorbing interior for a tinted dielectric (rendered with ``volpath``), else None."""
+    if not material.absorbing:
+        return None
+    # Mitsuba reads an RGB value as a reflectance (at most 1): give its shape and scale it.
+    sigma = np.array(material.absorption())
+    largest = float(sigma.max())
+    return {"type": "homogeneous", "albedo": 0.0, "sigma_t": _rgb(sigma / largest), "scale": largest}
+
+
+def _look_at(mi, origin: Sequence[float], target: Sequence[float]):
+    direction = np.subtract(target, origin)
+    up = [0.0, 0.0, 1.0] if abs(direction[2]) < 0.999 * np.linalg.norm(direction) else [0.0, 1.0, 0.0]
+    return mi.ScalarTransform4f().look_at(origin=list(origin), target=list(target), up=up)
+
+
+def light_dicts(mi, light, index: int) -> dict[str, dict]:
+    """Scene-dictionary entries for one light (two for a two-sided area light)."""
+    name = f"light{index}"
+    if isinstance(light, DirectionalLight):
+        return {name: {"type": "directional", "direction": list(light.direction), "irradiance": _rgb(light.irradiance)}}
+    if isinstance(light, PointLight):
+        return {name: {"type": "point", "position": list(light.position), "intensity": _rgb(light.intensity)}}
+    if isinstance(light, SpotLight):
+        return {name: {"type": "spot", "to_world": _look_at(mi, light.position, light.target), "intensity": _rgb(light.intensity),
+                       "cutoff_angle": light.cutoff_angle, "beam_width": light.beam_width}}
+    assert isinstance(light, AreaLight)
+    emitter = {"type": "area", "radiance": _rgb(light.radiance)}
+    black = {"type": "diffuse", "reflectance": _rgb((0.0, 0.0, 0.0))}  # a light is not lit itself
+    if light.shape == "sphere":
+        return {name: {"type": "sphere", "center": list(light.position), "radius": light.size[0], "emitter": emitter, "bsdf": black}}
+    frame = _look_at(mi, light.position, light.target)
+    if light.shape == "rectangle":
+        shape = {"type": "rectangle", "to_world": frame @ mi.ScalarTransform4f().scale([0.5 * light.size[0], 0.5 * light.size[1], 1.0])}
+    else:
+        shape = {"type": "disk", "to_world": frame @ mi.ScalarTransform4f().scale([light.size[0], light.size[0], 1.0])}
+    entries = {name: {**shape, "emitter": emitter, "bsdf": black}}
+    if light.two_sided:
+        entries[f"{name}_back"] = {**shape, "flip_normals": True, "emitter": dict(emitter), "bsdf": dict(black)}
+    return entries
+
+
+def environment_dict(mi, environment: Environment) -> dict:
+    if environment.type == "envmap":
+        # Mitsuba's lat-long maps have +y up; crackle's world has +z up.
+        to_world = mi.ScalarTransform4f().rotate([0, 0, 1], environment.rotation) @ mi.ScalarTransform4f().rotate([1, 0, 0], 90.0)
+        return {"type": "envmap", "filename": str(environment.file), "scale": environment.strength, "to_world": to_world}
+    if environment.type == "sunsky":
+        return {"type": "sunsky", "sun_direction": list(environment.sun_direction), "turbidity": environment.turbidity,
+                "sun_scale": environment.sun_scale, "sky_scale": environment.sky_scale, "albedo": environment.albedo}
+    return {"type": "constant", "radiance": _rgb(environment.radiance)}
+
+
+def _auxiliary_integrator_class():
+    """The integrator class, defined once Mitsuba's variant is set (its base class depends on it)."""
+
+    class AuxiliaryIntegrator(mi.SamplingIntegrator):
+        """Mitsuba's path tracer plus the auxiliary layers, from the same camera samples.
+
+        Args:
+            inner: the beauty integrator (``path`` or ``volpath``).
+            layers: which of albedo, N, depth, crack to produce.
+            crack_shapes: the crack-wall shapes.
+            absorbers: ``(shape, σ_a RGB)`` of the shapes of absorbing objects.
+            normal_mode: one of :data:`NORMAL_MODES`.
+            scalar: a scalar variant (one sample at a time).
+            clamp: largest radiance one sample may carry (0: none); the colour's hue is kept.
+        """
+
+        def __init__(self, inner, layers: tuple[str, ...], crack_shapes: list, absorbers: list, normal_mode: str,
+                     scalar: bool, clamp: float = 0.0) -> None:
+            super().__init__(mi.Properties())
+            self.inner = inner
+            self.clamp = clamp
+            self.layers = layers
+            self.crack_shapes = crack_shapes
+            self.absorbers = absorbers
+            self.normal_mode = normal_mode
+            self.scalar = scalar
+
+        def aov_names(self) -> list[str]:
+            return [name for layer in self.layers for name in LAYERS[layer].channel_names()]
+
+        def _is_crack(self, si):
+            if self.scalar:
+                return bool(si.is_valid()) and any(si.shape == shape for shape in self.crack_shapes)
+            hit = mi.Bool(False)
+            for shape in self.crack_shapes:
+                hit |= si.shape == mi.ShapePtr(shape)
+            return hit & si.is_valid()
+
+        def _absorption(self, si, direction):
+            """``σ_a`` of the solid the ray travelled through to reach ``si`` (leaving it there)."""
+            sigma = mi.Spectrum(0.0)
+            leaving = dr.dot(direction, si.n) > 0
+            for shape, coefficient in self.absorbers:
+                if self.scalar:
+                    if si.shape == shape and leaving:
+                        sigma = mi.Spectrum(coefficient)
+                else:
+                    sigma = dr.select((si.shape == mi.ShapePtr(shape)) & leaving, mi.Spectrum(coefficient), sigma)
+            return sigma
+
+        def sample(self, scene, sampler, ray, medium=None, active=True):
+            L, valid, _ = self.inner.sample(scene, sampler, ray, medium, active)
+            if self.clamp > 0:
+                peak = dr.max(L)
+                L = L * dr.select(peak > self.clamp, self.clamp / peak, 1.0)
+            if not self.layers:
+                return L, valid, []
+            values = self._auxiliary(scene, sampler, ray, active)
+            return L, valid, [value for layer in self.layers for value in values[layer]]
+
+        @dr.syntax
+        def _auxiliary(self, scene, sampler, ray, active):
+            """Albedo, normal, depth and crack mask of one camera sample (see the class docstring)."""
+            ray = mi.Ray3f(ray)
+            si = scene.ray_intersect(ray, active)
+            ctx = mi.BSDFContext()
+            tint = mi.Spectrum(1.0)
+            depth = dr.select(si.is_valid(), si.t, 0.0)
+            first_normal = dr.select(si.is_valid(), mi.Vector3f(si.sh_frame.n), mi.Vector3f(0.0))
+            albedo = mi.Spectrum(0.0)
+            normal = mi.Vector3f(0.0)
+            crack = mi.Bool(False)
+            alive = mi.Bool(active)
+            bounce = mi.UInt32(0)
+            environment = scene.environment()
+            while dr.hint(alive, max_iterations=MAX_SPECULAR_CHAIN, label="crackle_auxiliary"):
+                # Both branches below use the same samples: sampler dimensions must not depend on the branch.
+                u1 = sampler.next_1d()
+                u2 = sampler.next_2d()
+                if si.is_valid():
+                    crack |= self._is_crack(si)
+                    tint *= dr.exp(-self._absorption(si, ray.d) * si.t)
+                    bsdf = si.bsdf(ray)
+                    stop = mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth) | (bounce >= MAX_SPECULAR_CHAIN - 1)
+                    # At a delta surface u = 1 picks the transmitted ray (see below).
+                    sample, weight = bsdf.sample(ctx, si, dr.select(stop, u1, 1.0), u2)
+                    if stop:
+                        reflectance = bsdf.eval_diffuse_reflectance(si)
+                        # Glossy without a diffuse part (rough glass, rough metal): the directional
+                        # albedo, estimated by one BSDF sample per camera sample.
+                        estimate = dr.select(sample.pdf > 0, dr.minimum(weight, 1.0), 0.0)
+                        reflectance = dr.select(dr.all(reflectance == 0.0), estimate, reflectance)
+                        albedo = tint * reflectance
+                        normal = mi.Vector3f(si.sh_frame.n)
+                        alive = mi.Bool(False)
+                    else:
+                        # A delta surface: follow the transmitted ray (the reflected one only where
+                        # light is totally reflected), deterministically, so that the guides carry
+                        # no noise of their own; the tint takes the Fresnel transmittance.
+                        sample, weight = bsdf.sample(ctx, si, 1.0, u2)
+                        transmitted = mi.has_flag(sample.sampled_type, mi.BSDFFlags.Transmission)
+                        cos_theta = mi.Frame3f.cos_theta(si.wi)
+                        eta = dr.select(cos_theta > 0, sample.eta, dr.rcp(sample.eta))
+                        reflected_share = mi.fresnel(cos_theta, eta)[0]
+                        tint *= dr.select(transmitted, 1.0 - reflected_share, weight)
+                        ray = si.spawn_ray(si.to_world(sample.wo))
+                        si = scene.ray_intersect(ray)
+                        bounce += 1
+                        alive = sample.pdf > 0
+                else:
+                    if environment is not None:
+                        albedo = tint * dr.clip(environment.eval(si), 0.0, 1.0)
+                    alive = mi.Bool(False)
+            if self.normal_mode == "first":
+                normal = first_normal
+            return {"albedo": [albedo[0], albedo[1], albedo[2]], "N": [normal[0], normal[1], normal[2]],
+                    "depth": [depth], "crack": [dr.select(crack, 1.0, 0.0)]}
+
+    return AuxiliaryIntegrator
 
 
 class MitsubaRenderer:
-    """Renders frames of one scene; the Mitsuba scene is built once and updated per frame."""
+    """Renders the frames of one scene; the Mitsuba scene is built once and updated per frame.
 
-    def __init__(self, scene: Scene, variant: str, resolution: tuple[int, int] | None = None, spp: int | None = None) -> None:
-        os.environ.update({k: v for k, v in llvm_environment().items() if k == "DRJIT_LIBLLVM_PATH"})
-        import drjit as dr
-        import mitsuba as mi
+    Args:
+        scene: the validated scene.
+        layers: extra layers each frame carries (names of :data:`pipeline.layers.AOVS`).
+        variant: a working variant (see :func:`choose_variant`).
+        resolution, spp: overrides of the scene's settings.
+        normal_mode: which normal the N layer holds (see :data:`NORMAL_MODES`).
+    """
 
+    def __init__(self, scene: Scene, layers: tuple[str, ...], variant: str, resolution: tuple[int, int] | None = None,
+                 spp: int | None = None, normal_mode: str = "chain") -> None:
         self.mi, self.dr = mi, dr
         mi.set_variant(variant)
         self.variant = variant
         self.scene = scene
+        self.layers = tuple(layer for layer in LAYERS if layer in layers)
         self.resolution = resolution or scene.render.resolution
-        self.spp = spp or scene.render.spp
-        self.aovs = scene.render.aovs
+        self.normal_mode = normal_mode
+        settings = scene.render
+        # The count the sampler really takes (multijitter rounds up to a count it can stratify);
+        # the rounding is documented and recorded in the header, so Mitsuba's warning is muted.
+        level = mi.log_level()
+        mi.set_log_level(mi.LogLevel.Error)
+        try:
+            self.spp = int(mi.load_dict({"type": settings.sampler, "sample_count": spp or settings.spp}).sample_count())
+        finally:
+            mi.set_log_level(level)
+        self.absorbing = any(o.material.absorbing or o.crack_material.absorbing for o in scene.objects)
+        self.integrator_name = "volpath" if self.absorbing else "path"
+        self._inner = mi.load_dict({"type": self.integrator_name, "max_depth": settings.max_depth})
+        self._textures: dict = {}
         self._mi_scene = None
         self._params = None
-        self._mask = None
+        self._integrator = None
 
-    # --- scene description --------------------------------------------------------------
+    def settings(self) -> dict[str, str | int | float]:
+        return {"renderer": f"mitsuba {self.mi.__version__}", "variant": self.variant, "sampler": self.scene.render.sampler,
+                "spp": self.spp, "integrator": self.integrator_name, "maxDepth": int(self.scene.render.max_depth),
+                "auxNormal": self.normal_mode, "clamp": float(self.scene.render.clamp)}
 
-    def _mesh(self, name: str, vertices: np.ndarray, faces: np.ndarray, material: Material):
+    # --- the scene description --------------------------------------------------------------------
+
+    def _bsdf(self, material: Material):
+        key = material
+        if key not in self._textures:  # baked textures and BSDFs are made once per sequence
+            self._textures[key] = self.mi.load_dict(bsdf_dict(material))
+        return self._textures[key]
+
+    def _mesh(self, name: str, shaded: ShadedMesh, material: Material, interior, smooth: bool, textured: bool):
         mi = self.mi
-        vertices, faces = _non_empty(vertices, faces)
         props = mi.Properties()
-        props["bsdf"] = mi.load_dict(bsdf_dict(material))
-        mesh = mi.Mesh(name, len(vertices), len(faces), props=props, has_vertex_normals=False)
+        props["bsdf"] = self._bsdf(material)
+        if interior is not None:
+            props["interior"] = interior
+        vertices, faces, normals, uvs = _arrays(shaded, smooth, textured)
+        mesh = mi.Mesh(name, len(vertices), len(faces), props=props, has_vertex_normals=smooth, has_vertex_texcoords=textured)
         params = mi.traverse(mesh)
-        _assign(params, POSITIONS_KEY, FACES_KEY, vertices, faces)
+        _assign(params, "", vertices, faces, normals, uvs)
         params.update()
         return mesh
 
-    def _camera_transform(self, time: float):
-        key = self.scene.camera.at(time)
-        return self.mi.ScalarTransform4f().look_at(origin=list(key.origin), target=list(key.target), up=list(key.up))
-
-    def _scene_dict(self, objects: list[ObjectFrame], time: float) -> dict:
+    def _sensor(self, time: float) -> dict:
         width, height = self.resolution
-        aov_list = {"albedo": "albedo:albedo", "depth": "depth:depth", "N": "N:sh_normal"}
-        aovs = ",".join(aov_list[a] for a in ("albedo", "depth", "N") if a in self.aovs)
-        beauty = {"type": "path", "max_depth": self.scene.render.max_depth}
-        integrator = {"type": "aov", "aovs": aovs, "beauty": beauty} if aovs else beauty
-        scene = {
-            "type": "scene",
-            "integrator": integrator,
-            "sensor": {
-                "type": "perspective", "fov": self.scene.camera.fov, "fov_axis": "x",
-                "to_world": self._camera_transform(time),
-                "film": {"type": "hdrfilm", "width": width, "height": height, "rfilter": {"type": "box"},
-                         "component_format": "float32", "pixel_format": "rgba"},
-                "sampler": {"type": "independent", "sample_count": self.spp},
-            },
-            "environment": {"type": "constant", "radiance": {"type": "rgb", "value": list(self.scene.environment)}},
+        camera = self.scene.camera
+        key = camera.at(time)
+        sensor = {
+            "type": "thinlens" if camera.thin_lens else "perspective", "fov": camera.fov, "fov_axis": "x",
+            "to_world": self.mi.ScalarTransform4f().look_at(origin=list(key.origin), target=list(key.target), up=list(key.up)),
+            "film": {"type": "hdrfilm", "width": width, "height": height, "rfilter": {"type": "box"},
+                     "component_format": "float32", "pixel_format": "rgba"},
+            "sampler": {"type": self.scene.render.sampler, "sample_count": self.spp},
         }
+        if camera.thin_lens:
+            sensor.update(aperture_radius=max(key.aperture_radius, 1e-9), focus_distance=key.focus_distance)
+        return sensor
+
+    def _scene_dict(self, objects: Sequence[ObjectFrame], time: float) -> dict:
+        mi = self.mi
+        scene = {"type": "scene", "sensor": self._sensor(time), "environment": environment_dict(mi, self.scene.environment)}
         for k, light in enumerate(self.scene.lights):
-            if light.type == "directional":
-                scene[f"light{k}"] = {"type": "directional", "direction": list(light.vector),
-                                      "irradiance": {"type": "rgb", "value": list(light.power)}}
-            else:
-                scene[f"light{k}"] = {"type": "point", "position": list(light.vector),
-                                      "intensity": {"type": "rgb", "value": list(light.power)}}
+            scene.update(light_dicts(mi, light, k))
         specs = {spec.name: spec for spec in self.scene.objects}
         for item in objects:
             spec = specs[item.name]
-            scene[f"{item.name}_surface"] = self._mesh(f"{item.name}_surface", item.surface_vertices, item.surface_faces, spec.material)
-            scene[f"{item.name}_crack"] = self._mesh(f"{item.name}_crack", item.crack_vertices, item.crack_faces, spec.crack_material)
+            interior_spec = medium_dict(spec.material)
+            interior = mi.load_dict(interior_spec) if interior_spec else None
+            scene[f"{item.name}_surface"] = self._mesh(f"{item.name}_surface", item.surface, spec.material, interior,
+                                                       spec.smooth, spec.material.texture is not None)
+            scene[f"{item.name}_crack"] = self._mesh(f"{item.name}_crack", item.crack, spec.crack_material, interior, False,
+                                                     spec.crack_material.texture is not None)
         return scene
 
-    # --- frames ---------------------------------------------------------------------------
+    def _make_integrator(self):
+        clamp = self.scene.render.clamp
+        if not self.layers and not clamp:
+            return self._inner
+        shapes = {shape.id(): shape for shape in self._mi_scene.shapes()}
+        specs = {spec.name: spec for spec in self.scene.objects}
+        crack_shapes = [shape for key, shape in shapes.items() if key.endswith("_crack")]
+        absorbers = []
+        for name, spec in specs.items():
+            if spec.material.absorbing:
+                for part in ("surface", "crack"):
+                    if f"{name}_{part}" in shapes:
+                        absorbers.append((shapes[f"{name}_{part}"], list(spec.material.absorption())))
+        integrator_class = _auxiliary_integrator_class()
+        return integrator_class(self._inner, self.layers, crack_shapes, absorbers, self.normal_mode,
+                                self.variant.startswith("scalar"), clamp)
 
-    def _update(self, objects: list[ObjectFrame], time: float) -> None:
+    # --- frames -----------------------------------------------------------------------------------
+
+    def _update(self, objects: Sequence[ObjectFrame], time: float) -> None:
         mi = self.mi
         if self._mi_scene is None or self.variant.startswith("scalar"):
             self._mi_scene = mi.load_dict(self._scene_dict(objects, time))
             self._params = mi.traverse(self._mi_scene)
-            self._mask = None
+            self._integrator = self._make_integrator()
             return
         params = self._params
+        specs = {spec.name: spec for spec in self.scene.objects}
         for item in objects:
-            for part, vertices, faces in (("surface", item.surface_vertices, item.surface_faces),
-                                          ("crack", item.crack_vertices, item.crack_faces)):
-                vertices, faces = _non_empty(vertices, faces)
-                _assign(params, f"{item.name}_{part}.{POSITIONS_KEY}", f"{item.name}_{part}.{FACES_KEY}", vertices, faces)
-        params["sensor.to_world"] = mi.Transform4f(self._camera_transform(time))
+            spec = specs[item.name]
+            for part, shaded, smooth, textured in (
+                    ("surface", item.surface, spec.smooth, spec.material.texture is not None),
+                    ("crack", item.crack, False, spec.crack_material.texture is not None)):
+                _assign(params, f"{item.name}_{part}.", *_arrays(shaded, smooth, textured))
+        key = self.scene.camera.at(time)
+        params["sensor.to_world"] = mi.Transform4f(mi.ScalarTransform4f().look_at(
+            origin=list(key.origin), target=list(key.target), up=list(key.up)))
+        if self.scene.camera.thin_lens:
+            params["sensor.aperture_radius"] = max(key.aperture_radius, 1e-9)
+            params["sensor.focus_distance"] = key.focus_distance
         params.update()
 
-    def _crack_mask(self, seed: int) -> np.ndarray:
-        mi, dr = self.mi, self.dr
-        if self._mask is None:
-            crack_shapes = [s for s in self._mi_scene.shapes() if s.id().endswith("_crack")]
-
-            scalar = self.variant.startswith("scalar")
-
-            class CrackMask(mi.SamplingIntegrator):
-                def sample(self, scene, sampler, ray, medium=None, active=True):
-                    si = scene.ray_intersect(ray, active)
-                    if scalar:  # one sample at a time: plain Python values
-                        hit = bool(si.is_valid()) and any(si.shape == shape for shape in crack_shapes)
-                        return mi.Spectrum(1.0 if hit else 0.0), bool(si.is_valid()), []
-                    hit = mi.Bool(False)
-                    for shape in crack_shapes:
-                        hit |= si.shape == mi.ShapePtr(shape)
-                    hit &= si.is_valid()
-                    return mi.Spectrum(dr.select(hit, mi.Float(1.0), mi.Float(0.0))), si.is_valid(), []
-
-            self._mask = CrackMask(mi.Properties())
-        image = self.mi.render(self._mi_scene, integrator=self._mask, spp=min(self.spp, 16), seed=seed)
-        return np.array(image)[..., :1]
-
-    def render(self, objects: list[ObjectFrame], time: float, seed: int) -> Frame:
+    def render(self, objects: Sequence[ObjectFrame], time: float, seed: int) -> RenderedFrame:
         """Render one frame of ``objects`` at ``time`` with sampler seed ``seed``."""
-        import time as clock
-
-        self._update(objects, time)
+        try:
+            self._update(objects, time)
+        except RuntimeError as error:
+            raise RenderError(f"Mitsuba refused the scene at t = {time:.4g} s: {error}") from None
         started = clock.perf_counter()
-        self.mi.render(self._mi_scene, seed=seed)
-        self.dr.sync_thread()
+        try:
+            self.mi.render(self._mi_scene, integrator=self._integrator, seed=seed, spp=self.spp)
+            self.dr.sync_thread()
+        except RuntimeError as error:
+            raise RenderError(f"Mitsuba failed to render the frame at t = {time:.4g} s: {error}") from None
         bitmap = self._mi_scene.sensors()[0].film().bitmap()
-        parts = {name: np.array(layer) for name, layer in bitmap.split()}
+        parts = {name: np.array(layer, dtype=np.float32) for name, layer in bitmap.split()}
+        beauty = parts.get("<root>")
+        height, width = beauty.shape[:2]
         layers: dict[str, np.ndarray] = {}
-        beauty = parts["beauty"] if "beauty" in parts else parts["<root>"]
-        if beauty.shape[-1] == 3:
-            beauty = np.concatenate([beauty, np.ones(beauty.shape[:2] + (1,), beauty.dtype)], axis=-1)
-        if "albedo" in self.aovs:
-            layers["albedo"] = parts["albedo"]
-        if "N" in self.aovs:
-            layers["N"] = parts["N"]
-        if "depth" in self.aovs:
-            layers["depth"] = parts["depth"].reshape(beauty.shape[0], beauty.shape[1], 1)
-        if "crack" in self.aovs:
-            layers["crack"] = self._crack_mask(seed + 1)
+        for layer in self.layers:
+            values = parts[layer]
+            layers[layer] = values.reshape(height, width, -1)
         seconds = clock.perf_counter() - started
         # Meshes change size every frame: Dr.Jit's allocation cache would keep every size it saw.
         self.dr.flush_malloc_cache()
-        return Frame(beauty, layers, seconds)
+        return RenderedFrame(beauty, layers, seconds)
+
+    def close(self) -> None:
+        self._mi_scene = self._params = self._integrator = None
+        self._textures.clear()
 
 
-def _assign(params, positions_key: str, faces_key: str, vertices: np.ndarray, faces: np.ndarray) -> None:
-    """Set a mesh's positions and faces together, in the array types of the current variant
-    (Dr.Jit arrays on llvm/cuda, dynamic scalar arrays on scalar variants)."""
-    params[positions_key] = type(params[positions_key])(np.ascontiguousarray(vertices, dtype=np.float32).ravel())
-    params[faces_key] = type(params[faces_key])(np.ascontiguousarray(faces, dtype=np.uint32).ravel())
+def _arrays(shaded: ShadedMesh, smooth: bool, textured: bool):
+    """Positions, faces, normals and UVs for a Mitsuba mesh; a degenerate one-triangle placeholder
+    for an empty mesh (zero faces break the LLVM variant); normals/UVs only where the mesh has them."""
+    if len(shaded.faces):
+        vertices, faces = shaded.vertices, shaded.faces
+        normals = shaded.normals if smooth else None
+        uvs = shaded.uvs if textured else None
+        if smooth and normals is None:
+            normals = np.tile([0.0, 0.0, 1.0], (len(vertices), 1))
+        if textured and uvs is None:
+            uvs = np.zeros((len(vertices), 2))
+    else:
+        vertices, faces = np.zeros((3, 3)), np.array([[0, 1, 2]])
+        normals = np.tile([0.0, 0.0, 1.0], (3, 1)) if smooth else None
+        uvs = np.zeros((3, 2)) if textured else None
+    return vertices, faces, normals, uvs
 
 
-def _non_empty(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A degenerate one-triangle placeholder for an empty mesh (zero faces break the LLVM variant)."""
-    if len(faces):
-        return vertices, faces
-    return np.zeros((3, 3)), np.array([[0, 1, 2]])
+def _assign(params, prefix: str, vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | None,
+            uvs: np.ndarray | None) -> None:
+    """Set a mesh's positions, faces, normals and UVs together, in the array types of the current
+    variant (Dr.Jit arrays on llvm/cuda, dynamic scalar arrays on scalar variants)."""
+    def put(key: str, values: np.ndarray, dtype) -> None:
+        full = prefix + key
+        params[full] = type(params[full])(np.ascontiguousarray(values, dtype=dtype).ravel())
+
+    put(POSITIONS_KEY, vertices, np.float32)
+    put(FACES_KEY, faces, np.uint32)
+    if normals is not None:
+        put(NORMALS_KEY, normals, np.float32)
+    if uvs is not None:
+        put(UVS_KEY, uvs, np.float32)
+

@@ -1,144 +1,82 @@
-"""Reading and validating scene files (``scenes/*.toml``), version 1: every problem at once, each
-with the file, the dotted path of the field and, where it can be found, the line."""
+"""Reading and validating scene files (``scenes/*.toml``), version 1.
+
+Every problem is reported at once, each as ``<file>:<line>: <dotted.field>: <message>`` with
+did-you-mean hints. Paths inside a scene are relative to the scene file. Defaults (material
+colours, refractive indices, ...) are filled in here from :mod:`pipeline.materials`, so the
+model a renderer receives is complete. The schema is documented in ``scenes/README.md``.
+"""
 
 from __future__ import annotations
 
 import hashlib
 import math
-import re
 import tomllib
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from pipeline.crack.atlas import Atlas, did_you_mean
+from pipeline import validation as check
+from pipeline.crack.atlas import Atlas
 from pipeline.errors import CrackleError
+from pipeline.geometry.primitives import PRIMITIVE_SIZES, primitive_size_problem
+from pipeline.layers import AOVS
+from pipeline.materials import KINDS
 from pipeline.scene.model import (
-    AOVS,
-    CAMERA_KEY_KEYS,
-    CAMERA_KEYS,
-    CRACK_KEYS,
-    EDIT_KEYS,
-    ENVIRONMENT_KEYS,
-    LIGHT_KEYS,
+    DENOISE_QUALITIES,
+    ENVIRONMENT_TYPES,
     LIGHT_TYPES,
-    MATERIAL_KEYS,
-    MATERIAL_KINDS,
-    OBJECT_KEYS,
     PRIMITIVES,
-    RENDER_KEYS,
-    TOP_KEYS,
+    SAMPLERS,
+    TEXTURE_KINDS,
     VARIANTS,
     VERSION,
+    AreaLight,
     Camera,
     CameraKey,
     CrackSpec,
+    DirectionalLight,
+    Environment,
     Light,
     Material,
+    PointLight,
     RenderSettings,
     Scene,
     SceneError,
     SceneObject,
+    SpotLight,
+    Texture,
     TimingEdit,
 )
+from pipeline.validation import Problems
 
-
-class _Problems:
-    def __init__(self, path: Path, text: str) -> None:
-        self.path = path
-        self.lines = text.splitlines()
-        self.items: list[str] = []
-
-    def line_of(self, where: str) -> int | None:
-        """Best-effort line number of a dotted path like ``objects[1].cracks[0].at``."""
-        parts = re.findall(r"([A-Za-z_]+)(?:\[(\d+)\])?", where)
-        start, table, found = 0, "", None
-        for name, index in parts:
-            if index:
-                table = f"{table}.{name}" if table else name
-                header = re.compile(rf"^\s*\[\[\s*{re.escape(table)}\s*\]\]")
-                hits = [k for k, line in enumerate(self.lines) if header.match(line) and k >= start]
-                if len(hits) <= int(index):
-                    return found
-                start = hits[int(index)]
-                found = start + 1
-                continue
-            dotted = (table + "." if table else "") + name
-            key = re.compile(rf"^\s*{re.escape(name)}\s*=|^\s*\[\s*{re.escape(dotted)}\s*\]")
-            line = next((k for k in range(start, len(self.lines)) if key.match(self.lines[k])), None)
-            if line is None:
-                return found
-            start, found = line, line + 1
-        return found
-
-    def add(self, where: str, message: str) -> None:
-        line = self.line_of(where) if where else None
-        place = f"{self.path}:{line}" if line else f"{self.path}"
-        self.items.append(f"{place}: {where}: {message}" if where else f"{place}: {message}")
-
-    def unknown(self, where: str, table: dict, known: tuple[str, ...]) -> None:
-        for key in table:
-            if key not in known:
-                self.add(f"{where}.{key}" if where else key,
-                         f"unknown field{did_you_mean(key, known)}; known fields: {', '.join(known)}")
-
-
-def _number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-
-
-def _vector(problems: _Problems, where: str, value: Any, size: int = 3) -> tuple[float, ...] | None:
-    if isinstance(value, list) and len(value) == size and all(_number(v) for v in value):
-        return tuple(float(v) for v in value)
-    problems.add(where, f"must be a list of {size} numbers, got {value!r}")
-    return None
-
-
-def _colour(problems: _Problems, where: str, value: Any) -> tuple[float, float, float] | None:
-    if _number(value) and value >= 0:
-        return (float(value),) * 3
-    if isinstance(value, list) and len(value) == 3 and all(_number(v) and v >= 0 for v in value):
-        return tuple(float(v) for v in value)
-    problems.add(where, f"must be a number >= 0 or three of them [r, g, b], got {value!r}")
-    return None
-
-
-def _positive(problems: _Problems, where: str, value: Any, integer: bool = False) -> Any:
-    ok = (isinstance(value, int) and not isinstance(value, bool)) if integer else _number(value)
-    if ok and value > 0:
-        return value
-    problems.add(where, f"must be a {'whole number' if integer else 'number'} > 0, got {value!r}")
-    return None
-
-
-def _material(problems: _Problems, where: str, value: Any, default_type: str | None = None) -> Material | None:
-    if isinstance(value, str):
-        value = {"type": value}
-    if not isinstance(value, dict):
-        problems.add(where, f"must be a material name ({', '.join(MATERIAL_KINDS)}) or a table, got {value!r}")
-        return None
-    problems.unknown(where, value, MATERIAL_KEYS)
-    kind = value.get("type", default_type)
-    if kind not in MATERIAL_KINDS:
-        hint = did_you_mean(kind, MATERIAL_KINDS) if isinstance(kind, str) else ""
-        problems.add(f"{where}.type" if "type" in value else where,
-                     f"unknown material {kind!r}{hint}; known: {', '.join(MATERIAL_KINDS)}")
-        return None
-    color = _colour(problems, f"{where}.color", value["color"]) if "color" in value else None
-    roughness = value.get("roughness")
-    if roughness is not None and not (_number(roughness) and 0 < roughness <= 1):
-        problems.add(f"{where}.roughness", f"must lie in (0, 1], got {roughness!r}")
-        roughness = None
-    ior = value.get("ior")
-    if ior is not None and not (_number(ior) and ior >= 1):
-        problems.add(f"{where}.ior", f"must be a number >= 1, got {ior!r}")
-        ior = None
-    frosted = value.get("frosted", False)
-    if not isinstance(frosted, bool):
-        problems.add(f"{where}.frosted", "must be true or false")
-        frosted = False
-    return Material(kind, color, roughness, ior, frosted)
+TOP_KEYS = ("version", "name", "seed", "render", "camera", "environment", "lights", "objects")
+RENDER_KEYS = ("resolution", "spp", "max_depth", "frames", "fps", "variant", "aovs", "sampler", "denoise", "denoise_quality",
+               "clamp")
+CAMERA_KEYS = ("fov", "keys", "aperture_radius", "f_number", "focus_distance", "focus_point", "sensor_width")
+CAMERA_KEY_KEYS = ("time", "origin", "target", "up", "aperture_radius", "f_number", "focus_distance", "focus_point")
+ENVIRONMENT_KEYS = {
+    "constant": ("type", "radiance"),
+    "envmap": ("type", "file", "rotation", "strength"),
+    "sunsky": ("type", "sun_direction", "turbidity", "sun_scale", "sky_scale", "albedo"),
+}
+LIGHT_KEYS = {
+    "directional": ("type", "direction", "irradiance"),
+    "point": ("type", "position", "intensity"),
+    "spot": ("type", "position", "target", "intensity", "cutoff_angle", "beam_width"),
+    "rectangle": ("type", "position", "target", "size", "radiance", "two_sided"),
+    "disk": ("type", "position", "target", "radius", "radiance", "two_sided"),
+    "sphere": ("type", "position", "radius", "radiance"),
+}
+OBJECT_KEYS = ("name", "mesh", "primitive", "size", "translate", "rotate", "scale", "material", "crack_material", "cracks",
+               "smooth", "crease_angle")
+MATERIAL_KEYS = ("type", "color", "roughness", "ior", "frosted", "tint", "tint_distance", "texture", "two_sided")
+TEXTURE_KEYS = ("type", "file", "scale", "seed", "resolution")
+CRACK_KEYS = ("template", "template_file", "at", "ray", "toward", "scale", "depth", "seed", "speed", "growth_time",
+              "start_time", "carrier", "edits")
+EDIT_KEYS = ("node", "delay", "growth_scale")
+#: Full-frame sensor width (mm) for converting f-numbers to aperture radii.
+SENSOR_WIDTH_MM = 36.0
 
 
 def load_scene(path: Path, atlas: Atlas | None = None) -> Scene:
@@ -158,154 +96,329 @@ def load_scene(path: Path, atlas: Atlas | None = None) -> Scene:
         raise SceneError(f"{path}: not valid TOML: {error}") from None
     if not document:
         raise SceneError(f"{path}: the scene is empty; it needs at least `version = {VERSION}`, [camera] and [[objects]]")
-    problems = _Problems(path, text)
+    problems = Problems(str(path), text)
     scene = _scene(document, path, problems, atlas or Atlas.default())
-    if problems.items or scene is None:
+    if problems or scene is None:
         raise SceneError(problems.items or [f"{path}: invalid scene"])
     return Scene(**{**scene.__dict__, "digest": hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]})
 
 
-def _scene(document: dict, path: Path, problems: _Problems, atlas: Atlas) -> Scene | None:
+def _scene(document: dict, path: Path, problems: Problems, atlas: Atlas) -> Scene | None:
     problems.unknown("", document, TOP_KEYS)
     version = document.get("version")
-    if version != VERSION:
-        problems.add("version", f"must be {VERSION} (the only scene version this crackle reads), got {version!r}")
-    seed = document.get("seed", 0)
-    if not (isinstance(seed, int) and not isinstance(seed, bool) and seed >= 0):
-        problems.add("seed", f"must be a whole number >= 0, got {seed!r}")
-        seed = 0
-    name = document.get("name", path.stem)
-    if not isinstance(name, str) or not re.match(r"^[A-Za-z0-9][A-Za-z0-9_-]*$", name):
-        problems.add("name", f"must be letters, digits, '-' or '_', got {name!r}")
-        name = path.stem
+    if not check.is_int(version) or version != VERSION:
+        problems.add("version", f"must be {VERSION} (the only scene version this crackle reads), got {check.shown(version)}")
+    seed = check.get(problems, "", document, "seed", check.integer, 0, minimum=0)
+    name = check.get(problems, "", document, "name", check.string, path.stem, pattern=r"[A-Za-z0-9][A-Za-z0-9_-]*",
+                     hint="letters, digits, '-' or '_'", max_length=100)
     render = _render(document.get("render", {}), problems)
     camera = _camera(document.get("camera"), problems)
-    environment = (0.5, 0.5, 0.5)
-    env = document.get("environment", {})
-    if not isinstance(env, dict):
-        problems.add("environment", "must be a table like { radiance = 0.5 }")
-    else:
-        problems.unknown("environment", env, ENVIRONMENT_KEYS)
-        if "radiance" in env:
-            environment = _colour(problems, "environment.radiance", env["radiance"]) or environment
+    environment = _environment(document.get("environment", {}), path, problems)
     lights = _lights(document.get("lights", []), problems)
     objects = _objects(document.get("objects"), path, problems, atlas)
-    if render is None or camera is None or objects is None:
+    if render is None or camera is None or objects is None or environment is None:
         return None
     return Scene(path, name, seed, render, camera, environment, lights, objects)
 
 
-def _render(table: Any, problems: _Problems) -> RenderSettings | None:
-    if not isinstance(table, dict):
-        problems.add("render", "must be a table")
+def _render(value: Any, problems: Problems) -> RenderSettings | None:
+    table = check.table(problems, "render", value)
+    if table is None:
         return None
     problems.unknown("render", table, RENDER_KEYS)
     defaults = RenderSettings()
     resolution = table.get("resolution", list(defaults.resolution))
-    if not (isinstance(resolution, list) and len(resolution) == 2 and all(isinstance(r, int) and not isinstance(r, bool) and 0 < r <= 16384 for r in resolution)):
-        problems.add("render.resolution", f"must be [width, height], whole numbers in 1..16384, got {resolution!r}")
+    if not (isinstance(resolution, list) and len(resolution) == 2 and all(check.is_int(r) and 0 < r <= 16384 for r in resolution)):
+        problems.add("render.resolution", f"must be [width, height], whole numbers in 1..16384, got {check.shown(resolution)}")
         resolution = list(defaults.resolution)
-    spp = _positive(problems, "render.spp", table.get("spp", defaults.spp), integer=True) or defaults.spp
-    depth = _positive(problems, "render.max_depth", table.get("max_depth", defaults.max_depth), integer=True) or defaults.max_depth
+    spp = check.get(problems, "render", table, "spp", check.integer, defaults.spp, minimum=1)
+    depth = check.get(problems, "render", table, "max_depth", check.integer, defaults.max_depth, minimum=1)
     frames = table.get("frames", list(defaults.frames))
-    if not (isinstance(frames, list) and len(frames) == 2 and all(isinstance(f, int) and not isinstance(f, bool) for f in frames)
-            and 0 <= frames[0] <= frames[1]):
-        problems.add("render.frames", f"must be [first, last] with 0 <= first <= last, got {frames!r}")
+    if not (isinstance(frames, list) and len(frames) == 2 and all(check.is_int(f) for f in frames) and 0 <= frames[0] <= frames[1]):
+        problems.add("render.frames", f"must be [first, last] with 0 <= first <= last, got {check.shown(frames)}")
         frames = list(defaults.frames)
-    fps = _positive(problems, "render.fps", table.get("fps", defaults.fps)) or defaults.fps
-    variant = table.get("variant", "auto")
-    if variant not in VARIANTS:
-        problems.add("render.variant", f"unknown variant {variant!r}{did_you_mean(str(variant), VARIANTS)}; known: {', '.join(VARIANTS)}")
-        variant = "auto"
-    aovs = table.get("aovs", list(AOVS))
+    fps = check.get(problems, "render", table, "fps", check.number, defaults.fps, above=0)
+    variant = check.get(problems, "render", table, "variant", check.choice, defaults.variant, choices=VARIANTS, what="variant")
+    aovs = table.get("aovs", list(defaults.aovs))
     if not isinstance(aovs, list) or not all(isinstance(a, str) for a in aovs):
         problems.add("render.aovs", f"must be a list of names from {', '.join(AOVS)}")
-        aovs = list(AOVS)
-    for k, aov in enumerate(aovs):
+        aovs = list(defaults.aovs)
+    for aov in aovs:
         if aov not in AOVS:
-            problems.add("render.aovs", f"unknown AOV {aov!r}{did_you_mean(aov, AOVS)}; known: {', '.join(AOVS)}")
+            problems.add("render.aovs", f"unknown AOV {aov!r}{check.did_you_mean(aov, AOVS)}; known: {', '.join(AOVS)}")
+    sampler = check.get(problems, "render", table, "sampler", check.choice, defaults.sampler, choices=SAMPLERS, what="sampler")
+    denoise = check.get(problems, "render", table, "denoise", check.boolean, defaults.denoise)
+    quality = check.get(problems, "render", table, "denoise_quality", check.choice, defaults.denoise_quality,
+                        choices=DENOISE_QUALITIES, what="denoiser quality")
+    clamp = check.get(problems, "render", table, "clamp", check.number, 0.0, minimum=0)
     return RenderSettings((resolution[0], resolution[1]), spp, depth, (frames[0], frames[1]), float(fps), variant,
-                          tuple(a for a in aovs if a in AOVS))
+                          tuple(a for a in AOVS if a in aovs), sampler, denoise, quality, clamp)
 
 
-def _camera(table: Any, problems: _Problems) -> Camera | None:
-    if not isinstance(table, dict):
+def _camera(value: Any, problems: Problems) -> Camera | None:
+    if not isinstance(value, dict):
         problems.add("camera", "needs a [camera] table with fov and keys = [{ time, origin, target, up }]")
         return None
-    problems.unknown("camera", table, CAMERA_KEYS)
-    fov = table.get("fov", 40.0)
-    if not (_number(fov) and 0 < fov < 180):
-        problems.add("camera.fov", f"must be an angle in degrees in (0, 180), got {fov!r}")
-        fov = 40.0
-    keys = table.get("keys")
+    problems.unknown("camera", value, CAMERA_KEYS)
+    fov = check.get(problems, "camera", value, "fov", check.number, 40.0, above=0, below=180)
+    sensor = check.get(problems, "camera", value, "sensor_width", check.number, SENSOR_WIDTH_MM, above=0)
+    keys = value.get("keys")
     if not isinstance(keys, list) or not keys:
         problems.add("camera.keys", "needs at least one key { time = 0.0, origin = [x, y, z], target = [x, y, z] }")
         return None
+    # Lens settings given on the camera hold for every key; a key may override them.
+    lens_defaults = {k: value[k] for k in ("aperture_radius", "f_number", "focus_distance", "focus_point") if k in value}
     parsed: list[CameraKey] = []
     for k, key in enumerate(keys):
         where = f"camera.keys[{k}]"
         if not isinstance(key, dict):
-            problems.add(where, "must be a table { time, origin, target, up }")
+            problems.add(where, f"must be a table {{ time, origin, target, up }}, got {check.shown(key)}")
             continue
         problems.unknown(where, key, CAMERA_KEY_KEYS)
-        time = key.get("time", 0.0)
-        if not _number(time):
-            problems.add(f"{where}.time", f"must be a number of seconds, got {time!r}")
-            time = 0.0
-        origin = _vector(problems, f"{where}.origin", key.get("origin"))
-        target = _vector(problems, f"{where}.target", key.get("target"))
-        up = _vector(problems, f"{where}.up", key.get("up", [0.0, 0.0, 1.0]))
+        time = check.get(problems, where, key, "time", check.number, 0.0)
+        origin = check.vector(problems, f"{where}.origin", key.get("origin"))
+        target = check.vector(problems, f"{where}.target", key.get("target"))
+        up = check.vector(problems, f"{where}.up", key.get("up", [0.0, 0.0, 1.0]), nonzero=True)
         if origin and target and np.allclose(origin, target):
             problems.add(f"{where}.target", "must differ from origin (the camera looks from origin towards target)")
-        elif origin and target and up and np.linalg.norm(np.cross(np.subtract(target, origin), up)) < 1e-9:
+            continue
+        if origin and target and up and np.linalg.norm(np.cross(np.subtract(target, origin), up)) < 1e-9 * np.linalg.norm(np.subtract(target, origin)):
             problems.add(f"{where}.up", "must not be parallel to the viewing direction")
-        if origin and target and up:
-            parsed.append(CameraKey(float(time), origin, target, up))
+            continue
+        if not (origin and target and up):
+            continue
+        lens = {**lens_defaults, **{n: key[n] for n in ("aperture_radius", "f_number", "focus_distance", "focus_point") if n in key}}
+        aperture, focus = _lens(problems, where if any(n in key for n in lens) else "camera", lens, origin, target, fov, sensor)
+        parsed.append(CameraKey(float(time), origin, target, up, aperture, focus))
     times = [key.time for key in parsed]
     if any(b <= a for a, b in zip(times, times[1:])):
         problems.add("camera.keys", f"key times must increase, got {times}")
     return Camera(float(fov), tuple(parsed)) if parsed else None
 
 
-def _lights(items: Any, problems: _Problems) -> tuple[Light, ...]:
-    if not isinstance(items, list):
-        problems.add("lights", "must be a list of [[lights]] tables")
+def _lens(problems: Problems, where: str, lens: dict, origin: tuple, target: tuple, fov: float, sensor_mm: float) -> tuple[float, float]:
+    """Aperture radius and focus distance (world units) of one key from its lens settings."""
+    view = np.subtract(target, origin)
+    distance = float(np.linalg.norm(view))
+    if "aperture_radius" in lens and "f_number" in lens:
+        problems.add(f"{where}.f_number", "give aperture_radius or f_number, not both")
+    aperture = 0.0
+    if "aperture_radius" in lens:
+        aperture = check.number(problems, f"{where}.aperture_radius", lens["aperture_radius"], minimum=0) or 0.0
+    elif "f_number" in lens:
+        f_number = check.number(problems, f"{where}.f_number", lens["f_number"], above=0)
+        if f_number:
+            # Focal length of a sensor_width-wide sensor seeing fov degrees, in metres (world units).
+            focal = 0.5 * sensor_mm / math.tan(math.radians(0.5 * fov)) / 1000.0
+            aperture = focal / (2.0 * f_number)
+    if "focus_distance" in lens and "focus_point" in lens:
+        problems.add(f"{where}.focus_point", "give focus_distance or focus_point, not both")
+    focus = distance
+    if "focus_distance" in lens:
+        focus = check.number(problems, f"{where}.focus_distance", lens["focus_distance"], above=0) or distance
+    elif "focus_point" in lens:
+        point = check.vector(problems, f"{where}.focus_point", lens["focus_point"])
+        if point:
+            # The plane in focus passes through the point: its distance along the viewing axis.
+            along = float(np.dot(np.subtract(point, origin), view / distance))
+            if along <= 0:
+                problems.add(f"{where}.focus_point", "lies behind the camera; give a point in front of it")
+            else:
+                focus = along
+    return aperture, focus
+
+
+def _environment(value: Any, path: Path, problems: Problems) -> Environment | None:
+    table = check.table(problems, "environment", value, "{ type = \"constant\", radiance = 0.5 }")
+    if table is None:
+        return None
+    kind = check.get(problems, "environment", table, "type", check.choice, "constant", choices=ENVIRONMENT_TYPES,
+                     what="environment type")
+    problems.unknown("environment", table, ENVIRONMENT_KEYS[kind])
+    defaults = Environment()
+    if kind == "constant":
+        radiance = check.get(problems, "environment", table, "radiance", check.colour, defaults.radiance)
+        return Environment("constant", radiance=radiance)
+    if kind == "envmap":
+        file = _file(problems, "environment.file", table.get("file"), path, (".exr", ".hdr"), "an HDR image (.exr or .hdr)")
+        rotation = check.get(problems, "environment", table, "rotation", check.number, 0.0)
+        strength = check.get(problems, "environment", table, "strength", check.number, 1.0, minimum=0)
+        return Environment("envmap", file=file, rotation=rotation, strength=strength)
+    sun = check.get(problems, "environment", table, "sun_direction", check.vector, defaults.sun_direction, nonzero=True)
+    return Environment(
+        "sunsky", sun_direction=tuple(float(c) for c in np.asarray(sun) / np.linalg.norm(sun)),
+        turbidity=check.get(problems, "environment", table, "turbidity", check.number, defaults.turbidity, minimum=1, maximum=10),
+        sun_scale=check.get(problems, "environment", table, "sun_scale", check.number, 1.0, minimum=0),
+        sky_scale=check.get(problems, "environment", table, "sky_scale", check.number, 1.0, minimum=0),
+        albedo=check.get(problems, "environment", table, "albedo", check.number, defaults.albedo, minimum=0, maximum=1),
+    )
+
+
+def _file(problems: Problems, where: str, value: Any, scene_path: Path, suffixes: tuple[str, ...], what: str) -> Path | None:
+    """An existing file relative to the scene file, with one of ``suffixes``."""
+    if not isinstance(value, str) or not value:
+        problems.add(where, f"must be the path of {what}, relative to the scene file; got {check.shown(value)}")
+        return None
+    file = (scene_path.parent / value).resolve()
+    if file.suffix.lower() not in suffixes:
+        problems.add(where, f"{value!r} is not {what}; use a file ending in {', '.join(suffixes)}")
+        return None
+    if not file.is_file():
+        problems.add(where, f"no file at {file} (paths are relative to the scene file)")
+        return None
+    return file
+
+
+def _lights(value: Any, problems: Problems) -> tuple[Light, ...]:
+    items = check.table_list(problems, "lights", value, "lights")
+    if items is None:
         return ()
-    lights = []
+    lights: list[Light] = []
     for k, item in enumerate(items):
+        if item is None:
+            continue
         where = f"lights[{k}]"
-        if not isinstance(item, dict):
-            problems.add(where, "must be a table")
+        kind = check.choice(problems, f"{where}.type", item.get("type"), LIGHT_TYPES, "light")
+        if kind is None:
             continue
-        problems.unknown(where, item, LIGHT_KEYS)
-        kind = item.get("type")
-        if kind not in LIGHT_TYPES:
-            problems.add(f"{where}.type", f"unknown light {kind!r}{did_you_mean(str(kind), LIGHT_TYPES)}; known: {', '.join(LIGHT_TYPES)}")
-            continue
-        vector_key, power_key = ("direction", "irradiance") if kind == "directional" else ("position", "intensity")
-        vector = _vector(problems, f"{where}.{vector_key}", item.get(vector_key))
-        power = _colour(problems, f"{where}.{power_key}", item.get(power_key, 1.0))
-        if vector and power:
-            lights.append(Light(kind, vector, power))
+        problems.unknown(where, item, LIGHT_KEYS[kind])
+        light = _light(problems, where, kind, item)
+        if light is not None:
+            lights.append(light)
     return tuple(lights)
 
 
-def _objects(items: Any, path: Path, problems: _Problems, atlas: Atlas) -> tuple[SceneObject, ...] | None:
-    if not isinstance(items, list) or not items:
+def _light(problems: Problems, where: str, kind: str, item: dict) -> Light | None:
+    def need(key: str, reader: Any, **options: Any) -> Any:
+        if key not in item:
+            problems.add(f"{where}.{key}", f"a {kind} light needs {key}")
+            return None
+        return reader(problems, f"{where}.{key}", item[key], **options)
+
+    if kind == "directional":
+        direction = need("direction", check.vector, nonzero=True)
+        power = check.get(problems, where, item, "irradiance", check.colour, (1.0, 1.0, 1.0))
+        return DirectionalLight(direction, power) if direction else None
+    if kind == "point":
+        position = need("position", check.vector)
+        power = check.get(problems, where, item, "intensity", check.colour, (1.0, 1.0, 1.0))
+        return PointLight(position, power) if position else None
+    position = need("position", check.vector)
+    if kind == "spot":
+        target = need("target", check.vector)
+        power = check.get(problems, where, item, "intensity", check.colour, (1.0, 1.0, 1.0))
+        cutoff = check.get(problems, where, item, "cutoff_angle", check.number, 30.0, above=0, maximum=90)
+        beam = check.get(problems, where, item, "beam_width", check.number, min(20.0, cutoff), above=0, maximum=90)
+        if beam > cutoff:
+            problems.add(f"{where}.beam_width", f"must not exceed cutoff_angle ({cutoff:g}), got {beam:g}")
+        if position and target and np.allclose(position, target):
+            problems.add(f"{where}.target", "must differ from position (the spot points from position at target)")
+            return None
+        return SpotLight(position, target, power, cutoff, beam) if position and target else None
+    radiance = check.get(problems, where, item, "radiance", check.colour, (1.0, 1.0, 1.0))
+    if kind == "sphere":
+        radius = need("radius", check.number, above=0)
+        return AreaLight("sphere", position, position, (radius,), radiance) if position and radius else None
+    target = need("target", check.vector)
+    two_sided = check.get(problems, where, item, "two_sided", check.boolean, False)
+    if position and target and np.allclose(position, target):
+        problems.add(f"{where}.target", f"must differ from position (the {kind} faces from position towards target)")
+        return None
+    if kind == "rectangle":
+        size = need("size", check.vector, size=2)
+        if size and min(size) <= 0:
+            problems.add(f"{where}.size", f"must be [width, height] > 0, got {list(size)}")
+            size = None
+    else:
+        radius = need("radius", check.number, above=0)
+        size = (radius,) if radius else None
+    if position and target and size:
+        return AreaLight(kind, position, target, size, radiance, two_sided)
+    return None
+
+
+def _material(problems: Problems, where: str, value: Any, scene_path: Path) -> Material | None:
+    if isinstance(value, str):
+        value = {"type": value}
+    if not isinstance(value, dict):
+        problems.add(where, f"must be a material name ({', '.join(KINDS)}) or a table, got {check.shown(value)}")
+        return None
+    problems.unknown(where, value, MATERIAL_KEYS)
+    kind_name = check.choice(problems, f"{where}.type" if "type" in value else where, value.get("type"), KINDS, "material")
+    if kind_name is None:
+        return None
+    kind = KINDS[kind_name]
+    color = check.get(problems, where, value, "color", check.colour, kind.color, maximum=1.0)
+    roughness = check.get(problems, where, value, "roughness", check.number, None, above=0, maximum=1)
+    frosted = check.get(problems, where, value, "frosted", check.boolean, False)
+    dielectric = kind.family == "dielectric"
+    if frosted and not dielectric:
+        problems.add(f"{where}.frosted", f"only glass and ice can be frosted; {kind_name} cannot (use roughness)")
+    if roughness is None:
+        roughness = kind.frosted_roughness if (frosted and dielectric) else kind.roughness
+    ior = check.get(problems, where, value, "ior", check.number, kind.ior, minimum=1, maximum=4)
+    if "ior" in value and kind.ior is None:
+        problems.add(f"{where}.ior", f"{kind_name} has no refractive index; remove ior")
+    tint = check.get(problems, where, value, "tint", check.colour, None, maximum=1.0)
+    if tint is not None and not dielectric:
+        problems.add(f"{where}.tint", f"only glass and ice absorb light inside; {kind_name} cannot be tinted (use color)")
+        tint = None
+    if tint is not None and min(tint) <= 0:
+        problems.add(f"{where}.tint", f"every channel must be > 0 (0 would absorb all light), got {list(tint)}")
+        tint = None
+    distance = check.get(problems, where, value, "tint_distance", check.number, 1.0, above=0)
+    texture = None
+    if "texture" in value and dielectric:
+        problems.add(f"{where}.texture", f"{kind_name} is clear and takes no colour texture; remove texture (tint colours it)")
+    elif "texture" in value:
+        texture = _texture(problems, f"{where}.texture", value["texture"], scene_path)
+    elif kind.texture:
+        texture = Texture(kind.texture)
+    two_sided = check.get(problems, where, value, "two_sided", check.boolean, False)
+    if two_sided and dielectric:
+        problems.add(f"{where}.two_sided", f"{kind_name} lets light through both sides already; remove two_sided")
+        two_sided = False
+    return Material(kind_name, color, roughness, ior, tint, distance, texture, two_sided)
+
+
+def _texture(problems: Problems, where: str, value: Any, scene_path: Path) -> Texture | None:
+    if isinstance(value, str):
+        value = {"type": value} if value in TEXTURE_KINDS else {"type": "file", "file": value}
+    table = check.table(problems, where, value, '"marble", "wood", a file name, or { type, file, scale, seed }')
+    if table is None:
+        return None
+    problems.unknown(where, table, TEXTURE_KEYS)
+    kind = check.choice(problems, f"{where}.type", table.get("type", "file" if "file" in table else None), TEXTURE_KINDS, "texture")
+    if kind is None:
+        return None
+    file = None
+    if kind == "file":
+        file = _file(problems, f"{where}.file", table.get("file"), scene_path, (".png", ".jpg", ".jpeg", ".exr"),
+                     "an image (.png, .jpg or .exr)")
+        if file is None:
+            return None
+    elif "file" in table:
+        problems.add(f"{where}.file", f"a {kind} texture is made by crackle; remove file (or use type = \"file\")")
+    scale = check.get(problems, where, table, "scale", check.number, 1.0, above=0)
+    seed = check.get(problems, where, table, "seed", check.integer, 0, minimum=0)
+    resolution = check.get(problems, where, table, "resolution", check.integer, 512, minimum=16, maximum=4096)
+    return Texture(kind, file, scale, seed, resolution)
+
+
+def _objects(value: Any, path: Path, problems: Problems, atlas: Atlas) -> tuple[SceneObject, ...] | None:
+    if not isinstance(value, list) or not value:
         problems.add("objects", "needs at least one [[objects]] table")
         return None
     objects = []
     names: set[str] = set()
-    for k, item in enumerate(items):
+    for k, item in enumerate(value):
         where = f"objects[{k}]"
         if not isinstance(item, dict):
-            problems.add(where, "must be a table")
+            problems.add(where, f"must be a table, got {check.shown(item)}")
             continue
         problems.unknown(where, item, OBJECT_KEYS)
-        name = item.get("name", f"object{k}")
-        if not isinstance(name, str) or not re.match(r"^[A-Za-z][A-Za-z0-9_]*$", name):
-            problems.add(f"{where}.name", f"must start with a letter and use letters, digits or '_', got {name!r}")
-            name = f"object{k}"
+        name = check.get(problems, where, item, "name", check.string, f"object{k}", pattern=r"[A-Za-z][A-Za-z0-9_]*",
+                         hint="a name starting with a letter, of letters, digits or '_'", max_length=64)
         if name in names:
             problems.add(f"{where}.name", f"{name!r} is used by an earlier object; names must be unique")
         names.add(name)
@@ -315,40 +428,48 @@ def _objects(items: Any, path: Path, problems: _Problems, atlas: Atlas) -> tuple
             problems.add(where, "give exactly one of mesh = \"file\" or primitive = \"" + "|".join(PRIMITIVES) + "\"")
         elif mesh is not None:
             if not isinstance(mesh, str):
-                problems.add(f"{where}.mesh", "must be a file path (relative to the scene file)")
+                problems.add(f"{where}.mesh", f"must be a file path (relative to the scene file), got {check.shown(mesh)}")
             else:
                 mesh_path = (path.parent / mesh).resolve()
                 if not mesh_path.is_file():
                     problems.add(f"{where}.mesh", f"no mesh file at {mesh_path} (paths are relative to the scene file)")
-        elif primitive not in PRIMITIVES:
-            problems.add(f"{where}.primitive", f"unknown primitive {primitive!r}{did_you_mean(str(primitive), PRIMITIVES)}; known: {', '.join(PRIMITIVES)}")
+        else:
+            primitive = check.choice(problems, f"{where}.primitive", primitive, PRIMITIVES, "primitive")
         size = item.get("size", [])
-        if not (isinstance(size, list) and all(_number(s) and s > 0 for s in size)):
-            problems.add(f"{where}.size", f"must be a list of numbers > 0, got {size!r}")
+        if not (isinstance(size, list) and all(check.is_number(s) and s > 0 for s in size)):
+            problems.add(f"{where}.size", f"must be a list of numbers > 0, got {check.shown(size)}")
             size = []
-        translate = _vector(problems, f"{where}.translate", item.get("translate", [0.0, 0.0, 0.0])) or (0.0, 0.0, 0.0)
-        rotate = _vector(problems, f"{where}.rotate", item.get("rotate", [0.0, 0.0, 0.0])) or (0.0, 0.0, 0.0)
-        scale = _positive(problems, f"{where}.scale", item.get("scale", 1.0)) or 1.0
-        material = _material(problems, f"{where}.material", item.get("material", "diffuse"))
+        elif primitive in PRIMITIVE_SIZES:
+            problem = primitive_size_problem(primitive, tuple(float(s) for s in size))
+            if problem:
+                problems.add(f"{where}.size", problem)
+        elif mesh is not None and size:
+            problems.add(f"{where}.size", "only primitives take a size; scale a mesh with scale")
+        translate = check.get(problems, where, item, "translate", check.vector, (0.0, 0.0, 0.0))
+        rotate = check.get(problems, where, item, "rotate", check.vector, (0.0, 0.0, 0.0))
+        scale = check.get(problems, where, item, "scale", check.number, 1.0, above=0)
+        material = _material(problems, f"{where}.material", item.get("material", "diffuse"), path)
         crack_material = material
         if "crack_material" in item:
-            crack_material = _material(problems, f"{where}.crack_material", item["crack_material"])
+            crack_material = _material(problems, f"{where}.crack_material", item["crack_material"], path)
+        smooth = check.get(problems, where, item, "smooth", check.boolean, True)
+        crease = check.get(problems, where, item, "crease_angle", check.number, 40.0, minimum=0, maximum=180)
         cracks = _cracks(item.get("cracks", []), f"{where}.cracks", path, problems, atlas)
         if material and crack_material:
             objects.append(SceneObject(name, mesh_path, primitive if mesh is None else None, tuple(float(s) for s in size),
-                                       translate, rotate, float(scale), material, crack_material, cracks))
+                                       translate, rotate, float(scale), material, crack_material, cracks, smooth, crease))
     return tuple(objects)
 
 
-def _cracks(items: Any, where: str, path: Path, problems: _Problems, atlas: Atlas) -> tuple[CrackSpec, ...]:
+def _cracks(items: Any, where: str, path: Path, problems: Problems, atlas: Atlas) -> tuple[CrackSpec, ...]:
     if not isinstance(items, list):
-        problems.add(where, "must be a list of [[objects.cracks]] tables")
+        problems.add(where, f"must be a list of [[objects.cracks]] tables, got {check.shown(items)}")
         return ()
     cracks = []
     for k, item in enumerate(items):
         at_where = f"{where}[{k}]"
         if not isinstance(item, dict):
-            problems.add(at_where, "must be a table")
+            problems.add(at_where, f"must be a table, got {check.shown(item)}")
             continue
         problems.unknown(at_where, item, CRACK_KEYS)
         template, template_file = item.get("template"), item.get("template_file")
@@ -360,8 +481,7 @@ def _cracks(items: Any, where: str, path: Path, problems: _Problems, atlas: Atla
             try:
                 node_count = atlas.load(template).pattern.node_count
             except CrackleError as error:
-                for problem in error.problems:
-                    problems.add(f"{at_where}.template", problem)
+                problems.extend(f"{at_where}.template", error.problems)
         else:
             from pipeline.crack.atlas import read_template
 
@@ -369,30 +489,19 @@ def _cracks(items: Any, where: str, path: Path, problems: _Problems, atlas: Atla
             try:
                 node_count = read_template(file_path).pattern.node_count
             except CrackleError as error:
-                for problem in error.problems:
-                    problems.add(f"{at_where}.template_file", problem)
+                problems.extend(f"{at_where}.template_file", error.problems)
         at, ray = item.get("at"), item.get("ray")
         if (at is None) == (ray is None):
             problems.add(at_where, "give exactly one anchor: at = [x, y, z] on the surface or ray = [ox, oy, oz, dx, dy, dz]")
-        at = _vector(problems, f"{at_where}.at", at) if at is not None else None
-        ray = _vector(problems, f"{at_where}.ray", ray, 6) if ray is not None else None
-        toward = _vector(problems, f"{at_where}.toward", item.get("toward"))
+        at = check.vector(problems, f"{at_where}.at", at) if at is not None else None
+        ray = check.vector(problems, f"{at_where}.ray", ray, 6) if ray is not None else None
+        toward = check.vector(problems, f"{at_where}.toward", item.get("toward"), nonzero=True)
         values: dict[str, Any] = {}
         for key in ("scale", "depth", "speed", "growth_time"):
-            if key in item:
-                values[key] = _positive(problems, f"{at_where}.{key}", item[key])
-        seed = item.get("seed")
-        if seed is not None and not (isinstance(seed, int) and not isinstance(seed, bool) and seed >= 0):
-            problems.add(f"{at_where}.seed", f"must be a whole number >= 0, got {seed!r}")
-            seed = None
-        start_time = item.get("start_time", 0.0)
-        if not _number(start_time):
-            problems.add(f"{at_where}.start_time", f"must be a number of seconds, got {start_time!r}")
-            start_time = 0.0
-        carrier = item.get("carrier", False)
-        if not isinstance(carrier, bool):
-            problems.add(f"{at_where}.carrier", "must be true or false")
-            carrier = False
+            values[key] = check.get(problems, at_where, item, key, check.number, None, above=0)
+        seed = check.get(problems, at_where, item, "seed", check.integer, None, minimum=0)
+        start_time = check.get(problems, at_where, item, "start_time", check.number, 0.0)
+        carrier = check.get(problems, at_where, item, "carrier", check.boolean, False)
         edits = []
         for e, edit in enumerate(item.get("edits", [])):
             edit_where = f"{at_where}.edits[{e}]"
@@ -401,20 +510,15 @@ def _cracks(items: Any, where: str, path: Path, problems: _Problems, atlas: Atla
                 continue
             problems.unknown(edit_where, edit, EDIT_KEYS)
             node = edit.get("node")
-            if not (isinstance(node, int) and not isinstance(node, bool) and node >= 0 and (node_count is None or node < node_count)):
+            if not (check.is_int(node) and node >= 0 and (node_count is None or node < node_count)):
                 limit = f"0..{node_count - 1}" if node_count else "a node index"
-                problems.add(f"{edit_where}.node", f"must be a node of the template ({limit}), got {node!r}")
+                problems.add(f"{edit_where}.node", f"must be a node of the template ({limit}), got {check.shown(node)}")
                 continue
-            delay = edit.get("delay", 0.0)
-            scale_growth = edit.get("growth_scale", 1.0)
-            if not _number(delay):
-                problems.add(f"{edit_where}.delay", f"must be a number of seconds, got {delay!r}")
-                continue
-            if not (_number(scale_growth) and scale_growth > 0):
-                problems.add(f"{edit_where}.growth_scale", f"must be a number > 0, got {scale_growth!r}")
-                continue
-            edits.append(TimingEdit(node, float(delay), float(scale_growth)))
+            delay = check.get(problems, edit_where, edit, "delay", check.number, None)
+            growth = check.get(problems, edit_where, edit, "growth_scale", check.number, None, above=0)
+            edits.append(TimingEdit(node, 0.0 if delay is None else delay, 1.0 if growth is None else growth))
         if toward and (at or ray) and (template or template_file):
-            cracks.append(CrackSpec(template, file_path, at, ray, toward, values.get("scale"), seed, values.get("speed"),
-                                    values.get("growth_time"), float(start_time), carrier, tuple(edits), values.get("depth")))
+            cracks.append(CrackSpec(template, file_path, at, ray, toward, values["scale"], seed, values["speed"],
+                                    values["growth_time"], float(start_time), carrier, tuple(edits), values["depth"]))
     return tuple(cracks)
+

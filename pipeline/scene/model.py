@@ -1,11 +1,10 @@
-"""Scene descriptions (``scenes/*.toml``), version 1: the renderer-agnostic scene model.
+"""The scene model: renderer-agnostic, frozen, fully resolved (every default filled in).
 
-A scene names objects (a mesh file or a built-in primitive, a transform, a material, cracks),
-a camera with keyframes, lights, an environment, render settings and outputs. Validation
-collects every problem with its dotted path (and line where it can be found) and did-you-mean
-hints; each message starts with the scene file's path. Paths inside a scene are relative to the
-scene file. Anchors and directions of cracks are in world space. The schema is documented in
-``scenes/README.md``.
+A scene names objects (a mesh file or a built-in primitive, a transform, a material, cracks), a
+camera with keyframes, lights, an environment and render settings. :mod:`pipeline.scene.loader`
+reads and validates ``scenes/*.toml`` into these types; the schema is in ``scenes/README.md``.
+Positions and directions are world space, lengths world units (metres where a physical camera
+needs them), times seconds, angles degrees, colours linear RGB.
 """
 
 from __future__ import annotations
@@ -17,25 +16,16 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.errors import CrackleError
+from pipeline.geometry.primitives import PRIMITIVE_SIZES
 
 VERSION = 1
 VARIANTS = ("auto", "cuda_ad_rgb", "llvm_ad_rgb", "scalar_rgb")
-AOVS = ("albedo", "N", "depth", "crack")
-PRIMITIVES = ("box", "sphere", "vase", "pane")
-MATERIAL_KINDS = ("glass", "ice", "stone", "clay", "wood", "metal", "diffuse", "plastic")
-LIGHT_TYPES = ("directional", "point")
-
-TOP_KEYS = ("version", "name", "seed", "render", "camera", "environment", "lights", "objects")
-RENDER_KEYS = ("resolution", "spp", "max_depth", "frames", "fps", "variant", "aovs")
-CAMERA_KEYS = ("fov", "keys")
-CAMERA_KEY_KEYS = ("time", "origin", "target", "up")
-ENVIRONMENT_KEYS = ("radiance",)
-LIGHT_KEYS = ("type", "direction", "position", "irradiance", "intensity")
-OBJECT_KEYS = ("name", "mesh", "primitive", "size", "translate", "rotate", "scale", "material", "crack_material", "cracks")
-MATERIAL_KEYS = ("type", "color", "roughness", "ior", "frosted")
-CRACK_KEYS = ("template", "template_file", "at", "ray", "toward", "scale", "depth", "seed", "speed", "growth_time",
-              "start_time", "carrier", "edits")
-EDIT_KEYS = ("node", "delay", "growth_scale")
+#: Samplers a scene may choose; multijitter (stratified, unbiased) is the default. Counts it cannot
+#: stratify are rounded up (5 -> 6, 17 -> 20); EXR headers record the count used.
+SAMPLERS = ("multijitter", "stratified", "independent")
+DENOISE_QUALITIES = ("high", "balanced", "fast")
+#: Built-in meshes (the one table of them is :data:`pipeline.geometry.primitives.PRIMITIVE_SIZES`).
+PRIMITIVES = tuple(PRIMITIVE_SIZES)
 
 
 class SceneError(CrackleError):
@@ -44,27 +34,68 @@ class SceneError(CrackleError):
 
 @dataclass(frozen=True)
 class RenderSettings:
+    """How frames are rendered.
+
+    Attributes:
+        resolution: ``(width, height)`` pixels.
+        spp: samples per pixel asked for (a sampler may round it up).
+        max_depth: longest light path (glass and ice want 16 or more).
+        frames: first and last frame, inclusive.
+        fps: frames per second: frame ``n`` is at ``n / fps`` seconds.
+        variant: Mitsuba variant, or ``auto``.
+        aovs: extra layers to write (see :data:`pipeline.layers.AOVS`).
+        sampler: one of :data:`SAMPLERS`.
+        denoise: run the denoiser; the raw image is kept in the ``noisy`` layer.
+        denoise_quality: one of :data:`DENOISE_QUALITIES`.
+        clamp: largest radiance one sample may carry (0: no clamp). Biased: it darkens caustics a
+            little, and removes the fireflies glass and small bright lights cause.
+    """
+
     resolution: tuple[int, int] = (480, 270)
     spp: int = 32
     max_depth: int = 16
     frames: tuple[int, int] = (0, 0)
     fps: float = 24.0
     variant: str = "auto"
-    aovs: tuple[str, ...] = AOVS
+    aovs: tuple[str, ...] = ("albedo", "N", "depth", "crack")
+    sampler: str = "multijitter"
+    denoise: bool = False
+    denoise_quality: str = "high"
+    clamp: float = 0.0
 
 
 @dataclass(frozen=True)
 class CameraKey:
+    """The camera at one time.
+
+    Attributes:
+        aperture_radius: thin-lens aperture radius, world units (0: a pinhole, everything sharp).
+        focus_distance: distance from the camera to the plane in focus, world units.
+    """
+
     time: float
     origin: tuple[float, float, float]
     target: tuple[float, float, float]
     up: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    aperture_radius: float = 0.0
+    focus_distance: float = 1.0
 
 
 @dataclass(frozen=True)
 class Camera:
+    """A perspective camera (thin lens when any key has an aperture) with keyframes.
+
+    Attributes:
+        fov: horizontal field of view, degrees.
+        keys: keyframes by increasing time.
+    """
+
     fov: float
     keys: tuple[CameraKey, ...]
+
+    @property
+    def thin_lens(self) -> bool:
+        return any(key.aperture_radius > 0 for key in self.keys)
 
     def at(self, time: float) -> CameraKey:
         """The camera at ``time``: keys interpolated linearly, held before the first and after the last."""
@@ -76,24 +107,160 @@ class Camera:
         k = next(i for i in range(1, len(keys)) if keys[i].time >= time)
         a, b = keys[k - 1], keys[k]
         s = (time - a.time) / (b.time - a.time)
-        mix = lambda p, q: tuple(float(x + s * (y - x)) for x, y in zip(p, q))  # noqa: E731
-        return CameraKey(time, mix(a.origin, b.origin), mix(a.target, b.target), mix(a.up, b.up))
+
+        def mix(p: tuple[float, ...], q: tuple[float, ...]) -> tuple[float, ...]:
+            return tuple(float(x + s * (y - x)) for x, y in zip(p, q))
+
+        return CameraKey(time, mix(a.origin, b.origin), mix(a.target, b.target), mix(a.up, b.up),
+                         float(a.aperture_radius + s * (b.aperture_radius - a.aperture_radius)),
+                         float(a.focus_distance + s * (b.focus_distance - a.focus_distance)))
+
+
+# --- lights and environments ----------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
-class Light:
-    type: str
-    vector: tuple[float, float, float]  # direction (directional) or position (point)
-    power: tuple[float, float, float]  # irradiance or intensity, RGB
+class DirectionalLight:
+    """A distant light (the sun): ``irradiance`` arriving along ``direction``. It cannot light
+    what lies under smooth glass or ice (a delta light through a delta surface): use an area
+    light or an environment there."""
+
+    direction: tuple[float, float, float]
+    irradiance: tuple[float, float, float]
+    type: str = "directional"
+
+
+@dataclass(frozen=True)
+class PointLight:
+    position: tuple[float, float, float]
+    intensity: tuple[float, float, float]
+    type: str = "point"
+
+
+@dataclass(frozen=True)
+class SpotLight:
+    """A spot at ``position`` aimed at ``target``: full ``intensity`` inside ``beam_width`` degrees
+    of its axis, falling off to nothing at ``cutoff_angle``."""
+
+    position: tuple[float, float, float]
+    target: tuple[float, float, float]
+    intensity: tuple[float, float, float]
+    cutoff_angle: float = 30.0
+    beam_width: float = 20.0
+    type: str = "spot"
+
+
+@dataclass(frozen=True)
+class AreaLight:
+    """An emitting shape: a ``rectangle`` (``size = (w, h)``) or ``disk`` (``size = (radius,)``) at
+    ``position`` facing ``target``, or a ``sphere`` (``size = (radius,)``). ``radiance`` is what it
+    emits per unit area and solid angle; rectangles and disks emit from their front only unless
+    ``two_sided``."""
+
+    shape: str
+    position: tuple[float, float, float]
+    target: tuple[float, float, float]
+    size: tuple[float, ...]
+    radiance: tuple[float, float, float]
+    two_sided: bool = False
+    type: str = "area"
+
+
+Light = DirectionalLight | PointLight | SpotLight | AreaLight
+AREA_SHAPES = ("rectangle", "disk", "sphere")
+LIGHT_TYPES = ("directional", "point", "spot") + AREA_SHAPES
+
+
+@dataclass(frozen=True)
+class Environment:
+    """What surrounds the scene.
+
+    * ``constant``: ``radiance`` from every direction;
+    * ``envmap``: a latitude-longitude HDR image (``file``, EXR or Radiance .hdr) with +z up, its
+      centre column facing -y before ``rotation`` degrees counter-clockwise about z, times ``strength``;
+    * ``sunsky``: a physical sky with sun (Hosek-Wilkie): ``sun_direction`` points at the sun,
+      ``turbidity`` 1-10 (haze), ``sun_scale`` and ``sky_scale`` multiply the two parts, ``albedo``
+      is the ground's.
+    """
+
+    type: str = "constant"
+    radiance: tuple[float, float, float] = (0.5, 0.5, 0.5)
+    file: Path | None = None
+    rotation: float = 0.0
+    strength: float = 1.0
+    sun_direction: tuple[float, float, float] = (0.0, 0.5, 0.8)
+    turbidity: float = 3.0
+    sun_scale: float = 1.0
+    sky_scale: float = 1.0
+    albedo: float = 0.3
+
+
+ENVIRONMENT_TYPES = ("constant", "envmap", "sunsky")
+
+
+# --- materials -------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Texture:
+    """A colour texture on a material.
+
+    Attributes:
+        kind: ``marble`` or ``wood`` (procedural, baked to a bitmap, seeded) or ``file``.
+        file: the image for ``file`` (PNG, JPEG or EXR; linear for EXR, sRGB otherwise).
+        scale: world units one repeat of the texture covers.
+        seed: the procedural texture's seed.
+        resolution: pixels per side of a baked procedural texture.
+    """
+
+    kind: str
+    file: Path | None = None
+    scale: float = 1.0
+    seed: int = 0
+    resolution: int = 512
+
+
+TEXTURE_KINDS = ("marble", "wood", "file")
 
 
 @dataclass(frozen=True)
 class Material:
+    """A material with every default resolved (see :mod:`pipeline.materials`).
+
+    Attributes:
+        type: the material kind.
+        color: base colour (diffuse reflectance; a metal's tint; ignored by clear dielectrics).
+        roughness: microfacet roughness; None for smooth (dielectric, conductor) or matte.
+        ior: refractive index (dielectrics and plastics).
+        tint: for a dielectric, the colour light takes after ``tint_distance`` inside it (absorption:
+            a thin crack wall stays clear, a thick slab turns blue); None for clear.
+        tint_distance: world units.
+        texture: a colour texture replacing ``color``, or None.
+        two_sided: an opaque material reflects on both sides of its faces (crack walls inside a
+            clear solid: white fracture planes of crushed ice seen through it).
+    """
+
     type: str
-    color: tuple[float, float, float] | None = None
+    color: tuple[float, float, float]
     roughness: float | None = None
     ior: float | None = None
-    frosted: bool = False
+    tint: tuple[float, float, float] | None = None
+    tint_distance: float = 1.0
+    texture: Texture | None = None
+    two_sided: bool = False
+
+    @property
+    def absorbing(self) -> bool:
+        return self.tint is not None and any(c < 1.0 for c in self.tint)
+
+    def absorption(self) -> tuple[float, float, float]:
+        """``σ_a`` per world unit, RGB: ``exp(-σ_a d) = tint`` at ``d = tint_distance``."""
+        if self.tint is None:
+            return (0.0, 0.0, 0.0)
+        return tuple(-math.log(max(c, 1e-6)) / self.tint_distance for c in self.tint)
+
+
+# --- objects and cracks ------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
@@ -122,6 +289,13 @@ class CrackSpec:
 
 @dataclass(frozen=True)
 class SceneObject:
+    """One object.
+
+    Attributes:
+        smooth: shade the object's surface with smooth normals (crack walls stay flat).
+        crease_angle: degrees; edges between faces turning more than this stay hard.
+    """
+
     name: str
     mesh: Path | None
     primitive: str | None
@@ -132,6 +306,8 @@ class SceneObject:
     material: Material
     crack_material: Material
     cracks: tuple[CrackSpec, ...]
+    smooth: bool = True
+    crease_angle: float = 40.0
 
     def to_world(self) -> np.ndarray:
         """``(4, 4)`` object-to-world matrix: scale, then rotate X, Y, Z (degrees), then translate."""
@@ -153,7 +329,7 @@ class Scene:
     seed: int
     render: RenderSettings
     camera: Camera
-    environment: tuple[float, float, float]
+    environment: Environment
     lights: tuple[Light, ...]
     objects: tuple[SceneObject, ...]
     digest: str = field(default="")

@@ -8,6 +8,7 @@ scene path and the object's dotted path.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
 
 import manifold3d
@@ -15,16 +16,16 @@ import numpy as np
 
 from pipeline.crack.atlas import Atlas, read_template
 from pipeline.errors import CrackleError
-from pipeline.geometry.carrier import carrier_surface
-from pipeline.geometry.carve import CrackedMesh, carve, object_solid
+from pipeline.geometry.carrier import carrier_surface, surface_gaps
+from pipeline.geometry.carve import CrackedMesh, carve, cutter_solid, object_solid
 from pipeline.geometry.mesh_files import load_mesh
 from pipeline.geometry.object_frame import ObjectFrame, apply_transform, posed
 from pipeline.geometry.primitives import primitive_mesh
 from pipeline.geometry.propagation import TimedTemplate, instance, instance_skeleton
 from pipeline.geometry.skeleton import Skeleton, anchor_at, map_pattern
 from pipeline.geometry.surface import SurfaceMesh
-from pipeline.geometry.volume import CarvingVolume, SweepCache, carving_volume
-from pipeline.scene.model import Scene, SceneError, SceneObject
+from pipeline.geometry.carving_volume import SweepCache, carving_volume
+from pipeline.scene.model import Material, Scene, SceneError, SceneObject
 from pipeline.stages.cracking import (
     DEFAULT_SCALE,
     default_timing,
@@ -117,24 +118,30 @@ def frame_geometry(prepared: tuple[PreparedObject, ...], time: float) -> list[Ob
     """Every object at ``time`` (seconds), carved by its cracks as grown then."""
     frames = []
     for item in prepared:
-        tubes = []
+        volumes = []
         for crack, cache in zip(item.cracks, item.caches):
             cache.next_frame()
             frame = instance(crack.timing, time)
             if frame.template is None or not frame.template.pattern.arcs:
                 continue
             skeleton = instance_skeleton(crack.surface, crack.skeleton, frame, crack.scale)
-            tubes.extend(carving_volume(skeleton, frame.template, crack.scale, cache=cache).tubes)
-        identity = tuple(id(vertices) for vertices, _ in tubes)
-        if tubes and item.last.get("identity") == identity:
-            cracked = item.last["cracked"]
-        elif tubes:
-            # Solids of tubes unchanged since the last frame are reused; only this frame's are kept.
-            previous = item.last.get("solids", {})
-            solids = {key: previous[key] for key in identity if key in previous}
-            cracked = carve(item.mesh, CarvingVolume(tuple(tubes), (), 0), item.solid, solids)
-            item.last.update(identity=identity, cracked=cracked, tubes=tubes, solids=solids)  # tubes kept alive: ids stay unique
-        else:
-            cracked = CrackedMesh.untouched(item.mesh)
-        frames.append(posed(item.spec.name, cracked, item.to_world))
+            gaps = surface_gaps(crack.surface, item.mesh, skeleton) if crack.surface is not item.mesh else None
+            volume = carving_volume(skeleton, frame.template, crack.scale, cache=cache, gaps=gaps)
+            if len(volume.faces):
+                volumes.append(volume)
+        identity = tuple(hashlib.blake2b(v.vertices.tobytes() + v.faces.tobytes(), digest_size=16).digest() for v in volumes)
+        if item.last.get("identity") == identity and "posed" in item.last:
+            frames.append(item.last["posed"])  # nothing changed since the last frame
+            continue
+        cracked = carve(item.mesh, volumes, item.solid, [cutter_solid(v) for v in volumes]) if volumes \
+            else CrackedMesh.untouched(item.mesh)
+        pose = posed(item.spec.name, cracked, item.to_world, item.spec.smooth, item.spec.crease_angle,
+                     _uv_scale(item.spec.material, item.spec.scale), _uv_scale(item.spec.crack_material, item.spec.scale))
+        item.last.update(identity=identity, posed=pose)
+        frames.append(pose)
     return frames
+
+
+def _uv_scale(material: Material, object_scale: float) -> float | None:
+    """Object units per texture repeat of a textured material (None: no texture, no UVs)."""
+    return material.texture.scale / object_scale if material.texture is not None else None

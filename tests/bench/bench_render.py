@@ -37,7 +37,7 @@ def main(scene_path: Path, frames: int) -> None:
     scene = load_scene(scene_path)
     variant = choose_variant(scene.render.variant)
     prepared = prepare(scene)
-    renderer = MitsubaRenderer(scene, variant)
+    renderer = MitsubaRenderer(scene, scene.render.aovs, variant)
     first, last = scene.render.frames
     span = last - first + 1
     rows = []
@@ -53,10 +53,10 @@ def main(scene_path: Path, frames: int) -> None:
             geometry = time.perf_counter() - began
             frame = renderer.render(objects, t, scene.frame_seed(number))
             wrote = time.perf_counter()
-            writer.submit(output_path(scene, Path(out), number), frame.beauty, frame.layers, {"frame": number})
+            writer.submit(output_path(scene, Path(out), number), {"beauty": frame.beauty, **frame.layers}, {"frame": number})
             release_free_memory()  # as render_sequence does after every frame
             total = time.perf_counter() - began
-            rows.append({"render": frame.render_seconds, "outside": total - frame.render_seconds, "geometry": geometry,
+            rows.append({"render": frame.seconds, "outside": total - frame.seconds, "geometry": geometry,
                          "write": time.perf_counter() - wrote})
             if k + 1 in (5, 25, frames):
                 memory[k + 1] = resident_mib()

@@ -1,0 +1,54 @@
+"""The one registry of image layers a frame can carry: names, channels, types, meaning.
+
+The scene model takes the names users may request (:data:`AOVS`) from here, the EXR writer the
+channel names and types, a renderer backend what each layer must contain. Channel names follow
+VFX conventions (``layer.channel``, the beauty unprefixed) so that standard tools read them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Layer:
+    """One layer of a frame.
+
+    Attributes:
+        name: the layer name (channel prefix); ``""`` for the beauty.
+        channels: channel suffixes in file order.
+        half: stored as 16-bit float (pictures) rather than 32-bit (data).
+        requestable: a scene can ask for it in ``render.aovs``.
+        meaning: one line for the documentation and the EXR header.
+    """
+
+    name: str
+    channels: tuple[str, ...]
+    half: bool
+    requestable: bool
+    meaning: str
+
+    def channel_names(self) -> tuple[str, ...]:
+        return tuple(f"{self.name}.{c}" if self.name else c for c in self.channels)
+
+
+LAYERS: dict[str, Layer] = {
+    layer.name or "beauty": layer
+    for layer in (
+        Layer("", ("R", "G", "B", "A"), True, False,
+              "the image: denoised when the denoiser ran (header 'denoiser'), else the raw render"),
+        Layer("noisy", ("R", "G", "B", "A"), True, False, "the raw render before denoising; present only when denoised"),
+        Layer("albedo", ("R", "G", "B"), False, True,
+              "albedo at the first non-specular hit, times the tint of the specular chain before it"),
+        Layer("N", ("X", "Y", "Z"), False, True,
+              "world-space shading normal at the first non-specular hit (0 where the path leaves the scene)"),
+        Layer("depth", ("Z",), False, True, "distance from the camera to the first hit, world units (0: nothing hit)"),
+        Layer("crack", ("Y",), False, True,
+              "share of samples whose path meets a crack wall on its specular chain, up to its first non-specular hit"),
+    )
+}
+
+#: The layers a scene may request in ``render.aovs``, in file order.
+AOVS: tuple[str, ...] = tuple(name for name, layer in LAYERS.items() if layer.requestable)
+#: Layers the denoiser needs as guides.
+DENOISER_GUIDES: tuple[str, ...] = ("albedo", "N")

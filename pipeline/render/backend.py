@@ -1,0 +1,75 @@
+"""The interface between the sequence loop and a renderer backend.
+
+The loop hands a backend the scene (once) and each frame's posed geometry; the backend returns
+images as numpy arrays. Nothing here imports a renderer: :func:`open_renderer` imports the chosen
+backend only when it is asked for, so a second backend plugs in by adding one entry to
+:data:`BACKENDS` and a module with a class that implements :class:`Renderer`.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from pipeline.errors import CrackleError
+from pipeline.geometry.object_frame import ObjectFrame
+from pipeline.scene.model import Scene
+
+
+class RenderError(CrackleError):
+    """Rendering cannot proceed (no usable backend or variant, a failed render)."""
+
+
+@dataclass(frozen=True)
+class RenderedFrame:
+    """One frame as arrays.
+
+    Attributes:
+        beauty: ``(h, w, 4)`` float32 linear RGBA, as rendered (before any denoising).
+        layers: layer name (see :mod:`pipeline.layers`) -> ``(h, w, c)`` float32.
+        seconds: wall time of the render itself.
+    """
+
+    beauty: np.ndarray
+    layers: dict[str, np.ndarray] = field(default_factory=dict)
+    seconds: float = 0.0
+
+
+class Renderer(Protocol):
+    """What a backend provides. One instance renders the frames of one scene, in any order."""
+
+    def settings(self) -> dict[str, str | int | float]:
+        """What this renderer does, as EXR header values: at least ``renderer``, ``variant``,
+        ``sampler``, ``spp`` (the count actually used), ``integrator``, ``maxDepth``."""
+
+    def render(self, objects: Sequence[ObjectFrame], time: float, seed: int) -> RenderedFrame:
+        """Render one frame of ``objects`` (world space) at ``time`` seconds with sampler ``seed``."""
+
+    def close(self) -> None:
+        """Release what the renderer holds."""
+
+
+#: Backend name -> ``module:Class`` implementing :class:`Renderer`.
+BACKENDS: dict[str, str] = {"mitsuba": "pipeline.render.mitsuba_backend:MitsubaRenderer"}
+
+
+def open_renderer(scene: Scene, layers: Sequence[str], variant: str, resolution: tuple[int, int] | None = None,
+                  spp: int | None = None, backend: str = "mitsuba") -> Renderer:
+    """A renderer for ``scene``.
+
+    Args:
+        scene: the validated scene.
+        layers: the extra layers each frame must carry (names from :data:`pipeline.layers.AOVS`).
+        variant: the backend's variant (for Mitsuba: a probed, working one).
+        resolution, spp: overrides of the scene's settings.
+        backend: a key of :data:`BACKENDS`.
+    """
+    if backend not in BACKENDS:
+        raise RenderError(f"unknown renderer backend {backend!r}; known: {', '.join(BACKENDS)}")
+    module_name, class_name = BACKENDS[backend].split(":")
+    renderer_class = getattr(importlib.import_module(module_name), class_name)
+    return renderer_class(scene, tuple(layers), variant, resolution, spp)
