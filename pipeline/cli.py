@@ -103,14 +103,32 @@ def command_carve(arguments: argparse.Namespace) -> int:
     for line in result.notices:
         print(f"crackle: {line}", file=sys.stderr)
     write_mesh(output, result.cracked.vertices, result.cracked.faces, result.cracked.crack)
-    if arguments.volume_out and result.volume.tubes:
+    if arguments.volume_out and len(result.volume.faces):
+        # Exactly the mesh that was subtracted (one closed mesh, junction solids included).
         vertices, faces = result.volume_mesh()
         write_mesh(Path(arguments.volume_out), vertices, faces)
     if arguments.skeleton_out and result.skeleton.arcs:
         vertices, faces = result.skeleton_mesh()
         write_mesh(Path(arguments.skeleton_out), vertices, faces)
-    print(json.dumps(result.summary()))
-    return 0
+    summary = result.summary()
+    status = 0
+    if arguments.check_volume:
+        from pipeline.geometry.solid_check import crossing_pairs
+
+        started = time.perf_counter()
+        volume = result.volume
+        report = crossing_pairs(volume.vertices, volume.faces, volume.parts)
+        check = report.summary(int(volume.parts.max()) + 1 if len(volume.parts) else 0)
+        check["seconds"] = round(time.perf_counter() - started, 4)
+        summary["volume_check"] = check
+        if not report.valid:
+            print(f"crackle: the carving volume is not a valid solid: {check['self_intersecting_parts']} of its "
+                  f"{check['parts']} parts cross themselves, {check['overlapping_part_pairs']} pairs of parts overlap "
+                  f"({check['crossing_triangle_pairs']} crossing triangle pairs); the carved volume may be wrong there",
+                  file=sys.stderr)
+            status = 1
+    print(json.dumps(summary))
+    return status
 
 
 def _frames(text: str) -> tuple[int, int]:
@@ -237,8 +255,22 @@ def command_render(arguments: argparse.Namespace) -> int:
     if out_dir.exists() and not out_dir.is_dir():
         raise CrackleError(f"--out {out_dir}: exists and is not a folder")
     variant = choose_variant(arguments.variant or scene.render.variant)
-    summary = render_sequence(scene, frames, out_dir, variant, arguments.resolution, arguments.spp, _atlas(arguments), _progress)
+    summary = render_sequence(scene, frames, out_dir, variant, arguments.resolution, arguments.spp, _atlas(arguments), _progress,
+                              arguments.denoise)
     print(summary.line())
+    return 0
+
+
+def command_environment(arguments: argparse.Namespace) -> int:
+    from pipeline.render.exr import write_image
+    from pipeline.scene.procedural import studio_environment
+
+    output = Path(arguments.output)
+    if output.suffix.lower() != ".exr":
+        raise CrackleError(f"-o {output}: an environment map is written as EXR; give a file name ending in .exr")
+    width, height = arguments.resolution
+    write_image(output, studio_environment(width, height))
+    print(f"wrote {output} (studio environment, {width} x {height}, latitude-longitude, +z up)")
     return 0
 
 
@@ -286,7 +318,10 @@ def build_parser() -> argparse.ArgumentParser:
     carve.add_argument("--repair", action="store_true", help="cap holes of an open mesh with flat fans first")
     carve.add_argument("--no-resample", action="store_true", help="skip the adaptive resampling of the skeleton")
     carve.add_argument("-o", "--output", required=True, metavar="OUT.ply|.obj|.glb")
-    carve.add_argument("--volume-out", metavar="FILE", help="also write the carving volume")
+    carve.add_argument("--volume-out", metavar="FILE", help="also write the carving volume, exactly as subtracted")
+    carve.add_argument("--check-volume", action="store_true",
+                       help="check the carving volume for self-intersections and overlaps (exact triangle tests, "
+                            "independent of the Boolean engine); reported in the JSON line, exit 1 if any")
     carve.add_argument("--skeleton-out", metavar="FILE", help="also write the skeleton (as thin ribbons)")
     carve.add_argument("--time", type=float, metavar="T", help="carve the crack as grown at T seconds (F(T))")
     _timing_options(carve)
@@ -315,6 +350,14 @@ def build_parser() -> argparse.ArgumentParser:
     grow.add_argument("--atlas", metavar="DIR")
     grow.set_defaults(run=command_grow)
 
+    environment = commands.add_parser("environment", help="write an HDR environment map crackle makes itself",
+                                      description="Write the studio environment (soft boxes on a dim cyclorama) "
+                                                  "as a latitude-longitude EXR, +z up.")
+    environment.add_argument("kind", choices=("studio",))
+    environment.add_argument("-o", "--output", required=True, metavar="FILE.exr")
+    environment.add_argument("--resolution", type=_resolution, default=(512, 256), metavar="WxH")
+    environment.set_defaults(run=command_environment)
+
     validate = commands.add_parser("validate", help="check scene files; print every problem and exit 2 if any")
     validate.add_argument("scenes", nargs="+", metavar="SCENE")
     validate.add_argument("--atlas", metavar="DIR")
@@ -327,6 +370,9 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--resolution", type=_resolution, metavar="WxH")
     render.add_argument("--out", metavar="DIR", help="output folder (default: renders/<scene>/)")
     render.add_argument("--variant", choices=("auto", "cuda_ad_rgb", "llvm_ad_rgb", "scalar_rgb"))
+    render.add_argument("--denoise", action=argparse.BooleanOptionalAction, default=None,
+                        help="denoise with Open Image Denoise, keeping the raw image in the noisy layer "
+                             "(default: the scene's render.denoise)")
     render.add_argument("--atlas", metavar="DIR")
     render.set_defaults(run=command_render)
     return parser

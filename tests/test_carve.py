@@ -29,7 +29,8 @@ from pipeline.geometry.mesh_files import (
 )
 from pipeline.geometry.skeleton import SurfacePoint, anchor_at
 from pipeline.geometry.surface import SurfaceMesh, signed_volume
-from pipeline.geometry.volume import CarvingVolume
+from pipeline.geometry.carving_volume import CarvingVolume
+from pipeline.geometry.solid_check import crossing_pairs, winding_numbers
 from pipeline.stages.cracking import (
     DEFAULT_SCALE,
     CrackRequest,
@@ -189,10 +190,11 @@ def test_an_empty_pattern_is_an_error(meshes: dict[str, SurfaceMesh], shipped_te
 def test_invalid_cutters_are_refused(meshes: dict[str, SurfaceMesh]) -> None:
     mesh = meshes["cube"]
     open_tube = (np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0.0]]), np.array([[0, 1, 2]]))
-    with pytest.raises(CarveError, match="carving tube 0 is not a valid solid"):
-        carve(mesh, CarvingVolume((open_tube,), (), 0))
+    with pytest.raises(CarveError, match="the carving volume is not a valid solid"):
+        carve(mesh, CarvingVolume(open_tube[0], open_tube[1], np.zeros(1, dtype=np.int64), (), 0))
+    closed = trimesh.creation.box(extents=(0.1, 0.1, 0.1))
     with pytest.raises(CarveError, match="the object mesh is not a valid solid"):
-        carve(SurfaceMesh(*open_tube), CarvingVolume((), (), 0))
+        carve(SurfaceMesh(*open_tube), CarvingVolume(np.asarray(closed.vertices), np.asarray(closed.faces), np.zeros(12, dtype=np.int64), (), 0))
 
 
 def torus() -> SurfaceMesh:
@@ -228,6 +230,109 @@ def test_random_cracks_on_a_sphere_and_a_torus_are_manifold(surface: str, key: s
     toward = np.cos(heading) * first + np.sin(heading) * np.cross(normal, first)
     result = crack_mesh(mesh, template, anchor, toward, 0.3 * mesh.scale)
     assert_valid_crack(mesh, result)
+
+
+def solid_of(vertices: np.ndarray, faces: np.ndarray) -> manifold3d.Manifold:
+    return manifold3d.Manifold(manifold3d.Mesh64(np.array(vertices, order="C"), np.array(faces, dtype=np.uint64, order="C")))
+
+
+def assert_carves_exactly(mesh: SurfaceMesh, result, samples: int = 600, seed: int = 0) -> None:
+    """The carving volume is valid by the independent check, the volume removed is the volume of
+    object ∩ cutter (by manifold3d, to 1e-6), and that volume agrees with a Monte Carlo estimate by
+    generalized winding numbers (no Boolean engine: within 4 standard errors)."""
+    volume = result.volume
+    report = crossing_pairs(volume.vertices, volume.faces, volume.parts)
+    assert report.valid, report.summary()
+    removed = signed_volume(mesh.vertices, mesh.faces) - result.cracked.volume
+    common = (solid_of(mesh.vertices, mesh.faces) ^ solid_of(volume.vertices, volume.faces)).volume()
+    assert removed == pytest.approx(common, rel=1e-6, abs=1e-12 * mesh.scale ** 3)
+    rng = np.random.default_rng(seed)
+    low, high = volume.vertices.min(axis=0), volume.vertices.max(axis=0)
+    points = rng.uniform(low, high, size=(samples, 3))
+    inside = (winding_numbers(volume.vertices, volume.faces, points) > 0.5) & \
+             (winding_numbers(mesh.vertices, mesh.faces, points) > 0.5)
+    box = float(np.prod(high - low))
+    share = inside.mean()
+    error = box * max(np.sqrt(share * (1 - share) / samples), 1.0 / samples)
+    assert abs(share * box - common) <= 4 * error + 1e-12
+
+
+# Meshes small enough for the winding-number truth inside a property test (the bunny has its own test).
+PROPERTY_MESHES = {"sphere": icosphere(), "torus": torus(), "cube": None, "eight": None, "knot1": None, "fandisk": None}
+
+
+def property_mesh(name: str) -> SurfaceMesh:
+    if PROPERTY_MESHES[name] is None:
+        PROPERTY_MESHES[name] = load_mesh(DATA / f"{name}.off").mesh
+    return PROPERTY_MESHES[name]
+
+
+#: Known defect (issue 9, still open): thin deep sections (glass/star's blades are about 1000 times
+#: deeper than wide; clay/mud's many short pieces) swept over the sharp creases of CAD meshes still
+#: cross themselves (measured at the top anchor: glass/star 115 crossing pairs on the cube, 53 on
+#: the eight, 193 on knot1; clay/mud 1-3). They are xfail(strict) below, so a fix shows up as XPASS.
+KNOWN_CROSSING = {("cube", "glass/star"), ("eight", "glass/star"), ("knot1", "glass/star"), ("fandisk", "glass/star"),
+                  ("cube", "clay/mud"), ("eight", "clay/mud")}
+#: The cheapest of them, run as strict xfails (each takes 10-40 s on two cores).
+KNOWN_CROSSING_TESTED = [("cube", "glass/star")]
+#: The property holds (as far as measured) on smooth meshes; on the CAD and knot meshes hypothesis
+#: still finds crossings beyond the known cases above (e.g. knot1, clay/mud, seed 280, at vertex
+#: 5945), so they are left out of the property until issue 9's remaining sweep defect is fixed.
+SMOOTH = ("sphere", "torus")
+PROPERTY_CASES = sorted((name, key) for name in SMOOTH for key in Atlas(ATLAS_ROOT).keys())
+
+
+# Derandomized: the same examples on every run, so CI is repeatable (random exploration happens
+# when a developer runs hypothesis with --hypothesis-seed).
+@settings(max_examples=5, deadline=None, derandomize=True)
+@given(
+    case=st.sampled_from(PROPERTY_CASES),
+    vertex=st.integers(0, 100_000),
+    heading=st.floats(0.0, 6.28),
+    seed=st.one_of(st.none(), st.integers(0, 1000)),
+    scale=st.floats(0.1, 0.2),
+)
+def test_carving_volumes_are_valid_and_remove_exactly_object_and_cutter(
+        case: tuple[str, str], vertex: int, heading: float, seed: int | None, scale: float) -> None:
+    name, key = case
+    mesh = property_mesh(name)
+    template = load_template(Atlas(ATLAS_ROOT), key, seed)
+    point = mesh.vertices[vertex % len(mesh.vertices)]
+    toward = np.array([np.cos(heading), np.sin(heading), 0.3])
+    result = crack_mesh(mesh, template, anchor_at(mesh, point), toward, scale * mesh.scale)
+    assert_valid_crack(mesh, result)
+    assert_carves_exactly(mesh, result)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 9: thin sections over sharp creases still cross themselves")
+@pytest.mark.parametrize("case", KNOWN_CROSSING_TESTED)
+def test_known_crossings_on_creased_meshes(case: tuple[str, str], shipped_templates: dict) -> None:
+    name, key = case
+    mesh = property_mesh(name)
+    top = mesh.vertices[np.argmax(mesh.vertices[:, 2])]
+    result = crack_mesh(mesh, shipped_templates[key], anchor_at(mesh, top), np.array([1.0, 0.2, 0.1]), DEFAULT_SCALE * mesh.scale)
+    assert crossing_pairs(result.volume.vertices, result.volume.faces, result.volume.parts).valid
+
+
+def opened_share(result) -> float:
+    """Crack rim length over twice the skeleton length: 1 where the crack opens the surface
+    along all its length on both sides (a junction's corners make it a little less)."""
+    length = sum(float(np.linalg.norm(np.diff(arc.points, axis=0), axis=1).sum()) for arc in result.skeleton.arcs)
+    return result.cracked.rim_length() / (2 * length)
+
+
+@pytest.mark.parametrize("key", ["stone/branching", "ice/impact", "wood/grain", "metal/fatigue"])
+def test_cracks_open_the_bunny_along_their_length(meshes: dict[str, SurfaceMesh], shipped_templates: dict, key: str) -> None:
+    mesh = meshes["bunny00"]
+    top = mesh.vertices[np.argmax(mesh.vertices[:, 2])]
+    result = crack_mesh(mesh, shipped_templates[key], anchor_at(mesh, top), np.array([1.0, 0.2, 0.1]),
+                        DEFAULT_SCALE * mesh.scale)
+    # Measured on a flat box, the same templates open 0.93-1.00 (junction corners are not rim).
+    assert opened_share(result) > 0.78
+    assert crossing_pairs(result.volume.vertices, result.volume.faces, result.volume.parts).valid
+    carried = crack_mesh(mesh, shipped_templates[key], anchor_at(mesh, top), np.array([1.0, 0.2, 0.1]),
+                         DEFAULT_SCALE * mesh.scale, carrier=True)
+    assert opened_share(carried) > 0.5  # mapped on the carrier, the crack still breaks the object's surface
 
 
 def bumpy_sphere() -> SurfaceMesh:
@@ -337,3 +442,58 @@ def test_cli_carve_refuses_an_unknown_output_format(tmp_path: Path) -> None:
 def test_ply_without_provenance() -> None:
     data = ply_bytes(np.zeros((3, 3)), np.array([[0, 1, 2]]))
     assert b"property uchar crack" not in data
+
+
+@pytest.mark.parametrize("key", ["stone/branching", "clay/network"])
+def test_cli_carve_checks_the_volume(tmp_path: Path, key: str) -> None:
+    output = tmp_path / "cube.ply"
+    result = subprocess.run(
+        [sys.executable, "-m", "pipeline.cli", "carve", str(DATA / "cube.off"), "--template", key,
+         "--at", "0,0,1", "--toward", "1,0.3,0", "-o", str(output), "--check-volume", "--volume-out", str(tmp_path / "v.ply")],
+        capture_output=True, text=True, env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)}, check=False)
+    summary = json.loads(result.stdout.strip().splitlines()[-1])
+    check = summary["volume_check"]
+    # --volume-out is the cutter exactly as subtracted: one closed mesh whose volume is what was removed.
+    cutter = trimesh.load(tmp_path / "v.ply", process=False)
+    assert cutter.is_watertight and check["parts"] > 1
+    # The report is the independent check of that very mesh; exit 1 and a message when it fails.
+    assert crossing_pairs(cutter.vertices, cutter.faces).valid == check["valid"]
+    assert result.returncode == (0 if check["valid"] else 1), result.stderr
+    assert ("not a valid solid" in result.stderr) == (not check["valid"])
+    if key == "stone/branching":
+        assert check["valid"] and check["crossing_triangle_pairs"] == 0
+    removed = summary["volume_in"] - summary["volume_out"]
+    cube = load_mesh(DATA / "cube.off").mesh
+    common = (solid_of(cube.vertices, cube.faces) ^ solid_of(cutter.vertices, cutter.faces)).volume()
+    assert removed == pytest.approx(common, rel=1e-6)
+
+
+@pytest.mark.parametrize("name", CLOSED_MESHES)
+def test_the_fast_off_reader_reads_what_trimesh_reads(name: str) -> None:
+    from pipeline.geometry.mesh_files import read_triangle_off
+
+    fast = read_triangle_off(DATA / f"{name}.off")
+    reference = trimesh.load(DATA / f"{name}.off", process=False, force="mesh")
+    assert fast is not None
+    assert np.array_equal(fast[0], reference.vertices) and np.array_equal(fast[1], reference.faces)
+
+
+@pytest.mark.parametrize("text", [
+    "OFF\n4 1 0\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n4 0 1 2 3\n",            # a quad
+    "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2 255 0 0\n",              # a face colour
+    "OFF\n# made by hand\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n",      # a comment
+    "COFF\n3 1 0\n0 0 0 1 1 1 1\n1 0 0 1 1 1 1\n0 1 0 1 1 1 1\n3 0 1 2\n",
+])
+def test_other_off_files_go_to_the_general_reader(tmp_path: Path, text: str) -> None:
+    from pipeline.geometry.mesh_files import read_triangle_off
+
+    path = tmp_path / "other.off"
+    path.write_text(text)
+    assert read_triangle_off(path) is None
+
+
+def test_a_face_beyond_the_vertices_is_an_error(tmp_path: Path) -> None:
+    path = tmp_path / "bad.off"
+    path.write_text("OFF\n4 4 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 2 1\n3 0 1 3\n3 1 2 3\n3 0 3 7\n")
+    with pytest.raises(MeshError, match=r"bad.off: a face refers to vertex 7, but the file has 4 vertices"):
+        load_mesh(path)

@@ -155,11 +155,29 @@ def test_mapping_once_equals_mapping_each_frame(key: str) -> None:
         cut = instance_skeleton(mesh, full, frame, 0.6)
         fresh = map_pattern(mesh, frame.template.pattern, anchor, np.array([1.0, 0.0, 0.0]), 0.6)
         assert len(cut.arcs) == len(fresh.arcs)
+        pattern = template.pattern
+        steered_tips: list[int] = []
         for a, b in zip(cut.arcs, fresh.arcs):
-            assert a.arc == b.arc and len(a.points) == len(b.points)
+            assert a.arc == b.arc
+            source = int(frame.arc_of[a.arc])
+            if pattern.arcs[source].closing and frame.fraction[a.arc] < 1.0:
+                # A closing arc steers towards its head, so while it grows it is the first part of
+                # its whole (curved) path, not a fresh straight march of the shortened arc.
+                whole = next(w for w in full.arcs if w.arc == source)
+                np.testing.assert_allclose(a.points[0], b.points[0], atol=1e-12)
+                along = np.linalg.norm(np.diff(a.points, axis=0), axis=1).sum()
+                total = np.linalg.norm(np.diff(whole.points, axis=0), axis=1).sum()
+                assert along == pytest.approx(frame.fraction[a.arc] * total, rel=1e-6, abs=1e-12)
+                np.testing.assert_allclose(a.points[:-1], whole.points[: len(a.points) - 1], atol=1e-12)
+                steered_tips.append(frame.template.pattern.arcs[a.arc].head)
+                continue
+            assert len(a.points) == len(b.points)
             np.testing.assert_allclose(a.points, b.points, atol=1e-12)
             np.testing.assert_allclose(a.normals, b.normals, atol=1e-9)
-        np.testing.assert_allclose(cut.nodes[cut.reached], fresh.nodes[fresh.reached], atol=1e-12)
+        same = cut.reached.copy()
+        same[steered_tips] = False
+        np.testing.assert_array_equal(cut.reached, fresh.reached)
+        np.testing.assert_allclose(cut.nodes[same], fresh.nodes[same], atol=1e-12)
 
 
 def test_the_carved_volume_never_shrinks() -> None:

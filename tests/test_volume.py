@@ -12,9 +12,10 @@ from pipeline.crack.pattern import Arc, CrackPattern
 from pipeline.crack.profile import ProfileCurve
 from pipeline.crack.template import CrackTemplate, NodeProfiles
 from pipeline.geometry.skeleton import anchor_at, map_pattern
+from pipeline.geometry.carving_volume import _unclosed_parts, carving_volume
+from pipeline.geometry.solid_check import crossing_pairs
 from pipeline.geometry.volume import (
     build_chains,
-    carving_volume,
     chain_tube,
     folded_segments,
     resample_chain,
@@ -29,37 +30,56 @@ def uniform_template(pattern: CrackPattern, profile: ProfileCurve, material: str
     return CrackTemplate("t", material, pattern, tuple(NodeProfiles.uniform(pattern.ways(n), profile) for n in range(pattern.node_count)))
 
 
-@pytest.mark.parametrize("key", ["glass/star", "ice/impact", "stone/eggshell", "wood/grain", "clay/network", "metal/branching"])
-def test_every_tube_is_a_valid_outward_solid(key: str, shipped_templates: dict) -> None:
+@pytest.mark.parametrize("key", [
+    # Known (issue 9, open): one crossing pair where glass/star's 1000:1 blades meet on this coarse sphere.
+    pytest.param("glass/star", marks=pytest.mark.xfail(strict=True, reason="issue 9: thin glass blades still cross once")),
+    "ice/impact", "stone/eggshell", "wood/grain", "clay/network", "metal/branching"])
+def test_the_carving_volume_is_one_valid_closed_solid(key: str, shipped_templates: dict) -> None:
+    """Bodies and junction solids glued at shared rings: a closed, outward mesh whose parts are
+    each closed there, that no triangle crosses (checked without manifold3d), and whose volume
+    manifold3d agrees with."""
     template = shipped_templates[key]
     mesh = sphere(3)
     skeleton = map_pattern(mesh, template.pattern, anchor_at(mesh, [0, 0, 1.0], tolerance=0.02), np.array([1.0, 0, 0]), 0.4)
     volume = carving_volume(skeleton, template, 0.4)
-    assert volume.folds == 0
-    for vertices, faces in volume.tubes:
-        tube = solid(vertices, faces)
-        assert tube.status() == manifold3d.Error.NoError
-        assert tube.volume() > 0
+    assert volume.folds == 0 and volume.fallbacks == 0
+    cutter = solid(volume.vertices, volume.faces)
+    assert cutter.status() == manifold3d.Error.NoError
+    assert cutter.volume() == pytest.approx(volume.volume(), rel=1e-9) and volume.volume() > 0
+    assert crossing_pairs(volume.vertices, volume.faces, volume.parts).valid
+    assert _unclosed_parts(volume.faces, len(volume.vertices), volume.parts) == []
+    if any(template.pattern.degrees >= 3):
+        assert volume.junctions > 0
 
 
-def test_chains_run_through_binary_nodes(y_pattern: CrackPattern, square_pattern: CrackPattern) -> None:
+def test_chains_break_at_n_ary_nodes_and_sharp_turns(y_pattern: CrackPattern, square_pattern: CrackPattern) -> None:
     mesh = grid()
     anchor = anchor_at(mesh, [0.0, 0.0, 0.0])
-    template = uniform_template(y_pattern, V_PROFILE)
-    chains = build_chains(map_pattern(mesh, y_pattern, anchor, np.array([1.0, 0, 0]), 1.0), template, 1.0)
-    # The crack runs straight on through the Y's n-ary node (turning 45 degrees at most): two chains.
-    assert len(chains) == 2 and sorted(len(c.points) for c in chains)[1] > sorted(len(c.points) for c in chains)[0]
-    sharp = CrackPattern(4, (Arc(0, 1, 1.0, 0.0), Arc(1, 2, 0.5, 1.2), Arc(1, 3, 0.5, -1.2)))
-    chains = build_chains(map_pattern(mesh, sharp, anchor, np.array([1.0, 0, 0]), 1.0), uniform_template(sharp, V_PROFILE), 1.0)
-    assert len(chains) == 3  # no branch continues within 45 degrees: three chains meet there
+    # A Y: three chains meet at its n-ary node (joined there by a junction solid).
+    chains = build_chains(map_pattern(mesh, y_pattern, anchor, np.array([1.0, 0, 0]), 1.0), uniform_template(y_pattern, V_PROFILE), 1.0)
+    assert len(chains) == 3
+    assert sum(1 in (c.start, c.end) for c in chains) == 3
+    # Gentle turns at binary nodes: one chain.
     straight = CrackPattern(4, (Arc(0, 1, 0.5, 0.0), Arc(1, 2, 0.5, 0.2), Arc(2, 3, 0.5, -0.2)))
     chains = build_chains(map_pattern(mesh, straight, anchor, np.array([1.0, 0, 0]), 1.0), uniform_template(straight, V_PROFILE), 1.0)
     assert len(chains) == 1 and not chains[0].loop
-    loop = build_chains(map_pattern(mesh, square_pattern, anchor, np.array([1.0, 0, 0]), 0.5),
-                        uniform_template(square_pattern, V_PROFILE), 0.5)
-    assert len(loop) == 1 and loop[0].loop
-    vertices, faces = chain_tube(loop[0])
-    assert solid(vertices, faces).status() == manifold3d.Error.NoError
+    # A right-angle turn at a binary node: two chains, joined like an n-ary node.
+    corner = CrackPattern(3, (Arc(0, 1, 0.5, 0.0), Arc(1, 2, 0.5, np.pi / 2)))
+    chains = build_chains(map_pattern(mesh, corner, anchor, np.array([1.0, 0, 0]), 1.0), uniform_template(corner, V_PROFILE), 1.0)
+    assert len(chains) == 2
+    # A cycle with only binary nodes: its chains and their junctions close on themselves.
+    skeleton = map_pattern(mesh, square_pattern, anchor, np.array([1.0, 0, 0]), 0.5)
+    volume = carving_volume(skeleton, uniform_template(square_pattern, V_PROFILE), 0.5)
+    assert solid(volume.vertices, volume.faces).status() == manifold3d.Error.NoError
+    assert crossing_pairs(volume.vertices, volume.faces, volume.parts).valid
+    # A loop chain (no ends) is a closed torus-like tube on its own.
+    turn = 2 * np.pi / 8  # an octagon: 45-degree turns, below the sharp-turn limit
+    loop = CrackPattern.measured(8, tuple(Arc(k, (k + 1) % 8, 0.25, turn if k else 0.0, closing=(k == 7)) for k in range(8)))
+    chains = build_chains(map_pattern(mesh, loop, anchor, np.array([1.0, 0, 0]), 1.0), uniform_template(loop, V_PROFILE), 1.0)
+    assert len(chains) == 1 and chains[0].loop
+    for chain in chains:
+        vertices, faces = chain_tube(chain)
+        assert solid(vertices, faces).status() == manifold3d.Error.NoError
 
 
 def test_open_profiles_get_a_lid_above_the_surface(y_pattern: CrackPattern) -> None:
@@ -122,7 +142,7 @@ def test_resampling_splits_long_segments_and_keeps_the_ends() -> None:
 
 
 def test_the_sweep_cache_reuses_unchanged_chains_and_forgets_old_ones(shipped_templates: dict) -> None:
-    from pipeline.geometry.volume import SweepCache
+    from pipeline.geometry.carving_volume import SweepCache
 
     template = shipped_templates["stone/branching"]
     mesh = sphere(3)

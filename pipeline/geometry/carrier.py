@@ -18,6 +18,7 @@ import numpy as np
 import scipy.sparse
 
 from pipeline.errors import MeshError
+from pipeline.geometry.skeleton import Skeleton
 from pipeline.geometry.surface import SurfaceMesh
 
 
@@ -57,3 +58,34 @@ def carrier_surface(mesh: SurfaceMesh, iterations: int = 20, margin: float = 2e-
         dilated = np.maximum(need, adjacency.multiply(need[None, :]).max(axis=1).toarray().ravel())
         need = np.maximum(need, mean @ dilated)
     return SurfaceMesh(smooth + need[:, None] * normals, mesh.faces)
+
+
+def surface_gaps(carrier: SurfaceMesh, mesh: SurfaceMesh, skeleton: Skeleton) -> dict[int, np.ndarray]:
+    """How far the object's surface lies below each point of a skeleton mapped on its carrier.
+
+    The carrier keeps the object's faces, so a point in carrier face ``f`` with barycentric
+    coordinates ``w`` corresponds to ``w`` in the object's face ``f``; the gap is the distance
+    between the two along the skeleton's normal there (0 where the carrier touches the object).
+
+    Returns:
+        Skeleton arc index -> ``(k,)`` gaps, object units, >= 0.
+    """
+    gaps: dict[int, np.ndarray] = {}
+    for index, arc in enumerate(skeleton.arcs):
+        corners = carrier.corners[arc.faces]
+        weights = _barycentric_many(corners, arc.points)
+        below = np.einsum("ki,kij->kj", weights, mesh.corners[arc.faces])
+        gaps[index] = np.maximum(np.einsum("ij,ij->i", arc.points - below, arc.normals), 0.0)
+    return gaps
+
+
+def _barycentric_many(triangles: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Barycentric coordinates ``(k, 3)`` of points ``(k, 3)`` projected into triangles ``(k, 3, 3)``."""
+    a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]
+    v0, v1, v2 = b - a, c - a, points - a
+    d00, d01, d11 = (np.einsum("ij,ij->i", x, y) for x, y in ((v0, v0), (v0, v1), (v1, v1)))
+    d20, d21 = np.einsum("ij,ij->i", v2, v0), np.einsum("ij,ij->i", v2, v1)
+    denominator = d00 * d11 - d01 * d01
+    v = (d11 * d20 - d01 * d21) / denominator
+    w = (d00 * d21 - d01 * d20) / denominator
+    return np.column_stack([1.0 - v - w, v, w])

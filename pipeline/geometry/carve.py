@@ -7,14 +7,15 @@ knows which faces are the original surface and which are the crack's inner walls
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import manifold3d
 import numpy as np
 
 from pipeline.errors import CrackleError
-from pipeline.geometry.surface import SurfaceMesh, signed_volume
-from pipeline.geometry.volume import CarvingVolume
+from pipeline.geometry.surface import SurfaceMesh, distinct, signed_volume
+from pipeline.geometry.carving_volume import CarvingVolume
 
 
 class CarveError(CrackleError):
@@ -46,13 +47,29 @@ class CrackedMesh:
     def triangle_count(self) -> int:
         return len(self.faces)
 
+    def rim_length(self) -> float:
+        """Total length of the crack's rim: edges between an original surface face and a crack
+        wall, where the crack opens the surface (object units)."""
+        if not self.crack.any():
+            return 0.0
+        a = self.faces.ravel()
+        b = np.roll(self.faces, -1, axis=1).ravel()
+        wall = np.repeat(self.crack, 3)
+        n = len(self.vertices) + 1
+        # Each rim edge appears once from its wall face and once (reversed) from its surface face.
+        wall_edges = a[wall] * n + b[wall]
+        surface_reversed = b[~wall] * n + a[~wall]
+        rim = np.isin(wall_edges, surface_reversed)
+        edges = np.flatnonzero(wall)[rim]
+        return float(np.linalg.norm(self.vertices[a[edges]] - self.vertices[b[edges]], axis=1).sum())
+
     def is_watertight(self) -> bool:
         """Every edge is shared by exactly two faces, running opposite ways."""
         a = self.faces.ravel()
         b = np.roll(self.faces, -1, axis=1).ravel()
         key = a * (len(self.vertices) + 1) + b
         twin = b * (len(self.vertices) + 1) + a
-        return len(np.unique(key)) == len(key) and bool(np.isin(key, twin).all())
+        return len(distinct(key)) == len(key) and bool(np.isin(key, twin).all())
 
 
 def _manifold(vertices: np.ndarray, faces: np.ndarray, what: str) -> manifold3d.Manifold:
@@ -70,31 +87,32 @@ def object_solid(mesh: SurfaceMesh) -> manifold3d.Manifold:
     return _manifold(mesh.vertices, mesh.faces, "the object mesh")
 
 
-def carve(mesh: SurfaceMesh, volume: CarvingVolume, solid: manifold3d.Manifold | None = None,
-          tube_solids: dict[int, manifold3d.Manifold] | None = None) -> CrackedMesh:
-    """``mesh`` minus every tube of ``volume``.
+def cutter_solid(volume: CarvingVolume) -> manifold3d.Manifold:
+    """The carving volume as a manifold solid (checked)."""
+    return _manifold(volume.vertices, volume.faces, "the carving volume")
+
+
+def carve(mesh: SurfaceMesh, volumes: CarvingVolume | Sequence[CarvingVolume], solid: manifold3d.Manifold | None = None,
+          cutters: Sequence[manifold3d.Manifold] | None = None) -> CrackedMesh:
+    """``mesh`` minus the carving volumes: one Boolean difference.
 
     Args:
         mesh: the closed, outward object.
-        volume: the carving volume (tubes in the object's units).
+        volumes: one carving volume per crack (each one valid closed mesh, in the object's units).
         solid: ``object_solid(mesh)`` when the caller already has it (animation reuses it).
-        tube_solids: solids of tubes already converted, by ``id`` of the tube's vertex array; a
-            caller that reuses tube arrays across frames (see SweepCache) keeps it, and new
-            solids are added.
+        cutters: the volumes' solids when the caller already has them (``cutter_solid``).
     """
+    volumes = [volumes] if isinstance(volumes, CarvingVolume) else list(volumes)
+    volumes_with_faces = [v for v in volumes if len(v.faces)]
     base = object_solid(mesh) if solid is None else solid
     base_id = base.original_id()
-    # One batch: manifold unions the cutters pairwise, then subtracts once. (Composing tubes that
-    # cannot touch into fewer operands was measured slower: a union's cost follows operand size.)
-    cutters = []
-    for k, (vertices, faces) in enumerate(volume.tubes):
-        cutter = tube_solids.get(id(vertices)) if tube_solids is not None else None
-        if cutter is None:
-            cutter = _manifold(vertices, faces, f"carving tube {k}")
-            if tube_solids is not None:
-                tube_solids[id(vertices)] = cutter
-        cutters.append(cutter)
-    result = manifold3d.Manifold.batch_boolean([base] + cutters, manifold3d.OpType.Subtract) if cutters else base
+    if not volumes_with_faces:
+        return CrackedMesh.untouched(mesh)
+    if cutters is None:
+        cutters = [cutter_solid(v) for v in volumes_with_faces]
+    # Several cracks on one object may cross: the batch unites their cutters, then subtracts once.
+    result = base - cutters[0] if len(cutters) == 1 else manifold3d.Manifold.batch_boolean(
+        [base, *cutters], manifold3d.OpType.Subtract)
     status = result.status()
     if status != manifold3d.Error.NoError:
         raise CarveError(f"the Boolean difference failed ({status.name})")

@@ -281,7 +281,8 @@ def instance_skeleton(mesh: SurfaceMesh, skeleton: Skeleton, frame: Instance, sc
         source = mapped.get(original)
         if source is None or not reached[pattern.arcs[index].tail]:
             continue  # beyond an open boundary
-        wanted = pattern.arcs[index].length * scale
+        # A closing arc steers to its head, so its polyline is not δ long: cut it by its share.
+        wanted = share * source.length if source.closing else pattern.arcs[index].length * scale
         piece = cut_arc(mesh, source, wanted, index) if share < 1.0 else replace(source, arc=index)
         arcs.append(piece)
         head = pattern.arcs[index].head

@@ -13,10 +13,12 @@ a local frame ``R_k = (s_k, d_k, t_k, n_k)``: ``n_k`` is the face normal inside 
 average of the two faces' normals on an edge, ``d_k`` the direction of travel made orthogonal to
 ``n_k``, ``t_k = n_k × d_k``.
 
-* A closing arc is marched like any arc (δ and α from its tail) and then joined to its head node
-  by one more segment (or its end moved there when the walk ends on it), closing the cycle. Marching it by δ and α rather than towards the
-  head keeps every arc of a pattern a prefix of the same walk, so a growing crack (Section 4)
-  can cut arcs of the mapped skeleton instead of mapping each frame again.
+* A closing arc leaves its tail by δ and α like any arc, then steers towards its head node: in
+  small steps, each a straightest walk whose direction blends the walk's own with the direction
+  of the head (the blend moving from the first to the second over the arc's length δ), until it
+  arrives. On a curved surface the pattern's δ and α no longer close the cycle exactly; steering
+  closes it without the backward spike a last straight join would make where the walk overshot.
+  A growing crack (Section 4) cuts this polyline like any other arc.
 * On an open mesh a walk that reaches a boundary stops there: the arc ends on the boundary
   (``SkeletonArc.truncated``) and its head's subtree is not mapped (``Skeleton.reached``).
 """
@@ -58,6 +60,7 @@ class SkeletonArc:
         directions: ``(k, 3)`` frame directions ``d_k`` (unit, orthogonal to ``n_k``).
         faces: ``(k,)`` face each point lies in (for a crossing: the face entered).
         truncated: the walk stopped on an open boundary before its length.
+        closing: the arc closes a cycle (it steered to its head, so it is not δ long).
     """
 
     arc: int
@@ -66,6 +69,7 @@ class SkeletonArc:
     directions: np.ndarray
     faces: np.ndarray
     truncated: bool = False
+    closing: bool = False
 
     @property
     def binormals(self) -> np.ndarray:
@@ -245,6 +249,60 @@ def _clamped_barycentric(triangle: np.ndarray, point: np.ndarray) -> np.ndarray:
     return np.array([weights[0] / total, weights[1] / total, weights[2] / total])
 
 
+#: Steps a closing arc takes per its length δ while steering towards its head, and the most steps.
+STEER_STEPS = 16
+STEER_MAX_STEPS = 256
+
+
+def steer(mesh: SurfaceMesh, start: SurfacePoint, direction: np.ndarray, target: np.ndarray, length: float) -> _Walk:
+    """Walk from ``start`` along ``direction`` while turning towards ``target``, and stop there.
+
+    Each step is a straightest walk of ``length / STEER_STEPS`` whose direction is
+    ``(1 - w) d + w h``: ``d`` the walk's current direction, ``h`` the direction of the target in
+    the tangent plane, ``w`` the share of ``length`` walked so far (1 beyond it). The walk ends
+    within a step of the target (its last point is then the target itself), at a boundary, or
+    after :data:`STEER_MAX_STEPS` steps.
+    """
+    step = max(length / STEER_STEPS, 1e-12 * mesh.scale)
+    points, normals, directions, faces = [], [], [], []
+    here = start
+    heading = np.asarray(direction, dtype=np.float64)
+    walked = 0.0
+    truncated = False
+    last = None
+    for _ in range(STEER_MAX_STEPS):
+        position = here.position(mesh)
+        distance = float(np.linalg.norm(target - position))
+        if distance <= 1.5 * step:
+            break
+        normal = mesh.face_normals[here.face]
+        toward = target - position
+        toward = toward - (toward @ normal) * normal
+        size = np.linalg.norm(toward)
+        current = _tangent(heading, normal)
+        weight = min(walked / length, 1.0) if length > 0 else 1.0
+        if size > 0:
+            blend = (1.0 - weight) * current + weight * toward / size
+            heading = blend if np.linalg.norm(blend) > 1e-9 else toward / size
+        last = walk(mesh, here, heading, min(step, distance))
+        if not points:
+            points, normals, directions, faces = list(last.points), list(last.normals), list(last.directions), list(last.faces)
+        else:
+            points += last.points[1:]
+            normals += last.normals[1:]
+            directions += last.directions[1:]
+            faces += last.faces[1:]
+        walked += min(step, distance)
+        here, heading = last.end, last.end_direction
+        if last.truncated:
+            truncated = True
+            break
+    if last is None:  # already within a step of the target
+        last = walk(mesh, start, direction, 0.0)
+        points, normals, directions, faces = list(last.points), list(last.normals), list(last.directions), list(last.faces)
+    return _Walk(points, normals, directions, faces, here, np.asarray(heading), truncated)
+
+
 def map_pattern(
     mesh: SurfaceMesh,
     pattern: CrackPattern,
@@ -285,7 +343,10 @@ def map_pattern(
         start = surface_points[arc.tail]
         normal = mesh.face_normals[start.face]
         heading = _rotate(_tangent(arrival[arc.tail], normal), normal, arc.angle)
-        result = walk(mesh, start, heading, arc.length * scale)
+        if arc.closing:
+            result = steer(mesh, start, heading, nodes[arc.head], arc.length * scale)
+        else:
+            result = walk(mesh, start, heading, arc.length * scale)
         if arc.closing and not result.truncated:
             # Join the head node: a last segment from where the walk ended (the walk itself stays
             # intact, so that a growing crack can cut it anywhere), or a replaced end when it is there.
@@ -306,7 +367,7 @@ def map_pattern(
                 nodes[arc.head] = result.points[-1]
                 node_normals[arc.head] = mesh.face_normals[result.end.face]
         arcs.append(SkeletonArc(index, np.array(result.points), np.array(result.normals),
-                                np.array(result.directions), np.array(result.faces), result.truncated))
+                                np.array(result.directions), np.array(result.faces), result.truncated, arc.closing))
     return Skeleton(nodes, node_normals, reached, tuple(arcs))
 
 

@@ -205,3 +205,16 @@ def closest_points_on_triangles(point: np.ndarray, triangles: np.ndarray) -> np.
     result = np.where(((d3 >= 0) & (d4 <= d3))[:, None], b, result)
     result = np.where(((d6 >= 0) & (d5 <= d6))[:, None], c, result)
     return result
+
+
+def distinct(values: np.ndarray) -> np.ndarray:
+    """The sorted distinct values of a 1-D array.
+
+    ``np.unique(values)`` without ``return_*`` takes a hashing path in numpy 2.4 that is about 50
+    times slower than sorting on large integer arrays with repeats (measured: 6 s against 0.12 s
+    for 7 million int64), and mesh edges are exactly that.
+    """
+    ordered = np.sort(np.asarray(values).ravel())
+    if len(ordered) == 0:
+        return ordered
+    return ordered[np.concatenate([[True], ordered[1:] != ordered[:-1]])]

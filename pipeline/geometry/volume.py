@@ -1,15 +1,20 @@
-"""The carving volume: cross sections swept along the skeleton (paper, Sections 3.2-3.4).
+"""The sweep: cross sections along the skeleton, joined into chains and tubes (paper, Sections 3.2-3.4).
 
-The skeleton's arcs are joined into *chains*: maximal runs of arcs through binary nodes. Each
-chain becomes one closed tube (a piecewise generalized cylinder joining consecutive cross
-sections) with an end volume at each end, so the Boolean sees a few large solids instead of one
-per segment. Tubes of chains that meet at an n-ary node overlap there; the Boolean difference
-takes their union.
+The skeleton's arcs are joined into *chains*: maximal runs of arcs through binary nodes (a chain
+ends at every leaf, n-ary node and boundary stop; a cycle of binary nodes is a loop). Each chain
+is swept into pieces of tube: rings (the cross sections placed in their frames) joined by strips,
+with an end volume at a leaf and an open or capped end where :mod:`pipeline.geometry.carving_volume`
+joins the chains meeting at an n-ary node.
 
 Cross sections (Section 3.2): along an arc from ``c_i`` to ``c_j`` the section at ``s_k`` is the
 profile interpolated by arc length, ``X_k = (1 - λ_k) C_i + λ_k C_j``, placed in the frame
 ``R_k``: ``u`` along ``t_k``, ``v`` along ``-n_k``. Open profiles are closed with a lid above the
-surface (half the section's radius high) so that the tube cuts through the surface cleanly.
+surface, high enough to clear the surface's deviation from the section's plane (its curvature
+across the crack and along the chord between skeleton vertices), and at least half the section's
+radius, so that the tube opens the surface all along the crack; closed profiles that reach above
+the surface (glass, ice) have that part stretched up to the same clearance. On a carrier surface (Section
+3.5) every section is lowered by the gap between the carrier and the object, so that depths are
+measured from the object's surface while the lid stays above the carrier.
 
 End volumes (Fig. 6): the end section swept forward about the end vertex's normal axis, as a
 quarter-ellipse dome of a few rings, then closed by a flat triangulated cap. A section that has
@@ -24,16 +29,18 @@ Adaptive resampling (Section 3.4), per chain with its end vertices fixed:
   it as ``2 (r_i + r_j) < δ_ij`` and split into the fewest equal pieces no longer than
   ``2 (r_i + r_j)`` (each then at least ``r_i + r_j``, so merging does not undo it).
 
-A segment *folds* when some point of its start section lies ahead of the matching point of its
-end section along the segment: the generalized cylinder then turns inside out and intersects
-itself (Fig. 7). Resampled chains have none: after merging every segment is at least
-``r_i + r_j`` long while sections stay within their circles.
+A segment *folds* when some point of its start ring lies ahead of the matching point of its end
+ring along the segment: the generalized cylinder then turns inside out and intersects itself
+(Fig. 7). Merging leaves folds only where the skeleton turns by more than about 90 degrees within
+a section's width; :func:`unfold_chain` shrinks the sections there (about their skeleton vertex)
+until no segment folds: the paper's intent, a volume swept along the skeleton, is kept, with a
+crack narrower at a hairpin than its profile says.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import manifold3d
 import numpy as np
@@ -47,7 +54,6 @@ from pipeline.crack.profile import (
 from pipeline.crack.template import CrackTemplate
 from pipeline.errors import CrackleError
 from pipeline.geometry.skeleton import Skeleton, SkeletonArc
-from pipeline.geometry.surface import signed_volume
 
 #: Points sampled along each profile curve (open profiles get two lid points more).
 SECTION_POINTS = 16
@@ -55,6 +61,19 @@ SECTION_POINTS = 16
 DOME_RINGS = 2
 #: Angle (degrees) the end dome sweeps before its flat cap.
 DOME_ANGLE = 75.0
+#: Height of an open profile's lid above the surface, relative to the section's radius (at least).
+LID_HEIGHT = 0.5
+#: Safety factor on the estimated deviation of the surface from a section's plane.
+CLEARANCE_FACTOR = 3.0
+#: A chain turning more than this (degrees) at a vertex is split there into two tubes joined like
+#: the tubes of an n-ary node: a tube cannot turn that sharply within its width without folding.
+SHARP_TURN = 60.0
+#: Node keys from here on name the places where chains are cut at sharp turns (pattern nodes are
+#: below): the chain ends there are joined like those at an n-ary node.
+VIRTUAL_NODES = 2**40
+#: Factor sections are shrunk by per round of unfolding, and the most rounds.
+UNFOLD_SHRINK = 0.8
+UNFOLD_ROUNDS = 20
 
 
 class VolumeError(CrackleError):
@@ -71,6 +90,8 @@ class Chain:
         directions: ``(k, 3)`` unit ``d_k``, orthogonal to ``n_k``.
         sections: ``(k, p, 2)`` cross sections ``(u, v)`` in object units, counter-clockwise.
         loop: the chain closes on itself (a cycle of binary nodes): no end volumes.
+        start, end: the pattern nodes the chain starts and ends at (negative for a stop on an open
+            boundary; equal for a loop).
     """
 
     points: np.ndarray
@@ -78,6 +99,21 @@ class Chain:
     directions: np.ndarray
     sections: np.ndarray
     loop: bool = False
+    start: int = -1
+    end: int = -1
+
+    def piece(self, first: int, last: int) -> Chain:
+        """Vertices ``first..last`` (inclusive) as a chain (not a loop)."""
+        keep = slice(first, last + 1)
+        at_start, at_end = first == 0, last == len(self.points) - 1
+        return Chain(self.points[keep], self.normals[keep], self.directions[keep], self.sections[keep], False,
+                     self.start if at_start else -1, self.end if at_end else -1)
+
+    def reversed(self) -> Chain:
+        """The chain walked the other way: its sections mirrored so the tube is the same solid."""
+        sections = self.sections[::-1] * np.array([-1.0, 1.0])
+        return Chain(self.points[::-1], self.normals[::-1], -self.directions[::-1], sections[:, ::-1], self.loop,
+                     self.end, self.start)
 
     @property
     def radii(self) -> np.ndarray:
@@ -110,20 +146,42 @@ def _closed_samples(start: ProfileCurve, end: ProfileCurve, count: int) -> tuple
     return a, b, closed
 
 
-def _with_lid(sections: np.ndarray) -> np.ndarray:
-    """Close the open sections ``(k, p, 2)`` of one arc with two points half a radius above the
-    surface, counter-clockwise in ``(u, v)``. The sections of an arc are blends of two matched
-    samplings, so they all run the same way round: one orientation test serves them all."""
+def _with_lid(sections: np.ndarray, clearance: np.ndarray | None = None) -> np.ndarray:
+    """Close the open sections ``(k, p, 2)`` of a chain with two points above the surface,
+    counter-clockwise in ``(u, v)``: :data:`LID_HEIGHT` of the radius high, or ``clearance``
+    ``(k,)`` where that is more. The sections are blends of matched samplings, so they all run the
+    same way round: one orientation test serves them all."""
     k, p = sections.shape[:2]
     ring = np.empty((k, p + 2, 2))
     ring[:, :p] = sections
-    height = -0.5 * np.sqrt((sections**2).sum(axis=2).max(axis=1))
+    height = -LID_HEIGHT * np.sqrt((sections**2).sum(axis=2).max(axis=1))
+    if clearance is not None:
+        height = np.minimum(height, -clearance)
     ring[:, p, 0], ring[:, p + 1, 0] = sections[:, -1, 0], sections[:, 0, 0]
     ring[:, p, 1] = ring[:, p + 1, 1] = height
     largest = int(np.argmax(height * -1.0))
     if polygon_area(ring[largest]) < 0:
         ring = ring[:, ::-1]
     return ring
+
+
+def _raised(sections: np.ndarray, clearance: np.ndarray, level: np.ndarray | None = None) -> np.ndarray:
+    """Closed sections ``(k, p, 2)`` whose part above the object's surface (``v < level``; the
+    surface is at ``v = 0``, or ``level`` ``(k,)`` below a carrier) is stretched up so that their
+    top reaches ``clearance`` ``(k,)`` above ``v = 0``; the part below is unchanged. On a carrier
+    the object may rise up to the carrier anywhere between skeleton vertices, so the top clears the
+    carrier, not only the object's surface at the vertex."""
+    level = np.zeros(len(sections)) if level is None else level
+    height = level - sections[..., 1].min(axis=1)  # how far above the surface line the top is
+    wanted = level + clearance
+    need = wanted > height
+    if not need.any():
+        return sections
+    stretch = np.where(need & (height > 0), wanted / np.where(height > 0, height, 1.0), 1.0)
+    raised = sections.copy()
+    above = raised[..., 1] < level[:, None]
+    raised[..., 1] = np.where(above, level[:, None] + (raised[..., 1] - level[:, None]) * stretch[:, None], raised[..., 1])
+    return raised
 
 
 @dataclass(frozen=True)
@@ -166,10 +224,24 @@ def _blend_profile(at_zero: ProfileCurve, at_one: ProfileCurve, fraction: float)
 # --- chains --------------------------------------------------------------------------------------
 
 
-Run = tuple[list[tuple[int, bool]], bool]
+@dataclass(frozen=True)
+class Run:
+    """A chain as a run of skeleton arcs.
+
+    Attributes:
+        steps: ``(skeleton arc index, walked forward)`` in order.
+        loop: the run closes on itself.
+        start, end: the node keys it starts and ends at (pattern nodes; negative for boundary stops).
+    """
+
+    steps: tuple[tuple[int, bool], ...]
+    loop: bool
+    start: int
+    end: int
 
 
-def build_chains(skeleton: Skeleton, template: CrackTemplate, scale: float, count: int = SECTION_POINTS) -> list[Chain]:
+def build_chains(skeleton: Skeleton, template: CrackTemplate, scale: float, count: int = SECTION_POINTS,
+                 gaps: dict[int, np.ndarray] | None = None) -> list[Chain]:
     """Join the skeleton's arcs into chains through binary nodes and compute their sections.
 
     Args:
@@ -177,12 +249,16 @@ def build_chains(skeleton: Skeleton, template: CrackTemplate, scale: float, coun
         template: the template that was mapped (profiles).
         scale: object units per pattern unit.
         count: points per profile sample.
+        gaps: per skeleton arc, ``(k,)`` distance from each point down to the object's surface
+            (a skeleton mapped on a carrier); None on the object itself.
     """
-    return [_chain_of(run, skeleton, template, scale, count, loop) for run, loop in chain_runs(skeleton, template)]
+    return [_chain_of(run, skeleton, template, scale, count, gaps) for run in chain_runs(skeleton, template)]
 
 
 def chain_runs(skeleton: Skeleton, template: CrackTemplate) -> list[Run]:
-    """The chains as runs of ``(skeleton arc index, walked forward)``, each with its loop flag."""
+    """The chains as runs of arcs: maximal through binary nodes, broken at every other node, and
+    at binary nodes where the crack turns more than :data:`SHARP_TURN` degrees (those ends get keys
+    from :data:`VIRTUAL_NODES` on, and are joined like the ends at an n-ary node)."""
     pattern = template.pattern
     # Ends of mapped arcs: pattern nodes, or a boundary stop (its own key).
     ends: list[tuple[int, int]] = []
@@ -195,49 +271,22 @@ def chain_runs(skeleton: Skeleton, template: CrackTemplate) -> list[Run]:
         incident.setdefault(head, []).append((index, False))
     used = np.zeros(len(skeleton.arcs), dtype=bool)
 
-    passed: set[int] = set()
-
-    def arriving(step: tuple[int, bool]) -> np.ndarray:
-        arc = skeleton.arcs[step[0]]
-        return arc.directions[-1] if step[1] else -arc.directions[0]
-
-    def leaving(step: tuple[int, bool]) -> np.ndarray:
-        arc = skeleton.arcs[step[0]]
-        return arc.directions[0] if step[1] else -arc.directions[-1]
-
-    def straightest(key: int, previous: tuple[int, bool]) -> tuple[int, bool] | None:
-        """At an n-ary node, the unused arc that continues ``previous`` most nearly straight
-        (within 45 degrees): a crack runs through a junction and the branches leave it."""
-        if key in passed or key < 0:
-            return None
-        candidates = [(i, ends[i][0] == key and forward) for i, forward in incident[key] if not used[i]]
-        if not candidates:
-            return None
-        incoming = arriving(previous)
-        best = max(candidates, key=lambda step: float(incoming @ leaving(step)))
-        if float(incoming @ leaving(best)) < np.cos(np.radians(45.0)):
-            return None
-        passed.add(key)
-        return best
-
-    def follow(start_key: int, first: tuple[int, bool]) -> tuple[list[tuple[int, bool]], bool]:
+    def follow(start_key: int, first: tuple[int, bool]) -> Run:
         run = [first]
         used[first[0]] = True
         key = ends[first[0]][1] if first[1] else ends[first[0]][0]
-        while key != start_key and len(incident.get(key, ())) >= 2:
-            if len(incident[key]) == 2:
-                following = next(((i, f) for i, f in incident[key] if not used[i]), None)
-            else:
-                following = straightest(key, run[-1])
+        while key != start_key and len(incident.get(key, ())) == 2:
+            following = next(((i, f) for i, f in incident[key] if not used[i]), None)
             if following is None:
                 break
             run.append(following)
             used[following[0]] = True
             key = ends[following[0]][1] if following[1] else ends[following[0]][0]
-        return run, key == start_key and len(incident.get(key, ())) == 2
+        loop = key == start_key and len(incident.get(key, ())) == 2
+        return Run(tuple(run), loop, start_key, key)
 
     breaks = [key for key, around in incident.items() if len(around) != 2]
-    runs: list[tuple[list[tuple[int, bool]], bool]] = []
+    runs: list[Run] = []
     for key in breaks:
         for index, leaves_here in incident[key]:
             if not used[index]:
@@ -246,18 +295,67 @@ def chain_runs(skeleton: Skeleton, template: CrackTemplate) -> list[Run]:
     for index in range(len(skeleton.arcs)):
         if not used[index]:
             runs.append(follow(ends[index][0], (index, True)))
-    return runs
+    return _split_sharp_runs(runs, skeleton)
 
 
-def _chain_of(run: list[tuple[int, bool]], skeleton: Skeleton, template: CrackTemplate, scale: float,
-              count: int, loop: bool) -> Chain:
+def _split_sharp_runs(runs: list[Run], skeleton: Skeleton) -> list[Run]:
+    """Runs cut at the binary nodes where they turn more than :data:`SHARP_TURN` degrees."""
+    limit = math.cos(math.radians(SHARP_TURN))
+
+    def heading(points: np.ndarray) -> np.ndarray:
+        """The direction from the first point to the one a quarter of the way along (the walk's
+        own directions at a node can be off: a closing arc's last join, a nudge past a vertex)."""
+        along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+        k = min(int(np.searchsorted(along, 0.25 * along[-1])), len(points) - 1)
+        k = max(k, 1)
+        chord = points[k] - points[0]
+        size = np.linalg.norm(chord)
+        return chord / size if size > 0 else chord
+
+    def arriving(step: tuple[int, bool]) -> np.ndarray:
+        points = skeleton.arcs[step[0]].points
+        return -heading(points[::-1] if step[1] else points)
+
+    def leaving(step: tuple[int, bool]) -> np.ndarray:
+        points = skeleton.arcs[step[0]].points
+        return heading(points if step[1] else points[::-1])
+
+    result: list[Run] = []
+    key = VIRTUAL_NODES
+    for run in runs:
+        steps = list(run.steps)
+        joints = range(len(steps)) if run.loop else range(1, len(steps))
+        sharp = [k for k in joints if float(arriving(steps[k - 1]) @ leaving(steps[k])) < limit]
+        if not sharp:
+            result.append(run)
+            continue
+        if run.loop:
+            # Open the loop at its first sharp node.
+            steps = steps[sharp[0]:] + steps[:sharp[0]]
+            sharp = [k - sharp[0] for k in sharp[1:]] + [0]
+            start = end = key
+            key += 1
+        else:
+            start, end = run.start, run.end
+        cuts = sorted(k for k in sharp if 0 < k < len(steps))
+        previous, current = 0, start
+        for cut in cuts:
+            result.append(Run(tuple(steps[previous:cut]), False, current, key))
+            current, previous = key, cut
+            key += 1
+        result.append(Run(tuple(steps[previous:]), False, current, end))
+    return result
+
+
+def _chain_of(run: Run, skeleton: Skeleton, template: CrackTemplate, scale: float, count: int,
+              gaps: dict[int, np.ndarray] | None = None) -> Chain:
     """Concatenate a run's arcs into a chain and compute every vertex's section at once.
 
     Each arc gives its end profiles' matched samples (scaled to object units) and the arc-length
     fraction λ of each of its vertices; the node shared by two arcs is one vertex, with the next
     arc's section (the same way through the node) and the bisector of the two arcs' frames.
     """
-    oriented = [_orient(skeleton.arcs[index], template, scale, forward) for index, forward in run]
+    oriented = [_orient(skeleton.arcs[index], template, scale, forward) for index, forward in run.steps]
     starts, ends, lams = [], [], []
     closed = False
     for k, arc in enumerate(oriented):
@@ -277,19 +375,67 @@ def _chain_of(run: list[tuple[int, bool]], skeleton: Skeleton, template: CrackTe
     points = np.concatenate([arc.points[t] for arc, t in zip(oriented, take)])
     normals = np.concatenate([arc.normals[t] for arc, t in zip(oriented, take)])
     directions = np.concatenate([arc.directions[t] for arc, t in zip(oriented, take)])
-    lam = np.concatenate([l[t] for l, t in zip(lams, take)])
-    which = np.concatenate([np.full(len(l[t]), k) for k, (l, t) in enumerate(zip(lams, take))])
-    offsets = np.concatenate([[0], np.cumsum([len(l[t]) for l, t in zip(lams, take)])[:-1]])
+    lam = np.concatenate([fraction[t] for fraction, t in zip(lams, take)])
+    which = np.concatenate([np.full(len(fraction[t]), k) for k, (fraction, t) in enumerate(zip(lams, take))])
+    offsets = np.concatenate([[0], np.cumsum([len(fraction[t]) for fraction, t in zip(lams, take)])[:-1]])
     for k in range(1, len(oriented)):
         normals[offsets[k]], directions[offsets[k]] = _frame_blend(
             oriented[k - 1].normals[-1], oriented[k].normals[0], oriented[k - 1].directions[-1], oriented[k].directions[0], 0.5, 0.5)
     a_all, b_all = np.stack(starts)[which], np.stack(ends)[which]
     sections = (1.0 - lam)[:, None, None] * a_all + lam[:, None, None] * b_all
-    if not closed:
-        sections = _with_lid(sections)
-    if loop and len(points) > 2:
-        return Chain(points[:-1], normals[:-1], directions[:-1], sections[:-1], loop=True)
-    return Chain(points, normals, directions, sections)
+    gap = None
+    if gaps is not None:
+        per_arc = [gaps[index] if forward else gaps[index][::-1] for index, forward in run.steps]
+        gap = np.concatenate([g[t] for g, t in zip(per_arc, take)])
+        # Depths are measured from the object's surface, which lies ``gap`` below the carrier.
+        sections = sections + np.stack([np.zeros_like(gap), gap], axis=1)[:, None, :]
+    # Points repeated by the walk (a node reached exactly, a vertex passed) make zero-length
+    # segments: drop the repeats, keeping the chain's ends.
+    if len(points) > 2:
+        step = np.linalg.norm(np.diff(points, axis=0), axis=1)
+        tiny = 1e-12 * max(1.0, float(np.abs(points).max()))
+        keep = np.concatenate([[True], step > tiny])
+        keep[-1] = True
+        if not keep.all():
+            if step[-1] <= tiny:
+                keep[-2] = False
+            points, normals, directions, sections = points[keep], normals[keep], directions[keep], sections[keep]
+            gap = gap[keep] if gap is not None else None
+    clearance = surface_clearance(points, normals, sections)
+    sections = _with_lid(sections, clearance) if not closed else _raised(sections, clearance, gap)
+    if run.loop and len(points) > 2:
+        return Chain(points[:-1], normals[:-1], directions[:-1], sections[:-1], True, run.start, run.end)
+    return Chain(points, normals, directions, sections, False, run.start, run.end)
+
+
+def surface_clearance(points: np.ndarray, normals: np.ndarray, sections: np.ndarray) -> np.ndarray:
+    """How far ``(k,)`` the surface may rise above each vertex's tangent plane within its section
+    and the segments next to it: the curvature seen along the skeleton (the turn of the normal per
+    unit length, ``κ``, measured over at least the section's width so that a nudge past a mesh
+    vertex does not look like a crease), applied across the section's half width ``w`` and along
+    half the segment ``δ``: ``κ (w² / 2 + δ² / 8)``, times :data:`CLEARANCE_FACTOR` (the curvature
+    across the crack is not measured, so it is taken to be as large), and at most that factor
+    times ``w`` plus half the segment (no surface rises faster than it runs), and at most the
+    section's radius."""
+    k = len(points)
+    if k < 2:
+        return np.zeros(k)
+    step = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    along = np.concatenate([[0.0], np.cumsum(step)])
+    half_width = 0.5 * np.ptp(sections[..., 0], axis=1)
+    window = np.maximum(half_width, 1e-300)
+    lo = np.searchsorted(along, along - window, side="right") - 1
+    hi = np.searchsorted(along, along + window, side="left")
+    lo, hi = np.clip(lo, 0, k - 1), np.clip(hi, 0, k - 1)
+    span = along[hi] - along[lo]
+    turn = np.arccos(np.clip(np.einsum("ij,ij->i", normals[lo], normals[hi]), -1.0, 1.0))
+    kappa = np.where(span > 0, turn / np.where(span > 0, span, 1.0), 0.0)
+    length = np.maximum(np.concatenate([step[:1], step]), np.concatenate([step, step[-1:]]))
+    rise = kappa * (0.5 * half_width**2 + 0.125 * length**2)
+    # Never more than the section's own size: a surface that strays further within one section
+    # is not resolved by the skeleton, and a taller lid would reach other parts of the object.
+    radius = np.sqrt((sections**2).sum(axis=2).max(axis=1))
+    return np.minimum(CLEARANCE_FACTOR * np.minimum(rise, half_width + 0.5 * length), radius)
 
 
 # --- adaptive resampling (Section 3.4) ------------------------------------------------------------
@@ -309,46 +455,70 @@ def _frame_blend(normal_a: np.ndarray, normal_b: np.ndarray, direction_a: np.nda
     return np.array(n), (np.array([x / length for x in d]) if length > 1e-12 else direction_a)
 
 
+def _merge_pass(p: np.ndarray, n: np.ndarray, d: np.ndarray, x: np.ndarray, r: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:
+    """One pass of pairwise merging: every pair of neighbours closer than ``r_i + r_j`` that
+    shares no vertex with a pair merged before it (from the start) becomes one vertex. The end
+    vertices stay where they are: an end absorbs its neighbour."""
+    count = len(p)
+    gaps = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    close = gaps < r[:-1] + r[1:]
+    if not close.any():
+        return p, n, d, x, r, False
+    # Within each run of close pairs take every other one, so that no vertex is merged twice.
+    run_start = np.flatnonzero(close & ~np.concatenate([[False], close[:-1]]))
+    run_id = np.cumsum(close & ~np.concatenate([[False], close[:-1]])) - 1
+    position = np.arange(len(close)) - run_start[np.maximum(run_id, 0)]
+    pair = np.flatnonzero(close & (position % 2 == 0))
+    if count == 2:
+        return p, n, d, x, r, False
+    keep = np.ones(count, dtype=bool)
+    i, j = pair, pair + 1
+    at_start = i == 0
+    at_end = j == count - 1
+    keep[j[at_start]] = False          # the start absorbs its neighbour
+    keep[i[at_end & ~at_start]] = False  # so does the end
+    middle = ~at_start & ~at_end
+    a, b = i[middle], j[middle]
+    total = r[a] + r[b]
+    wa = np.where(total > 0, r[a] / np.where(total > 0, total, 1.0), 0.5)
+    wb = 1.0 - wa
+    p, n, d, x = p.copy(), n.copy(), d.copy(), x.copy()
+    p[a] = wa[:, None] * p[a] + wb[:, None] * p[b]
+    x[a] = wa[:, None, None] * x[a] + wb[:, None, None] * x[b]
+    blend_n = wa[:, None] * n[a] + wb[:, None] * n[b]
+    blend_n /= np.linalg.norm(blend_n, axis=1, keepdims=True)
+    blend_d = wa[:, None] * d[a] + wb[:, None] * d[b]
+    blend_d -= np.einsum("ij,ij->i", blend_d, blend_n)[:, None] * blend_n
+    length = np.linalg.norm(blend_d, axis=1, keepdims=True)
+    d[a] = np.where(length > 1e-12, blend_d / np.where(length > 1e-12, length, 1.0), d[a])
+    n[a] = blend_n
+    keep[b] = False
+    r = r.copy()
+    r[a] = np.sqrt((x[a] ** 2).sum(axis=2).max(axis=1))
+    return p[keep], n[keep], d[keep], x[keep], r[keep], True
+
+
 def resample_chain(chain: Chain) -> Chain:
     """Merge vertices whose sections may intersect, then split segments too long for their
-    sections (see the module docstring). The chain's end vertices stay where they are."""
-    points = chain.points.tolist()  # plain floats: the merge loop is sequential
-    radii = chain.radii.tolist()
-    normals, directions, sections = chain.normals, chain.directions, chain.sections
-    last = len(points) - 1
-    # Merging, greedily from the start; an end vertex absorbs its neighbour instead of moving.
-    # Each kept vertex is an original one (``source``) or a blend of two kept ones (``blends``).
-    keep_p, keep_r, fixed = [points[0]], [radii[0]], [True]
-    keep_n, keep_d, keep_x = [normals[0]], [directions[0]], [sections[0]]
-    for k in range(1, len(points)):
-        gap = math.dist(points[k], keep_p[-1])
-        if gap < keep_r[-1] + radii[k] and not (fixed[-1] and k == last and len(keep_p) == 1):
-            if k == last and not chain.loop:
-                # Keep the end vertex; drop the interior one before it (unless that is the start).
-                if not fixed[-1]:
-                    keep_p.pop(); keep_r.pop(); fixed.pop(); keep_n.pop(); keep_d.pop(); keep_x.pop()  # noqa: E702
-                keep_p.append(points[k]); keep_r.append(radii[k]); fixed.append(True)  # noqa: E702
-                keep_n.append(normals[k]); keep_d.append(directions[k]); keep_x.append(sections[k])  # noqa: E702
-                continue
-            if fixed[-1]:
-                continue  # the start absorbs it
-            total = keep_r[-1] + radii[k]
-            wa, wb = (keep_r[-1] / total, radii[k] / total) if total > 0 else (0.5, 0.5)
-            keep_p[-1] = [wa * a + wb * b for a, b in zip(keep_p[-1], points[k])]
-            keep_n[-1], keep_d[-1] = _frame_blend(keep_n[-1], normals[k], keep_d[-1], directions[k], wa, wb)
-            keep_x[-1] = wa * keep_x[-1] + wb * sections[k]
-            keep_r[-1] = float(np.sqrt((keep_x[-1] ** 2).sum(axis=1).max()))
-        else:
-            keep_p.append(points[k]); keep_r.append(radii[k]); fixed.append(k == last)  # noqa: E702
-            keep_n.append(normals[k]); keep_d.append(directions[k]); keep_x.append(sections[k])  # noqa: E702
-    p, r = np.array(keep_p), np.array(keep_r)
-    n, d, x = np.array(keep_n), np.array(keep_d), np.array(keep_x)
+    sections (see the module docstring). The chain's end vertices stay where they are.
+
+    Merging is pairwise, in passes: each pass merges disjoint pairs of close neighbours into their
+    weighted mean, until no neighbours are closer than ``r_i + r_j``. (Merging greedily into one
+    running vertex lets it crawl along a densely sampled chain and swallow it: its mean then lies
+    on a long chord, buried under a curved surface.)
+    """
+    p, n, d, x, r = chain.points, chain.normals, chain.directions, chain.sections, chain.radii
+    for _ in range(64):  # each pass halves the runs of close pairs: a handful of passes suffice
+        p, n, d, x, r, merged = _merge_pass(p, n, d, x, r)
+        if not merged:
+            break
     # Splitting, all segments at once: the fewest equal pieces no longer than 2 (r_i + r_j).
     gaps = np.linalg.norm(np.diff(p, axis=0), axis=1)
     reach = r[:-1] + r[1:]
     pieces = np.where((reach > 0) & (gaps > 2 * reach), np.ceil(gaps / np.where(reach > 0, 2 * reach, 1.0)), 1).astype(np.int64)
     if len(pieces) == 0 or pieces.max() == 1:
-        return Chain(p, n, d, x, chain.loop)
+        return replace(chain, points=p, normals=n, directions=d, sections=x)
     segment = np.repeat(np.arange(len(pieces)), pieces)            # the segment each output vertex starts in
     lam = (np.arange(len(segment)) - np.repeat(np.cumsum(pieces) - pieces, pieces)) / pieces[segment]
     a, b = segment, segment + 1
@@ -363,37 +533,314 @@ def resample_chain(chain: Chain) -> Chain:
     # Vertices at λ = 0 are the kept ones themselves: copy them exactly.
     exact = lam == 0
     out_p[exact], out_n[exact], out_d[exact], out_x[exact] = p[a[exact]], n[a[exact]], d[a[exact]], x[a[exact]]
-    return Chain(np.vstack([out_p, p[-1:]]), np.vstack([out_n, n[-1:]]), np.vstack([out_d, d[-1:]]),
-                 np.concatenate([out_x, x[-1:]]), chain.loop)
+    return replace(chain, points=np.vstack([out_p, p[-1:]]), normals=np.vstack([out_n, n[-1:]]),
+                   directions=np.vstack([out_d, d[-1:]]), sections=np.concatenate([out_x, x[-1:]]))
+
+
+def steady_frames(chain: Chain) -> Chain:
+    """The chain's frames with their roll (rotation about the direction of travel) limited.
+
+    Frames are carried from vertex to vertex by the smallest rotation that turns one direction of
+    travel into the next (they do not twist on their own), then rolled towards the surface normal
+    there, by at most a quarter of the section's width over its depth: a thin deep section (the
+    glass templates' blades are a thousand times deeper than wide) whose consecutive rings roll by
+    more than that crosses itself between them (:func:`refine_tilts` then adds rings). A surface
+    normal that jitters from face to face
+    is thereby smoothed; a surface that really twists the crack is followed a little later.
+    The directions of travel are taken from the polyline (central differences), so that the
+    frames, the end volumes and the rings agree with where the chain really goes.
+    """
+    count = len(chain.points)
+    if count < 2:
+        return chain
+    # Directions of travel from the polyline itself (central differences), in each tangent plane.
+    points = chain.points
+    if chain.loop:
+        tangent = np.roll(points, -1, axis=0) - np.roll(points, 1, axis=0)
+    else:
+        tangent = np.vstack([points[1] - points[0], points[2:] - points[:-2], points[-1] - points[-2]]) if count > 2 \
+            else np.vstack([points[1] - points[0]] * 2)
+    normals = chain.normals.copy()
+    tangent = tangent - np.einsum("ij,ij->i", tangent, normals)[:, None] * normals
+    size = np.linalg.norm(tangent, axis=1, keepdims=True)
+    directions = np.where(size > 1e-300, tangent / np.where(size > 1e-300, size, 1.0), chain.directions)
+    width = np.ptp(chain.sections[..., 0], axis=1)
+    reach = np.maximum(np.abs(chain.sections[..., 1]).max(axis=1), 1e-300)
+    limit = 0.25 * width / reach
+    frame_n = normals[0] - (normals[0] @ directions[0]) * directions[0]
+    frame_n /= np.linalg.norm(frame_n)
+    out = [frame_n]
+    for k in range(1, count):
+        a, b = directions[k - 1], directions[k]
+        n = frame_n
+        cosine = float(a @ b)
+        if cosine > -0.999999:
+            s = a + b
+            n = n - ((s @ n) / (1.0 + cosine)) * s + 2.0 * (a @ n) * b  # rotation taking a to b
+        n = n - (n @ b) * b
+        n /= np.linalg.norm(n)
+        target = normals[k] - (normals[k] @ b) * b
+        size = np.linalg.norm(target)
+        if size > 0:
+            target /= size
+            angle = math.atan2(float(b @ np.cross(n, target)), float(n @ target))
+            # A frame carried more than a right angle off the surface normal has been turned over
+            # by the transport (a sharp turn that also pitches): it is set back onto the normal,
+            # since a section upside down folds whatever the roll limit (seen on the bunny).
+            if abs(angle) <= math.pi / 2:
+                angle = max(-limit[k], min(limit[k], angle))
+            side = np.cross(b, n)
+            n = math.cos(angle) * n + math.sin(angle) * side
+        frame_n = n
+        out.append(n)
+    new_normals = np.array(out)
+    new_directions = directions - np.einsum("ij,ij->i", directions, new_normals)[:, None] * new_normals
+    new_directions /= np.linalg.norm(new_directions, axis=1, keepdims=True)
+    return replace(chain, normals=new_normals, directions=new_directions)
+
+
+#: Most rings inserted into one segment by :func:`refine_tilts`.
+MAX_TILT_STEPS = 32
+
+
+def refine_tilts(chain: Chain) -> Chain:
+    """Insert rings into segments where consecutive rings tilt against each other by more than
+    half the section's width at its depth.
+
+    Where a chain turns across the surface and over it at once, the depth direction of one ring
+    leans towards the across direction of the next (by about the product of the two turns): a
+    section a thousand times deeper than wide then crosses itself between the rings. The lean
+    falls with the square of the turn, so ``m`` rings per segment cut it by ``m²`` once the frames
+    are carried over the shorter steps again (:func:`steady_frames`); the new rings here are plain
+    interpolations, for that.
+    """
+    count = len(chain.points)
+    if count < 2:
+        return chain
+    across = np.cross(chain.normals, chain.directions)
+    width = np.ptp(chain.sections[..., 0], axis=1)
+    reach = np.abs(chain.sections[..., 1]).max(axis=1)
+    lean = np.maximum(np.abs(np.einsum("ij,ij->i", chain.normals[1:], across[:-1])),
+                      np.abs(np.einsum("ij,ij->i", chain.normals[:-1], across[1:])))
+    excess = lean * np.maximum(reach[:-1], reach[1:]) / np.maximum(0.5 * np.minimum(width[:-1], width[1:]), 1e-300)
+    pieces = np.clip(np.ceil(np.sqrt(np.maximum(excess, 1.0))), 1, MAX_TILT_STEPS).astype(np.int64)
+    if pieces.max() == 1:
+        return chain
+    p, n, d, x = chain.points, chain.normals, chain.directions, chain.sections
+    segment = np.repeat(np.arange(len(pieces)), pieces)
+    lam = (np.arange(len(segment)) - np.repeat(np.cumsum(pieces) - pieces, pieces)) / pieces[segment]
+    a, b = segment, segment + 1
+    out_p = (1 - lam)[:, None] * p[a] + lam[:, None] * p[b]
+    out_x = (1 - lam)[:, None, None] * x[a] + lam[:, None, None] * x[b]
+    out_n = (1 - lam)[:, None] * n[a] + lam[:, None] * n[b]
+    out_n /= np.linalg.norm(out_n, axis=1, keepdims=True)
+    out_d = (1 - lam)[:, None] * d[a] + lam[:, None] * d[b]
+    out_d -= np.einsum("ij,ij->i", out_d, out_n)[:, None] * out_n
+    out_d /= np.linalg.norm(out_d, axis=1, keepdims=True)
+    exact = lam == 0
+    out_p[exact], out_n[exact], out_d[exact], out_x[exact] = p[a[exact]], n[a[exact]], d[a[exact]], x[a[exact]]
+    return replace(chain, points=np.vstack([out_p, p[-1:]]), normals=np.vstack([out_n, n[-1:]]),
+                   directions=np.vstack([out_d, d[-1:]]), sections=np.concatenate([out_x, x[-1:]]))
+
+
+def split_at_creases(chain: Chain, first_key: int) -> list[Chain]:
+    """The chain cut where the surface folds under it by more than :data:`SHARP_TURN` degrees
+    between a vertex's two neighbours (a crease of a CAD part): each side is swept on its own and
+    the two are joined like the tubes of an n-ary node, instead of one tube bent over the edge."""
+    count = len(chain.points)
+    if count < 3:
+        return [chain]
+    normals = chain.normals
+    if chain.loop:
+        cosine = np.einsum("ij,ij->i", np.roll(normals, 1, axis=0), np.roll(normals, -1, axis=0))
+        creases = np.flatnonzero(cosine < math.cos(math.radians(SHARP_TURN)))
+    else:
+        cosine = np.einsum("ij,ij->i", normals[:-2], normals[2:])
+        creases = np.flatnonzero(cosine < math.cos(math.radians(SHARP_TURN))) + 1
+    # Of a run of neighbouring vertices over one crease, cut at the middle one.
+    if len(creases) == 0:
+        return [chain]
+    runs = np.split(creases, np.flatnonzero(np.diff(creases) > 1) + 1)
+    cuts = [int(run[len(run) // 2]) for run in runs]
+    if chain.loop:
+        start = cuts[0]
+        order = np.r_[np.arange(start, count), np.arange(0, start + 1)]
+        opened = Chain(chain.points[order], chain.normals[order], chain.directions[order],
+                       chain.sections[order], False, first_key, first_key)
+        rest = [int(np.flatnonzero(order == c)[0]) for c in cuts[1:]]
+        pieces = _cut_chain(opened, sorted(rest), {position: first_key + 1 + k for k, position in enumerate(sorted(rest))})
+        keys = {first_key} | {first_key + 1 + k for k in range(len(rest))}
+    else:
+        pieces = _cut_chain(chain, cuts, {c: first_key + k for k, c in enumerate(cuts)})
+        keys = {first_key + k for k in range(len(cuts))}
+    return [_facing_own_side(piece, piece.start in keys, piece.end in keys) for piece in pieces]
+
+
+def _facing_own_side(chain: Chain, at_start: bool, at_end: bool) -> Chain:
+    """The chain with the normal at a crease end taken from its neighbour on its own side: the
+    vertex normal on the crease is an average of both sides' (45 degrees off each on a cube), and a
+    deep thin section rolled from it to its side's normal over one short segment twists into
+    itself (seen on the cube: a 9:1 blade rolled 44 degrees over 0.7 of its depth)."""
+    if len(chain.points) < 2 or not (at_start or at_end):
+        return chain
+    normals, directions = chain.normals.copy(), chain.directions.copy()
+    for end, neighbour, flag in ((0, 1, at_start), (-1, -2, at_end)):
+        if flag:
+            normals[end] = normals[neighbour]
+            d = directions[end] - (directions[end] @ normals[end]) * normals[end]
+            size = np.linalg.norm(d)
+            directions[end] = d / size if size > 0 else directions[neighbour]
+    return replace(chain, normals=normals, directions=directions)
+
+
+def split_at_sharp_turns(chain: Chain, first_key: int) -> list[Chain]:
+    """The chain cut at every vertex where it turns more than :data:`SHARP_TURN` degrees.
+
+    Args:
+        chain: a chain.
+        first_key: node key for the first cut (the next cuts take the following integers); the
+            pieces meet at these keys like chains at an n-ary node.
+    """
+    count = len(chain.points)
+    if count < 3:
+        return [chain]
+    points = chain.points
+    if chain.loop:
+        before, after = points - np.roll(points, 1, axis=0), np.roll(points, -1, axis=0) - points
+    else:
+        before, after = points[1:-1] - points[:-2], points[2:] - points[1:-1]
+    lengths = np.linalg.norm(before, axis=1) * np.linalg.norm(after, axis=1)
+    cosine = np.einsum("ij,ij->i", before, after) / np.where(lengths > 0, lengths, 1.0)
+    sharp = np.flatnonzero(cosine < np.cos(np.radians(SHARP_TURN)))
+    if not chain.loop:
+        sharp = sharp + 1  # interior vertices only
+    if len(sharp) == 0:
+        return [chain]
+    keys = {int(v): first_key + k for k, v in enumerate(sharp)}
+    if chain.loop:
+        # Open the loop at its first sharp vertex, then cut at the others.
+        start = int(sharp[0])
+        order = np.r_[np.arange(start, count), np.arange(0, start + 1)]
+        opened = Chain(points[order], chain.normals[order], chain.directions[order],
+                       chain.sections[order], False, keys[start], keys[start])
+        cuts = [int(np.flatnonzero(order == v)[0]) for v in sharp[1:]]
+        keys = {position: keys[int(v)] for position, v in zip(cuts, sharp[1:])}
+        return _cut_chain(opened, sorted(cuts), keys)
+    return _cut_chain(chain, sorted(int(v) for v in sharp), keys)
+
+
+def _cut_chain(chain: Chain, cuts: list[int], keys: dict[int, int]) -> list[Chain]:
+    """``chain`` cut at vertex indices ``cuts`` (each cut vertex ends one piece and starts the next)."""
+    pieces, previous = [], 0
+    start_key = chain.start
+    for cut in cuts + [len(chain.points) - 1]:
+        if cut <= previous:
+            continue
+        piece = chain.piece(previous, cut)
+        end_key = keys.get(cut, chain.end) if cut != len(chain.points) - 1 else chain.end
+        # At a cut the chain's direction is a central difference across the sharp turn: sideways,
+        # or backwards at a hairpin, which mirrors the ring there and twists the last strip. Each
+        # piece's end frame follows its own last segment instead.
+        directions = piece.directions.copy()
+        for end, chord, is_cut in ((0, piece.points[1] - piece.points[0], previous in keys),
+                                   (-1, piece.points[-1] - piece.points[-2], cut in keys)):
+            if not is_cut:
+                continue
+            chord = chord - (chord @ piece.normals[end]) * piece.normals[end]
+            size = np.linalg.norm(chord)
+            if size > 0:
+                directions[end] = chord / size
+        pieces.append(Chain(piece.points, piece.normals, directions, piece.sections, False, start_key, end_key))
+        start_key = end_key
+        previous = cut
+    return pieces
+
+
+def _segment_moves(chain: Chain) -> np.ndarray:
+    """``(segments, p)`` how far each ring point moves along its segment's chord (a loop's closing
+    segment last): a point that does not move forward folds the tube there."""
+    rings = chain.rings()
+    chords = np.diff(chain.points, axis=0)
+    moves = np.einsum("kpi,ki->kp", rings[1:] - rings[:-1], chords)
+    if chain.loop:
+        closing = np.einsum("pi,i->p", rings[0] - rings[-1], chain.points[0] - chain.points[-1])
+        moves = np.vstack([moves, closing[None]])
+    return moves
 
 
 def folded_segments(chain: Chain) -> int:
     """Number of segments whose generalized cylinder turns inside out (see the module docstring)."""
     if len(chain.points) < 2:
         return 0
-    rings = chain.rings()
-    chords = np.diff(chain.points, axis=0)
-    moves = np.einsum("kpi,ki->kp", rings[1:] - rings[:-1], chords)
-    folded = np.any(moves <= 0.0, axis=1)
-    if chain.loop:
-        closing = np.einsum("pi,i->p", rings[0] - rings[-1], chain.points[0] - chain.points[-1])
-        folded = np.append(folded, np.any(closing <= 0.0))
-    return int(np.sum(folded))
+    return int(np.sum(np.any(_segment_moves(chain) <= 0.0, axis=1)))
+
+
+def unfold_chain(chain: Chain) -> tuple[Chain, int]:
+    """Shrink the sections at both ends of every folded segment (about their skeleton vertices)
+    until no segment folds, or :data:`UNFOLD_ROUNDS` rounds have passed.
+
+    Returns:
+        The chain, and the number of segments still folded (0 unless the skeleton itself doubles
+        back onto a point).
+    """
+    if len(chain.points) < 2:
+        return chain, 0
+    sections = chain.sections.copy()
+    count = len(chain.points)
+    segments = count if chain.loop else count - 1
+    for _ in range(UNFOLD_ROUNDS):
+        trial = replace(chain, sections=sections)
+        folded = np.flatnonzero(np.any(_segment_moves(trial) <= 0.0, axis=1))
+        if len(folded) == 0:
+            return trial, 0
+        shrink = np.zeros(count, dtype=bool)
+        shrink[folded] = True
+        shrink[(folded + 1) % count if chain.loop else np.minimum(folded + 1, segments)] = True
+        sections[shrink] *= UNFOLD_SHRINK
+    final = replace(chain, sections=sections)
+    return final, folded_segments(final)
 
 
 # --- tubes ----------------------------------------------------------------------------------------
 
+#: How a piece of tube ends: an end volume (``dome``, or ``apex`` for a point section), a
+#: ``flat`` end, a flat ``cap`` over its last ring (tagged, so that it can be removed where pieces
+#: are joined), or ``open`` (the ring is a boundary, to be joined to another piece's).
+END_KINDS = ("dome", "apex", "flat", "cap", "open")
 
-def _dome(point: np.ndarray, normal: np.ndarray, direction: np.ndarray, section: np.ndarray, forward: float) -> list[np.ndarray]:
-    """Rings of the end volume beyond a chain end, ordered away from the chain: ``(p, 3)`` each."""
+
+@dataclass(frozen=True)
+class TubeMesh:
+    """A piece of tube.
+
+    Attributes:
+        vertices: ``(v, 3)``.
+        faces: ``(f, 3)`` outward.
+        caps: ``(f,)`` bool, the flat caps of ``cap`` ends.
+        rings: vertex indices ``(p,)`` of the first and last ring.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    caps: np.ndarray
+    rings: tuple[np.ndarray, np.ndarray]
+
+
+def _dome(point: np.ndarray, normal: np.ndarray, direction: np.ndarray, section: np.ndarray,
+          forward: float) -> list[np.ndarray]:
+    """Rings of the end volume beyond a chain end, ordered away from the chain: ``(p, 3)`` each.
+
+    The section keeps the end ring's frame (``normal``, ``direction``) and is swept ``forward``
+    (+1 beyond the end, -1 before the start) along ``direction``."""
     across = np.cross(normal, direction)
     u, v = section[:, 0], section[:, 1]
     reach = np.abs(u)
+    sweep = forward * direction
     rings = []
     for j in range(1, DOME_RINGS + 1):
         phi = np.radians(DOME_ANGLE) * j / DOME_RINGS
         rings.append(point + np.outer(u * np.cos(phi), across) - np.outer(v, normal)
-                     + forward * np.outer(reach * np.sin(phi), direction))
+                     + np.outer(reach * np.sin(phi), sweep))
     return rings
 
 
@@ -403,21 +850,44 @@ def _cap(section: np.ndarray, phi: float) -> np.ndarray:
     return np.asarray(manifold3d.triangulate([flat]), dtype=np.int64).reshape(-1, 3)
 
 
-def chain_tube(chain: Chain) -> tuple[np.ndarray, np.ndarray]:
-    """The closed tube of a chain: ``vertices (v, 3)`` and outward ``faces (f, 3)``."""
+def end_kind(chain: Chain, at_start: bool) -> str:
+    """``apex`` where the section there is a point, else ``dome``."""
+    radius = chain.radii[0 if at_start else -1]
+    tiny = 1e-9 * max(1.0, float(np.abs(chain.points).max()))
+    return "apex" if radius <= tiny else "dome"
+
+
+def tube_mesh(chain: Chain, start: str | None = None, end: str | None = None) -> TubeMesh:
+    """The tube of a chain with the ends asked for (default: an end volume at each end).
+
+    Args:
+        chain: the chain (a loop has no ends).
+        start, end: one of :data:`END_KINDS` each.
+    """
+    start = start or end_kind(chain, True)
+    end = end or end_kind(chain, False)
+    if not chain.loop and (start == "dome" or end == "dome"):
+        # A piece shorter than its end volumes reach would fold them into each other: flat ends.
+        length = float(np.linalg.norm(np.diff(chain.points, axis=0), axis=1).sum())
+        reach = math.sin(math.radians(DOME_ANGLE)) * (np.abs(chain.sections[0, :, 0]).max()
+                                                      + np.abs(chain.sections[-1, :, 0]).max())
+        if length < 1.5 * reach:
+            start, end = ("flat" if start == "dome" else start), ("flat" if end == "dome" else end)
+    # An open end is built as a cap (so the piece is closed and its orientation can be decided by
+    # its volume), then the cap is dropped.
+    dropped = (start == "open", end == "open")
+    start, end = ("cap" if dropped[0] else start), ("cap" if dropped[1] else end)
     rings = list(chain.rings())
     p = chain.sections.shape[1]
-    tiny = 1e-9 * max(1.0, float(np.abs(chain.points).max()))
-    radii = chain.radii
-    apex_start = not chain.loop and radii[0] <= tiny
-    apex_end = not chain.loop and radii[-1] <= tiny
     start_rings: list[np.ndarray] = []
     end_rings: list[np.ndarray] = []
     if not chain.loop:
-        if not apex_start:
+        if start == "dome":
             start_rings = _dome(chain.points[0], chain.normals[0], chain.directions[0], chain.sections[0], -1.0)[::-1]
-        if not apex_end:
+        if end == "dome":
             end_rings = _dome(chain.points[-1], chain.normals[-1], chain.directions[-1], chain.sections[-1], 1.0)
+    apex_start = not chain.loop and start == "apex"
+    apex_end = not chain.loop and end == "apex"
     body = rings[1 if apex_start else 0: len(rings) - (1 if apex_end else 0)]
     all_rings = start_rings + body + end_rings
     vertices = [np.concatenate(all_rings)]
@@ -430,119 +900,41 @@ def chain_tube(chain: Chain) -> tuple[np.ndarray, np.ndarray]:
     b = (((strips + 1) % count) * p)[:, None]
     faces.append(np.stack([a + i, b + i, b + j], axis=-1).reshape(-1, 3))
     faces.append(np.stack([a + i, b + j, a + j], axis=-1).reshape(-1, 3))
+    caps = [np.zeros(sum(len(f) for f in faces), dtype=np.int8)]  # 0 wall, 1 cap, 2 cap to drop
     last = (count - 1) * p
+    phi = np.radians(DOME_ANGLE)
+    first_ring = np.arange(p) + len(start_rings) * p
+    last_ring = np.arange(p) + (count - 1 - len(end_rings)) * p
     if not chain.loop:
-        phi = np.radians(DOME_ANGLE)
+        extra = count * p
         if apex_start:
-            apex = count * p
             vertices.append(chain.points[:1] - chain.sections[0, :1, 1:] * chain.normals[:1])
-            faces.append(np.column_stack([np.full(p, apex), i, j]))
-        else:
-            faces.append(_cap(chain.sections[0], phi))
+            faces.append(np.column_stack([np.full(p, extra), i, j]))
+            caps.append(np.zeros(p, dtype=np.int8))
+            extra += 1
+        elif start in ("dome", "cap", "flat"):
+            cap = _cap(chain.sections[0], phi if start == "dome" else 0.0)
+            faces.append(cap)
+            caps.append(np.full(len(cap), 2 if dropped[0] else (1 if start == "cap" else 0)))
         if apex_end:
-            apex = count * p + (1 if apex_start else 0)
             vertices.append(chain.points[-1:] - chain.sections[-1, :1, 1:] * chain.normals[-1:])
-            faces.append(np.column_stack([np.full(p, apex), last + j, last + i]))
-        else:
-            faces.append(_cap(chain.sections[-1], phi)[:, ::-1] + last)
-    return np.concatenate(vertices), np.concatenate(faces)
+            faces.append(np.column_stack([np.full(p, extra), last + j, last + i]))
+            caps.append(np.zeros(p, dtype=np.int8))
+        elif end in ("dome", "cap", "flat"):
+            cap = _cap(chain.sections[-1], phi if end == "dome" else 0.0)[:, ::-1] + last
+            faces.append(cap)
+            caps.append(np.full(len(cap), 2 if dropped[1] else (1 if end == "cap" else 0)))
+    vertices_all, faces_all, tags = np.concatenate(vertices), np.concatenate(faces), np.concatenate(caps)
+    # Outward by construction: rings run counter-clockwise in (u, v), frames are right-handed
+    # (t = n x d) and strips run along d, so every face's normal points out of the tube. (Deciding
+    # by each piece's volume instead flips a thin piece whose end volume outweighs its body, and
+    # then pieces of one chain disagree where they are joined.)
+    keep = tags != 2
+    return TubeMesh(vertices_all, faces_all[keep], tags[keep] == 1, (first_ring, last_ring))
 
 
-@dataclass(frozen=True)
-class CarvingVolume:
-    """The solids to subtract from the object.
-
-    Attributes:
-        tubes: ``(vertices (v, 3), faces (f, 3))`` of each closed, outward-oriented tube.
-        chains: the chains they were swept from.
-        folds: folded segments left after resampling (0 unless resampling was off).
-        raw_folds: folded segments of the skeleton as mapped, before resampling.
-    """
-
-    tubes: tuple[tuple[np.ndarray, np.ndarray], ...]
-    chains: tuple[Chain, ...]
-    folds: int
-    raw_folds: int = 0
-
-    @property
-    def triangle_count(self) -> int:
-        return sum(len(f) for _, f in self.tubes)
-
-    def volume(self) -> float:
-        """Sum of the tubes' volumes (overlaps at junctions counted twice)."""
-        return float(sum(signed_volume(v, f) for v, f in self.tubes))
-
-
-class SweepCache:
-    """Swept chains of the previous frame of a sequence, reused while they do not change.
-
-    Entries not used during a frame are dropped at :meth:`next_frame`, so memory stays bounded
-    by one frame's chains however long the sequence (a chain that changed never comes back).
-    """
-
-    def __init__(self) -> None:
-        self._previous: dict = {}
-        self._current: dict = {}
-
-    def get(self, key: tuple) -> tuple | None:
-        value = self._current.get(key)
-        if value is None:
-            value = self._previous.get(key)
-            if value is not None:
-                self._current[key] = value
-        return value
-
-    def put(self, key: tuple, value: tuple) -> None:
-        self._current[key] = value
-
-    def next_frame(self) -> None:
-        self._previous, self._current = self._current, {}
-
-    def __len__(self) -> int:
-        return len(self._current) + len(self._previous)
-
-
-def carving_volume(skeleton: Skeleton, template: CrackTemplate, scale: float, resample: bool = True,
-                   count: int = SECTION_POINTS, cache: SweepCache | None = None) -> CarvingVolume:
-    """Sweep the template's profiles along ``skeleton`` into closed tubes.
-
-    Args:
-        skeleton: the pattern on the surface.
-        template: the template that was mapped.
-        scale: object units per pattern unit.
-        resample: apply the paper's adaptive resampling (Section 3.4).
-        count: points per profile sample.
-        cache: kept by the caller across the frames of a sequence: chains that have stopped
-            changing (arcs whole, sections full grown) are swept once, not once per frame.
-    """
-    chains, tubes = [], []
-    raw_folds = folds = 0
-    for run, loop in chain_runs(skeleton, template):
-        key = None
-        if cache is not None:
-            # A chain is the same solid when its arcs' polylines, directions and end profiles are.
-            key = (resample, count, scale, loop) + tuple(
-                (skeleton.arcs[i].points.tobytes(), forward) + template.arc_profiles(skeleton.arcs[i].arc)
-                for i, forward in run)
-            hit = cache.get(key)
-            if hit is not None:
-                chain, tube, chain_raw_folds, chain_folds = hit
-                chains.append(chain)
-                tubes.append(tube)
-                raw_folds, folds = raw_folds + chain_raw_folds, folds + chain_folds
-                continue
-        chain = _chain_of(run, skeleton, template, scale, count, loop)
-        chain_raw_folds = folded_segments(chain)
-        if resample:
-            chain = resample_chain(chain)
-        chain_folds = folded_segments(chain) if resample else chain_raw_folds
-        vertices, faces = chain_tube(chain)
-        if signed_volume(vertices, faces) < 0:
-            faces = faces[:, ::-1]
-        chains.append(chain)
-        tubes.append((vertices, faces))
-        raw_folds, folds = raw_folds + chain_raw_folds, folds + chain_folds
-        if cache is not None:
-            cache.put(key, (chain, (vertices, faces), chain_raw_folds, chain_folds))
-    return CarvingVolume(tuple(tubes), tuple(chains), folds, raw_folds)
-
+def chain_tube(chain: Chain) -> tuple[np.ndarray, np.ndarray]:
+    """The closed tube of a chain with an end volume at each end: ``vertices (v, 3)``, outward
+    ``faces (f, 3)``."""
+    tube = tube_mesh(chain)
+    return tube.vertices, tube.faces

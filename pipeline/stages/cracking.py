@@ -17,7 +17,7 @@ from pipeline.crack.atlas import Atlas
 from pipeline.crack.synthesis import synthesize
 from pipeline.crack.template import CrackTemplate
 from pipeline.errors import MeshError
-from pipeline.geometry.carrier import carrier_surface
+from pipeline.geometry.carrier import carrier_surface, surface_gaps
 from pipeline.geometry.carve import CrackedMesh, carve, object_solid
 from pipeline.geometry.mesh_files import load_mesh
 from pipeline.geometry.propagation import (
@@ -35,7 +35,7 @@ from pipeline.geometry.skeleton import (
     map_pattern,
 )
 from pipeline.geometry.surface import SurfaceMesh, signed_volume
-from pipeline.geometry.volume import CarvingVolume, SweepCache, carving_volume
+from pipeline.geometry.carving_volume import CarvingVolume, SweepCache, carving_volume
 
 #: Default crack size: object units per pattern unit, relative to the bounding-box diagonal.
 DEFAULT_SCALE = 0.25
@@ -99,13 +99,8 @@ class CrackResult:
         }
 
     def volume_mesh(self) -> tuple[np.ndarray, np.ndarray]:
-        """All tubes as one mesh (overlapping solids, for inspection)."""
-        vertices, faces, offset = [], [], 0
-        for v, f in self.volume.tubes:
-            vertices.append(v)
-            faces.append(f + offset)
-            offset += len(v)
-        return np.concatenate(vertices), np.concatenate(faces)
+        """The carving volume exactly as it is subtracted: one closed mesh."""
+        return self.volume.vertices, self.volume.faces
 
     def skeleton_mesh(self, width: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The skeleton as thin ribbons lying on the surface (a mesh file cannot hold lines)."""
@@ -153,8 +148,9 @@ def crack_mesh(mesh: SurfaceMesh, template: CrackTemplate, anchor: SurfacePoint,
         surface = carrier_surface(mesh)
         start = anchor_at(surface, anchor.position(mesh), tolerance=np.inf)
     skeleton = map_pattern(surface, template.pattern, start, toward, scale)
+    gaps = surface_gaps(surface, mesh, skeleton) if carrier else None
     mapped = time.perf_counter()
-    volume = carving_volume(skeleton, template, scale, resample=resample)
+    volume = carving_volume(skeleton, template, scale, resample=resample, gaps=gaps)
     swept = time.perf_counter()
     segments = sum(len(arc.points) - 1 for arc in skeleton.arcs)
     if not carrier and volume.raw_folds > FOLD_NOTICE_FRACTION * segments:
@@ -227,10 +223,11 @@ def grow(mesh: SurfaceMesh, timing: TimedTemplate, anchor: SurfacePoint, toward:
             yield GrowthFrame(t, untouched, 0, {"instance": 0.0, "sweep": 0.0, "boolean": 0.0, "total": time.perf_counter() - began})
             continue
         skeleton = instance_skeleton(surface, full, frame, scale)
+        gaps = surface_gaps(surface, mesh, skeleton) if carrier else None
         cut = time.perf_counter()
-        volume = carving_volume(skeleton, frame.template, scale, resample=resample, cache=tubes_cache)
+        volume = carving_volume(skeleton, frame.template, scale, resample=resample, cache=tubes_cache, gaps=gaps)
         swept = time.perf_counter()
-        cracked = carve(mesh, volume, solid) if volume.tubes else untouched
+        cracked = carve(mesh, volume, solid) if len(volume.faces) else untouched
         done = time.perf_counter()
         yield GrowthFrame(t, cracked, skeleton.vertex_count,
                           {"instance": cut - began, "sweep": swept - cut, "boolean": done - swept, "total": done - began})
@@ -252,7 +249,7 @@ def _untouched(mesh: SurfaceMesh, seconds: float, notices: tuple[str, ...]) -> C
     """The result of a crack that has not started: the object as it was."""
     cracked = CrackedMesh.untouched(mesh)
     skeleton = Skeleton(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=bool), ())
-    return CrackResult(mesh, skeleton, CarvingVolume((), (), 0), cracked,
+    return CrackResult(mesh, skeleton, CarvingVolume.empty(), cracked,
                        {"map": 0.0, "sweep": 0.0, "boolean": 0.0, "total": seconds}, notices)
 
 

@@ -1,6 +1,9 @@
 """Benchmarks of cracking objects (paper, Section 3). Prints one JSON object per benchmark.
 
-    .venv/bin/python tests/bench/bench_carve.py [bunny] [pane] [mesh-size] [pattern-size]
+    .venv/bin/python tests/bench/bench_carve.py [issue9] [bunny] [pane] [mesh-size] [pattern-size]
+
+``issue9`` also times Blender's Boolean solvers when ``CRACKLE_BPY_PYTHON`` names a Python with
+``bpy==5.0.1`` installed (its own venv; bpy is never a crackle dependency), and says so when not.
 
 Not unit tests: timings on a shared machine are noisy, so each benchmark reports ratios
 measured within one run (our stages against the Boolean, the Boolean against a reference
@@ -167,7 +170,112 @@ def bench_pattern_size() -> dict:
     return {"benchmark": "pattern-size", "triangles_in": len(mesh.faces), "rows": rows}
 
 
-BENCHMARKS = {"bunny": bench_bunny, "pane": bench_pane, "mesh-size": bench_mesh_size, "pattern-size": bench_pattern_size}
+BLENDER_SCRIPT = r"""
+import sys, time, bpy, bmesh
+object_path, cutter_path, solver = sys.argv[-3:]
+bpy.ops.wm.read_factory_settings(use_empty=True)
+def load(path):
+    import numpy as np
+    data = np.load(path)
+    mesh = bpy.data.meshes.new(path)
+    mesh.from_pydata(data["vertices"].tolist(), [], data["faces"].tolist())
+    thing = bpy.data.objects.new(path, mesh)
+    bpy.context.scene.collection.objects.link(thing)
+    return thing
+target, cutter = load(object_path), load(cutter_path)
+if solver == "MANIFOLD":
+    # Blender's Manifold solver wants each operand a manifold: the cutter's loose parts apart.
+    bpy.context.view_layer.objects.active = cutter
+    cutter.select_set(True)
+    bpy.ops.object.mode_set(mode="EDIT")
+    bpy.ops.mesh.select_all(action="SELECT")
+    bpy.ops.mesh.separate(type="LOOSE")
+    bpy.ops.object.mode_set(mode="OBJECT")
+    parts = bpy.data.collections.new("cutter")
+    for thing in list(bpy.context.selected_objects):
+        for home in list(thing.users_collection):
+            home.objects.unlink(thing)
+        parts.objects.link(thing)
+started = time.perf_counter()
+modifier = target.modifiers.new("carve", "BOOLEAN")
+modifier.operation, modifier.solver = "DIFFERENCE", solver
+if solver == "MANIFOLD":
+    modifier.operand_type, modifier.collection = "COLLECTION", parts
+else:
+    modifier.object = cutter
+depsgraph = bpy.context.evaluated_depsgraph_get()
+evaluated = target.evaluated_get(depsgraph)
+result = evaluated.to_mesh()
+seconds = time.perf_counter() - started
+print("BLENDER", solver, seconds, len(result.polygons))
+"""
+
+
+def blender_seconds(mesh: SurfaceMesh, vertices: np.ndarray, faces: np.ndarray) -> dict[str, object]:
+    """Blender's Boolean modifier on the same object and cutter, in the separate interpreter named
+    by ``$CRACKLE_BPY_PYTHON`` (a venv with ``bpy==5.0.1``, never a crackle dependency)."""
+    import os
+    import subprocess
+    import tempfile
+
+    python = os.environ.get("CRACKLE_BPY_PYTHON")
+    if not python or not Path(python).exists():
+        return {"blender": "absent: set CRACKLE_BPY_PYTHON to a Python with bpy==5.0.1 (pip install bpy==5.0.1 in its own venv)"}
+    results: dict[str, object] = {}
+    with tempfile.TemporaryDirectory() as folder:
+        np.savez(Path(folder) / "object.npz", vertices=mesh.vertices, faces=mesh.faces)
+        np.savez(Path(folder) / "cutter.npz", vertices=vertices, faces=faces)
+        script = Path(folder) / "carve.py"
+        script.write_text(BLENDER_SCRIPT)
+        for solver in ("MANIFOLD", "FLOAT", "EXACT"):
+            run = subprocess.run([python, str(script), str(Path(folder) / "object.npz"), str(Path(folder) / "cutter.npz"), solver],
+                                 capture_output=True, text=True, timeout=600)
+            line = next((l for l in run.stdout.splitlines() if l.startswith("BLENDER")), None)
+            results[f"blender_{solver.lower()}"] = float(line.split()[2]) if line else f"failed: {run.stderr[-300:]}"
+    return results
+
+
+def bench_issue9() -> dict:
+    """Issue 9's goals on the bunny, for stone/branching and glass/star from the atlas: the whole
+    carve in process (read the mesh, map, sweep, subtract) against the bare manifold3d
+    subtraction of its own carving volume, and the Boolean against one tube of equal triangles."""
+    from pipeline.crack.atlas import Atlas
+    from pipeline.geometry.skeleton import anchor_at as anchor
+
+    rows = []
+    atlas = Atlas(HERE.parent.parent / "atlas")
+    for key in ("stone/branching", "glass/star"):
+        template = atlas.load(key)
+        best: dict[str, float] = {}
+        for _ in range(3):  # the fastest of three: the least disturbed by the machine
+            started = time.perf_counter()
+            mesh = load_mesh(DATA / "bunny00.off").mesh
+            loaded = time.perf_counter()
+            top = mesh.vertices[np.argmax(mesh.vertices[:, 2])]
+            result = crack_mesh(mesh, template, anchor(mesh, top), np.array([1.0, 0.2, 0.1]), 0.25 * mesh.scale)
+            total = time.perf_counter() - started
+            vertices, faces = result.volume_mesh()
+            bare_start = time.perf_counter()
+            base = manifold3d.Manifold(manifold3d.Mesh64(np.array(mesh.vertices, order="C"), np.array(mesh.faces, dtype=np.uint64, order="C")))
+            cutter = manifold3d.Manifold(manifold3d.Mesh64(np.array(vertices, order="C"), np.array(faces, dtype=np.uint64, order="C")))
+            (base - cutter).to_mesh64()
+            bare = time.perf_counter() - bare_start
+            run = {"load": loaded - started, **result.seconds, "whole_carve": total, "bare_subtraction": bare}
+            best = run if not best or run["whole_carve"] < best["whole_carve"] else best
+        floor, floor_triangles = single_tube_reference(mesh, template, 0.25 * mesh.scale, len(faces))
+        row = {"template": key, "cutter_triangles": len(faces), **{k: round(v, 4) for k, v in best.items()},
+               "one_tube_floor": round(floor, 4), "one_tube_triangles": floor_triangles,
+               "boolean_over_one_tube": round(best["boolean"] / floor, 3),
+               "whole_over_bare": round(best["whole_carve"] / best["bare_subtraction"], 3)}
+        blender = blender_seconds(mesh, vertices, faces)
+        row.update(blender)
+        if isinstance(blender.get("blender_manifold"), float):
+            row["whole_over_blender_manifold"] = round(best["whole_carve"] / blender["blender_manifold"], 3)
+        rows.append(row)
+    return {"benchmark": "issue9-bunny", "rows": rows}
+
+
+BENCHMARKS = {"issue9": bench_issue9, "bunny": bench_bunny, "pane": bench_pane, "mesh-size": bench_mesh_size, "pattern-size": bench_pattern_size}
 
 
 def main(names: list[str]) -> None:

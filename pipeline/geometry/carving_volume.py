@@ -1,0 +1,612 @@
+"""The carving volume: the whole crack as one valid closed mesh, subtracted once (paper, Section 3.3).
+
+Chains (:mod:`pipeline.geometry.volume`) meet at n-ary nodes, where their tubes overlap. A mesh
+of overlapping tubes is not a valid solid: a Boolean engine gives silently wrong answers on it
+(manifold3d does), or must take the union of every tube first, which costs a Boolean the size of
+the whole crack. Instead, at every n-ary node:
+
+* each chain end there is cut where its tube has left the others (the *trim distance*: the
+  smallest distance from the node beyond which no two tubes of the node come within their radii
+  of each other, with a margin); the part from the node to the cut is a *stub*, closed at the cut
+  by a flat cap, and at the node by its end volume;
+* the stubs of the node are united (a small Boolean: a few rings each) into a *junction solid*;
+  its caps are removed, leaving open rings that are exactly the cut rings;
+* each chain's *body* (between its cuts, with end volumes at leaves) is glued to the junction
+  solids at those rings: the same vertices, so the pieces share faces instead of overlapping.
+
+A chain too short to leave its junctions becomes part of them whole, merging their unions. The
+result is one closed mesh whose parts (bodies and junction solids) meet only at shared rings: it
+is checked (every edge shared by two faces, opposite ways) and, where gluing does not close it,
+the affected component falls back to the union of whole tubes. :func:`carving_volume` returns it
+with per-face part labels, so :mod:`pipeline.geometry.solid_check` can verify independently that
+no part crosses itself or another.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import manifold3d
+import numpy as np
+
+from pipeline.crack.template import CrackTemplate
+from pipeline.errors import CrackleError
+from pipeline.geometry.skeleton import Skeleton
+from pipeline.geometry.surface import distinct, signed_volume
+from pipeline.geometry.volume import (SECTION_POINTS, Chain, TubeMesh, _chain_of, chain_runs, end_kind, folded_segments,
+                                      VIRTUAL_NODES, refine_tilts, resample_chain, split_at_creases, split_at_sharp_turns, steady_frames, tube_mesh,
+                                      unfold_chain)
+
+#: Tubes of one node count as apart when their centres are this many times their radii apart.
+SEPARATION = 1.25
+#: Times a junction whose union cut into a ring is done again with the bodies glued there.
+GLUE_RETRIES = 3
+#: Face id given to the caps of stubs (manifold keeps face ids as 32-bit ints), above every real one.
+CAP_ID = 2**31 - 2
+
+
+class VolumeError(CrackleError):
+    """A carving volume cannot be built (a piece is not a valid solid)."""
+
+
+@dataclass(frozen=True)
+class CarvingVolume:
+    """What is subtracted from the object.
+
+    Attributes:
+        vertices: ``(n, 3)`` the cutter: one closed, outward mesh (disjoint components allowed).
+        faces: ``(m, 3)``.
+        parts: ``(m,)`` the part each face belongs to (a body, a junction solid or a fallback union).
+        chains: the chains swept (after resampling and unfolding).
+        folds: segments still folded after unfolding (0 unless resampling was off).
+        raw_folds: folded segments of the skeleton as mapped, before resampling.
+        junctions: n-ary nodes whose chains were joined by junction solids.
+        fallbacks: components that needed the union of whole tubes instead.
+        tubes: the pieces, each a closed mesh (bodies with their cut rings capped, junction
+            solids), for inspection and ``--volume-out``.
+        conflicts: pairs of pieces that came close without sharing a junction (united instead).
+        retries: times unions were done again with the bodies at their rings included.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    parts: np.ndarray
+    chains: tuple[Chain, ...]
+    folds: int
+    raw_folds: int = 0
+    junctions: int = 0
+    fallbacks: int = 0
+    tubes: tuple[tuple[np.ndarray, np.ndarray], ...] = field(default=())
+    conflicts: int = 0
+    retries: int = 0
+
+    @classmethod
+    def empty(cls) -> CarvingVolume:
+        return cls(np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), np.zeros(0, dtype=np.int64), (), 0)
+
+    @property
+    def triangle_count(self) -> int:
+        return len(self.faces)
+
+    def volume(self) -> float:
+        """The enclosed volume of the cutter."""
+        return signed_volume(self.vertices, self.faces) if len(self.faces) else 0.0
+
+
+class SweepCache:
+    """Pieces of the previous frame of a sequence, reused while they do not change.
+
+    Entries not used during a frame are dropped at :meth:`next_frame`, so memory stays bounded
+    by one frame's pieces however long the sequence (a piece that changed never comes back).
+    """
+
+    def __init__(self) -> None:
+        self._previous: dict = {}
+        self._current: dict = {}
+
+    def get(self, key: tuple) -> object | None:
+        value = self._current.get(key)
+        if value is None:
+            value = self._previous.get(key)
+            if value is not None:
+                self._current[key] = value
+        return value
+
+    def put(self, key: tuple, value: object) -> None:
+        self._current[key] = value
+
+    def next_frame(self) -> None:
+        self._previous, self._current = self._current, {}
+
+    def __len__(self) -> int:
+        return len(self._current) + len(self._previous)
+
+
+# --- chains ----------------------------------------------------------------------------------------
+
+
+def swept_chains(skeleton: Skeleton, template: CrackTemplate, scale: float, resample: bool = True,
+                 count: int = SECTION_POINTS, gaps: dict[int, np.ndarray] | None = None,
+                 cache: SweepCache | None = None) -> tuple[list[Chain], int, int]:
+    """The chains of a skeleton with their sections, resampled and unfolded.
+
+    Returns:
+        The chains, the folded segments before resampling, and those left after unfolding.
+    """
+    chains, raw_folds, folds = [], 0, 0
+    virtual = VIRTUAL_NODES + 2**30  # keys of cuts at sharp turns found after resampling
+    for run in chain_runs(skeleton, template):
+        key = None
+        if cache is not None:
+            # A chain is the same when its arcs' polylines and end profiles are.
+            key = ("chain", resample, count, scale, run.loop, run.start, run.end) + tuple(
+                (skeleton.arcs[i].points.tobytes(), forward) + template.arc_profiles(skeleton.arcs[i].arc)
+                + ((gaps[i].tobytes(),) if gaps is not None else ())
+                for i, forward in run.steps)
+            key = key + (virtual,)
+            hit = cache.get(key)
+            if hit is not None:
+                pieces, chain_raw, chain_folds, used = hit
+                chains.extend(pieces)
+                virtual += used
+                raw_folds, folds = raw_folds + chain_raw, folds + chain_folds
+                continue
+        chain = _chain_of(run, skeleton, template, scale, count, gaps)
+        chain_raw = folded_segments(chain)
+        chain_folds = chain_raw
+        pieces = [chain]
+        if resample:
+            # Creases first (on the skeleton as mapped, before merging smears them), then each
+            # side resampled, its frames steadied and its tilts refined, then cut at sharp turns.
+            sides = split_at_creases(chain, virtual)
+            virtual += len(sides)
+            pieces = []
+            for side in sides:
+                smooth = steady_frames(resample_chain(side))
+                refined = refine_tilts(smooth)
+                if len(refined.points) > len(smooth.points):
+                    smooth = steady_frames(refined)  # frames carried again over the new, shorter steps
+                cut = split_at_sharp_turns(smooth, virtual)
+                virtual += len(cut)
+                pieces.extend(cut)
+            unfolded = [unfold_chain(piece) for piece in pieces]
+            pieces = [piece for piece, _ in unfolded]
+            chain_folds = sum(left for _, left in unfolded)
+        # A piece of no length (a walk that arrived where it started) carves nothing.
+        pieces = [piece for piece in pieces if piece.loop or len(piece.points) > 1
+                  and float(np.linalg.norm(np.diff(piece.points, axis=0), axis=1).sum()) > 1e-12 * max(1.0, scale)]
+        chains.extend(pieces)
+        raw_folds, folds = raw_folds + chain_raw, folds + chain_folds
+        if cache is not None:
+            cache.put(key, (pieces, chain_raw, chain_folds, virtual - key[-1]))
+    return chains, raw_folds, folds
+
+
+# --- junctions -------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _End:
+    """A chain end at an n-ary node."""
+
+    chain: int
+    at_start: bool
+
+
+def _end_samples(chain: Chain, at_start: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Points, distance from the node along the chain, and half widths of a chain end, node first.
+
+    Tubes leaving one node part sideways, across the surface: their sections all hang along the
+    surface normal, so how wide they are across (``|u|``), not how deep, decides where they part.
+    """
+    walked = chain if at_start else chain.reversed()
+    steps = np.linalg.norm(np.diff(walked.points, axis=0), axis=1)
+    distance = np.concatenate([[0.0], np.cumsum(steps)])
+    return walked.points, distance, np.abs(walked.sections[..., 0]).max(axis=1)
+
+
+def _trim_distance(ends: list[_End], chains: list[Chain]) -> float:
+    """The smallest distance from the node beyond which no two of its tubes come within
+    :data:`SEPARATION` times their radii of each other."""
+    samples = [_end_samples(chains[end.chain], end.at_start) for end in ends]
+    trim = 0.0
+    for a in range(len(samples)):
+        for b in range(a + 1, len(samples)):
+            pa, da, ra = samples[a]
+            pb, db, rb = samples[b]
+            gap = np.linalg.norm(pa[:, None, :] - pb[None, :, :], axis=2) - SEPARATION * (ra[:, None] + rb[None, :])
+            close = gap < 0
+            if close.any():
+                ia, ib = np.nonzero(close)
+                trim = max(trim, float(np.max(np.maximum(da[ia], db[ib]))))
+    # The end volume at the node reaches one radius beyond it: keep the bodies clear of it too.
+    reach = max(float(s[2][0]) for s in samples)
+    return trim + SEPARATION * reach
+
+
+def _cut_index(chain: Chain, at_start: bool, distance: float) -> int:
+    """The index of the first vertex (from the given end) at least ``distance`` along the chain."""
+    _, along, _ = _end_samples(chain, at_start)
+    index = int(np.searchsorted(along, distance, side="left"))
+    return max(index, 1)
+
+
+class _Groups:
+    """Union-find over hashable keys (junction nodes, pieces)."""
+
+    def __init__(self) -> None:
+        self.parent: dict = {}
+
+    def find(self, key: object) -> object:
+        self.parent.setdefault(key, key)
+        while self.parent[key] != key:
+            self.parent[key] = self.parent[self.parent[key]]
+            key = self.parent[key]
+        return key
+
+    def join(self, a: object, b: object) -> None:
+        self.parent[self.find(a)] = self.find(b)
+
+
+def _solid(tube: TubeMesh, part: int, what: str) -> manifold3d.Manifold:
+    ids = np.arange(len(tube.faces), dtype=np.uint64)
+    ids[tube.caps] = np.uint64(CAP_ID)
+    solid = manifold3d.Manifold(manifold3d.Mesh64(np.array(tube.vertices, dtype=np.float64, order="C"),
+                                                  np.array(tube.faces, dtype=np.uint64, order="C"), face_id=ids))
+    if solid.status() != manifold3d.Error.NoError:
+        raise VolumeError(f"{what} is not a valid solid ({solid.status().name})")
+    return solid
+
+
+def _closed_edges(faces: np.ndarray, vertex_count: int) -> bool:
+    """Every edge shared by exactly two faces, running opposite ways."""
+    a = faces.ravel()
+    b = np.roll(faces, -1, axis=1).ravel()
+    key = a * (vertex_count + 1) + b
+    twin = b * (vertex_count + 1) + a
+    return len(distinct(key)) == len(key) and bool(np.isin(key, twin).all())
+
+
+def carving_volume(skeleton: Skeleton, template: CrackTemplate, scale: float, resample: bool = True,
+                   count: int = SECTION_POINTS, cache: SweepCache | None = None,
+                   gaps: dict[int, np.ndarray] | None = None) -> CarvingVolume:
+    """Sweep the template's profiles along ``skeleton`` and join them into one cutter.
+
+    Args:
+        skeleton: the pattern on the surface.
+        template: the template that was mapped.
+        scale: object units per pattern unit.
+        resample: apply the paper's adaptive resampling (Section 3.4) and unfold sharp turns.
+        count: points per profile sample.
+        cache: kept by the caller across the frames of a sequence: chains and junction solids
+            that have stopped changing are built once, not once per frame.
+        gaps: per skeleton arc, the depth of the object's surface below each skeleton point (a
+            skeleton mapped on a carrier), see :func:`pipeline.geometry.carrier.surface_gaps`.
+    """
+    chains, raw_folds, folds = swept_chains(skeleton, template, scale, resample, count, gaps, cache)
+    if not chains:
+        return CarvingVolume.empty()
+    # Chain ends at each node: n-ary nodes (three or more ends) get junctions.
+    ends_at: dict[int, list[_End]] = {}
+    for index, chain in enumerate(chains):
+        if chain.loop:
+            continue
+        ends_at.setdefault(chain.start, []).append(_End(index, True))
+        ends_at.setdefault(chain.end, []).append(_End(index, False))
+    junction_nodes = [node for node, ends in ends_at.items()
+                      if (node >= 0 and len(ends) >= 3) or (node >= VIRTUAL_NODES and len(ends) == 2)]
+    cut: dict[tuple[int, bool], int] = {}  # (chain, at_start) -> index of the cut vertex
+    for node in junction_nodes:
+        trim = _trim_distance(ends_at[node], chains)
+        for end in ends_at[node]:
+            cut[(end.chain, end.at_start)] = _cut_index(chains[end.chain], end.at_start, trim)
+    pieces: list[_Piece] = []
+    for index, chain in enumerate(chains):
+        last = len(chain.points) - 1
+        first_cut, last_cut = cut.get((index, True)), cut.get((index, False))
+        start_at = first_cut if first_cut is not None else 0
+        end_at = last - last_cut if last_cut is not None else last
+        if first_cut is None and last_cut is None:
+            pieces.append(_Piece(chain, None, None, frozenset(), None, f"chain {index}", index))
+            continue
+        nodes = frozenset(n for n, c in ((chain.start, first_cut), (chain.end, last_cut)) if c is not None)
+        if end_at - start_at < 1:
+            # Too short to leave its junctions: part of them whole (and their unions become one).
+            pieces.append(_Piece(chain, None, None, nodes, min(nodes), f"chain {index}", index))
+            continue
+        body = chain.piece(start_at, end_at)
+        pieces.append(_Piece(body, "open" if first_cut is not None else None, "open" if last_cut is not None else None,
+                             nodes, None, f"chain {index} body", index))
+        if first_cut is not None:
+            stub = chain.piece(0, start_at)
+            pieces.append(_Piece(stub, end_kind(stub, True), "cap", frozenset([chain.start]), chain.start, f"chain {index} start", index))
+        if last_cut is not None:
+            stub = chain.piece(end_at, last)
+            pieces.append(_Piece(stub, "cap", end_kind(stub, False), frozenset([chain.end]), chain.end, f"chain {index} end", index))
+
+    # Groups: each junction node with the pieces anchored to it; whole chains join their nodes'
+    # groups; pieces whose tubes come close to each other (not by design at a shared junction) too.
+    groups = _Groups()
+    for k, piece in enumerate(pieces):
+        if piece.anchor is not None:
+            for node in piece.nodes:
+                groups.join(("node", node), ("node", piece.anchor))
+            groups.join(("piece", k), ("node", piece.anchor))
+        else:
+            groups.find(("piece", k))
+    conflicts = _conflicts(pieces)
+    for a, b in conflicts:
+        groups.join(("piece", a), ("piece", b))
+    retries = 0
+    for _ in range(GLUE_RETRIES + 1):
+        members: dict[object, list[int]] = {}
+        for k in range(len(pieces)):
+            members.setdefault(groups.find(("piece", k)), []).append(k)
+        bodies: list[tuple[TubeMesh, int]] = []
+        united: list[list[tuple[TubeMesh, str]]] = []
+        united_members: list[list[int]] = []
+        for ks in members.values():
+            if len(ks) == 1 and pieces[ks[0]].anchor is None:
+                piece = pieces[ks[0]]
+                bodies.append((_cached_tube(cache, piece.chain, piece.start, piece.end), ks[0]))
+                continue
+            group = []
+            for k in ks:
+                piece = pieces[k]
+                # Inside a union an open end is capped (tagged): the union keeps the ring for gluing.
+                start = "cap" if piece.start == "open" else piece.start
+                end = "cap" if piece.end == "open" else piece.end
+                group.append((_cached_tube(cache, piece.chain, start, end), piece.what))
+            united.append(group)
+            united_members.append(ks)
+        junction_meshes = _junction_solids(united, cache)
+        volume, bad_parts = _assemble(chains, bodies, junction_meshes, folds, raw_folds, len(junction_nodes),
+                                      len(conflicts), retries)
+        if not bad_parts:
+            return volume
+        # Where a union cut into a ring it should have kept (another piece reached the cap), the
+        # bodies glued there join the union instead, and it is done again.
+        retries += 1
+        for part in bad_parts:
+            if part < len(bodies):
+                touched = pieces[bodies[part][1]].nodes
+                keys = [("piece", bodies[part][1])]
+            else:
+                ks = united_members[part - len(bodies)]
+                touched = frozenset().union(*(pieces[k].nodes for k in ks))
+                keys = [("piece", ks[0])]
+            for k, piece in enumerate(pieces):
+                if piece.anchor is None and piece.nodes & touched:
+                    keys.append(("piece", k))
+            for key in keys[1:]:
+                groups.join(keys[0], key)
+    vertices, faces, parts = _union_of_whole_tubes(chains)
+    return CarvingVolume(vertices, faces, parts, tuple(chains), folds, raw_folds, len(junction_nodes), 1, (),
+                         len(conflicts), retries)
+
+
+@dataclass(frozen=True)
+class _Piece:
+    """A piece of a chain: a body between cuts, a stub at a junction, or a whole chain.
+
+    Attributes:
+        start, end: end kinds when built alone (``open`` at a cut, None for the default).
+        nodes: the junction nodes it touches.
+        anchor: the junction node whose union it belongs to by design (None for a body).
+    """
+
+    chain: Chain
+    start: str | None
+    end: str | None
+    nodes: frozenset
+    anchor: int | None
+    what: str
+    source: int = -1  # the chain it is a piece of
+
+
+#: Spines sampled per segment at most (see :func:`_spines`).
+SPINES_PER_SEGMENT = 8
+
+
+def _spines(chain: Chain) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The tube as *spines*: segments from a ring's highest point to its deepest along the normal,
+    at every ring and between rings (as many as make them no farther apart than the ring's width,
+    up to :data:`SPINES_PER_SEGMENT`), each with the half width across plus half the spacing, so
+    that the tube lies within them: tops ``(s, 3)``, bottoms ``(s, 3)``, half widths ``(s,)``."""
+    sections = chain.sections
+    top = chain.points - (sections[..., 1].min(axis=1))[:, None] * chain.normals
+    bottom = chain.points - (sections[..., 1].max(axis=1))[:, None] * chain.normals
+    half = np.abs(sections[..., 0]).max(axis=1)
+    # An end volume reaches one half width beyond the end.
+    ends = half.copy()
+    ends[1:-1] = 0.0
+    if len(top) < 2:
+        return top, bottom, half + ends
+    steps = np.linalg.norm(np.diff(chain.points, axis=0), axis=1)
+    width = np.minimum(half[:-1], half[1:]) * 2.0
+    count = np.clip(np.ceil(steps / np.maximum(width, 1e-300)), 1, SPINES_PER_SEGMENT).astype(np.int64)
+    segment = np.repeat(np.arange(len(steps)), count)
+    s = ((np.arange(len(segment)) - np.repeat(np.cumsum(count) - count, count)) / count[segment])[:, None]
+    tops = np.vstack([(1 - s) * top[segment] + s * top[segment + 1], top[-1:]])
+    bottoms = np.vstack([(1 - s) * bottom[segment] + s * bottom[segment + 1], bottom[-1:]])
+    spacing = np.append(steps[segment] / count[segment], 0.0)
+    halves = np.append((1 - s[:, 0]) * half[segment] + s[:, 0] * half[segment + 1], half[-1])
+    reach = np.append((1 - s[:, 0]) * ends[segment] + s[:, 0] * ends[segment + 1], ends[-1])
+    return tops, bottoms, halves + 0.5 * np.maximum(spacing, np.roll(spacing, 1)) + reach
+
+
+def _segment_distances(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
+    """Distances ``(k,)`` between segments ``p0 p1`` and ``q0 q1`` (``(k, 3)`` each)."""
+    u, v, w = p1 - p0, q1 - q0, p0 - q0
+    a, b, c = np.einsum("ij,ij->i", u, u), np.einsum("ij,ij->i", u, v), np.einsum("ij,ij->i", v, v)
+    d, e = np.einsum("ij,ij->i", u, w), np.einsum("ij,ij->i", v, w)
+    denominator = a * c - b * b
+    s = np.where(denominator > 1e-300, (b * e - c * d) / np.where(denominator > 1e-300, denominator, 1.0), 0.0)
+    s = np.clip(s, 0.0, 1.0)
+    t_ = np.where(c > 1e-300, (b * s + e) / np.where(c > 1e-300, c, 1.0), 0.0)
+    t_ = np.clip(t_, 0.0, 1.0)
+    s = np.where(a > 1e-300, np.clip((b * t_ - d) / np.where(a > 1e-300, a, 1.0), 0.0, 1.0), 0.0)
+    return np.linalg.norm(p0 + s[:, None] * u - q0 - t_[:, None] * v, axis=1)
+
+
+def _conflicts(pieces: list[_Piece]) -> list[tuple[int, int]]:
+    """Pairs of pieces whose tubes may touch without sharing a junction: two pieces conflict
+    where spines of theirs (see :func:`_spines`) come within :data:`SEPARATION` times the sum of
+    their half widths of each other."""
+    from scipy.spatial import cKDTree
+
+    tops, bottoms, halves, owners = [], [], [], []
+    for k, piece in enumerate(pieces):
+        top, bottom, half = _spines(piece.chain)
+        tops.append(top)
+        bottoms.append(bottom)
+        halves.append(half)
+        owners.append(np.full(len(top), k))
+    top, bottom, half, owner = np.concatenate(tops), np.concatenate(bottoms), np.concatenate(halves), np.concatenate(owners)
+    if len(top) < 2:
+        return []
+    middle = 0.5 * (top + bottom)
+    radius = 0.5 * np.linalg.norm(top - bottom, axis=1) + SEPARATION * half
+    pairs = cKDTree(middle).query_pairs(r=2.0 * float(radius.max()), output_type="ndarray")
+    if len(pairs) == 0:
+        return []
+    i, j = pairs[:, 0], pairs[:, 1]
+    keep = (owner[i] != owner[j]) & (np.linalg.norm(middle[i] - middle[j], axis=1) < radius[i] + radius[j])
+    i, j = i[keep], j[keep]
+    close = _segment_distances(top[i], bottom[i], top[j], bottom[j]) < SEPARATION * (half[i] + half[j])
+    found = set()
+    for a, b in zip(owner[i[close]].tolist(), owner[j[close]].tolist()):
+        if pieces[a].source == pieces[b].source:
+            continue  # pieces of one chain meet at their shared rings only
+        if pieces[a].nodes & pieces[b].nodes:
+            continue  # designed neighbours at a shared junction: the trim keeps them apart
+        if pieces[a].anchor is not None and pieces[a].anchor == pieces[b].anchor:
+            continue
+        found.add((min(a, b), max(a, b)))
+    return sorted(found)
+
+
+def _cached_tube(cache: SweepCache | None, chain: Chain, start: str | None, end: str | None) -> TubeMesh:
+    if cache is None:
+        return tube_mesh(chain, start, end)
+    key = ("tube", chain.points.tobytes(), chain.sections.tobytes(), chain.normals.tobytes(), chain.loop, start, end)
+    hit = cache.get(key)
+    if hit is None:
+        hit = tube_mesh(chain, start, end)
+        cache.put(key, hit)
+    return hit
+
+
+def _junction_solids(groups: list[list[tuple[TubeMesh, str]]], cache: SweepCache | None
+                     ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """The union of each group's pieces: ``(vertices, faces, is_cap)`` each."""
+    results = []
+    for members in groups:
+        key = None
+        if cache is not None:
+            key = ("junction",) + tuple((m.vertices.tobytes(), m.faces.tobytes()) for m, _ in members)
+            hit = cache.get(key)
+            if hit is not None:
+                results.append(hit)
+                continue
+        solids = [_solid(tube, k, f"the {what}") for k, (tube, what) in enumerate(members)]
+        union = manifold3d.Manifold.batch_boolean(solids, manifold3d.OpType.Add) if len(solids) > 1 else solids[0]
+        if union.status() != manifold3d.Error.NoError:
+            raise VolumeError(f"the junction of {len(members)} tube pieces is not a valid solid ({union.status().name})")
+        out = union.to_mesh64()
+        vertices = np.asarray(out.vert_properties, dtype=np.float64)[:, :3]
+        faces = np.asarray(out.tri_verts, dtype=np.int64)
+        is_cap = np.asarray(out.face_id, dtype=np.uint64) == np.uint64(CAP_ID)
+        result = (vertices, faces, is_cap)
+        if cache is not None:
+            cache.put(key, result)
+        results.append(result)
+    return results
+
+
+def _assemble(chains: list[Chain], bodies: list[tuple[TubeMesh, int]],
+              junctions: list[tuple[np.ndarray, np.ndarray, np.ndarray]], folds: int, raw_folds: int,
+              junction_count: int, conflicts: int = 0, retries: int = 0) -> tuple[CarvingVolume, list[int]]:
+    """Glue bodies and junction solids at their shared rings into one mesh (exact vertex match).
+
+    Returns:
+        The volume, and the parts (bodies first, then unions) with edges that did not close
+        (empty when the mesh is closed).
+    """
+    vertices: list[np.ndarray] = []
+    faces: list[np.ndarray] = []
+    parts: list[np.ndarray] = []
+    tubes: list[tuple[np.ndarray, np.ndarray]] = []
+    offset = 0
+    for part, (tube, _) in enumerate(bodies):
+        vertices.append(tube.vertices)
+        faces.append(tube.faces + offset)
+        parts.append(np.full(len(tube.faces), part))
+        offset += len(tube.vertices)
+        tubes.append((tube.vertices, tube.faces))
+    for k, (v, f, is_cap) in enumerate(junctions):
+        vertices.append(v)
+        faces.append(f[~is_cap] + offset)
+        parts.append(np.full(int((~is_cap).sum()), len(bodies) + k))
+        offset += len(v)
+        tubes.append((v, f))
+    all_vertices = np.concatenate(vertices) if vertices else np.zeros((0, 3))
+    all_faces = np.concatenate(faces) if faces else np.zeros((0, 3), dtype=np.int64)
+    all_parts = np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
+    welded_vertices, welded_faces = _weld_boundaries(all_vertices, all_faces)
+    bad = _unclosed_parts(welded_faces, len(welded_vertices), all_parts)
+    volume = CarvingVolume(welded_vertices, welded_faces, all_parts, tuple(chains), folds, raw_folds, junction_count,
+                           0, tuple(tubes), conflicts, retries)
+    return volume, bad
+
+
+def _unclosed_parts(faces: np.ndarray, vertex_count: int, parts: np.ndarray) -> list[int]:
+    """The parts with an edge that is not shared by exactly two faces running opposite ways."""
+    if len(faces) == 0:
+        return []
+    a = faces.ravel()
+    b = np.roll(faces, -1, axis=1).ravel()
+    n = vertex_count + 1
+    key = a * n + b
+    order = np.argsort(key, kind="stable")
+    ordered = key[order]
+    repeated = np.zeros(len(key), dtype=bool)
+    same = ordered[1:] == ordered[:-1]
+    repeated[order[1:][same]] = True
+    repeated[order[:-1][same]] = True
+    twinless = ~np.isin(b * n + a, key)
+    bad = repeated | twinless
+    return sorted(set(np.repeat(parts, 3)[bad].tolist()))
+
+
+def _weld_boundaries(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Merge the vertices of open boundaries that lie at exactly the same place (the rings where
+    a body meets a junction solid). Only boundary vertices are merged: elsewhere coincident
+    vertices of one piece (thin blades meeting in a junction) must stay apart."""
+    if len(faces) == 0:
+        return vertices, faces
+    a = faces.ravel()
+    b = np.roll(faces, -1, axis=1).ravel()
+    n = len(vertices) + 1
+    key = a * n + b
+    open_edge = ~np.isin(b * n + a, key)
+    boundary = distinct(np.concatenate([a[open_edge], b[open_edge]]))
+    if len(boundary) == 0:
+        return vertices, faces
+    _, first, inverse = np.unique(vertices[boundary], axis=0, return_index=True, return_inverse=True)
+    target = np.arange(len(vertices))
+    target[boundary] = boundary[first[inverse.ravel()]]
+    used, compact = np.unique(target[faces].ravel(), return_inverse=True)
+    return vertices[used], compact.reshape(-1, 3)
+
+
+def _union_of_whole_tubes(chains: list[Chain]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The fallback: every chain as a whole closed tube, united by manifold3d."""
+    solids = [_solid(tube_mesh(chain), k, f"chain {k}'s tube") for k, chain in enumerate(chains)]
+    union = manifold3d.Manifold.batch_boolean(solids, manifold3d.OpType.Add) if len(solids) > 1 else solids[0]
+    if union.status() != manifold3d.Error.NoError:
+        raise VolumeError(f"the union of the crack's tubes is not a valid solid ({union.status().name})")
+    out = union.to_mesh64()
+    vertices = np.asarray(out.vert_properties, dtype=np.float64)[:, :3]
+    faces = np.asarray(out.tri_verts, dtype=np.int64)
+    return vertices, faces, np.zeros(len(faces), dtype=np.int64)

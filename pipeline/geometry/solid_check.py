@@ -1,0 +1,369 @@
+"""An independent validity check for triangle meshes meant as solids (numpy only; no manifold3d).
+
+A closed mesh bounds a valid solid only if no two of its triangles cross. manifold3d does not
+check this and gives wrong Booleans silently when it happens, so crackle checks its carving
+volumes itself: exact triangle-triangle intersection tests (Möller's interval test, with a
+coplanar fallback) on the candidate pairs a uniform grid finds. Triangles that share an edge or a
+vertex are tested for crossing away from what they share.
+
+Faces carry a *part* label (one tube, one junction): a crossing inside one part is a
+self-intersection (a fold), a crossing between two parts an overlap.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.geometry.surface import distinct
+
+#: Triangles whose height is below this share of the mesh's size count as slivers (segments).
+SLIVER = 1e-6
+#: Distances below this share of the mesh's size count as touching. The vertices a Boolean engine
+#: computes where surfaces meet carry errors of about this size (measured: a manifold3d union of
+#: glass blades with rims 4e-8 apart, crossing 1.5e-8 deep); a crossing that shallow changes the
+#: carved volume by far less than any tolerance a user could see.
+TOUCHING = 1e-8
+#: Cap on (triangle, grid cell) incidences: the grid coarsens until it fits (bounded memory and time).
+MAX_INCIDENCES = 4_000_000
+
+
+@dataclass(frozen=True)
+class IntersectionReport:
+    """Crossing triangle pairs of a mesh.
+
+    Attributes:
+        pairs: ``(k, 2)`` int64 face indices of crossing pairs (first < second).
+        parts: ``(m,)`` the part label of every face.
+    """
+
+    pairs: np.ndarray
+    parts: np.ndarray
+
+    @property
+    def self_intersections(self) -> np.ndarray:
+        """Pairs within one part."""
+        return self.pairs[self.parts[self.pairs[:, 0]] == self.parts[self.pairs[:, 1]]]
+
+    @property
+    def overlaps(self) -> np.ndarray:
+        """Pairs between two parts."""
+        return self.pairs[self.parts[self.pairs[:, 0]] != self.parts[self.pairs[:, 1]]]
+
+    def folded_parts(self) -> np.ndarray:
+        """Part labels with a self-intersection."""
+        return distinct(self.parts[self.self_intersections[:, 0]])
+
+    def overlapping_parts(self) -> np.ndarray:
+        """``(j, 2)`` pairs of part labels that overlap."""
+        if len(self.overlaps) == 0:
+            return np.zeros((0, 2), dtype=np.int64)
+        a, b = self.parts[self.overlaps[:, 0]], self.parts[self.overlaps[:, 1]]
+        return np.unique(np.column_stack([np.minimum(a, b), np.maximum(a, b)]), axis=0)
+
+    @property
+    def valid(self) -> bool:
+        return len(self.pairs) == 0
+
+    def summary(self, part_count: int | None = None) -> dict[str, object]:
+        """For ``crackle carve --check-volume``."""
+        folded = self.folded_parts()
+        overlapping = self.overlapping_parts()
+        parts = int(part_count if part_count is not None else (self.parts.max() + 1 if len(self.parts) else 0))
+        return {
+            "valid": self.valid, "parts": parts, "crossing_triangle_pairs": int(len(self.pairs)),
+            "self_intersecting_parts": int(len(folded)), "self_intersecting_pairs": int(len(self.self_intersections)),
+            "overlapping_part_pairs": int(len(overlapping)), "overlapping_pairs": int(len(self.overlaps)),
+        }
+
+
+def candidate_pairs(corners: np.ndarray, cell: float | None = None) -> np.ndarray:
+    """Pairs of triangles whose bounding boxes overlap: ``(k, 2)`` int64, first < second.
+
+    Args:
+        corners: ``(m, 3, 3)`` triangle corners.
+        cell: grid cell size (default: the median bounding-box extent; measured fastest on
+            carving volumes, whose long thin strips make larger cells crowded and smaller ones
+            long to fill).
+    """
+    m = len(corners)
+    if m < 2:
+        return np.zeros((0, 2), dtype=np.int64)
+    low, high = corners.min(axis=1), corners.max(axis=1)
+    extent = float(np.max(high.max(axis=0) - low.min(axis=0)))
+    tiny = 1e-12 * max(extent, 1e-300)
+    low, high = low - tiny, high + tiny
+    if cell is None:
+        cell = float(np.median((high - low).max(axis=1)))
+    cell = max(cell, extent / 2048.0, 1e-300)
+    origin = low.min(axis=0)
+    first = np.floor((low - origin) / cell).astype(np.int64)
+    last = np.floor((high - origin) / cell).astype(np.int64)
+    span = last - first + 1
+    count = span.prod(axis=1)
+    while int(count.sum()) > MAX_INCIDENCES:  # huge triangles among tiny ones: coarser cells
+        cell *= 2.0
+        first = np.floor((low - origin) / cell).astype(np.int64)
+        last = np.floor((high - origin) / cell).astype(np.int64)
+        span = last - first + 1
+        count = span.prod(axis=1)
+    triangle = np.repeat(np.arange(m), count)
+    offset = np.arange(len(triangle)) - np.repeat(np.cumsum(count) - count, count)
+    sy, sz = span[triangle, 1], span[triangle, 2]
+    cx = first[triangle, 0] + offset // (sy * sz)
+    cy = first[triangle, 1] + (offset // sz) % sy
+    cz = first[triangle, 2] + offset % sz
+    size = last.max(axis=0) + 2
+    key = (cx * size[1] + cy) * size[2] + cz
+    order = np.argsort(key, kind="stable")
+    key, triangle = key[order], triangle[order]
+    boundaries = np.flatnonzero(np.concatenate([[True], key[1:] != key[:-1], [True]]))
+    group_size = np.diff(boundaries)
+    group_start = boundaries[:-1]
+    busy = group_size > 1
+    group_size, group_start = group_size[busy], group_start[busy]
+    # Every pair within every cell: the member at rank r pairs with the members after it.
+    member_group = np.repeat(np.arange(len(group_size)), group_size)
+    member = _ranges(group_start, group_size)
+    rank = member - group_start[member_group]
+    after = group_size[member_group] - 1 - rank
+    if after.sum() == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    left = np.repeat(member, after)
+    right = left + 1 + (np.arange(len(left)) - np.repeat(np.cumsum(after) - after, after))
+    a, b = triangle[left], triangle[right]
+    pairs = np.column_stack([np.minimum(a, b), np.maximum(a, b)])
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    pairs = distinct(pairs[:, 0] * m + pairs[:, 1])
+    pairs = np.column_stack([pairs // m, pairs % m])
+    overlap = np.all((low[pairs[:, 0]] <= high[pairs[:, 1]]) & (low[pairs[:, 1]] <= high[pairs[:, 0]]), axis=1)
+    return pairs[overlap]
+
+
+def _ranges(starts: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+    """``concatenate([arange(s, s + n) for s, n in zip(starts, sizes)])``, vectorized."""
+    return np.repeat(starts, sizes) + (np.arange(int(sizes.sum())) - np.repeat(np.cumsum(sizes) - sizes, sizes))
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.cross(a, b)
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.einsum("ij,ij->i", a, b)
+
+
+def triangles_cross(first: np.ndarray, second: np.ndarray, tolerance: float) -> np.ndarray:
+    """Whether each pair of triangles crosses: ``(k,)`` bool.
+
+    Args:
+        first, second: ``(k, 3, 3)`` triangles.
+        tolerance: distances below this count as touching, not crossing (object units).
+
+    Two triangles cross when their intersection has positive length (Möller's interval test on
+    the line where their planes meet), or, when they are coplanar and face the same way, when they
+    overlap with positive area. Triangles that touch at a point or along a shared edge, or lie on
+    each other facing opposite ways (touching sheets), do not cross.
+    """
+    k = len(first)
+    result = np.zeros(k, dtype=bool)
+    if k == 0:
+        return result
+    n1 = _cross(first[:, 1] - first[:, 0], first[:, 2] - first[:, 0])
+    n2 = _cross(second[:, 1] - second[:, 0], second[:, 2] - second[:, 0])
+    l1 = np.linalg.norm(n1, axis=1)
+    l2 = np.linalg.norm(n2, axis=1)
+    good = (l1 > 0) & (l2 > 0)
+    n1 = n1 / np.where(l1 > 0, l1, 1.0)[:, None]
+    n2 = n2 / np.where(l2 > 0, l2, 1.0)[:, None]
+    # Signed distances of each triangle's corners to the other's plane.
+    d1 = np.einsum("kij,kj->ki", first - second[:, :1], n2)   # first's corners vs second's plane
+    d2 = np.einsum("kij,kj->ki", second - first[:, :1], n1)
+    d1 = np.where(np.abs(d1) < tolerance, 0.0, d1)
+    d2 = np.where(np.abs(d2) < tolerance, 0.0, d2)
+    separated = (np.all(d1 > 0, axis=1) | np.all(d1 < 0, axis=1) | np.all(d2 > 0, axis=1) | np.all(d2 < 0, axis=1))
+    coplanar = np.all(d1 == 0, axis=1) | np.all(d2 == 0, axis=1)
+    # Interiors cross only where each triangle has corners strictly on both sides of the other's
+    # plane; otherwise they touch (along an edge, at a corner), as two sheets of one solid may.
+    mixed = ((d1 > 0).any(axis=1) & (d1 < 0).any(axis=1)) & ((d2 > 0).any(axis=1) & (d2 < 0).any(axis=1))
+    general = good & ~separated & ~coplanar & mixed
+    if general.any():
+        index = np.flatnonzero(general)
+        direction = _cross(n1[index], n2[index])
+        length = np.linalg.norm(direction, axis=1)
+        direction = direction / np.where(length > 0, length, 1.0)[:, None]
+        a0, a1 = _interval(first[index], d1[index], direction)
+        b0, b1 = _interval(second[index], d2[index], direction)
+        overlap = np.minimum(a1, b1) - np.maximum(a0, b0)
+        result[index] = overlap > tolerance
+    # Coplanar triangles matter only facing the same way (a region covered twice: winding number
+    # 2 on one side); facing opposite ways they are touching sheets, which enclose nothing.
+    same_way = _dot(n1, n2) > 0
+    if (good & coplanar & ~separated & same_way).any():
+        index = np.flatnonzero(good & coplanar & ~separated & same_way)
+        result[index] = _coplanar_overlap(first[index], second[index], n1[index], tolerance)
+    return result
+
+
+def _interval(triangle: np.ndarray, distance: np.ndarray, direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The interval ``[lo, hi]`` along ``direction`` where each triangle meets the other's plane,
+    from the corners' signed distances ``(k, 3)`` to that plane."""
+    projection = np.einsum("kij,kj->ki", triangle, direction)
+    k = len(triangle)
+    values = np.full((k, 6), np.nan)
+    for slot, (i, j) in enumerate(((0, 1), (1, 2), (2, 0))):
+        di, dj = distance[:, i], distance[:, j]
+        crossing = (di * dj < 0)
+        t = np.where(crossing, di / np.where(crossing, di - dj, 1.0), 0.0)
+        values[:, slot] = np.where(crossing, projection[:, i] + t * (projection[:, j] - projection[:, i]), np.nan)
+        values[:, 3 + slot] = np.where(di == 0, projection[:, i], np.nan)  # corners on the plane
+    return np.nanmin(values, axis=1), np.nanmax(values, axis=1)
+
+
+def _coplanar_overlap(first: np.ndarray, second: np.ndarray, normal: np.ndarray, tolerance: float) -> np.ndarray:
+    """Whether coplanar triangles overlap with positive area (edges crossing properly, or one's
+    interior point inside the other)."""
+    axis = np.argmax(np.abs(normal), axis=1)
+    keep = np.array([[1, 2], [2, 0], [0, 1]])[axis]
+    a = np.take_along_axis(first, keep[:, None, :].repeat(3, 1), axis=2)
+    b = np.take_along_axis(second, keep[:, None, :].repeat(3, 1), axis=2)
+    result = np.zeros(len(first), dtype=bool)
+
+    def orient(p: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+        return (q[:, 0] - p[:, 0]) * (r[:, 1] - p[:, 1]) - (q[:, 1] - p[:, 1]) * (r[:, 0] - p[:, 0])
+
+    scale = tolerance * np.maximum(np.abs(a).max(axis=(1, 2)), 1.0)
+    for i in range(3):
+        p, q = a[:, i], a[:, (i + 1) % 3]
+        for j in range(3):
+            r, s = b[:, j], b[:, (j + 1) % 3]
+            o1, o2, o3, o4 = orient(p, q, r), orient(p, q, s), orient(r, s, p), orient(r, s, q)
+            result |= (o1 * o2 < -scale ** 2) & (o3 * o4 < -scale ** 2)
+
+    def inside(point: np.ndarray, triangle: np.ndarray) -> np.ndarray:
+        w = [orient(triangle[:, i], triangle[:, (i + 1) % 3], point) for i in range(3)]
+        return (np.all(np.stack(w) > scale ** 2, axis=0) | np.all(np.stack(w) < -scale ** 2, axis=0))
+
+    result |= inside(a.mean(axis=1), b) | inside(b.mean(axis=1), a)
+    return result
+
+
+def crossing_pairs(vertices: np.ndarray, faces: np.ndarray, parts: np.ndarray | None = None,
+                   tolerance: float | None = None) -> IntersectionReport:
+    """Every pair of faces of a mesh that cross each other.
+
+    Args:
+        vertices: ``(n, 3)``.
+        faces: ``(m, 3)``.
+        parts: ``(m,)`` part label of every face (default: all one part).
+        tolerance: touching closer than this is not crossing (default :data:`TOUCHING` of the
+            mesh size).
+
+    Faces that share vertices are tested only for crossing away from what they share: two faces
+    sharing an edge never cross (folded flat they are touching sheets); faces sharing one vertex
+    cross if the edge opposite that vertex in one passes through the other. Faces thinner
+    than the tolerance (slivers) are left out.
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    parts = np.zeros(len(faces), dtype=np.int64) if parts is None else np.asarray(parts, dtype=np.int64)
+    if len(faces) < 2:
+        return IntersectionReport(np.zeros((0, 2), dtype=np.int64), parts)
+    size = float(np.linalg.norm(np.ptp(vertices, axis=0))) or 1.0
+    tolerance = TOUCHING * size if tolerance is None else tolerance
+    corners = vertices[faces]
+    # A triangle thinner than the tolerance is a segment (Boolean engines leave such slivers):
+    # it encloses nothing and cannot cross anything in a way that matters.
+    edges = np.linalg.norm(corners - np.roll(corners, -1, axis=1), axis=2).max(axis=1)
+    area2 = np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
+    solid_faces = area2 > SLIVER * size * np.maximum(edges, 1e-300)
+    pairs = candidate_pairs(corners)
+    pairs = pairs[solid_faces[pairs[:, 0]] & solid_faces[pairs[:, 1]]]
+    if len(pairs) == 0:
+        return IntersectionReport(pairs, parts)
+    fa, fb = faces[pairs[:, 0]], faces[pairs[:, 1]]
+    shared = (fa[:, :, None] == fb[:, None, :])
+    shared_count = shared.any(axis=2).sum(axis=1)
+    crossing = np.zeros(len(pairs), dtype=bool)
+    disjoint = shared_count == 0
+    crossing[disjoint] = triangles_cross(corners[pairs[disjoint, 0]], corners[pairs[disjoint, 1]], tolerance)
+    one = np.flatnonzero(shared_count == 1)
+    if len(one):
+        crossing[one] = _cross_beyond_shared_vertex(corners, pairs[one], shared[one], tolerance)
+    # Neighbours across an edge never cross: folded flat onto each other they are two sheets of
+    # opposite orientation, which leave the winding number 0 or 1 everywhere (a zero-volume fin,
+    # as Boolean engines leave where two solids touch).
+    return IntersectionReport(pairs[crossing], parts)
+
+
+def _cross_beyond_shared_vertex(corners: np.ndarray, pairs: np.ndarray, shared: np.ndarray, tolerance: float) -> np.ndarray:
+    """Faces sharing exactly one vertex cross when the edge of one opposite the shared vertex
+    passes through the other triangle (or the other way round)."""
+    a, b = corners[pairs[:, 0]], corners[pairs[:, 1]]
+    ia = np.argmax(shared.any(axis=2), axis=1)  # the shared corner's index in a
+    ib = np.argmax(shared.any(axis=1), axis=1)  # ... in b
+    rows = np.arange(len(pairs))
+
+    def opposite_edge(triangle: np.ndarray, corner: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return triangle[rows, (corner + 1) % 3], triangle[rows, (corner + 2) % 3]
+
+    result = np.zeros(len(pairs), dtype=bool)
+    for edge_of, other in ((opposite_edge(a, ia), b), (opposite_edge(b, ib), a)):
+        p, q = edge_of
+        result |= _segment_through_triangle(p, q, other, tolerance)
+    return result
+
+
+def _segment_through_triangle(p: np.ndarray, q: np.ndarray, triangle: np.ndarray, tolerance: float) -> np.ndarray:
+    """Whether segments ``p q`` (``(k, 3)`` each) pass through the interiors of the triangles."""
+    e1 = triangle[:, 1] - triangle[:, 0]
+    e2 = triangle[:, 2] - triangle[:, 0]
+    normal = _cross(e1, e2)
+    length = np.linalg.norm(normal, axis=1)
+    normal = normal / np.where(length > 0, length, 1.0)[:, None]
+    dp = _dot(p - triangle[:, 0], normal)
+    dq = _dot(q - triangle[:, 0], normal)
+    proper = (dp > tolerance) & (dq < -tolerance) | (dp < -tolerance) & (dq > tolerance)
+    t = np.where(proper, dp / np.where(proper, dp - dq, 1.0), 0.0)
+    point = p + t[:, None] * (q - p)
+    # Barycentric inside test with a margin, so touching an edge does not count.
+    v0, v1, v2 = e1, e2, point - triangle[:, 0]
+    d00, d01, d11 = _dot(v0, v0), _dot(v0, v1), _dot(v1, v1)
+    d20, d21 = _dot(v2, v0), _dot(v2, v1)
+    denominator = np.where(np.abs(d00 * d11 - d01 * d01) > 0, d00 * d11 - d01 * d01, 1.0)
+    v = (d11 * d20 - d01 * d21) / denominator
+    w = (d00 * d21 - d01 * d20) / denominator
+    u = 1.0 - v - w
+    margin = 1e-9
+    return proper & (u > margin) & (v > margin) & (w > margin)
+
+
+def winding_numbers(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, chunk: int = 2_000_000) -> np.ndarray:
+    """The generalized winding number of a triangle mesh at each point: ``(k,)`` float64.
+
+    About 1 inside a closed outward mesh, 0 outside, above 1 where parts overlap or fold; it needs
+    no Boolean engine, so tests use it as an independent truth (Jacobson et al. 2013: the sum of
+    the signed solid angles of the faces over 4 pi, by Van Oosterom and Strackee's formula).
+
+    Args:
+        vertices: ``(n, 3)``.
+        faces: ``(m, 3)``.
+        points: ``(k, 3)`` query points.
+        chunk: point-face pairs evaluated at once (bounds the memory: about 200 bytes each).
+    """
+    corners = np.asarray(vertices, dtype=np.float64)[np.asarray(faces, dtype=np.int64)]
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    result = np.zeros(len(points))
+    step = max(1, chunk // max(len(corners), 1))
+    for start in range(0, len(points), step):
+        p = points[start:start + step]
+        a = corners[None, :, 0] - p[:, None]
+        b = corners[None, :, 1] - p[:, None]
+        c = corners[None, :, 2] - p[:, None]
+        la, lb, lc = np.linalg.norm(a, axis=2), np.linalg.norm(b, axis=2), np.linalg.norm(c, axis=2)
+        numerator = np.einsum("pfi,pfi->pf", a, np.cross(b, c))
+        denominator = (la * lb * lc + np.einsum("pfi,pfi->pf", a, b) * lc + np.einsum("pfi,pfi->pf", b, c) * la
+                       + np.einsum("pfi,pfi->pf", c, a) * lb)
+        result[start:start + step] = 2.0 * np.arctan2(numerator, denominator).sum(axis=1) / (4.0 * np.pi)
+    return result
