@@ -1,25 +1,96 @@
-"""Atomic file writes: a reader never sees half a file, and a failure leaves nothing behind."""
+"""Atomic file writes: a reader never sees half a file, and a failure leaves nothing behind.
+
+A temporary file is written beside the target and renamed onto it. Its name says whose it is
+(``.crackle-tmp.<host>.<pid>.<name>.<random><suffix>``), so that a later write into the same
+folder removes the temporaries of processes on this host that were killed before they could
+clean up (SIGKILL, power loss), and never those of a live process (a farm writes frames into one
+folder from many processes). Files get the permissions the umask gives (``mkstemp`` alone makes
+them 0600, unreadable to the other users of a farm).
+"""
 
 from __future__ import annotations
 
 import os
+import socket
 import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from pipeline.errors import CrackleError
+
+PREFIX = ".crackle-tmp."
+
+
+class OutputError(CrackleError):
+    """An output file cannot be written (disk full, no permission, a folder in the way)."""
+
+
+def _host() -> str:
+    return socket.gethostname().replace(".", "_") or "host"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # another user's live process
+    return True
+
+
+def remove_stale_temporaries(folder: Path) -> list[Path]:
+    """Remove this host's crackle temporaries in ``folder`` whose process has died; returns them."""
+    removed = []
+    host = _host()
+    try:
+        entries = list(Path(folder).glob(PREFIX + "*"))
+    except OSError:
+        return removed
+    for entry in entries:
+        parts = entry.name[len(PREFIX):].split(".")
+        if len(parts) < 3 or parts[0] != host or not parts[1].isdigit():
+            continue
+        if int(parts[1]) != os.getpid() and not _alive(int(parts[1])):
+            try:
+                entry.unlink()
+                removed.append(entry)
+            except OSError:
+                pass
+    return removed
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
 
 @contextmanager
 def replacing(path: Path) -> Iterator[Path]:
     """A temporary path beside ``path`` to write to; on success it is renamed onto ``path``, on
-    failure removed. For writers that want a file name (OpenEXR) rather than bytes."""
+    failure removed. For writers that want a file name (OpenEXR) rather than bytes.
+
+    Raises:
+        OutputError: the folder or the file cannot be written (the message names the file).
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
-    os.close(handle)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        remove_stale_temporaries(path.parent)
+        handle, temporary = tempfile.mkstemp(prefix=f"{PREFIX}{_host()}.{os.getpid()}.{path.stem}.", suffix=path.suffix,
+                                             dir=path.parent)
+        os.close(handle)
+    except OSError as error:
+        raise OutputError(f"{path}: cannot write: {error.strerror or error}") from None
     try:
         yield Path(temporary)
+        os.chmod(temporary, 0o666 & ~_umask())
         os.replace(temporary, path)
+    except OSError as error:
+        Path(temporary).unlink(missing_ok=True)
+        raise OutputError(f"{path}: cannot write: {error.strerror or error}") from None
     except BaseException:
         Path(temporary).unlink(missing_ok=True)
         raise
@@ -30,3 +101,14 @@ def write_atomically(path: Path, content: str | bytes) -> None:
     data = content.encode("utf-8") if isinstance(content, str) else content
     with replacing(path) as temporary:
         temporary.write_bytes(data)
+
+
+def writable_problem(folder: Path) -> str | None:
+    """Why files cannot be created in ``folder`` (None when they can), found by creating one:
+    permission bits alone do not tell (root, read-only mounts, /proc)."""
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as error:
+        return f"cannot create files in {folder}: {error.strerror or error}"
+    return None

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from collections.abc import Sequence
@@ -140,7 +141,22 @@ def _frames(text: str) -> tuple[int, int]:
         first, last = None, None
     if first is None or last is None or first < 0 or last < first:
         raise argparse.ArgumentTypeError(f"expected a frame range A-B with 0 <= A <= B, got {text!r}")
+    from pipeline.validation import frame_range_problem
+
+    problem = frame_range_problem(first, last)
+    if problem:
+        raise argparse.ArgumentTypeError(problem)
     return first, last
+
+
+def _finite(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
 
 
 def _positive(text: str) -> float:
@@ -178,6 +194,7 @@ def command_grow(arguments: argparse.Namespace) -> int:
     out_dir = Path(arguments.output)
     if out_dir.exists() and not out_dir.is_dir():
         raise CrackleError(f"-o {out_dir}: exists and is not a folder; give a folder for the frames")
+    _check_writable_folder(out_dir, "-o")
     template = load_template(_atlas(arguments), arguments.template, arguments.seed)
     loaded = load_mesh(Path(arguments.mesh), repair=arguments.repair)
     mesh = loaded.mesh
@@ -217,6 +234,21 @@ def _resolution(text: str) -> tuple[int, int]:
     return width, height
 
 
+def _check_writable_folder(folder: Path, option: str) -> None:
+    """Fail before any work when ``folder`` (or the nearest existing folder above it) cannot be
+    written: finding out after the geometry and the first render wastes minutes."""
+    from pipeline.atomic import writable_problem
+
+    probe = folder.absolute()
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir():
+        raise CrackleError(f"{option} {folder}: {probe} is a file, not a folder")
+    problem = writable_problem(probe)
+    if problem:
+        raise CrackleError(f"{option} {folder}: {problem}; choose another folder")
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
@@ -254,6 +286,13 @@ def command_render(arguments: argparse.Namespace) -> int:
     out_dir = Path(arguments.out) if arguments.out else Path("renders") / scene.name
     if out_dir.exists() and not out_dir.is_dir():
         raise CrackleError(f"--out {out_dir}: exists and is not a folder")
+    if arguments.resolution:
+        from pipeline.scene.loader import film_problem
+
+        problem = film_problem(*arguments.resolution, list(scene.render.aovs))
+        if problem:
+            raise CrackleError(f"--resolution: {problem}")
+    _check_writable_folder(out_dir, "--out")
     variant = choose_variant(arguments.variant or scene.render.variant)
     summary = render_sequence(scene, frames, out_dir, variant, arguments.resolution, arguments.spp, _atlas(arguments), _progress,
                               arguments.denoise)
@@ -311,7 +350,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="anchor where this ray first hits the surface (e.g. a staff striking ice)")
     carve.add_argument("--toward", type=_vector, required=True, metavar="DX,DY,DZ",
                        help="direction of the pattern's reference axis (projected onto the surface)")
-    carve.add_argument("--scale", type=float, help="object units per pattern unit (default: 0.25 of the "
+    carve.add_argument("--scale", type=_positive, help="object units per pattern unit (default: 0.25 of the "
                        "mesh's bounding-box diagonal, so a template spans about half the object)")
     carve.add_argument("--seed", type=int, help="re-synthesize the template from its recipe with this seed")
     carve.add_argument("--carrier", action="store_true", help="map onto a smooth carrier surface (bumpy meshes)")
@@ -323,7 +362,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="check the carving volume for self-intersections and overlaps (exact triangle tests, "
                             "independent of the Boolean engine); reported in the JSON line, exit 1 if any")
     carve.add_argument("--skeleton-out", metavar="FILE", help="also write the skeleton (as thin ribbons)")
-    carve.add_argument("--time", type=float, metavar="T", help="carve the crack as grown at T seconds (F(T))")
+    carve.add_argument("--time", type=_finite, metavar="T", help="carve the crack as grown at T seconds (F(T))")
     _timing_options(carve)
     carve.add_argument("--atlas", metavar="DIR", help="atlas folder (default: $CRACKLE_ATLAS or the repository's atlas/)")
     carve.set_defaults(run=command_carve)
@@ -341,7 +380,7 @@ def build_parser() -> argparse.ArgumentParser:
     grow.add_argument("--frames", type=_frames, required=True, metavar="A-B", help="frame range, inclusive")
     grow.add_argument("--fps", type=_positive, required=True, metavar="F", help="frames per second (frame n is at n / F s)")
     _timing_options(grow)
-    grow.add_argument("--scale", type=float)
+    grow.add_argument("--scale", type=_positive)
     grow.add_argument("--seed", type=int)
     grow.add_argument("--carrier", action="store_true")
     grow.add_argument("--repair", action="store_true")

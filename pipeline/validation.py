@@ -11,11 +11,60 @@ from __future__ import annotations
 import difflib
 import math
 import re
+import tomllib
 from collections.abc import Callable, Iterable, Mapping
+from pathlib import Path
 from typing import Any
 
 #: Largest whole number the renderers and EXR headers take (a signed 32-bit int).
 INT32_MAX = 2**31 - 1
+#: Most frames one render may have (about 11.5 hours at 24 fps): a range beyond is a typo.
+MAX_FRAME_COUNT = 1_000_000
+
+
+def frame_range_problem(first: int, last: int) -> str | None:
+    """Why frames ``first..last`` cannot be rendered (None when they can): frame numbers go into
+    the EXR header and file names as 32-bit integers."""
+    if last > INT32_MAX:
+        return f"frame numbers must be at most {INT32_MAX} (the EXR header stores them as 32-bit integers), got {last}"
+    if last - first + 1 > MAX_FRAME_COUNT:
+        return (f"{last - first + 1:,} frames is more than one render takes ({MAX_FRAME_COUNT:,}); "
+                "render the sequence in ranges, or check the numbers")
+    return None
+
+
+#: Largest input file read as TOML (a scene or template is a few kB; a recipe atlas a few hundred).
+MAX_TOML_BYTES = 64 * 2**20
+
+
+def read_toml(path: Path, what: str) -> tuple[str, dict[str, Any]]:
+    """The text and document of a TOML file, or a :class:`ValueError` whose message names the
+    file and says how to fix it (the caller raises it as its own error type).
+
+    Every way a file can fail to be TOML ends here: unreadable (missing, a folder, a name too
+    long), too large, not UTF-8, not TOML, nested deeper than the parser can go.
+    """
+    path = Path(path)
+    try:
+        if path.stat().st_size > MAX_TOML_BYTES:
+            raise ValueError(f"{path}: the {what} is {path.stat().st_size / 2**20:.0f} MiB, more than a {what} can be "
+                             f"({MAX_TOML_BYTES // 2**20} MiB); is it the right file?")
+        data = path.read_bytes()
+    except OSError as error:
+        raise ValueError(f"{path}: cannot read the {what}: {error.strerror or error}") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as error:
+        line = data[: error.start].count(b"\n") + 1
+        raise ValueError(f"{path}:{line}: the {what} is not UTF-8 text (byte 0x{data[error.start]:02x} at offset "
+                         f"{error.start}); save it as UTF-8") from None
+    try:
+        document = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise ValueError(f"{path}: not valid TOML: {error}") from None
+    except RecursionError:
+        raise ValueError(f"{path}: not valid TOML for crackle: arrays or tables nested too deeply to read") from None
+    return text, document
 
 
 def did_you_mean(word: Any, choices: Iterable[str]) -> str:

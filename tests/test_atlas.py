@@ -171,8 +171,12 @@ def test_files_that_are_not_toml_or_unreadable(tmp_path: Path) -> None:
     bad.write_text("nodes = [ {")
     with pytest.raises(AtlasError, match=r"bad.toml: not valid TOML"):
         read_template(bad)
-    with pytest.raises(AtlasError, match="cannot read the file"):
+    with pytest.raises(AtlasError, match="missing.toml: cannot read the template: No such file or directory"):
         read_template(tmp_path / "missing.toml")
+    latin = tmp_path / "latin.toml"
+    latin.write_bytes(b'format = "crackle-template-1"\nname = "caf\xe9"\n')
+    with pytest.raises(AtlasError, match=r"latin.toml:2: the template is not UTF-8 text"):
+        read_template(latin)
     empty = tmp_path / "empty.toml"
     empty.write_text("")
     with pytest.raises(AtlasError, match="empty.toml: format: must be"):

@@ -139,6 +139,10 @@ TETRA_FACES = [[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]]
         ([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, "nan"]], TETRA_FACES, "NaN or infinite"),
         ([[0, 0, 0], [1, 0, 0], [2, 0, 0], [0, 0, 1]], TETRA_FACES, "degenerate face"),
         ([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], TETRA_FACES[:3], "not watertight: 3 boundary edges"),
+        # issue 10: one face wound the wrong way; a closed mesh that encloses nothing
+        ([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], TETRA_FACES[:3] + [[0, 2, 3]],
+         r"1 face\(s\) are wound against their neighbours \(first: face 3"),
+        ([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2], [0, 2, 1]], "the mesh encloses no volume"),
     ],
 )
 def test_bad_meshes_are_rejected(tmp_path: Path, vertices: list, faces: list, message: str) -> None:
@@ -497,3 +501,20 @@ def test_a_face_beyond_the_vertices_is_an_error(tmp_path: Path) -> None:
     path.write_text("OFF\n4 4 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 2 1\n3 0 1 3\n3 1 2 3\n3 0 3 7\n")
     with pytest.raises(MeshError, match=r"bad.off: a face refers to vertex 7, but the file has 4 vertices"):
         load_mesh(path)
+
+
+def test_repairing_a_single_triangle_is_a_clear_error(tmp_path: Path) -> None:
+    path = write_off(tmp_path / "bad.off", [[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])
+    with pytest.raises(MeshError, match="bad.off: the mesh encloses no volume"):
+        load_mesh(path, repair=True)
+
+
+def test_mis_wound_faces_blames_the_fewest() -> None:
+    from pipeline.geometry.mesh_files import mis_wound_faces
+
+    box = trimesh.creation.box()
+    faces = box.faces.copy()
+    assert len(mis_wound_faces(faces)) == 0
+    faces[[2, 7]] = faces[[2, 7]][:, ::-1]
+    assert mis_wound_faces(faces).tolist() == [2, 7]
+    assert mis_wound_faces(box.faces[:, ::-1]).tolist() == []  # all inside out is consistent (turned on load)

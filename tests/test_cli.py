@@ -48,7 +48,7 @@ def test_atlas_show_draws_a_png(tmp_path: Path) -> None:
     [
         (["atlas", "show", "glass/stra", "-o", "OUT/x.png"], "did you mean 'star'"),
         (["atlas", "show", "glass/star", "-o", "OUT/x.jpg"], "give a file name ending in .png"),
-        (["atlas", "build", "--recipes", "OUT/none.toml"], "cannot read the file"),
+        (["atlas", "build", "--recipes", "OUT/none.toml"], "none.toml: cannot read the recipe file: No such file or directory"),
     ],
 )
 def test_failures_exit_2_with_a_message_and_no_file(tmp_path: Path, args: list[str], message: str) -> None:

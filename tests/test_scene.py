@@ -69,6 +69,15 @@ BAD_SCENES = {
     "bad_focus_distance.toml": "camera.keys[0].focus_distance: must be a finite number > 0, got -1.0",
     "sphere_with_three_sizes.toml": "objects[1].size: a sphere takes size = [radius] (1 number(s)), got 3",
     "bad_crease_angle.toml": "objects[0].crease_angle: must be a finite number >= 0 and <= 180, got 270",
+    # issue 10: bounded work, every bad input a clear error naming its field
+    "huge_crack_scale.toml": "objects[0].cracks[0].scale: the crack is far larger than its object",
+    "toward_along_normal.toml": "objects[0].cracks[0].toward: toward [0.0, 0.0, 1.0] is zero or along the surface normal",
+    "edits_not_a_list.toml": "objects[0].cracks[0].edits: must be a list of { node, delay, growth_scale } tables, got 5",
+    "version_true.toml": "version: must be 1 (the only scene version this crackle reads), got True",
+    "not_utf8.toml": ":2: the scene is not UTF-8 text (byte 0xe9 at offset 23); save it as UTF-8",
+    "deeply_nested.toml": "not valid TOML for crackle: arrays or tables nested too deeply to read",
+    "camera_through_target.toml": "camera.keys: at frame 24 (t = 1 s) the interpolated camera sits on its target",
+    "camera_up_flips.toml": "camera.keys: at frame 24 (t = 1 s) the interpolated up vector is zero or along the view",
 }
 
 
@@ -161,3 +170,66 @@ def test_object_transforms(tmp_path: Path) -> None:
 def test_unreadable_scene(tmp_path: Path) -> None:
     with pytest.raises(CrackleError, match="cannot read the scene"):
         load_scene(tmp_path / "missing.toml")
+
+
+def test_over_long_paths_are_a_clear_error(tmp_path: Path) -> None:
+    result = run("validate", str(tmp_path / ("x" * 300 + ".toml")))
+    assert result.returncode == 2 and "cannot read the scene: File name too long" in result.stderr
+    assert "Traceback" not in result.stderr
+
+
+def test_a_huge_crack_fails_fast_on_the_command_line(tmp_path: Path) -> None:
+    import time
+
+    started = time.perf_counter()
+    result = subprocess.run([sys.executable, "-m", "pipeline.cli", "carve", str(REPO / "tests" / "data" / "cube.off"),
+                             "--template", "stone/branching", "--at", "0,0,1", "--toward", "1,0,0", "--scale", "1e9",
+                             "-o", str(tmp_path / "out.ply")], capture_output=True, text=True, check=False)
+    assert result.returncode == 2 and "the crack is far larger than its object" in result.stderr
+    assert "use a scale of at most" in result.stderr and not (tmp_path / "out.ply").exists()
+    assert time.perf_counter() - started < 60  # it used to run without end (a bound, not a benchmark)
+
+
+def test_a_crack_that_removes_much_of_its_object_is_reported() -> None:
+    from pipeline.geometry.mesh_files import load_mesh
+    from pipeline.geometry.skeleton import anchor_at
+    from pipeline.stages.cracking import crack_mesh
+
+    mesh = load_mesh(REPO / "tests" / "data" / "cube.off").mesh
+    template = Atlas(ATLAS_ROOT).load("stone/branching")
+    result = crack_mesh(mesh, template, anchor_at(mesh, [0.0, 0.0, 1.0]), np.array([1.0, 0.2, 0.0]), 25.0)
+    assert any("the crack removes" in notice and "% of the object's volume" in notice for notice in result.notices)
+
+
+def test_a_crack_that_removes_the_whole_object_is_an_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    """When the Boolean leaves nothing (a cutter that swallows the object), crack_mesh says so
+    instead of writing an empty mesh marked watertight (what --scale 1000 on a cube once did)."""
+    from pipeline.geometry.carve import CarveError, CrackedMesh
+    from pipeline.geometry.mesh_files import load_mesh
+    from pipeline.geometry.skeleton import anchor_at
+    from pipeline.stages import cracking
+
+    nothing = CrackedMesh(np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), np.zeros(0, dtype=bool), 0.0)
+    monkeypatch.setattr(cracking, "carve", lambda mesh, volume: nothing)
+    mesh = load_mesh(REPO / "tests" / "data" / "cube.off").mesh
+    template = Atlas(ATLAS_ROOT).load("stone/branching")
+    with pytest.raises(CarveError, match="the crack removes the whole object: lower the scale"):
+        cracking.crack_mesh(mesh, template, anchor_at(mesh, [0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]), 0.5)
+
+
+def test_a_crack_without_timing_is_complete_in_a_still_and_one_with_timing_grows(tmp_path: Path) -> None:
+    from pipeline.stages.frames import frame_geometry, prepare
+
+    base = (BAD / "anchor_off_mesh.toml").read_text().replace("at = [0.0, 0.0, 5.0]", "at = [0.0, 0.0, 1.0]")
+    base = base.replace('mesh = "../cube.off"', f'mesh = "{REPO / "tests" / "data" / "cube.off"}"')
+    still = tmp_path / "still.toml"
+    still.write_text(base)
+    growing = tmp_path / "growing.toml"
+    growing.write_text(base + "speed = 1.0\n")
+    crack_faces = []
+    for path in (still, growing):
+        scene = load_scene(path, Atlas(ATLAS_ROOT))
+        objects = frame_geometry(prepare(scene, Atlas(ATLAS_ROOT)), 0.0)
+        crack_faces.append(sum(len(o.crack.faces) for o in objects))
+    assert crack_faces[0] > 0  # the still shows the whole crack at frame 0
+    assert crack_faces[1] == 0  # a growing crack starts at t = 0 with nothing yet

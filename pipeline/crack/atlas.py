@@ -27,7 +27,6 @@ import difflib
 import math
 import os
 import re
-import tomllib
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,6 +40,7 @@ from pipeline.crack.profile import ProfileCurve
 from pipeline.crack.synthesis import synthesize
 from pipeline.crack.template import MATERIALS, CrackTemplate, NodeProfiles
 from pipeline.errors import AtlasError, CrackleError
+from pipeline.validation import read_toml
 
 FORMAT = "crackle.template"
 VERSION = 1
@@ -247,13 +247,9 @@ def read_template(path: Path, expected_key: str | None = None) -> CrackTemplate:
         AtlasError: unreadable file, invalid TOML, or any validation problem.
     """
     try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as error:
-        raise AtlasError(f"{path}: cannot read the file: {error.strerror}") from None
-    try:
-        document = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as error:
-        raise AtlasError(f"{path}: not valid TOML: {error}") from None
+        _, document = read_toml(Path(path), "template")
+    except ValueError as error:
+        raise AtlasError(str(error)) from None
     return template_from_document(document, str(path), expected_key)
 
 
@@ -387,11 +383,9 @@ class Atlas:
 def read_recipes(path: Path) -> list[dict[str, Any]]:
     """The ``[[template]]`` recipes of ``atlas/recipes.toml``."""
     try:
-        document = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except OSError as error:
-        raise AtlasError(f"{path}: cannot read the file: {error.strerror}") from None
-    except tomllib.TOMLDecodeError as error:
-        raise AtlasError(f"{path}: not valid TOML: {error}") from None
+        _, document = read_toml(Path(path), "recipe file")
+    except ValueError as error:
+        raise AtlasError(str(error)) from None
     recipes = document.get("template")
     if not isinstance(recipes, list) or not recipes:
         raise AtlasError(f"{path}: template: needs a list of [[template]] recipes")

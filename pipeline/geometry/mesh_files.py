@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.atomic import write_atomically
+from pipeline.atomic import writable_problem, write_atomically
 from pipeline.errors import MeshError
 from pipeline.geometry.surface import SurfaceMesh, signed_volume
 
@@ -86,6 +86,56 @@ def cap_holes(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.n
     return np.concatenate(new_vertices), all_faces, capped, len(loops)
 
 
+def mis_wound_faces(faces: np.ndarray) -> np.ndarray:
+    """Faces wound against the rest: ``(k,)`` indices, sorted.
+
+    In a consistently oriented closed mesh every directed edge appears once; a face wound the
+    other way repeats the directed edges of its neighbours. Each repeated edge is blamed on the
+    face of the minority orientation of its component (the fewest faces to turn).
+    """
+    faces = np.asarray(faces, dtype=np.int64)
+    a = faces.ravel()
+    b = np.roll(faces, -1, axis=1).ravel()
+    n = int(faces.max()) + 1 if len(faces) else 1
+    key = a * n + b
+    order = np.argsort(key, kind="stable")
+    same = key[order][1:] == key[order][:-1]
+    if not same.any():
+        return np.zeros(0, dtype=np.int64)
+    # Faces on either side of a repeated directed edge disagree; flood orientation from face 0 of
+    # each component over the undirected edges, then report the faces whose winding disagrees.
+    face_of = np.repeat(np.arange(len(faces)), 3)
+    undirected = np.minimum(a, b) * n + np.maximum(a, b)
+    order = np.argsort(undirected, kind="stable")
+    pairs = order.reshape(-1, 2) if len(order) % 2 == 0 and np.all(undirected[order][0::2] == undirected[order][1::2]) else None
+    if pairs is None:
+        return np.zeros(0, dtype=np.int64)  # not a closed 2-manifold: reported by the edge checks instead
+    f0, f1 = face_of[pairs[:, 0]], face_of[pairs[:, 1]]
+    agree = a[pairs[:, 0]] != a[pairs[:, 1]]  # opposite directions: consistent
+    neighbours: list[list[tuple[int, bool]]] = [[] for _ in range(len(faces))]
+    for x, y, ok in zip(f0.tolist(), f1.tolist(), agree.tolist()):
+        neighbours[x].append((y, ok))
+        neighbours[y].append((x, ok))
+    sign = np.zeros(len(faces), dtype=np.int8)
+    wrong: list[int] = []
+    for seed in range(len(faces)):
+        if sign[seed]:
+            continue
+        sign[seed] = 1
+        component, stack = [seed], [seed]
+        while stack:
+            face = stack.pop()
+            for other, ok in neighbours[face]:
+                if not sign[other]:
+                    sign[other] = sign[face] if ok else -sign[face]
+                    component.append(other)
+                    stack.append(other)
+        members = np.array(component)
+        minority = -1 if (sign[members] == -1).sum() <= (sign[members] == 1).sum() else 1
+        wrong.extend(members[sign[members] == minority].tolist())
+    return np.array(sorted(wrong), dtype=np.int64)
+
+
 def read_triangle_off(path: Path) -> tuple[np.ndarray, np.ndarray] | None:
     """A plain triangle OFF file read with numpy alone: ``vertices (n, 3)``, ``faces (m, 3)``.
 
@@ -125,8 +175,6 @@ def load_mesh(path: Path, repair: bool = False) -> LoadedMesh:
         MeshError: unreadable or unknown format, NaN or infinite vertices, degenerate faces,
             non-manifold edges, or holes (without ``repair``); each message names the file.
     """
-    import trimesh  # heavy; only loaders need it
-
     path = Path(path)
     if path.suffix.lower() not in READ_SUFFIXES:
         raise MeshError(f"{path}: unknown mesh format {path.suffix!r}; use one of {', '.join(READ_SUFFIXES)}")
@@ -136,6 +184,8 @@ def load_mesh(path: Path, repair: bool = False) -> LoadedMesh:
     if triangles is not None:
         vertices, faces = triangles
     else:
+        import trimesh  # heavy (1.5 s to import): only the general reader needs it
+
         try:
             loaded = trimesh.load(path, process=False, force="mesh")
         except Exception as error:  # trimesh raises many types for broken files
@@ -164,6 +214,15 @@ def load_mesh(path: Path, repair: bool = False) -> LoadedMesh:
             mesh = SurfaceMesh(vertices, faces)
             if mesh.boundary_edge_count:
                 raise MeshError(f"--repair could not close every hole ({mesh.boundary_edge_count} boundary edges remain)")
+        wrong = mis_wound_faces(mesh.faces)
+        if len(wrong):
+            raise MeshError(f"{len(wrong)} face(s) are wound against their neighbours (first: face {int(wrong[0])}, "
+                            "vertices " + " ".join(str(int(i)) for i in mesh.faces[wrong[0]]) + "); orient the faces "
+                            "consistently (every edge used once in each direction), e.g. with your modeller's 'recalculate normals'")
+        enclosed = abs(signed_volume(mesh.vertices, mesh.faces))
+        if not enclosed > 1e-9 * mesh.scale ** 3:
+            raise MeshError(f"the mesh encloses no volume ({enclosed:.3g} for a size of {mesh.scale:.3g}): it is flat or "
+                            "folded onto itself; a crack needs a solid")
         flipped = False
         if signed_volume(mesh.vertices, mesh.faces) < 0:
             mesh = SurfaceMesh(mesh.vertices, mesh.faces[:, ::-1])
@@ -178,6 +237,14 @@ def check_output_path(path: Path) -> Path:
     path = Path(path)
     if path.suffix.lower() not in WRITE_SUFFIXES:
         raise MeshError(f"-o {path}: cannot write {path.suffix!r}; use one of {', '.join(WRITE_SUFFIXES)}")
+    if path.is_dir():
+        raise MeshError(f"-o {path}: is a folder; give a file name such as {path / 'cracked.ply'}")
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise MeshError(f"-o {path}: the folder {folder} does not exist; create it first")
+    problem = writable_problem(folder)
+    if problem:
+        raise MeshError(f"-o {path}: {problem}; choose another folder")
     return path
 
 

@@ -180,7 +180,11 @@ def walk(mesh: SurfaceMesh, start: SurfacePoint, direction: np.ndarray, length: 
     entry_edge = -1
     truncated = False
     tiny = 1e-12 * mesh.scale
-    while True:
+    # A straightest geodesic crosses each face a bounded number of times per object size walked:
+    # more steps than this means the walk is stuck (round-off at a vertex) and it stops.
+    budget = (len(mesh.faces) + 16) * (4 + int(8 * remaining / mesh.scale))
+    while budget > 0:
+        budget -= 1
         best_t, best_edge, best_s = math.inf, -1, 0.0
         for k in range(3):
             if k == entry_edge:
@@ -303,6 +307,32 @@ def steer(mesh: SurfaceMesh, start: SurfacePoint, direction: np.ndarray, target:
     return _Walk(points, normals, directions, faces, here, np.asarray(heading), truncated)
 
 
+#: How far a crack may reach along its arcs from its root, in sizes (bounding-box diagonals) of the
+#: object: beyond that it wraps the object again and again (and the walk's work grows with it).
+MAX_CRACK_SPAN = 8.0
+
+
+def crack_span_problem(pattern: CrackPattern, scale: float, mesh: SurfaceMesh) -> str | None:
+    """Why ``pattern`` at ``scale`` is too large for ``mesh`` to map (None when it is not).
+
+    The reach is the largest graph distance from the root (pattern units) times ``scale``; a
+    crack reaching more than :data:`MAX_CRACK_SPAN` object sizes would wrap the object many times
+    over, and mapping it costs in proportion (``scale = 1e9`` on a unit box never ended).
+    """
+    if not pattern.arcs:
+        return None
+    distances = pattern.distances_from(0)
+    reach = float(np.max(distances[np.isfinite(distances)])) * scale
+    longest = max(arc.length for arc in pattern.arcs) * scale
+    limit = MAX_CRACK_SPAN * mesh.scale
+    if max(reach, longest) > limit:
+        largest = limit / max(reach / scale, longest / scale)
+        return (f"the crack is far larger than its object: at scale {scale:g} it reaches {max(reach, longest):.3g} "
+                f"object units along its arcs, more than {MAX_CRACK_SPAN:g} times the object's size ({mesh.scale:.3g}); "
+                f"use a scale of at most {largest:.3g}")
+    return None
+
+
 def map_pattern(
     mesh: SurfaceMesh,
     pattern: CrackPattern,
@@ -324,6 +354,9 @@ def map_pattern(
     """
     if not (np.isfinite(scale) and scale > 0):
         raise MeshError(f"scale must be a number > 0, got {scale}")
+    problem = crack_span_problem(pattern, scale, mesh)
+    if problem:
+        raise MeshError(problem)
     n_nodes = pattern.node_count
     nodes = np.full((n_nodes, 3), np.nan)
     node_normals = np.full((n_nodes, 3), np.nan)

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import hashlib
 import math
-import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +19,7 @@ from pipeline import validation as check
 from pipeline.crack.atlas import Atlas
 from pipeline.errors import CrackleError
 from pipeline.geometry.primitives import PRIMITIVE_SIZES, primitive_size_problem
-from pipeline.layers import AOVS
+from pipeline.layers import AOVS, LAYERS
 from pipeline.materials import KINDS
 from pipeline.scene.model import (
     DENOISE_QUALITIES,
@@ -87,13 +86,9 @@ def load_scene(path: Path, atlas: Atlas | None = None) -> Scene:
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as error:
-        raise SceneError(f"{path}: cannot read the scene: {error.strerror}") from None
-    try:
-        document = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as error:
-        raise SceneError(f"{path}: not valid TOML: {error}") from None
+        text, document = check.read_toml(path, "scene")
+    except ValueError as error:
+        raise SceneError(str(error)) from None
     if not document:
         raise SceneError(f"{path}: the scene is empty; it needs at least `version = {VERSION}`, [camera] and [[objects]]")
     problems = Problems(str(path), text)
@@ -118,7 +113,64 @@ def _scene(document: dict, path: Path, problems: Problems, atlas: Atlas) -> Scen
     objects = _objects(document.get("objects"), path, problems, atlas)
     if render is None or camera is None or objects is None or environment is None:
         return None
+    problem = camera_path_problem(camera, render.frames, render.fps)
+    if problem:
+        problems.add("camera.keys", problem)
     return Scene(path, name, seed, render, camera, environment, lights, objects)
+
+
+def camera_path_problem(camera: Camera, frames: tuple[int, int], fps: float) -> str | None:
+    """Why the camera, interpolated between its keys, cannot frame some rendered frame (None when
+    it can): the origin passing through the target, or ``up`` along the view or flipping through
+    zero. Each key may be valid and the path between them not (a blank frame, exit 0, before)."""
+    keys = camera.keys
+    if len(keys) < 2:
+        return None
+    count = frames[1] - frames[0] + 1
+    numbers = np.arange(frames[0], frames[1] + 1) if count <= 100_000 else np.linspace(frames[0], frames[1], 100_000)
+    times = numbers / fps
+    key_times = np.array([k.time for k in keys])
+    segment = np.clip(np.searchsorted(key_times, times, side="left"), 1, len(keys) - 1)
+    a, b = segment - 1, segment
+    span = key_times[b] - key_times[a]
+    s = np.clip((times - key_times[a]) / np.where(span > 0, span, 1.0), 0.0, 1.0)[:, None]
+    origin, target, up = (np.array([getattr(k, name) for k in keys], dtype=np.float64) for name in ("origin", "target", "up"))
+
+    def mix(values: np.ndarray) -> np.ndarray:
+        return values[a] + s * (values[b] - values[a])
+
+    view = mix(target) - mix(origin)
+    length = np.linalg.norm(view, axis=1)
+    size = max(float(np.abs(origin).max()), float(np.abs(target).max()), 1.0)
+    bad = np.flatnonzero(length <= 1e-9 * size)
+    if len(bad):
+        frame = int(numbers[bad[0]])
+        return f"at frame {frame} (t = {times[bad[0]]:.4g} s) the interpolated camera sits on its target; move a key"
+    ups = mix(up)
+    side = np.linalg.norm(np.cross(ups, view / length[:, None]), axis=1)
+    bad = np.flatnonzero(side <= 1e-6 * np.maximum(np.linalg.norm(ups, axis=1), 1e-300))
+    if len(bad):
+        frame = int(numbers[bad[0]])
+        return (f"at frame {frame} (t = {times[bad[0]]:.4g} s) the interpolated up vector is zero or along the view "
+                "(it flips sign between keys, or the view turns onto it); give keys whose up stays on one side")
+    return None
+
+
+#: Most film values (pixels x channels) a frame may need: Dr.Jit indexes arrays with 32-bit
+#: integers, and 16384 x 16384 with every layer (13 channels) crashed it after 55 s and 5 GB.
+MAX_FILM_VALUES = 2**30
+
+
+def film_problem(width: int, height: int, aovs: Any) -> str | None:
+    """Why a film of ``width x height`` with ``aovs`` cannot be rendered (None when it can)."""
+    names = [a for a in aovs if a in LAYERS] if isinstance(aovs, list) else []
+    channels = 5 + sum(len(LAYERS[a].channels) for a in names)  # RGBA and the filter weight, then the AOVs
+    values = width * height * channels
+    if values > MAX_FILM_VALUES:
+        largest = int((MAX_FILM_VALUES / channels) ** 0.5)
+        return (f"{width} x {height} pixels with {channels} channels is {values:,} film values, more than the renderer "
+                f"can allocate ({MAX_FILM_VALUES:,}); render at most about {largest} x {largest}, or fewer AOVs")
+    return None
 
 
 def _render(value: Any, problems: Problems) -> RenderSettings | None:
@@ -137,6 +189,10 @@ def _render(value: Any, problems: Problems) -> RenderSettings | None:
     if not (isinstance(frames, list) and len(frames) == 2 and all(check.is_int(f) for f in frames) and 0 <= frames[0] <= frames[1]):
         problems.add("render.frames", f"must be [first, last] with 0 <= first <= last, got {check.shown(frames)}")
         frames = list(defaults.frames)
+    problem = check.frame_range_problem(frames[0], frames[1])
+    if problem:
+        problems.add("render.frames", problem)
+        frames = list(defaults.frames)
     fps = check.get(problems, "render", table, "fps", check.number, defaults.fps, above=0)
     variant = check.get(problems, "render", table, "variant", check.choice, defaults.variant, choices=VARIANTS, what="variant")
     aovs = table.get("aovs", list(defaults.aovs))
@@ -151,6 +207,9 @@ def _render(value: Any, problems: Problems) -> RenderSettings | None:
     quality = check.get(problems, "render", table, "denoise_quality", check.choice, defaults.denoise_quality,
                         choices=DENOISE_QUALITIES, what="denoiser quality")
     clamp = check.get(problems, "render", table, "clamp", check.number, 0.0, minimum=0)
+    problem = film_problem(resolution[0], resolution[1], aovs)
+    if problem:
+        problems.add("render.resolution", problem)
     return RenderSettings((resolution[0], resolution[1]), spp, depth, (frames[0], frames[1]), float(fps), variant,
                           tuple(a for a in AOVS if a in aovs), sampler, denoise, quality, clamp)
 
@@ -500,10 +559,14 @@ def _cracks(items: Any, where: str, path: Path, problems: Problems, atlas: Atlas
         for key in ("scale", "depth", "speed", "growth_time"):
             values[key] = check.get(problems, at_where, item, key, check.number, None, above=0)
         seed = check.get(problems, at_where, item, "seed", check.integer, None, minimum=0)
-        start_time = check.get(problems, at_where, item, "start_time", check.number, 0.0)
+        start_time = check.get(problems, at_where, item, "start_time", check.number, None)
         carrier = check.get(problems, at_where, item, "carrier", check.boolean, False)
         edits = []
-        for e, edit in enumerate(item.get("edits", [])):
+        edit_items = item.get("edits", [])
+        if not isinstance(edit_items, list):
+            problems.add(f"{at_where}.edits", f"must be a list of {{ node, delay, growth_scale }} tables, got {check.shown(edit_items)}")
+            edit_items = []
+        for e, edit in enumerate(edit_items):
             edit_where = f"{at_where}.edits[{e}]"
             if not isinstance(edit, dict):
                 problems.add(edit_where, "must be a table { node, delay, growth_scale }")
@@ -519,6 +582,6 @@ def _cracks(items: Any, where: str, path: Path, problems: Problems, atlas: Atlas
             edits.append(TimingEdit(node, 0.0 if delay is None else delay, 1.0 if growth is None else growth))
         if toward and (at or ray) and (template or template_file):
             cracks.append(CrackSpec(template, file_path, at, ray, toward, values["scale"], seed, values["speed"],
-                                    values["growth_time"], float(start_time), carrier, tuple(edits), values["depth"]))
+                                    values["growth_time"], None if start_time is None else float(start_time), carrier, tuple(edits), values["depth"]))
     return tuple(cracks)
 

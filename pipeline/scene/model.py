@@ -272,6 +272,13 @@ class TimingEdit:
 
 @dataclass(frozen=True)
 class CrackSpec:
+    """One crack on an object, as the scene gives it.
+
+    Timing: with none of ``speed``, ``growth_time``, ``start_time`` the crack is complete at
+    every frame (a still shows it); giving any of them makes it grow, starting at ``start_time``
+    (0 when not given).
+    """
+
     template: str | None
     template_file: Path | None
     at: tuple[float, float, float] | None
@@ -281,10 +288,15 @@ class CrackSpec:
     seed: int | None = None
     speed: float | None = None
     growth_time: float | None = None
-    start_time: float = 0.0
+    start_time: float | None = None
     carrier: bool = False
     edits: tuple[TimingEdit, ...] = ()
     depth: float | None = None
+
+    @property
+    def grows(self) -> bool:
+        """Whether the crack grows over the frames (any timing field given)."""
+        return self.speed is not None or self.growth_time is not None or self.start_time is not None
 
 
 @dataclass(frozen=True)

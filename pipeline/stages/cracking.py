@@ -18,7 +18,7 @@ from pipeline.crack.synthesis import synthesize
 from pipeline.crack.template import CrackTemplate
 from pipeline.errors import MeshError
 from pipeline.geometry.carrier import carrier_surface, surface_gaps
-from pipeline.geometry.carve import CrackedMesh, carve, object_solid
+from pipeline.geometry.carve import CarveError, CrackedMesh, carve, object_solid
 from pipeline.geometry.mesh_files import load_mesh
 from pipeline.geometry.propagation import (
     TimedTemplate,
@@ -42,6 +42,8 @@ DEFAULT_SCALE = 0.25
 #: Share of folded skeleton segments (before resampling) above which the carrier is suggested:
 #: smooth meshes fold at a few percent of segments (where crossings bunch up), rough ones far more.
 FOLD_NOTICE_FRACTION = 0.05
+#: Share of the object's volume above which a crack's removal is reported (a crack is thin).
+REMOVED_NOTICE_FRACTION = 0.25
 
 
 @dataclass(frozen=True)
@@ -161,6 +163,13 @@ def crack_mesh(mesh: SurfaceMesh, template: CrackTemplate, anchor: SurfacePoint,
         )
     cracked = carve(mesh, volume)
     finished = time.perf_counter()
+    volume_in = signed_volume(mesh.vertices, mesh.faces)
+    if cracked.triangle_count == 0 or cracked.volume <= 1e-9 * volume_in:
+        raise CarveError("the crack removes the whole object: lower the scale (or the depth) so that something is left")
+    removed = 1.0 - cracked.volume / volume_in
+    if removed > REMOVED_NOTICE_FRACTION:
+        notices.append(f"the crack removes {100 * removed:.1f} % of the object's volume: a crack this large breaks it "
+                       "apart rather than cracking it; a smaller scale or depth keeps it whole")
     if any(arc.truncated for arc in skeleton.arcs):
         notices.append("the crack reached an open boundary and stops there")
     seconds = {"map": mapped - started, "sweep": swept - mapped, "boolean": finished - swept, "total": finished - started}

@@ -15,14 +15,14 @@ import manifold3d
 import numpy as np
 
 from pipeline.crack.atlas import Atlas, read_template
-from pipeline.errors import CrackleError
+from pipeline.errors import CrackleError, MeshError
 from pipeline.geometry.carrier import carrier_surface, surface_gaps
 from pipeline.geometry.carve import CrackedMesh, carve, cutter_solid, object_solid
 from pipeline.geometry.mesh_files import load_mesh
 from pipeline.geometry.object_frame import ObjectFrame, apply_transform, posed
 from pipeline.geometry.primitives import primitive_mesh
 from pipeline.geometry.propagation import TimedTemplate, instance, instance_skeleton
-from pipeline.geometry.skeleton import Skeleton, anchor_at, map_pattern
+from pipeline.geometry.skeleton import Skeleton, anchor_at, crack_span_problem, map_pattern
 from pipeline.geometry.surface import SurfaceMesh
 from pipeline.geometry.carving_volume import SweepCache, carving_volume
 from pipeline.scene.model import Material, Scene, SceneError, SceneObject
@@ -77,35 +77,57 @@ def prepare(scene: Scene, atlas: Atlas | None = None) -> tuple[PreparedObject, .
         cracks = []
         for k, crack in enumerate(spec.cracks):
             at = f"{where}.cracks[{k}]"
+            # Each step's errors are reported under the field that caused them.
+            anchor_field = "at" if crack.at is not None else "ray"
+            field_name = "template_file" if crack.template_file else "template"
             try:
                 template = read_template(crack.template_file) if crack.template_file else load_template(atlas, crack.template, crack.seed)
+                field_name = anchor_field
                 point = apply_transform(to_object, np.array(crack.at)) if crack.at is not None else None
                 ray = (np.concatenate([apply_transform(to_object, np.array(crack.ray[:3])), linear @ np.array(crack.ray[3:])])
                        if crack.ray is not None else None)
                 anchor = resolve_anchor(mesh, point, ray)
+                field_name = "scale"
                 scale = crack.scale / spec.scale if crack.scale else DEFAULT_SCALE * mesh.scale
+                span = crack_span_problem(template.pattern, scale, mesh)
+                if span:
+                    raise MeshError(span + (" (in world units: divide by the object's scale)" if spec.scale != 1.0 else ""))
+                field_name = "depth"
                 if crack.depth:
                     # Deepest cross section (at the root) made ``depth`` deep, in world units.
                     root_depth = max(c.depth for c in template.profiles[0].curves) * scale
                     template = template.with_depth_scaled(crack.depth / spec.scale / root_depth)
+                field_name = "speed"
                 speed = crack.speed / spec.scale if crack.speed else None
                 timing = default_timing(template, scale, speed, crack.growth_time)
-                if crack.start_time:
+                field_name = "start_time"
+                if not crack.grows:
+                    # No timing fields: complete at every frame (finished a moment before t = 0).
+                    timing = timing.delayed(0, -timing.end_time - 1.0)
+                elif crack.start_time:
                     timing = timing.delayed(0, crack.start_time)
+                field_name = "edits"
                 for edit in crack.edits:
                     if edit.delay:
                         timing = timing.delayed(edit.node, edit.delay)
                     if edit.growth_scale != 1.0:
                         timing = timing.growth_scaled(edit.node, edit.growth_scale)
+                field_name = "carrier"
                 surface, start = mesh, anchor
                 if crack.carrier:
                     surface = carrier_surface(mesh)
                     start = anchor_at(surface, anchor.position(mesh), tolerance=np.inf)
+                field_name = "toward"
                 toward = linear @ np.array(crack.toward)
+                normal = surface.face_normals[start.face]
+                along = toward - (toward @ normal) * normal
+                if not np.linalg.norm(along) > 1e-9 * max(np.linalg.norm(toward), 1e-300):
+                    raise MeshError(f"toward {list(crack.toward)} is zero or along the surface normal at the anchor "
+                                    f"({np.round(normal, 3).tolist()} in object space): give a direction along the surface")
+                field_name = anchor_field
                 skeleton = map_pattern(surface, template.pattern, start, toward, scale)
                 cracks.append(PreparedCrack(timing, skeleton, surface, scale))
             except CrackleError as error:
-                field_name = "at" if crack.at is not None else "ray"
                 problems.extend(f"{at}.{field_name}: {p}" for p in error.problems)
         solid = object_solid(mesh) if cracks else None
         prepared.append(PreparedObject(spec, mesh, to_world, solid, tuple(cracks), tuple(SweepCache() for _ in cracks)))

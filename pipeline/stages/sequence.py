@@ -81,6 +81,14 @@ class FrameWriter:
         self._pending: list[Future] = []
 
     def submit(self, path: Path, layers: dict[str, np.ndarray], attributes: dict) -> None:
+        """Queue one frame's write; first wait for the frame before the previous one and raise its
+        failure, so a full disk stops the sequence within a frame of where it happened (instead
+        of rendering every frame and failing at the end) and at most two frames wait in memory."""
+        if len(self._pending) >= 2:
+            self._pending[-2].result()
+        for future in self._pending:
+            if future.done():
+                future.result()  # raises a write's failure now
         self._pending.append(self._pool.submit(write_exr, path, layers, attributes))
 
     def close(self) -> list[Path]:

@@ -65,8 +65,10 @@ def crack_contrast(image: np.ndarray, mask: np.ndarray) -> float:
 
 
 def render_frame(scene, frame: int, layers: tuple[str, ...], variant: str, seed: int, denoised: bool,
-                 normal_mode: str = "chain") -> tuple[np.ndarray, dict, float]:
-    """``(h, w, 3)`` image (denoised when asked), its layers, and seconds (render + denoise)."""
+                 normal_mode: str = "chain", timed: bool = True) -> tuple[np.ndarray, dict, float]:
+    """``(h, w, 3)`` image (denoised when asked), its layers, and seconds (render + denoise).
+
+    ``timed=False`` (references) renders once, without the untimed warm-up render."""
     from pipeline.render.denoise import denoise
     from pipeline.render.mitsuba_backend import MitsubaRenderer
     from pipeline.stages.frames import frame_geometry, prepare
@@ -74,6 +76,10 @@ def render_frame(scene, frame: int, layers: tuple[str, ...], variant: str, seed:
     prepared = prepare(scene)
     objects = frame_geometry(prepared, scene.frame_time(frame))
     renderer = MitsubaRenderer(scene, layers, variant, normal_mode=normal_mode)
+    if not timed:
+        rendered = renderer.render(objects, scene.frame_time(frame), seed)
+        renderer.close()
+        return rendered.beauty[..., :3], rendered.layers, rendered.seconds
     warm = renderer.render(objects, scene.frame_time(frame), seed + 1000)  # compile the kernels first: not timed
     if denoised:  # and load the denoiser's network
         denoise(warm.beauty[..., :3], warm.layers["albedo"], warm.layers["N"], scene.render.denoise_quality)
@@ -106,8 +112,8 @@ def reference(scene, frame: int, variant: str, spp: int) -> tuple[np.ndarray, np
     # multijitter: unbiased (the benchmark's brightness column checks it) and less noisy than
     # independent at equal samples, so the reference's own noise floor is lower.
     independent = _scene_with(scene, sampler="multijitter", spp=spp, denoise=False)
-    first, layers, _ = render_frame(independent, frame, ("crack",), variant, 1, False)
-    second, layers2, _ = render_frame(independent, frame, ("crack",), variant, 2, False)
+    first, layers, _ = render_frame(independent, frame, ("crack",), variant, 1, False, timed=False)
+    second, layers2, _ = render_frame(independent, frame, ("crack",), variant, 2, False, timed=False)
     image = 0.5 * (first + second)
     mask = 0.5 * (layers["crack"] + layers2["crack"])[..., 0]
     write_exr(path, {"beauty": np.concatenate([image, np.ones(image.shape[:2] + (1,), np.float32)], -1),
