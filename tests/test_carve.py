@@ -274,9 +274,10 @@ def property_mesh(name: str) -> SurfaceMesh:
 #: Known defect (issue 9, still open): thin deep sections (glass/star's blades are about 1000 times
 #: deeper than wide; clay/mud's many short pieces) swept over the sharp creases of CAD meshes still
 #: cross themselves (measured at the top anchor: glass/star 115 crossing pairs on the cube, 53 on
-#: the eight, 193 on knot1; clay/mud 1-3). They are xfail(strict) below, so a fix shows up as XPASS.
+#: the eight, 193 on knot1; clay/mud 1 on the eight). They are xfail(strict) below, so a fix shows
+#: up as XPASS.
 KNOWN_CROSSING = {("cube", "glass/star"), ("eight", "glass/star"), ("knot1", "glass/star"), ("fandisk", "glass/star"),
-                  ("cube", "clay/mud"), ("eight", "clay/mud")}
+                  ("eight", "clay/mud")}
 #: The cheapest of them, run as strict xfails (each takes 10-40 s on two cores).
 KNOWN_CROSSING_TESTED = [("cube", "glass/star")]
 #: The property holds (as far as measured) on smooth meshes; on the CAD and knot meshes hypothesis
@@ -419,7 +420,7 @@ def test_cli_carve_writes_the_mesh_and_one_json_line(tmp_path: Path, suffix: str
         (["MESH", "--template", "stone/branching", "--at", "0,0,3", "--toward", "1,0,0"], "from the surface"),
         (["MESH", "--template", "stone/branching", "--ray", "5,5,5,1,0,0", "--toward", "1,0,0"], "misses the mesh"),
         (["MESH", "--template", "stone/branching", "--at", "0,0,1", "--toward", "0,0,1"], "along the surface normal"),
-        (["MESH", "--template", "stone/branching", "--at", "0,0,1", "--toward", "1,0,0", "--scale", "-1"], "--scale must be"),
+        (["MESH", "--template", "stone/branching", "--at", "0,0,1", "--toward", "1,0,0", "--scale", "-1"], "argument --scale: expected a number > 0"),
         (["MESH", "--template", "stone/branching", "--at", "0,0,1", "--toward", "1,0,0", "--format"], "unrecognized arguments"),
         (["MESH", "--template", "stone/branching", "--at", "0,0", "--toward", "1,0,0"], "expected 3 comma-separated"),
         (["MISSING", "--template", "stone/branching", "--at", "0,0,1", "--toward", "1,0,0"], "no such file"),

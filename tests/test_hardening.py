@@ -42,7 +42,7 @@ def test_numbers_the_carve_cannot_take(tmp_path: Path, extra: list[str], message
 
 @pytest.mark.parametrize("target,message", [
     ("{tmp}", "is a folder; give a file name such as"),
-    ("{tmp}/missing/out.ply", "the folder {tmp}/missing does not exist; create it first"),
+    ("{tmp}/a_file/out.ply", "{tmp}/a_file is a file, not a folder"),
     ("/proc/out.ply", "cannot create files in /proc"),
 ])
 def test_outputs_are_checked_before_any_work(tmp_path: Path, target: str, message: str) -> None:
@@ -50,9 +50,16 @@ def test_outputs_are_checked_before_any_work(tmp_path: Path, target: str, messag
     if target == str(tmp_path):
         target = str(tmp_path / "cracked.ply")
         (tmp_path / "cracked.ply").mkdir()
+    (tmp_path / "a_file").write_text("")
     result = crackle(*CARVE, "-o", target)
     assert result.returncode == 2 and message.format(tmp=tmp_path) in result.stderr, result.stderr
     assert "Traceback" not in result.stderr
+
+
+def test_carve_makes_the_output_folder(tmp_path: Path) -> None:
+    result = crackle(*CARVE, "-o", str(tmp_path / "new" / "deeper" / "out.ply"))
+    assert result.returncode == 0, result.stderr
+    assert (tmp_path / "new" / "deeper" / "out.ply").stat().st_size > 0
 
 
 def test_render_and_grow_outputs_are_checked_first(tmp_path: Path) -> None:

@@ -30,10 +30,7 @@ def uniform_template(pattern: CrackPattern, profile: ProfileCurve, material: str
     return CrackTemplate("t", material, pattern, tuple(NodeProfiles.uniform(pattern.ways(n), profile) for n in range(pattern.node_count)))
 
 
-@pytest.mark.parametrize("key", [
-    # Known (issue 9, open): one crossing pair where glass/star's 1000:1 blades meet on this coarse sphere.
-    pytest.param("glass/star", marks=pytest.mark.xfail(strict=True, reason="issue 9: thin glass blades still cross once")),
-    "ice/impact", "stone/eggshell", "wood/grain", "clay/network", "metal/branching"])
+@pytest.mark.parametrize("key", ["glass/star", "ice/impact", "stone/eggshell", "wood/grain", "clay/network", "metal/branching"])
 def test_the_carving_volume_is_one_valid_closed_solid(key: str, shipped_templates: dict) -> None:
     """Bodies and junction solids glued at shared rings: a closed, outward mesh whose parts are
     each closed there, that no triangle crosses (checked without manifold3d), and whose volume

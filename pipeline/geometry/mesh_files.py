@@ -239,9 +239,12 @@ def check_output_path(path: Path) -> Path:
         raise MeshError(f"-o {path}: cannot write {path.suffix!r}; use one of {', '.join(WRITE_SUFFIXES)}")
     if path.is_dir():
         raise MeshError(f"-o {path}: is a folder; give a file name such as {path / 'cracked.ply'}")
-    folder = path.parent if str(path.parent) else Path(".")
+    # The folder is made when the file is written: check the nearest one that exists.
+    folder = path.absolute().parent
+    while not folder.exists():
+        folder = folder.parent
     if not folder.is_dir():
-        raise MeshError(f"-o {path}: the folder {folder} does not exist; create it first")
+        raise MeshError(f"-o {path}: {folder} is a file, not a folder")
     problem = writable_problem(folder)
     if problem:
         raise MeshError(f"-o {path}: {problem}; choose another folder")

@@ -20,11 +20,12 @@ from pipeline.geometry.surface import distinct
 
 #: Triangles whose height is below this share of the mesh's size count as slivers (segments).
 SLIVER = 1e-6
-#: Distances below this share of the mesh's size count as touching. The vertices a Boolean engine
-#: computes where surfaces meet carry errors of about this size (measured: a manifold3d union of
-#: glass blades with rims 4e-8 apart, crossing 1.5e-8 deep); a crossing that shallow changes the
-#: carved volume by far less than any tolerance a user could see.
-TOUCHING = 1e-8
+#: Distances below this share of the mesh's size count as touching (double precision leaves
+#: Boolean output vertices about this far off the surfaces they lie on). Measured on the survey of
+#: 12 templates on the icosphere and the bunny: 1e-8 turned near-coplanar neighbours into
+#: "coplanar overlaps" (5 templates with 1-2 pairs), 1e-9 leaves one 1.5e-8-deep crossing of
+#: glass/star's blades, which is real.
+TOUCHING = 1e-9
 #: Cap on (triangle, grid cell) incidences: the grid coarsens until it fits (bounded memory and time).
 MAX_INCIDENCES = 4_000_000
 
