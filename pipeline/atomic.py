@@ -104,11 +104,17 @@ def write_atomically(path: Path, content: str | bytes) -> None:
 
 
 def writable_problem(folder: Path) -> str | None:
-    """Why files cannot be created in ``folder`` (None when they can), found by creating one:
-    permission bits alone do not tell (root, read-only mounts, /proc)."""
+    """Why files cannot be created in ``folder`` (None when they can). A folder that does not
+    exist yet is judged by the nearest one above it that does (writers make the rest); that one
+    is probed by creating a file: permission bits alone do not tell (root, read-only mounts, /proc)."""
+    probe = Path(folder).absolute()
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir():
+        return f"{probe} is a file, not a folder"
     try:
-        with tempfile.TemporaryFile(dir=folder):
+        with tempfile.TemporaryFile(dir=probe):
             pass
     except OSError as error:
-        return f"cannot create files in {folder}: {error.strerror or error}"
+        return f"cannot create files in {probe}: {error.strerror or error}"
     return None

@@ -239,12 +239,7 @@ def _check_writable_folder(folder: Path, option: str) -> None:
     written: finding out after the geometry and the first render wastes minutes."""
     from pipeline.atomic import writable_problem
 
-    probe = folder.absolute()
-    while not probe.exists():
-        probe = probe.parent
-    if not probe.is_dir():
-        raise CrackleError(f"{option} {folder}: {probe} is a file, not a folder")
-    problem = writable_problem(probe)
+    problem = writable_problem(folder)
     if problem:
         raise CrackleError(f"{option} {folder}: {problem}; choose another folder")
 

@@ -239,13 +239,7 @@ def check_output_path(path: Path) -> Path:
         raise MeshError(f"-o {path}: cannot write {path.suffix!r}; use one of {', '.join(WRITE_SUFFIXES)}")
     if path.is_dir():
         raise MeshError(f"-o {path}: is a folder; give a file name such as {path / 'cracked.ply'}")
-    # The folder is made when the file is written: check the nearest one that exists.
-    folder = path.absolute().parent
-    while not folder.exists():
-        folder = folder.parent
-    if not folder.is_dir():
-        raise MeshError(f"-o {path}: {folder} is a file, not a folder")
-    problem = writable_problem(folder)
+    problem = writable_problem(path.absolute().parent)  # the folder is made when the file is written
     if problem:
         raise MeshError(f"-o {path}: {problem}; choose another folder")
     return path
