@@ -174,6 +174,9 @@ def test_a_seven_thousand_node_pattern_synthesizes() -> None:
         (radial_star, {"ring_spacing": 0.0}, "ring_spacing"),
         (radial_star, {"ring_spacing": 0.05, "segment_length": 0.04}, "ring_spacing: must exceed"),
         (radial_star, {"radius": -1.0}, "radius"),
+        (radial_star, {"radius": True}, "radius"),  # a bool is not a number (one check: validation.is_number)
+        (radial_star, {"jaggedness": True}, "jaggedness"),
+        (branching, {"branch_angle": True}, "branch_angle"),
         (radial_star, {"jaggedness": 1.5}, "jaggedness"),
         (radial_star, {"segment_length": 0.8, "ring_spacing": 2.0}, "segment_length: must be below"),
         (radial_star, {"ring_completeness": 2.0}, "ring_completeness"),

@@ -23,11 +23,9 @@ Loading validates everything and reports every problem at once with its file and
 
 from __future__ import annotations
 
-import difflib
-import math
 import os
 import re
-from collections.abc import Iterable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -40,7 +38,7 @@ from pipeline.crack.profile import ProfileCurve
 from pipeline.crack.synthesis import synthesize
 from pipeline.crack.template import MATERIALS, CrackTemplate, NodeProfiles
 from pipeline.errors import AtlasError, CrackleError
-from pipeline.validation import read_toml
+from pipeline.validation import Problems, did_you_mean, is_int, is_number, read_toml
 
 FORMAT = "crackle.template"
 VERSION = 1
@@ -58,57 +56,28 @@ def default_atlas_root() -> Path:
     return Path(configured) if configured else Path(__file__).resolve().parents[2] / "atlas"
 
 
-def did_you_mean(word: str, choices: Iterable[str]) -> str:
-    """`` (did you mean 'x'?)`` for the closest of ``choices``, or an empty string."""
-    close = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.6)
-    return f" (did you mean {close[0]!r}?)" if close else ""
-
-
 # --- reading ------------------------------------------------------------------------------
 
 
-def _is_int(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
-def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-
-
-class _Problems:
-    """Collects ``source: field: message`` lines."""
-
-    def __init__(self, source: str) -> None:
-        self.source = source
-        self.lines: list[str] = []
-
-    def add(self, field: str, message: str) -> None:
-        self.lines.append(f"{self.source}: {field}: {message}" if field else f"{self.source}: {message}")
-
-    def unknown_fields(self, where: str, table: Mapping[str, Any], known: tuple[str, ...]) -> None:
-        for key in table:
-            if key not in known:
-                prefix = f"{where}." if where else ""
-                self.add(f"{prefix}{key}", f"unknown field{did_you_mean(key, known)}; known fields: {', '.join(known)}")
-
-
-def template_from_document(document: Mapping[str, Any], source: str, expected_key: str | None = None) -> CrackTemplate:
+def template_from_document(document: Mapping[str, Any], source: str, expected_key: str | None = None,
+                           text: str | None = None) -> CrackTemplate:
     """Validate a parsed template file and build the template.
 
     Args:
         document: the parsed TOML.
         source: the file's path, for messages.
         expected_key: ``"material/name"`` that the file's place in the atlas implies.
+        text: the file's text, so that messages give the line of a field (optional).
 
     Raises:
         AtlasError: listing every problem found.
     """
-    problems = _Problems(source)
-    problems.unknown_fields("", document, TOP_FIELDS)
+    problems = Problems(source, text)
+    problems.unknown("", document, TOP_FIELDS)
     if document.get("format") != FORMAT:
         problems.add("format", f"must be {FORMAT!r}, got {document.get('format')!r}")
     version = document.get("version")
-    if not _is_int(version):
+    if not is_int(version):
         problems.add("version", f"must be a whole number, got {version!r}")
     elif version != VERSION:
         problems.add("version", f"version {version} is not supported; this crackle reads version {VERSION}")
@@ -131,8 +100,8 @@ def template_from_document(document: Mapping[str, Any], source: str, expected_ke
 
     node_profiles = _read_nodes(document.get("nodes"), problems)
     arcs = _read_arcs(document.get("arcs"), problems)
-    if problems.lines or node_profiles is None or arcs is None:
-        raise AtlasError(problems.lines)
+    if problems or node_profiles is None or arcs is None:
+        raise AtlasError(problems.items)
     try:
         pattern = CrackPattern.measured(len(node_profiles), tuple(arcs))
         return CrackTemplate(
@@ -147,7 +116,7 @@ def template_from_document(document: Mapping[str, Any], source: str, expected_ke
         raise AtlasError([f"{source}: {problem}" for problem in error.problems]) from None
 
 
-def _read_nodes(nodes: Any, problems: _Problems) -> list[tuple[tuple[tuple[int, int], ...], tuple[ProfileCurve, ...]]] | None:
+def _read_nodes(nodes: Any, problems: Problems) -> list[tuple[tuple[tuple[int, int], ...], tuple[ProfileCurve, ...]]] | None:
     if not isinstance(nodes, list) or not nodes:
         problems.add("nodes", "needs a list with at least one node (node 0 is the root)")
         return None
@@ -157,7 +126,7 @@ def _read_nodes(nodes: Any, problems: _Problems) -> list[tuple[tuple[tuple[int, 
         if not isinstance(node, dict):
             problems.add(where, "must be a table like { profiles = [...] }")
             continue
-        problems.unknown_fields(where, node, NODE_FIELDS)
+        problems.unknown(where, node, NODE_FIELDS)
         entries = node.get("profiles")
         if not isinstance(entries, list) or not entries:
             problems.add(f"{where}.profiles", "needs a list with one profile per way through the node")
@@ -168,9 +137,9 @@ def _read_nodes(nodes: Any, problems: _Problems) -> list[tuple[tuple[tuple[int, 
             if not isinstance(entry, dict):
                 problems.add(at, "must be a table like { way = [-1, 1], points = [[u, v], ...] }")
                 continue
-            problems.unknown_fields(at, entry, PROFILE_FIELDS)
+            problems.unknown(at, entry, PROFILE_FIELDS)
             way = entry.get("way")
-            if not (isinstance(way, list) and len(way) == 2 and all(_is_int(w) for w in way)):
+            if not (isinstance(way, list) and len(way) == 2 and all(is_int(w) for w in way)):
                 problems.add(f"{at}.way", f"must be two node indices [from, to] (-1 for none), got {way!r}")
                 way = [-2, -2]
             closed = entry.get("closed", False)
@@ -179,7 +148,7 @@ def _read_nodes(nodes: Any, problems: _Problems) -> list[tuple[tuple[tuple[int, 
                 closed = False
             points = entry.get("points")
             if not isinstance(points, list) or not all(
-                isinstance(p, list) and len(p) == 2 and all(_is_number(c) for c in p) for p in points
+                isinstance(p, list) and len(p) == 2 and all(is_number(c) for c in p) for p in points
             ):
                 problems.add(f"{at}.points", "must be a list of [u, v] pairs of finite numbers")
                 continue
@@ -187,7 +156,7 @@ def _read_nodes(nodes: Any, problems: _Problems) -> list[tuple[tuple[tuple[int, 
                 problems.add(f"{at}.points", "needs at least 2 points (or exactly 1 for a single-point profile)")
                 continue
             corners = entry.get("corners", [])
-            if not (isinstance(corners, list) and all(_is_int(c) for c in corners)):
+            if not (isinstance(corners, list) and all(is_int(c) for c in corners)):
                 problems.add(f"{at}.corners", f"must be a list of point indices, got {corners!r}")
                 corners = []
             try:
@@ -201,7 +170,7 @@ def _read_nodes(nodes: Any, problems: _Problems) -> list[tuple[tuple[tuple[int, 
     return result
 
 
-def _read_arcs(arcs: Any, problems: _Problems) -> list[Arc] | None:
+def _read_arcs(arcs: Any, problems: Problems) -> list[Arc] | None:
     if not isinstance(arcs, list):
         problems.add("arcs", "needs a list of arcs (it may be empty only for a single-node pattern)")
         return None
@@ -211,10 +180,10 @@ def _read_arcs(arcs: Any, problems: _Problems) -> list[Arc] | None:
         if not isinstance(arc, dict):
             problems.add(where, "must be a table like { tail = 0, head = 1, length = 0.1, angle = 0.0 }")
             continue
-        problems.unknown_fields(where, arc, ARC_FIELDS)
+        problems.unknown(where, arc, ARC_FIELDS)
         fields_ok = True
         for field in ("tail", "head"):
-            if not _is_int(arc.get(field)):
+            if not is_int(arc.get(field)):
                 problems.add(f"{where}.{field}", f"must be a node index, got {arc.get(field)!r}")
                 fields_ok = False
         closes = arc.get("closes", False)
@@ -229,10 +198,10 @@ def _read_arcs(arcs: Any, problems: _Problems) -> list[Arc] | None:
             length, angle = 1.0, 0.0
         else:
             length, angle = arc.get("length"), arc.get("angle")
-            if not (_is_number(length) and length > 0):
+            if not (is_number(length) and length > 0):
                 problems.add(f"{where}.length", f"must be a number > 0 (δ, pattern units), got {length!r}")
                 fields_ok = False
-            if not _is_number(angle):
+            if not is_number(angle):
                 problems.add(f"{where}.angle", f"must be a finite number of radians (α), got {angle!r}")
                 fields_ok = False
         if fields_ok:
@@ -247,10 +216,10 @@ def read_template(path: Path, expected_key: str | None = None) -> CrackTemplate:
         AtlasError: unreadable file, invalid TOML, or any validation problem.
     """
     try:
-        _, document = read_toml(Path(path), "template")
+        text, document = read_toml(Path(path), "template")
     except ValueError as error:
         raise AtlasError(str(error)) from None
-    return template_from_document(document, str(path), expected_key)
+    return template_from_document(document, str(path), expected_key, text)
 
 
 # --- writing ------------------------------------------------------------------------------

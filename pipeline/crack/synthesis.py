@@ -30,6 +30,7 @@ import scipy.spatial
 from pipeline.crack.pattern import CrackPattern, LayoutGraph
 from pipeline.crack.profile import ProfileCurve
 from pipeline.crack.template import MATERIALS, CrackTemplate, NodeProfiles
+from pipeline.validation import is_int, is_number
 from pipeline.errors import CrackleError, SynthesisError
 
 # --- per-material defaults --------------------------------------------------------------------
@@ -105,17 +106,17 @@ def _check(condition: bool, parameter: str, message: str) -> None:
 
 
 def _positive(value: float, parameter: str) -> float:
-    _check(isinstance(value, (int, float)) and math.isfinite(value) and value > 0, parameter, f"must be a number > 0, got {value!r}")
+    _check(is_number(value) and value > 0, parameter, f"must be a number > 0, got {value!r}")
     return float(value)
 
 
 def _fraction(value: float, parameter: str) -> float:
-    _check(isinstance(value, (int, float)) and 0.0 <= value <= 1.0, parameter, f"must lie in [0, 1], got {value!r}")
+    _check(is_number(value) and 0.0 <= value <= 1.0, parameter, f"must lie in [0, 1], got {value!r}")
     return float(value)
 
 
 def _count(value: int, parameter: str, minimum: int = 1, maximum: int = 100_000) -> int:
-    _check(isinstance(value, int) and not isinstance(value, bool) and minimum <= value <= maximum,
+    _check(is_int(value) and minimum <= value <= maximum,
            parameter, f"must be a whole number in [{minimum}, {maximum}], got {value!r}")
     return int(value)
 
@@ -273,9 +274,9 @@ def fibre_cracks(
     """
     _count(crack_count, "crack_count")
     _positive(length, "length")
-    _check(isinstance(fibre_angle, (int, float)) and math.isfinite(fibre_angle), "fibre_angle", "must be a finite number of degrees")
+    _check(is_number(fibre_angle), "fibre_angle", "must be a finite number of degrees")
     _positive(spacing, "spacing")
-    _check(isinstance(waviness, (int, float)) and 0 <= waviness < spacing / 2, "waviness", "must lie in [0, spacing / 2)")
+    _check(is_number(waviness) and 0 <= waviness < spacing / 2, "waviness", "must lie in [0, spacing / 2)")
     _fraction(jaggedness, "jaggedness")
     _positive(segment_length, "segment_length")
     _check(segment_length < length / 4, "segment_length", "must be below length / 4")
@@ -360,8 +361,8 @@ def branching(
     _count(generations, "generations", minimum=0, maximum=8)
     _positive(length, "length")
     _fraction(branch_probability, "branch_probability")
-    _check(isinstance(branch_angle, (int, float)) and 0 < branch_angle < 180, "branch_angle", "must lie in (0, 180) degrees")
-    _check(isinstance(length_decay, (int, float)) and 0 < length_decay <= 1, "length_decay", "must lie in (0, 1]")
+    _check(is_number(branch_angle) and 0 < branch_angle < 180, "branch_angle", "must lie in (0, 180) degrees")
+    _check(is_number(length_decay) and 0 < length_decay <= 1, "length_decay", "must lie in (0, 1]")
     _fraction(jaggedness, "jaggedness")
     _positive(segment_length, "segment_length")
     _check(segment_length < length / 2, "segment_length", "must be below length / 2")
@@ -582,7 +583,7 @@ def smooth(layout: LayoutGraph, iterations: int = 2, sharp_angle: float = 35.0) 
         A new layout; fixed nodes come first in their old order (the root stays node 0).
     """
     _count(iterations, "iterations", minimum=0, maximum=10)
-    _check(isinstance(sharp_angle, (int, float)) and 0 <= sharp_angle <= 180, "sharp_angle", "must lie in [0, 180] degrees")
+    _check(is_number(sharp_angle) and 0 <= sharp_angle <= 180, "sharp_angle", "must lie in [0, 180] degrees")
     if iterations == 0:
         return layout
     positions, edges = layout.positions, layout.edges
@@ -629,7 +630,7 @@ def assign_profiles(pattern: CrackPattern, profile: ProfileCurve, taper: float) 
         profile: cross section at the root.
         taper: width factor at the farthest node, in (0, 1].
     """
-    _check(isinstance(taper, (int, float)) and 0 < taper <= 1, "taper", f"must lie in (0, 1], got {taper!r}")
+    _check(is_number(taper) and 0 < taper <= 1, "taper", f"must lie in (0, 1], got {taper!r}")
     distance = pattern.distances_from(0)
     farthest = float(np.max(distance[np.isfinite(distance)])) or 1.0
     factors = 1.0 - (1.0 - taper) * distance / farthest
