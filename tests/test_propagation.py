@@ -12,6 +12,7 @@ import pytest
 from conftest import ATLAS_ROOT, REPO, V_PROFILE, template_of
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from test_carve import KNOWN_CROSSING, icosphere, solid_of, torus
 from test_skeleton import sphere
 
 from pipeline.crack.atlas import Atlas
@@ -263,3 +264,102 @@ def test_instances_are_valid_templates(key: str) -> None:
         frame = instance(timing, float(t0)).template
         # Built without re-validation: re-validating must find nothing.
         CrackTemplate(frame.name, frame.material, frame.pattern, frame.profiles, frame.description, frame.synthesis)
+
+
+# --- a growing crack never un-carves (issue 10, §2) ---------------------------------------------
+
+GROWTH_MESHES = {"sphere": None, "torus": None, "eight": None}
+
+
+def growth_mesh(name: str):
+    if GROWTH_MESHES[name] is None:
+        GROWTH_MESHES[name] = {"sphere": icosphere, "torus": torus,
+                               "eight": lambda: load_mesh(DATA / "eight.off").mesh}[name]()
+    return GROWTH_MESHES[name]
+
+
+#: Material a frame may put back, as a share of what the earlier frame had carved. Exactly 0 up to
+#: rounding for every open-profile template; the glass and ice blades (a thousand times deeper than
+#: wide) roll a little between rings, and a strip between two rings grown by different amounts is a
+#: point-wise blend of them, so it can lean out of the previous one by a sliver (measured: up to
+#: 6e-5 on a sphere with glass/star at 1/8 of the growth per frame, 2.8e-4 on the bunny with
+#: ice/impact at 1/6 s per frame). Sweeping F(t) afresh per frame put back 1e-2 to 4e-1.
+PUT_BACK_SHARE = 5e-4
+
+
+def put_back(earlier, later) -> float:
+    """Volume present in ``later`` that ``earlier`` had carved away (the Boolean itself)."""
+    return max((solid_of(later.vertices, later.faces) - solid_of(earlier.vertices, earlier.faces)).volume(), 0.0)
+
+
+#: Every mesh with every template, but the known defect of issue 9 (glass/star's blades cross
+#: themselves on the eight's creases: a Boolean on a self-crossing cutter is not reliable).
+GROWTH_CASES = sorted((name, key) for name in GROWTH_MESHES for key in Atlas(ATLAS_ROOT).keys()
+                      if (name, key) not in KNOWN_CROSSING)
+
+
+@settings(max_examples=6, deadline=None, derandomize=True)
+@given(
+    case=st.sampled_from(GROWTH_CASES),
+    vertex=st.integers(0, 100_000),
+    heading=st.floats(0.0, 6.28),
+    shares=st.lists(st.floats(0.0, 1.0), min_size=3, max_size=3),
+    carrier=st.booleans(),
+)
+def test_a_growing_crack_never_puts_material_back(case: tuple[str, str], vertex: int, heading: float,
+                                                  shares: list[float], carrier: bool) -> None:
+    from pipeline.stages.cracking import default_timing
+
+    name, key = case
+    mesh = growth_mesh(name)
+    template = Atlas(ATLAS_ROOT).load(key)
+    scale = 0.15 * mesh.scale
+    timing = default_timing(template, scale, None, None)
+    point = mesh.vertices[vertex % len(mesh.vertices)]
+    anchor = anchor_at(mesh, point)
+    normal = mesh.face_normals[anchor.face]
+    helper = np.array([1.0, 0, 0]) if abs(normal[0]) < 0.9 else np.array([0, 1.0, 0])
+    first = np.cross(normal, helper)
+    first /= np.linalg.norm(first)
+    toward = np.cos(heading) * first + np.sin(heading) * np.cross(normal, first)
+    times = sorted(timing.start[0] + s * (timing.end_time - timing.start[0]) for s in shares) + [timing.end_time]
+    frames = list(grow(mesh, timing, anchor, toward, scale, times, carrier=carrier))
+    whole = signed_volume(mesh.vertices, mesh.faces)
+    for earlier, later in zip(frames, frames[1:]):
+        carved = whole - earlier.cracked.volume
+        assert put_back(earlier.cracked, later.cracked) <= PUT_BACK_SHARE * carved + 1e-12 * whole, (earlier.time, later.time)
+    assert all(f.cracked.is_watertight() for f in frames)
+
+
+@pytest.mark.parametrize("key", ["stone/branching", "stone/eggshell", "ice/impact"])
+def test_the_bunny_case_of_the_issue_no_longer_puts_material_back(key: str) -> None:
+    """Before: stone/branching on the bunny put back 2.5e-6 of 3.2e-5 carved over 24 frames (in 22
+    of them); stone/eggshell (an undercut profile, not star-shaped about its mouth) 4e-7."""
+    from pipeline.stages.cracking import default_timing
+
+    mesh = load_mesh(DATA / "bunny00.off").mesh
+    template = Atlas(ATLAS_ROOT).load(key)
+    scale = 0.25 * mesh.scale
+    timing = default_timing(template, scale, None, None)
+    anchor = anchor_at(mesh, np.array([float(c) for c in TOPS["bunny00"].split(",")]))
+    times = [k / 6 for k in range(1, 7)]
+    frames = list(grow(mesh, timing, anchor, np.array([1.0, 0.2, 0.1]), scale, times))
+    whole = signed_volume(mesh.vertices, mesh.faces)
+    for earlier, later in zip(frames, frames[1:]):
+        carved = whole - earlier.cracked.volume
+        assert carved > 0
+        assert put_back(earlier.cracked, later.cracked) <= PUT_BACK_SHARE * carved, (key, earlier.time)
+
+
+def test_the_last_frame_is_the_whole_crack() -> None:
+    """F(t_end) = F: the grown sweep at the end is exactly the static carve, byte for byte."""
+    from pipeline.stages.cracking import crack_mesh, default_timing
+
+    mesh = sphere(3)
+    template = Atlas(ATLAS_ROOT).load("clay/network")
+    timing = default_timing(template, 0.5, None, None)
+    anchor = anchor_at(mesh, [0.0, 0.0, 1.0], tolerance=0.01)
+    last = next(grow(mesh, timing, anchor, np.array([1.0, 0.0, 0.0]), 0.5, [timing.end_time + 1.0]))
+    static = crack_mesh(mesh, template, anchor, np.array([1.0, 0.0, 0.0]), 0.5)
+    np.testing.assert_array_equal(last.volume.vertices, static.volume.vertices)
+    np.testing.assert_array_equal(last.volume.faces, static.volume.faces)

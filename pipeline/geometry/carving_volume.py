@@ -284,17 +284,34 @@ def carving_volume(skeleton: Skeleton, template: CrackTemplate, scale: float, re
             skeleton mapped on a carrier), see :func:`pipeline.geometry.carrier.surface_gaps`.
     """
     chains, raw_folds, folds = swept_chains(skeleton, template, scale, resample, count, gaps, cache)
+    return joined_volume(chains, cache, folds, raw_folds)
+
+
+def joined_volume(chains: list[Chain], cache: SweepCache | None = None, folds: int = 0, raw_folds: int = 0
+                  ) -> CarvingVolume:
+    """The chains' tubes joined into one cutter: junction solids where chain ends meet (see the
+    module docstring).
+
+    Args:
+        chains: swept chains (:func:`swept_chains`), or those of a growing crack at one time
+            (:func:`pipeline.geometry.propagation.grown_chains`).
+        cache: see :func:`carving_volume`.
+        folds, raw_folds: recorded in the result.
+    """
     if not chains:
         return CarvingVolume.empty()
-    # Chain ends at each node: n-ary nodes (three or more ends) get junctions.
+    # A retry (below) redoes only the unions whose members changed: the rest come from the cache.
+    cache = SweepCache() if cache is None else cache
+    # Chain ends at each node: where two or more meet they get a junction. (A pattern node of the
+    # whole pattern has one end, or three or more: chains run on through binary nodes. Two ends
+    # meet at a node of a growing crack whose other chains have not arrived yet, and at cuts.)
     ends_at: dict[int, list[_End]] = {}
     for index, chain in enumerate(chains):
         if chain.loop:
             continue
         ends_at.setdefault(chain.start, []).append(_End(index, True))
         ends_at.setdefault(chain.end, []).append(_End(index, False))
-    junction_nodes = [node for node, ends in ends_at.items()
-                      if (node >= 0 and len(ends) >= 3) or (node >= VIRTUAL_NODES and len(ends) == 2)]
+    junction_nodes = [node for node, ends in ends_at.items() if node >= 0 and len(ends) >= 2]
     cut: dict[tuple[int, bool], int] = {}  # (chain, at_start) -> index of the cut vertex
     for node in junction_nodes:
         trim = _trim_distance(ends_at[node], chains)
@@ -574,9 +591,18 @@ def _unclosed_parts(faces: np.ndarray, vertex_count: int, parts: np.ndarray) -> 
     same = ordered[1:] == ordered[:-1]
     repeated[order[1:][same]] = True
     repeated[order[:-1][same]] = True
-    twinless = ~np.isin(b * n + a, key)
+    twinless = ~_contains(ordered, b * n + a)
     bad = repeated | twinless
     return sorted(set(np.repeat(parts, 3)[bad].tolist()))
+
+
+def _contains(ordered: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``(k,)`` whether each of ``values`` is in the sorted array ``ordered`` (``np.isin`` hashes,
+    several times slower on the few hundred thousand edge keys of a glass crack)."""
+    if len(ordered) == 0:
+        return np.zeros(len(values), dtype=bool)
+    position = np.minimum(np.searchsorted(ordered, values), len(ordered) - 1)
+    return ordered[position] == values
 
 
 def _weld_boundaries(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -589,7 +615,7 @@ def _weld_boundaries(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarra
     b = np.roll(faces, -1, axis=1).ravel()
     n = len(vertices) + 1
     key = a * n + b
-    open_edge = ~np.isin(b * n + a, key)
+    open_edge = ~_contains(np.sort(key), b * n + a)
     boundary = distinct(np.concatenate([a[open_edge], b[open_edge]]))
     if len(boundary) == 0:
         return vertices, faces

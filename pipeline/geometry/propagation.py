@@ -20,6 +20,29 @@ typos (``a_i > t0`` for kept nodes, ``a_i < t0 < b_j`` for cut arcs); we read th
 
 Mapping once (the skeleton of ``F(t0)`` is a prefix of that of ``F``): :func:`instance_skeleton`
 cuts the polylines of the whole mapped pattern at arc length instead of marching again.
+
+Sweeping once (:func:`grown_chains`). A growing crack must never put back material it has carved:
+each frame's carving volume must contain the last one's. Sweeping ``F(t0)`` afresh every frame
+does not give that, because adaptive resampling (Section 3.4) merges and splits skeleton vertices
+by the *current* section sizes, so the tube's vertices and chords move from frame to frame (measured
+on the bunny with stone/branching: 2.5e-6 of material put back against 3.2e-5 carved over 24
+frames, in 22 of them). Instead ``F`` itself is swept once, with every decision (merges, splits,
+cuts at sharp turns and creases, frames, lids) taken on the full-grown sections, and each frame
+is that sweep cut where the crack has reached and with its sections scaled:
+
+* a point at fraction ``λ`` (from the tail) of arc ``A_ij`` is reached at
+  ``τ = a_i + λ (a_j' - a_i)``, ``a_j'`` the arc's arrival (the head's start, or
+  ``a_i + δ_ij / v`` for a closing arc); at ``t0 >= τ`` its section is the full one scaled by
+  ``f = (1 - λ) g_i + λ g_j`` on a whole arc and ``f = (1 - λ / s) g_i`` on an arc cut at share
+  ``s``, with ``g`` the nodes' growth factors as above: 0 at the tip, 1 from the end of growth on;
+* the part of a section below the object's surface is scaled by ``f`` about the skeleton point;
+  its lid (the part above the surface, which keeps the tube open between skeleton vertices on a
+  curved surface) by ``min(1, f / LID_GROWTH)``, so that a young crack is open too.
+
+``f`` never decreases with ``t0`` and the reached part only grows, so every section contains the
+previous frame's where the profile narrows with depth (all atlas profiles do, up to the eggshell's
+slight undercut). This differs from interpolating the scaled node profiles along an arc only where
+the two ends grow at different rates, by a second-order amount; at the end of growth it is ``F``.
 """
 
 from __future__ import annotations
@@ -34,10 +57,16 @@ from pipeline.crack.template import CrackTemplate, NodeProfiles
 from pipeline.errors import CrackleError
 from pipeline.geometry.skeleton import Skeleton, SkeletonArc
 from pipeline.geometry.surface import SurfaceMesh
+from pipeline.geometry.volume import VIRTUAL_NODES, Chain, ChainSchedule, interpolated, unfold_chain
 
 #: Smallest growth factor given to a node that is not a leaf of ``G(t0)``: a zero-size cross
 #: section in the middle of a crack would pinch its carving volume into a non-manifold point.
 MIN_GROWTH = 1e-3
+#: Growth factor from which a section's lid (its part above the object's surface) has its full
+#: height: below it the lid grows faster than the section, so that a young crack opens the surface.
+LID_GROWTH = 0.25
+#: Keys given to the ends of loops opened where growth has not closed them yet.
+OPENED_LOOPS = VIRTUAL_NODES + 2**36
 
 
 class TimingError(CrackleError):
@@ -291,3 +320,192 @@ def instance_skeleton(mesh: SurfaceMesh, skeleton: Skeleton, frame: Instance, sc
             normals[head] = mesh.face_normals[int(piece.faces[-1])]
             reached[head] = True
     return Skeleton(nodes, normals, reached, tuple(arcs))
+
+
+# --- growing one sweep of F (see the module docstring) --------------------------------------------
+
+
+def node_growth(timing: TimedTemplate, t0: float) -> np.ndarray:
+    """``(n,)`` every node's growth factor ``g_i`` at ``t0`` (0 before it starts; nodes of degree
+    two or more at least :data:`MIN_GROWTH` once started, as in :func:`instance`)."""
+    a, b = timing.start, timing.start + timing.duration
+    growth = np.clip((t0 - a) / (b - a), 0.0, 1.0)
+    inner = (timing.template.pattern.degrees >= 2) & (a <= t0)
+    return np.where(inner, np.maximum(growth, MIN_GROWTH), growth)
+
+
+def schedule_at(schedule: ChainSchedule, timing: TimedTemplate, t0: float) -> tuple[np.ndarray, np.ndarray]:
+    """When each vertex of a chain as mapped is reached, and its growth factor at ``t0``.
+
+    Returns:
+        ``τ`` ``(n,)`` seconds, and ``f`` ``(n,)`` in ``[0, 1]`` (meaningful where ``τ <= t0``).
+    """
+    pattern = timing.template.pattern
+    arcs = schedule.arcs
+    tails = np.array([pattern.arcs[k].tail for k in range(len(pattern.arcs))], dtype=np.int64)[arcs]
+    heads = np.array([pattern.arcs[k].head for k in range(len(pattern.arcs))], dtype=np.int64)[arcs]
+    arrivals = np.array([timing.arrival(k) for k in range(len(pattern.arcs))])[arcs]
+    lam = schedule.fractions
+    a_tail = timing.start[tails]
+    tau = a_tail + lam * (arrivals - a_tail)
+    g = node_growth(timing, t0)
+    whole = t0 >= arrivals
+    share = np.where(arrivals > a_tail, (t0 - a_tail) / np.where(arrivals > a_tail, arrivals - a_tail, 1.0), 1.0)
+    # An arc in flight for a moment (share about 0) has reached nothing beyond its tail.
+    reach = np.divide(lam, share, out=np.full_like(lam, np.inf), where=share > 1e-12)
+    cut = np.clip(1.0 - reach, 0.0, 1.0) * g[tails]
+    cut = np.where(lam <= 0.0, g[tails], cut)
+    f = np.where(whole, (1.0 - lam) * g[tails] + lam * g[heads], cut)
+    # A vertex at a head node is reached when the node is, whichever arc it was recorded on (a
+    # closing arc arrives at a node the tree reached before it).
+    at_head = (lam >= 1.0) & (timing.start[heads] <= t0)
+    tau = np.where(lam >= 1.0, np.minimum(tau, timing.start[heads]), tau)
+    f = np.where(at_head, g[heads], f)
+    return tau, f
+
+
+#: Depths tried (as shares of a section's depth below the surface) for the centre it grows about.
+CENTRE_CANDIDATES = 16
+
+
+def growth_centres(sections: np.ndarray, levels: np.ndarray) -> np.ndarray:
+    """``(k,)`` the depth ``v`` each section ``(k, p, 2)`` grows about: the object's surface
+    (``levels``) where the section is star-shaped about the skeleton point there, else the
+    shallowest point on its centre line about which it is (an undercut profile, the eggshell's,
+    is not star-shaped about its mouth), else the one that sees most of its edges.
+
+    Scaling a star-shaped polygon about its centre gives polygons that contain each other, so a
+    section grown this way never shrinks back anywhere."""
+    k = len(sections)
+    depth = np.maximum(sections[..., 1].max(axis=1) - levels, 0.0)
+    edges = np.roll(sections, -1, axis=1) - sections
+    area = 0.5 * np.sum(sections[..., 0] * np.roll(sections[..., 1], -1, axis=1)
+                        - np.roll(sections[..., 0], -1, axis=1) * sections[..., 1], axis=1)
+    orientation = np.where(area < 0, -1.0, 1.0)[:, None]
+    tolerance = 1e-12 * np.maximum(np.abs(sections).max(axis=(1, 2)), 1e-300)[:, None] ** 2
+    best = levels.copy()
+    best_hidden = np.full(k, np.iinfo(np.int64).max)
+    for j in range(CENTRE_CANDIDATES):
+        centre = levels + depth * (j / CENTRE_CANDIDATES)
+        to_centre = np.stack([np.zeros(k), centre], axis=1)[:, None, :] - sections
+        seen = orientation * (edges[..., 0] * to_centre[..., 1] - edges[..., 1] * to_centre[..., 0])
+        hidden = np.sum(seen < -tolerance, axis=1)
+        better = hidden < best_hidden
+        best[better], best_hidden[better] = centre[better], hidden[better]
+    return best
+
+
+def _scaled_sections(sections: np.ndarray, levels: np.ndarray, f: np.ndarray, centres: np.ndarray | None = None
+                     ) -> np.ndarray:
+    """Sections ``(k, p, 2)`` grown by ``f`` ``(k,)``: below the object's surface (``v >= level``)
+    scaled about ``(0, centre)`` (see :func:`growth_centres`; default the surface point), above it
+    (the lid) by the lid factor, joined where the two meet (see the module docstring)."""
+    centres = levels if centres is None else centres
+    lid = np.minimum(1.0, f / LID_GROWTH)
+    level, centre = levels[:, None], centres[:, None]
+    u, v = sections[..., 0], sections[..., 1]
+    mouth = centre + (level - centre) * f[:, None]  # where the surface line of the section is taken to
+    scaled = np.empty_like(sections)
+    scaled[..., 0] = u * f[:, None]
+    scaled[..., 1] = np.where(v >= level, centre + (v - centre) * f[:, None], mouth + (v - level) * lid[:, None])
+    return scaled
+
+
+def grown_chain(chain: Chain, timing: TimedTemplate, t0: float, loop_key: int) -> list[Chain]:
+    """The parts of a swept chain of ``F`` present at ``t0``, their sections grown as then (see the
+    module docstring): none before the crack reaches the chain, the chain itself once it has grown.
+
+    Args:
+        chain: a chain swept from the whole pattern (with its :class:`ChainSchedule`).
+        timing: the timed template that was swept.
+        t0: seconds.
+        loop_key: the node key joining the two ends of a loop opened because growth has not closed it.
+    """
+    if chain.schedule is None:
+        return [chain]
+    tau_raw, f_raw = schedule_at(chain.schedule, timing, t0)
+    raw = chain.schedule.along
+    reached_raw = tau_raw <= t0
+    if reached_raw.all():
+        f = np.interp(chain.along, raw, f_raw)
+        return [_grown(chain, f)] if f.max() > 0 else []
+    if not reached_raw.any():
+        return []
+    if chain.loop:
+        chain = chain.opened_at(0, loop_key)
+    # Knots of the growth factor: the reached vertices as mapped and the tips between them.
+    crossing = np.flatnonzero(reached_raw[:-1] != reached_raw[1:])
+    share = (t0 - tau_raw[crossing]) / (tau_raw[crossing + 1] - tau_raw[crossing])
+    tips = raw[crossing] + share * (raw[crossing + 1] - raw[crossing])
+    knots = np.concatenate([raw[reached_raw], tips])
+    values = np.concatenate([f_raw[reached_raw], np.zeros(len(tips))])
+    order = np.argsort(knots, kind="stable")
+    knots, values = knots[order], values[order]
+    tau = np.interp(chain.along, raw, tau_raw)
+    reached = tau <= t0
+    # Cut each segment that crosses a tip there: the reached part ends in a point section.
+    count = len(chain.points)
+    pieces: list[Chain] = []
+    k = 0
+    while k < count:
+        if not reached[k]:
+            k += 1
+            continue
+        first = k
+        while k + 1 < count and reached[k + 1]:
+            k += 1
+        last = k
+        piece = chain.taken(slice(first, last + 1))
+        ends = []
+        for end, outside in ((0, first - 1), (-1, last + 1)):
+            if 0 <= outside < count:
+                inside = first if end == 0 else last
+                lam = (t0 - tau[inside]) / (tau[outside] - tau[inside])
+                # A tip (almost) on a vertex is that vertex, its section a point.
+                ends.append(interpolated(chain, np.array([inside]), np.array([outside]), np.array([float(lam)]))
+                            if lam > 1e-9 else "vertex")
+            else:
+                ends.append(None)
+        parts = ([ends[0]] if isinstance(ends[0], Chain) else []) + [piece] + (
+            [ends[1]] if isinstance(ends[1], Chain) else [])
+        joined = _joined(parts)
+        start = chain.start if first == 0 else -1
+        end = chain.end if last == count - 1 else -1
+        f = np.interp(joined.along, knots, values)
+        if ends[0] is not None:
+            f[0] = 0.0
+        if ends[1] is not None:
+            f[-1] = 0.0
+        grown = replace(_grown(joined, f), start=start, end=end, loop=False)
+        length = float(np.linalg.norm(np.diff(grown.points, axis=0), axis=1).sum()) if len(grown.points) > 1 else 0.0
+        if length > 0 and f.max() > 0:
+            pieces.append(grown)
+        k += 1
+    return pieces
+
+
+def _joined(parts: list[Chain]) -> Chain:
+    """Chains concatenated vertex by vertex (ends and kind of the first)."""
+    head = parts[0]
+    return replace(head, points=np.vstack([c.points for c in parts]), normals=np.vstack([c.normals for c in parts]),
+                   directions=np.vstack([c.directions for c in parts]),
+                   sections=np.concatenate([c.sections for c in parts]),
+                   along=np.concatenate([c.along for c in parts]), levels=np.concatenate([c.levels for c in parts]))
+
+
+def _grown(chain: Chain, f: np.ndarray) -> Chain:
+    """The chain with its sections scaled by growth factors ``f`` ``(k,)``, unfolded again where
+    unevenly scaled neighbours would fold."""
+    grown = replace(chain, sections=_scaled_sections(chain.sections, chain.levels, f,
+                                                     growth_centres(chain.sections, chain.levels)))
+    if (f < 1.0).any():
+        grown, _ = unfold_chain(grown)
+    return grown
+
+
+def grown_chains(chains: list[Chain], timing: TimedTemplate, t0: float) -> list[Chain]:
+    """Every chain of one sweep of ``F`` as grown at ``t0``: the chains of the crack at that time."""
+    grown: list[Chain] = []
+    for index, chain in enumerate(chains):
+        grown.extend(grown_chain(chain, timing, t0, OPENED_LOOPS + index))
+    return grown

@@ -131,21 +131,23 @@ class SurfaceMesh:
 
     def cast_ray(self, origin: np.ndarray, direction: np.ndarray) -> tuple[int, np.ndarray] | None:
         """First hit of the ray ``origin + t direction`` (t > 0): ``(face, barycentric)`` or None."""
-        origin = np.asarray(origin, dtype=np.float64)
-        direction = np.asarray(direction, dtype=np.float64)
-        direction = direction / np.linalg.norm(direction)
-        c = self.corners
-        e1, e2 = c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]
-        p = np.cross(direction, e2)
-        det = np.einsum("ij,ij->i", e1, p)
-        ok = np.abs(det) > 1e-300
-        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-        s = origin - c[:, 0]
-        u = np.einsum("ij,ij->i", s, p) * inv
-        q = np.cross(s, e1)
-        v = (q @ direction) * inv
-        t = np.einsum("ij,ij->i", e2, q) * inv
-        hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 1e-12 * self.scale)
+        # Rays from beyond the float range (a fuzzed scene) overflow to inf/nan: no hit, no warning.
+        with np.errstate(all="ignore"):
+            origin = np.asarray(origin, dtype=np.float64)
+            direction = np.asarray(direction, dtype=np.float64)
+            direction = direction / np.linalg.norm(direction)
+            c = self.corners
+            e1, e2 = c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]
+            p = np.cross(direction, e2)
+            det = np.einsum("ij,ij->i", e1, p)
+            ok = np.abs(det) > 1e-300
+            inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+            s = origin - c[:, 0]
+            u = np.einsum("ij,ij->i", s, p) * inv
+            q = np.cross(s, e1)
+            v = (q @ direction) * inv
+            t = np.einsum("ij,ij->i", e2, q) * inv
+            hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 1e-12 * self.scale)
         if not hit.any():
             return None
         face = int(np.flatnonzero(hit)[np.argmin(t[hit])])

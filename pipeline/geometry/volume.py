@@ -81,6 +81,24 @@ class VolumeError(CrackleError):
 
 
 @dataclass(frozen=True)
+class ChainSchedule:
+    """Where a chain's vertices lie in the pattern, for growing it (paper, Section 4): per vertex
+    of the chain *as mapped* (before resampling), its coordinate along the chain and the pattern arc
+    and fraction of it (from the arc's tail) it lies at.
+
+    Attributes:
+        along: ``(n,)`` arc length along the chain as mapped, object units, increasing (a loop's
+            last entry is its start again, at the loop's full length).
+        arcs: ``(n,)`` the pattern arc of each vertex (a vertex at a node: either arc).
+        fractions: ``(n,)`` λ from the arc's tail, in ``[0, 1]``.
+    """
+
+    along: np.ndarray
+    arcs: np.ndarray
+    fractions: np.ndarray
+
+
+@dataclass(frozen=True)
 class Chain:
     """A run of skeleton arcs through binary nodes, with a cross section at every vertex.
 
@@ -92,6 +110,12 @@ class Chain:
         loop: the chain closes on itself (a cycle of binary nodes): no end volumes.
         start, end: the pattern nodes the chain starts and ends at (negative for a stop on an open
             boundary; equal for a loop).
+        along: ``(k,)`` each vertex's coordinate along the chain as mapped (see
+            :class:`ChainSchedule`; resampled vertices carry the blend of those they came from).
+            Default: the arc length of ``points``.
+        levels: ``(k,)`` where the object's surface lies in each section (``v``; 0, or the gap
+            below a carrier). Default: zeros.
+        schedule: the chain as mapped, for growing it; None for a chain not swept from a pattern.
     """
 
     points: np.ndarray
@@ -101,19 +125,46 @@ class Chain:
     loop: bool = False
     start: int = -1
     end: int = -1
+    along: np.ndarray | None = None
+    levels: np.ndarray | None = None
+    schedule: ChainSchedule | None = None
+
+    def __post_init__(self) -> None:
+        if self.along is None:
+            steps = np.linalg.norm(np.diff(self.points, axis=0), axis=1) if len(self.points) else np.zeros(0)
+            object.__setattr__(self, "along", np.concatenate([[0.0], np.cumsum(steps)])[:len(self.points)])
+        if self.levels is None:
+            object.__setattr__(self, "levels", np.zeros(len(self.points)))
+
+    def taken(self, index: np.ndarray | slice) -> Chain:
+        """The vertices ``index`` (in that order) as a chain with the same ends and kind."""
+        return replace(self, points=self.points[index], normals=self.normals[index], directions=self.directions[index],
+                       sections=self.sections[index], along=self.along[index], levels=self.levels[index])
+
+    def opened_at(self, index: int, key: int) -> Chain:
+        """A loop opened at vertex ``index``: an open chain from it round to it again, both ends
+        keyed ``key``; coordinates keep increasing over the loop's closing segment."""
+        count = len(self.points)
+        order = np.r_[np.arange(index, count), np.arange(0, index + 1)]
+        if self.schedule is not None:
+            length = float(self.schedule.along[-1])
+        else:
+            length = float(self.along[-1] + np.linalg.norm(self.points[0] - self.points[-1]))
+        along = self.along[order] + np.where(np.arange(len(order)) >= count - index, length, 0.0)
+        return replace(self.taken(order), along=along, loop=False, start=key, end=key)
 
     def piece(self, first: int, last: int) -> Chain:
         """Vertices ``first..last`` (inclusive) as a chain (not a loop)."""
-        keep = slice(first, last + 1)
         at_start, at_end = first == 0, last == len(self.points) - 1
-        return Chain(self.points[keep], self.normals[keep], self.directions[keep], self.sections[keep], False,
-                     self.start if at_start else -1, self.end if at_end else -1)
+        return replace(self.taken(slice(first, last + 1)), loop=False,
+                       start=self.start if at_start else -1, end=self.end if at_end else -1)
 
     def reversed(self) -> Chain:
         """The chain walked the other way: its sections mirrored so the tube is the same solid."""
         sections = self.sections[::-1] * np.array([-1.0, 1.0])
-        return Chain(self.points[::-1], self.normals[::-1], -self.directions[::-1], sections[:, ::-1], self.loop,
-                     self.end, self.start)
+        flipped = self.taken(slice(None, None, -1))
+        return replace(flipped, directions=-flipped.directions, sections=sections[:, ::-1],
+                       start=self.end, end=self.start)
 
     @property
     def radii(self) -> np.ndarray:
@@ -128,6 +179,43 @@ class Chain:
         """``(k, p, 3)`` the sections placed in their frames."""
         u, v = self.sections[..., :1], self.sections[..., 1:]
         return self.points[:, None, :] + u * self.binormals[:, None, :] - v * self.normals[:, None, :]
+
+
+def interpolated(chain: Chain, a: np.ndarray, b: np.ndarray, lam: np.ndarray) -> Chain:
+    """Vertices ``(1 - λ) V_a + λ V_b`` between vertices ``a`` and ``b`` (``(m,)`` each) of a chain:
+    points, sections, coordinates and levels blended, frames blended and re-orthonormalized; where
+    ``λ = 0`` the vertex ``a`` itself, exactly. A chain with the same ends and kind."""
+    w0, w1 = (1 - lam)[:, None], lam[:, None]
+    points = w0 * chain.points[a] + w1 * chain.points[b]
+    sections = w0[:, :, None] * chain.sections[a] + w1[:, :, None] * chain.sections[b]
+    normals = w0 * chain.normals[a] + w1 * chain.normals[b]
+    size = np.linalg.norm(normals, axis=1, keepdims=True)
+    normals = np.where(size > 1e-12, normals / np.where(size > 1e-12, size, 1.0), chain.normals[a])
+    directions = w0 * chain.directions[a] + w1 * chain.directions[b]
+    directions -= np.einsum("ij,ij->i", directions, normals)[:, None] * normals
+    size = np.linalg.norm(directions, axis=1, keepdims=True)
+    directions = np.where(size > 1e-12, directions / np.where(size > 1e-12, size, 1.0), chain.directions[a])
+    along = (1 - lam) * chain.along[a] + lam * chain.along[b]
+    levels = (1 - lam) * chain.levels[a] + lam * chain.levels[b]
+    exact = lam == 0
+    points[exact], normals[exact], directions[exact], sections[exact] = (
+        chain.points[a[exact]], chain.normals[a[exact]], chain.directions[a[exact]], chain.sections[a[exact]])
+    along[exact], levels[exact] = chain.along[a[exact]], chain.levels[a[exact]]
+    return replace(chain, points=points, normals=normals, directions=directions, sections=sections, along=along,
+                   levels=levels)
+
+
+def _subdivided(chain: Chain, pieces: np.ndarray) -> Chain:
+    """Each segment ``i`` of an open chain cut into ``pieces[i]`` equal steps (new vertices are
+    plain interpolations; the chain's own vertices are kept exactly)."""
+    segment = np.repeat(np.arange(len(pieces)), pieces)            # the segment each output vertex starts in
+    lam = (np.arange(len(segment)) - np.repeat(np.cumsum(pieces) - pieces, pieces)) / pieces[segment]
+    inner = interpolated(chain, segment, segment + 1, lam)
+    last = chain.taken(slice(-1, None))
+    return replace(inner, points=np.vstack([inner.points, last.points]), normals=np.vstack([inner.normals, last.normals]),
+                   directions=np.vstack([inner.directions, last.directions]),
+                   sections=np.concatenate([inner.sections, last.sections]),
+                   along=np.concatenate([inner.along, last.along]), levels=np.concatenate([inner.levels, last.levels]))
 
 
 # --- sections ------------------------------------------------------------------------------------
@@ -356,6 +444,13 @@ def _chain_of(run: Run, skeleton: Skeleton, template: CrackTemplate, scale: floa
     arc's section (the same way through the node) and the bisector of the two arcs' frames.
     """
     oriented = [_orient(skeleton.arcs[index], template, scale, forward) for index, forward in run.steps]
+    # Where each vertex lies in the pattern (for growth): its arc and the fraction from the tail.
+    tail_fractions = []
+    for index, forward in run.steps:
+        arc = skeleton.arcs[index]
+        from_tail = arc.arc_lengths if forward else arc.arc_lengths[-1] - arc.arc_lengths[::-1]
+        full = template.pattern.arcs[arc.arc].length * scale if arc.truncated else float(arc.arc_lengths[-1])
+        tail_fractions.append(np.clip(from_tail / full, 0.0, 1.0) if full > 0 else np.zeros(len(from_tail)))
     starts, ends, lams = [], [], []
     closed = False
     for k, arc in enumerate(oriented):
@@ -376,6 +471,9 @@ def _chain_of(run: Run, skeleton: Skeleton, template: CrackTemplate, scale: floa
     normals = np.concatenate([arc.normals[t] for arc, t in zip(oriented, take)])
     directions = np.concatenate([arc.directions[t] for arc, t in zip(oriented, take)])
     lam = np.concatenate([fraction[t] for fraction, t in zip(lams, take)])
+    fractions = np.concatenate([fraction[t] for fraction, t in zip(tail_fractions, take)])
+    pattern_arcs = np.concatenate([np.full(len(f[t]), skeleton.arcs[index].arc)
+                                   for f, t, (index, _) in zip(tail_fractions, take, run.steps)])
     which = np.concatenate([np.full(len(fraction[t]), k) for k, (fraction, t) in enumerate(zip(lams, take))])
     offsets = np.concatenate([[0], np.cumsum([len(fraction[t]) for fraction, t in zip(lams, take)])[:-1]])
     for k in range(1, len(oriented)):
@@ -400,12 +498,18 @@ def _chain_of(run: Run, skeleton: Skeleton, template: CrackTemplate, scale: floa
             if step[-1] <= tiny:
                 keep[-2] = False
             points, normals, directions, sections = points[keep], normals[keep], directions[keep], sections[keep]
+            fractions, pattern_arcs = fractions[keep], pattern_arcs[keep]
             gap = gap[keep] if gap is not None else None
     clearance = surface_clearance(points, normals, sections)
     sections = _with_lid(sections, clearance) if not closed else _raised(sections, clearance, gap)
+    along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+    levels = gap if gap is not None else np.zeros(len(points))
+    schedule = ChainSchedule(along, pattern_arcs, fractions)
     if run.loop and len(points) > 2:
-        return Chain(points[:-1], normals[:-1], directions[:-1], sections[:-1], True, run.start, run.end)
-    return Chain(points, normals, directions, sections, False, run.start, run.end)
+        # The loop's last vertex is its first again: the schedule keeps it (at the full length).
+        return Chain(points[:-1], normals[:-1], directions[:-1], sections[:-1], True, run.start, run.end,
+                     along[:-1], levels[:-1], schedule)
+    return Chain(points, normals, directions, sections, False, run.start, run.end, along, levels, schedule)
 
 
 def surface_clearance(points: np.ndarray, normals: np.ndarray, sections: np.ndarray) -> np.ndarray:
@@ -455,23 +559,24 @@ def _frame_blend(normal_a: np.ndarray, normal_b: np.ndarray, direction_a: np.nda
     return np.array(n), (np.array([x / length for x in d]) if length > 1e-12 else direction_a)
 
 
-def _merge_pass(p: np.ndarray, n: np.ndarray, d: np.ndarray, x: np.ndarray, r: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:
+def _merge_pass(p: np.ndarray, n: np.ndarray, d: np.ndarray, x: np.ndarray, r: np.ndarray, c: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:
     """One pass of pairwise merging: every pair of neighbours closer than ``r_i + r_j`` that
     shares no vertex with a pair merged before it (from the start) becomes one vertex. The end
-    vertices stay where they are: an end absorbs its neighbour."""
+    vertices stay where they are: an end absorbs its neighbour. ``c`` ``(k, m)`` are values carried
+    along (coordinates, levels), blended with the same weights."""
     count = len(p)
     gaps = np.linalg.norm(np.diff(p, axis=0), axis=1)
     close = gaps < r[:-1] + r[1:]
     if not close.any():
-        return p, n, d, x, r, False
+        return p, n, d, x, r, c, False
     # Within each run of close pairs take every other one, so that no vertex is merged twice.
     run_start = np.flatnonzero(close & ~np.concatenate([[False], close[:-1]]))
     run_id = np.cumsum(close & ~np.concatenate([[False], close[:-1]])) - 1
     position = np.arange(len(close)) - run_start[np.maximum(run_id, 0)]
     pair = np.flatnonzero(close & (position % 2 == 0))
     if count == 2:
-        return p, n, d, x, r, False
+        return p, n, d, x, r, c, False
     keep = np.ones(count, dtype=bool)
     i, j = pair, pair + 1
     at_start = i == 0
@@ -483,8 +588,9 @@ def _merge_pass(p: np.ndarray, n: np.ndarray, d: np.ndarray, x: np.ndarray, r: n
     total = r[a] + r[b]
     wa = np.where(total > 0, r[a] / np.where(total > 0, total, 1.0), 0.5)
     wb = 1.0 - wa
-    p, n, d, x = p.copy(), n.copy(), d.copy(), x.copy()
+    p, n, d, x, c = p.copy(), n.copy(), d.copy(), x.copy(), c.copy()
     p[a] = wa[:, None] * p[a] + wb[:, None] * p[b]
+    c[a] = wa[:, None] * c[a] + wb[:, None] * c[b]
     x[a] = wa[:, None, None] * x[a] + wb[:, None, None] * x[b]
     blend_n = wa[:, None] * n[a] + wb[:, None] * n[b]
     blend_n /= np.linalg.norm(blend_n, axis=1, keepdims=True)
@@ -496,7 +602,7 @@ def _merge_pass(p: np.ndarray, n: np.ndarray, d: np.ndarray, x: np.ndarray, r: n
     keep[b] = False
     r = r.copy()
     r[a] = np.sqrt((x[a] ** 2).sum(axis=2).max(axis=1))
-    return p[keep], n[keep], d[keep], x[keep], r[keep], True
+    return p[keep], n[keep], d[keep], x[keep], r[keep], c[keep], True
 
 
 def resample_chain(chain: Chain) -> Chain:
@@ -509,32 +615,32 @@ def resample_chain(chain: Chain) -> Chain:
     on a long chord, buried under a curved surface.)
     """
     p, n, d, x, r = chain.points, chain.normals, chain.directions, chain.sections, chain.radii
+    c = np.column_stack([chain.along, chain.levels])
     for _ in range(64):  # each pass halves the runs of close pairs: a handful of passes suffice
-        p, n, d, x, r, merged = _merge_pass(p, n, d, x, r)
+        p, n, d, x, r, c, merged = _merge_pass(p, n, d, x, r, c)
         if not merged:
             break
+    merged_chain = replace(chain, points=p, normals=n, directions=d, sections=x, along=c[:, 0], levels=c[:, 1])
     # Splitting, all segments at once: the fewest equal pieces no longer than 2 (r_i + r_j).
     gaps = np.linalg.norm(np.diff(p, axis=0), axis=1)
     reach = r[:-1] + r[1:]
     pieces = np.where((reach > 0) & (gaps > 2 * reach), np.ceil(gaps / np.where(reach > 0, 2 * reach, 1.0)), 1).astype(np.int64)
     if len(pieces) == 0 or pieces.max() == 1:
-        return replace(chain, points=p, normals=n, directions=d, sections=x)
-    segment = np.repeat(np.arange(len(pieces)), pieces)            # the segment each output vertex starts in
-    lam = (np.arange(len(segment)) - np.repeat(np.cumsum(pieces) - pieces, pieces)) / pieces[segment]
-    a, b = segment, segment + 1
-    out_p = (1 - lam)[:, None] * p[a] + lam[:, None] * p[b]
-    out_x = (1 - lam)[:, None, None] * x[a] + lam[:, None, None] * x[b]
-    out_n = (1 - lam)[:, None] * n[a] + lam[:, None] * n[b]
-    out_n /= np.linalg.norm(out_n, axis=1, keepdims=True)
-    out_d = (1 - lam)[:, None] * d[a] + lam[:, None] * d[b]
-    out_d -= np.einsum("ij,ij->i", out_d, out_n)[:, None] * out_n
-    length = np.linalg.norm(out_d, axis=1, keepdims=True)
-    out_d = np.where(length > 1e-12, out_d / np.where(length > 1e-12, length, 1.0), d[a])
-    # Vertices at λ = 0 are the kept ones themselves: copy them exactly.
-    exact = lam == 0
-    out_p[exact], out_n[exact], out_d[exact], out_x[exact] = p[a[exact]], n[a[exact]], d[a[exact]], x[a[exact]]
-    return replace(chain, points=np.vstack([out_p, p[-1:]]), normals=np.vstack([out_n, n[-1:]]),
-                   directions=np.vstack([out_d, d[-1:]]), sections=np.concatenate([out_x, x[-1:]]))
+        return merged_chain
+    return _subdivided(merged_chain, pieces)
+
+
+def _dot(a: list[float], b: list[float]) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _cross(a: list[float], b: list[float]) -> list[float]:
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def _unit(a: list[float]) -> list[float]:
+    size = math.sqrt(_dot(a, a))
+    return [x / size for x in a]
 
 
 def steady_frames(chain: Chain) -> Chain:
@@ -569,29 +675,34 @@ def steady_frames(chain: Chain) -> Chain:
     limit = 0.25 * width / reach
     frame_n = normals[0] - (normals[0] @ directions[0]) * directions[0]
     frame_n /= np.linalg.norm(frame_n)
-    out = [frame_n]
+    # Plain floats in the loop: it runs once per vertex, and numpy's per-call cost on 3-vectors
+    # was a quarter of the whole sweep.
+    dirs, norms, limits = directions.tolist(), normals.tolist(), limit.tolist()
+    n = frame_n.tolist()
+    out = [n]
     for k in range(1, count):
-        a, b = directions[k - 1], directions[k]
-        n = frame_n
-        cosine = float(a @ b)
+        a, b = dirs[k - 1], dirs[k]
+        cosine = _dot(a, b)
         if cosine > -0.999999:
-            s = a + b
-            n = n - ((s @ n) / (1.0 + cosine)) * s + 2.0 * (a @ n) * b  # rotation taking a to b
-        n = n - (n @ b) * b
-        n /= np.linalg.norm(n)
-        target = normals[k] - (normals[k] @ b) * b
-        size = np.linalg.norm(target)
+            s = [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+            f, g = _dot(s, n) / (1.0 + cosine), 2.0 * _dot(a, n)
+            n = [n[i] - f * s[i] + g * b[i] for i in range(3)]  # rotation taking a to b
+        along = _dot(n, b)
+        n = _unit([n[i] - along * b[i] for i in range(3)])
+        target_along = _dot(norms[k], b)
+        target = [norms[k][i] - target_along * b[i] for i in range(3)]
+        size = math.sqrt(_dot(target, target))
         if size > 0:
-            target /= size
-            angle = math.atan2(float(b @ np.cross(n, target)), float(n @ target))
+            target = [x / size for x in target]
+            angle = math.atan2(_dot(b, _cross(n, target)), _dot(n, target))
             # A frame carried more than a right angle off the surface normal has been turned over
             # by the transport (a sharp turn that also pitches): it is set back onto the normal,
             # since a section upside down folds whatever the roll limit (seen on the bunny).
             if abs(angle) <= math.pi / 2:
-                angle = max(-limit[k], min(limit[k], angle))
-            side = np.cross(b, n)
-            n = math.cos(angle) * n + math.sin(angle) * side
-        frame_n = n
+                angle = max(-limits[k], min(limits[k], angle))
+            side = _cross(b, n)
+            c, si = math.cos(angle), math.sin(angle)
+            n = [c * n[i] + si * side[i] for i in range(3)]
         out.append(n)
     new_normals = np.array(out)
     new_directions = directions - np.einsum("ij,ij->i", directions, new_normals)[:, None] * new_normals
@@ -626,21 +737,7 @@ def refine_tilts(chain: Chain) -> Chain:
     pieces = np.clip(np.ceil(np.sqrt(np.maximum(excess, 1.0))), 1, MAX_TILT_STEPS).astype(np.int64)
     if pieces.max() == 1:
         return chain
-    p, n, d, x = chain.points, chain.normals, chain.directions, chain.sections
-    segment = np.repeat(np.arange(len(pieces)), pieces)
-    lam = (np.arange(len(segment)) - np.repeat(np.cumsum(pieces) - pieces, pieces)) / pieces[segment]
-    a, b = segment, segment + 1
-    out_p = (1 - lam)[:, None] * p[a] + lam[:, None] * p[b]
-    out_x = (1 - lam)[:, None, None] * x[a] + lam[:, None, None] * x[b]
-    out_n = (1 - lam)[:, None] * n[a] + lam[:, None] * n[b]
-    out_n /= np.linalg.norm(out_n, axis=1, keepdims=True)
-    out_d = (1 - lam)[:, None] * d[a] + lam[:, None] * d[b]
-    out_d -= np.einsum("ij,ij->i", out_d, out_n)[:, None] * out_n
-    out_d /= np.linalg.norm(out_d, axis=1, keepdims=True)
-    exact = lam == 0
-    out_p[exact], out_n[exact], out_d[exact], out_x[exact] = p[a[exact]], n[a[exact]], d[a[exact]], x[a[exact]]
-    return replace(chain, points=np.vstack([out_p, p[-1:]]), normals=np.vstack([out_n, n[-1:]]),
-                   directions=np.vstack([out_d, d[-1:]]), sections=np.concatenate([out_x, x[-1:]]))
+    return _subdivided(chain, pieces)
 
 
 def split_at_creases(chain: Chain, first_key: int) -> list[Chain]:
@@ -665,8 +762,7 @@ def split_at_creases(chain: Chain, first_key: int) -> list[Chain]:
     if chain.loop:
         start = cuts[0]
         order = np.r_[np.arange(start, count), np.arange(0, start + 1)]
-        opened = Chain(chain.points[order], chain.normals[order], chain.directions[order],
-                       chain.sections[order], False, first_key, first_key)
+        opened = chain.opened_at(start, first_key)
         rest = [int(np.flatnonzero(order == c)[0]) for c in cuts[1:]]
         pieces = _cut_chain(opened, sorted(rest), {position: first_key + 1 + k for k, position in enumerate(sorted(rest))})
         keys = {first_key} | {first_key + 1 + k for k in range(len(rest))}
@@ -721,8 +817,7 @@ def split_at_sharp_turns(chain: Chain, first_key: int) -> list[Chain]:
         # Open the loop at its first sharp vertex, then cut at the others.
         start = int(sharp[0])
         order = np.r_[np.arange(start, count), np.arange(0, start + 1)]
-        opened = Chain(points[order], chain.normals[order], chain.directions[order],
-                       chain.sections[order], False, keys[start], keys[start])
+        opened = chain.opened_at(start, keys[start])
         cuts = [int(np.flatnonzero(order == v)[0]) for v in sharp[1:]]
         keys = {position: keys[int(v)] for position, v in zip(cuts, sharp[1:])}
         return _cut_chain(opened, sorted(cuts), keys)
@@ -750,7 +845,7 @@ def _cut_chain(chain: Chain, cuts: list[int], keys: dict[int, int]) -> list[Chai
             size = np.linalg.norm(chord)
             if size > 0:
                 directions[end] = chord / size
-        pieces.append(Chain(piece.points, piece.normals, directions, piece.sections, False, start_key, end_key))
+        pieces.append(replace(piece, directions=directions, loop=False, start=start_key, end=end_key))
         start_key = end_key
         previous = cut
     return pieces

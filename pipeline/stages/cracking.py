@@ -23,6 +23,7 @@ from pipeline.geometry.mesh_files import load_mesh
 from pipeline.geometry.propagation import (
     TimedTemplate,
     TimingError,
+    grown_chains,
     instance,
     instance_skeleton,
     timed,
@@ -35,7 +36,8 @@ from pipeline.geometry.skeleton import (
     map_pattern,
 )
 from pipeline.geometry.surface import SurfaceMesh, signed_volume
-from pipeline.geometry.carving_volume import CarvingVolume, SweepCache, carving_volume
+from pipeline.geometry.carving_volume import CarvingVolume, SweepCache, carving_volume, joined_volume, swept_chains
+from pipeline.geometry.volume import Chain
 
 #: Default crack size: object units per pattern unit, relative to the bounding-box diagonal.
 DEFAULT_SCALE = 0.25
@@ -197,20 +199,46 @@ class GrowthFrame:
 
     time: float
     cracked: CrackedMesh
+    volume: CarvingVolume
     skeleton_vertices: int
     seconds: dict[str, float]
 
 
-def grow(mesh: SurfaceMesh, timing: TimedTemplate, anchor: SurfacePoint, toward: np.ndarray, scale: float,
-         times: list[float], carrier: bool = False, resample: bool = True) -> Iterator[GrowthFrame]:
-    """Frames of a growing crack. The whole pattern is mapped once; each frame cuts the mapped
-    skeleton to ``F(t)`` (paper, Section 4), sweeps it and carves it.
+@dataclass(frozen=True)
+class GrowingCrack:
+    """A crack mapped and swept once, whole (the per-sequence work): each frame cuts and scales it.
+
+    Attributes:
+        surface: the surface it was mapped on (the object, or its carrier).
+        skeleton: the whole pattern ``F`` mapped on ``surface``.
+        chains: ``F`` swept, every decision taken on the full-grown sections.
+        folds, raw_folds: as :class:`CarvingVolume` records them.
+    """
+
+    timing: TimedTemplate
+    surface: SurfaceMesh
+    skeleton: Skeleton
+    chains: tuple[Chain, ...]
+    folds: int
+    raw_folds: int
+
+    def chains_at(self, t: float) -> list[Chain]:
+        """The chains of the crack as grown at ``t`` seconds (none before it starts)."""
+        return grown_chains(list(self.chains), self.timing, t)
+
+    def volume_at(self, t: float, cache: SweepCache | None = None) -> CarvingVolume:
+        """The carving volume at ``t``: contains every earlier time's (see :mod:`propagation`)."""
+        return joined_volume(self.chains_at(t), cache, self.folds, self.raw_folds)
+
+
+def growing_crack(mesh: SurfaceMesh, timing: TimedTemplate, anchor: SurfacePoint, toward: np.ndarray, scale: float,
+                  carrier: bool = False, resample: bool = True) -> GrowingCrack:
+    """Map the whole pattern once and sweep it (the per-sequence work of a growing crack).
 
     Args:
         mesh: the closed, outward object.
         timing: the timed template.
         anchor, toward, scale: as for :func:`crack_mesh`.
-        times: seconds, one per frame.
         carrier: map onto a smooth carrier surface.
         resample: adaptive resampling.
     """
@@ -220,25 +248,47 @@ def grow(mesh: SurfaceMesh, timing: TimedTemplate, anchor: SurfacePoint, toward:
     if carrier:
         surface = carrier_surface(mesh)
         start = anchor_at(surface, anchor.position(mesh), tolerance=np.inf)
-    full = map_pattern(surface, timing.template.pattern, start, toward, scale)
+    return swept_crack(mesh, surface, start, timing, toward, scale, resample)
+
+
+def swept_crack(mesh: SurfaceMesh, surface: SurfaceMesh, start: SurfacePoint, timing: TimedTemplate, toward: np.ndarray,
+                scale: float, resample: bool = True) -> GrowingCrack:
+    """:func:`growing_crack` on a surface already chosen: ``mesh`` itself, or its carrier
+    (``surface is not mesh``) with ``start`` on it."""
+    skeleton = map_pattern(surface, timing.template.pattern, start, toward, scale)
+    gaps = surface_gaps(surface, mesh, skeleton) if surface is not mesh else None
+    chains, raw_folds, folds = swept_chains(skeleton, timing.template, scale, resample, gaps=gaps)
+    return GrowingCrack(timing, surface, skeleton, tuple(chains), folds, raw_folds)
+
+
+def grow(mesh: SurfaceMesh, timing: TimedTemplate, anchor: SurfacePoint, toward: np.ndarray, scale: float,
+         times: list[float], carrier: bool = False, resample: bool = True) -> Iterator[GrowthFrame]:
+    """Frames of a growing crack. The whole pattern is mapped and swept once; each frame cuts the
+    sweep to ``F(t)`` with its sections grown as then (paper, Section 4), and carves it. Every
+    frame's cracked object is contained in the previous frame's.
+
+    Args:
+        mesh: the closed, outward object.
+        timing: the timed template.
+        anchor, toward, scale: as for :func:`crack_mesh`.
+        times: seconds, one per frame.
+        carrier: map onto a smooth carrier surface.
+        resample: adaptive resampling.
+    """
+    crack = growing_crack(mesh, timing, anchor, toward, scale, carrier, resample)
     solid = object_solid(mesh)
     untouched = CrackedMesh.untouched(mesh)
-    tubes_cache = SweepCache()  # chains that stopped changing are swept once per sequence
+    tubes_cache = SweepCache()  # tubes and junctions that stopped changing are built once per sequence
     for t in times:
         tubes_cache.next_frame()
         began = time.perf_counter()
-        frame = instance(timing, t)
-        if frame.template is None or not frame.template.pattern.arcs:
-            yield GrowthFrame(t, untouched, 0, {"instance": 0.0, "sweep": 0.0, "boolean": 0.0, "total": time.perf_counter() - began})
-            continue
-        skeleton = instance_skeleton(surface, full, frame, scale)
-        gaps = surface_gaps(surface, mesh, skeleton) if carrier else None
+        chains = crack.chains_at(t)
         cut = time.perf_counter()
-        volume = carving_volume(skeleton, frame.template, scale, resample=resample, cache=tubes_cache, gaps=gaps)
+        volume = joined_volume(chains, tubes_cache, crack.folds, crack.raw_folds)
         swept = time.perf_counter()
         cracked = carve(mesh, volume, solid) if len(volume.faces) else untouched
         done = time.perf_counter()
-        yield GrowthFrame(t, cracked, skeleton.vertex_count,
+        yield GrowthFrame(t, cracked, volume, sum(len(chain.points) for chain in chains),
                           {"instance": cut - began, "sweep": swept - cut, "boolean": done - swept, "total": done - began})
 
 
@@ -272,12 +322,22 @@ def crack_object(path: Path, request: CrackRequest, atlas: Atlas, repair: bool =
     if not (np.isfinite(scale) and scale > 0):
         raise MeshError(f"--scale must be a number > 0, got {scale}")
     if request.time is not None:
-        frame = instance(default_timing(template, scale, request.speed, request.growth_time), request.time)
-        if frame.template is None or not frame.template.pattern.arcs:
+        # The same path as a growing crack's frames (``crackle grow``, scenes): what a frame shows.
+        timing = default_timing(template, scale, request.speed, request.growth_time)
+        began = time.perf_counter()
+        crack = growing_crack(loaded.mesh, timing, anchor, request.toward, scale, request.carrier, request.resample)
+        mapped = time.perf_counter()
+        volume = crack.volume_at(request.time)
+        if not len(volume.faces):
             return _untouched(loaded.mesh, time.perf_counter() - started,
                               (f"at t = {request.time} s the crack has not started: the object is unchanged",))
-        template = frame.template
-    result = crack_mesh(loaded.mesh, template, anchor, request.toward, scale, request.carrier, request.resample)
+        swept = time.perf_counter()
+        cracked = carve(loaded.mesh, volume)
+        skeleton = instance_skeleton(crack.surface, crack.skeleton, instance(timing, request.time), scale)
+        result = CrackResult(loaded.mesh, skeleton, volume, cracked,
+                             {"map": mapped - began, "sweep": swept - mapped, "boolean": time.perf_counter() - swept}, ())
+    else:
+        result = crack_mesh(loaded.mesh, template, anchor, request.toward, scale, request.carrier, request.resample)
     notices = list(result.notices)
     if loaded.flipped:
         notices.insert(0, f"{path}: the mesh was inside out; it has been turned the right way")

@@ -16,30 +16,23 @@ import numpy as np
 
 from pipeline.crack.atlas import Atlas, read_template
 from pipeline.errors import CrackleError, MeshError
-from pipeline.geometry.carrier import carrier_surface, surface_gaps
+from pipeline.geometry.carrier import carrier_surface
 from pipeline.geometry.carve import CrackedMesh, carve, cutter_solid, object_solid
 from pipeline.geometry.mesh_files import load_mesh
 from pipeline.geometry.object_frame import ObjectFrame, apply_transform, posed
 from pipeline.geometry.primitives import primitive_mesh
-from pipeline.geometry.propagation import TimedTemplate, instance, instance_skeleton
-from pipeline.geometry.skeleton import Skeleton, anchor_at, crack_span_problem, map_pattern
+from pipeline.geometry.skeleton import anchor_at, crack_span_problem
 from pipeline.geometry.surface import SurfaceMesh
-from pipeline.geometry.carving_volume import SweepCache, carving_volume
+from pipeline.geometry.carving_volume import SweepCache
 from pipeline.scene.model import Material, Scene, SceneError, SceneObject
 from pipeline.stages.cracking import (
     DEFAULT_SCALE,
+    GrowingCrack,
     default_timing,
     load_template,
     resolve_anchor,
+    swept_crack,
 )
-
-
-@dataclass(frozen=True)
-class PreparedCrack:
-    timing: TimedTemplate
-    skeleton: Skeleton
-    surface: SurfaceMesh
-    scale: float
 
 
 @dataclass(frozen=True)
@@ -48,7 +41,7 @@ class PreparedObject:
     mesh: SurfaceMesh
     to_world: np.ndarray
     solid: manifold3d.Manifold | None
-    cracks: tuple[PreparedCrack, ...]
+    cracks: tuple[GrowingCrack, ...]
     caches: tuple[SweepCache, ...] = field(default=())
     #: The last frame's tubes and carving: a frame whose tubes are all unchanged (the crack has
     #: finished, or has not started yet) reuses it instead of carving again.
@@ -125,8 +118,7 @@ def prepare(scene: Scene, atlas: Atlas | None = None) -> tuple[PreparedObject, .
                     raise MeshError(f"toward {list(crack.toward)} is zero or along the surface normal at the anchor "
                                     f"({np.round(normal, 3).tolist()} in object space): give a direction along the surface")
                 field_name = anchor_field
-                skeleton = map_pattern(surface, template.pattern, start, toward, scale)
-                cracks.append(PreparedCrack(timing, skeleton, surface, scale))
+                cracks.append(swept_crack(mesh, surface, start, timing, toward, scale))
             except CrackleError as error:
                 problems.extend(f"{at}.{field_name}: {p}" for p in error.problems)
         solid = object_solid(mesh) if cracks else None
@@ -143,12 +135,7 @@ def frame_geometry(prepared: tuple[PreparedObject, ...], time: float) -> list[Ob
         volumes = []
         for crack, cache in zip(item.cracks, item.caches):
             cache.next_frame()
-            frame = instance(crack.timing, time)
-            if frame.template is None or not frame.template.pattern.arcs:
-                continue
-            skeleton = instance_skeleton(crack.surface, crack.skeleton, frame, crack.scale)
-            gaps = surface_gaps(crack.surface, item.mesh, skeleton) if crack.surface is not item.mesh else None
-            volume = carving_volume(skeleton, frame.template, crack.scale, cache=cache, gaps=gaps)
+            volume = crack.volume_at(time, cache)
             if len(volume.faces):
                 volumes.append(volume)
         identity = tuple(hashlib.blake2b(v.vertices.tobytes() + v.faces.tobytes(), digest_size=16).digest() for v in volumes)
