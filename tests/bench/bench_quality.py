@@ -103,7 +103,10 @@ def reference(scene, frame: int, variant: str, spp: int) -> tuple[np.ndarray, np
     """The reference image and crack mask, cached by the scene's content and settings."""
     from pipeline.render.exr import read_exr, write_exr
 
-    key = hashlib.sha256(f"{scene.digest}:{frame}:{variant}:{spp}:{scene.render.resolution}:v3".encode()).hexdigest()[:12]
+    # The code that makes the image is part of the key: a cached reference of older geometry (the
+    # growing crack of a frame changed in issue 10) would make every setting look worse.
+    code = hashlib.sha256(b"".join(p.read_bytes() for p in sorted((REPO / "pipeline").rglob("*.py")))).hexdigest()[:12]
+    key = hashlib.sha256(f"{scene.digest}:{frame}:{variant}:{spp}:{scene.render.resolution}:{code}".encode()).hexdigest()[:12]
     path = REPO / "renders" / "bench" / f"reference-{scene.name}-{frame}-{key}.exr"
     if path.exists():
         channels, _ = read_exr(path)
