@@ -47,7 +47,9 @@ the two ends grow at different rates, by a second-order amount; at the end of gr
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -57,7 +59,7 @@ from pipeline.crack.template import CrackTemplate, NodeProfiles
 from pipeline.errors import CrackleError
 from pipeline.geometry.skeleton import Skeleton, SkeletonArc
 from pipeline.geometry.surface import SurfaceMesh
-from pipeline.geometry.volume import VIRTUAL_NODES, Chain, ChainSchedule, interpolated, unfold_chain
+from pipeline.geometry.volume import VIRTUAL_NODES, Chain, ChainSchedule, interpolated, joined, unfold_chain
 
 #: Smallest growth factor given to a node that is not a leaf of ``G(t0)``: a zero-size cross
 #: section in the middle of a crack would pinch its carving volume into a non-manifold point.
@@ -118,6 +120,13 @@ class TimedTemplate:
         ends = [float(np.max(self.start + self.duration))]
         ends += [self.arrival(k) for k, a in enumerate(self.template.pattern.arcs) if a.closing]
         return max(ends)
+
+    @cached_property
+    def arc_ends(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(m,)`` each arc's tail, head, and arrival time (:meth:`arrival`), as arrays."""
+        arcs = self.template.pattern.arcs
+        return (np.array([a.tail for a in arcs], dtype=np.int64), np.array([a.head for a in arcs], dtype=np.int64),
+                np.array([self.arrival(k) for k in range(len(arcs))]))
 
     def arrival(self, arc_index: int) -> float:
         """When the crack reaches the head of arc ``arc_index``."""
@@ -340,11 +349,8 @@ def schedule_at(schedule: ChainSchedule, timing: TimedTemplate, t0: float) -> tu
     Returns:
         ``τ`` ``(n,)`` seconds, and ``f`` ``(n,)`` in ``[0, 1]`` (meaningful where ``τ <= t0``).
     """
-    pattern = timing.template.pattern
-    arcs = schedule.arcs
-    tails = np.array([pattern.arcs[k].tail for k in range(len(pattern.arcs))], dtype=np.int64)[arcs]
-    heads = np.array([pattern.arcs[k].head for k in range(len(pattern.arcs))], dtype=np.int64)[arcs]
-    arrivals = np.array([timing.arrival(k) for k in range(len(pattern.arcs))])[arcs]
+    arc_tails, arc_heads, arc_arrivals = timing.arc_ends
+    tails, heads, arrivals = arc_tails[schedule.arcs], arc_heads[schedule.arcs], arc_arrivals[schedule.arcs]
     lam = schedule.fractions
     a_tail = timing.start[tails]
     tau = a_tail + lam * (arrivals - a_tail)
@@ -395,12 +401,10 @@ def growth_centres(sections: np.ndarray, levels: np.ndarray) -> np.ndarray:
     return best
 
 
-def _scaled_sections(sections: np.ndarray, levels: np.ndarray, f: np.ndarray, centres: np.ndarray | None = None
-                     ) -> np.ndarray:
+def _scaled_sections(sections: np.ndarray, levels: np.ndarray, f: np.ndarray, centres: np.ndarray) -> np.ndarray:
     """Sections ``(k, p, 2)`` grown by ``f`` ``(k,)``: below the object's surface (``v >= level``)
-    scaled about ``(0, centre)`` (see :func:`growth_centres`; default the surface point), above it
-    (the lid) by the lid factor, joined where the two meet (see the module docstring)."""
-    centres = levels if centres is None else centres
+    scaled about ``(0, centre)`` (see :func:`growth_centres`), above it (the lid) by the lid
+    factor, joined where the two meet (see the module docstring)."""
     lid = np.minimum(1.0, f / LID_GROWTH)
     level, centre = levels[:, None], centres[:, None]
     u, v = sections[..., 0], sections[..., 1]
@@ -443,54 +447,37 @@ def grown_chain(chain: Chain, timing: TimedTemplate, t0: float, loop_key: int) -
     knots, values = knots[order], values[order]
     tau = np.interp(chain.along, raw, tau_raw)
     reached = tau <= t0
-    # Cut each segment that crosses a tip there: the reached part ends in a point section.
+    # Each reached run of vertices, with a tip where it ends inside the chain: a point section on
+    # the segment that crosses it (or its last vertex, when the tip is there).
     count = len(chain.points)
+    flags = np.concatenate([[False], reached, [False]]).astype(np.int8)
+    starts, stops = np.flatnonzero(np.diff(flags) == 1), np.flatnonzero(np.diff(flags) == -1) - 1
     pieces: list[Chain] = []
-    k = 0
-    while k < count:
-        if not reached[k]:
-            k += 1
-            continue
-        first = k
-        while k + 1 < count and reached[k + 1]:
-            k += 1
-        last = k
-        piece = chain.taken(slice(first, last + 1))
-        ends = []
-        for end, outside in ((0, first - 1), (-1, last + 1)):
-            if 0 <= outside < count:
-                inside = first if end == 0 else last
-                lam = (t0 - tau[inside]) / (tau[outside] - tau[inside])
-                # A tip (almost) on a vertex is that vertex, its section a point.
-                ends.append(interpolated(chain, np.array([inside]), np.array([outside]), np.array([float(lam)]))
-                            if lam > 1e-9 else "vertex")
-            else:
-                ends.append(None)
-        parts = ([ends[0]] if isinstance(ends[0], Chain) else []) + [piece] + (
-            [ends[1]] if isinstance(ends[1], Chain) else [])
-        joined = _joined(parts)
-        start = chain.start if first == 0 else -1
-        end = chain.end if last == count - 1 else -1
-        f = np.interp(joined.along, knots, values)
-        if ends[0] is not None:
+    for first, last in zip(starts.tolist(), stops.tolist()):
+        parts = [chain.taken(slice(first, last + 1))]
+        if first > 0:
+            parts = _tip(chain, tau, t0, first, first - 1) + parts
+        if last < count - 1:
+            parts.extend(_tip(chain, tau, t0, last, last + 1))
+        run = joined(parts)
+        f = np.interp(run.along, knots, values)
+        if first > 0:
             f[0] = 0.0
-        if ends[1] is not None:
+        if last < count - 1:
             f[-1] = 0.0
-        grown = replace(_grown(joined, f), start=start, end=end, loop=False)
+        grown = replace(_grown(run, f), start=chain.start if first == 0 else -1,
+                        end=chain.end if last == count - 1 else -1, loop=False)
         length = float(np.linalg.norm(np.diff(grown.points, axis=0), axis=1).sum()) if len(grown.points) > 1 else 0.0
         if length > 0 and f.max() > 0:
             pieces.append(grown)
-        k += 1
     return pieces
 
 
-def _joined(parts: list[Chain]) -> Chain:
-    """Chains concatenated vertex by vertex (ends and kind of the first)."""
-    head = parts[0]
-    return replace(head, points=np.vstack([c.points for c in parts]), normals=np.vstack([c.normals for c in parts]),
-                   directions=np.vstack([c.directions for c in parts]),
-                   sections=np.concatenate([c.sections for c in parts]),
-                   along=np.concatenate([c.along for c in parts]), levels=np.concatenate([c.levels for c in parts]))
+def _tip(chain: Chain, tau: np.ndarray, t0: float, inside: int, outside: int) -> list[Chain]:
+    """The vertex where the crack's tip lies at ``t0`` between a reached vertex and the next one
+    out (one vertex, as a chain), or none when the tip is (almost) on the reached vertex itself."""
+    lam = float((t0 - tau[inside]) / (tau[outside] - tau[inside]))
+    return [interpolated(chain, np.array([inside]), np.array([outside]), np.array([lam]))] if lam > 1e-9 else []
 
 
 def _grown(chain: Chain, f: np.ndarray) -> Chain:
@@ -503,7 +490,7 @@ def _grown(chain: Chain, f: np.ndarray) -> Chain:
     return grown
 
 
-def grown_chains(chains: list[Chain], timing: TimedTemplate, t0: float) -> list[Chain]:
+def grown_chains(chains: Sequence[Chain], timing: TimedTemplate, t0: float) -> list[Chain]:
     """Every chain of one sweep of ``F`` as grown at ``t0``: the chains of the crack at that time."""
     grown: list[Chain] = []
     for index, chain in enumerate(chains):

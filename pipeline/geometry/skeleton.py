@@ -112,7 +112,7 @@ def _rotate(direction: np.ndarray, normal: np.ndarray, angle: float) -> np.ndarr
     """``direction`` turned by ``angle`` about ``normal`` (counter-clockwise seen from the normal's tip)."""
     d, n = direction.tolist(), normal.tolist()
     c, s = math.cos(angle), math.sin(angle)
-    side = _cross(n, d)
+    side = cross3(n, d)
     return np.array([c * d[0] + s * side[0], c * d[1] + s * side[1], c * d[2] + s * side[2]])
 
 
@@ -139,23 +139,25 @@ def _sub(a: list[float], b: list[float]) -> list[float]:
     return [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 
 
-def _dot(a: list[float], b: list[float]) -> float:
+def dot3(a: list[float], b: list[float]) -> float:
+    """Dot product of two 3-vectors in plain floats (loops that run per vertex: numpy's per-call cost
+    on 3-vectors dominates them)."""
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-def _cross(a: list[float], b: list[float]) -> list[float]:
+def cross3(a: list[float], b: list[float]) -> list[float]:
     return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 
 
-def _unit(a: list[float]) -> list[float]:
-    length = math.sqrt(_dot(a, a))
+def unit3(a: list[float]) -> list[float]:
+    length = math.sqrt(dot3(a, a))
     return [a[0] / length, a[1] / length, a[2] / length]
 
 
 def _flat(a: list[float], normal: list[float]) -> list[float]:
     """``a`` projected onto the plane orthogonal to ``normal``, normalized."""
-    k = _dot(a, normal)
-    return _unit([a[0] - k * normal[0], a[1] - k * normal[1], a[2] - k * normal[2]])
+    k = dot3(a, normal)
+    return unit3([a[0] - k * normal[0], a[1] - k * normal[1], a[2] - k * normal[2]])
 
 
 def walk(mesh: SurfaceMesh, start: SurfacePoint, direction: np.ndarray, length: float) -> _Walk:
@@ -191,13 +193,13 @@ def walk(mesh: SurfaceMesh, start: SurfacePoint, direction: np.ndarray, length: 
                 continue
             p0, p1 = corners[k], corners[(k + 1) % 3]
             edge = _sub(p1, p0)
-            outward = _cross(edge, n)  # in the face plane, pointing out across edge k
-            leaving = _dot(d, outward)
+            outward = cross3(edge, n)  # in the face plane, pointing out across edge k
+            leaving = dot3(d, outward)
             if leaving <= 0.0:  # only edges the walk leaves through
                 continue
             offset = _sub(p0, p)
-            t = _dot(offset, outward) / leaving
-            s = -_dot(offset, edge) / _dot(edge, edge) + t * _dot(d, edge) / _dot(edge, edge)
+            t = dot3(offset, outward) / leaving
+            s = -dot3(offset, edge) / dot3(edge, edge) + t * dot3(d, edge) / dot3(edge, edge)
             if t > -tiny and -1e-9 <= s <= 1 + 1e-9 and t < best_t:
                 best_t, best_edge, best_s = t, k, s
         if best_edge < 0 or best_t >= remaining:
@@ -212,7 +214,7 @@ def walk(mesh: SurfaceMesh, start: SurfacePoint, direction: np.ndarray, length: 
         p0, p1 = corners[best_edge], corners[(best_edge + 1) % 3]
         crossing = [p0[i] + s * (p1[i] - p0[i]) for i in range(3)]
         step = _sub(crossing, p)
-        remaining -= math.sqrt(_dot(step, step))
+        remaining -= math.sqrt(dot3(step, step))
         following = int(neighbours[face, best_edge])
         if following < 0:
             points.append(crossing)
@@ -222,12 +224,12 @@ def walk(mesh: SurfaceMesh, start: SurfacePoint, direction: np.ndarray, length: 
             truncated = True
             break
         n_next = normals_all[following].tolist()
-        axis = _unit(_sub(p1, p0))
+        axis = unit3(_sub(p1, p0))
         # Unfold: keep the component along the edge, swing the rest into the next face.
-        along, across = _dot(d, axis), _dot(d, _cross(n, axis))
-        swing = _cross(n_next, axis)
+        along, across = dot3(d, axis), dot3(d, cross3(n, axis))
+        swing = cross3(n_next, axis)
         d_next = _flat([along * axis[i] + across * swing[i] for i in range(3)], n_next)
-        edge_normal = _unit([n[i] + n_next[i] for i in range(3)])
+        edge_normal = unit3([n[i] + n_next[i] for i in range(3)])
         points.append(crossing)
         normals.append(edge_normal)
         directions.append(_flat([d[i] + d_next[i] for i in range(3)], edge_normal))
@@ -244,7 +246,7 @@ def _clamped_barycentric(triangle: np.ndarray, point: np.ndarray) -> np.ndarray:
     """Barycentric coordinates ``(3,)`` of ``point`` in ``triangle``, clamped into it."""
     (a, b, c), p = triangle.tolist(), point.tolist()
     v0, v1, v2 = _sub(b, a), _sub(c, a), _sub(p, a)
-    d00, d01, d11, d20, d21 = _dot(v0, v0), _dot(v0, v1), _dot(v1, v1), _dot(v2, v0), _dot(v2, v1)
+    d00, d01, d11, d20, d21 = dot3(v0, v0), dot3(v0, v1), dot3(v1, v1), dot3(v2, v0), dot3(v2, v1)
     denominator = d00 * d11 - d01 * d01
     v = (d11 * d20 - d01 * d21) / denominator
     w = (d00 * d21 - d01 * d20) / denominator

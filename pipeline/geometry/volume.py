@@ -53,7 +53,7 @@ from pipeline.crack.profile import (
 )
 from pipeline.crack.template import CrackTemplate
 from pipeline.errors import CrackleError
-from pipeline.geometry.skeleton import Skeleton, SkeletonArc
+from pipeline.geometry.skeleton import Skeleton, SkeletonArc, cross3, dot3, unit3
 
 #: Points sampled along each profile curve (open profiles get two lid points more).
 SECTION_POINTS = 16
@@ -205,17 +205,20 @@ def interpolated(chain: Chain, a: np.ndarray, b: np.ndarray, lam: np.ndarray) ->
                    levels=levels)
 
 
+def joined(parts: list[Chain]) -> Chain:
+    """Chains concatenated vertex by vertex: a chain with the ends and kind of the first."""
+    return replace(parts[0], points=np.vstack([c.points for c in parts]), normals=np.vstack([c.normals for c in parts]),
+                   directions=np.vstack([c.directions for c in parts]),
+                   sections=np.concatenate([c.sections for c in parts]),
+                   along=np.concatenate([c.along for c in parts]), levels=np.concatenate([c.levels for c in parts]))
+
+
 def _subdivided(chain: Chain, pieces: np.ndarray) -> Chain:
     """Each segment ``i`` of an open chain cut into ``pieces[i]`` equal steps (new vertices are
     plain interpolations; the chain's own vertices are kept exactly)."""
     segment = np.repeat(np.arange(len(pieces)), pieces)            # the segment each output vertex starts in
     lam = (np.arange(len(segment)) - np.repeat(np.cumsum(pieces) - pieces, pieces)) / pieces[segment]
-    inner = interpolated(chain, segment, segment + 1, lam)
-    last = chain.taken(slice(-1, None))
-    return replace(inner, points=np.vstack([inner.points, last.points]), normals=np.vstack([inner.normals, last.normals]),
-                   directions=np.vstack([inner.directions, last.directions]),
-                   sections=np.concatenate([inner.sections, last.sections]),
-                   along=np.concatenate([inner.along, last.along]), levels=np.concatenate([inner.levels, last.levels]))
+    return joined([interpolated(chain, segment, segment + 1, lam), chain.taken(slice(-1, None))])
 
 
 # --- sections ------------------------------------------------------------------------------------
@@ -630,19 +633,6 @@ def resample_chain(chain: Chain) -> Chain:
     return _subdivided(merged_chain, pieces)
 
 
-def _dot(a: list[float], b: list[float]) -> float:
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def _cross(a: list[float], b: list[float]) -> list[float]:
-    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-
-
-def _unit(a: list[float]) -> list[float]:
-    size = math.sqrt(_dot(a, a))
-    return [x / size for x in a]
-
-
 def steady_frames(chain: Chain) -> Chain:
     """The chain's frames with their roll (rotation about the direction of travel) limited.
 
@@ -682,25 +672,25 @@ def steady_frames(chain: Chain) -> Chain:
     out = [n]
     for k in range(1, count):
         a, b = dirs[k - 1], dirs[k]
-        cosine = _dot(a, b)
+        cosine = dot3(a, b)
         if cosine > -0.999999:
             s = [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
-            f, g = _dot(s, n) / (1.0 + cosine), 2.0 * _dot(a, n)
+            f, g = dot3(s, n) / (1.0 + cosine), 2.0 * dot3(a, n)
             n = [n[i] - f * s[i] + g * b[i] for i in range(3)]  # rotation taking a to b
-        along = _dot(n, b)
-        n = _unit([n[i] - along * b[i] for i in range(3)])
-        target_along = _dot(norms[k], b)
+        along = dot3(n, b)
+        n = unit3([n[i] - along * b[i] for i in range(3)])
+        target_along = dot3(norms[k], b)
         target = [norms[k][i] - target_along * b[i] for i in range(3)]
-        size = math.sqrt(_dot(target, target))
+        size = math.sqrt(dot3(target, target))
         if size > 0:
             target = [x / size for x in target]
-            angle = math.atan2(_dot(b, _cross(n, target)), _dot(n, target))
+            angle = math.atan2(dot3(b, cross3(n, target)), dot3(n, target))
             # A frame carried more than a right angle off the surface normal has been turned over
             # by the transport (a sharp turn that also pitches): it is set back onto the normal,
             # since a section upside down folds whatever the roll limit (seen on the bunny).
             if abs(angle) <= math.pi / 2:
                 angle = max(-limits[k], min(limits[k], angle))
-            side = _cross(b, n)
+            side = cross3(b, n)
             c, si = math.cos(angle), math.sin(angle)
             n = [c * n[i] + si * side[i] for i in range(3)]
         out.append(n)

@@ -195,7 +195,8 @@ def default_timing(template: CrackTemplate, scale: float, speed: float | None, g
 
 @dataclass(frozen=True)
 class GrowthFrame:
-    """One frame of a growing crack: the object at ``time`` (unchanged before the crack starts)."""
+    """One frame of a growing crack: the object at ``time`` (unchanged before the crack starts),
+    the carving volume subtracted, and the vertices of the swept chains present then."""
 
     time: float
     cracked: CrackedMesh
@@ -224,7 +225,7 @@ class GrowingCrack:
 
     def chains_at(self, t: float) -> list[Chain]:
         """The chains of the crack as grown at ``t`` seconds (none before it starts)."""
-        return grown_chains(list(self.chains), self.timing, t)
+        return grown_chains(self.chains, self.timing, t)
 
     def volume_at(self, t: float, cache: SweepCache | None = None) -> CarvingVolume:
         """The carving volume at ``t``: contains every earlier time's (see :mod:`propagation`)."""
