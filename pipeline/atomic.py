@@ -61,6 +61,18 @@ def remove_stale_temporaries(folder: Path) -> list[Path]:
     return removed
 
 
+def temporary_in(folder: Path, stem: str, suffix: str) -> tuple[int, str]:
+    """A new temporary file in ``folder`` named as this module's temporaries are (so a later
+    write cleans it up if this process dies first): ``(open descriptor, path)``. Removes the
+    folder's stale temporaries first.
+
+    Raises:
+        OSError: the folder cannot be written.
+    """
+    remove_stale_temporaries(folder)
+    return tempfile.mkstemp(prefix=f"{PREFIX}{_host()}.{os.getpid()}.{stem}.", suffix=suffix, dir=folder)
+
+
 def _umask() -> int:
     mask = os.umask(0o022)
     os.umask(mask)
@@ -78,9 +90,7 @@ def replacing(path: Path) -> Iterator[Path]:
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        remove_stale_temporaries(path.parent)
-        handle, temporary = tempfile.mkstemp(prefix=f"{PREFIX}{_host()}.{os.getpid()}.{path.stem}.", suffix=path.suffix,
-                                             dir=path.parent)
+        handle, temporary = temporary_in(path.parent, path.stem, path.suffix)
         os.close(handle)
     except OSError as error:
         raise OutputError(f"{path}: cannot write: {error.strerror or error}") from None

@@ -7,6 +7,7 @@ exit code 2, never a traceback.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import sys
@@ -79,28 +80,44 @@ def _timing_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--growth-time", type=_positive, metavar="TAU", help="seconds a cross section takes to grow (default 0.25)")
 
 
+def _crack_spec(arguments: argparse.Namespace, grows: bool):  # -> CrackSpec
+    """The crack ``carve`` and ``grow`` describe with their options: the same type a scene's
+    ``[[objects.cracks]]`` table loads into, prepared by the same code."""
+    from pipeline.scene.model import CrackSpec
+
+    def triple(vector: np.ndarray | None) -> tuple[float, ...] | None:
+        return None if vector is None else tuple(float(v) for v in vector)
+
+    return CrackSpec(template=arguments.template, template_file=None, at=triple(arguments.at), ray=triple(arguments.ray),
+                     toward=triple(arguments.toward), scale=arguments.scale, seed=arguments.seed, speed=arguments.speed,
+                     growth_time=arguments.growth_time, start_time=0.0 if grows else None, carrier=arguments.carrier,
+                     resample=not arguments.no_resample)
+
+
+@contextlib.contextmanager
+def _options_named(mesh: str):
+    """Report a crack's setup problems under the command-line option that caused them."""
+    from pipeline.errors import CrackSetupError
+
+    try:
+        yield
+    except CrackSetupError as error:
+        option = "--" + error.field.replace("_", "-")
+        raise CrackleError([f"{mesh}: {option}: {p}" for p in error.problems]) from None
+
+
 def command_carve(arguments: argparse.Namespace) -> int:
     from pipeline.geometry.mesh_files import check_output_path, write_mesh
-    from pipeline.stages.cracking import CrackRequest, crack_object
+    from pipeline.stages.cracking import crack_object
 
     output = check_output_path(Path(arguments.output))
     for extra in (arguments.volume_out, arguments.skeleton_out):
         if extra:
             check_output_path(Path(extra))
-    request = CrackRequest(
-        template=arguments.template,
-        at=arguments.at,
-        ray=arguments.ray,
-        toward=arguments.toward,
-        scale=arguments.scale,
-        seed=arguments.seed,
-        carrier=arguments.carrier,
-        resample=not arguments.no_resample,
-        time=arguments.time,
-        speed=arguments.speed,
-        growth_time=arguments.growth_time,
-    )
-    result = crack_object(Path(arguments.mesh), request, atlas=_atlas(arguments), repair=arguments.repair)
+    spec = _crack_spec(arguments, grows=arguments.time is not None)
+    with _options_named(arguments.mesh):
+        result = crack_object(Path(arguments.mesh), spec, atlas=_atlas(arguments), repair=arguments.repair,
+                              time_s=arguments.time)
     for line in result.notices:
         print(f"crackle: {line}", file=sys.stderr)
     write_mesh(output, result.cracked.vertices, result.cracked.faces, result.cracked.crack)
@@ -111,7 +128,7 @@ def command_carve(arguments: argparse.Namespace) -> int:
     if arguments.skeleton_out and result.skeleton.arcs:
         vertices, faces = result.skeleton_mesh()
         write_mesh(Path(arguments.skeleton_out), vertices, faces)
-    summary = result.summary()
+    summary = {"command": "carve", "output": str(output), **result.summary()}
     status = 0
     if arguments.check_volume:
         from pipeline.geometry.solid_check import crossing_pairs
@@ -182,42 +199,39 @@ def _progress(done: int, total: int, message: str) -> None:
 
 def command_grow(arguments: argparse.Namespace) -> int:
     from pipeline.geometry.mesh_files import load_mesh, write_mesh
-    from pipeline.stages.cracking import (
-        DEFAULT_SCALE,
-        default_timing,
-        grow,
-        load_template,
-        resolve_anchor,
-    )
+    from pipeline.stages.cracking import grown_frames, prepare_crack
 
     started = time.perf_counter()
     out_dir = Path(arguments.output)
     if out_dir.exists() and not out_dir.is_dir():
         raise CrackleError(f"-o {out_dir}: exists and is not a folder; give a folder for the frames")
     _check_writable_folder(out_dir, "-o")
-    template = load_template(_atlas(arguments), arguments.template, arguments.seed)
     loaded = load_mesh(Path(arguments.mesh), repair=arguments.repair)
     mesh = loaded.mesh
     if loaded.flipped:
         print(f"crackle: {arguments.mesh}: the mesh was inside out; it has been turned the right way", file=sys.stderr)
-    anchor = resolve_anchor(mesh, arguments.at, arguments.ray)
-    scale = DEFAULT_SCALE * mesh.scale if arguments.scale is None else arguments.scale
-    if not (np.isfinite(scale) and scale > 0):
-        raise CrackleError(f"--scale must be a number > 0, got {scale}")
-    timing = default_timing(template, scale, arguments.speed, arguments.growth_time)
+    with _options_named(arguments.mesh):
+        crack = prepare_crack(mesh, _crack_spec(arguments, grows=True), _atlas(arguments))
+    timing = crack.timing
+    prepared = time.perf_counter()
     first, last = arguments.frames
     frames = list(range(first, last + 1))
     times = [frame / arguments.fps for frame in frames]
     stem = Path(arguments.mesh).stem
     written: list[Path] = []
     per_frame: list[float] = []
-    for number, frame in zip(frames, grow(mesh, timing, anchor, arguments.toward, scale, times, arguments.carrier,
-                                           not arguments.no_resample)):
+    for number, frame in zip(frames, grown_frames(mesh, crack, times)):
         path = write_mesh(out_dir / f"{stem}.{number:04d}.ply", frame.cracked.vertices, frame.cracked.faces, frame.cracked.crack)
         written.append(path)
         per_frame.append(frame.seconds["total"])
         _progress(len(written), len(frames), f"frame {number} t={frame.time:.3f}s {frame.cracked.triangle_count} triangles")
     total = time.perf_counter() - started
+    if arguments.json:
+        print(json.dumps({"command": "grow", "output": str(out_dir), "frames": {"written": len(written)},
+                          "crack": {"start": round(float(timing.start[0]), 6), "end": round(float(timing.end_time), 6)},
+                          "seconds": {"prepare": round(prepared - started, 4), "frames": round(float(np.sum(per_frame)), 4),
+                                      "total": round(total, 4)}}))
+        return 0
     print(f"wrote {len(written)} frames to {out_dir}/ ({written[0].name} .. {written[-1].name}); "
           f"crack from t={timing.start[0]:.3f}s to t={timing.end_time:.3f}s; "
           f"{np.mean(per_frame):.3f} s per frame, {total:.1f} s in all")
@@ -256,19 +270,32 @@ def _positive_int(text: str) -> int:
 
 def command_validate(arguments: argparse.Namespace) -> int:
     from pipeline.scene.loader import load_scene
-    from pipeline.stages.frames import prepare
+    from pipeline.stages.graph import SceneGraph
 
     problems: list[str] = []
+    cache = _stage_cache(arguments)
     for path in arguments.scenes:
         try:
             scene = load_scene(Path(path), _atlas(arguments))
-            prepare(scene, _atlas(arguments))  # geometry checks: meshes, anchors on their surfaces
+            # The geometry checks (meshes, anchors, spans) are the render's own preparation: what
+            # validates renders. Through the cache, so a render right after starts with it done.
+            SceneGraph(scene, _atlas(arguments), cache).validate()
             print(f"{path}: ok ({len(scene.objects)} objects, frames {scene.render.frames[0]}-{scene.render.frames[1]})")
         except CrackleError as error:
             problems.extend(error.problems)
+    cache.record_run("validate")
     if problems:
         raise CrackleError(problems)
     return 0
+
+
+def _stage_cache(arguments: argparse.Namespace):  # -> StageCache
+    from pipeline.stages.cache import StageCache, default_cache_root
+
+    if getattr(arguments, "no_cache", False):
+        return StageCache(None)
+    root = Path(arguments.cache) if getattr(arguments, "cache", None) else default_cache_root()
+    return StageCache(root, warn=lambda message: print(f"crackle: warning: {message}", file=sys.stderr))
 
 
 def command_render(arguments: argparse.Namespace) -> int:
@@ -288,11 +315,81 @@ def command_render(arguments: argparse.Namespace) -> int:
         if problem:
             raise CrackleError(f"--resolution: {problem}")
     _check_writable_folder(out_dir, "--out")
+    cache = _stage_cache(arguments)
     variant = choose_variant(arguments.variant or scene.render.variant)
-    summary = render_sequence(scene, frames, out_dir, variant, arguments.resolution, arguments.spp, _atlas(arguments), _progress,
-                              arguments.denoise)
-    print(summary.line())
+    if arguments.workers or arguments.scheduler:
+        from pipeline.stages.farm import render_on_cluster
+
+        summary = render_on_cluster(Path(arguments.scene), frames, out_dir, variant, arguments.resolution, arguments.spp,
+                                    arguments.denoise, cache.root, _atlas(arguments).root, arguments.force,
+                                    workers=arguments.workers, scheduler=arguments.scheduler, progress=_progress)
+    else:
+        summary = render_sequence(scene, frames, out_dir, variant, arguments.resolution, arguments.spp, _atlas(arguments),
+                                  _progress, arguments.denoise, cache=cache, force=arguments.force, keep_going=True)
+    cache.record_run("render", _stats_of(summary.cache))
+    if arguments.json:
+        print(json.dumps(summary.as_json()))
+    else:
+        print(summary.line())
+    for frame, message in summary.failed:
+        print(f"crackle: error: frame {frame} failed: {message}", file=sys.stderr)
+    return 1 if summary.failed else 0
+
+
+def _stats_of(numbers: dict):  # -> CacheStats
+    from pipeline.stages.cache import CacheStats
+
+    stats = CacheStats()
+    stats.merge(numbers)
+    return stats
+
+
+def command_cache_info(arguments: argparse.Namespace) -> int:
+    info = _stage_cache(arguments).info()
+    if arguments.json:
+        print(json.dumps(info))
+        return 0
+    print(f"cache: {info['root']} ({_size(info['bytes'])})")
+    for stage, row in sorted(info["stages"].items()):
+        print(f"  {stage:<16} {row['entries']:>7} entries  {_size(row['bytes']):>10}")
+    last = info["last_run"]
+    if last:
+        print(f"last run: crackle {last.get('command')} at {last.get('finished')}")
+        for stage, numbers in sorted(last.get("stages", {}).items()):
+            print(f"  {stage:<16} {numbers.get('hits', 0):>7} hits  {numbers.get('misses', 0):>7} misses  "
+                  f"{numbers.get('seconds', 0.0):9.2f} s computing")
     return 0
+
+
+def command_cache_prune(arguments: argparse.Namespace) -> int:
+    from pipeline.stages.cache import parse_size
+
+    limit = parse_size(arguments.max_size)
+    removed, freed = _stage_cache(arguments).prune(limit)
+    print(f"removed {removed} entries ({_size(freed)}), least recently used first; the cache now holds at most {_size(limit)}")
+    return 0
+
+
+def command_cache_clear(arguments: argparse.Namespace) -> int:
+    cache = _stage_cache(arguments)
+    freed = cache.clear()
+    print(f"cleared {cache.root} ({_size(freed)})")
+    return 0
+
+
+def _size(count: int) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB"):
+        if count < 1024 or unit == "GiB":
+            return f"{count:.0f} {unit}" if unit == "B" else f"{count:.1f} {unit}"
+        count /= 1024
+    return f"{count} B"
+
+
+def _cache_options(parser: argparse.ArgumentParser, can_turn_off: bool = True) -> None:
+    parser.add_argument("--cache", metavar="DIR", help="stage cache folder (default: $CRACKLE_CACHE, else "
+                        "$XDG_CACHE_HOME/crackle, else ~/.cache/crackle)")
+    if can_turn_off:
+        parser.add_argument("--no-cache", action="store_true", help="compute every stage, store nothing")
 
 
 def command_environment(arguments: argparse.Namespace) -> int:
@@ -357,6 +454,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="check the carving volume for self-intersections and overlaps (exact triangle tests, "
                             "independent of the Boolean engine); reported in the JSON line, exit 1 if any")
     carve.add_argument("--skeleton-out", metavar="FILE", help="also write the skeleton (as thin ribbons)")
+    carve.add_argument("--json", action="store_true", help="the summary is always one JSON line; accepted for "
+                       "symmetry with render and grow")
     carve.add_argument("--time", type=_finite, metavar="T", help="carve the crack as grown at T seconds (F(T))")
     _timing_options(carve)
     carve.add_argument("--atlas", metavar="DIR", help="atlas folder (default: $CRACKLE_ATLAS or the repository's atlas/)")
@@ -382,6 +481,7 @@ def build_parser() -> argparse.ArgumentParser:
     grow.add_argument("--no-resample", action="store_true")
     grow.add_argument("-o", "--output", required=True, metavar="DIR/")
     grow.add_argument("--atlas", metavar="DIR")
+    grow.add_argument("--json", action="store_true", help="print one JSON line at the end instead of the summary")
     grow.set_defaults(run=command_grow)
 
     environment = commands.add_parser("environment", help="write an HDR environment map crackle makes itself",
@@ -395,6 +495,7 @@ def build_parser() -> argparse.ArgumentParser:
     validate = commands.add_parser("validate", help="check scene files; print every problem and exit 2 if any")
     validate.add_argument("scenes", nargs="+", metavar="SCENE")
     validate.add_argument("--atlas", metavar="DIR")
+    _cache_options(validate)
     validate.set_defaults(run=command_validate)
 
     render = commands.add_parser("render", help="render a scene to an EXR sequence (renders/<scene>/<scene>.<frame>.exr)")
@@ -408,7 +509,27 @@ def build_parser() -> argparse.ArgumentParser:
                         help="denoise with Open Image Denoise, keeping the raw image in the noisy layer "
                              "(default: the scene's render.denoise)")
     render.add_argument("--atlas", metavar="DIR")
+    _cache_options(render)
+    render.add_argument("--force", action="store_true", help="re-render frames that are already up to date")
+    render.add_argument("--json", action="store_true", help="print one JSON line at the end instead of the summary")
+    render.add_argument("--workers", type=_positive_int, metavar="N",
+                        help="render on a local Dask cluster of N worker processes")
+    render.add_argument("--scheduler", metavar="ADDRESS", help="render on a running Dask cluster (tcp://host:8786)")
     render.set_defaults(run=command_render)
+
+    cache = commands.add_parser("cache", help="the stage cache: info, prune, clear",
+                                description="Every stage's results are cached on disk by content key.")
+    cache_commands = cache.add_subparsers(dest="cache_command", metavar="ACTION", required=True)
+    info = cache_commands.add_parser("info", help="entries and bytes per stage, hits and misses of the last run")
+    info.add_argument("--json", action="store_true")
+    info.set_defaults(run=command_cache_info)
+    prune = cache_commands.add_parser("prune", help="remove least recently used entries down to a size")
+    prune.add_argument("--max-size", required=True, metavar="SIZE", help="e.g. 500M, 2G")
+    prune.set_defaults(run=command_cache_prune)
+    clear = cache_commands.add_parser("clear", help="remove every entry")
+    clear.set_defaults(run=command_cache_clear)
+    for action in (info, prune, clear):
+        _cache_options(action, can_turn_off=False)
     return parser
 
 

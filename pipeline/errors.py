@@ -46,3 +46,13 @@ class AtlasError(CrackleError):
 
 class MeshError(CrackleError):
     """A mesh cannot be used (non-finite, degenerate, non-manifold) or an anchor is off it."""
+
+
+class CrackSetupError(CrackleError):
+    """A crack cannot be set up on its object; ``field`` names the input that caused it (a scene
+    key such as ``toward``, or the command-line option of the same name), so that every caller
+    reports the problem under that field."""
+
+    def __init__(self, field: str, problems: str | Sequence[str]) -> None:
+        super().__init__(problems)
+        self.field = field

@@ -16,6 +16,17 @@ REPO = Path(__file__).resolve().parent.parent
 ATLAS_ROOT = REPO / "atlas"
 
 
+@pytest.fixture(scope="session", autouse=True)
+def private_stage_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The commands' stage cache for this test session (and the CLI processes it starts), never
+    the user's ~/.cache/crackle."""
+    import os
+
+    root = tmp_path_factory.mktemp("crackle-cache")
+    os.environ["CRACKLE_CACHE"] = str(root)
+    return root
+
+
 @pytest.fixture(scope="session")
 def atlas() -> Atlas:
     return Atlas(ATLAS_ROOT)

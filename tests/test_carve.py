@@ -16,7 +16,7 @@ from conftest import ATLAS_ROOT, REPO
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipeline.crack.atlas import Atlas
+from pipeline.crack.atlas import Atlas, crack_template
 from pipeline.errors import MeshError
 from pipeline.geometry.carrier import carrier_surface
 from pipeline.geometry.carve import CarveError, carve
@@ -33,12 +33,15 @@ from pipeline.geometry.carving_volume import CarvingVolume
 from pipeline.geometry.solid_check import crossing_pairs, winding_numbers
 from pipeline.stages.cracking import (
     DEFAULT_SCALE,
-    CrackRequest,
     crack_mesh,
     crack_object,
-    load_template,
     resolve_anchor,
 )
+from pipeline.scene.model import CrackSpec
+
+
+def load_template(atlas: Atlas, key: str, seed: int | None):
+    return crack_template(atlas, key, None, seed)
 
 DATA = REPO / "tests" / "data"
 CLOSED_MESHES = ["cube", "eight", "knot1", "fandisk", "bunny00"]
@@ -119,7 +122,7 @@ def test_an_inside_out_mesh_is_turned_and_reported(tmp_path: Path) -> None:
     write_mesh(path, np.asarray(box.vertices), np.asarray(box.faces)[:, ::-1])
     loaded = load_mesh(path)
     assert loaded.flipped and signed_volume(loaded.mesh.vertices, loaded.mesh.faces) > 0
-    result = crack_object(path, CrackRequest("stone/branching", at=np.array([0.0, 0.0, 0.5]), toward=np.array([1.0, 0, 0])),
+    result = crack_object(path, CrackSpec("stone/branching", None, at=(0.0, 0.0, 0.5), ray=None, toward=(1.0, 0, 0)),
                           Atlas(ATLAS_ROOT))
     assert any("inside out" in notice for notice in result.notices)
 
@@ -400,7 +403,8 @@ def test_cli_carve_writes_the_mesh_and_one_json_line(tmp_path: Path, suffix: str
         capture_output=True, text=True, env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)}, check=False)
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout.strip().splitlines()[-1])
-    assert set(summary) == {"triangles_in", "triangles_out", "volume_in", "volume_out", "watertight", "skeleton_vertices", "seconds"}
+    assert set(summary) == {"command", "output", "triangles_in", "triangles_out", "volume_in", "volume_out", "watertight",
+                            "skeleton_vertices", "seconds"}
     assert set(summary["seconds"]) == {"map", "sweep", "boolean", "total"}
     assert summary["watertight"] and summary["volume_out"] < summary["volume_in"] and summary["triangles_in"] == 12
     assert output.stat().st_size > 0 and (tmp_path / "v.ply").exists() and (tmp_path / "s.obj").exists()

@@ -22,7 +22,7 @@ from conftest import ATLAS_ROOT, REPO
 
 from pipeline.crack.atlas import Atlas
 from pipeline.render import backend
-from pipeline.render.backend import RenderedFrame, RenderError, open_renderer
+from pipeline.render.backend import RenderError, open_renderer
 from pipeline.render.exr import read_exr
 from pipeline.render.mitsuba_backend import choose_variant, probe_variant
 from pipeline.scene.loader import load_scene
@@ -167,29 +167,8 @@ def test_golden_image(rendered: tuple[Path, object], variant: str) -> None:
     assert overlap > 0.9
 
 
-class FakeRenderer:
-    """A second backend, for the interface: flat images of the objects' triangle counts."""
-
-    def __init__(self, scene, layers, variant, resolution=None, spp=None) -> None:
-        self.size = resolution or scene.render.resolution
-        self.layers = layers
-        self.closed = False
-
-    def settings(self) -> dict:
-        return {"renderer": "fake 1.0", "variant": "none", "sampler": "none", "spp": 1, "integrator": "none", "maxDepth": 0}
-
-    def render(self, objects, time, seed) -> RenderedFrame:
-        width, height = self.size
-        level = sum(len(o.crack.faces) for o in objects) / 1e4
-        layers = {name: np.full((height, width, {"albedo": 3, "N": 3}.get(name, 1)), 0.5, np.float32) for name in self.layers}
-        return RenderedFrame(np.full((height, width, 4), level, np.float32), layers, 0.0)
-
-    def close(self) -> None:
-        self.closed = True
-
-
 def test_the_sequence_loop_takes_any_backend(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setitem(backend.BACKENDS, "fake", f"{__name__}:FakeRenderer")
+    monkeypatch.setitem(backend.BACKENDS, "fake", "fake_backend:FakeRenderer")
     scene = load_scene(TINY, Atlas(ATLAS_ROOT))
     summary = render_sequence(scene, (0, 3), tmp_path, "none", atlas=Atlas(ATLAS_ROOT), backend="fake")
     channels, header = read_exr(summary.paths[-1])

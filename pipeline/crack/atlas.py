@@ -37,7 +37,7 @@ from pipeline.crack.pattern import Arc, CrackPattern
 from pipeline.crack.profile import ProfileCurve
 from pipeline.crack.synthesis import synthesize
 from pipeline.crack.template import MATERIALS, CrackTemplate, NodeProfiles
-from pipeline.errors import AtlasError, CrackleError
+from pipeline.errors import AtlasError, CrackleError, CrackSetupError
 from pipeline.validation import Problems, did_you_mean, is_int, is_number, read_toml
 
 FORMAT = "crackle.template"
@@ -359,6 +359,34 @@ def read_recipes(path: Path) -> list[dict[str, Any]]:
     if not isinstance(recipes, list) or not recipes:
         raise AtlasError(f"{path}: template: needs a list of [[template]] recipes")
     return recipes
+
+
+def reseeded(template: CrackTemplate, seed: int) -> CrackTemplate:
+    """``template`` synthesized again from its recipe with another ``seed``."""
+    recipe = dict(template.synthesis)
+    if "generator" not in recipe:
+        raise AtlasError(f"template {template.key} has no recipe to re-synthesize with a seed; leave the seed out")
+    recipe.update(name=template.name, material=template.material, description=template.description, seed=seed)
+    return synthesize(recipe)
+
+
+def crack_template(atlas: Atlas, key: str | None, file: Path | None, seed: int | None) -> CrackTemplate:
+    """The template a crack uses: ``key`` from ``atlas`` or the template ``file``, re-synthesized
+    with ``seed`` when one is given. The one place this is decided: validation and preparation
+    both call it, so the node indices a scene's edits are checked against are the rendered ones.
+
+    Raises:
+        CrackSetupError: field ``template``, ``template_file`` or ``seed``.
+    """
+    field = "template" if file is None else "template_file"
+    try:
+        template = atlas.load(key) if file is None else read_template(file)
+        if seed is None:
+            return template
+        field = "seed"
+        return reseeded(template, seed)
+    except CrackleError as error:
+        raise CrackSetupError(field, error.problems) from None
 
 
 def build_atlas(recipes: list[Mapping[str, Any]], atlas: Atlas) -> list[Path]:

@@ -58,7 +58,7 @@ BACKENDS: dict[str, str] = {"mitsuba": "pipeline.render.mitsuba_backend:MitsubaR
 
 
 def open_renderer(scene: Scene, layers: Sequence[str], variant: str, resolution: tuple[int, int] | None = None,
-                  spp: int | None = None, backend: str = "mitsuba") -> Renderer:
+                  spp: int | None = None, backend: str = "mitsuba", threads: int | None = None) -> Renderer:
     """A renderer for ``scene``.
 
     Args:
@@ -66,10 +66,19 @@ def open_renderer(scene: Scene, layers: Sequence[str], variant: str, resolution:
         layers: the extra layers each frame must carry (names from :data:`pipeline.layers.AOVS`).
         variant: the backend's variant (for Mitsuba: a probed, working one).
         resolution, spp: overrides of the scene's settings.
-        backend: a key of :data:`BACKENDS`.
+        backend: a key of :data:`BACKENDS`, or ``"module:Class"`` of a backend outside the table.
+        threads: at most this many render threads in this process (None: the backend's default,
+            every core); a backend module limits them with its ``limit_threads(n)``.
     """
-    if backend not in BACKENDS:
-        raise RenderError(f"unknown renderer backend {backend!r}; known: {', '.join(BACKENDS)}")
-    module_name, class_name = BACKENDS[backend].split(":")
-    renderer_class = getattr(importlib.import_module(module_name), class_name)
+    target = BACKENDS.get(backend, backend if ":" in backend else None)
+    if target is None:
+        raise RenderError(f"unknown renderer backend {backend!r}; known: {', '.join(BACKENDS)} (or module:Class)")
+    module_name, class_name = target.split(":")
+    try:
+        module = importlib.import_module(module_name)
+        renderer_class = getattr(module, class_name)
+    except (ImportError, AttributeError) as error:
+        raise RenderError(f"renderer backend {backend!r} cannot be loaded: {error}") from None
+    if threads is not None and hasattr(module, "limit_threads"):
+        module.limit_threads(threads)
     return renderer_class(scene, tuple(layers), variant, resolution, spp)

@@ -87,6 +87,12 @@ def probe_variant(variant: str, timeout: float = 120.0) -> bool:
     return result.returncode == 0 and result.stdout.strip().endswith("ok")
 
 
+def limit_threads(count: int) -> None:
+    """Render with at most ``count`` threads in this process (a farm worker's share of the cores).
+    The image does not depend on it: samples are indexed by pixel, not by thread."""
+    dr.set_thread_count(max(1, int(count)))
+
+
 def choose_variant(requested: str = "auto") -> str:
     """The variant to render with: ``requested``, or the first of :data:`PREFERENCE` that works."""
     if requested != "auto":

@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 
 from pipeline import validation as check
-from pipeline.crack.atlas import Atlas
-from pipeline.errors import CrackleError
+from pipeline.crack.atlas import Atlas, crack_template
+from pipeline.errors import CrackSetupError
 from pipeline.geometry.primitives import PRIMITIVE_SIZES, primitive_size_problem
 from pipeline.layers import AOVS, LAYERS
 from pipeline.materials import KINDS
@@ -532,23 +532,20 @@ def _cracks(items: Any, where: str, path: Path, problems: Problems, atlas: Atlas
             continue
         problems.unknown(at_where, item, CRACK_KEYS)
         template, template_file = item.get("template"), item.get("template_file")
+        seed = check.get(problems, at_where, item, "seed", check.integer, None, minimum=0)
         node_count = None
         file_path = None
         if (template is None) == (template_file is None):
             problems.add(at_where, 'give exactly one of template = "material/name" or template_file = "file.toml"')
-        elif template is not None:
-            try:
-                node_count = atlas.load(template).pattern.node_count
-            except CrackleError as error:
-                problems.extend(f"{at_where}.template", error.problems)
         else:
-            from pipeline.crack.atlas import read_template
-
-            file_path = (path.parent / str(template_file)).resolve()
+            if template_file is not None:
+                file_path = (path.parent / str(template_file)).resolve()
             try:
-                node_count = read_template(file_path).pattern.node_count
-            except CrackleError as error:
-                problems.extend(f"{at_where}.template_file", error.problems)
+                # The template as it will render (re-synthesized when seeded): edits are checked
+                # against its nodes, not the stored template's.
+                node_count = crack_template(atlas, template, file_path, seed).pattern.node_count
+            except CrackSetupError as error:
+                problems.extend(f"{at_where}.{error.field}", error.problems)
         at, ray = item.get("at"), item.get("ray")
         if (at is None) == (ray is None):
             problems.add(at_where, "give exactly one anchor: at = [x, y, z] on the surface or ray = [ox, oy, oz, dx, dy, dz]")
@@ -558,7 +555,6 @@ def _cracks(items: Any, where: str, path: Path, problems: Problems, atlas: Atlas
         values: dict[str, Any] = {}
         for key in ("scale", "depth", "speed", "growth_time"):
             values[key] = check.get(problems, at_where, item, key, check.number, None, above=0)
-        seed = check.get(problems, at_where, item, "seed", check.integer, None, minimum=0)
         start_time = check.get(problems, at_where, item, "start_time", check.number, None)
         carrier = check.get(problems, at_where, item, "carrier", check.boolean, False)
         edits = []

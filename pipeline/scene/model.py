@@ -274,6 +274,9 @@ class TimingEdit:
 class CrackSpec:
     """One crack on an object, as the scene gives it.
 
+    The one description of a crack: scenes load into it and ``crackle carve``/``grow`` build it
+    from their options (see :func:`pipeline.stages.cracking.prepare_crack`).
+
     Timing: with none of ``speed``, ``growth_time``, ``start_time`` the crack is complete at
     every frame (a still shows it); giving any of them makes it grow, starting at ``start_time``
     (0 when not given).
@@ -292,6 +295,8 @@ class CrackSpec:
     carrier: bool = False
     edits: tuple[TimingEdit, ...] = ()
     depth: float | None = None
+    #: Adaptive resampling of the skeleton (Section 3.4); only ``crackle carve --no-resample`` turns it off.
+    resample: bool = True
 
     @property
     def grows(self) -> bool:

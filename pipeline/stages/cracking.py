@@ -1,25 +1,29 @@
 """One crack on one object, stage by stage: template -> skeleton -> carving volume -> cracked mesh.
 
-:func:`crack_mesh` is pure (arrays in, new arrays out); :func:`crack_object` adds the file and
-atlas lookups the command line needs.
+:func:`prepare_crack` is the one way a crack given as a :class:`~pipeline.scene.model.CrackSpec`
+(a scene's ``[[objects.cracks]]`` table, or ``crackle carve``/``grow``'s options) becomes a
+:class:`GrowingCrack` on its object: template, seed, depth, timing and edits, anchor, carrier and
+direction are resolved there and nowhere else, and each problem is raised under the field that
+caused it. :func:`crack_mesh` is pure (arrays in, new arrays out); :func:`crack_object` adds the
+file and atlas lookups the command line needs.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from pipeline.crack.atlas import Atlas
-from pipeline.crack.synthesis import synthesize
+from pipeline.crack.atlas import Atlas, crack_template
 from pipeline.crack.template import CrackTemplate
-from pipeline.errors import MeshError
+from pipeline.errors import CrackleError, CrackSetupError, MeshError
 from pipeline.geometry.carrier import carrier_surface, surface_gaps
 from pipeline.geometry.carve import CarveError, CrackedMesh, carve, object_solid
 from pipeline.geometry.mesh_files import load_mesh
+from pipeline.geometry.object_frame import apply_transform
 from pipeline.geometry.propagation import (
     TimedTemplate,
     TimingError,
@@ -33,11 +37,13 @@ from pipeline.geometry.skeleton import (
     SurfacePoint,
     anchor_at,
     anchor_by_ray,
+    crack_span_problem,
     map_pattern,
 )
 from pipeline.geometry.surface import SurfaceMesh, signed_volume
 from pipeline.geometry.carving_volume import CarvingVolume, SweepCache, carving_volume, joined_volume, swept_chains
 from pipeline.geometry.volume import Chain
+from pipeline.scene.model import CrackSpec
 
 #: Default crack size: object units per pattern unit, relative to the bounding-box diagonal.
 DEFAULT_SCALE = 0.25
@@ -46,37 +52,6 @@ DEFAULT_SCALE = 0.25
 FOLD_NOTICE_FRACTION = 0.05
 #: Share of the object's volume above which a crack's removal is reported (a crack is thin).
 REMOVED_NOTICE_FRACTION = 0.25
-
-
-@dataclass(frozen=True)
-class CrackRequest:
-    """Where and how to crack an object.
-
-    Attributes:
-        template: ``"material/name"`` in the atlas.
-        at: ``(3,)`` anchor on the surface, or None when ``ray`` is given.
-        ray: ``(6,)`` origin and direction of a ray cast onto the surface, or None.
-        toward: ``(3,)`` the pattern's reference direction ``u0``.
-        scale: object units per pattern unit; None for :data:`DEFAULT_SCALE` of the mesh's size.
-        seed: re-synthesize the template from its recipe with this seed (None: as stored).
-        carrier: map onto a smooth carrier surface (Section 3.5).
-        resample: adaptive resampling of the skeleton (Section 3.4).
-        time: carve the crack as grown at this time, seconds (``F(t0)``); None for all of it.
-        speed: propagation speed, object units per second (None: see :func:`default_timing`).
-        growth_time: growth time of a cross section, seconds (None: see :func:`default_timing`).
-    """
-
-    template: str
-    at: np.ndarray | None = None
-    ray: np.ndarray | None = None
-    toward: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0]))
-    scale: float | None = None
-    seed: int | None = None
-    carrier: bool = False
-    resample: bool = True
-    time: float | None = None
-    speed: float | None = None
-    growth_time: float | None = None
 
 
 @dataclass(frozen=True)
@@ -145,7 +120,6 @@ def crack_mesh(mesh: SurfaceMesh, template: CrackTemplate, anchor: SurfacePoint,
     """
     if not template.pattern.arcs:
         raise MeshError(f"template {template.key} has no arcs: there is nothing to carve")
-    notices: list[str] = []
     started = time.perf_counter()
     surface, start = mesh, anchor
     if carrier:
@@ -156,6 +130,21 @@ def crack_mesh(mesh: SurfaceMesh, template: CrackTemplate, anchor: SurfacePoint,
     mapped = time.perf_counter()
     volume = carving_volume(skeleton, template, scale, resample=resample, gaps=gaps)
     swept = time.perf_counter()
+    cracked = carve(mesh, volume)
+    finished = time.perf_counter()
+    notices = crack_notices(mesh, skeleton, volume, cracked, carrier, resample)
+    seconds = {"map": mapped - started, "sweep": swept - mapped, "boolean": finished - swept, "total": finished - started}
+    return CrackResult(mesh, skeleton, volume, cracked, seconds, tuple(notices))
+
+
+def crack_notices(mesh: SurfaceMesh, skeleton: Skeleton, volume: CarvingVolume, cracked: CrackedMesh, carrier: bool,
+                  resample: bool) -> list[str]:
+    """What a user should hear about a carve (a rough surface, a crack that breaks the object).
+
+    Raises:
+        CarveError: the crack removes the whole object.
+    """
+    notices = []
     segments = sum(len(arc.points) - 1 for arc in skeleton.arcs)
     if not carrier and volume.raw_folds > FOLD_NOTICE_FRACTION * segments:
         notices.append(
@@ -163,8 +152,6 @@ def crack_mesh(mesh: SurfaceMesh, template: CrackTemplate, anchor: SurfacePoint,
             "crack's scale" + ("; resampling removed the folds, --carrier would give a smoother crack"
                                if resample else "; resampling or --carrier would help")
         )
-    cracked = carve(mesh, volume)
-    finished = time.perf_counter()
     volume_in = signed_volume(mesh.vertices, mesh.faces)
     if cracked.triangle_count == 0 or cracked.volume <= 1e-9 * volume_in:
         raise CarveError("the crack removes the whole object: lower the scale (or the depth) so that something is left")
@@ -174,8 +161,7 @@ def crack_mesh(mesh: SurfaceMesh, template: CrackTemplate, anchor: SurfacePoint,
                        "apart rather than cracking it; a smaller scale or depth keeps it whole")
     if any(arc.truncated for arc in skeleton.arcs):
         notices.append("the crack reached an open boundary and stops there")
-    seconds = {"map": mapped - started, "sweep": swept - mapped, "boolean": finished - swept, "total": finished - started}
-    return CrackResult(mesh, skeleton, volume, cracked, seconds, tuple(notices))
+    return notices
 
 
 #: Default growth time τ of a cross section, seconds.
@@ -214,6 +200,7 @@ class GrowingCrack:
         skeleton: the whole pattern ``F`` mapped on ``surface``.
         chains: ``F`` swept, every decision taken on the full-grown sections.
         folds, raw_folds: as :class:`CarvingVolume` records them.
+        scale: object units per pattern unit.
     """
 
     timing: TimedTemplate
@@ -222,6 +209,7 @@ class GrowingCrack:
     chains: tuple[Chain, ...]
     folds: int
     raw_folds: int
+    scale: float
 
     def chains_at(self, t: float) -> list[Chain]:
         """The chains of the crack as grown at ``t`` seconds (none before it starts)."""
@@ -259,7 +247,7 @@ def swept_crack(mesh: SurfaceMesh, surface: SurfaceMesh, start: SurfacePoint, ti
     skeleton = map_pattern(surface, timing.template.pattern, start, toward, scale)
     gaps = surface_gaps(surface, mesh, skeleton) if surface is not mesh else None
     chains, raw_folds, folds = swept_chains(skeleton, timing.template, scale, resample, gaps=gaps)
-    return GrowingCrack(timing, surface, skeleton, tuple(chains), folds, raw_folds)
+    return GrowingCrack(timing, surface, skeleton, tuple(chains), folds, raw_folds, scale)
 
 
 def grow(mesh: SurfaceMesh, timing: TimedTemplate, anchor: SurfacePoint, toward: np.ndarray, scale: float,
@@ -276,7 +264,11 @@ def grow(mesh: SurfaceMesh, timing: TimedTemplate, anchor: SurfacePoint, toward:
         carrier: map onto a smooth carrier surface.
         resample: adaptive resampling.
     """
-    crack = growing_crack(mesh, timing, anchor, toward, scale, carrier, resample)
+    yield from grown_frames(mesh, growing_crack(mesh, timing, anchor, toward, scale, carrier, resample), times)
+
+
+def grown_frames(mesh: SurfaceMesh, crack: GrowingCrack, times: list[float]) -> Iterator[GrowthFrame]:
+    """The frames of a crack already mapped and swept (see :func:`grow`)."""
     solid = object_solid(mesh)
     untouched = CrackedMesh.untouched(mesh)
     tubes_cache = SweepCache()  # tubes and junctions that stopped changing are built once per sequence
@@ -293,18 +285,6 @@ def grow(mesh: SurfaceMesh, timing: TimedTemplate, anchor: SurfacePoint, toward:
                           {"instance": cut - began, "sweep": swept - cut, "boolean": done - swept, "total": done - began})
 
 
-def load_template(atlas: Atlas, key: str, seed: int | None) -> CrackTemplate:
-    """An atlas template, re-synthesized from its recipe with ``seed`` when one is given."""
-    template = atlas.load(key)
-    if seed is None:
-        return template
-    recipe = dict(template.synthesis)
-    if "generator" not in recipe:
-        raise MeshError(f"template {key} has no recipe to re-synthesize with --seed; leave --seed out")
-    recipe.update(name=template.name, material=template.material, description=template.description, seed=seed)
-    return synthesize(recipe)
-
-
 def _untouched(mesh: SurfaceMesh, seconds: float, notices: tuple[str, ...]) -> CrackResult:
     """The result of a crack that has not started: the object as it was."""
     cracked = CrackedMesh.untouched(mesh)
@@ -313,37 +293,124 @@ def _untouched(mesh: SurfaceMesh, seconds: float, notices: tuple[str, ...]) -> C
                        {"map": 0.0, "sweep": 0.0, "boolean": 0.0, "total": seconds}, notices)
 
 
-def crack_object(path: Path, request: CrackRequest, atlas: Atlas, repair: bool = False) -> CrackResult:
-    """Load a mesh file and crack it as ``request`` says."""
+def crack_timing(template: CrackTemplate, spec: CrackSpec, scale: float, object_scale: float = 1.0) -> TimedTemplate:
+    """The timing of ``spec``'s crack: speed and growth time, start, and the per-node edits.
+
+    Raises:
+        CrackSetupError: field ``speed``, ``start_time`` or ``edits``.
+    """
+    field = "speed"
+    try:
+        speed = spec.speed / object_scale if spec.speed else None
+        timing = default_timing(template, scale, speed, spec.growth_time)
+        field = "start_time"
+        if not spec.grows:
+            # No timing fields: complete at every frame (finished a moment before t = 0).
+            timing = timing.delayed(0, -timing.end_time - 1.0)
+        elif spec.start_time:
+            timing = timing.delayed(0, spec.start_time)
+        field = "edits"
+        for edit in spec.edits:
+            if not 0 <= edit.node < template.pattern.node_count:
+                raise TimingError(f"node {edit.node} is not a node of {template.key} (0..{template.pattern.node_count - 1})")
+            if edit.delay:
+                timing = timing.delayed(edit.node, edit.delay)
+            if edit.growth_scale != 1.0:
+                timing = timing.growth_scaled(edit.node, edit.growth_scale)
+        return timing
+    except CrackSetupError:
+        raise
+    except CrackleError as error:
+        raise CrackSetupError(field, error.problems) from None
+
+
+def prepare_crack(mesh: SurfaceMesh, spec: CrackSpec, atlas: Atlas, to_object: np.ndarray | None = None,
+                  object_scale: float = 1.0) -> GrowingCrack:
+    """Map and sweep one crack on its object: the per-sequence work, and what validation checks.
+
+    Args:
+        mesh: the closed, outward object, object space.
+        spec: the crack; positions and directions in world space, lengths in world units.
+        atlas: where ``spec.template`` comes from.
+        to_object: ``(4, 4)`` world-to-object matrix (None: the identity, as on the command line).
+        object_scale: the object's uniform scale (world units per object unit).
+
+    Raises:
+        CrackSetupError: with ``field`` the input that caused it (``template``, ``seed``, ``at``,
+            ``ray``, ``scale``, ``depth``, ``speed``, ``start_time``, ``edits``, ``carrier``, ``toward``).
+    """
+    to_object = np.eye(4) if to_object is None else np.asarray(to_object, dtype=float)
+    linear = to_object[:3, :3]
+    template = crack_template(atlas, spec.template, spec.template_file, spec.seed)
+    anchor_field = "at" if spec.at is not None else "ray"
+    field = anchor_field
+    try:
+        point = apply_transform(to_object, np.array(spec.at, dtype=float)) if spec.at is not None else None
+        ray = (np.concatenate([apply_transform(to_object, np.array(spec.ray[:3], dtype=float)),
+                               linear @ np.array(spec.ray[3:], dtype=float)]) if spec.ray is not None else None)
+        anchor = resolve_anchor(mesh, point, ray)
+        field = "scale"
+        scale = spec.scale / object_scale if spec.scale else DEFAULT_SCALE * mesh.scale
+        if not (np.isfinite(scale) and scale > 0):
+            raise MeshError(f"must be a number > 0, got {scale}")
+        span = crack_span_problem(template.pattern, scale, mesh)
+        if span:
+            raise MeshError(span + (" (in world units: divide by the object's scale)" if object_scale != 1.0 else ""))
+        field = "depth"
+        if spec.depth:
+            # Deepest cross section (at the root) made ``depth`` deep, in world units.
+            root_depth = max(c.depth for c in template.profiles[0].curves) * scale
+            template = template.with_depth_scaled(spec.depth / object_scale / root_depth)
+        timing = crack_timing(template, spec, scale, object_scale)
+        field = "carrier"
+        surface, start = mesh, anchor
+        if spec.carrier:
+            surface = carrier_surface(mesh)
+            start = anchor_at(surface, anchor.position(mesh), tolerance=np.inf)
+        field = "toward"
+        toward = linear @ np.array(spec.toward, dtype=float)
+        normal = surface.face_normals[start.face]
+        along = toward - (toward @ normal) * normal
+        if not np.linalg.norm(along) > 1e-9 * max(np.linalg.norm(toward), 1e-300):
+            raise MeshError(f"toward {list(spec.toward)} is zero or along the surface normal at the anchor "
+                            f"({np.round(normal, 3).tolist()} in object space): give a direction along the surface")
+        if not template.pattern.arcs:
+            raise MeshError(f"template {template.key} has no arcs: there is nothing to carve")
+        field = anchor_field
+        return swept_crack(mesh, surface, start, timing, toward, scale, spec.resample)
+    except CrackSetupError:
+        raise
+    except CrackleError as error:
+        raise CrackSetupError(field, error.problems) from None
+
+
+def crack_object(path: Path, spec: CrackSpec, atlas: Atlas, repair: bool = False, time_s: float | None = None) -> CrackResult:
+    """Load a mesh file and crack it as ``spec`` says (``crackle carve``): the whole crack, or as
+    grown at ``time_s`` seconds (the same path as a scene's frames, so this is what a frame shows).
+
+    Raises:
+        CrackSetupError: a problem of one of ``spec``'s fields.
+        MeshError: the mesh file cannot be used.
+    """
     started = time.perf_counter()
-    template = load_template(atlas, request.template, request.seed)
     loaded = load_mesh(path, repair=repair)
-    anchor = resolve_anchor(loaded.mesh, request.at, request.ray)
-    scale = DEFAULT_SCALE * loaded.mesh.scale if request.scale is None else request.scale
-    if not (np.isfinite(scale) and scale > 0):
-        raise MeshError(f"--scale must be a number > 0, got {scale}")
-    if request.time is not None:
-        # The same path as a growing crack's frames (``crackle grow``, scenes): what a frame shows.
-        timing = default_timing(template, scale, request.speed, request.growth_time)
-        began = time.perf_counter()
-        crack = growing_crack(loaded.mesh, timing, anchor, request.toward, scale, request.carrier, request.resample)
-        mapped = time.perf_counter()
-        volume = crack.volume_at(request.time)
-        if not len(volume.faces):
-            return _untouched(loaded.mesh, time.perf_counter() - started,
-                              (f"at t = {request.time} s the crack has not started: the object is unchanged",))
-        swept = time.perf_counter()
-        cracked = carve(loaded.mesh, volume)
-        skeleton = instance_skeleton(crack.surface, crack.skeleton, instance(timing, request.time), scale)
-        result = CrackResult(loaded.mesh, skeleton, volume, cracked,
-                             {"map": mapped - began, "sweep": swept - mapped, "boolean": time.perf_counter() - swept}, ())
-    else:
-        result = crack_mesh(loaded.mesh, template, anchor, request.toward, scale, request.carrier, request.resample)
-    notices = list(result.notices)
-    if loaded.flipped:
-        notices.insert(0, f"{path}: the mesh was inside out; it has been turned the right way")
+    notices: list[str] = []
     if loaded.holes:
-        notices.insert(0, f"{path}: --repair capped {loaded.holes} hole(s) with flat fans")
-    seconds = dict(result.seconds)
-    seconds["total"] = time.perf_counter() - started
-    return CrackResult(result.mesh, result.skeleton, result.volume, result.cracked, seconds, tuple(notices))
+        notices.append(f"{path}: --repair capped {loaded.holes} hole(s) with flat fans")
+    if loaded.flipped:
+        notices.append(f"{path}: the mesh was inside out; it has been turned the right way")
+    crack = prepare_crack(loaded.mesh, spec, atlas)
+    mapped = time.perf_counter()
+    at = crack.timing.end_time + 1.0 if time_s is None else time_s
+    volume = crack.volume_at(at)
+    swept = time.perf_counter()
+    if not len(volume.faces):
+        notices.append(f"at t = {time_s} s the crack has not started: the object is unchanged")
+        return _untouched(loaded.mesh, time.perf_counter() - started, tuple(notices))
+    cracked = carve(loaded.mesh, volume)
+    carved = time.perf_counter()
+    skeleton = crack.skeleton if time_s is None else \
+        instance_skeleton(crack.surface, crack.skeleton, instance(crack.timing, time_s), crack.scale)
+    notices += crack_notices(loaded.mesh, crack.skeleton, volume, cracked, spec.carrier, spec.resample)
+    seconds = {"map": mapped - started, "sweep": swept - mapped, "boolean": carved - swept, "total": time.perf_counter() - started}
+    return CrackResult(loaded.mesh, skeleton, volume, cracked, seconds, tuple(notices))

@@ -12,24 +12,34 @@ import ctypes
 import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import OpenEXR
 
 from pipeline import __version__
+from pipeline.atomic import OutputError, remove_stale_temporaries
 from pipeline.crack.atlas import Atlas
 from pipeline.layers import DENOISER_GUIDES
 from pipeline.render.backend import Renderer, open_renderer
 from pipeline.render.denoise import denoise, denoiser_description
 from pipeline.render.exr import write_exr
-from pipeline.scene.model import Scene
-from pipeline.stages.frames import frame_geometry, prepare
+from pipeline.scene.model import Scene, SceneError
+from pipeline.stages.cache import StageCache
+from pipeline.stages.graph import SceneGraph
 
 
 @dataclass(frozen=True)
 class SequenceSummary:
-    """What a render wrote, and how long it took (seconds)."""
+    """What a render wrote, skipped and could not render, and how long it took (seconds).
+
+    Attributes:
+        paths: every frame of the range that is on disk and up to date (rendered or skipped).
+        rendered, skipped: frame numbers rendered now, and those already up to date.
+        failed: ``(frame, message)`` of frames that could not be rendered (``keep_going``).
+        cache: hits, misses and seconds per stage (:meth:`CacheStats.as_dict`).
+    """
 
     paths: tuple[Path, ...]
     variant: str
@@ -39,16 +49,33 @@ class SequenceSummary:
     denoise_seconds: float
     write_seconds: float
     total_seconds: float
+    rendered: tuple[int, ...] = ()
+    skipped: tuple[int, ...] = ()
+    failed: tuple[tuple[int, str], ...] = ()
+    cache: dict = field(default_factory=dict)
+    out_dir: Path | None = None
 
     def line(self) -> str:
-        frames = len(self.paths)
+        frames = len(self.rendered)
         per_frame = self.total_seconds / max(frames, 1)
-        where = self.paths[0].parent if self.paths else "nowhere"
+        where = self.out_dir or (self.paths[0].parent if self.paths else "nowhere")
         names = f"{self.paths[0].name} .. {self.paths[-1].name}" if self.paths else "no frames"
         denoised = f", denoise {self.denoise_seconds / max(frames, 1):.2f} s" if self.denoise_seconds else ""
+        skipped = f"; {len(self.skipped)} frame(s) already up to date, skipped" if self.skipped else ""
+        failed = f"; {len(self.failed)} frame(s) FAILED: {', '.join(str(f) for f, _ in self.failed)}" if self.failed else ""
         return (f"wrote {frames} frame(s) to {where}/ ({names}) with {self.variant}: {per_frame:.2f} s per frame "
                 f"(render {self.render_seconds / max(frames, 1):.2f} s, geometry {self.geometry_seconds / max(frames, 1):.2f} s"
-                f"{denoised}), {self.total_seconds:.1f} s in all")
+                f"{denoised}), {self.total_seconds:.1f} s in all{skipped}{failed}")
+
+    def as_json(self) -> dict:
+        """The ``--json`` line of ``crackle render``."""
+        return {"command": "render", "output": str(self.out_dir), "variant": self.variant,
+                "frames": {"rendered": len(self.rendered), "skipped": len(self.skipped), "failed": len(self.failed)},
+                "failed": [{"frame": frame, "error": message} for frame, message in self.failed],
+                "cache": self.cache,
+                "seconds": {"prepare": round(self.prepare_seconds, 4), "geometry": round(self.geometry_seconds, 4),
+                            "render": round(self.render_seconds, 4), "denoise": round(self.denoise_seconds, 4),
+                            "write": round(self.write_seconds, 4), "total": round(self.total_seconds, 4)}}
 
 
 def release_free_memory() -> None:
@@ -135,11 +162,29 @@ def finish_frame(scene: Scene, renderer: Renderer, rendered, number: int, time_s
     return layers, attributes, seconds
 
 
+def recorded_render_key(path: Path) -> str | None:
+    """The ``renderKey`` in the header of the frame at ``path`` (None: no file, or not ours)."""
+    if not Path(path).is_file():
+        return None
+    try:
+        with OpenEXR.File(str(path), header_only=True) as image:
+            value = image.header().get("renderKey")
+    except Exception:  # a damaged or foreign file is re-rendered, whatever OpenEXR raises
+        return None
+    return value if isinstance(value, str) else None
+
+
 def render_sequence(scene: Scene, frames: tuple[int, int], out_dir: Path, variant: str,
                     resolution: tuple[int, int] | None = None, spp: int | None = None, atlas: Atlas | None = None,
                     progress: Callable[[int, int, str], None] | None = None, denoise_frames: bool | None = None,
-                    backend: str = "mitsuba") -> SequenceSummary:
+                    backend: str = "mitsuba", cache: StageCache | None = None, force: bool = False,
+                    keep_going: bool = False, threads: int | None = None) -> SequenceSummary:
     """Render frames ``frames[0]..frames[1]`` (inclusive) of ``scene`` into ``out_dir``.
+
+    A frame whose EXR exists and records the same ``renderKey`` (see
+    :meth:`pipeline.stages.graph.SceneGraph.render_key`) is skipped unless ``force``; so a
+    rerun after a crash renders only what is missing, and several processes may render chunks
+    of one sequence into one folder (each file appears whole, by rename).
 
     Args:
         scene: the validated scene.
@@ -151,35 +196,74 @@ def render_sequence(scene: Scene, frames: tuple[int, int], out_dir: Path, varian
         progress: called after each frame with (done, total, message).
         denoise_frames: override of the scene's ``render.denoise``.
         backend: the renderer backend (see :data:`pipeline.render.backend.BACKENDS`).
+        cache: the stage cache (None: compute everything, keep nothing).
+        force: render every frame, up to date or not.
+        keep_going: a frame that fails is recorded in ``failed`` and the next one is rendered
+            (a farm retries it); otherwise the first failure is raised.
+        threads: render threads in this process (None: every core).
+
+    Raises:
+        SceneError: the scene's geometry cannot be prepared (whatever ``keep_going`` says).
     """
     started = time.perf_counter()
     denoised = scene.render.denoise if denoise_frames is None else denoise_frames
-    prepared = prepare(scene, atlas)
+    graph = SceneGraph(scene, atlas or Atlas.default(), cache or StageCache(None))
     produced, _ = frame_layers(scene, denoised)
-    renderer = open_renderer(scene, produced, variant, resolution, spp, backend)
-    prepare_seconds = time.perf_counter() - started
+    settings = {"variant": variant, "resolution": resolution, "spp": spp, "denoise": denoised, "backend": backend}
     numbers = list(range(frames[0], frames[1] + 1))
+    remove_stale_temporaries(Path(out_dir))  # a killed render's half-written frames, even if nothing is left to write
     writer = FrameWriter()
-    geometry_seconds = render_seconds = denoise_seconds = write_seconds = 0.0
+    renderer: Renderer | None = None
+    prepare_seconds = geometry_seconds = render_seconds = denoise_seconds = write_seconds = 0.0
+    rendered: list[int] = []
+    skipped: list[int] = []
+    failed: list[tuple[int, str]] = []
     try:
         for done, number in enumerate(numbers, start=1):
-            t = scene.frame_time(number)
-            began = time.perf_counter()
-            objects = frame_geometry(prepared, t)
-            geometry_seconds += time.perf_counter() - began
-            seed = scene.frame_seed(number)
-            rendered = renderer.render(objects, t, seed)
-            render_seconds += rendered.seconds
-            layers, attributes, seconds = finish_frame(scene, renderer, rendered, number, t, seed, denoised)
-            denoise_seconds += seconds
-            wrote = time.perf_counter()
-            writer.submit(output_path(scene, out_dir, number), layers, attributes)
-            release_free_memory()
-            write_seconds += time.perf_counter() - wrote
+            path = output_path(scene, out_dir, number)
+            key = graph.render_key(number, settings)
+            if not force and recorded_render_key(path) == key:
+                skipped.append(number)
+                if progress:
+                    progress(done, len(numbers), f"frame {number} up to date, skipped")
+                continue
+            try:
+                t = scene.frame_time(number)
+                began = time.perf_counter()
+                objects = graph.objects_at(number)
+                geometry_seconds += time.perf_counter() - began
+                if renderer is None:
+                    began = time.perf_counter()
+                    renderer = open_renderer(scene, produced, variant, resolution, spp, backend, threads)
+                    prepare_seconds += time.perf_counter() - began
+                seed = scene.frame_seed(number)
+                frame = renderer.render(objects, t, seed)
+                render_seconds += frame.seconds
+                layers, attributes, seconds = finish_frame(scene, renderer, frame, number, t, seed, denoised)
+                attributes["renderKey"] = key
+                denoise_seconds += seconds
+                wrote = time.perf_counter()
+                writer.submit(path, layers, attributes)
+                release_free_memory()
+                write_seconds += time.perf_counter() - wrote
+            except (SceneError, OutputError, KeyboardInterrupt):
+                raise
+            except Exception as error:
+                if not keep_going:
+                    raise
+                failed.append((number, f"{type(error).__name__}: {error}".splitlines()[0]))
+                if progress:
+                    progress(done, len(numbers), f"frame {number} FAILED")
+                continue
+            rendered.append(number)
             if progress:
-                progress(done, len(numbers), f"frame {number} ({rendered.seconds:.2f} s render)")
+                progress(done, len(numbers), f"frame {number} ({frame.seconds:.2f} s render)")
     finally:
-        paths = writer.close()
-        renderer.close()
-    return SequenceSummary(tuple(paths), variant, prepare_seconds, geometry_seconds, render_seconds, denoise_seconds,
-                           write_seconds, time.perf_counter() - started)
+        writer.close()
+        if renderer is not None:
+            renderer.close()
+    failed_numbers = {number for number, _ in failed}
+    paths = tuple(output_path(scene, out_dir, n) for n in numbers if n not in failed_numbers)
+    return SequenceSummary(paths, variant, prepare_seconds, geometry_seconds, render_seconds, denoise_seconds,
+                           write_seconds, time.perf_counter() - started, tuple(rendered), tuple(skipped), tuple(failed),
+                           graph.cache.stats.as_dict(), Path(out_dir))

@@ -1,6 +1,7 @@
 """Benchmark: image quality at equal time (issue 8). Prints one JSON line per setting and a summary.
 
     .venv/bin/python tests/bench/bench_quality.py [scene.toml:frame ...] [--reference-spp N] [--quick]
+        [--modes "independent;multijitter+oidn(chain,high)"]
 
 For each scene frame (default: icefield frame 12 and the vase's still) a reference is rendered
 once (two independent renders of ``--reference-spp`` samples each, 1024 by default, averaged;
@@ -136,7 +137,7 @@ def time_to_target(rows: list[dict]) -> float | None:
     return None
 
 
-def main(targets: list[tuple[Path, int]], reference_spp: int, quick: bool) -> None:
+def main(targets: list[tuple[Path, int]], reference_spp: int, quick: bool, modes: set[str] | None = None) -> None:
     from pipeline.render.mitsuba_backend import choose_variant
     from pipeline.scene.loader import load_scene
 
@@ -155,7 +156,9 @@ def main(targets: list[tuple[Path, int]], reference_spp: int, quick: bool) -> No
         for quality in ("high", "fast"):
             for mode in ("chain", "first"):
                 settings += [(f"multijitter+oidn({mode},{quality})", "multijitter", s, True, mode, quality)
-                             for s in ((4, 16) if quick else (4, 8, 16, 32))]
+                             for s in ((4, 16) if quick else (4, 8, 16, 32, 64))]
+        if modes:
+            settings = [setting for setting in settings if setting[0] in modes]
         rows = []
         for label, sampler, spp, denoised, normal_mode, *options in settings:
             quality = options[0] if options else "high"
@@ -191,8 +194,13 @@ if __name__ == "__main__":
         del arguments[k:k + 2]
     quick = "--quick" in arguments
     arguments = [a for a in arguments if a != "--quick"]
+    modes = None
+    if "--modes" in arguments:
+        k = arguments.index("--modes")
+        modes = set(arguments[k + 1].split(";"))
+        del arguments[k:k + 2]
     chosen = []
     for text in arguments or [f"{REPO / 'scenes' / 'icefield.toml'}:12", f"{REPO / 'scenes' / 'vase.toml'}:0"]:
         path, _, number = text.rpartition(":")
         chosen.append((Path(path), int(number)))
-    main(chosen, spp, quick)
+    main(chosen, spp, quick, modes)

@@ -1,0 +1,202 @@
+"""Frames on a Dask cluster: ``crackle render --workers N`` or ``--scheduler ADDRESS``.
+
+The unit of work is a chunk of consecutive frames (what a farm manager dispatches with
+``--frames A-B``): a worker renders it with :func:`pipeline.stages.sequence.render_sequence`,
+keeping its renderer loaded across the chunk and taking prepared geometry from the shared stage
+cache. Before any chunk is sent, this process prepares every crack through that cache, so the
+workers read the mappings instead of each computing them.
+
+A chunk's failed frames are sent again (twice, to another worker where there is one); a frame
+done is never redone (its EXR carries its render key), so a retry renders only what failed.
+Frames that still fail are returned in ``failed``. Output is the serial render's, byte for byte.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from pipeline.crack.atlas import Atlas
+from pipeline.errors import CrackleError
+from pipeline.scene.loader import load_scene
+from pipeline.stages.cache import CacheStats, StageCache
+from pipeline.stages.graph import SceneGraph
+from pipeline.stages.sequence import SequenceSummary, output_path, render_sequence
+
+#: Attempts per chunk: the first and two retries.
+ATTEMPTS = 3
+PROGRESS_TOPIC = "crackle-progress"
+
+
+class FarmError(CrackleError):
+    """The Dask cluster cannot be reached or started."""
+
+
+def chunks_of(first: int, last: int, count: int) -> list[tuple[int, int]]:
+    """``first..last`` in ``count`` runs of consecutive frames, as even as possible."""
+    frames = last - first + 1
+    count = max(1, min(count, frames))
+    size = math.ceil(frames / count)
+    return [(a, min(a + size - 1, last)) for a in range(first, last + 1, size)]
+
+
+def render_chunk(scene_path: str, first: int, last: int, out_dir: str, variant: str, resolution: tuple[int, int] | None,
+                 spp: int | None, denoise: bool | None, cache_root: str | None, atlas_root: str, force: bool,
+                 backend: str, threads: int | None) -> dict[str, Any]:
+    """Render frames ``first..last`` on this worker (a Dask task; plain arguments, plain result)."""
+    try:
+        from distributed import get_worker
+
+        worker = get_worker()
+    except (ImportError, ValueError):
+        worker = None
+
+    def progress(done: int, total: int, message: str) -> None:
+        if worker is not None:
+            worker.log_event(PROGRESS_TOPIC, {"message": message})
+
+    atlas = Atlas(Path(atlas_root))
+    scene = load_scene(Path(scene_path), atlas)
+    cache = StageCache(Path(cache_root) if cache_root else None)
+    summary = render_sequence(scene, (first, last), Path(out_dir), variant, resolution, spp, atlas, progress, denoise,
+                              backend, cache=cache, force=force, keep_going=True, threads=threads)
+    return {"worker": worker.address if worker is not None else "local", "rendered": list(summary.rendered),
+            "skipped": list(summary.skipped), "failed": [list(f) for f in summary.failed], "cache": summary.cache,
+            "seconds": summary.as_json()["seconds"]}
+
+
+def render_on_cluster(scene_path: Path, frames: tuple[int, int], out_dir: Path, variant: str,
+                      resolution: tuple[int, int] | None, spp: int | None, denoise: bool | None, cache_root: Path | None,
+                      atlas_root: Path, force: bool = False, workers: int | None = None, scheduler: str | None = None,
+                      progress: Callable[[int, int, str], None] | None = None, chunks: int | None = None,
+                      backend: str = "mitsuba", threads: int | None = None) -> SequenceSummary:
+    """Render a sequence on a local cluster of ``workers`` processes, or on the one at ``scheduler``.
+
+    Args:
+        scene_path, frames, out_dir, variant, resolution, spp, denoise: as for ``crackle render``.
+        cache_root: the stage cache every worker reads and fills (None: none; each worker then
+            prepares the geometry itself).
+        atlas_root: the atlas folder (workers must see the same files).
+        force: re-render frames that are up to date.
+        workers: size of a local cluster (one thread each: each process renders with one core).
+        scheduler: address of a running scheduler (workers started with ``dask worker``).
+        progress: called with (frames done, frames, message) as frames finish, on any worker.
+        chunks: number of chunks (default: two per worker).
+        backend, threads: as for :func:`render_sequence` (``threads`` defaults to 1 on a local cluster).
+
+    Raises:
+        FarmError: the cluster cannot be started or reached.
+        SceneError: the scene's geometry cannot be prepared (found here, before any chunk is sent).
+    """
+    started = time.perf_counter()
+    atlas = Atlas(atlas_root)
+    scene = load_scene(scene_path, atlas)
+    # The mappings once, here, into the shared cache: workers read them instead of racing to compute.
+    preparation = StageCache(cache_root)
+    SceneGraph(scene, atlas, preparation).validate()
+    prepare_seconds = time.perf_counter() - started
+    client, cluster = _client(workers, scheduler)
+    try:
+        addresses = sorted(client.scheduler_info()["workers"])
+        if not addresses:
+            raise FarmError(f"the Dask cluster at {scheduler} has no workers: start some with `dask worker {scheduler}`")
+        threads = threads if threads is not None else (1 if workers else None)
+        first, last = frames
+        total = last - first + 1
+        done = [0]
+
+        def on_progress(event: Any) -> None:
+            done[0] = min(total, done[0] + 1)
+            if progress:
+                message = event[1]["message"] if isinstance(event, tuple) else str(event)
+                progress(done[0], total, message)
+
+        client.subscribe_topic(PROGRESS_TOPIC, on_progress)
+        arguments = (str(Path(out_dir).absolute()), variant, resolution, spp, denoise,
+                     str(Path(cache_root).absolute()) if cache_root else None, str(Path(atlas_root).absolute()), force,
+                     backend, threads)
+        pending = {}
+        for chunk in chunks_of(first, last, chunks or 2 * len(addresses)):
+            future = client.submit(render_chunk, str(Path(scene_path).absolute()), *chunk, *arguments, pure=False)
+            pending[future] = (chunk, 1, None)
+        results = _collect(client, pending, addresses, scene_path, arguments)
+        client.unsubscribe_topic(PROGRESS_TOPIC)
+        if progress and done[0] < total:  # events still in flight when the last chunk returned
+            progress(total, total, "all chunks done")
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    return _summary(scene, frames, out_dir, variant, results, preparation.stats, prepare_seconds, time.perf_counter() - started)
+
+
+def _client(workers: int | None, scheduler: str | None):
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError as error:
+        raise FarmError(f"rendering on a cluster needs dask.distributed ({error}); install crackle's dependencies") from None
+    try:
+        if scheduler:
+            return Client(scheduler, timeout="20s"), None
+        # One thread per worker: each process renders with one core (set with `threads`).
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                               silence_logs=logging.ERROR, env={"OMP_NUM_THREADS": "1"})
+        return Client(cluster), cluster
+    except (OSError, TimeoutError) as error:
+        where = f"the scheduler at {scheduler}" if scheduler else f"a local cluster of {workers} workers"
+        raise FarmError(f"cannot use {where}: {error}") from None
+
+
+def _collect(client, pending: dict, addresses: list[str], scene_path: Path, arguments: tuple) -> list[dict]:
+    """Wait for every chunk; send a chunk with failed frames again, to another worker."""
+    from distributed import as_completed
+
+    results = []
+    queue = as_completed(list(pending))
+    for future in queue:
+        chunk, attempt, _ = pending.pop(future)
+        try:
+            result = future.result()
+        except Exception as error:  # the task itself died (a killed worker, an import error)
+            result = {"worker": None, "rendered": [], "skipped": [], "cache": {}, "seconds": {},
+                      "failed": [[frame, f"{type(error).__name__}: {error}".splitlines()[0]]
+                                 for frame in range(chunk[0], chunk[1] + 1)]}
+        if result["failed"] and attempt < ATTEMPTS:
+            others = [a for a in addresses if a != result["worker"]] or None
+            retry = client.submit(render_chunk, str(Path(scene_path).absolute()), *chunk, *arguments, pure=False,
+                                  workers=others, allow_other_workers=True)
+            pending[retry] = (chunk, attempt + 1, result["worker"])
+            queue.add(retry)
+            result = {**result, "failed": []}  # the retry reports what is still failing
+        results.append(result)
+    return results
+
+
+def _summary(scene, frames: tuple[int, int], out_dir: Path, variant: str, results: list[dict], preparation: CacheStats,
+             prepare_seconds: float, total_seconds: float) -> SequenceSummary:
+    stats = CacheStats()
+    stats.merge(preparation.as_dict())
+    rendered: set[int] = set()
+    skipped: set[int] = set()
+    failed: dict[int, str] = {}
+    seconds: dict[str, float] = {}
+    for result in results:
+        stats.merge(result["cache"])
+        rendered.update(result["rendered"])
+        skipped.update(result["skipped"])
+        for frame, message in result["failed"]:
+            failed[int(frame)] = message
+        for name, value in result["seconds"].items():
+            seconds[name] = seconds.get(name, 0.0) + value
+    skipped -= rendered  # a retried chunk skips the frames its first attempt rendered
+    numbers = range(frames[0], frames[1] + 1)
+    paths = tuple(output_path(scene, out_dir, n) for n in numbers if n not in failed)
+    return SequenceSummary(paths, variant, prepare_seconds + seconds.get("prepare", 0.0), seconds.get("geometry", 0.0),
+                           seconds.get("render", 0.0), seconds.get("denoise", 0.0), seconds.get("write", 0.0),
+                           total_seconds, tuple(sorted(rendered)), tuple(sorted(skipped)),
+                           tuple(sorted(failed.items())), stats.as_dict(), Path(out_dir))
+

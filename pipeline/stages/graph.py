@@ -1,0 +1,315 @@
+"""The stage graph of a scene: what each stage reads, how its results are keyed and cached.
+
+::
+
+    mesh ──────────┐
+    (file bytes)   ├─> mapping ─────> frame geometry ──> render
+    template ──────┘   (F on the      (F(t) cut, swept,   (one frame's EXR;
+    (file bytes,        object, swept  carved, posed: one  its key is in the
+     seed)              once: a        object, one frame)  header, renderKey)
+                        GrowingCrack)
+
+========================  =====================================================================
+stage                     reads (its cache key: these, the stage's version, crackle's version
+                          and the versions of the libraries that shape the result)
+========================  =====================================================================
+``mesh``                  the mesh file's bytes, or the primitive and its size
+``template``              the atlas file's (or ``template_file``'s) bytes and the seed
+``mapping``               mesh and template keys, every field of the crack, the object's scale
+                          and world-to-object transform
+``frame_geometry``        the object's mapping keys, its transform, shading and texture
+                          scales, and the state of its cracks at the frame's time: ``before``
+                          the first starts, ``after`` the last has grown, else the time, so a
+                          still object or a finished crack is one entry for every frame
+``render``                every object's frame-geometry key, the whole scene but the crack
+                          geometry (camera, lights, environment and material files by content,
+                          render settings), the frame and its seed, the overrides, the variant
+========================  =====================================================================
+
+Keys are SHA-256 of canonical JSON: files enter by the hash of their bytes (never a path or a
+modification time), floats exactly (``float.hex``). A change reruns only what reads it: the
+camera, lights, materials or samples change only render keys; one crack's seed changes its
+object's template, mapping and frames; touching a file without changing it changes nothing.
+
+Mesh, template, mapping and frame geometry are stored in :class:`~pipeline.stages.cache.StageCache`;
+a render's result is the EXR itself (:mod:`pipeline.stages.sequence` skips a frame whose file
+carries the same ``renderKey``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import importlib.metadata
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline import __version__
+from pipeline.crack.atlas import Atlas, crack_template
+from pipeline.crack.template import CrackTemplate
+from pipeline.errors import CrackleError, CrackSetupError
+from pipeline.geometry.mesh_files import load_mesh
+from pipeline.geometry.object_frame import ObjectFrame
+from pipeline.geometry.primitives import primitive_mesh
+from pipeline.geometry.surface import SurfaceMesh
+from pipeline.scene.model import CrackSpec, Scene, SceneError, SceneObject
+from pipeline.stages.cache import StageCache
+from pipeline.stages.cracking import DEFAULT_SCALE, GrowingCrack, crack_timing, prepare_crack
+from pipeline.stages.frames import PreparedObject, object_at, prepared_object, uv_scale
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One node of the graph: its name (the cache folder), version (bump it when the stage's
+    output changes for the same inputs), what it reads and what it gives."""
+
+    name: str
+    version: int
+    reads: str
+    gives: str
+
+
+MESH = Stage("mesh", 1, "the mesh file's bytes, or the primitive and its size", "SurfaceMesh")
+TEMPLATE = Stage("template", 1, "the template file's bytes and the seed", "CrackTemplate")
+MAPPING = Stage("mapping", 1, "mesh, template, the crack's fields, the object's transform", "GrowingCrack")
+FRAME_GEOMETRY = Stage("frame_geometry", 1, "mappings, transform, shading, the cracks' state at the frame", "ObjectFrame")
+RENDER = Stage("render", 1, "frame geometry keys, scene (camera, lights, materials, settings), frame, variant",
+               "the frame's EXR (renderKey in its header)")
+#: In data-flow order.
+STAGES: tuple[Stage, ...] = (MESH, TEMPLATE, MAPPING, FRAME_GEOMETRY, RENDER)
+
+#: Libraries whose version can change a stage's bytes.
+GEOMETRY_LIBRARIES = ("numpy", "scipy", "trimesh", "manifold3d")
+RENDER_LIBRARIES = ("mitsuba", "drjit", "OpenEXR", "pyoidn")
+
+
+def library_versions(names: tuple[str, ...]) -> dict[str, str]:
+    """Installed versions by distribution name (``"absent"`` where one is not installed)."""
+    versions = {}
+    for name in names:
+        try:
+            versions[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            versions[name] = "absent"
+    return versions
+
+
+class FileDigests:
+    """SHA-256 of files' bytes, each file read once per (size, mtime) while this object lives."""
+
+    def __init__(self) -> None:
+        self._known: dict[tuple[str, int, int], str] = {}
+
+    def __call__(self, path: Path) -> str:
+        path = Path(path)
+        try:
+            status = path.stat()
+        except OSError:
+            return f"missing:{path.name}"
+        memo = (str(path.resolve()), status.st_size, status.st_mtime_ns)
+        if memo not in self._known:
+            self._known[memo] = hashlib.sha256(path.read_bytes()).hexdigest()
+        return self._known[memo]
+
+
+def canonical(value: Any, digest: FileDigests) -> Any:
+    """``value`` as plain JSON values that are equal exactly when the values are: dataclasses as
+    their fields (by name), files by the hash of their bytes, floats exactly, arrays by bytes."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {"__type__": type(value).__name__,
+                **{f.name: canonical(getattr(value, f.name), digest) for f in dataclasses.fields(value)}}
+    if isinstance(value, Path):
+        return {"file": digest(value)}
+    if isinstance(value, bool) or value is None or isinstance(value, (int, str)):
+        return value
+    if isinstance(value, float):
+        return value.hex() if math.isfinite(value) else repr(value)
+    if isinstance(value, np.ndarray):
+        return {"array": hashlib.sha256(np.ascontiguousarray(value).tobytes()).hexdigest(), "dtype": str(value.dtype),
+                "shape": list(value.shape)}
+    if isinstance(value, np.generic):
+        return canonical(value.item(), digest)
+    if isinstance(value, (list, tuple)):
+        return [canonical(item, digest) for item in value]
+    if isinstance(value, dict):
+        return {str(k): canonical(v, digest) for k, v in sorted(value.items(), key=lambda item: str(item[0]))}
+    raise TypeError(f"no canonical form for {type(value).__name__}")
+
+
+def content_key(stage: Stage, parts: Any, libraries: tuple[str, ...] = GEOMETRY_LIBRARIES) -> str:
+    """The cache key of ``stage`` for inputs ``parts`` (already canonical)."""
+    document = {"stage": stage.name, "version": stage.version, "crackle": __version__,
+                "libraries": library_versions(libraries), "inputs": parts}
+    return hashlib.sha256(json.dumps(document, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+class SceneGraph:
+    """The stages of one scene, evaluated lazily through a cache.
+
+    Nothing is computed until asked for: a render whose frames are all up to date reads no mesh;
+    a camera change reads frame geometry from the cache and never maps a crack.
+
+    Args:
+        scene: the validated scene.
+        atlas: where templates come from.
+        cache: the stage cache (``StageCache(None)``: compute everything, keep nothing).
+    """
+
+    def __init__(self, scene: Scene, atlas: Atlas, cache: StageCache) -> None:
+        self.scene = scene
+        self.atlas = atlas
+        self.cache = cache
+        self.digest = FileDigests()
+        self._memo: dict[tuple, Any] = {}
+        self._last_frames: dict[int, tuple[str, ObjectFrame]] = {}
+
+    # --- keys (cheap: files are hashed, nothing is computed but timing windows) ---------------------
+
+    def mesh_key(self, index: int) -> str:
+        spec = self.scene.objects[index]
+        source = {"file": self.digest(spec.mesh)} if spec.mesh is not None else \
+            {"primitive": spec.primitive, "size": canonical(spec.size, self.digest)}
+        return content_key(MESH, source)
+
+    def template_key(self, crack: CrackSpec) -> str:
+        source = self.digest(crack.template_file) if crack.template_file is not None else \
+            self._atlas_file_digest(crack.template)
+        return content_key(TEMPLATE, {"template": source, "seed": crack.seed})
+
+    def _atlas_file_digest(self, key: str | None) -> str:
+        try:
+            return self.digest(self.atlas.resolve(key))
+        except CrackleError:
+            return f"unknown:{key}"
+
+    def mapping_key(self, index: int, k: int) -> str:
+        spec = self.scene.objects[index]
+        crack = spec.cracks[k]
+        fields = canonical(dataclasses.replace(crack, template=None, template_file=None), self.digest)
+        return content_key(MAPPING, {"mesh": self.mesh_key(index), "template": self.template_key(crack), "crack": fields,
+                                     "object_scale": canonical(spec.scale, self.digest),
+                                     "to_world": canonical(spec.to_world(), self.digest)})
+
+    def frame_key(self, index: int, time: float) -> str:
+        spec = self.scene.objects[index]
+        state = [self._crack_state(index, k, time) for k in range(len(spec.cracks))]
+        shading = {"to_world": canonical(spec.to_world(), self.digest), "smooth": spec.smooth,
+                   "crease_angle": canonical(spec.crease_angle, self.digest),
+                   "uv": canonical([uv_scale(spec.material, spec.scale), uv_scale(spec.crack_material, spec.scale)],
+                                   self.digest), "name": spec.name}
+        return content_key(FRAME_GEOMETRY, {"mesh": self.mesh_key(index), "cracks": state, "shading": shading})
+
+    def _crack_state(self, index: int, k: int, time: float) -> list[str]:
+        start, end = self._window(index, k)
+        phase = "before" if time < start else "after" if time > end else canonical(float(time), self.digest)
+        return [self.mapping_key(index, k), phase]
+
+    def _window(self, index: int, k: int) -> tuple[float, float]:
+        """When crack ``k`` of object ``index`` starts and when it has fully grown (seconds)."""
+        memo = ("window", index, k)
+        if memo not in self._memo:
+            spec = self.scene.objects[index]
+            crack = spec.cracks[k]
+            template = self.template(crack)
+            scale = crack.scale / spec.scale if crack.scale else DEFAULT_SCALE * self.mesh(index).scale
+            try:
+                timing = crack_timing(template, crack, scale, spec.scale)
+            except CrackSetupError as error:
+                raise SceneError([f"{self.scene.path}: objects[{index}].cracks[{k}].{error.field}: {p}"
+                                  for p in error.problems]) from None
+            self._memo[memo] = (float(np.min(timing.start)), float(timing.end_time))
+        return self._memo[memo]
+
+    def render_key(self, frame: int, settings: dict[str, Any]) -> str:
+        """The key of frame ``frame`` rendered with ``settings`` (overrides, variant, backend)."""
+        time = self.scene.frame_time(frame)
+        geometry = [self.frame_key(index, time) for index in range(len(self.scene.objects))]
+        # Crack geometry enters through the frame keys; the rest of the scene is read whole.
+        objects = [dataclasses.replace(spec, cracks=(), mesh=None) for spec in self.scene.objects]
+        rest = dataclasses.replace(self.scene, path=Path(self.scene.name), digest="", objects=tuple(objects))
+        return content_key(RENDER, {"geometry": geometry, "scene": canonical(rest, self.digest), "frame": frame,
+                                    "seed": self.scene.frame_seed(frame), "settings": canonical(settings, self.digest)},
+                           GEOMETRY_LIBRARIES + RENDER_LIBRARIES)
+
+    # --- values -----------------------------------------------------------------------------------
+
+    def mesh(self, index: int) -> SurfaceMesh:
+        spec = self.scene.objects[index]
+        return self._cached(MESH, self.mesh_key(index),
+                            lambda: load_mesh(spec.mesh).mesh if spec.mesh is not None else primitive_mesh(spec.primitive, spec.size))
+
+    def template(self, crack: CrackSpec) -> CrackTemplate:
+        return self._cached(TEMPLATE, self.template_key(crack),
+                            lambda: crack_template(self.atlas, crack.template, crack.template_file, crack.seed))
+
+    def mapping(self, index: int, k: int) -> GrowingCrack:
+        spec = self.scene.objects[index]
+        return self._cached(MAPPING, self.mapping_key(index, k),
+                            lambda: prepare_crack(self.mesh(index), spec.cracks[k], self.atlas,
+                                                  np.linalg.inv(spec.to_world()), spec.scale))
+
+    def _cached(self, stage: Stage, key: str, compute: Any) -> Any:
+        memo = (stage.name, key)
+        if memo not in self._memo:
+            self._memo[memo] = self.cache.get_or_compute(stage.name, key, compute)
+        return self._memo[memo]
+
+    def prepared(self, index: int) -> PreparedObject:
+        """Object ``index`` with its cracks mapped (what a frame-geometry miss needs)."""
+        memo = ("prepared", index)
+        if memo not in self._memo:
+            self._memo[memo] = self._prepare(index)
+        return self._memo[memo]
+
+    def _prepare(self, index: int) -> PreparedObject:
+        where = f"{self.scene.path}: objects[{index}]"
+        spec: SceneObject = self.scene.objects[index]
+        try:
+            mesh = self.mesh(index)
+        except CrackleError as error:
+            raise SceneError([f"{where}.mesh: {p}" for p in error.problems]) from None
+        problems: list[str] = []
+        cracks = []
+        for k in range(len(spec.cracks)):
+            try:
+                cracks.append(self.mapping(index, k))
+            except CrackSetupError as error:
+                problems.extend(f"{where}.cracks[{k}].{error.field}: {p}" for p in error.problems)
+        if problems:
+            raise SceneError(problems)
+        return prepared_object(spec, mesh, tuple(cracks))
+
+    def validate(self) -> None:
+        """Prepare every object (through the cache); raise every problem at once.
+
+        Raises:
+            SceneError: each problem with the scene path and the field that caused it.
+        """
+        problems: list[str] = []
+        for index in range(len(self.scene.objects)):
+            try:
+                self.prepared(index)
+            except SceneError as error:
+                problems.extend(error.problems)
+        if problems:
+            raise SceneError(problems)
+
+    def objects_at(self, frame: int) -> list[ObjectFrame]:
+        """Every object at frame ``frame``, carved by its cracks as grown then (world space)."""
+        time = self.scene.frame_time(frame)
+        objects = []
+        for index in range(len(self.scene.objects)):
+            key = self.frame_key(index, time)
+            last = self._last_frames.get(index)
+            if last is not None and last[0] == key:
+                objects.append(last[1])  # nothing changed since the last frame
+                continue
+            posed = self.cache.get_or_compute(FRAME_GEOMETRY.name, key, lambda: object_at(self.prepared(index), time))
+            self._last_frames[index] = (key, posed)
+            objects.append(posed)
+        return objects
