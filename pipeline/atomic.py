@@ -79,6 +79,12 @@ def _umask() -> int:
     return mask
 
 
+def share_like_a_new_file(path: Path | str) -> None:
+    """Give ``path`` the permissions the umask gives a new file (``mkstemp`` makes them 0600,
+    unreadable to the other users of a farm)."""
+    os.chmod(path, 0o666 & ~_umask())
+
+
 @contextmanager
 def replacing(path: Path) -> Iterator[Path]:
     """A temporary path beside ``path`` to write to; on success it is renamed onto ``path``, on
@@ -96,7 +102,7 @@ def replacing(path: Path) -> Iterator[Path]:
         raise OutputError(f"{path}: cannot write: {error.strerror or error}") from None
     try:
         yield Path(temporary)
-        os.chmod(temporary, 0o666 & ~_umask())
+        share_like_a_new_file(temporary)
         os.replace(temporary, path)
     except OSError as error:
         Path(temporary).unlink(missing_ok=True)

@@ -299,7 +299,7 @@ def _stage_cache(arguments: argparse.Namespace):  # -> StageCache
 
 
 def command_render(arguments: argparse.Namespace) -> int:
-    from pipeline.render.mitsuba_backend import choose_variant
+    from pipeline.render.variants import choose_variant
     from pipeline.scene.loader import load_scene
     from pipeline.stages.sequence import render_sequence
 
@@ -390,6 +390,17 @@ def _cache_options(parser: argparse.ArgumentParser, can_turn_off: bool = True) -
                         "$XDG_CACHE_HOME/crackle, else ~/.cache/crackle)")
     if can_turn_off:
         parser.add_argument("--no-cache", action="store_true", help="compute every stage, store nothing")
+
+
+def command_diff(arguments: argparse.Namespace) -> int:
+    from pipeline.check.diff import Thresholds, diff, report_table
+
+    thresholds = Thresholds().with_overrides(arguments.threshold or [])
+    if arguments.output:
+        _check_writable_folder(Path(arguments.output), "-o")
+    report = diff(Path(arguments.reference), Path(arguments.test), thresholds, Path(arguments.output) if arguments.output else None)
+    print(json.dumps(report.as_dict()) if arguments.json else report_table(report))
+    return 0 if report.passed else 1
 
 
 def command_environment(arguments: argparse.Namespace) -> int:
@@ -497,6 +508,19 @@ def build_parser() -> argparse.ArgumentParser:
     validate.add_argument("--atlas", metavar="DIR")
     _cache_options(validate)
     validate.set_defaults(run=command_validate)
+
+    difference = commands.add_parser(
+        "diff", help="compare frames with reference frames (exit 0 all pass, 1 some differ, 2 bad input)",
+        description="Compare two EXR frames, or two folders of frames matched by frame number: the beauty by "
+                    "LDR-FLIP and relative MSE, albedo/N/depth by absolute error, the crack mask by IoU.")
+    difference.add_argument("reference", metavar="REFERENCE", help="reference frame or folder")
+    difference.add_argument("test", metavar="TEST", help="frame or folder to check")
+    difference.add_argument("--json", action="store_true", help="one JSON object instead of the table")
+    difference.add_argument("-o", "--output", metavar="DIR", help="write per-frame FLIP heat maps and "
+                            "reference | test | error pictures (PNG) here")
+    difference.add_argument("--threshold", action="append", metavar="NAME=VALUE",
+                            help="override a threshold, e.g. beauty.flip=0.08 (repeatable; see crackle diff --help)")
+    difference.set_defaults(run=command_diff)
 
     render = commands.add_parser("render", help="render a scene to an EXR sequence (renders/<scene>/<scene>.<frame>.exr)")
     render.add_argument("scene", metavar="SCENE")

@@ -192,6 +192,15 @@ def test_an_empty_pattern_is_an_error(meshes: dict[str, SurfaceMesh], shipped_te
     mesh = meshes["cube"]
     with pytest.raises(MeshError, match="has no arcs"):
         crack_mesh(mesh, template, anchor_at(mesh, [0, 0, 1.0]), np.array([1.0, 0, 0]), 1.0)
+    from pipeline.errors import CrackSetupError
+    from pipeline.stages import cracking
+
+    spec = CrackSpec("stone/lonely", None, at=(0.0, 0.0, 1.0), ray=None, toward=(1.0, 0.0, 0.0))
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(cracking, "crack_template", lambda *arguments: template)
+        with pytest.raises(CrackSetupError, match="has no arcs") as raised:
+            cracking.prepare_crack(mesh, spec, Atlas(ATLAS_ROOT))
+    assert raised.value.field == "template"
 
 
 def test_invalid_cutters_are_refused(meshes: dict[str, SurfaceMesh]) -> None:

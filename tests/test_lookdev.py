@@ -18,7 +18,8 @@ from conftest import ATLAS_ROOT, REPO
 from pipeline.crack.atlas import Atlas
 from pipeline.materials import ATLAS_MATERIALS, KINDS
 from pipeline.render.exr import read_exr, write_image
-from pipeline.render.mitsuba_backend import MitsubaRenderer, bsdf_dict, choose_variant
+from pipeline.render.mitsuba_backend import MitsubaRenderer, bsdf_dict
+from pipeline.render.variants import choose_variant
 from pipeline.scene import procedural
 from pipeline.scene.loader import load_scene
 from pipeline.scene.model import Material

@@ -24,7 +24,7 @@ from pipeline.crack.atlas import Atlas
 from pipeline.render import backend
 from pipeline.render.backend import RenderError, open_renderer
 from pipeline.render.exr import read_exr
-from pipeline.render.mitsuba_backend import choose_variant, probe_variant
+from pipeline.render.variants import choose_variant, probe_variant
 from pipeline.scene.loader import load_scene
 from pipeline.stages.sequence import render_sequence
 

@@ -431,3 +431,64 @@ def test_the_cache_commands(tmp_path: Path, capsys: pytest.CaptureFixture) -> No
     assert crackle(["cache", "clear", "--cache", str(tmp_path / "cache")]) == 0
     assert cache.entries() == []
     assert crackle(["cache", "prune", "--cache", str(tmp_path / "cache"), "--max-size", "lots"]) == 2
+
+
+def test_a_backend_that_cannot_be_loaded_is_a_clear_error() -> None:
+    from pipeline.render.backend import RenderError, open_renderer
+
+    scene = load_scene(TINY, Atlas(ATLAS_ROOT))
+    with pytest.raises(RenderError, match="'no_such_module:Renderer' cannot be loaded"):
+        open_renderer(scene, (), "none", backend="no_such_module:Renderer")
+
+
+def test_a_timing_edit_off_the_template_is_reported_under_its_field() -> None:
+    import dataclasses
+
+    from pipeline.scene.model import TimingEdit
+
+    scene = load_scene(TINY, Atlas(ATLAS_ROOT))
+    ice = scene.objects[1]
+    crack = dataclasses.replace(ice.cracks[0], edits=(TimingEdit(10_000, 0.1),))
+    broken = dataclasses.replace(scene, objects=(scene.objects[0], dataclasses.replace(ice, cracks=(crack,))))
+    graph = SceneGraph(broken, Atlas(ATLAS_ROOT), StageCache(None))
+    with pytest.raises(SceneError, match=r"objects\[1\]\.cracks\[0\]\.edits: node 10000 is not a node of ice/impact"):
+        graph.frame_key(1, 0.5)
+
+
+def test_an_unreachable_scheduler_is_a_clear_error(tmp_path: Path) -> None:
+    from pipeline.stages.farm import FarmError
+
+    with pytest.raises(FarmError, match="cannot use the scheduler at tcp://127.0.0.1:9"):
+        render_on_cluster(TINY, (0, 1), tmp_path / "out", "none", None, None, None, None, ATLAS_ROOT,
+                          scheduler="tcp://127.0.0.1:9", backend=FAKE, connect_timeout="2s")
+
+
+def test_a_cluster_without_workers_is_a_clear_error(tmp_path: Path) -> None:
+    from distributed import LocalCluster
+
+    from pipeline.stages.farm import FarmError
+
+    with LocalCluster(n_workers=0, processes=False, dashboard_address=None) as cluster:
+        with pytest.raises(FarmError, match="has no workers: start some with `dask worker"):
+            render_on_cluster(TINY, (0, 1), tmp_path / "out", "none", None, None, None, None, ATLAS_ROOT,
+                              scheduler=cluster.scheduler_address, backend=FAKE)
+
+
+def test_cache_entries_are_readable_by_the_farm(tmp_path: Path) -> None:
+    cache = StageCache(tmp_path)
+    cache.write("stage", "aa" * 32, 1)
+    mask = os.umask(0o022)
+    os.umask(mask)
+    assert cache.entry_path("stage", "aa" * 32).stat().st_mode & 0o777 == 0o666 & ~mask
+
+
+def test_a_negative_scale_given_in_code_is_reported_under_scale() -> None:
+    from pipeline.errors import CrackSetupError
+    from pipeline.geometry.primitives import primitive_mesh
+    from pipeline.scene.model import CrackSpec
+    from pipeline.stages.cracking import prepare_crack
+
+    spec = CrackSpec("stone/branching", None, at=(0.0, 0.0, 0.5), ray=None, toward=(1.0, 0.0, 0.0), scale=-1.0)
+    with pytest.raises(CrackSetupError, match="must be a number > 0") as raised:
+        prepare_crack(primitive_mesh("box", (1.0, 1.0, 1.0)), spec, Atlas(ATLAS_ROOT))
+    assert raised.value.field == "scale"

@@ -8,12 +8,16 @@ sharp corners where listed, so that the surface is smooth enough for smooth shad
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import trimesh
 
 from pipeline.crack.profile import catmull_rom, resample_polyline
 from pipeline.errors import MeshError
 from pipeline.geometry.surface import SurfaceMesh
+
+if TYPE_CHECKING:  # trimesh takes a second to import: loaded when a primitive is built, not for a scene's sizes
+    import trimesh
 
 #: Sizes each primitive takes, and their defaults.
 PRIMITIVE_SIZES: dict[str, tuple[str, tuple[float, ...]]] = {
@@ -58,6 +62,8 @@ def turned(outline: np.ndarray, corners: tuple[int, ...] = (), sections: int = 1
         pieces.append(resample_polyline(segment, count, closed=False)[:-1])
     line = np.vstack(pieces + [outline[-1:]])
     line[0, 0] = line[-1, 0] = 0.0  # exactly on the axis: revolve closes the poles
+    import trimesh
+
     return trimesh.creation.revolve(line, sections=sections)
 
 
@@ -89,6 +95,8 @@ def primitive_mesh(kind: str, size: tuple[float, ...]) -> SurfaceMesh:
     if problem:
         raise MeshError(problem)
     size = size or PRIMITIVE_SIZES[kind][1]
+    import trimesh
+
     if kind in ("box", "pane"):
         mesh = trimesh.creation.box(extents=size)
     elif kind == "sphere":

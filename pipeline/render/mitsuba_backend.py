@@ -1,8 +1,7 @@
 """The Mitsuba 3 backend: the only module that imports mitsuba.
 
 * Variant: ``cuda_ad_rgb``, else ``llvm_ad_rgb``, else ``scalar_rgb`` (with a warning), each
-  probed in a subprocess first: Dr.Jit's LLVM backend aborts the whole process on the image's
-  default LLVM 15, so a probe that dies must not take crackle with it. LLVM 19 is preferred via
+  probed in a subprocess first (:mod:`pipeline.render.variants`). LLVM 19 is preferred via
   ``DRJIT_LIBLLVM_PATH`` when Debian's libllvm19 is installed.
 * The scene is loaded once per sequence; per frame the cracked meshes (positions, faces, normals,
   texture coordinates together) and the camera change through ``mi.traverse`` and
@@ -27,16 +26,14 @@
 from __future__ import annotations
 
 import os
-import subprocess
-import sys
 import time as clock
-import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
-LLVM19 = "/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1"
+from pipeline.render.variants import LLVM19
+
 if "DRJIT_LIBLLVM_PATH" not in os.environ and Path(LLVM19).exists():
     # Before Dr.Jit starts its LLVM backend: the image's default LLVM 15 aborts the process.
     os.environ["DRJIT_LIBLLVM_PATH"] = LLVM19
@@ -52,7 +49,6 @@ from pipeline.render.backend import RenderedFrame, RenderError
 from pipeline.scene import procedural
 from pipeline.scene.model import AreaLight, DirectionalLight, Environment, Material, PointLight, Scene, SpotLight
 
-PREFERENCE = ("cuda_ad_rgb", "llvm_ad_rgb", "scalar_rgb")
 #: Mesh parameter key names (Mitsuba's master renamed vertex_positions to positions): kept in one place.
 POSITIONS_KEY, FACES_KEY, NORMALS_KEY, UVS_KEY = "vertex_positions", "faces", "vertex_normals", "vertex_texcoords"
 #: Longest specular chain the auxiliary layers follow.
@@ -61,52 +57,10 @@ MAX_SPECULAR_CHAIN = 8
 NORMAL_MODES = ("chain", "first")
 
 
-def llvm_environment() -> dict[str, str]:
-    """The environment with ``DRJIT_LIBLLVM_PATH`` pointing at LLVM 19 when it is installed."""
-    environment = dict(os.environ)
-    if "DRJIT_LIBLLVM_PATH" not in environment and Path(LLVM19).exists():
-        environment["DRJIT_LIBLLVM_PATH"] = LLVM19
-    return environment
-
-
-PROBE = (
-    "import sys, mitsuba as mi, drjit as dr\n"
-    "mi.set_variant(sys.argv[1])\n"
-    "dr.eval(dr.minimum(mi.Float(1, 3), mi.Float(2, 0)))\n"
-    "print('ok')\n"
-)
-
-
-def probe_variant(variant: str, timeout: float = 120.0) -> bool:
-    """Whether ``variant`` works here, tried in a subprocess (an LLVM abort kills only the probe)."""
-    try:
-        result = subprocess.run([sys.executable, "-c", PROBE, variant], capture_output=True, text=True,
-                                env=llvm_environment(), timeout=timeout, check=False)
-    except subprocess.TimeoutExpired:
-        return False
-    return result.returncode == 0 and result.stdout.strip().endswith("ok")
-
-
 def limit_threads(count: int) -> None:
     """Render with at most ``count`` threads in this process (a farm worker's share of the cores).
     The image does not depend on it: samples are indexed by pixel, not by thread."""
     dr.set_thread_count(max(1, int(count)))
-
-
-def choose_variant(requested: str = "auto") -> str:
-    """The variant to render with: ``requested``, or the first of :data:`PREFERENCE` that works."""
-    if requested != "auto":
-        if not probe_variant(requested):
-            raise RenderError(f"the Mitsuba variant {requested!r} does not work on this machine; "
-                              "use --variant auto (or install libllvm19 for llvm_ad_rgb)")
-        return requested
-    for variant in PREFERENCE:
-        if probe_variant(variant):
-            if variant == "scalar_rgb":
-                warnings.warn("neither cuda_ad_rgb nor llvm_ad_rgb works here; rendering with scalar_rgb, about 4x slower "
-                              "(install libllvm19 for llvm_ad_rgb)", stacklevel=2)
-            return variant
-    raise RenderError("no Mitsuba variant works on this machine (tried " + ", ".join(PREFERENCE) + ")")
 
 
 def _rgb(value: Sequence[float]) -> dict:

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
-from pipeline.atomic import PREFIX, temporary_in, write_atomically
+from pipeline.atomic import PREFIX, share_like_a_new_file, temporary_in, write_atomically
 from pipeline.errors import CrackleError
 
 MAGIC = b"crackle-cache 1\n"
@@ -168,6 +168,7 @@ class StageCache:
             handle, temporary = temporary_in(path.parent, key[:16], SUFFIX)
             with os.fdopen(handle, "wb") as stream:
                 stream.write(MAGIC + hashlib.sha256(payload).digest() + payload)
+            share_like_a_new_file(temporary)
             try:
                 os.link(temporary, path)
             except FileExistsError:

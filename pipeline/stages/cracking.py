@@ -342,6 +342,9 @@ def prepare_crack(mesh: SurfaceMesh, spec: CrackSpec, atlas: Atlas, to_object: n
     to_object = np.eye(4) if to_object is None else np.asarray(to_object, dtype=float)
     linear = to_object[:3, :3]
     template = crack_template(atlas, spec.template, spec.template_file, spec.seed)
+    if not template.pattern.arcs:
+        raise CrackSetupError("template_file" if spec.template_file else "template",
+                              f"template {template.key} has no arcs: there is nothing to carve")
     anchor_field = "at" if spec.at is not None else "ray"
     field = anchor_field
     try:
@@ -374,8 +377,6 @@ def prepare_crack(mesh: SurfaceMesh, spec: CrackSpec, atlas: Atlas, to_object: n
         if not np.linalg.norm(along) > 1e-9 * max(np.linalg.norm(toward), 1e-300):
             raise MeshError(f"toward {list(spec.toward)} is zero or along the surface normal at the anchor "
                             f"({np.round(normal, 3).tolist()} in object space): give a direction along the surface")
-        if not template.pattern.arcs:
-            raise MeshError(f"template {template.key} has no arcs: there is nothing to carve")
         field = anchor_field
         return swept_crack(mesh, surface, start, timing, toward, scale, spec.resample)
     except CrackSetupError:

@@ -73,7 +73,7 @@ def render_on_cluster(scene_path: Path, frames: tuple[int, int], out_dir: Path, 
                       resolution: tuple[int, int] | None, spp: int | None, denoise: bool | None, cache_root: Path | None,
                       atlas_root: Path, force: bool = False, workers: int | None = None, scheduler: str | None = None,
                       progress: Callable[[int, int, str], None] | None = None, chunks: int | None = None,
-                      backend: str = "mitsuba", threads: int | None = None) -> SequenceSummary:
+                      backend: str = "mitsuba", threads: int | None = None, connect_timeout: str = "20s") -> SequenceSummary:
     """Render a sequence on a local cluster of ``workers`` processes, or on the one at ``scheduler``.
 
     Args:
@@ -87,6 +87,7 @@ def render_on_cluster(scene_path: Path, frames: tuple[int, int], out_dir: Path, 
         progress: called with (frames done, frames, message) as frames finish, on any worker.
         chunks: number of chunks (default: two per worker).
         backend, threads: as for :func:`render_sequence` (``threads`` defaults to 1 on a local cluster).
+        connect_timeout: how long to wait for the scheduler at ``scheduler``.
 
     Raises:
         FarmError: the cluster cannot be started or reached.
@@ -99,7 +100,7 @@ def render_on_cluster(scene_path: Path, frames: tuple[int, int], out_dir: Path, 
     preparation = StageCache(cache_root)
     SceneGraph(scene, atlas, preparation).validate()
     prepare_seconds = time.perf_counter() - started
-    client, cluster = _client(workers, scheduler)
+    client, cluster = _client(workers, scheduler, connect_timeout)
     try:
         addresses = sorted(client.scheduler_info()["workers"])
         if not addresses:
@@ -134,14 +135,12 @@ def render_on_cluster(scene_path: Path, frames: tuple[int, int], out_dir: Path, 
     return _summary(scene, frames, out_dir, variant, results, preparation.stats, prepare_seconds, time.perf_counter() - started)
 
 
-def _client(workers: int | None, scheduler: str | None):
-    try:
-        from distributed import Client, LocalCluster
-    except ImportError as error:
-        raise FarmError(f"rendering on a cluster needs dask.distributed ({error}); install crackle's dependencies") from None
+def _client(workers: int | None, scheduler: str | None, connect_timeout: str):
+    from distributed import Client, LocalCluster
+
     try:
         if scheduler:
-            return Client(scheduler, timeout="20s"), None
+            return Client(scheduler, timeout=connect_timeout), None
         # One thread per worker: each process renders with one core (set with `threads`).
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
                                silence_logs=logging.ERROR, env={"OMP_NUM_THREADS": "1"})

@@ -141,10 +141,11 @@ def canonical(value: Any, digest: FileDigests) -> Any:
     raise TypeError(f"no canonical form for {type(value).__name__}")
 
 
-def content_key(stage: Stage, parts: Any, libraries: tuple[str, ...] = GEOMETRY_LIBRARIES) -> str:
-    """The cache key of ``stage`` for inputs ``parts`` (already canonical)."""
-    document = {"stage": stage.name, "version": stage.version, "crackle": __version__,
-                "libraries": library_versions(libraries), "inputs": parts}
+def content_key(stage: Stage, parts: Any, libraries: dict[str, str]) -> str:
+    """The cache key of ``stage`` for inputs ``parts`` (already canonical) made with ``libraries``
+    (name -> version, see :func:`library_versions`)."""
+    document = {"stage": stage.name, "version": stage.version, "crackle": __version__, "libraries": libraries,
+                "inputs": parts}
     return hashlib.sha256(json.dumps(document, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
@@ -167,6 +168,9 @@ class SceneGraph:
         self.digest = FileDigests()
         self._memo: dict[tuple, Any] = {}
         self._last_frames: dict[int, tuple[str, ObjectFrame]] = {}
+        # Looked up once: importlib.metadata reads package folders, milliseconds per call.
+        self.geometry_libraries = library_versions(GEOMETRY_LIBRARIES)
+        self.render_libraries = library_versions(GEOMETRY_LIBRARIES + RENDER_LIBRARIES)
 
     # --- keys (cheap: files are hashed, nothing is computed but timing windows) ---------------------
 
@@ -174,12 +178,12 @@ class SceneGraph:
         spec = self.scene.objects[index]
         source = {"file": self.digest(spec.mesh)} if spec.mesh is not None else \
             {"primitive": spec.primitive, "size": canonical(spec.size, self.digest)}
-        return content_key(MESH, source)
+        return content_key(MESH, source, self.geometry_libraries)
 
     def template_key(self, crack: CrackSpec) -> str:
         source = self.digest(crack.template_file) if crack.template_file is not None else \
             self._atlas_file_digest(crack.template)
-        return content_key(TEMPLATE, {"template": source, "seed": crack.seed})
+        return content_key(TEMPLATE, {"template": source, "seed": crack.seed}, self.geometry_libraries)
 
     def _atlas_file_digest(self, key: str | None) -> str:
         try:
@@ -193,7 +197,7 @@ class SceneGraph:
         fields = canonical(dataclasses.replace(crack, template=None, template_file=None), self.digest)
         return content_key(MAPPING, {"mesh": self.mesh_key(index), "template": self.template_key(crack), "crack": fields,
                                      "object_scale": canonical(spec.scale, self.digest),
-                                     "to_world": canonical(spec.to_world(), self.digest)})
+                                     "to_world": canonical(spec.to_world(), self.digest)}, self.geometry_libraries)
 
     def frame_key(self, index: int, time: float) -> str:
         spec = self.scene.objects[index]
@@ -202,7 +206,8 @@ class SceneGraph:
                    "crease_angle": canonical(spec.crease_angle, self.digest),
                    "uv": canonical([uv_scale(spec.material, spec.scale), uv_scale(spec.crack_material, spec.scale)],
                                    self.digest), "name": spec.name}
-        return content_key(FRAME_GEOMETRY, {"mesh": self.mesh_key(index), "cracks": state, "shading": shading})
+        return content_key(FRAME_GEOMETRY, {"mesh": self.mesh_key(index), "cracks": state, "shading": shading},
+                           self.geometry_libraries)
 
     def _crack_state(self, index: int, k: int, time: float) -> list[str]:
         start, end = self._window(index, k)
@@ -229,12 +234,17 @@ class SceneGraph:
         """The key of frame ``frame`` rendered with ``settings`` (overrides, variant, backend)."""
         time = self.scene.frame_time(frame)
         geometry = [self.frame_key(index, time) for index in range(len(self.scene.objects))]
-        # Crack geometry enters through the frame keys; the rest of the scene is read whole.
-        objects = [dataclasses.replace(spec, cracks=(), mesh=None) for spec in self.scene.objects]
-        rest = dataclasses.replace(self.scene, path=Path(self.scene.name), digest="", objects=tuple(objects))
-        return content_key(RENDER, {"geometry": geometry, "scene": canonical(rest, self.digest), "frame": frame,
+        return content_key(RENDER, {"geometry": geometry, "scene": self._scene_without_cracks(), "frame": frame,
                                     "seed": self.scene.frame_seed(frame), "settings": canonical(settings, self.digest)},
-                           GEOMETRY_LIBRARIES + RENDER_LIBRARIES)
+                           self.render_libraries)
+
+    def _scene_without_cracks(self) -> Any:
+        """The scene, canonical, but for what frame keys carry (crack geometry), once per graph."""
+        if ("scene",) not in self._memo:
+            objects = [dataclasses.replace(spec, cracks=(), mesh=None) for spec in self.scene.objects]
+            rest = dataclasses.replace(self.scene, path=Path(self.scene.name), digest="", objects=tuple(objects))
+            self._memo[("scene",)] = canonical(rest, self.digest)
+        return self._memo[("scene",)]
 
     # --- values -----------------------------------------------------------------------------------
 

@@ -190,7 +190,7 @@ def render_sequence(scene: Scene, frames: tuple[int, int], out_dir: Path, varian
         scene: the validated scene.
         frames: first and last frame.
         out_dir: where the EXRs go.
-        variant: a working backend variant (see :func:`pipeline.render.mitsuba_backend.choose_variant`).
+        variant: a working backend variant (see :func:`pipeline.render.variants.choose_variant`).
         resolution, spp: overrides of the scene's render settings.
         atlas: where templates come from.
         progress: called after each frame with (done, total, message).

@@ -138,7 +138,7 @@ def time_to_target(rows: list[dict]) -> float | None:
 
 
 def main(targets: list[tuple[Path, int]], reference_spp: int, quick: bool, modes: set[str] | None = None) -> None:
-    from pipeline.render.mitsuba_backend import choose_variant
+    from pipeline.render.variants import choose_variant
     from pipeline.scene.loader import load_scene
 
     summary = {}

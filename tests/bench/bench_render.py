@@ -29,7 +29,8 @@ def resident_mib() -> float:
 
 def main(scene_path: Path, frames: int) -> None:
     sys.path.insert(0, str(REPO))
-    from pipeline.render.mitsuba_backend import MitsubaRenderer, choose_variant
+    from pipeline.render.mitsuba_backend import MitsubaRenderer
+    from pipeline.render.variants import choose_variant
     from pipeline.scene.loader import load_scene
     from pipeline.stages.frames import frame_geometry, prepare
     from pipeline.stages.sequence import FrameWriter, output_path, release_free_memory

@@ -1,0 +1,1 @@
+"""Checking renders: comparing frames with references (numpy and flip-evaluator; no renderer)."""

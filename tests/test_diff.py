@@ -1,0 +1,153 @@
+"""``crackle diff``: frames against references, every verdict and every bad input (issue 12, part 1)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.check.diff import DiffError, Thresholds, diff, frame_files
+from pipeline.cli import main as crackle
+from pipeline.render.exr import write_exr
+
+H, W = 24, 32
+
+
+def frame(seed: int = 0, brightness: float = 1.0, crack_shift: int = 0, depth_scale: float = 1.0,
+          layers: tuple[str, ...] = ("albedo", "N", "depth", "crack"), size: tuple[int, int] = (H, W),
+          noise: float = 0.0) -> dict[str, np.ndarray]:
+    """A frame of smooth gradients with a crack band; ``seed`` adds small render-like noise."""
+    h, w = size
+    y, x = np.mgrid[0:h, 0:w] / max(h, w)
+    rng = np.random.default_rng(seed)
+    rgb = np.stack([0.2 + 0.5 * x, 0.3 + 0.3 * y, 0.4 + 0.1 * x * y], -1) * brightness
+    rgb = rgb + noise * rng.standard_normal(rgb.shape)
+    crack = np.zeros((h, w, 1))
+    crack[h // 2 - 1:h // 2 + 2, 4 + crack_shift:w - 4 + crack_shift] = 1.0
+    out = {"beauty": np.concatenate([rgb, np.ones((h, w, 1))], -1).astype(np.float32)}
+    values = {"albedo": np.stack([x, y, 0.5 + 0 * x], -1), "N": np.stack([0 * x, 0 * x, 1 + 0 * x], -1),
+              "depth": (2.0 + x)[..., None] * depth_scale, "crack": crack}
+    out.update({name: values[name].astype(np.float32) for name in layers})
+    return out
+
+
+def write(folder: Path, number: int, layers: dict[str, np.ndarray]) -> Path:
+    return write_exr(folder / f"shot.{number:04d}.exr", layers, {})
+
+
+@pytest.fixture
+def reference(tmp_path: Path) -> Path:
+    for number in range(3):
+        write(tmp_path / "ref", number, frame())
+    return tmp_path / "ref"
+
+
+@pytest.mark.parametrize("change,failing", [
+    ({}, None),
+    ({"noise": 0.003, "seed": 3}, None),  # noise of the kind two seeds give passes
+    ({"brightness": 1.3}, "beauty"),
+    ({"crack_shift": 6}, "crack.iou"),
+    ({"depth_scale": 1.05}, "depth.share_off"),
+])
+def test_verdicts(tmp_path: Path, reference: Path, change: dict, failing: str | None) -> None:
+    for number in range(3):
+        write(tmp_path / "test", number, frame(**change) if number == 1 else frame())
+    report = diff(reference, tmp_path / "test")
+    assert [f.passed for f in report.frames] == [True, failing is None, True]
+    if failing:
+        assert any(failing in failure for failure in report.frames[1].failures), report.frames[1].failures
+
+
+def test_a_frame_missing_on_either_side_is_named(tmp_path: Path, reference: Path, capsys: pytest.CaptureFixture) -> None:
+    write(tmp_path / "test", 0, frame())
+    write(tmp_path / "test", 1, frame())
+    write(tmp_path / "test", 7, frame())
+    status = crackle(["diff", str(reference), str(tmp_path / "test")])
+    table = capsys.readouterr().out
+    assert status == 1
+    assert f"missing from {tmp_path / 'test'}" in table and f"missing from {reference}" in table
+    assert "2 of 4 frame(s) differ" in table and table.index("DIFFERS") < table.index(" ok ")  # failing first
+
+
+def test_json_and_pictures(tmp_path: Path, reference: Path, capsys: pytest.CaptureFixture) -> None:
+    for number in range(3):
+        write(tmp_path / "test", number, frame(brightness=1.3 if number == 2 else 1.0))
+    status = crackle(["diff", str(reference), str(tmp_path / "test"), "--json", "-o", str(tmp_path / "pictures")])
+    report = json.loads(capsys.readouterr().out)
+    assert status == 1 and report["failed"] == 1 and report["frames_per_second"] > 0
+    assert report["results"][2]["metrics"]["beauty"]["flip"] > report["thresholds"]["beauty_flip"]
+    import imageio.v3 as imageio
+
+    side = imageio.imread(tmp_path / "pictures" / "shot.0002.side.png")
+    heat = imageio.imread(tmp_path / "pictures" / "shot.0002.error.png")
+    assert side.shape == (H, 3 * W, 3) and heat.shape == (H, W, 3) and heat.max() > 0
+
+
+def test_two_files_and_an_override(tmp_path: Path, reference: Path, capsys: pytest.CaptureFixture) -> None:
+    brighter = write(tmp_path, 1, frame(brightness=1.3))
+    assert crackle(["diff", str(reference / "shot.0001.exr"), str(brighter)]) == 1
+    capsys.readouterr()
+    assert crackle(["diff", str(reference / "shot.0001.exr"), str(brighter), "--threshold", "beauty.flip=0.5",
+                    "--threshold", "beauty.rel_mse=1"]) == 0
+    assert "0 of 1 frame(s) differ" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("case,message", [
+    ("unreadable", "cannot read it as an EXR frame"),
+    ("size", "is 16 x 8 pixels but its reference"),
+    ("no_depth", "has no depth layer"),
+    ("no_crack", "has no crack layer"),
+    ("no_beauty", "has no beauty layer"),
+    ("file_and_folder", "compare two files or two folders"),
+    ("missing", "no such file or folder"),
+    ("empty", "neither folder holds an .exr frame"),
+    ("threshold_name", "unknown threshold 'beauty.flop'"),
+    ("threshold_value", "the value must be a number >= 0"),
+])
+def test_bad_input_is_a_clear_error_and_exit_2(tmp_path: Path, reference: Path, capsys: pytest.CaptureFixture,
+                                               case: str, message: str) -> None:
+    ref_file = reference / "shot.0000.exr"
+    test = tmp_path / "shot.0000.exr"
+    extra: list[str] = []
+    if case == "unreadable":
+        test.write_text("not an exr")
+    elif case == "size":
+        write(tmp_path, 0, frame(size=(8, 16)))
+    elif case == "no_depth":
+        write(tmp_path, 0, frame(layers=("albedo", "N", "crack")))
+    elif case == "no_crack":
+        write(tmp_path, 0, frame(layers=("albedo", "N", "depth")))
+    elif case == "no_beauty":
+        import OpenEXR
+
+        OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage},
+                     {"Y": np.zeros((H, W), np.float32)}).write(str(test))
+    elif case == "file_and_folder":
+        test = tmp_path
+    elif case == "missing":
+        test = tmp_path / "nothing.exr"
+    elif case == "empty":
+        (tmp_path / "a").mkdir()
+        (tmp_path / "b").mkdir()
+        ref_file, test = tmp_path / "a", tmp_path / "b"
+    else:
+        write(tmp_path, 0, frame())
+        extra = ["--threshold", "beauty.flop=1" if case == "threshold_name" else "beauty.flip=-1"]
+    status = crackle(["diff", str(ref_file), str(test), "-o", str(tmp_path / "pictures"), *extra])
+    error = capsys.readouterr().err
+    assert status == 2 and message in error, error
+    assert not (tmp_path / "pictures").exists()  # nothing written
+
+
+def test_frames_are_matched_by_number(tmp_path: Path) -> None:
+    for name in ("a.0003.exr", "a.12.exr", "still.exr"):
+        write_exr(tmp_path / name, frame(layers=()), {})
+    assert set(frame_files(tmp_path)) == {3, 12, "still.exr"}
+
+
+def test_thresholds_have_a_name_each() -> None:
+    assert set(Thresholds.NAMES.values()) == {f.name for f in __import__("dataclasses").fields(Thresholds)}
+    with pytest.raises(DiffError):
+        Thresholds().with_overrides(["crack.iou=abc"])
