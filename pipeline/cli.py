@@ -403,6 +403,49 @@ def command_diff(arguments: argparse.Namespace) -> int:
     return 0 if report.passed else 1
 
 
+def _reference_scene(arguments: argparse.Namespace):  # -> (scene, folder, variant)
+    from pipeline.check.reference import default_reference_folder
+    from pipeline.render.variants import choose_variant
+    from pipeline.scene.loader import load_scene
+
+    scene = load_scene(Path(arguments.scene), _atlas(arguments))
+    folder = Path(arguments.reference) if arguments.reference else default_reference_folder(scene)
+    return scene, folder, choose_variant(arguments.variant or scene.render.variant)
+
+
+def command_reference_bless(arguments: argparse.Namespace) -> int:
+    from pipeline.check.reference import ReferenceSettings, bless
+
+    scene, folder, variant = _reference_scene(arguments)
+    if folder.exists() and not folder.is_dir():
+        raise CrackleError(f"--reference {folder}: exists and is not a folder")
+    _check_writable_folder(folder, "--reference")
+    settings = ReferenceSettings(arguments.frames or scene.render.frames, arguments.resolution, arguments.spp)
+    provenance = bless(scene, folder, settings, variant, _atlas(arguments), _stage_cache(arguments))
+    frames = settings.frames
+    print(f"blessed {frames[1] - frames[0] + 1} frame(s) of {scene.name} in {folder}/ "
+          f"({provenance['recorded']['variant']}, {provenance['recorded']['spp']} spp); provenance in {folder}/provenance.json")
+    return 0
+
+
+def command_reference_check(arguments: argparse.Namespace) -> int:
+    from pipeline.check.diff import Thresholds, report_table
+    from pipeline.check.reference import check
+
+    scene, folder, variant = _reference_scene(arguments)
+    thresholds = Thresholds().with_overrides(arguments.threshold or [])
+    if arguments.output:
+        _check_writable_folder(Path(arguments.output), "-o")
+    report, provenance = check(scene, folder, variant, _atlas(arguments), _stage_cache(arguments), thresholds,
+                               Path(arguments.output) if arguments.output else None)
+    print(json.dumps(report.as_dict()) if arguments.json else report_table(report))
+    if not report.passed:
+        print(f"crackle: {scene.name} differs from its reference in {folder}/ (blessed {provenance['date']} with "
+              f"{provenance['recorded']['variant']}); if the change is intended, bless it again: "
+              f"crackle reference bless {scene.path} --reference {folder}", file=sys.stderr)
+    return 0 if report.passed else 1
+
+
 def command_environment(arguments: argparse.Namespace) -> int:
     from pipeline.render.exr import write_image
     from pipeline.scene.procedural import studio_environment
@@ -521,6 +564,27 @@ def build_parser() -> argparse.ArgumentParser:
     difference.add_argument("--threshold", action="append", metavar="NAME=VALUE",
                             help="override a threshold, e.g. beauty.flip=0.08 (repeatable; see crackle diff --help)")
     difference.set_defaults(run=command_diff)
+
+    reference = commands.add_parser("reference", help="reference sets: bless frames as right, check renders against them",
+                                    description="A reference set is a folder of frames and their provenance.json.")
+    reference_commands = reference.add_subparsers(dest="reference_command", metavar="ACTION", required=True)
+    bless_parser = reference_commands.add_parser("bless", help="render a scene's frames into its reference set")
+    check_parser = reference_commands.add_parser("check", help="render the reference's frames at its settings and compare "
+                                                 "(exit 0 all pass, 1 some differ, 2 bad input or no reference)")
+    for action in (bless_parser, check_parser):
+        action.add_argument("scene", metavar="SCENE")
+        action.add_argument("--reference", metavar="DIR", help="the set's folder (default: <scene folder>/references/<name>/)")
+        action.add_argument("--variant", choices=("auto", "cuda_ad_rgb", "llvm_ad_rgb", "scalar_rgb"))
+        action.add_argument("--atlas", metavar="DIR")
+        _cache_options(action)
+    bless_parser.add_argument("--frames", type=_frames, metavar="A-B", help="frames to bless (default: the scene's)")
+    bless_parser.add_argument("--spp", type=_positive_int, metavar="N")
+    bless_parser.add_argument("--resolution", type=_resolution, metavar="WxH")
+    bless_parser.set_defaults(run=command_reference_bless)
+    check_parser.add_argument("--json", action="store_true")
+    check_parser.add_argument("-o", "--output", metavar="DIR", help="heat maps and reference | test | error pictures")
+    check_parser.add_argument("--threshold", action="append", metavar="NAME=VALUE", help="as for crackle diff")
+    check_parser.set_defaults(run=command_reference_check)
 
     render = commands.add_parser("render", help="render a scene to an EXR sequence (renders/<scene>/<scene>.<frame>.exr)")
     render.add_argument("scene", metavar="SCENE")

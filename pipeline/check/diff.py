@@ -228,8 +228,12 @@ def frame_files(folder: Path) -> dict[int | str, Path]:
     return files
 
 
-def diff(reference: Path, test: Path, thresholds: Thresholds = Thresholds(), pictures_to: Path | None = None) -> DiffReport:
+def diff(reference: Path, test: Path, thresholds: Thresholds = Thresholds(), pictures_to: Path | None = None,
+         only: range | None = None) -> DiffReport:
     """Compare two frames or two folders of frames (see the module docstring).
+
+    Args:
+        only: compare only these frame numbers of two folders (None: every frame on either side).
 
     Raises:
         DiffError: a path is missing, one is a file and the other a folder, a folder has no
@@ -245,6 +249,9 @@ def diff(reference: Path, test: Path, thresholds: Thresholds = Thresholds(), pic
     results: list[FrameDiff] = []
     if reference.is_dir():
         ref_files, test_files = frame_files(reference), frame_files(test)
+        if only is not None:
+            ref_files = {k: v for k, v in ref_files.items() if k in only}
+            test_files = {k: v for k, v in test_files.items() if k in only}
         if not ref_files and not test_files:
             raise DiffError(f"{reference} and {test}: neither folder holds an .exr frame")
         for key in sorted(set(ref_files) | set(test_files), key=lambda k: (isinstance(k, str), k)):

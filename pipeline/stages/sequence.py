@@ -162,6 +162,12 @@ def finish_frame(scene: Scene, renderer: Renderer, rendered, number: int, time_s
     return layers, attributes, seconds
 
 
+def render_key_settings(variant: str, resolution: tuple[int, int] | None, spp: int | None, denoised: bool,
+                        backend: str = "mitsuba") -> dict:
+    """What a render adds to the scene in a frame's render key (see ``SceneGraph.render_key``)."""
+    return {"variant": variant, "resolution": resolution, "spp": spp, "denoise": denoised, "backend": backend}
+
+
 def recorded_render_key(path: Path) -> str | None:
     """The ``renderKey`` in the header of the frame at ``path`` (None: no file, or not ours)."""
     if not Path(path).is_file():
@@ -209,7 +215,7 @@ def render_sequence(scene: Scene, frames: tuple[int, int], out_dir: Path, varian
     denoised = scene.render.denoise if denoise_frames is None else denoise_frames
     graph = SceneGraph(scene, atlas or Atlas.default(), cache or StageCache(None))
     produced, _ = frame_layers(scene, denoised)
-    settings = {"variant": variant, "resolution": resolution, "spp": spp, "denoise": denoised, "backend": backend}
+    settings = render_key_settings(variant, resolution, spp, denoised, backend)
     numbers = list(range(frames[0], frames[1] + 1))
     remove_stale_temporaries(Path(out_dir))  # a killed render's half-written frames, even if nothing is left to write
     writer = FrameWriter()

@@ -1,0 +1,135 @@
+"""Reference sets: frames blessed as right, with where they came from (issue 12, part 2).
+
+A reference set is a folder of EXR frames and ``provenance.json``: the scene's name and the hash
+of its file, the content hashes of every file it reads (meshes, templates, environment maps,
+textures: from the stage graph's keys), the settings the frames were rendered with (frames,
+resolution, spp, denoiser), the variant, sampler and renderer the headers record, crackle's and the
+libraries' versions, and the date. ``check`` renders the same frames at the same settings and
+compares them with :func:`pipeline.check.diff.diff`.
+
+Default folder: ``<scene folder>/references/<scene name>/`` (the shipped scenes' sets are in the
+repository, small: a few frames at a reduced size).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from pipeline import __version__
+from pipeline.atomic import write_atomically
+from pipeline.check.diff import DiffReport, Thresholds, diff
+from pipeline.crack.atlas import Atlas
+from pipeline.errors import CrackleError
+from pipeline.render.exr import read_exr
+from pipeline.scene.model import Scene
+from pipeline.stages.cache import StageCache
+from pipeline.stages.graph import GEOMETRY_LIBRARIES, RENDER_LIBRARIES, SceneGraph, library_versions
+from pipeline.stages.sequence import render_key_settings, render_sequence
+
+PROVENANCE = "provenance.json"
+FORMAT = "crackle.reference"
+
+
+class ReferenceError(CrackleError):
+    """A reference set is missing or unreadable."""
+
+
+@dataclass(frozen=True)
+class ReferenceSettings:
+    """How a reference set's frames are rendered (None: the scene's own setting)."""
+
+    frames: tuple[int, int]
+    resolution: tuple[int, int] | None = None
+    spp: int | None = None
+    denoise: bool | None = None
+
+
+def default_reference_folder(scene: Scene) -> Path:
+    return Path(scene.path).parent / "references" / scene.name
+
+
+def bless_command(scene: Scene, folder: Path) -> str:
+    return f"crackle reference bless {scene.path} --reference {folder}"
+
+
+def bless(scene: Scene, folder: Path, settings: ReferenceSettings, variant: str, atlas: Atlas,
+          cache: StageCache | None = None) -> dict[str, Any]:
+    """Render ``settings.frames`` of ``scene`` into ``folder`` and write its provenance; returns it."""
+    folder = Path(folder)
+    summary = render_sequence(scene, settings.frames, folder, variant, settings.resolution, settings.spp, atlas,
+                              denoise_frames=settings.denoise, cache=cache, force=True)
+    graph = SceneGraph(scene, atlas, StageCache(None))
+    denoised = scene.render.denoise if settings.denoise is None else settings.denoise
+    key_settings = render_key_settings(variant, settings.resolution, settings.spp, denoised)
+    inputs = {f"objects[{index}]": {"mesh": graph.mesh_key(index),
+                                    "cracks": [graph.mapping_key(index, k) for k in range(len(spec.cracks))]}
+              for index, spec in enumerate(scene.objects)}
+    _, header = read_exr(summary.paths[0])
+    provenance = {
+        "format": FORMAT, "version": 1, "scene": scene.name,
+        "scene_file_sha256": hashlib.sha256(Path(scene.path).read_bytes()).hexdigest(),
+        "inputs": inputs, "render_keys": {str(n): graph.render_key(n, key_settings)
+                                          for n in range(settings.frames[0], settings.frames[1] + 1)},
+        "settings": {"frames": list(settings.frames), "resolution": list(settings.resolution) if settings.resolution else None,
+                     "spp": settings.spp, "denoise": settings.denoise},
+        "recorded": {key: header.get(key) for key in ("variant", "sampler", "spp", "renderer", "denoiser", "integrator")},
+        "software": {"crackle": __version__, **library_versions(GEOMETRY_LIBRARIES + RENDER_LIBRARIES)},
+        "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+    write_atomically(folder / PROVENANCE, json.dumps(provenance, indent=1, sort_keys=True) + "\n")
+    return provenance
+
+
+def read_provenance(scene: Scene, folder: Path) -> dict[str, Any]:
+    """The provenance of the set in ``folder``.
+
+    Raises:
+        ReferenceError: no set there (the message gives the bless command), or an unreadable one.
+    """
+    path = Path(folder) / PROVENANCE
+    if not path.is_file():
+        raise ReferenceError(f"{folder}: no reference set for {scene.name} (no {PROVENANCE}); make one with: "
+                             f"{bless_command(scene, Path(folder))}")
+    try:
+        provenance = json.loads(path.read_text())
+        settings = provenance["settings"]
+        frames = tuple(int(n) for n in settings["frames"])
+        if provenance.get("format") != FORMAT or len(frames) != 2:
+            raise ValueError("not a crackle reference")
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        raise ReferenceError(f"{path}: unreadable reference provenance ({error}); bless it again with: "
+                             f"{bless_command(scene, Path(folder))}") from None
+    return provenance
+
+
+def settings_of(provenance: dict[str, Any]) -> ReferenceSettings:
+    settings = provenance["settings"]
+    return ReferenceSettings(tuple(settings["frames"]), tuple(settings["resolution"]) if settings["resolution"] else None,
+                             settings["spp"], settings["denoise"])
+
+
+def check(scene: Scene, folder: Path, variant: str, atlas: Atlas, cache: StageCache | None = None,
+          thresholds: Thresholds = Thresholds(), pictures_to: Path | None = None,
+          render_to: Path | None = None) -> tuple[DiffReport, dict[str, Any]]:
+    """Render the set's frames at its settings and compare them with it.
+
+    Args:
+        render_to: where the new frames go (None: a temporary folder, removed afterwards).
+
+    Raises:
+        ReferenceError: no set in ``folder``.
+    """
+    provenance = read_provenance(scene, folder)
+    settings = settings_of(provenance)
+    with tempfile.TemporaryDirectory(prefix="crackle-check-") as scratch:
+        out = Path(render_to) if render_to else Path(scratch)
+        render_sequence(scene, settings.frames, out, variant, settings.resolution, settings.spp, atlas,
+                        denoise_frames=settings.denoise, cache=cache, force=True)
+        report = diff(Path(folder), out, thresholds, pictures_to, only=range(settings.frames[0], settings.frames[1] + 1))
+    return report, provenance

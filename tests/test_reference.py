@@ -1,0 +1,74 @@
+"""Reference sets: bless, check, provenance, and the shipped scenes' own sets (issue 12, part 2)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from conftest import ATLAS_ROOT, REPO
+
+from pipeline.cli import main as crackle
+
+TINY = REPO / "tests" / "data" / "scenes" / "tiny_ice.toml"
+
+
+@pytest.mark.parametrize("scene", ["icefield", "vase"])
+def test_the_shipped_scenes_match_their_references(scene: str, capsys: pytest.CaptureFixture) -> None:
+    status = crackle(["reference", "check", str(REPO / "scenes" / f"{scene}.toml"), "--json", "--no-cache"])
+    report = json.loads(capsys.readouterr().out)
+    assert status == 0, report
+    assert report["frames"] >= 1 and report["failed"] == 0
+
+
+def tiny_copy(folder: Path, crack_seed: int | None = None) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "tiny_ice.toml"
+    text = TINY.read_text()
+    if crack_seed is not None:
+        text = text.replace("start_time = 0.1", f"start_time = 0.1\nseed = {crack_seed}")
+    path.write_text(text)
+    return path
+
+
+def test_bless_then_check_and_another_crack_fails(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    scene = tiny_copy(tmp_path / "scene")
+    atlas = ["--atlas", str(ATLAS_ROOT)]
+    assert crackle(["reference", "bless", str(scene), "--frames", "2-3", "--resolution", "40x24", *atlas]) == 0
+    folder = tmp_path / "scene" / "references" / "tiny_ice"
+    provenance = json.loads((folder / "provenance.json").read_text())
+    assert provenance["settings"] == {"frames": [2, 3], "resolution": [40, 24], "spp": None, "denoise": None}
+    assert provenance["recorded"]["spp"] == 4 and provenance["software"]["mitsuba"] == "3.9.1"
+    assert sorted(p.name for p in folder.glob("*.exr")) == ["tiny_ice.0002.exr", "tiny_ice.0003.exr"]
+    from pipeline.render.exr import read_exr
+
+    assert read_exr(folder / "tiny_ice.0003.exr")[1]["renderKey"] == provenance["render_keys"]["3"]
+    capsys.readouterr()
+    assert crackle(["reference", "check", str(scene), *atlas]) == 0
+    assert "0 of 2 frame(s) differ" in capsys.readouterr().out
+    # The same file with another crack (re-synthesized with a seed). Subtler changes (a light 10 %
+    # brighter: FLIP 0.007 here) pass the default thresholds: calibrating them is issue 12 part 3.
+    changed = tiny_copy(tmp_path / "scene", crack_seed=3)
+    status = crackle(["reference", "check", str(changed), *atlas, "-o", str(tmp_path / "pictures")])
+    captured = capsys.readouterr()
+    assert status == 1 and "2 of 2 frame(s) differ" in captured.out and "crack.iou" in captured.out
+    assert f"bless it again: crackle reference bless {changed}" in captured.err
+    assert (tmp_path / "pictures" / "tiny_ice.0003.side.png").exists()
+
+
+@pytest.mark.parametrize("case,message", [("missing", "no reference set for tiny_ice (no provenance.json); make one with: "
+                                                      "crackle reference bless"),
+                                          ("unreadable", "unreadable reference provenance"),
+                                          ("file", "exists and is not a folder")])
+def test_reference_problems_are_clear_errors(tmp_path: Path, capsys: pytest.CaptureFixture, case: str, message: str) -> None:
+    scene = tiny_copy(tmp_path / "scene")
+    folder = tmp_path / "set"
+    command = "check"
+    if case == "unreadable":
+        folder.mkdir()
+        (folder / "provenance.json").write_text("{ not json")
+    elif case == "file":
+        folder.write_text("a file")
+        command = "bless"
+    status = crackle(["reference", command, str(scene), "--reference", str(folder), "--atlas", str(ATLAS_ROOT)])
+    assert status == 2 and message in capsys.readouterr().err
