@@ -9,6 +9,7 @@ import pytest
 from conftest import ATLAS_ROOT, REPO
 
 from pipeline.cli import main as crackle
+from pipeline.crack.atlas import Atlas
 
 TINY = REPO / "tests" / "data" / "scenes" / "tiny_ice.toml"
 
@@ -19,6 +20,21 @@ def test_the_shipped_scenes_match_their_references(scene: str, capsys: pytest.Ca
     report = json.loads(capsys.readouterr().out)
     assert status == 0, report
     assert report["frames"] >= 1 and report["failed"] == 0
+
+
+def test_the_pytest_helper_passes_a_match_and_explains_a_difference(tmp_path: Path) -> None:
+    from pipeline.check.diff import Thresholds
+    from pipeline.check.reference import ReferenceError, assert_matches_reference
+
+    atlas = Atlas(ATLAS_ROOT)
+    report = assert_matches_reference(REPO / "scenes" / "vase.toml", report_to=tmp_path / "ok", atlas=atlas)
+    assert report.passed
+    strict = Thresholds(beauty_flip=-1.0)  # nothing passes: shows what a failure says
+    with pytest.raises(AssertionError, match=r"(?s)vase differs from its reference.*crackle reference bless"):
+        assert_matches_reference(REPO / "scenes" / "vase.toml", report_to=tmp_path / "why", thresholds=strict, atlas=atlas)
+    assert (tmp_path / "why" / "vase.0000.side.png").exists()
+    with pytest.raises(ReferenceError, match="make one with: crackle reference bless"):
+        assert_matches_reference(REPO / "scenes" / "vase.toml", tmp_path / "none", atlas=atlas)
 
 
 def tiny_copy(folder: Path, crack_seed: int | None = None) -> Path:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import shutil
 import tempfile
 import time
 from dataclasses import dataclass
@@ -133,3 +134,31 @@ def check(scene: Scene, folder: Path, variant: str, atlas: Atlas, cache: StageCa
                         denoise_frames=settings.denoise, cache=cache, force=True)
         report = diff(Path(folder), out, thresholds, pictures_to, only=range(settings.frames[0], settings.frames[1] + 1))
     return report, provenance
+
+
+def assert_matches_reference(scene_path: Path | str, folder: Path | str | None = None, report_to: Path | str | None = None,
+                             thresholds: Thresholds = Thresholds(), atlas: Atlas | None = None) -> DiffReport:
+    """For users' own tests: render a scene's reference frames and fail unless they match.
+
+    ``assert_matches_reference("scenes/icefield.toml")`` renders the frames of
+    ``scenes/references/icefield/`` at their settings; on a difference it raises AssertionError
+    with the table, where the pictures are (``report_to``, default a temporary folder that is
+    kept only when the check fails) and the bless command. A missing set raises :class:`ReferenceError` with the bless command.
+    """
+    from pipeline.check.diff import report_table
+    from pipeline.render.variants import choose_variant
+    from pipeline.scene.loader import load_scene
+
+    atlas = atlas or Atlas.default()
+    scene = load_scene(Path(scene_path), atlas)
+    folder = Path(folder) if folder else default_reference_folder(scene)
+    read_provenance(scene, folder)  # a missing set fails before any render
+    pictures = Path(report_to) if report_to else Path(tempfile.mkdtemp(prefix=f"crackle-{scene.name}-check-"))
+    report, _ = check(scene, folder, choose_variant(scene.render.variant), atlas, StageCache(None), thresholds, pictures)
+    if report.passed and report_to is None:
+        shutil.rmtree(pictures, ignore_errors=True)
+    if not report.passed:
+        raise AssertionError(f"{scene.name} differs from its reference in {folder}/:\n{report_table(report)}\n"
+                             f"pictures (reference | test | error): {pictures}/\n"
+                             f"if the change is intended: {bless_command(scene, folder)}")
+    return report
