@@ -326,7 +326,7 @@ def command_render(arguments: argparse.Namespace) -> int:
     else:
         summary = render_sequence(scene, frames, out_dir, variant, arguments.resolution, arguments.spp, _atlas(arguments),
                                   _progress, arguments.denoise, cache=cache, force=arguments.force, keep_going=True)
-    cache.record_run("render", _stats_of(summary.cache))
+    cache.record_run("render", summary.cache)
     if arguments.json:
         print(json.dumps(summary.as_json()))
     else:
@@ -334,14 +334,6 @@ def command_render(arguments: argparse.Namespace) -> int:
     for frame, message in summary.failed:
         print(f"crackle: error: frame {frame} failed: {message}", file=sys.stderr)
     return 1 if summary.failed else 0
-
-
-def _stats_of(numbers: dict):  # -> CacheStats
-    from pipeline.stages.cache import CacheStats
-
-    stats = CacheStats()
-    stats.merge(numbers)
-    return stats
 
 
 def command_cache_info(arguments: argparse.Namespace) -> int:

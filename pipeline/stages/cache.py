@@ -243,12 +243,14 @@ class StageCache:
         (self.root / LAST_RUN).unlink(missing_ok=True)
         return freed
 
-    def record_run(self, command: str, stats: CacheStats | None = None) -> None:
-        """Write this run's hits and misses for ``crackle cache info`` (best effort)."""
+    def record_run(self, command: str, stages: Mapping[str, Any] | None = None) -> None:
+        """Write this run's hits and misses for ``crackle cache info`` (best effort): ``stages``
+        as :meth:`CacheStats.as_dict` gives them (a farm's, summed over its workers), else this
+        process's."""
         if self.root is None:
             return
         record = {"command": command, "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
-                  "stages": (stats or self.stats).as_dict()}
+                  "stages": dict(stages) if stages is not None else self.stats.as_dict()}
         try:
             write_atomically(self.root / LAST_RUN, json.dumps(record, indent=1) + "\n")
         except CrackleError:
