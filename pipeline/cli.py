@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import math
 import sys
@@ -390,7 +391,12 @@ def command_diff(arguments: argparse.Namespace) -> int:
     thresholds = Thresholds().with_overrides(arguments.threshold or [])
     if arguments.output:
         _check_writable_folder(Path(arguments.output), "-o")
-    report = diff(Path(arguments.reference), Path(arguments.test), thresholds, Path(arguments.output) if arguments.output else None)
+    if arguments.report:
+        _check_writable_folder(Path(arguments.report), "--report")
+    report = diff(Path(arguments.reference), Path(arguments.test), thresholds, Path(arguments.output) if arguments.output else None,
+                  report_to=Path(arguments.report) if arguments.report else None)
+    if arguments.report and not arguments.json:
+        print(f"report: {Path(arguments.report) / 'index.html'}")
     print(json.dumps(report.as_dict()) if arguments.json else report_table(report))
     return 0 if report.passed else 1
 
@@ -415,6 +421,9 @@ def command_reference_bless(arguments: argparse.Namespace) -> int:
     settings = ReferenceSettings(arguments.frames or scene.render.frames, arguments.resolution, arguments.spp)
     provenance = bless(scene, folder, settings, variant, _atlas(arguments), _stage_cache(arguments))
     frames = settings.frames
+    if int(provenance["recorded"]["spp"] or 0) < 16:
+        print(f"crackle: warning: {provenance['recorded']['spp']} spp: each pixel's noise is then estimated from "
+              "so few samples that checks against this set miss real changes; bless with --spp 16 or more", file=sys.stderr)
     print(f"blessed {frames[1] - frames[0] + 1} frame(s) of {scene.name} in {folder}/ "
           f"({provenance['recorded']['variant']}, {provenance['recorded']['spp']} spp); provenance in {folder}/provenance.json")
     return 0
@@ -425,12 +434,18 @@ def command_reference_check(arguments: argparse.Namespace) -> int:
     from pipeline.check.reference import check
 
     scene, folder, variant = _reference_scene(arguments)
+    if arguments.seed is not None:  # the same picture with other noise: what the thresholds must pass
+        scene = dataclasses.replace(scene, seed=arguments.seed)
     thresholds = Thresholds().with_overrides(arguments.threshold or [])
-    if arguments.output:
-        _check_writable_folder(Path(arguments.output), "-o")
+    for option, value in (("-o", arguments.output), ("--report", arguments.report)):
+        if value:
+            _check_writable_folder(Path(value), option)
     report, provenance = check(scene, folder, variant, _atlas(arguments), _stage_cache(arguments), thresholds,
-                               Path(arguments.output) if arguments.output else None)
+                               Path(arguments.output) if arguments.output else None,
+                               report_to=Path(arguments.report) if arguments.report else None)
     print(json.dumps(report.as_dict()) if arguments.json else report_table(report))
+    if arguments.report and not arguments.json:
+        print(f"report: {Path(arguments.report) / 'index.html'}")
     if not report.passed:
         print(f"crackle: {scene.name} differs from its reference in {folder}/ (blessed {provenance['date']} with "
               f"{provenance['recorded']['variant']}); if the change is intended, bless it again: "
@@ -553,8 +568,11 @@ def build_parser() -> argparse.ArgumentParser:
     difference.add_argument("--json", action="store_true", help="one JSON object instead of the table")
     difference.add_argument("-o", "--output", metavar="DIR", help="write per-frame FLIP heat maps and "
                             "reference | test | error pictures (PNG) here")
+    difference.add_argument("--report", metavar="DIR", help="write a self-contained HTML report here (DIR/index.html)")
     difference.add_argument("--threshold", action="append", metavar="NAME=VALUE",
-                            help="override a threshold, e.g. beauty.flip=0.08 (repeatable; see crackle diff --help)")
+                            help="override a threshold (repeatable): beauty.flip, beauty.rel_mse, albedo.tolerance, "
+                                 "N.tolerance, depth.tolerance, data.share, crack.iou, crack.mad (plain frames); "
+                                 "noise.alpha, noise.tolerance, noise.floor (frames with their noise: references)")
     difference.set_defaults(run=command_diff)
 
     reference = commands.add_parser("reference", help="reference sets: bless frames as right, check renders against them",
@@ -576,6 +594,9 @@ def build_parser() -> argparse.ArgumentParser:
     check_parser.add_argument("--json", action="store_true")
     check_parser.add_argument("-o", "--output", metavar="DIR", help="heat maps and reference | test | error pictures")
     check_parser.add_argument("--threshold", action="append", metavar="NAME=VALUE", help="as for crackle diff")
+    check_parser.add_argument("--report", metavar="DIR", help="write a self-contained HTML report here (DIR/index.html)")
+    check_parser.add_argument("--seed", type=int, metavar="N", help="render with this scene seed instead: the same "
+                              "picture with other noise, which must pass (a test of the thresholds)")
     check_parser.set_defaults(run=command_reference_check)
 
     render = commands.add_parser("render", help="render a scene to an EXR sequence (renders/<scene>/<scene>.<frame>.exr)")

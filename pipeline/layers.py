@@ -45,6 +45,13 @@ LAYERS: dict[str, Layer] = {
         Layer("depth", ("Z",), False, True, "distance from the camera to the first hit, world units (0: nothing hit)"),
         Layer("crack", ("Y",), False, True,
               "share of samples whose path meets a crack wall on its specular chain, up to its first non-specular hit"),
+        # Reference renders only (``variance=True``): the noise each pixel's value carries, for
+        # comparisons that tell Monte Carlo noise from change (pipeline.check.diff). Half floats:
+        # a variance below half's range (6e-8) is far inside the comparison's tolerance anyway.
+        Layer("variance", ("R", "G", "B"), True, False,
+              "variance of the raw render's pixel mean, from its samples' second moments: (E[x^2] - E[x]^2) / (spp - 1)"),
+        *(Layer(f"variance.{name}", channels, True, False, f"variance of the {name} layer's pixel mean, as the beauty's")
+          for name, channels in (("albedo", ("R", "G", "B")), ("N", ("X", "Y", "Z")), ("depth", ("Z",)), ("crack", ("Y",)))),
     )
 }
 
@@ -52,3 +59,6 @@ LAYERS: dict[str, Layer] = {
 AOVS: tuple[str, ...] = tuple(name for name, layer in LAYERS.items() if layer.requestable)
 #: Layers the denoiser needs as guides.
 DENOISER_GUIDES: tuple[str, ...] = ("albedo", "N")
+#: Layer -> the layer holding its variance (frames rendered with ``variance=True``); the beauty's
+#: variance is that of the raw render (``noisy`` when denoised).
+VARIANCE_OF: dict[str, str] = {"beauty": "variance", **{name: f"variance.{name}" for name in AOVS}}

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import REPO
 
 from pipeline.check.diff import DiffError, Thresholds, diff, frame_files
 from pipeline.cli import main as crackle
@@ -105,6 +106,7 @@ def test_two_files_and_an_override(tmp_path: Path, reference: Path, capsys: pyte
     ("empty", "neither folder holds an .exr frame"),
     ("threshold_name", "unknown threshold 'beauty.flop'"),
     ("threshold_value", "the value must be a number >= 0"),
+    ("threshold_alpha", "and < 1, e.g. noise.alpha=0.0001"),
 ])
 def test_bad_input_is_a_clear_error_and_exit_2(tmp_path: Path, reference: Path, capsys: pytest.CaptureFixture,
                                                case: str, message: str) -> None:
@@ -134,7 +136,7 @@ def test_bad_input_is_a_clear_error_and_exit_2(tmp_path: Path, reference: Path, 
         ref_file, test = tmp_path / "a", tmp_path / "b"
     else:
         write(tmp_path, 0, frame())
-        extra = ["--threshold", "beauty.flop=1" if case == "threshold_name" else "beauty.flip=-1"]
+        extra = ["--threshold", {"threshold_name": "beauty.flop=1", "threshold_alpha": "noise.alpha=1"}.get(case, "beauty.flip=-1")]
     status = crackle(["diff", str(ref_file), str(test), "-o", str(tmp_path / "pictures"), *extra])
     error = capsys.readouterr().err
     assert status == 2 and message in error, error
@@ -151,3 +153,35 @@ def test_thresholds_have_a_name_each() -> None:
     assert set(Thresholds.NAMES.values()) == {f.name for f in __import__("dataclasses").fields(Thresholds)}
     with pytest.raises(DiffError):
         Thresholds().with_overrides(["crack.iou=abc"])
+
+
+def test_the_report_opens_in_a_headless_browser(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """The HTML report in Debian's chromium: it loads from disk, every picture decodes, failing
+    frames come first. The screenshot is kept beside the report for a person to look at."""
+    import shutil
+    import subprocess
+
+    chromium = shutil.which("chromium")
+    assert chromium, "chromium is not installed: bash .ci/setup installs Debian's chromium package"
+    reference = REPO / "scenes" / "references" / "icefield"
+    test = tmp_path / "test"
+    test.mkdir()
+    shutil.copyfile(reference / "icefield.0011.exr", test / "icefield.0011.exr")
+    shutil.copyfile(reference / "icefield.0011.exr", test / "icefield.0012.exr")  # the crack a frame younger
+    shutil.copyfile(reference / "icefield.0011.exr", test / "icefield.0013.exr")  # a frame the reference lacks
+    report_dir = tmp_path / "report"
+    status = crackle(["diff", str(reference), str(test), "--report", str(report_dir)])
+    assert status == 1 and f"report: {report_dir / 'index.html'}" in capsys.readouterr().out
+    page = (report_dir / "index.html").read_text()
+    assert page.index("icefield.0012.exr: DIFFERS") < page.index("icefield.0011.exr: passes")
+    assert "missing from" in page and "http" not in page.replace("http-equiv", "")  # nothing from a server
+    browser = [chromium, "--headless", "--no-sandbox", "--disable-gpu", f"--user-data-dir={tmp_path / 'profile'}"]
+    url = (report_dir / "index.html").as_uri()
+    dom = subprocess.run(browser + ["--dump-dom", url], capture_output=True, text=True, timeout=120)
+    assert 'data-images-loaded="8/8"' in dom.stdout, dom.stderr[-2000:]
+    shot = report_dir / "screenshot.png"
+    subprocess.run(browser + [f"--screenshot={shot}", "--window-size=1280,1600", url], capture_output=True, timeout=120)
+    import imageio.v3 as imageio
+
+    picture = imageio.imread(shot)
+    assert picture.shape[:2] == (1600, 1280) and picture.std() > 10  # drawn, not blank

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -23,16 +24,18 @@ def test_the_shipped_scenes_match_their_references(scene: str, capsys: pytest.Ca
 
 
 def test_the_pytest_helper_passes_a_match_and_explains_a_difference(tmp_path: Path) -> None:
-    from pipeline.check.diff import Thresholds
     from pipeline.check.reference import ReferenceError, assert_matches_reference
 
     atlas = Atlas(ATLAS_ROOT)
     report = assert_matches_reference(REPO / "scenes" / "vase.toml", report_to=tmp_path / "ok", atlas=atlas)
     assert report.passed
-    strict = Thresholds(beauty_flip=-1.0)  # nothing passes: shows what a failure says
-    with pytest.raises(AssertionError, match=r"(?s)vase differs from its reference.*crackle reference bless"):
-        assert_matches_reference(REPO / "scenes" / "vase.toml", report_to=tmp_path / "why", thresholds=strict, atlas=atlas)
-    assert (tmp_path / "why" / "vase.0000.side.png").exists()
+    brighter = tmp_path / "brighter"  # the vase with its light 10 % brighter, against the vase's set
+    shutil.copytree(REPO / "scenes" / "hdri", brighter / "hdri")
+    (brighter / "vase.toml").write_text((REPO / "scenes" / "vase.toml").read_text().replace("radiance = 6.0", "radiance = 6.6"))
+    with pytest.raises(AssertionError, match=r"(?s)vase differs from its reference.*beyond noise.*report: .*index.html"
+                                             r".*crackle reference bless"):
+        assert_matches_reference(brighter / "vase.toml", REPO / "scenes" / "references" / "vase", tmp_path / "why", atlas=atlas)
+    assert (tmp_path / "why" / "vase.0000.side.png").exists() and (tmp_path / "why" / "index.html").exists()
     with pytest.raises(ReferenceError, match="make one with: crackle reference bless"):
         assert_matches_reference(REPO / "scenes" / "vase.toml", tmp_path / "none", atlas=atlas)
 
@@ -50,11 +53,12 @@ def tiny_copy(folder: Path, crack_seed: int | None = None) -> Path:
 def test_bless_then_check_and_another_crack_fails(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     scene = tiny_copy(tmp_path / "scene")
     atlas = ["--atlas", str(ATLAS_ROOT)]
-    assert crackle(["reference", "bless", str(scene), "--frames", "2-3", "--resolution", "40x24", *atlas]) == 0
+    assert crackle(["reference", "bless", str(scene), "--frames", "2-3", "--resolution", "40x24", "--spp", "16",
+                    *atlas]) == 0
     folder = tmp_path / "scene" / "references" / "tiny_ice"
     provenance = json.loads((folder / "provenance.json").read_text())
-    assert provenance["settings"] == {"frames": [2, 3], "resolution": [40, 24], "spp": None, "denoise": None}
-    assert provenance["recorded"]["spp"] == 4 and provenance["software"]["mitsuba"] == "3.9.1"
+    assert provenance["settings"] == {"frames": [2, 3], "resolution": [40, 24], "spp": 16, "denoise": None}
+    assert provenance["recorded"]["spp"] == 16 and provenance["software"]["mitsuba"] == "3.9.1"
     assert sorted(p.name for p in folder.glob("*.exr")) == ["tiny_ice.0002.exr", "tiny_ice.0003.exr"]
     from pipeline.render.exr import read_exr
 
@@ -62,12 +66,13 @@ def test_bless_then_check_and_another_crack_fails(tmp_path: Path, capsys: pytest
     capsys.readouterr()
     assert crackle(["reference", "check", str(scene), *atlas]) == 0
     assert "0 of 2 frame(s) differ" in capsys.readouterr().out
-    # The same file with another crack (re-synthesized with a seed). Subtler changes (a light 10 %
-    # brighter: FLIP 0.007 here) pass the default thresholds: calibrating them is issue 12 part 3.
+    # The same file with another crack (re-synthesized with a seed); the subtle changes, and
+    # other seeds, are in test_noise.py.
     changed = tiny_copy(tmp_path / "scene", crack_seed=3)
     status = crackle(["reference", "check", str(changed), *atlas, "-o", str(tmp_path / "pictures")])
     captured = capsys.readouterr()
-    assert status == 1 and "2 of 2 frame(s) differ" in captured.out and "crack.iou" in captured.out
+    # Frame 2's crack has only begun (a few of the 40 x 24 pixels, IoU 0.67 with the old one): within noise there.
+    assert status == 1 and "tiny_ice.0003.exr  DIFFERS" in captured.out and "beyond noise" in captured.out
     assert f"bless it again: crackle reference bless {changed}" in captured.err
     assert (tmp_path / "pictures" / "tiny_ice.0003.side.png").exists()
 

@@ -1,10 +1,11 @@
 """Rendering with Mitsuba to EXR: variants, per-frame updates, the sample count of every frame,
 headers that say what was done, denoised and raw layers, determinism, standard tools, the
-renderer interface, and a golden image.
+renderer interface, and the match with a reference set.
 
-Golden images belong to a variant (scalar and llvm images differ): tests/data/golden/<variant>/.
-A missing reference fails; regenerate with
-    CRACKLE_REGENERATE_GOLDEN=1 .venv/bin/python -m pytest tests/test_render.py -k golden
+The reference set is tests/data/references/tiny_ice/. A missing one fails with the command that
+makes it:
+    .venv/bin/crackle reference bless tests/data/scenes/tiny_ice.toml --frames 3-3 --spp 16 \
+        --reference tests/data/references/tiny_ice
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import numpy as np
 import pytest
 from conftest import ATLAS_ROOT, REPO
 
+from pipeline.check.reference import assert_matches_reference
 from pipeline.crack.atlas import Atlas
 from pipeline.render import backend
 from pipeline.render.backend import RenderError, open_renderer
@@ -29,7 +31,7 @@ from pipeline.scene.loader import load_scene
 from pipeline.stages.sequence import render_sequence
 
 TINY = REPO / "tests" / "data" / "scenes" / "tiny_ice.toml"
-GOLDEN = REPO / "tests" / "data" / "golden"
+REFERENCES = REPO / "tests" / "data" / "references"
 BEAUTY = ("R", "G", "B", "A")
 
 
@@ -150,21 +152,12 @@ def test_standard_tools_read_the_names(rendered: tuple[Path, object]) -> None:
         assert needle in info, needle
 
 
-def test_golden_image(rendered: tuple[Path, object], variant: str) -> None:
-    out, _ = rendered
-    reference = GOLDEN / variant / "tiny_ice.0003.exr"
-    if os.environ.get("CRACKLE_REGENERATE_GOLDEN"):
-        reference.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(out / "tiny_ice.0003.exr", reference)
-    assert reference.exists(), (f"no golden image at {reference}; regenerate with "
-                                "CRACKLE_REGENERATE_GOLDEN=1 .venv/bin/python -m pytest tests/test_render.py -k golden")
-    test, _ = read_exr(out / "tiny_ice.0003.exr")
-    golden, _ = read_exr(reference)
-    rgb = lambda c: np.stack([c["R"], c["G"], c["B"]], -1).astype(np.float64)  # noqa: E731
-    error = np.abs(rgb(test) - rgb(golden)).mean() / max(rgb(golden).mean(), 1e-9)
-    assert error < 0.02, f"mean relative RGB error {error:.4f} against {reference}"
-    overlap = np.minimum(test["crack.Y"], golden["crack.Y"]).sum() / max(np.maximum(test["crack.Y"], golden["crack.Y"]).sum(), 1e-9)
-    assert overlap > 0.9
+def test_the_render_matches_its_reference_set(tmp_path: Path, variant: str) -> None:
+    """The golden-image check, written as users write theirs (issue 12, part 5). One set serves
+    every variant: the frames carry their noise, and another variant's render differs from the
+    reference by noise, as another seed does (the noise test of pipeline.check.diff)."""
+    report = assert_matches_reference(TINY, REFERENCES / "tiny_ice", tmp_path / "report", atlas=Atlas(ATLAS_ROOT))
+    assert [frame.mode for frame in report.frames] == ["noise"] and (tmp_path / "report" / "index.html").is_file()
 
 
 def test_the_sequence_loop_takes_any_backend(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

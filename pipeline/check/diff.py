@@ -16,7 +16,13 @@ Per frame and layer:
 * ``crack``: IoU of the masks (> 0.5) and mean absolute difference.
 
 A frame passes when every metric is within its threshold (:class:`Thresholds`, defaults below,
-each overridable as ``layer.metric=value``). Numpy and flip-evaluator only: no renderer.
+each overridable as ``layer.metric=value``): the **absolute** mode, for two plain renders.
+
+Frames that carry their noise (``variance.*`` layers: reference renders, ``crackle reference``)
+are judged by the **noise** test instead (:func:`compare_frames`): Monte Carlo renders differ
+between seeds, variants and machines by more than any fixed FLIP threshold can allow (FLIP 0.09
+between two seeds of the vase at 16 spp, denoised), while the changes that matter can be smaller
+(a light 10 % brighter: FLIP 0.025). Numpy, scipy and flip-evaluator only: no renderer.
 """
 
 from __future__ import annotations
@@ -52,6 +58,11 @@ class Thresholds:
         data_share: share of "off" pixels a data layer may have.
         crack_iou: smallest IoU of the crack masks (1 when both are empty).
         crack_mad: mean absolute difference of the crack masks.
+        noise_alpha: the noise test's chance of failing a frame that differs by noise alone
+            (family-wise over every block, scale, channel and layer of the frame).
+        noise_tolerance, noise_floor: a block mean that differs by less than
+            ``noise_tolerance * |value| + noise_floor`` is never a difference, however little
+            noise it has (half-float storage, float differences between variants).
     """
 
     beauty_flip: float = 0.05
@@ -62,11 +73,15 @@ class Thresholds:
     data_share: float = 0.01
     crack_iou: float = 0.9
     crack_mad: float = 0.02
+    noise_alpha: float = 1e-3
+    noise_tolerance: float = 0.002
+    noise_floor: float = 1e-4
 
     #: ``layer.metric`` (as printed) -> field.
     NAMES = {"beauty.flip": "beauty_flip", "beauty.rel_mse": "beauty_rel_mse", "albedo.tolerance": "albedo_tolerance",
              "N.tolerance": "normal_tolerance", "depth.tolerance": "depth_tolerance", "data.share": "data_share",
-             "crack.iou": "crack_iou", "crack.mad": "crack_mad"}
+             "crack.iou": "crack_iou", "crack.mad": "crack_mad", "noise.alpha": "noise_alpha",
+             "noise.tolerance": "noise_tolerance", "noise.floor": "noise_floor"}
 
     def with_overrides(self, overrides: list[str]) -> Thresholds:
         """``["beauty.flip=0.08", ...]`` applied.
@@ -83,8 +98,9 @@ class Thresholds:
                 number = float(value)
             except ValueError:
                 number = float("nan")
-            if not (np.isfinite(number) and number >= 0):
-                raise DiffError(f"--threshold {text!r}: the value must be a number >= 0, e.g. {name}=0.05")
+            if not (np.isfinite(number) and number >= 0) or (name == "noise.alpha" and not 0 < number < 1):
+                raise DiffError(f"--threshold {text!r}: the value must be a number >= 0"
+                                + (" and < 1, e.g. noise.alpha=0.0001" if name == "noise.alpha" else f", e.g. {name}=0.05"))
             values[self.NAMES[name]] = number
         return dataclasses.replace(self, **values)
 
@@ -99,13 +115,14 @@ class FrameDiff:
     metrics: dict[str, dict[str, float]] = field(default_factory=dict)
     failures: tuple[str, ...] = ()
     missing: str | None = None
+    mode: str = "absolute"
 
     @property
     def passed(self) -> bool:
         return not self.failures and self.missing is None
 
     def as_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "frame": self.frame, "passed": self.passed, "missing": self.missing,
+        return {"name": self.name, "frame": self.frame, "passed": self.passed, "missing": self.missing, "mode": self.mode,
                 "failures": list(self.failures), "metrics": self.metrics}
 
 
@@ -126,12 +143,11 @@ class DiffReport:
                 "thresholds": dataclasses.asdict(self.thresholds), "results": [f.as_dict() for f in self.frames]}
 
 
-def _channels(path: Path) -> dict[str, np.ndarray]:
+def _channels(path: Path) -> tuple[dict[str, np.ndarray], dict]:
     try:
-        channels, _ = read_exr(path)
+        return read_exr(path)
     except Exception as error:  # OpenEXR raises plain exceptions for unreadable files
         raise DiffError(f"{path}: cannot read it as an EXR frame ({error}); give crackle render output") from None
-    return channels
 
 
 def _layer(channels: dict[str, np.ndarray], names: tuple[str, ...]) -> np.ndarray | None:
@@ -158,19 +174,189 @@ DATA_LAYERS = {"albedo": (("albedo.R", "albedo.G", "albedo.B"), "albedo_toleranc
                "N": (("N.X", "N.Y", "N.Z"), "normal_tolerance"),
                "depth": (("depth.Z",), "depth_tolerance")}
 
+#: Layer -> its channels, in the order the noise test reports them.
+NOISE_TESTED = {"beauty": ("R", "G", "B"), "albedo": ("R", "G", "B"), "N": ("X", "Y", "Z"), "depth": ("Z",),
+                "crack": ("Y",)}
+#: The noise test's statistics, each over blocks of a size (pixels; 0: the whole frame):
+#: ``mean``: Stouffer's sum of the pixels' t, a shift (a crack moved by a pixel or two shows in 4 x 4
+#: blocks); ``sign``: more pixels up than down, beyond chance (robust to fireflies: it catches a
+#: light 10 % brighter, whose shift is below a frame's noise but has one sign everywhere);
+#: ``spread``: the t's spread beyond noise, one-sided (a sub-pixel camera turn moves every edge and
+#: texture detail a little, in no one direction).
+NOISE_STATISTICS: tuple[tuple[str, int], ...] = (("mean", 4), ("mean", 16), ("mean", 0), ("sign", 16), ("sign", 0),
+                                                  ("spread", 16), ("spread", 0))
+
+
+@dataclass(frozen=True)
+class NoiseTest:
+    """The noise test of one layer: the worst statistic, as ``score`` = |Z| / its limit (1: the edge).
+
+    Attributes:
+        score: largest |Z| / limit over the layer's statistics, blocks and channels (> 1: differs).
+        statistic: which (a name of :data:`NOISE_STATISTICS`).
+        channel, block, x, y: where: the channel, the block size (0: whole frame), the block's
+            top-left pixel.
+        z, limit: that block's statistic and the Bonferroni-corrected normal quantile.
+        tests: how many statistics x blocks x channels this layer tested.
+        significance: ``(h, w)`` float32, per pixel the score of its 4-pixel block's ``mean``
+            (max over channels): where the picture moved beyond noise.
+    """
+
+    score: float
+    statistic: str
+    channel: str
+    block: int
+    x: int
+    y: int
+    z: float
+    limit: float
+    tests: int
+    significance: np.ndarray = field(repr=False, compare=False)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"score": round(self.score, 4), "statistic": self.statistic, "channel": self.channel, "block": self.block,
+                "x": self.x, "y": self.y, "z": round(self.z, 3), "limit": round(self.limit, 3), "tests": self.tests}
+
+
+def _block_sums(values: np.ndarray, block: int) -> np.ndarray:
+    """Sums of ``(h, w, c)`` over ``block`` x ``block`` tiles (partial tiles at the edges): ``(H, W, c)``.
+    ``block`` 0: the whole frame, ``(1, 1, c)``."""
+    h, w = values.shape[:2]
+    if block == 0:
+        return values.sum(axis=(0, 1), keepdims=True)
+    padded = np.zeros((-(-h // block) * block, -(-w // block) * block, values.shape[2]), dtype=np.float64)
+    padded[:h, :w] = values
+    rows, cols = padded.shape[0] // block, padded.shape[1] // block
+    return padded.reshape(rows, block, cols, block, -1).sum(axis=(1, 3))
+
+
+def pixel_statistics(reference: np.ndarray, test: np.ndarray, reference_variance: np.ndarray,
+                     test_variance: np.ndarray | None, reference_dof: float, test_dof: float,
+                     thresholds: Thresholds) -> tuple[np.ndarray, np.ndarray]:
+    """Each pixel's Welch t of ``test - reference``, and its variance under noise alone.
+
+    The difference first loses the tolerance (``noise.tolerance * |value| + noise.floor``, a dead
+    zone: a difference inside it counts as none), then is divided by its noise and the tolerance
+    together (``sqrt(var_ref + var_test + tolerance^2)``), so that a pixel without noise (the sky,
+    an empty depth) that changes beyond the tolerance still counts, finitely.
+
+    Args:
+        reference, test: ``(h, w, c)`` the layer's values.
+        reference_variance, test_variance: ``(h, w, c)`` variance of each pixel's mean (None: the
+            test's noise is taken to be the reference's: same settings).
+        reference_dof, test_dof: the degrees of freedom of the variance estimates (spp - 1).
+
+    Returns:
+        ``t`` and ``var_t``, each ``(h, w, c)`` float64: ``var_t`` is the Student-t variance
+        ``nu / (nu - 2)`` at the pixel's Satterthwaite degrees of freedom, times the share of
+        its denominator that is noise (0 for a pixel without noise).
+    """
+    if test_variance is None:
+        test_variance, test_dof = reference_variance, reference_dof
+    reference_variance = reference_variance.astype(np.float64)
+    test_variance = test_variance.astype(np.float64)
+    difference = (test - reference).astype(np.float64)
+    tolerance = thresholds.noise_tolerance * np.maximum(np.abs(reference), np.abs(test)) + thresholds.noise_floor
+    excess = np.sign(difference) * np.maximum(np.abs(difference) - tolerance, 0.0)
+    noise = reference_variance + test_variance
+    t = excess / np.sqrt(noise + tolerance ** 2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        spread = reference_variance ** 2 / max(reference_dof, 1.0) + test_variance ** 2 / max(test_dof, 1.0)
+        dof = np.where(spread > 0, noise ** 2 / spread, np.inf)
+        student = np.where(dof > 2.5, dof / (dof - 2.0), 5.0)  # nu <= 2.5 (one noisy side, few samples): capped
+        var_t = np.where(noise > 0, student * noise / (noise + tolerance ** 2), 0.0)
+    return t, var_t
+
+
+def noise_tests(t: np.ndarray, var_t: np.ndarray, alpha: float, count: int,
+                ) -> list[tuple[str, int, np.ndarray, np.ndarray, float]]:
+    """The blocks' statistics of :data:`NOISE_STATISTICS`: ``(statistic, block, score, Z, limit)``.
+
+    Each Z is about standard normal under noise alone (conservative: the variance estimates err
+    high), ``+ 1`` in a denominator keeps a block without noise finite:
+
+    * ``mean``: ``sum(t) / sqrt(sum(var_t) + 1)``;
+    * ``sign``: ``(ups - downs) / sqrt(ups + downs + 1)``, pixels in the dead zone left out (a
+      sign test: under noise alone a pixel is as likely up as down, whatever its distribution);
+    * ``spread``: ``(sum(t^2) - sum(var_t)) / sqrt(2 sum(var_t^2) + 1)``, one-sided.
+
+    The limit is the normal quantile at ``alpha / count`` (two-sided for ``mean`` and ``sign``):
+    Bonferroni over the frame's ``count`` tests; ``score = |Z| / limit`` (``spread``: Z / limit).
+    The arrays are ``(H, W, c)``.
+    """
+    from scipy import stats
+
+    share = alpha / max(count, 1)
+    two_sided, one_sided = float(stats.norm.isf(share / 2)), float(stats.norm.isf(share))
+    signs = np.sign(t)
+    results = []
+    for statistic, block in NOISE_STATISTICS:
+        if statistic == "mean":
+            z = _block_sums(t, block) / np.sqrt(_block_sums(var_t, block) + 1.0)
+            results.append((statistic, block, np.abs(z) / two_sided, z, two_sided))
+        elif statistic == "sign":
+            z = _block_sums(signs, block) / np.sqrt(_block_sums(np.abs(signs), block) + 1.0)
+            results.append((statistic, block, np.abs(z) / two_sided, z, two_sided))
+        else:
+            z = (_block_sums(t ** 2, block) - _block_sums(var_t, block)) / np.sqrt(2.0 * _block_sums(var_t ** 2, block) + 1.0)
+            results.append((statistic, block, np.maximum(z, 0.0) / one_sided, z, one_sided))
+    return results
+
+
+def _noise_test(t: np.ndarray, var_t: np.ndarray, alpha: float, count: int, channels: tuple[str, ...]) -> NoiseTest:
+    h, w = t.shape[:2]
+    worst: NoiseTest | None = None
+    significance = np.zeros((h, w), dtype=np.float32)
+    tests = 0
+    for statistic, block, score, z, limit in noise_tests(t, var_t, alpha, count):
+        tests += score.size
+        y, x, c = np.unravel_index(int(np.argmax(score)), score.shape)
+        if worst is None or score[y, x, c] > worst.score:
+            size = block or max(h, w)
+            worst = NoiseTest(float(score[y, x, c]), statistic, channels[c], block, int(x * size), int(y * size),
+                              float(z[y, x, c]), limit, 0, significance)
+        if (statistic, block) == NOISE_STATISTICS[0]:
+            tiles = score.max(axis=-1).repeat(block, axis=0).repeat(block, axis=1)
+            significance[:] = tiles[:h, :w]
+    return dataclasses.replace(worst, tests=tests)
+
+
+def noise_test_count(shape: tuple[int, int], channels: int) -> int:
+    """How many block tests :func:`noise_tests` makes on a ``(h, w)`` layer of ``channels`` channels."""
+    h, w = shape
+    return channels * sum(1 if b == 0 else -(-h // b) * -(-w // b) for _, b in NOISE_STATISTICS)
+
+
+def _variance(channels: dict[str, np.ndarray], layer: str, names: tuple[str, ...]) -> np.ndarray | None:
+    from pipeline.layers import VARIANCE_OF
+
+    prefix = VARIANCE_OF[layer]
+    return _layer(channels, tuple(f"{prefix}.{name}" for name in names))
+
 
 def compare_frames(reference_path: Path, test_path: Path, thresholds: Thresholds = Thresholds(),
                    frame: int | None = None) -> tuple[FrameDiff, dict[str, np.ndarray]]:
     """Compare one test frame with its reference.
 
+    Two modes, by what the files carry:
+
+    * **noise** (the reference, or the test, has ``variance.*`` layers: a reference render):
+      per layer the noise test of :func:`noise_tests` on the unbiased estimates (the beauty's raw
+      render: ``noisy`` when denoised), failing when any block mean differs beyond its noise at
+      family-wise chance ``noise.alpha``. FLIP, relative MSE, shares off and IoU are measured
+      and shown, not judged: between two seeds they measure noise (FLIP 0.09 on the vase at 16
+      spp, denoised), not change.
+    * **absolute** (neither has them: two plain renders): the fixed thresholds of :class:`Thresholds`.
+
     Returns:
-        The frame's result, and pictures for ``-o``: ``reference``, ``test`` (linear RGB) and
-        ``error`` (the FLIP map), each ``(h, w[, 3])`` float32.
+        The frame's result, and pictures for ``-o``: ``reference``, ``test`` (linear RGB),
+        ``error`` (the FLIP map) and, in noise mode, ``significance`` (noise score per pixel), each
+        ``(h, w[, 3])`` float32.
 
     Raises:
         DiffError: a file cannot be read, the sizes differ, or the test lacks a layer the reference has.
     """
-    reference, test = _channels(reference_path), _channels(test_path)
+    (reference, reference_header), (test, test_header) = _channels(reference_path), _channels(test_path)
     ref_rgb, test_rgb = _layer(reference, ("R", "G", "B")), _layer(test, ("R", "G", "B"))
     for path, rgb in ((reference_path, ref_rgb), (test_path, test_rgb)):
         if rgb is None:
@@ -178,15 +364,19 @@ def compare_frames(reference_path: Path, test_path: Path, thresholds: Thresholds
     if ref_rgb.shape != test_rgb.shape:
         raise DiffError(f"{test_path}: is {test_rgb.shape[1]} x {test_rgb.shape[0]} pixels but its reference "
                         f"{reference_path} is {ref_rgb.shape[1]} x {ref_rgb.shape[0]}: render at the reference's resolution")
+    noise_mode = _variance(reference, "beauty", NOISE_TESTED["beauty"]) is not None or \
+        _variance(test, "beauty", NOISE_TESTED["beauty"]) is not None
     metrics: dict[str, dict[str, float]] = {}
     failures: list[str] = []
+    judged: list[str] = []  # absolute-mode failures, judged only in that mode
+
     flip, error_map = flip_map(ref_rgb, test_rgb)
     rel_mse = float(np.mean((test_rgb - ref_rgb) ** 2 / (ref_rgb ** 2 + 0.01)))
     metrics["beauty"] = {"flip": round(flip, 5), "rel_mse": round(rel_mse, 6)}
     if flip > thresholds.beauty_flip:
-        failures.append(f"beauty.flip {flip:.4f} > {thresholds.beauty_flip}")
+        judged.append(f"beauty.flip {flip:.4f} > {thresholds.beauty_flip}")
     if rel_mse > thresholds.beauty_rel_mse:
-        failures.append(f"beauty.rel_mse {rel_mse:.5f} > {thresholds.beauty_rel_mse}")
+        judged.append(f"beauty.rel_mse {rel_mse:.5f} > {thresholds.beauty_rel_mse}")
     for layer, (names, tolerance_field) in DATA_LAYERS.items():
         ref_layer, test_layer = _layer(reference, names), _layer(test, names)
         if ref_layer is None:
@@ -201,7 +391,7 @@ def compare_frames(reference_path: Path, test_path: Path, thresholds: Thresholds
         metrics[layer] = {"mean_abs": round(float(error.mean()), 6), "max_abs": round(float(error.max()), 6),
                           "share_off": round(share, 6)}
         if share > thresholds.data_share:
-            failures.append(f"{layer}.share_off {share:.4f} > {thresholds.data_share} (pixels off by more than {tolerance})")
+            judged.append(f"{layer}.share_off {share:.4f} > {thresholds.data_share} (pixels off by more than {tolerance})")
     ref_crack, test_crack = _layer(reference, ("crack.Y",)), _layer(test, ("crack.Y",))
     if ref_crack is not None:
         if test_crack is None:
@@ -212,11 +402,46 @@ def compare_frames(reference_path: Path, test_path: Path, thresholds: Thresholds
         mad = float(np.mean(np.abs(ref_crack - test_crack)))
         metrics["crack"] = {"iou": round(iou, 5), "mad": round(mad, 6)}
         if iou < thresholds.crack_iou:
-            failures.append(f"crack.iou {iou:.3f} < {thresholds.crack_iou}")
+            judged.append(f"crack.iou {iou:.3f} < {thresholds.crack_iou}")
         if mad > thresholds.crack_mad:
-            failures.append(f"crack.mad {mad:.4f} > {thresholds.crack_mad}")
+            judged.append(f"crack.mad {mad:.4f} > {thresholds.crack_mad}")
     pictures = {"reference": ref_rgb, "test": test_rgb, "error": error_map}
-    return FrameDiff(test_path.name, frame, metrics, tuple(failures)), pictures
+    if not noise_mode:
+        return FrameDiff(test_path.name, frame, metrics, tuple(judged), mode="absolute"), pictures
+
+    # The noise test: on the raw render (what the denoiser was given), and the data layers.
+    dofs = [max(float(header.get("spp", 2)) - 1.0, 1.0) for header in (reference_header, test_header)]
+    tested: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for layer, names in NOISE_TESTED.items():
+        prefix = ("noisy." if "noisy.R" in reference else "") if layer == "beauty" else f"{layer}."
+        test_prefix = ("noisy." if "noisy.R" in test else "") if layer == "beauty" else f"{layer}."
+        ref_values = _layer(reference, tuple(prefix + n for n in names))
+        test_values = _layer(test, tuple(test_prefix + n for n in names))
+        ref_variance, test_variance = _variance(reference, layer, names), _variance(test, layer, names)
+        if ref_values is None or test_values is None or (ref_variance is None and test_variance is None):
+            continue
+        ref_dof, test_dof = dofs
+        if ref_variance is None:  # only the test knows its noise: the reference is taken to have the same
+            ref_variance, test_variance, ref_dof = test_variance, None, test_dof
+        tested[layer] = pixel_statistics(ref_values, test_values, ref_variance, test_variance, ref_dof, test_dof,
+                                         thresholds)
+    count = sum(noise_test_count(ref_rgb.shape[:2], len(NOISE_TESTED[layer])) for layer in tested)
+    significance = np.zeros(ref_rgb.shape[:2], dtype=np.float32)
+    worst: tuple[float, str] = (0.0, "")
+    for layer, (t, var_t) in tested.items():
+        result = _noise_test(t, var_t, thresholds.noise_alpha, count, NOISE_TESTED[layer])
+        metrics.setdefault(layer, {})["noise_score"] = round(result.score, 4)
+        metrics.setdefault("noise", {})[layer] = result.as_dict()
+        significance = np.maximum(significance, result.significance)
+        if result.score > worst[0]:
+            worst = (result.score, layer)
+        if result.score > 1.0:
+            scale = f"{result.block} x {result.block} block at pixel ({result.x}, {result.y})" if result.block else "whole frame"
+            failures.append(f"{layer}.{result.channel} differs beyond noise ({result.statistic}) over the {scale}: "
+                            f"|Z| {abs(result.z):.1f} > {result.limit:.1f} (score {result.score:.2f})")
+    metrics.setdefault("noise", {})["score"] = round(worst[0], 4)
+    pictures["significance"] = significance
+    return FrameDiff(test_path.name, frame, metrics, tuple(failures), mode="noise"), pictures
 
 
 def frame_files(folder: Path) -> dict[int | str, Path]:
@@ -229,11 +454,15 @@ def frame_files(folder: Path) -> dict[int | str, Path]:
 
 
 def diff(reference: Path, test: Path, thresholds: Thresholds = Thresholds(), pictures_to: Path | None = None,
-         only: range | None = None) -> DiffReport:
+         only: range | None = None, report_to: Path | None = None, report_context: dict[str, Any] | None = None,
+         report_title: str | None = None) -> DiffReport:
     """Compare two frames or two folders of frames (see the module docstring).
 
     Args:
+        pictures_to: write each frame's heat map and reference | test | error picture here.
         only: compare only these frame numbers of two folders (None: every frame on either side).
+        report_to: write the HTML report (:mod:`pipeline.check.report`) here, ``index.html``.
+        report_context, report_title: extra summary lines for the report (name -> value), its heading.
 
     Raises:
         DiffError: a path is missing, one is a file and the other a folder, a folder has no
@@ -247,6 +476,17 @@ def diff(reference: Path, test: Path, thresholds: Thresholds = Thresholds(), pic
         raise DiffError(f"{reference} and {test}: compare two files or two folders, not one of each")
     started = time.perf_counter()
     results: list[FrameDiff] = []
+    images: dict[str, dict[str, bytes]] = {}
+
+    def keep(result: FrameDiff, pictures: dict[str, np.ndarray], stem: str) -> None:
+        results.append(result)
+        if pictures_to is not None:
+            write_pictures(pictures_to, stem, pictures)
+        if report_to is not None:
+            from pipeline.check.report import frame_pictures
+
+            images[result.name] = frame_pictures(pictures)
+
     if reference.is_dir():
         ref_files, test_files = frame_files(reference), frame_files(test)
         if only is not None:
@@ -262,16 +502,18 @@ def diff(reference: Path, test: Path, thresholds: Thresholds = Thresholds(), pic
                 results.append(FrameDiff(test_files[key].name, number, missing=f"missing from {reference}"))
             else:
                 result, pictures = compare_frames(ref_files[key], test_files[key], thresholds, number)
-                results.append(result)
-                if pictures_to is not None:
-                    write_pictures(pictures_to, test_files[key].stem, pictures)
+                keep(result, pictures, test_files[key].stem)
     else:
         match = FRAME_NUMBER.search(test.name)
         result, pictures = compare_frames(reference, test, thresholds, int(match.group(1)) if match else None)
-        results.append(result)
-        if pictures_to is not None:
-            write_pictures(pictures_to, test.stem, pictures)
-    return DiffReport(tuple(results), thresholds, time.perf_counter() - started)
+        keep(result, pictures, test.stem)
+    report = DiffReport(tuple(results), thresholds, time.perf_counter() - started)
+    if report_to is not None:
+        from pipeline.check.report import write_report
+
+        write_report(Path(report_to), report, images, report_title or f"crackle diff: {test} against {reference}",
+                     report_context)
+    return report
 
 
 def display(rgb: np.ndarray) -> np.ndarray:
@@ -289,14 +531,18 @@ def heat(error: np.ndarray) -> np.ndarray:
 
 
 def write_pictures(folder: Path, stem: str, pictures: dict[str, np.ndarray]) -> list[Path]:
-    """``<stem>.error.png`` (the FLIP heat map) and ``<stem>.side.png`` (reference | test | error)."""
+    """``<stem>.error.png`` (the FLIP heat map) and ``<stem>.side.png`` (reference | test | error, and
+    the noise significance when the frames carry their noise)."""
     import imageio.v3 as imageio
 
     from pipeline.atomic import replacing
 
     folder = Path(folder)
     error = heat(pictures["error"])
-    side = np.concatenate([display(pictures["reference"]), display(pictures["test"]), error], axis=1)
+    panels = [display(pictures["reference"]), display(pictures["test"]), error]
+    if "significance" in pictures:
+        panels.append(heat(pictures["significance"]))
+    side = np.concatenate(panels, axis=1)
     written = []
     for name, image in ((f"{stem}.error.png", error), (f"{stem}.side.png", side)):
         with replacing(folder / name) as temporary:

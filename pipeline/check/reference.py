@@ -64,10 +64,10 @@ def bless(scene: Scene, folder: Path, settings: ReferenceSettings, variant: str,
     """Render ``settings.frames`` of ``scene`` into ``folder`` and write its provenance; returns it."""
     folder = Path(folder)
     summary = render_sequence(scene, settings.frames, folder, variant, settings.resolution, settings.spp, atlas,
-                              denoise_frames=settings.denoise, cache=cache, force=True)
+                              denoise_frames=settings.denoise, cache=cache, force=True, variance=True)
     graph = SceneGraph(scene, atlas, StageCache(None))
     denoised = scene.render.denoise if settings.denoise is None else settings.denoise
-    key_settings = render_key_settings(variant, settings.resolution, settings.spp, denoised)
+    key_settings = render_key_settings(variant, settings.resolution, settings.spp, denoised, variance=True)
     inputs = {f"objects[{index}]": {"mesh": graph.mesh_key(index),
                                     "cracks": [graph.mapping_key(index, k) for k in range(len(spec.cracks))]}
               for index, spec in enumerate(scene.objects)}
@@ -79,7 +79,8 @@ def bless(scene: Scene, folder: Path, settings: ReferenceSettings, variant: str,
                                           for n in range(settings.frames[0], settings.frames[1] + 1)},
         "settings": {"frames": list(settings.frames), "resolution": list(settings.resolution) if settings.resolution else None,
                      "spp": settings.spp, "denoise": settings.denoise},
-        "recorded": {key: header.get(key) for key in ("variant", "sampler", "spp", "renderer", "denoiser", "integrator")},
+        "recorded": {key: header.get(key) for key in ("variant", "sampler", "spp", "renderer", "denoiser", "integrator",
+                                                       "variance")},
         "software": {"crackle": __version__, **library_versions(GEOMETRY_LIBRARIES + RENDER_LIBRARIES)},
         "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
@@ -117,11 +118,17 @@ def settings_of(provenance: dict[str, Any]) -> ReferenceSettings:
 
 def check(scene: Scene, folder: Path, variant: str, atlas: Atlas, cache: StageCache | None = None,
           thresholds: Thresholds = Thresholds(), pictures_to: Path | None = None,
-          render_to: Path | None = None) -> tuple[DiffReport, dict[str, Any]]:
+          render_to: Path | None = None, report_to: Path | None = None) -> tuple[DiffReport, dict[str, Any]]:
     """Render the set's frames at its settings and compare them with it.
 
     Args:
         render_to: where the new frames go (None: a temporary folder, removed afterwards).
+        report_to: write the HTML report here (``index.html``).
+
+    The new frames are rendered as the reference's were, two independent halves with their
+    noise (``variance=True``), so that the comparison is the noise test of
+    :func:`pipeline.check.diff.compare_frames`; ``scene`` with another ``seed`` (``--seed``)
+    re-renders the same picture with other noise, which must pass.
 
     Raises:
         ReferenceError: no set in ``folder``.
@@ -131,8 +138,14 @@ def check(scene: Scene, folder: Path, variant: str, atlas: Atlas, cache: StageCa
     with tempfile.TemporaryDirectory(prefix="crackle-check-") as scratch:
         out = Path(render_to) if render_to else Path(scratch)
         render_sequence(scene, settings.frames, out, variant, settings.resolution, settings.spp, atlas,
-                        denoise_frames=settings.denoise, cache=cache, force=True)
-        report = diff(Path(folder), out, thresholds, pictures_to, only=range(settings.frames[0], settings.frames[1] + 1))
+                        denoise_frames=settings.denoise, cache=cache, force=True, variance=True)
+        context = {"scene": str(scene.path), "reference": f"{folder} (blessed {provenance.get('date')} with "
+                   f"{provenance['recorded'].get('variant')}, {provenance['recorded'].get('spp')} spp)",
+                   "this render": f"{variant}, seed {scene.seed}",
+                   "if the change is intended, bless it again": bless_command(scene, Path(folder))}
+        report = diff(Path(folder), out, thresholds, pictures_to, only=range(settings.frames[0], settings.frames[1] + 1),
+                      report_to=report_to, report_context=context,
+                      report_title=f"crackle reference check: {scene.name} against {folder}")
     return report, provenance
 
 
@@ -154,11 +167,12 @@ def assert_matches_reference(scene_path: Path | str, folder: Path | str | None =
     folder = Path(folder) if folder else default_reference_folder(scene)
     read_provenance(scene, folder)  # a missing set fails before any render
     pictures = Path(report_to) if report_to else Path(tempfile.mkdtemp(prefix=f"crackle-{scene.name}-check-"))
-    report, _ = check(scene, folder, choose_variant(scene.render.variant), atlas, StageCache(None), thresholds, pictures)
+    report, _ = check(scene, folder, choose_variant(scene.render.variant), atlas, StageCache(None), thresholds, pictures,
+                      report_to=pictures)
     if report.passed and report_to is None:
         shutil.rmtree(pictures, ignore_errors=True)
     if not report.passed:
         raise AssertionError(f"{scene.name} differs from its reference in {folder}/:\n{report_table(report)}\n"
-                             f"pictures (reference | test | error): {pictures}/\n"
+                             f"report: {pictures / 'index.html'} (pictures: reference | test | error in {pictures}/)\n"
                              f"if the change is intended: {bless_command(scene, folder)}")
     return report

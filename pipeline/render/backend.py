@@ -9,6 +9,7 @@ backend only when it is asked for, so a second backend plugs in by adding one en
 from __future__ import annotations
 
 import importlib
+import inspect
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -32,11 +33,14 @@ class RenderedFrame:
         beauty: ``(h, w, 4)`` float32 linear RGBA, as rendered (before any denoising).
         layers: layer name (see :mod:`pipeline.layers`) -> ``(h, w, c)`` float32.
         seconds: wall time of the render itself.
+        moments: asked for (``moments=True``): layer name (``beauty`` for the RGB) -> ``(h, w, c)``
+            float32 mean of the squared sample values, the second moment beside each pixel's mean.
     """
 
     beauty: np.ndarray
     layers: dict[str, np.ndarray] = field(default_factory=dict)
     seconds: float = 0.0
+    moments: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 class Renderer(Protocol):
@@ -58,7 +62,8 @@ BACKENDS: dict[str, str] = {"mitsuba": "pipeline.render.mitsuba_backend:MitsubaR
 
 
 def open_renderer(scene: Scene, layers: Sequence[str], variant: str, resolution: tuple[int, int] | None = None,
-                  spp: int | None = None, backend: str = "mitsuba", threads: int | None = None) -> Renderer:
+                  spp: int | None = None, backend: str = "mitsuba", threads: int | None = None,
+                  moments: bool = False) -> Renderer:
     """A renderer for ``scene``.
 
     Args:
@@ -69,6 +74,8 @@ def open_renderer(scene: Scene, layers: Sequence[str], variant: str, resolution:
         backend: a key of :data:`BACKENDS`, or ``"module:Class"`` of a backend outside the table.
         threads: at most this many render threads in this process (None: the backend's default,
             every core); a backend module limits them with its ``limit_threads(n)``.
+        moments: each frame also carries its samples' second moments (:attr:`RenderedFrame.moments`),
+            for reference renders; a backend that cannot is refused here.
     """
     target = BACKENDS.get(backend, backend if ":" in backend else None)
     if target is None:
@@ -81,4 +88,9 @@ def open_renderer(scene: Scene, layers: Sequence[str], variant: str, resolution:
         raise RenderError(f"renderer backend {backend!r} cannot be loaded: {error}") from None
     if threads is not None and hasattr(module, "limit_threads"):
         module.limit_threads(threads)
-    return renderer_class(scene, tuple(layers), variant, resolution, spp)
+    if not moments:
+        return renderer_class(scene, tuple(layers), variant, resolution, spp)
+    if "moments" not in inspect.signature(renderer_class).parameters:
+        raise RenderError(f"renderer backend {backend!r} cannot render second moments (no moments argument): "
+                          "reference sets need them to tell noise from change")
+    return renderer_class(scene, tuple(layers), variant, resolution, spp, moments=True)

@@ -57,6 +57,10 @@ MAX_SPECULAR_CHAIN = 8
 NORMAL_MODES = ("chain", "first")
 
 
+#: Prefix of the AOVs that carry second moments (``moments=True``).
+MOMENT_PREFIX = "moment2_"
+
+
 def limit_threads(count: int) -> None:
     """Render with at most ``count`` threads in this process (a farm worker's share of the cores).
     The image does not depend on it: samples are indexed by pixel, not by thread."""
@@ -170,12 +174,16 @@ def _auxiliary_integrator_class():
             normal_mode: one of :data:`NORMAL_MODES`.
             scalar: a scalar variant (one sample at a time).
             clamp: largest radiance one sample may carry (0: none); the colour's hue is kept.
+            moments: also produce each value's square (``moment2_<layer>``, the beauty's too): the
+                film's mean of them is the samples' second moment, from which a reference render
+                estimates each pixel's noise.
         """
 
         def __init__(self, inner, layers: tuple[str, ...], crack_shapes: list, absorbers: list, normal_mode: str,
-                     scalar: bool, clamp: float = 0.0) -> None:
+                     scalar: bool, clamp: float = 0.0, moments: bool = False) -> None:
             super().__init__(mi.Properties())
             self.inner = inner
+            self.moments = moments
             self.clamp = clamp
             self.layers = layers
             self.crack_shapes = crack_shapes
@@ -184,7 +192,11 @@ def _auxiliary_integrator_class():
             self.scalar = scalar
 
         def aov_names(self) -> list[str]:
-            return [name for layer in self.layers for name in LAYERS[layer].channel_names()]
+            names = [name for layer in self.layers for name in LAYERS[layer].channel_names()]
+            if self.moments:
+                names += [f"{MOMENT_PREFIX}beauty.{c}" for c in ("R", "G", "B")]
+                names += [f"{MOMENT_PREFIX}{layer}.{c}" for layer in self.layers for c in LAYERS[layer].channels]
+            return names
 
         def _is_crack(self, si):
             if self.scalar:
@@ -211,10 +223,13 @@ def _auxiliary_integrator_class():
             if self.clamp > 0:
                 peak = dr.max(L)
                 L = L * dr.select(peak > self.clamp, self.clamp / peak, 1.0)
-            if not self.layers:
+            if not self.layers and not self.moments:
                 return L, valid, []
-            values = self._auxiliary(scene, sampler, ray, active)
-            return L, valid, [value for layer in self.layers for value in values[layer]]
+            values = self._auxiliary(scene, sampler, ray, active) if self.layers else {}
+            aovs = [value for layer in self.layers for value in values[layer]]
+            if self.moments:
+                aovs += [L[0] * L[0], L[1] * L[1], L[2] * L[2]] + [value * value for value in aovs]
+            return L, valid, aovs
 
         @dr.syntax
         def _auxiliary(self, scene, sampler, ray, active):
@@ -289,8 +304,9 @@ class MitsubaRenderer:
     """
 
     def __init__(self, scene: Scene, layers: tuple[str, ...], variant: str, resolution: tuple[int, int] | None = None,
-                 spp: int | None = None, normal_mode: str = "chain") -> None:
+                 spp: int | None = None, normal_mode: str = "chain", moments: bool = False) -> None:
         self.mi, self.dr = mi, dr
+        self.moments = moments
         mi.set_variant(variant)
         self.variant = variant
         self.scene = scene
@@ -373,7 +389,7 @@ class MitsubaRenderer:
 
     def _make_integrator(self):
         clamp = self.scene.render.clamp
-        if not self.layers and not clamp:
+        if not self.layers and not clamp and not self.moments:
             return self._inner
         shapes = {shape.id(): shape for shape in self._mi_scene.shapes()}
         specs = {spec.name: spec for spec in self.scene.objects}
@@ -386,7 +402,7 @@ class MitsubaRenderer:
                         absorbers.append((shapes[f"{name}_{part}"], list(spec.material.absorption())))
         integrator_class = _auxiliary_integrator_class()
         return integrator_class(self._inner, self.layers, crack_shapes, absorbers, self.normal_mode,
-                                self.variant.startswith("scalar"), clamp)
+                                self.variant.startswith("scalar"), clamp, self.moments)
 
     # --- frames -----------------------------------------------------------------------------------
 
@@ -433,10 +449,12 @@ class MitsubaRenderer:
         for layer in self.layers:
             values = parts[layer]
             layers[layer] = values.reshape(height, width, -1)
+        moments = {name: parts[f"{MOMENT_PREFIX}{name}"].reshape(height, width, -1)
+                   for name in ("beauty",) + self.layers if self.moments}
         seconds = clock.perf_counter() - started
         # Meshes change size every frame: Dr.Jit's allocation cache would keep every size it saw.
         self.dr.flush_malloc_cache()
-        return RenderedFrame(beauty, layers, seconds)
+        return RenderedFrame(beauty, layers, seconds, moments)
 
     def close(self) -> None:
         self._mi_scene = self._params = self._integrator = None

@@ -21,8 +21,8 @@ import OpenEXR
 from pipeline import __version__
 from pipeline.atomic import OutputError, remove_stale_temporaries
 from pipeline.crack.atlas import Atlas
-from pipeline.layers import DENOISER_GUIDES
-from pipeline.render.backend import Renderer, open_renderer
+from pipeline.layers import DENOISER_GUIDES, VARIANCE_OF
+from pipeline.render.backend import RenderedFrame, Renderer, open_renderer
 from pipeline.render.denoise import denoise, denoiser_description
 from pipeline.render.exr import write_exr
 from pipeline.scene.model import Scene, SceneError
@@ -137,11 +137,35 @@ def frame_layers(scene: Scene, denoised: bool) -> tuple[tuple[str, ...], tuple[s
     return produced, written
 
 
+def moment_variances(rendered: RenderedFrame, spp: int) -> dict[str, np.ndarray]:
+    """Each layer's noise from a render with second moments (``moments=True``).
+
+    Returns:
+        Layer name (see :data:`pipeline.layers.VARIANCE_OF`) -> ``(h, w, c)`` float32 variance of
+        each pixel's mean, ``(E[x^2] - E[x]^2) / (n - 1)`` over its ``n = spp`` samples (box filter:
+        the film's value is the samples' mean); ``n - 1`` degrees of freedom. Stratified samplers
+        make it an overestimate, which a comparison can afford (it errs towards "noise").
+    """
+    count = max(int(spp), 2)
+    means = {"beauty": rendered.beauty[..., :3], **rendered.layers}
+    return {VARIANCE_OF[name]: (np.maximum(second - means[name].astype(np.float64) ** 2, 0.0) / (count - 1)).astype(np.float32)
+            for name, second in rendered.moments.items() if name in VARIANCE_OF}
+
+
 def finish_frame(scene: Scene, renderer: Renderer, rendered, number: int, time_s: float, seed: int,
-                 denoised: bool) -> tuple[dict[str, np.ndarray], dict[str, int | float | str], float]:
-    """The layers and header of one rendered frame (denoising it when asked), and the denoise seconds."""
+                 denoised: bool, variances: dict[str, np.ndarray] | None = None,
+                 ) -> tuple[dict[str, np.ndarray], dict[str, int | float | str], float]:
+    """The layers and header of one rendered frame (denoising it when asked), and the denoise seconds.
+
+    Args:
+        variances: the frame's noise from :func:`moment_variances` (reference renders), written
+            for the layers the file carries.
+    """
     _, written = frame_layers(scene, denoised)
     layers: dict[str, np.ndarray] = {name: rendered.layers[name] for name in written}
+    for name in ("beauty",) + tuple(written):
+        if variances and VARIANCE_OF.get(name) in variances:
+            layers[VARIANCE_OF[name]] = variances[VARIANCE_OF[name]]
     seconds = 0.0
     if denoised:
         began = time.perf_counter()
@@ -159,13 +183,19 @@ def finish_frame(scene: Scene, renderer: Renderer, rendered, number: int, time_s
                   + "".join(f"; {name}" for name in written),
     }
     attributes.update(renderer.settings())
+    if variances:
+        attributes["variance"] = "variance.* = variance of each pixel's mean from its samples' second moments, " \
+                                 "(E[x^2] - E[x]^2) / (spp - 1)"
     return layers, attributes, seconds
 
 
 def render_key_settings(variant: str, resolution: tuple[int, int] | None, spp: int | None, denoised: bool,
-                        backend: str = "mitsuba") -> dict:
+                        backend: str = "mitsuba", variance: bool = False) -> dict:
     """What a render adds to the scene in a frame's render key (see ``SceneGraph.render_key``)."""
-    return {"variant": variant, "resolution": resolution, "spp": spp, "denoise": denoised, "backend": backend}
+    settings = {"variant": variant, "resolution": resolution, "spp": spp, "denoise": denoised, "backend": backend}
+    if variance:  # only then: plain renders keep the keys they had
+        settings["variance"] = True
+    return settings
 
 
 def recorded_render_key(path: Path) -> str | None:
@@ -184,7 +214,7 @@ def render_sequence(scene: Scene, frames: tuple[int, int], out_dir: Path, varian
                     resolution: tuple[int, int] | None = None, spp: int | None = None, atlas: Atlas | None = None,
                     progress: Callable[[int, int, str], None] | None = None, denoise_frames: bool | None = None,
                     backend: str = "mitsuba", cache: StageCache | None = None, force: bool = False,
-                    keep_going: bool = False, threads: int | None = None) -> SequenceSummary:
+                    keep_going: bool = False, threads: int | None = None, variance: bool = False) -> SequenceSummary:
     """Render frames ``frames[0]..frames[1]`` (inclusive) of ``scene`` into ``out_dir``.
 
     A frame whose EXR exists and records the same ``renderKey`` (see
@@ -207,6 +237,9 @@ def render_sequence(scene: Scene, frames: tuple[int, int], out_dir: Path, varian
         keep_going: a frame that fails is recorded in ``failed`` and the next one is rendered
             (a farm retries it); otherwise the first failure is raised.
         threads: render threads in this process (None: every core).
+        variance: render each frame's second moments too and write each layer's noise
+            (``variance.*``, see :func:`moment_variances`): what reference sets are rendered
+            with, so that a comparison can tell noise from change.
 
     Raises:
         SceneError: the scene's geometry cannot be prepared (whatever ``keep_going`` says).
@@ -215,7 +248,7 @@ def render_sequence(scene: Scene, frames: tuple[int, int], out_dir: Path, varian
     denoised = scene.render.denoise if denoise_frames is None else denoise_frames
     graph = SceneGraph(scene, atlas or Atlas.default(), cache or StageCache(None))
     produced, _ = frame_layers(scene, denoised)
-    settings = render_key_settings(variant, resolution, spp, denoised, backend)
+    settings = render_key_settings(variant, resolution, spp, denoised, backend, variance)
     numbers = list(range(frames[0], frames[1] + 1))
     remove_stale_temporaries(Path(out_dir))  # a killed render's half-written frames, even if nothing is left to write
     writer = FrameWriter()
@@ -240,12 +273,13 @@ def render_sequence(scene: Scene, frames: tuple[int, int], out_dir: Path, varian
                 geometry_seconds += time.perf_counter() - began
                 if renderer is None:
                     began = time.perf_counter()
-                    renderer = open_renderer(scene, produced, variant, resolution, spp, backend, threads)
+                    renderer = open_renderer(scene, produced, variant, resolution, spp, backend, threads, variance)
                     prepare_seconds += time.perf_counter() - began
                 seed = scene.frame_seed(number)
                 frame = renderer.render(objects, t, seed)
+                variances = moment_variances(frame, int(renderer.settings()["spp"])) if variance else None
                 render_seconds += frame.seconds
-                layers, attributes, seconds = finish_frame(scene, renderer, frame, number, t, seed, denoised)
+                layers, attributes, seconds = finish_frame(scene, renderer, frame, number, t, seed, denoised, variances)
                 attributes["renderKey"] = key
                 denoise_seconds += seconds
                 wrote = time.perf_counter()
