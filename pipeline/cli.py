@@ -395,9 +395,9 @@ def command_diff(arguments: argparse.Namespace) -> int:
         _check_writable_folder(Path(arguments.report), "--report")
     report = diff(Path(arguments.reference), Path(arguments.test), thresholds, Path(arguments.output) if arguments.output else None,
                   report_to=Path(arguments.report) if arguments.report else None)
+    print(json.dumps(report.as_dict()) if arguments.json else report_table(report))
     if arguments.report and not arguments.json:
         print(f"report: {Path(arguments.report) / 'index.html'}")
-    print(json.dumps(report.as_dict()) if arguments.json else report_table(report))
     return 0 if report.passed else 1
 
 
@@ -451,6 +451,54 @@ def command_reference_check(arguments: argparse.Namespace) -> int:
               f"{provenance['recorded']['variant']}); if the change is intended, bless it again: "
               f"crackle reference bless {scene.path} --reference {folder}", file=sys.stderr)
     return 0 if report.passed else 1
+
+
+def command_preview(arguments: argparse.Namespace) -> int:
+    from pipeline.preview import PreviewSettings, preview
+
+    out = Path(arguments.output)
+    _check_writable_folder(out.parent if str(out.parent) else Path("."), "-o")
+    if out.exists() and out.is_dir():
+        raise CrackleError(f"-o {out}: is a folder; give a file name ending in .png, .gif or .mp4")
+    settings = PreviewSettings(arguments.layer, arguments.exposure, arguments.view, arguments.columns, arguments.fps)
+    written = preview(Path(arguments.source), out, settings, arguments.sheet, arguments.frames, _progress)
+    if arguments.json:
+        print(json.dumps(written))
+    else:
+        print(f"wrote {written['output']}: {written['kind']} of {written['frames']} frame(s), "
+              f"{written['size'][0]} x {written['size'][1]} pixels ({arguments.layer}, {arguments.view} view, "
+              f"exposure {arguments.exposure:+g})")
+    return 0
+
+
+def command_wedge(arguments: argparse.Namespace) -> int:
+    from pipeline.render.variants import choose_variant
+    from pipeline.scene.wedge import parse_set, variations
+    from pipeline.stages.wedge import render_wedge, validate_variations
+
+    fields = [parse_set(text) for text in arguments.set]
+    atlas = _atlas(arguments)
+    made = variations(Path(arguments.scene), fields, atlas)
+    scene = made[0].scene
+    out_dir = Path(arguments.out) if arguments.out else Path("renders") / f"{scene.name}-wedge"
+    if out_dir.exists() and not out_dir.is_dir():
+        raise CrackleError(f"--out {out_dir}: exists and is not a folder")
+    _check_writable_folder(out_dir, "--out")
+    cache = _stage_cache(arguments)
+    validate_variations(made, atlas, cache)  # every variation's geometry before anything renders
+    frames = arguments.frames or (scene.render.frames[0], scene.render.frames[0])
+    variant = choose_variant(arguments.variant or scene.render.variant)
+    summary = render_wedge(made, frames, out_dir, variant, arguments.resolution, arguments.spp, atlas, cache, _progress,
+                           arguments.force)
+    cache.record_run("wedge", summary["cache"])
+    if arguments.json:
+        print(json.dumps(summary))
+    else:
+        stages = ", ".join(f"{name} {numbers.get('hits', 0)} hit(s) / {numbers.get('misses', 0)} computed"
+                           for name, numbers in summary["cache"].items() if isinstance(numbers, dict))
+        print(f"wrote {len(made)} variation(s) of {scene.name} to {out_dir}/ (one folder each) and the contact sheet "
+              f"{summary['sheet']} in {summary['seconds']:.1f} s; cache: {stages}")
+    return 0
 
 
 def command_environment(arguments: argparse.Namespace) -> int:
@@ -598,6 +646,41 @@ def build_parser() -> argparse.ArgumentParser:
     check_parser.add_argument("--seed", type=int, metavar="N", help="render with this scene seed instead: the same "
                               "picture with other noise, which must pass (a test of the thresholds)")
     check_parser.set_defaults(run=command_reference_check)
+
+    look = commands.add_parser("preview", help="a tone-mapped PNG, a contact sheet or a movie (GIF, MP4) of EXR frames",
+                               description="Show EXR frames: one frame as a PNG, a folder as a labelled contact "
+                                           "sheet (--sheet) or as a movie (.gif, .mp4 through imageio-ffmpeg).")
+    look.add_argument("source", metavar="SEQUENCE_OR_EXR", help="an EXR frame or a folder of frames")
+    look.add_argument("-o", "--output", metavar="OUT.png|OUT.gif|OUT.mp4", required=True)
+    look.add_argument("--sheet", action="store_true", help="a contact sheet of the frames, each labelled with its number")
+    look.add_argument("--columns", type=_positive_int, metavar="N", help="columns of the contact sheet (default: about square)")
+    look.add_argument("--exposure", type=_finite, default=0.0, metavar="EV", help="stops up (+) or down (-) (default 0)")
+    look.add_argument("--view", choices=("srgb", "filmic"), default="srgb",
+                      help="view transform: srgb (clip, sRGB curve; default) or filmic (ACES-like roll-off, then sRGB)")
+    look.add_argument("--layer", choices=("beauty", "noisy", "albedo", "N", "depth", "crack"), default="beauty",
+                      help="which layer to show (default: the beauty)")
+    look.add_argument("--frames", type=_frames, metavar="A-B", help="only these frames of a folder")
+    look.add_argument("--fps", type=_positive, metavar="F", help="movie frame rate (default: the frames' fps header)")
+    look.add_argument("--json", action="store_true", help="one JSON line instead of the summary")
+    look.set_defaults(run=command_preview)
+
+    wedge = commands.add_parser("wedge", help="render a scene once per combination of field values, with a contact sheet",
+                                description="Look development: --set FIELD=V1,V2,... (repeatable; dotted scene paths, "
+                                            "e.g. objects.vase.material.ior=1.4,1.5,1.6 or objects.vase.cracks.0.seed=1,2,3) "
+                                            "renders every combination into its own folder and writes DIR/wedge.png.")
+    wedge.add_argument("scene", metavar="SCENE")
+    wedge.add_argument("--set", action="append", required=True, metavar="FIELD=V1,V2,...",
+                       help="a field and its values (repeatable: every combination is rendered)")
+    wedge.add_argument("--frames", type=_frames, metavar="A-B", help="frames to render (default: the scene's first)")
+    wedge.add_argument("--spp", type=_positive_int, metavar="N")
+    wedge.add_argument("--resolution", type=_resolution, metavar="WxH")
+    wedge.add_argument("--out", metavar="DIR", help="output folder (default: renders/<scene>-wedge/)")
+    wedge.add_argument("--variant", choices=("auto", "cuda_ad_rgb", "llvm_ad_rgb", "scalar_rgb"))
+    wedge.add_argument("--atlas", metavar="DIR")
+    _cache_options(wedge)
+    wedge.add_argument("--force", action="store_true", help="re-render frames that are already up to date")
+    wedge.add_argument("--json", action="store_true", help="one JSON line instead of the summary")
+    wedge.set_defaults(run=command_wedge)
 
     render = commands.add_parser("render", help="render a scene to an EXR sequence (renders/<scene>/<scene>.<frame>.exr)")
     render.add_argument("scene", metavar="SCENE")

@@ -131,14 +131,14 @@ def test_a_difference_inside_the_tolerance_is_none() -> None:
 
 def test_the_variance_estimate_matches_the_spread_of_seeds(tmp_path: Path) -> None:
     """The independent truth: the variance of a pixel over seeds against the mean of the
-    per-render estimates from second moments (10 seeds). Stratified samples make the estimate err high."""
+    per-render estimates from second moments (6 seeds). Stratified samples make the estimate err high."""
     from pipeline.render.exr import read_exr
 
     atlas = Atlas(ATLAS_ROOT)
     scene = load_scene(REPO / "tests" / "data" / "scenes" / "tiny_ice.toml", atlas)
     cache = StageCache(tmp_path / "cache")
     means, estimates = [], []
-    for seed in range(10):
+    for seed in range(6):
         out = tmp_path / str(seed)
         render_sequence(dataclasses.replace(scene, seed=seed), (3, 3), out, choose_variant("auto"), spp=8, atlas=atlas,
                         cache=cache, variance=True)

@@ -98,6 +98,26 @@ def load_scene(path: Path, atlas: Atlas | None = None) -> Scene:
     return Scene(**{**scene.__dict__, "digest": hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]})
 
 
+def scene_from_document(document: dict, path: Path, atlas: Atlas | None = None, origin: str | None = None) -> Scene:
+    """Validate a scene document (a parsed, possibly edited, scene file) as if it were ``path``:
+    relative files resolve from ``path``'s folder; problems name ``path`` and ``origin`` (e.g. the
+    wedge variation that made the document).
+
+    Raises:
+        SceneError: as :func:`load_scene`.
+    """
+    import tomli_w
+
+    path = Path(path)
+    text = tomli_w.dumps(document)
+    # No text for line numbers: the edited document's lines are not the file's.
+    problems = Problems(f"{path} ({origin})" if origin else str(path))
+    scene = _scene(document, path, problems, atlas or Atlas.default())
+    if problems or scene is None:
+        raise SceneError(problems.items or [f"{path}: invalid scene"])
+    return Scene(**{**scene.__dict__, "digest": hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]})
+
+
 def _scene(document: dict, path: Path, problems: Problems, atlas: Atlas) -> Scene | None:
     problems.unknown("", document, TOP_KEYS)
     version = document.get("version")
