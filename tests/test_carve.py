@@ -296,7 +296,9 @@ KNOWN_CROSSING_TESTED = [("cube", "glass/star")]
 #: still finds crossings beyond the known cases above (e.g. knot1, clay/mud, seed 280, at vertex
 #: 5945), so they are left out of the property until issue 9's remaining sweep defect is fixed.
 SMOOTH = ("sphere", "torus")
-PROPERTY_CASES = sorted((name, key) for name in SMOOTH for key in Atlas(ATLAS_ROOT).keys())
+#: glass/pan (the pan glass's 6,670-node star, ~30 s a carve) is measured by its scene, not sampled here.
+STRESS_TEMPLATES = {"glass/pan"}
+PROPERTY_CASES = sorted((name, key) for name in SMOOTH for key in Atlas(ATLAS_ROOT).keys() if key not in STRESS_TEMPLATES)
 
 
 # Derandomized: the same examples on every run, so CI is repeatable (random exploration happens

@@ -12,7 +12,7 @@ import pytest
 from conftest import ATLAS_ROOT, REPO, V_PROFILE, template_of
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from test_carve import KNOWN_CROSSING, icosphere, solid_of, torus
+from test_carve import KNOWN_CROSSING, STRESS_TEMPLATES, icosphere, solid_of, torus
 from test_skeleton import sphere
 
 from pipeline.crack.atlas import Atlas
@@ -295,7 +295,7 @@ def put_back(earlier, later) -> float:
 #: Every mesh with every template, but the known defect of issue 9 (glass/star's blades cross
 #: themselves on the eight's creases: a Boolean on a self-crossing cutter is not reliable).
 GROWTH_CASES = sorted((name, key) for name in GROWTH_MESHES for key in Atlas(ATLAS_ROOT).keys()
-                      if (name, key) not in KNOWN_CROSSING)
+                      if (name, key) not in KNOWN_CROSSING and key not in STRESS_TEMPLATES)
 
 
 @settings(max_examples=6, deadline=None, derandomize=True)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -126,7 +127,20 @@ def test_many_problems_at_once(tmp_path: Path) -> None:
     assert all(line.startswith(str(scene)) for line in caught.value.problems)
 
 
-@pytest.mark.parametrize("name", ["vase.toml", "icefield.toml"])
+SHIPPED = sorted(path.name for path in (REPO / "scenes").glob("*.toml"))
+#: The pan glass's 6,670-node star takes ~30 s to map and carve: it is loaded, not carved, here.
+CARVED_HERE = [name for name in SHIPPED if name != "panglass.toml"]
+
+
+def test_every_figure_has_its_scene() -> None:
+    figures = {re.search(r"Fig\. (\d+)", (REPO / "scenes" / name).read_text()).group(1) for name in SHIPPED
+               if re.search(r"Fig\. (\d+)", (REPO / "scenes" / name).read_text())}
+    assert {"1", "8", "11", "12", "13", "14", "15", "16", "17", "19", "20"} <= figures
+    for name in SHIPPED:
+        load_scene(REPO / "scenes" / name, Atlas(ATLAS_ROOT))
+
+
+@pytest.mark.parametrize("name", CARVED_HERE)
 def test_shipped_scenes_load_and_make_geometry(name: str) -> None:
     scene = load_scene(REPO / "scenes" / name, Atlas(ATLAS_ROOT))
     prepared = prepare(scene, Atlas(ATLAS_ROOT))
@@ -147,12 +161,16 @@ def test_camera_keys_interpolate(tmp_path: Path) -> None:
     assert scene.camera.at(-1.0) == first and scene.camera.at(99.0) == last
 
 
-@pytest.mark.parametrize("kind,size", [("box", ()), ("pane", (2.0, 1.0, 0.1)), ("sphere", (0.5,)), ("vase", ())])
+@pytest.mark.parametrize("kind,size", [("box", ()), ("pane", (2.0, 1.0, 0.1)), ("sphere", (0.5,)), ("vase", ()),
+                                       ("wineglass", ()), ("egg", ()), ("mushroom", ()), ("wineglass", (0.3, 0.8, 0.01))])
 def test_primitives_are_closed_solids(kind: str, size: tuple) -> None:
+    from pipeline.geometry.solid_check import crossing_pairs
     from pipeline.geometry.surface import signed_volume
 
     mesh = primitive_mesh(kind, size)
     assert mesh.boundary_edge_count == 0 and signed_volume(mesh.vertices, mesh.faces) > 0
+    if kind in ("vase", "wineglass", "egg", "mushroom"):  # turned outlines: no wall may cross another
+        assert len(crossing_pairs(mesh.vertices, mesh.faces).pairs) == 0
 
 
 def test_object_transforms(tmp_path: Path) -> None:

@@ -25,6 +25,9 @@ PRIMITIVE_SIZES: dict[str, tuple[str, tuple[float, ...]]] = {
     "pane": ("[x, y, z] extents", (1.0, 1.0, 0.02)),
     "sphere": ("[radius]", (1.0,)),
     "vase": ("[radius, height, wall]", (0.5, 1.2, 0.04)),
+    "wineglass": ("[radius, height, wall]", (0.4, 1.0, 0.02)),
+    "egg": ("[radius, height]", (0.35, 1.0)),
+    "mushroom": ("[cap radius, height, stem radius]", (0.5, 0.8, 0.12)),
 }
 
 
@@ -33,7 +36,11 @@ def primitive_size_problem(kind: str, size: tuple[float, ...]) -> str | None:
     what, default = PRIMITIVE_SIZES[kind]
     if size and len(size) != len(default):
         return f"a {kind} takes size = {what} ({len(default)} number(s)), got {len(size)}"
-    if kind == "vase" and size:
+    if any(not (value > 0) for value in size):
+        return f"a {kind}'s sizes must be > 0, got {list(size)}"
+    if kind == "mushroom" and size and not size[2] < 0.8 * size[0]:
+        return f"the mushroom's stem ({size[2]:g}) must be thinner than 0.8 of its cap radius ({0.8 * size[0]:g})"
+    if kind in ("vase", "wineglass") and size:
         radius, height, wall = size
         if not wall < 0.5 * radius:
             return f"the vase's wall ({wall:g}) must be thinner than half its radius ({0.5 * radius:g})"
@@ -79,12 +86,46 @@ def vase_outline(radius: float, height: float, wall: float) -> tuple[np.ndarray,
     return outline, (0, 1, 4, 5, 9)
 
 
+def wineglass_outline(radius: float, height: float, wall: float) -> tuple[np.ndarray, tuple[int, ...]]:
+    """A wine glass (paper, Fig. 12): a round foot, a thin stem, a tulip bowl open at the top."""
+    stem = max(0.06 * radius, 2.5 * wall)
+    outline = np.array([
+        [0.0, 0.0], [0.75 * radius, 0.0], [0.75 * radius, 0.02 * height],      # the foot
+        [stem, 0.06 * height], [stem, 0.36 * height],                           # the stem
+        [0.75 * radius, 0.46 * height], [radius, 0.68 * height], [0.85 * radius, height],  # bowl, outside up
+        [0.85 * radius - wall, height],                                          # the rim
+        [radius - wall, 0.68 * height], [0.75 * radius - wall, 0.47 * height + wall],  # bowl, inside down
+        [0.0, 0.40 * height],                                                    # the bowl's bottom
+    ])
+    return outline, (0, 1, 2, 7, 8, 11)
+
+
+def egg_outline(radius: float, height: float) -> tuple[np.ndarray, tuple[int, ...]]:
+    """An egg: wider below, a sharper top (paper, Fig. 11)."""
+    t = np.linspace(0.0, np.pi, 17)
+    z = 0.5 * height * (1 - np.cos(t))
+    r = radius * np.sin(t) * (1 + 0.12 * np.cos(t))  # fuller at the bottom
+    return np.column_stack([r, z]), ()
+
+
+def mushroom_outline(cap: float, height: float, stem: float) -> tuple[np.ndarray, tuple[int, ...]]:
+    """A mushroom (paper, Fig. 14): a stem flaring at its foot, a domed cap with a rim beneath."""
+    outline = np.array([
+        [0.0, 0.0], [1.3 * stem, 0.0], [stem, 0.1 * height], [0.9 * stem, 0.55 * height],  # the stem
+        [0.95 * stem, 0.62 * height], [0.8 * cap, 0.6 * height], [cap, 0.66 * height],       # under the cap
+        [0.95 * cap, 0.78 * height], [0.6 * cap, 0.95 * height], [0.0, height],            # the cap's dome
+    ])
+    return outline, (0, 1, 4, 6, 9)
+
+
 def primitive_mesh(kind: str, size: tuple[float, ...]) -> SurfaceMesh:
     """A built-in closed mesh in object space (see :data:`PRIMITIVE_SIZES`).
 
     * ``box``: ``size = [x, y, z]`` extents; ``pane``: a box, default 1 x 1 x 0.02.
     * ``sphere``: ``size = [radius]``, an icosphere of 5,120 triangles.
-    * ``vase``: ``size = [radius, height, wall]``, a cup turned on the z axis.
+    * ``vase``: ``size = [radius, height, wall]``, a cup turned on the z axis; ``wineglass`` the same
+      sizes, a foot, a stem and a bowl; ``egg``: ``[radius, height]``; ``mushroom``:
+      ``[cap radius, height, stem radius]``, a stem and a domed cap (all turned on z, base at z = 0).
 
     Raises:
         MeshError: an unknown kind, or a size that does not make a valid solid.
@@ -102,6 +143,7 @@ def primitive_mesh(kind: str, size: tuple[float, ...]) -> SurfaceMesh:
     elif kind == "sphere":
         mesh = trimesh.creation.icosphere(subdivisions=4, radius=size[0])
     else:
-        outline, corners = vase_outline(*size)
-        mesh = turned(outline, corners)
+        outline, corners = {"vase": vase_outline, "wineglass": wineglass_outline, "egg": egg_outline,
+                             "mushroom": mushroom_outline}[kind](*size)
+        mesh = turned(outline, corners, samples=160 if kind == "wineglass" else 96)
     return SurfaceMesh(np.asarray(mesh.vertices), np.asarray(mesh.faces))
