@@ -104,7 +104,7 @@ def test_the_turned_vase_is_a_fine_closed_solid() -> None:
     assert egg.is_watertight and egg.volume > 0
 
 
-@pytest.mark.parametrize("bake", [procedural.marble, procedural.wood])
+@pytest.mark.parametrize("bake", [procedural.marble, procedural.wood, procedural.chessboard])
 def test_procedural_textures_are_seeded_and_tile(bake) -> None:
     first = bake(64, 3, (0.6, 0.5, 0.4))
     assert first.shape == (64, 64, 3) and first.dtype == np.float32
@@ -116,6 +116,12 @@ def test_procedural_textures_are_seeded_and_tile(bake) -> None:
     assert np.abs(first[0] - first[-1]).max() <= 2 * inner + 1e-6
     inner = np.abs(np.diff(first, axis=1)).max()
     assert np.abs(first[:, 0] - first[:, -1]).max() <= 2 * inner + 1e-6
+
+
+def test_the_chessboard_has_eight_by_eight_squares() -> None:
+    board = procedural.chessboard(64, 1, (0.9, 0.9, 0.9)).mean(axis=-1)
+    light = board[4::8, 4::8] > 0.5  # the squares' centres
+    assert light.shape == (8, 8) and np.array_equal(light, (np.add.outer(np.arange(8), np.arange(8)) % 2 == 0))
 
 
 def test_the_studio_environment() -> None:

@@ -102,7 +102,7 @@ def _texture_dict(material: Material) -> dict | None:
         return None
     if texture.kind == "file":
         return {"type": "bitmap", "filename": str(texture.file), "filter_type": "bilinear", "wrap_mode": "repeat"}
-    bake = procedural.marble if texture.kind == "marble" else procedural.wood
+    bake = {"marble": procedural.marble, "wood": procedural.wood, "chessboard": procedural.chessboard}[texture.kind]
     image = bake(texture.resolution, texture.seed, material.color)
     return {"type": "bitmap", "bitmap": mi.Bitmap(image), "raw": True, "filter_type": "bilinear", "wrap_mode": "repeat"}
 

@@ -463,7 +463,7 @@ def _material(problems: Problems, where: str, value: Any, scene_path: Path) -> M
 def _texture(problems: Problems, where: str, value: Any, scene_path: Path) -> Texture | None:
     if isinstance(value, str):
         value = {"type": value} if value in TEXTURE_KINDS else {"type": "file", "file": value}
-    table = check.table(problems, where, value, '"marble", "wood", a file name, or { type, file, scale, seed }')
+    table = check.table(problems, where, value, '"marble", "wood", "chessboard", a file name, or { type, file, scale, seed }')
     if table is None:
         return None
     problems.unknown(where, table, TEXTURE_KEYS)

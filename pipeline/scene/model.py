@@ -206,7 +206,7 @@ class Texture:
     """A colour texture on a material.
 
     Attributes:
-        kind: ``marble`` or ``wood`` (procedural, baked to a bitmap, seeded) or ``file``.
+        kind: ``marble``, ``wood`` or ``chessboard`` (procedural, baked to a bitmap, seeded) or ``file``.
         file: the image for ``file`` (PNG, JPEG or EXR; linear for EXR, sRGB otherwise).
         scale: world units one repeat of the texture covers.
         seed: the procedural texture's seed.
@@ -220,7 +220,7 @@ class Texture:
     resolution: int = 512
 
 
-TEXTURE_KINDS = ("marble", "wood", "file")
+TEXTURE_KINDS = ("marble", "wood", "chessboard", "file")
 
 
 @dataclass(frozen=True)

@@ -51,6 +51,16 @@ def marble(size: int, seed: int, color: tuple[float, float, float], veins: int =
     return np.clip(image, 0.0, 1.0).astype(np.float32)
 
 
+def chessboard(size: int, seed: int, color: tuple[float, float, float], squares: int = 8) -> np.ndarray:
+    """A tiling chessboard of marble ``(size, size, 3)`` float32, linear RGB: ``squares`` x ``squares``
+    squares (an even count, so the tile repeats), light ones of ``color``, dark ones of a third of it,
+    each veined (the paper's Fig. 16: a marble chessboard)."""
+    light = marble(size, seed, color)
+    dark = marble(size, seed + 7, tuple(0.3 * c for c in color), contrast=0.5)
+    y, x = np.mgrid[0:size, 0:size] * squares // size
+    return np.where(((x + y) % 2 == 0)[..., None], light, dark).astype(np.float32)
+
+
 def wood(size: int, seed: int, color: tuple[float, float, float], rings: int = 12, contrast: float = 0.45) -> np.ndarray:
     """A tiling wood-grain texture ``(size, size, 3)`` float32, linear RGB: growth rings as bands
     across ``v`` (``rings`` per repeat) distorted by turbulence, the grain running along ``u``."""
