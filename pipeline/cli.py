@@ -442,7 +442,8 @@ def command_reference_check(arguments: argparse.Namespace) -> int:
             _check_writable_folder(Path(value), option)
     report, provenance = check(scene, folder, variant, _atlas(arguments), _stage_cache(arguments), thresholds,
                                Path(arguments.output) if arguments.output else None,
-                               report_to=Path(arguments.report) if arguments.report else None)
+                               report_to=Path(arguments.report) if arguments.report else None,
+                               frames=arguments.frames)
     print(json.dumps(report.as_dict()) if arguments.json else report_table(report))
     if arguments.report and not arguments.json:
         print(f"report: {Path(arguments.report) / 'index.html'}")
@@ -486,7 +487,7 @@ def command_wedge(arguments: argparse.Namespace) -> int:
     _check_writable_folder(out_dir, "--out")
     cache = _stage_cache(arguments)
     validate_variations(made, atlas, cache)  # every variation's geometry before anything renders
-    frames = arguments.frames or (scene.render.frames[0], scene.render.frames[0])
+    frames = arguments.frames or (scene.render.frames[1], scene.render.frames[1])  # the last: the crack grown
     variant = choose_variant(arguments.variant or scene.render.variant)
     summary = render_wedge(made, frames, out_dir, variant, arguments.resolution, arguments.spp, atlas, cache, _progress,
                            arguments.force)
@@ -643,6 +644,7 @@ def build_parser() -> argparse.ArgumentParser:
     check_parser.add_argument("-o", "--output", metavar="DIR", help="heat maps and reference | test | error pictures")
     check_parser.add_argument("--threshold", action="append", metavar="NAME=VALUE", help="as for crackle diff")
     check_parser.add_argument("--report", metavar="DIR", help="write a self-contained HTML report here (DIR/index.html)")
+    check_parser.add_argument("--frames", type=_frames, metavar="A-B", help="check only these of the set's frames")
     check_parser.add_argument("--seed", type=int, metavar="N", help="render with this scene seed instead: the same "
                               "picture with other noise, which must pass (a test of the thresholds)")
     check_parser.set_defaults(run=command_reference_check)
@@ -671,7 +673,8 @@ def build_parser() -> argparse.ArgumentParser:
     wedge.add_argument("scene", metavar="SCENE")
     wedge.add_argument("--set", action="append", required=True, metavar="FIELD=V1,V2,...",
                        help="a field and its values (repeatable: every combination is rendered)")
-    wedge.add_argument("--frames", type=_frames, metavar="A-B", help="frames to render (default: the scene's first)")
+    wedge.add_argument("--frames", type=_frames, metavar="A-B", help="frames to render (default: the scene's last, "
+                       "where its cracks have grown)")
     wedge.add_argument("--spp", type=_positive_int, metavar="N")
     wedge.add_argument("--resolution", type=_resolution, metavar="WxH")
     wedge.add_argument("--out", metavar="DIR", help="output folder (default: renders/<scene>-wedge/)")

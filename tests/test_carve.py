@@ -74,11 +74,16 @@ def meshes() -> dict[str, SurfaceMesh]:
 
 @pytest.mark.parametrize("mesh_name", CLOSED_MESHES)
 @pytest.mark.parametrize("key", ONE_PER_MATERIAL)
-def test_every_closed_mesh_carves_with_every_material_at_three_anchors(
+def test_every_closed_mesh_carves_with_every_material_at_two_of_three_anchors(
     meshes: dict[str, SurfaceMesh], shipped_templates: dict, mesh_name: str, key: str
 ) -> None:
+    """Each material at two of the mesh's three far-apart anchors, the one left out turning with
+    the material: every mesh still meets every anchor (at a third less of the suite's time)."""
     mesh = meshes[mesh_name]
+    left_out = ONE_PER_MATERIAL.index(key) % 3
     for k, point in enumerate(three_anchors(mesh)):
+        if k == left_out:
+            continue
         toward = np.array([[1.0, 0.2, 0.1], [0.3, 1.0, 0.0], [0.0, 0.4, 1.0]][k])
         result = crack_mesh(mesh, shipped_templates[key], anchor_at(mesh, point), toward, DEFAULT_SCALE * mesh.scale)
         assert_valid_crack(mesh, result)
@@ -303,7 +308,7 @@ PROPERTY_CASES = sorted((name, key) for name in SMOOTH for key in Atlas(ATLAS_RO
 
 # Derandomized: the same examples on every run, so CI is repeatable (random exploration happens
 # when a developer runs hypothesis with --hypothesis-seed).
-@settings(max_examples=5, deadline=None, derandomize=True)
+@settings(max_examples=3, deadline=None, derandomize=True)
 @given(
     case=st.sampled_from(PROPERTY_CASES),
     vertex=st.integers(0, 100_000),

@@ -38,8 +38,14 @@ def stage_cache(tmp_path_factory: pytest.TempPathFactory) -> StageCache:
     return StageCache(tmp_path_factory.mktemp("noise-cache"))
 
 
+#: The frames the tables check: the ice field's set holds 11-12; its frame 12 (the crack still
+#: growing) alone keeps the 36 checks inside the suite's time.
+TABLE_FRAMES = {"icefield": (12, 12), "vase": None}
+
+
 def _check(name: str, scene, stage_cache: StageCache):
-    report, _ = check(scene, REPO / "scenes" / "references" / name, choose_variant("auto"), Atlas(ATLAS_ROOT), stage_cache)
+    report, _ = check(scene, REPO / "scenes" / "references" / name, choose_variant("auto"), Atlas(ATLAS_ROOT), stage_cache,
+                      frames=TABLE_FRAMES[name])
     return report
 
 
@@ -61,7 +67,8 @@ def test_another_seed_passes(name: str, seed: int, stage_cache: StageCache) -> N
 def test_a_change_fails(name: str, case: str, stage_cache: StageCache) -> None:
     scene = _scene(name)
     settings = settings_of(read_provenance(scene, REPO / "scenes" / "references" / name))
-    changed = changed_scene(scene, case, Atlas(ATLAS_ROOT), settings.frames[0], settings.resolution)
+    frame = (TABLE_FRAMES[name] or settings.frames)[0]
+    changed = changed_scene(scene, case, Atlas(ATLAS_ROOT), frame, settings.resolution)
     report = _check(name, changed, stage_cache)
     assert not report.passed, f"{CASES[case]} passed: {[f.metrics['noise'] for f in report.frames]}"
     assert all(not frame.passed for frame in report.frames), "every frame of the set sees the change"

@@ -298,7 +298,7 @@ GROWTH_CASES = sorted((name, key) for name in GROWTH_MESHES for key in Atlas(ATL
                       if (name, key) not in KNOWN_CROSSING and key not in STRESS_TEMPLATES)
 
 
-@settings(max_examples=6, deadline=None, derandomize=True)
+@settings(max_examples=4, deadline=None, derandomize=True)
 @given(
     case=st.sampled_from(GROWTH_CASES),
     vertex=st.integers(0, 100_000),

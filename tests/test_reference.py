@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
 import pytest
@@ -15,9 +14,21 @@ from pipeline.crack.atlas import Atlas
 TINY = REPO / "tests" / "data" / "scenes" / "tiny_ice.toml"
 
 
-@pytest.mark.parametrize("scene", ["icefield", "vase"])
+SETS = sorted(path.parent.name for path in (REPO / "scenes" / "references").glob("*/provenance.json"))
+#: The pan glass's 6,670-node star takes ~30 s to map and carve: its picture is checked by eye in the
+#: gallery, not by a reference set in every CI run.
+WITHOUT_A_SET = {"panglass"}
+
+
+def test_every_shipped_scene_has_a_reference_set() -> None:
+    scenes = {path.stem for path in (REPO / "scenes").glob("*.toml")}
+    assert set(SETS) == scenes - WITHOUT_A_SET
+
+
+@pytest.mark.parametrize("scene", SETS)
 def test_the_shipped_scenes_match_their_references(scene: str, capsys: pytest.CaptureFixture) -> None:
-    status = crackle(["reference", "check", str(REPO / "scenes" / f"{scene}.toml"), "--json", "--no-cache"])
+    # Through the session's stage cache: the geometry test of test_scene.py has made it already.
+    status = crackle(["reference", "check", str(REPO / "scenes" / f"{scene}.toml"), "--json"])
     report = json.loads(capsys.readouterr().out)
     assert status == 0, report
     assert report["frames"] >= 1 and report["failed"] == 0
@@ -27,17 +38,18 @@ def test_the_pytest_helper_passes_a_match_and_explains_a_difference(tmp_path: Pa
     from pipeline.check.reference import ReferenceError, assert_matches_reference
 
     atlas = Atlas(ATLAS_ROOT)
-    report = assert_matches_reference(REPO / "scenes" / "vase.toml", report_to=tmp_path / "ok", atlas=atlas)
+    tiny_set = REPO / "tests" / "data" / "references" / "tiny_ice"
+    report = assert_matches_reference(TINY, tiny_set, report_to=tmp_path / "ok", atlas=atlas)
     assert report.passed
-    brighter = tmp_path / "brighter"  # the vase with its light 10 % brighter, against the vase's set
-    shutil.copytree(REPO / "scenes" / "hdri", brighter / "hdri")
-    (brighter / "vase.toml").write_text((REPO / "scenes" / "vase.toml").read_text().replace("radiance = 6.0", "radiance = 6.6"))
-    with pytest.raises(AssertionError, match=r"(?s)vase differs from its reference.*beyond noise.*report: .*index.html"
+    brighter = tmp_path / "brighter"  # the tiny ice field with its light 10 % brighter, against its set
+    brighter.mkdir()
+    (brighter / "tiny_ice.toml").write_text(TINY.read_text().replace("irradiance = 2.5", "irradiance = 2.75"))
+    with pytest.raises(AssertionError, match=r"(?s)tiny_ice differs from its reference.*beyond noise.*report: .*index.html"
                                              r".*crackle reference bless"):
-        assert_matches_reference(brighter / "vase.toml", REPO / "scenes" / "references" / "vase", tmp_path / "why", atlas=atlas)
-    assert (tmp_path / "why" / "vase.0000.side.png").exists() and (tmp_path / "why" / "index.html").exists()
+        assert_matches_reference(brighter / "tiny_ice.toml", tiny_set, tmp_path / "why", atlas=atlas)
+    assert (tmp_path / "why" / "tiny_ice.0003.side.png").exists() and (tmp_path / "why" / "index.html").exists()
     with pytest.raises(ReferenceError, match="make one with: crackle reference bless"):
-        assert_matches_reference(REPO / "scenes" / "vase.toml", tmp_path / "none", atlas=atlas)
+        assert_matches_reference(TINY, tmp_path / "none", atlas=atlas)
 
 
 def tiny_copy(folder: Path, crack_seed: int | None = None) -> Path:
@@ -80,7 +92,8 @@ def test_bless_then_check_and_another_crack_fails(tmp_path: Path, capsys: pytest
 @pytest.mark.parametrize("case,message", [("missing", "no reference set for tiny_ice (no provenance.json); make one with: "
                                                       "crackle reference bless"),
                                           ("unreadable", "unreadable reference provenance"),
-                                          ("file", "exists and is not a folder")])
+                                          ("file", "exists and is not a folder"),
+                                          ("frames", "--frames 2-3: the set in")])
 def test_reference_problems_are_clear_errors(tmp_path: Path, capsys: pytest.CaptureFixture, case: str, message: str) -> None:
     scene = tiny_copy(tmp_path / "scene")
     folder = tmp_path / "set"
@@ -91,5 +104,8 @@ def test_reference_problems_are_clear_errors(tmp_path: Path, capsys: pytest.Capt
     elif case == "file":
         folder.write_text("a file")
         command = "bless"
-    status = crackle(["reference", command, str(scene), "--reference", str(folder), "--atlas", str(ATLAS_ROOT)])
+    extra = []
+    if case == "frames":  # the tiny set holds frame 3 only
+        folder, extra = REPO / "tests" / "data" / "references" / "tiny_ice", ["--frames", "2-3"]
+    status = crackle(["reference", command, str(scene), "--reference", str(folder), "--atlas", str(ATLAS_ROOT), *extra])
     assert status == 2 and message in capsys.readouterr().err

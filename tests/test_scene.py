@@ -17,7 +17,6 @@ from pipeline.errors import CrackleError
 from pipeline.geometry.primitives import primitive_mesh
 from pipeline.scene.loader import load_scene
 from pipeline.scene.model import SceneError
-from pipeline.stages.frames import frame_geometry, prepare
 
 BAD = REPO / "tests" / "data" / "bad_scenes"
 
@@ -142,10 +141,12 @@ def test_every_figure_has_its_scene() -> None:
 
 @pytest.mark.parametrize("name", CARVED_HERE)
 def test_shipped_scenes_load_and_make_geometry(name: str) -> None:
+    from pipeline.stages.cache import StageCache, default_cache_root
+    from pipeline.stages.graph import SceneGraph
+
     scene = load_scene(REPO / "scenes" / name, Atlas(ATLAS_ROOT))
-    prepared = prepare(scene, Atlas(ATLAS_ROOT))
-    last = scene.frame_time(scene.render.frames[1])
-    frames = frame_geometry(prepared, last)
+    # Through the session's stage cache, which the reference checks of test_reference.py then reuse.
+    frames = SceneGraph(scene, Atlas(ATLAS_ROOT), StageCache(default_cache_root())).objects_at(scene.render.frames[1])
     assert {f.name for f in frames} == {o.name for o in scene.objects}
     cracked = [f for f in frames if len(f.crack.faces)]
     assert cracked, "the cracked object has crack walls at the last frame"

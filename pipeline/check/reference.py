@@ -13,6 +13,7 @@ repository, small: a few frames at a reduced size).
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import shutil
@@ -118,12 +119,14 @@ def settings_of(provenance: dict[str, Any]) -> ReferenceSettings:
 
 def check(scene: Scene, folder: Path, variant: str, atlas: Atlas, cache: StageCache | None = None,
           thresholds: Thresholds = Thresholds(), pictures_to: Path | None = None,
-          render_to: Path | None = None, report_to: Path | None = None) -> tuple[DiffReport, dict[str, Any]]:
+          render_to: Path | None = None, report_to: Path | None = None, frames: tuple[int, int] | None = None,
+          ) -> tuple[DiffReport, dict[str, Any]]:
     """Render the set's frames at its settings and compare them with it.
 
     Args:
         render_to: where the new frames go (None: a temporary folder, removed afterwards).
         report_to: write the HTML report here (``index.html``).
+        frames: check only these of the set's frames (None: all of them).
 
     The new frames are rendered as the reference's were, two independent halves with their
     noise (``variance=True``), so that the comparison is the noise test of
@@ -135,6 +138,11 @@ def check(scene: Scene, folder: Path, variant: str, atlas: Atlas, cache: StageCa
     """
     provenance = read_provenance(scene, folder)
     settings = settings_of(provenance)
+    if frames is not None:
+        first, last = settings.frames
+        if not (first <= frames[0] <= frames[1] <= last):
+            raise ReferenceError(f"--frames {frames[0]}-{frames[1]}: the set in {folder} holds frames {first}-{last} only")
+        settings = dataclasses.replace(settings, frames=tuple(frames))
     with tempfile.TemporaryDirectory(prefix="crackle-check-") as scratch:
         out = Path(render_to) if render_to else Path(scratch)
         render_sequence(scene, settings.frames, out, variant, settings.resolution, settings.spp, atlas,
