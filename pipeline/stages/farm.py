@@ -102,6 +102,15 @@ def render_on_cluster(scene_path: Path, frames: tuple[int, int], out_dir: Path, 
     prepare_seconds = time.perf_counter() - started
     client, cluster = _client(workers, scheduler, connect_timeout)
     try:
+        if cluster is not None:
+            # A local cluster's workers register one by one: on a loaded machine the second may
+            # not have yet, and chunks (and retries "to another worker") would see only one.
+            try:
+                from dask.utils import parse_timedelta
+
+                client.wait_for_workers(workers, timeout=parse_timedelta(connect_timeout))
+            except TimeoutError:
+                pass  # render on the workers that came; the summary says how it went
         addresses = sorted(client.scheduler_info()["workers"])
         if not addresses:
             raise FarmError(f"the Dask cluster at {scheduler} has no workers: start some with `dask worker {scheduler}`")
@@ -165,7 +174,8 @@ def _collect(client, pending: dict, addresses: list[str], scene_path: Path, argu
                       "failed": [[frame, f"{type(error).__name__}: {error}".splitlines()[0]]
                                  for frame in range(chunk[0], chunk[1] + 1)]}
         if result["failed"] and attempt < ATTEMPTS:
-            others = [a for a in addresses if a != result["worker"]] or None
+            live = sorted(client.scheduler_info()["workers"]) or addresses  # workers come and go on a farm
+            others = [a for a in live if a != result["worker"]] or None
             retry = client.submit(render_chunk, str(Path(scene_path).absolute()), *chunk, *arguments, pure=False,
                                   workers=others, allow_other_workers=True)
             pending[retry] = (chunk, attempt + 1, result["worker"])
