@@ -412,8 +412,9 @@ def test_a_failing_frame_is_retried_on_the_farm_then_reported(tmp_path: Path, mo
     assert [f for f, _ in summary.failed] == failed
     assert len(attempts) == (2 if fail_times == 1 else 3)  # the first try, then one or two retries
     assert set(summary.rendered) == {0, 1, 3} | ({2} if not failed else set())
-    if not failed:
-        assert len(set(attempts)) == 2  # the retry ran in the other worker process
+    # Where the retry runs is a preference, not a pin (see pipeline.stages.farm): on a loaded machine
+    # Dask's work stealing may hand it back to the idle worker that failed it, and it then
+    # succeeds there too; a pin would hang the farm if that other worker were lost.
 
 
 def test_the_cache_commands(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:

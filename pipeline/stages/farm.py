@@ -6,7 +6,7 @@ keeping its renderer loaded across the chunk and taking prepared geometry from t
 cache. Before any chunk is sent, this process prepares every crack through that cache, so the
 workers read the mappings instead of each computing them.
 
-A chunk's failed frames are sent again (twice, to another worker where there is one); a frame
+A chunk's failed frames are sent again (twice, preferably to another worker: a preference, not a pin); a frame
 done is never redone (its EXR carries its render key), so a retry renders only what failed.
 Frames that still fail are returned in ``failed``. Output is the serial render's, byte for byte.
 """
@@ -176,6 +176,9 @@ def _collect(client, pending: dict, addresses: list[str], scene_path: Path, argu
         if result["failed"] and attempt < ATTEMPTS:
             live = sorted(client.scheduler_info()["workers"]) or addresses  # workers come and go on a farm
             others = [a for a in live if a != result["worker"]] or None
+            # Another worker as a preference, not a pin: a pinned retry would wait forever if that
+            # worker were lost, so Dask may still run it where it failed (work stealing, when the
+            # failed worker is idle first and the other busy).
             retry = client.submit(render_chunk, str(Path(scene_path).absolute()), *chunk, *arguments, pure=False,
                                   workers=others, allow_other_workers=True)
             pending[retry] = (chunk, attempt + 1, result["worker"])
