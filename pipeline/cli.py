@@ -132,6 +132,7 @@ def command_carve(arguments: argparse.Namespace) -> int:
     summary = {"command": "carve", "output": str(output), **result.summary()}
     status = 0
     if arguments.check_volume:
+        from pipeline.geometry.carve import WELD_TOLERANCE, weld_report
         from pipeline.geometry.solid_check import crossing_pairs
 
         started = time.perf_counter()
@@ -140,6 +141,11 @@ def command_carve(arguments: argparse.Namespace) -> int:
         check = report.summary(int(volume.parts.max()) + 1 if len(volume.parts) else 0)
         check["seconds"] = round(time.perf_counter() - started, 4)
         summary["volume_check"] = check
+        # What an importer's weld (points closer than 1e-7 of the object's size) would do to the
+        # output: reported, not (yet) an error (issue 10, section 5).
+        cracked = result.cracked
+        summary["output_weld"] = weld_report(cracked.vertices, cracked.faces,
+                                             WELD_TOLERANCE * result.mesh.scale).summary()
         if not report.valid:
             print(f"crackle: the carving volume is not a valid solid: {check['self_intersecting_parts']} of its "
                   f"{check['parts']} parts cross themselves, {check['overlapping_part_pairs']} pairs of parts overlap "

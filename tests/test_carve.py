@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 from pipeline.crack.atlas import Atlas, crack_template
 from pipeline.errors import MeshError
 from pipeline.geometry.carrier import carrier_surface
-from pipeline.geometry.carve import CarveError, carve
+from pipeline.geometry.carve import CarveError, carve, weld_report
 from pipeline.geometry.mesh_files import (
     boundary_loops,
     cap_holes,
@@ -109,6 +109,33 @@ def test_the_open_mesh_fails_clearly_and_repairs(shipped_templates: dict) -> Non
     mesh = loaded.mesh
     result = crack_mesh(mesh, shipped_templates["stone/branching"], anchor_at(mesh, mesh.vertices[0]), np.array([1.0, 0, 0]), 0.2)
     assert_valid_crack(mesh, result)
+
+
+def two_boxes_touching_along_an_edge() -> tuple[np.ndarray, np.ndarray]:
+    """Two unit boxes meeting along one edge, each with its own vertices there (a pinch)."""
+    first = trimesh.creation.box(extents=(1, 1, 1))
+    second = trimesh.creation.box(extents=(1, 1, 1))
+    second.apply_translation([1.0, 1.0, 0.0])
+    vertices = np.concatenate([first.vertices, second.vertices])
+    return vertices, np.concatenate([first.faces, second.faces + len(first.vertices)])
+
+
+def test_the_weld_report_sees_a_pinch() -> None:
+    vertices, faces = two_boxes_touching_along_an_edge()
+    report = weld_report(vertices, faces, 3e-7)
+    # The shared edge: its two ends are pairs of distinct points at one place; welded, the edge
+    # has four faces.
+    assert (report.close_groups, report.non_manifold_edges, report.zero_area_faces, report.collapsed_faces) == (2, 1, 0, 0)
+    assert not report.safe and report.open_edges == 0
+    apart = vertices.copy()
+    apart[len(vertices) // 2:] += 1e-3
+    assert weld_report(apart, faces, 3e-7).safe
+
+
+def test_a_sliver_is_a_zero_area_face() -> None:
+    vertices = np.array([[0, 0, 0], [1, 0, 0], [0.5, 1e-15, 0], [0, 1, 0.0]])
+    report = weld_report(vertices, np.array([[0, 1, 2], [0, 1, 3]]), 1e-7)
+    assert report.zero_area_faces == 1 and report.close_groups == 0 and not report.safe
 
 
 def test_cap_holes_closes_a_box_with_a_missing_face() -> None:
@@ -478,6 +505,7 @@ def test_cli_carve_checks_the_volume(tmp_path: Path, key: str) -> None:
         capture_output=True, text=True, env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)}, check=False)
     summary = json.loads(result.stdout.strip().splitlines()[-1])
     check = summary["volume_check"]
+    cube = load_mesh(DATA / "cube.off").mesh
     # --volume-out is the cutter exactly as subtracted: one closed mesh whose volume is what was removed.
     cutter = trimesh.load(tmp_path / "v.ply", process=False)
     assert cutter.is_watertight and check["parts"] > 1
@@ -487,8 +515,10 @@ def test_cli_carve_checks_the_volume(tmp_path: Path, key: str) -> None:
     assert ("not a valid solid" in result.stderr) == (not check["valid"])
     if key == "stone/branching":
         assert check["valid"] and check["crossing_triangle_pairs"] == 0
+    # The output's weld report: the independent count of what a weld at 1e-7 of the size would do.
+    carved = trimesh.load(output, process=False)
+    assert summary["output_weld"] == weld_report(carved.vertices, carved.faces, 1e-7 * cube.scale).summary()
     removed = summary["volume_in"] - summary["volume_out"]
-    cube = load_mesh(DATA / "cube.off").mesh
     common = (solid_of(cube.vertices, cube.faces) ^ solid_of(cutter.vertices, cutter.faces)).volume()
     assert removed == pytest.approx(common, rel=1e-6)
 

@@ -3,6 +3,11 @@
 Double precision throughout (``Mesh64``): the glass templates' cracks are thinner than 1e-4 of
 the object. Face provenance survives the Boolean through manifold's original ids, so the result
 knows which faces are the original surface and which are the crack's inner walls.
+
+:func:`weld_report` says what a DCC tool's weld on import (points closer than a small share of
+the object's size) would do to a carved mesh: where the crack's blades are thinner than the weld
+distance or pinch at a junction, welding makes edges shared by more than two faces (issue 10,
+section 5: measured, not yet prevented; ``crackle carve --check-volume`` reports it).
 """
 
 from __future__ import annotations
@@ -12,6 +17,7 @@ from dataclasses import dataclass
 
 import manifold3d
 import numpy as np
+from scipy.spatial import cKDTree
 
 from pipeline.errors import CrackleError
 from pipeline.geometry.surface import SurfaceMesh, distinct, signed_volume
@@ -20,6 +26,40 @@ from pipeline.geometry.carving_volume import CarvingVolume
 
 class CarveError(CrackleError):
     """The Boolean difference failed (invalid input solid or result)."""
+
+
+#: Share of the object's size (bounding-box diagonal) below which an importer may weld points; the
+#: area ``(WELD_TOLERANCE * size)**2`` is what :class:`SurfaceMesh` refuses as a degenerate face.
+WELD_TOLERANCE = 1e-7
+
+
+@dataclass(frozen=True)
+class WeldReport:
+    """What welding a mesh's points closer than a tolerance would do to it.
+
+    Attributes:
+        close_groups: groups of distinct vertices closer than the tolerance (a weld merges each).
+        zero_area_faces: faces of area at most ``tolerance**2`` (what :class:`SurfaceMesh` refuses
+            as degenerate: crackle's output must be crackle's valid input).
+        collapsed_faces: faces the weld would collapse (two corners merged).
+        non_manifold_edges: edges of the welded mesh shared by more than two faces.
+        open_edges: edges of the welded mesh with one face.
+    """
+
+    close_groups: int
+    zero_area_faces: int
+    collapsed_faces: int
+    non_manifold_edges: int
+    open_edges: int
+
+    @property
+    def safe(self) -> bool:
+        """Welding changes nothing and there are no zero-area faces."""
+        return self.close_groups == 0 and self.zero_area_faces == 0
+
+    def summary(self) -> dict[str, int | bool]:
+        return {"weld_safe": self.safe, "close_vertex_groups": self.close_groups,
+                "zero_area_faces": self.zero_area_faces, "non_manifold_edges_after_weld": self.non_manifold_edges}
 
 
 @dataclass(frozen=True)
@@ -70,6 +110,43 @@ class CrackedMesh:
         key = a * (len(self.vertices) + 1) + b
         twin = b * (len(self.vertices) + 1) + a
         return len(distinct(key)) == len(key) and bool(np.isin(key, twin).all())
+
+
+def weld_report(vertices: np.ndarray, faces: np.ndarray, tolerance: float) -> WeldReport:
+    """What welding the points of a mesh closer than ``tolerance`` would do (independent of manifold3d).
+
+    Args:
+        vertices: ``(n, 3)``.
+        faces: ``(m, 3)``.
+        tolerance: the weld distance (object units).
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    labels = _weld_labels(vertices, tolerance)
+    group_sizes = np.bincount(labels)
+    corners = vertices[faces]
+    areas = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
+    welded = labels[faces]
+    collapsed = (welded[:, 0] == welded[:, 1]) | (welded[:, 1] == welded[:, 2]) | (welded[:, 2] == welded[:, 0])
+    kept = welded[~collapsed]
+    a = np.concatenate([kept[:, 0], kept[:, 1], kept[:, 2]])
+    b = np.concatenate([kept[:, 1], kept[:, 2], kept[:, 0]])
+    key = np.minimum(a, b) * (len(vertices) + 1) + np.maximum(a, b)
+    _, counts = np.unique(key, return_counts=True)
+    return WeldReport(int(np.sum(group_sizes > 1)), int(np.sum(areas <= tolerance**2)), int(collapsed.sum()),
+                      int(np.sum(counts > 2)), int(np.sum(counts == 1)))
+
+
+def _weld_labels(vertices: np.ndarray, tolerance: float) -> np.ndarray:
+    """``(n,)`` one label per group of vertices chained by distances below ``tolerance``."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    pairs = cKDTree(vertices).query_pairs(tolerance, output_type="ndarray")
+    if len(pairs) == 0:
+        return np.arange(len(vertices))
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(vertices),) * 2)
+    return connected_components(graph, directed=False)[1]
 
 
 def _manifold(vertices: np.ndarray, faces: np.ndarray, what: str) -> manifold3d.Manifold:

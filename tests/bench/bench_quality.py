@@ -8,9 +8,12 @@ once (two independent renders of ``--reference-spp`` samples each, 1024 by defau
 cached under renders/bench/). Then every setting below is rendered with another seed and
 compared with it:
 
-* ``independent`` without the denoiser (crackle before issue 8) at 16 ... 256 spp;
-* ``multijitter`` without the denoiser at 16 ... 256 spp;
+* ``independent`` without the denoiser and without the clamp (crackle before issue 8), and with
+  the clamp, at 16 ... 256 spp, and on by doubling (up to 1024) until it reaches the target;
+* ``multijitter`` without the denoiser at 16 ... 256 spp (also extended);
 * ``multijitter`` with the denoiser at 4 ... 64 spp, with each normal variant for the guide.
+
+The ``spp`` column is the count the sampler took (multijitter rounds 32 up to 35).
 
 Per setting: seconds (render plus denoise, the kernel compiled beforehand), RMSE, mean LDR-FLIP
 of the clamped linear image (the reference's fixed view: exposure 0), fireflies (pixels with a
@@ -36,6 +39,8 @@ REPO = HERE.parent.parent
 sys.path.insert(0, str(REPO))
 
 TARGET_FLIP = 0.04
+#: The most samples a baseline without a denoiser is extended to while it has not reached the target.
+EXTEND_LIMIT = 1024
 #: The auxiliary normal the renderer uses by default (see pipeline.render.mitsuba_backend).
 DEFAULT_NORMAL = "chain"
 
@@ -66,8 +71,9 @@ def crack_contrast(image: np.ndarray, mask: np.ndarray) -> float:
 
 
 def render_frame(scene, frame: int, layers: tuple[str, ...], variant: str, seed: int, denoised: bool,
-                 normal_mode: str = "chain", timed: bool = True) -> tuple[np.ndarray, dict, float]:
-    """``(h, w, 3)`` image (denoised when asked), its layers, and seconds (render + denoise).
+                 normal_mode: str = "chain", timed: bool = True) -> tuple[np.ndarray, dict, float, int]:
+    """``(h, w, 3)`` image (denoised when asked), its layers, seconds (render + denoise) and the
+    sample count the sampler really took (multijitter rounds 32 up to 35).
 
     ``timed=False`` (references) renders once, without the untimed warm-up render."""
     from pipeline.render.denoise import denoise
@@ -80,7 +86,7 @@ def render_frame(scene, frame: int, layers: tuple[str, ...], variant: str, seed:
     if not timed:
         rendered = renderer.render(objects, scene.frame_time(frame), seed)
         renderer.close()
-        return rendered.beauty[..., :3], rendered.layers, rendered.seconds
+        return rendered.beauty[..., :3], rendered.layers, rendered.seconds, renderer.spp
     warm = renderer.render(objects, scene.frame_time(frame), seed + 1000)  # compile the kernels first: not timed
     if denoised:  # and load the denoiser's network
         denoise(warm.beauty[..., :3], warm.layers["albedo"], warm.layers["N"], scene.render.denoise_quality)
@@ -97,7 +103,7 @@ def render_frame(scene, frame: int, layers: tuple[str, ...], variant: str, seed:
             break
     seconds = min(timings)
     renderer.close()
-    return image, rendered.layers, seconds
+    return image, rendered.layers, seconds, renderer.spp
 
 
 def reference(scene, frame: int, variant: str, spp: int) -> tuple[np.ndarray, np.ndarray]:
@@ -116,8 +122,8 @@ def reference(scene, frame: int, variant: str, spp: int) -> tuple[np.ndarray, np
     # multijitter: unbiased (the benchmark's brightness column checks it) and less noisy than
     # independent at equal samples, so the reference's own noise floor is lower.
     independent = _scene_with(scene, sampler="multijitter", spp=spp, denoise=False)
-    first, layers, _ = render_frame(independent, frame, ("crack",), variant, 1, False, timed=False)
-    second, layers2, _ = render_frame(independent, frame, ("crack",), variant, 2, False, timed=False)
+    first, layers, _, _ = render_frame(independent, frame, ("crack",), variant, 1, False, timed=False)
+    second, layers2, _, _ = render_frame(independent, frame, ("crack",), variant, 2, False, timed=False)
     image = 0.5 * (first + second)
     mask = 0.5 * (layers["crack"] + layers2["crack"])[..., 0]
     write_exr(path, {"beauty": np.concatenate([image, np.ones(image.shape[:2] + (1,), np.float32)], -1),
@@ -148,32 +154,39 @@ def main(targets: list[tuple[Path, int]], reference_spp: int, quick: bool, modes
         ref_image, ref_mask = reference(scene, frame, variant, reference_spp)
         ref_contrast = crack_contrast(ref_image, ref_mask)
         ref_mean = float(ref_image.mean())
-        settings = []
         counts = (16, 64, 256) if quick else (16, 32, 64, 128, 256)
-        settings += [("independent,no-clamp", "independent", s, False, "chain", "high", 0.0) for s in counts]
-        settings += [("independent", "independent", s, False, "chain") for s in counts]
-        settings += [("multijitter", "multijitter", s, False, "chain") for s in counts]
+        denoised_counts = (4, 16) if quick else (4, 8, 16, 24, 32, 64)
+        # (label, sampler, denoised, normal, quality, clamp, counts); the samplers without a
+        # denoiser go on doubling past the last count until they reach the target (up to
+        # EXTEND_LIMIT): "today's" time is then measured, not extrapolated.
+        modes_run = [("independent,no-clamp", "independent", False, "chain", "high", 0.0, counts),
+                     ("independent", "independent", False, "chain", "high", scene.render.clamp, counts),
+                     ("multijitter", "multijitter", False, "chain", "high", scene.render.clamp, counts)]
         for quality in ("high", "fast"):
             for mode in ("chain", "first"):
-                settings += [(f"multijitter+oidn({mode},{quality})", "multijitter", s, True, mode, quality)
-                             for s in ((4, 16) if quick else (4, 8, 16, 32, 64))]
+                modes_run.append((f"multijitter+oidn({mode},{quality})", "multijitter", True, mode, quality,
+                                  scene.render.clamp, denoised_counts))
         if modes:
-            settings = [setting for setting in settings if setting[0] in modes]
+            modes_run = [setting for setting in modes_run if setting[0] in modes]
         rows = []
-        for label, sampler, spp, denoised, normal_mode, *options in settings:
-            quality = options[0] if options else "high"
-            clamp = options[1] if len(options) > 1 else scene.render.clamp
-            test_scene = _scene_with(scene, sampler=sampler, spp=spp, denoise=denoised, denoise_quality=quality, clamp=clamp)
-            layers = ("albedo", "N") if denoised else ()
-            image, _, seconds = render_frame(test_scene, frame, layers, variant, 7, denoised, normal_mode)
-            flip, error_map = flip_ldr(ref_image, image)
-            row = {"scene": scene.name, "frame": frame, "mode": label, "spp": spp, "seconds": round(seconds, 3),
-                   "flip": round(flip, 4), "rmse": round(float(np.sqrt(np.mean((image - ref_image) ** 2))), 5),
-                   "fireflies": int(np.sum(error_map > 0.5)),
-                   "crack_contrast_kept": round(crack_contrast(image, ref_mask) / ref_contrast, 3) if ref_contrast else None,
-                   "brightness_vs_reference": round(float(image.mean()) / ref_mean, 4)}
-            rows.append(row)
-            print(json.dumps(row), flush=True)
+        for label, sampler, denoised, normal_mode, quality, clamp, mode_counts in modes_run:
+            mode_counts = list(mode_counts)
+            while mode_counts:
+                spp = mode_counts.pop(0)
+                test_scene = _scene_with(scene, sampler=sampler, spp=spp, denoise=denoised, denoise_quality=quality,
+                                         clamp=clamp)
+                layers = ("albedo", "N") if denoised else ()
+                image, _, seconds, taken = render_frame(test_scene, frame, layers, variant, 7, denoised, normal_mode)
+                flip, error_map = flip_ldr(ref_image, image)
+                row = {"scene": scene.name, "frame": frame, "mode": label, "spp": taken, "seconds": round(seconds, 3),
+                       "flip": round(flip, 4), "rmse": round(float(np.sqrt(np.mean((image - ref_image) ** 2))), 5),
+                       "fireflies": int(np.sum(error_map > 0.5)),
+                       "crack_contrast_kept": round(crack_contrast(image, ref_mask) / ref_contrast, 3) if ref_contrast else None,
+                       "brightness_vs_reference": round(float(image.mean()) / ref_mean, 4)}
+                rows.append(row)
+                print(json.dumps(row), flush=True)
+                if not mode_counts and not denoised and flip > TARGET_FLIP and 2 * spp <= EXTEND_LIMIT:
+                    mode_counts.append(2 * spp)
         by_mode: dict[str, list[dict]] = {}
         for row in rows:
             by_mode.setdefault(row["mode"], []).append(row)
