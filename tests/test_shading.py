@@ -122,6 +122,10 @@ def test_the_chessboard_has_eight_by_eight_squares() -> None:
     board = procedural.chessboard(64, 1, (0.9, 0.9, 0.9)).mean(axis=-1)
     light = board[4::8, 4::8] > 0.5  # the squares' centres
     assert light.shape == (8, 8) and np.array_equal(light, (np.add.outer(np.arange(8), np.arange(8)) % 2 == 0))
+    # Dark squares are black marble (light veins on near black), not grey: a tenth of the light ones.
+    row, column = np.mgrid[0:64, 0:64] // 8
+    dark = (row + column) % 2 == 1
+    assert np.median(board[dark]) < 0.1 * np.median(board[~dark])
 
 
 def test_the_studio_environment() -> None:

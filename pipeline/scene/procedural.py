@@ -53,10 +53,13 @@ def marble(size: int, seed: int, color: tuple[float, float, float], veins: int =
 
 def chessboard(size: int, seed: int, color: tuple[float, float, float], squares: int = 8) -> np.ndarray:
     """A tiling chessboard of marble ``(size, size, 3)`` float32, linear RGB: ``squares`` x ``squares``
-    squares (an even count, so the tile repeats), light ones of ``color``, dark ones of a third of it,
-    each veined (the paper's Fig. 16: a marble chessboard)."""
+    squares (an even count, so the tile repeats), light ones of ``color`` with dark veins, dark ones
+    near black (5 % of ``color``) with light veins, as black marble has (the paper's Fig. 16: a
+    marble chessboard)."""
     light = marble(size, seed, color)
-    dark = marble(size, seed + 7, tuple(0.3 * c for c in color), contrast=0.5)
+    # The veins of a white marble of another seed, turned light on black: 1 on a vein, 0 between.
+    veins = (1.0 - marble(size, seed + 7, (1.0, 1.0, 1.0), contrast=0.6)[..., :1]) / 0.6
+    dark = np.array(color) * (0.05 + 0.3 * np.clip(veins, 0.0, 1.0))
     y, x = np.mgrid[0:size, 0:size] * squares // size
     return np.where(((x + y) % 2 == 0)[..., None], light, dark).astype(np.float32)
 
