@@ -569,3 +569,25 @@ def test_mis_wound_faces_blames_the_fewest() -> None:
     faces[[2, 7]] = faces[[2, 7]][:, ::-1]
     assert mis_wound_faces(faces).tolist() == [2, 7]
     assert mis_wound_faces(box.faces[:, ::-1]).tolist() == []  # all inside out is consistent (turned on load)
+
+
+@pytest.mark.parametrize("width", [0.02, 0.08])
+def test_a_crack_width_makes_the_widest_section_that_wide(width: float) -> None:
+    """``width`` (world units) scales every profile across, not down: lookdev widens a crack that
+    is thinner than a pixel without a new template."""
+    from pipeline.stages.cracking import prepare_crack
+
+    cube = load_mesh(DATA / "cube.off").mesh
+
+    def carved(width: float | None):
+        spec = CrackSpec("stone/branching", None, at=(0.0, 0.0, 1.0), ray=None, toward=(1.0, 0.0, 0.0), depth=0.1, width=width)
+        crack = prepare_crack(cube, spec, Atlas(ATLAS_ROOT))
+        return crack.volume_at(crack.timing.end_time + 1.0)
+
+    plain, wide = carved(None), carved(width)
+    widest = max(float(np.ptp(chain.sections[..., 0], axis=1).max()) for chain in wide.chains)
+    assert widest == pytest.approx(width, rel=1e-9)
+    # Depth is the depth field's: the deepest section moves only by its lid's clearance.
+    deepest = max(float(chain.sections[..., 1].max()) for chain in wide.chains)
+    assert deepest == pytest.approx(max(float(chain.sections[..., 1].max()) for chain in plain.chains), rel=0.05)
+    assert (wide.volume() > plain.volume()) == (widest > max(float(np.ptp(c.sections[..., 0], axis=1).max()) for c in plain.chains))

@@ -71,6 +71,7 @@ BAD_SCENES = {
     "bad_crease_angle.toml": "objects[0].crease_angle: must be a finite number >= 0 and <= 180, got 270",
     # issue 10: bounded work, every bad input a clear error naming its field
     "huge_crack_scale.toml": "objects[0].cracks[0].scale: the crack is far larger than its object",
+    "negative_crack_width.toml": "objects[0].cracks[0].width: must be a finite number > 0",
     "toward_along_normal.toml": "objects[0].cracks[0].toward: toward [0.0, 0.0, 1.0] is zero or along the surface normal",
     "edits_not_a_list.toml": "objects[0].cracks[0].edits: must be a list of { node, delay, growth_scale } tables, got 5",
     "version_true.toml": "version: must be 1 (the only scene version this crackle reads), got True",

@@ -150,8 +150,15 @@ class CrackTemplate:
 
     def with_depth_scaled(self, factor: float) -> CrackTemplate:
         """The template with every profile's depth (``v``) multiplied by ``factor`` > 0."""
+        return self._with_profiles_scaled(1.0, factor)
+
+    def with_width_scaled(self, factor: float) -> CrackTemplate:
+        """The template with every profile's width (``u``) multiplied by ``factor`` > 0."""
+        return self._with_profiles_scaled(factor, 1.0)
+
+    def _with_profiles_scaled(self, across: float, down: float) -> CrackTemplate:
         scaled = tuple(
-            NodeProfiles(p.ways, tuple(c if c.is_point else ProfileCurve._trusted(c.points * [1.0, factor], c.closed, c.corners)
+            NodeProfiles(p.ways, tuple(c if c.is_point else ProfileCurve._trusted(c.points * [across, down], c.closed, c.corners)
                                        for c in p.curves))
             for p in self.profiles)
         return CrackTemplate(self.name, self.material, self.pattern, scaled, self.description, self.synthesis)

@@ -71,7 +71,7 @@ OBJECT_KEYS = ("name", "mesh", "primitive", "size", "translate", "rotate", "scal
                "smooth", "crease_angle")
 MATERIAL_KEYS = ("type", "color", "roughness", "ior", "frosted", "tint", "tint_distance", "texture", "two_sided")
 TEXTURE_KEYS = ("type", "file", "scale", "seed", "resolution")
-CRACK_KEYS = ("template", "template_file", "at", "ray", "toward", "scale", "depth", "seed", "speed", "growth_time",
+CRACK_KEYS = ("template", "template_file", "at", "ray", "toward", "scale", "depth", "width", "seed", "speed", "growth_time",
               "start_time", "carrier", "edits")
 EDIT_KEYS = ("node", "delay", "growth_scale")
 #: Full-frame sensor width (mm) for converting f-numbers to aperture radii.
@@ -573,7 +573,7 @@ def _cracks(items: Any, where: str, path: Path, problems: Problems, atlas: Atlas
         ray = check.vector(problems, f"{at_where}.ray", ray, 6) if ray is not None else None
         toward = check.vector(problems, f"{at_where}.toward", item.get("toward"), nonzero=True)
         values: dict[str, Any] = {}
-        for key in ("scale", "depth", "speed", "growth_time"):
+        for key in ("scale", "depth", "width", "speed", "growth_time"):
             values[key] = check.get(problems, at_where, item, key, check.number, None, above=0)
         start_time = check.get(problems, at_where, item, "start_time", check.number, None)
         carrier = check.get(problems, at_where, item, "carrier", check.boolean, False)
@@ -598,6 +598,7 @@ def _cracks(items: Any, where: str, path: Path, problems: Problems, atlas: Atlas
             edits.append(TimingEdit(node, 0.0 if delay is None else delay, 1.0 if growth is None else growth))
         if toward and (at or ray) and (template or template_file):
             cracks.append(CrackSpec(template, file_path, at, ray, toward, values["scale"], seed, values["speed"],
-                                    values["growth_time"], None if start_time is None else float(start_time), carrier, tuple(edits), values["depth"]))
+                                    values["growth_time"], None if start_time is None else float(start_time), carrier, tuple(edits), values["depth"],
+                                    values["width"]))
     return tuple(cracks)
 

@@ -295,6 +295,8 @@ class CrackSpec:
     carrier: bool = False
     edits: tuple[TimingEdit, ...] = ()
     depth: float | None = None
+    #: Make the widest cross section this wide (world units): lookdev widens a crack without a new template.
+    width: float | None = None
     #: Adaptive resampling of the skeleton (Section 3.4); only ``crackle carve --no-resample`` turns it off.
     resample: bool = True
 

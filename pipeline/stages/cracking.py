@@ -337,7 +337,7 @@ def prepare_crack(mesh: SurfaceMesh, spec: CrackSpec, atlas: Atlas, to_object: n
 
     Raises:
         CrackSetupError: with ``field`` the input that caused it (``template``, ``seed``, ``at``,
-            ``ray``, ``scale``, ``depth``, ``speed``, ``start_time``, ``edits``, ``carrier``, ``toward``).
+            ``ray``, ``scale``, ``depth``, ``width``, ``speed``, ``start_time``, ``edits``, ``carrier``, ``toward``).
     """
     to_object = np.eye(4) if to_object is None else np.asarray(to_object, dtype=float)
     linear = to_object[:3, :3]
@@ -364,6 +364,11 @@ def prepare_crack(mesh: SurfaceMesh, spec: CrackSpec, atlas: Atlas, to_object: n
             # Deepest cross section (at the root) made ``depth`` deep, in world units.
             root_depth = max(c.depth for c in template.profiles[0].curves) * scale
             template = template.with_depth_scaled(spec.depth / object_scale / root_depth)
+        field = "width"
+        if spec.width:
+            # Widest cross section (at the root) made ``width`` wide, in world units.
+            root_width = max(c.width for c in template.profiles[0].curves) * scale
+            template = template.with_width_scaled(spec.width / object_scale / root_width)
         timing = crack_timing(template, spec, scale, object_scale)
         field = "carrier"
         surface, start = mesh, anchor
