@@ -584,10 +584,14 @@ def test_a_crack_width_makes_the_widest_section_that_wide(width: float) -> None:
         crack = prepare_crack(cube, spec, Atlas(ATLAS_ROOT))
         return crack.volume_at(crack.timing.end_time + 1.0)
 
+    def widest(volume) -> float:
+        return max(float(np.ptp(chain.sections[..., 0], axis=1).max()) for chain in volume.chains)
+
+    def deepest(volume) -> float:
+        return max(float(chain.sections[..., 1].max()) for chain in volume.chains)
+
     plain, wide = carved(None), carved(width)
-    widest = max(float(np.ptp(chain.sections[..., 0], axis=1).max()) for chain in wide.chains)
-    assert widest == pytest.approx(width, rel=1e-9)
+    assert widest(wide) == pytest.approx(width, rel=1e-9)
     # Depth is the depth field's: the deepest section moves only by its lid's clearance.
-    deepest = max(float(chain.sections[..., 1].max()) for chain in wide.chains)
-    assert deepest == pytest.approx(max(float(chain.sections[..., 1].max()) for chain in plain.chains), rel=0.05)
-    assert (wide.volume() > plain.volume()) == (widest > max(float(np.ptp(c.sections[..., 0], axis=1).max()) for c in plain.chains))
+    assert deepest(wide) == pytest.approx(deepest(plain), rel=0.05)
+    assert (wide.volume() > plain.volume()) == (widest(wide) > widest(plain))

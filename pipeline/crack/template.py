@@ -148,15 +148,9 @@ class CrackTemplate:
         arc = self.pattern.arcs[arc_index]
         return self.profiles[arc.tail].leaving_to(arc.head), self.profiles[arc.head].arriving_from(arc.tail)
 
-    def with_depth_scaled(self, factor: float) -> CrackTemplate:
-        """The template with every profile's depth (``v``) multiplied by ``factor`` > 0."""
-        return self._with_profiles_scaled(1.0, factor)
-
-    def with_width_scaled(self, factor: float) -> CrackTemplate:
-        """The template with every profile's width (``u``) multiplied by ``factor`` > 0."""
-        return self._with_profiles_scaled(factor, 1.0)
-
-    def _with_profiles_scaled(self, across: float, down: float) -> CrackTemplate:
+    def with_profiles_scaled(self, across: float = 1.0, down: float = 1.0) -> CrackTemplate:
+        """The template with every profile's width (``u``) multiplied by ``across`` > 0 and its
+        depth (``v``) by ``down`` > 0."""
         scaled = tuple(
             NodeProfiles(p.ways, tuple(c if c.is_point else ProfileCurve._trusted(c.points * [across, down], c.closed, c.corners)
                                        for c in p.curves))

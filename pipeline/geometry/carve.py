@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import manifold3d
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from pipeline.errors import CrackleError
@@ -139,9 +141,6 @@ def weld_report(vertices: np.ndarray, faces: np.ndarray, tolerance: float) -> We
 
 def _weld_labels(vertices: np.ndarray, tolerance: float) -> np.ndarray:
     """``(n,)`` one label per group of vertices chained by distances below ``tolerance``."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
     pairs = cKDTree(vertices).query_pairs(tolerance, output_type="ndarray")
     if len(pairs) == 0:
         return np.arange(len(vertices))

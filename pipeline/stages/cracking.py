@@ -360,15 +360,13 @@ def prepare_crack(mesh: SurfaceMesh, spec: CrackSpec, atlas: Atlas, to_object: n
         if span:
             raise MeshError(span + (" (in world units: divide by the object's scale)" if object_scale != 1.0 else ""))
         field = "depth"
-        if spec.depth:
-            # Deepest cross section (at the root) made ``depth`` deep, in world units.
-            root_depth = max(c.depth for c in template.profiles[0].curves) * scale
-            template = template.with_depth_scaled(spec.depth / object_scale / root_depth)
-        field = "width"
-        if spec.width:
-            # Widest cross section (at the root) made ``width`` wide, in world units.
-            root_width = max(c.width for c in template.profiles[0].curves) * scale
-            template = template.with_width_scaled(spec.width / object_scale / root_width)
+        if spec.depth or spec.width:
+            # The deepest and widest cross section (at the root) made ``depth`` deep and ``width``
+            # wide, in world units.
+            root = template.profiles[0].curves
+            down = spec.depth / object_scale / (max(c.depth for c in root) * scale) if spec.depth else 1.0
+            across = spec.width / object_scale / (max(c.width for c in root) * scale) if spec.width else 1.0
+            template = template.with_profiles_scaled(across, down)
         timing = crack_timing(template, spec, scale, object_scale)
         field = "carrier"
         surface, start = mesh, anchor
