@@ -315,22 +315,26 @@ def property_mesh(name: str) -> SurfaceMesh:
     return PROPERTY_MESHES[name]
 
 
-#: Known defect (issue 9, still open): thin deep sections (glass/star's blades are about 1000 times
-#: deeper than wide; clay/mud's many short pieces) swept over the sharp creases of CAD meshes still
-#: cross themselves (measured at the top anchor: glass/star 115 crossing pairs on the cube, 53 on
-#: the eight, 193 on knot1; clay/mud 1 on the eight). They are xfail(strict) below, so a fix shows
-#: up as XPASS.
-KNOWN_CROSSING = {("cube", "glass/star"), ("eight", "glass/star"), ("knot1", "glass/star"), ("fandisk", "glass/star"),
-                  ("eight", "clay/mud")}
-#: The cheapest of them, run as strict xfails (each takes 10-40 s on two cores).
-KNOWN_CROSSING_TESTED = [("cube", "glass/star")]
-#: The property holds (as far as measured) on smooth meshes; on the CAD and knot meshes hypothesis
-#: still finds crossings beyond the known cases above (e.g. knot1, clay/mud, seed 280, at vertex
-#: 5945), so they are left out of the property until issue 9's remaining sweep defect is fixed.
-SMOOTH = ("sphere", "torus")
+#: Thin deep sections over the sharp creases of CAD meshes (glass/star's blades are about 300
+#: times deeper than wide), at the top anchor. They used to cross themselves (glass/star: 115
+#: crossing pairs on the cube, 53 on the eight, 193 on knot1, 9 on the fandisk): the profile
+#: resampling cut the rectangle's corners into 1-degree slivers, cut pieces kept frames carried
+#: over the turn, the walk left zero-length pieces round the cube's corner and junction trims
+#: compared skeleton points, not spines. Two of them run here (each takes 15-30 s on two cores).
+CREASED_CASES = [("cube", "glass/star"), ("knot1", "glass/star")]
+#: Still known (issue 9): one crossing pair inside a junction union that manifold3d made from
+#: valid tubes (a 6e-6 sliver against a neighbour) on the fandisk with glass/star, and one on the
+#: eight with clay/mud. Strict, so a fix shows up as XPASS.
+KNOWN_CROSSING = {("fandisk", "glass/star"), ("eight", "clay/mud")}
+KNOWN_CROSSING_TESTED = [("fandisk", "glass/star")]
+#: The property runs on every property mesh, creased ones too (28 random cases on the cube, the
+#: eight, knot1 and the fandisk: 27 valid, the 28th clay/mud's many short pieces, one crossing
+#: inside a manifold3d union of valid tubes, as above), but for clay/mud on creased meshes.
+CREASED = ("cube", "eight", "knot1", "fandisk")
 #: glass/pan (the pan glass's 6,670-node star, ~30 s a carve) is measured by its scene, not sampled here.
 STRESS_TEMPLATES = {"glass/pan"}
-PROPERTY_CASES = sorted((name, key) for name in SMOOTH for key in Atlas(ATLAS_ROOT).keys() if key not in STRESS_TEMPLATES)
+PROPERTY_CASES = sorted((name, key) for name in PROPERTY_MESHES for key in Atlas(ATLAS_ROOT).keys()
+                        if key not in STRESS_TEMPLATES and not (name in CREASED and key == "clay/mud"))
 
 
 # Derandomized: the same examples on every run, so CI is repeatable (random exploration happens
@@ -355,14 +359,25 @@ def test_carving_volumes_are_valid_and_remove_exactly_object_and_cutter(
     assert_carves_exactly(mesh, result)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 9: thin sections over sharp creases still cross themselves")
-@pytest.mark.parametrize("case", KNOWN_CROSSING_TESTED)
-def test_known_crossings_on_creased_meshes(case: tuple[str, str], shipped_templates: dict) -> None:
+def creased_crack(case: tuple[str, str], templates: dict):
     name, key = case
     mesh = property_mesh(name)
     top = mesh.vertices[np.argmax(mesh.vertices[:, 2])]
-    result = crack_mesh(mesh, shipped_templates[key], anchor_at(mesh, top), np.array([1.0, 0.2, 0.1]), DEFAULT_SCALE * mesh.scale)
-    assert crossing_pairs(result.volume.vertices, result.volume.faces, result.volume.parts).valid
+    return crack_mesh(mesh, templates[key], anchor_at(mesh, top), np.array([1.0, 0.2, 0.1]), DEFAULT_SCALE * mesh.scale)
+
+
+@pytest.mark.parametrize("case", CREASED_CASES)
+def test_thin_sections_over_creases_do_not_cross(case: tuple[str, str], shipped_templates: dict) -> None:
+    volume = creased_crack(case, shipped_templates).volume
+    report = crossing_pairs(volume.vertices, volume.faces, volume.parts)
+    assert report.valid, report.summary()
+
+
+@pytest.mark.xfail(strict=True, reason="issue 9: one crossing inside a junction union manifold3d made from valid tubes")
+@pytest.mark.parametrize("case", KNOWN_CROSSING_TESTED)
+def test_known_crossings_on_creased_meshes(case: tuple[str, str], shipped_templates: dict) -> None:
+    volume = creased_crack(case, shipped_templates).volume
+    assert crossing_pairs(volume.vertices, volume.faces, volume.parts).valid
 
 
 def opened_share(result) -> float:

@@ -115,6 +115,32 @@ def test_polygon_is_simple_detects_a_bow_tie() -> None:
     assert polygon_is_simple(np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]), closed=True)
 
 
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(width=st.floats(1e-6, 1.0), height=st.floats(1e-3, 10.0), count=st.integers(4, 64))
+def test_resampling_keeps_every_corner_of_a_thin_rectangle(width: float, height: float, count: int) -> None:
+    # Evenly spaced samples miss a thin rectangle's short sides: its ring then ends in 1-degree
+    # slivers that a twisting sweep folds over. Corners are samples, so the ends stay square.
+    rectangle = ProfileCurve(np.array([[-width, -0.1 * height], [width, -0.1 * height], [width, height], [-width, height]]),
+                             closed=True, corners=(0, 1, 2, 3))
+    samples = rectangle.resample(count)
+    for corner in rectangle.points:
+        assert np.min(np.linalg.norm(samples - corner, axis=1)) <= 1e-12 * height
+    assert polygon_is_simple(samples, closed=True)
+    steps = np.linalg.norm(samples - np.roll(samples, 1, axis=0), axis=1)
+    assert steps.min() > 0.0
+
+
+def test_resampling_with_kept_vertices_spreads_the_rest_evenly() -> None:
+    polyline = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 3.0]])
+    samples = resample_polyline(polyline, 5, closed=False, keep=(1,))
+    np.testing.assert_allclose(samples, [[0, 0], [1, 0], [1, 1], [1, 2], [1, 3]])
+    # More stretches than steps: the kept vertices are given up for even spacing.
+    np.testing.assert_allclose(resample_polyline(polyline, 2, closed=False, keep=(1,)), [[0, 0], [1, 3]])
+    # Without kept vertices the samples are the even ones, bit for bit.
+    np.testing.assert_array_equal(resample_polyline(polyline, 7, closed=True, keep=()),
+                                  resample_polyline(polyline, 7, closed=True))
+
+
 def test_resample_polyline_of_a_point_repeats_it() -> None:
     np.testing.assert_array_equal(resample_polyline(np.array([[1.0, 2.0], [1.0, 2.0]]), 3, closed=False), [[1.0, 2.0]] * 3)
 

@@ -292,8 +292,8 @@ def put_back(earlier, later) -> float:
     return max((solid_of(later.vertices, later.faces) - solid_of(earlier.vertices, earlier.faces)).volume(), 0.0)
 
 
-#: Every mesh with every template, but the known defect of issue 9 (glass/star's blades cross
-#: themselves on the eight's creases: a Boolean on a self-crossing cutter is not reliable).
+#: Every mesh with every template, but the known defects of issue 9 (one crossing pair in a
+#: junction union of clay/mud on the eight: a Boolean on a self-crossing cutter is not reliable).
 GROWTH_CASES = sorted((name, key) for name in GROWTH_MESHES for key in Atlas(ATLAS_ROOT).keys()
                       if (name, key) not in KNOWN_CROSSING and key not in STRESS_TEMPLATES)
 

@@ -12,9 +12,10 @@ from pipeline.crack.pattern import Arc, CrackPattern
 from pipeline.crack.profile import ProfileCurve
 from pipeline.crack.template import CrackTemplate, NodeProfiles
 from pipeline.geometry.skeleton import anchor_at, map_pattern
-from pipeline.geometry.carving_volume import _unclosed_parts, carving_volume
+from pipeline.geometry.carving_volume import DEGENERATE_SHARE, _End, _trim_distance, _unclosed_parts, carving_volume, contracted
 from pipeline.geometry.solid_check import crossing_pairs
 from pipeline.geometry.volume import (
+    Chain,
     build_chains,
     chain_tube,
     folded_segments,
@@ -154,3 +155,39 @@ def test_the_sweep_cache_reuses_unchanged_chains_and_forgets_old_ones(shipped_te
     cache.next_frame()
     cache.next_frame()
     assert len(cache) == 0
+
+
+def straight_chain(start: int, end: int, heading: np.ndarray, length: float, normal: np.ndarray, width: float = 2e-3,
+                   depth: float = 0.3, rings: int = 11, origin: np.ndarray | None = None) -> Chain:
+    """A straight chain of a thin blade (``width`` x ``depth``) from ``origin`` along ``heading``."""
+    origin = np.zeros(3) if origin is None else origin
+    s = np.linspace(0.0, length, rings)[:, None]
+    blade = np.array([[-width / 2, -0.01], [width / 2, -0.01], [width / 2, depth], [-width / 2, depth]])
+    return Chain(origin + s * heading, np.tile(normal, (rings, 1)), np.tile(heading, (rings, 1)),
+                 np.tile(blade, (rings, 1, 1)), start=start, end=end)
+
+
+def test_chains_of_no_length_are_dropped_and_their_nodes_joined() -> None:
+    x, z = np.array([1.0, 0, 0]), np.array([0, 0, 1.0])
+    arriving = straight_chain(3, 100, x, 1.0, z)
+    # A section turning in place (the walk round a cube's corner): far shorter than it is wide.
+    turning = straight_chain(100, 200, x, 1e-4 * DEGENERATE_SHARE, z, origin=np.array([1.0, 0, 0]))
+    leaving = straight_chain(200, 7, x, 1.0, z, origin=np.array([1.0, 0, 0]))
+    at_boundary = straight_chain(7, -1, x, 1e-9, z, origin=np.array([2.0, 0, 0]))
+    kept = contracted([arriving, turning, leaving, at_boundary])
+    assert [(c.start, c.end) for c in kept] == [(3, 100), (100, 7)]
+    assert contracted([arriving, leaving]) == [arriving, leaving]
+
+
+def test_tubes_that_lean_into_each_other_are_trimmed_where_their_depths_part() -> None:
+    # Two blades leave a node 3 degrees apart, one leaning 10 degrees towards the other: their
+    # skeletons part within a blade width or two, their deep edges only at the far end.
+    lean = np.radians(10.0)
+    along = np.array([1.0, 0, 0])
+    beside = np.array([np.cos(np.radians(3.0)), np.sin(np.radians(3.0)), 0.0])
+    leaning = straight_chain(0, 1, along, 1.0, np.array([0.0, -np.sin(lean), np.cos(lean)]))
+    upright = straight_chain(0, 2, beside, 1.0, np.array([0.0, 0.0, 1.0]))
+    assert _trim_distance([_End(0, True), _End(1, True)], [leaning, upright]) > 0.9
+    # Upright, the same two part where their widths (and the spines' spacing) let them.
+    upright_too = straight_chain(0, 1, along, 1.0, np.array([0.0, 0.0, 1.0]))
+    assert _trim_distance([_End(0, True), _End(1, True)], [upright_too, upright]) < 0.5

@@ -139,7 +139,8 @@ class ProfileCurve:
         return catmull_rom(self.points, self.closed, samples_per_segment, self.corners)
 
     def resample(self, count: int) -> np.ndarray:
-        """``count`` points spaced evenly by arc length along the spline: ``(count, 2)``.
+        """``count`` points spaced evenly by arc length along the spline between its corners,
+        which are samples themselves (when ``count`` allows): ``(count, 2)``.
 
         Starts at the first control point; an open profile ends at its last one, a closed one
         stops one step short of its start.
@@ -184,7 +185,11 @@ def _shape_is_simple(normalized_points: bytes, closed: bool, corners: tuple[int,
 @functools.lru_cache(maxsize=4096)
 def _unit_resample(normalized_points: bytes, closed: bool, corners: tuple[int, ...], count: int) -> np.ndarray:
     points = np.frombuffer(normalized_points, dtype=np.float64).reshape(-1, 2)
-    samples = resample_polyline(catmull_rom(points, closed, DENSE_SAMPLES_PER_SEGMENT, corners), count, closed)
+    # Corners are samples: resampled evenly round a thin rectangle, the samples miss its short
+    # sides and each end of the ring becomes a 1-degree sliver that any twist of the sweep folds
+    # over (glass blades on the eight: the wall and end strips crossed).
+    keep = tuple(int(c) * DENSE_SAMPLES_PER_SEGMENT for c in corners)
+    samples = resample_polyline(catmull_rom(points, closed, DENSE_SAMPLES_PER_SEGMENT, corners), count, closed, keep)
     samples.setflags(write=False)
     return samples
 
@@ -255,13 +260,18 @@ def catmull_rom(points: np.ndarray, closed: bool, samples_per_segment: int, corn
     return curve
 
 
-def resample_polyline(polyline: np.ndarray, count: int, closed: bool) -> np.ndarray:
-    """Points evenly spaced by arc length along a polyline.
+def resample_polyline(polyline: np.ndarray, count: int, closed: bool, keep: tuple[int, ...] = ()) -> np.ndarray:
+    """Points evenly spaced by arc length along a polyline, or along each stretch between the
+    vertices in ``keep``, which are then samples themselves.
 
     Args:
         polyline: ``(m, 2)`` vertices.
         count: number of points wanted.
         closed: treat the polyline as a loop (the closing edge counts, the start is not repeated).
+        keep: indices of vertices to sample exactly (a profile's corners). Each stretch between
+            two of them (and the start, and an open polyline's end) gets at least one step, the
+            rest go where the steps are longest; with fewer points than stretches, ``keep`` is
+            ignored.
 
     Returns:
         ``(count, 2)`` points.
@@ -272,10 +282,33 @@ def resample_polyline(polyline: np.ndarray, count: int, closed: bool) -> np.ndar
     total = cum[-1]
     if total == 0.0:
         return np.repeat(path[:1], count, axis=0)
-    targets = np.linspace(0.0, total, count, endpoint=not closed)
+    targets = _kept_targets(cum, count, closed, keep) if keep else None
+    if targets is None:
+        targets = np.linspace(0.0, total, count, endpoint=not closed)
     u = np.interp(targets, cum, path[:, 0])
     v = np.interp(targets, cum, path[:, 1])
     return np.column_stack([u, v])
+
+
+def _kept_targets(cum: np.ndarray, count: int, closed: bool, keep: tuple[int, ...]) -> np.ndarray | None:
+    """Arc-length positions ``(count,)`` for :func:`resample_polyline` with kept vertices, or None
+    when there are more stretches than steps."""
+    last = len(cum) - 1
+    marks = sorted({0, last} | {int(k) for k in keep if 0 <= int(k) <= last})
+    stops = cum[marks]
+    lengths = np.diff(stops)
+    steps = count if closed else count - 1
+    real = lengths > 0
+    if int(real.sum()) > steps:
+        return None
+    # Greedy: each further step to the stretch whose steps are longest (ties: the first).
+    shares = real.astype(np.int64)
+    for _ in range(steps - int(shares.sum())):
+        shares[int(np.argmax(np.where(real, lengths / np.maximum(shares, 1), -1.0)))] += 1
+    targets = [stops[j] + lengths[j] * np.arange(shares[j]) / shares[j] for j in range(len(lengths)) if shares[j]]
+    if not closed:
+        targets.append(stops[-1:])
+    return np.concatenate(targets)
 
 
 def polygon_is_simple(polygon: np.ndarray, closed: bool) -> bool:

@@ -6,15 +6,17 @@ of overlapping tubes is not a valid solid: a Boolean engine gives silently wrong
 the whole crack. Instead, at every n-ary node:
 
 * each chain end there is cut where its tube has left the others (the *trim distance*: the
-  smallest distance from the node beyond which no two tubes of the node come within their radii
-  of each other, with a margin); the part from the node to the cut is a *stub*, closed at the cut
-  by a flat cap, and at the node by its end volume;
+  smallest distance from the node beyond which no two tubes of the node come within their half
+  widths of each other, with a margin, measured between spines: top-to-bottom segments of the
+  sections, since tubes that lean differ most at depth); the part from the node to the cut is a
+  *stub*, closed at the cut by a flat cap, and at the node by its end volume;
 * the stubs of the node are united (a small Boolean: a few rings each) into a *junction solid*;
   its caps are removed, leaving open rings that are exactly the cut rings;
 * each chain's *body* (between its cuts, with end volumes at leaves) is glued to the junction
   solids at those rings: the same vertices, so the pieces share faces instead of overlapping.
 
-A chain too short to leave its junctions becomes part of them whole, merging their unions. The
+A chain too short to leave its junctions becomes part of them whole, merging their unions; a
+chain of (almost) no length is dropped and the nodes at its ends become one. The
 result is one closed mesh whose parts (bodies and junction solids) meet only at shared rings: it
 is checked (every edge shared by two faces, opposite ways) and, where gluing does not close it,
 the affected component falls back to the union of whole tubes. :func:`carving_volume` returns it
@@ -24,7 +26,7 @@ no part crosses itself or another.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import manifold3d
 import numpy as np
@@ -34,7 +36,7 @@ from pipeline.errors import CrackleError
 from pipeline.geometry.skeleton import Skeleton
 from pipeline.geometry.surface import distinct, signed_volume
 from pipeline.geometry.volume import (SECTION_POINTS, Chain, TubeMesh, _chain_of, chain_runs, end_kind, folded_segments,
-                                      VIRTUAL_NODES, refine_tilts, resample_chain, split_at_creases, split_at_sharp_turns, steady_frames, tube_mesh,
+                                      VIRTUAL_NODES, resample_chain, settle_tilts, split_at_creases, split_at_sharp_turns, steady_frames, tube_mesh,
                                       unfold_chain)
 
 #: Tubes of one node count as apart when their centres are this many times their radii apart.
@@ -162,12 +164,15 @@ def swept_chains(skeleton: Skeleton, template: CrackTemplate, scale: float, resa
             virtual += len(sides)
             pieces = []
             for side in sides:
-                smooth = steady_frames(resample_chain(side))
-                refined = refine_tilts(smooth)
-                if len(refined.points) > len(smooth.points):
-                    smooth = steady_frames(refined)  # frames carried again over the new, shorter steps
+                smooth = settle_tilts(steady_frames(resample_chain(side)))
                 cut = split_at_sharp_turns(smooth, virtual)
                 virtual += len(cut)
+                if len(cut) > 1:
+                    # A cut piece's end ring faces along its own last segment, not across the
+                    # turn: the frames carried over the turn then roll against it (measured on
+                    # the eight: 15 degrees in one segment of a 300:1 blade), so each piece's
+                    # frames are carried again from its own start.
+                    cut = [settle_tilts(steady_frames(piece)) for piece in cut]
                 pieces.extend(cut)
             unfolded = [unfold_chain(piece) for piece in pieces]
             pieces = [piece for piece, _ in unfolded]
@@ -179,7 +184,42 @@ def swept_chains(skeleton: Skeleton, template: CrackTemplate, scale: float, resa
         raw_folds, folds = raw_folds + chain_raw, folds + chain_folds
         if cache is not None:
             cache.put(key, (pieces, chain_raw, chain_folds, virtual - key[-1]))
-    return chains, raw_folds, folds
+    return contracted(chains), raw_folds, folds
+
+
+#: A chain shorter than this share of its widest section's radius is a section turning in place
+#: (its tube can only cross itself): it is dropped and its two end nodes become one.
+DEGENERATE_SHARE = 0.01
+
+
+def contracted(chains: list[Chain]) -> list[Chain]:
+    """``chains`` without those of (almost) no length, the nodes at their two ends identified.
+
+    On the cube's corner the walk steps round the vertex: pieces 3e-8 long between cuts, whose
+    sections (1.5e-4 across) turn 25 degrees over them, crossed themselves 72 times each. The
+    chains that met them there meet at the node that is left (the smaller key: a pattern node
+    before a cut's), so they still join in one junction.
+    """
+    short = {i for i, chain in enumerate(chains) if not chain.loop and len(chain.points) > 0 and
+             float(np.linalg.norm(np.diff(chain.points, axis=0), axis=1).sum()) < DEGENERATE_SHARE * float(chain.radii.max())}
+    if not short:
+        return chains
+    parent: dict[int, int] = {}
+
+    def find(key: int) -> int:
+        while parent.get(key, key) != key:
+            key = parent[key]
+        return key
+
+    for i in sorted(short):
+        a, b = chains[i].start, chains[i].end
+        if a >= 0 and b >= 0:  # (a negative key is a stop on an open boundary, shared by many)
+            ra, rb = find(a), find(b)
+            if ra != rb:
+                parent[max(ra, rb)] = min(ra, rb)
+    return [replace(chain, start=find(chain.start) if chain.start >= 0 else chain.start,
+                    end=find(chain.end) if chain.end >= 0 else chain.end)
+            for i, chain in enumerate(chains) if i not in short]
 
 
 # --- junctions -------------------------------------------------------------------------------------
@@ -207,18 +247,34 @@ def _end_samples(chain: Chain, at_start: bool) -> tuple[np.ndarray, np.ndarray, 
 
 def _trim_distance(ends: list[_End], chains: list[Chain]) -> float:
     """The smallest distance from the node beyond which no two of its tubes come within
-    :data:`SEPARATION` times their radii of each other."""
+    :data:`SEPARATION` times their half widths of each other.
+
+    Tubes are compared as spines (each ring's top to its bottom), not by their skeleton points:
+    tubes that leave a node side by side (a hairpin at a crease cut) lean into each other with
+    depth (measured on knot1: two glass blades 4 mm deep, 4 degrees apart, overlapped in 118
+    triangle pairs past a trim that kept their skeletons apart).
+    """
+    walked = [chains[end.chain] if end.at_start else chains[end.chain].reversed() for end in ends]
     samples = [_end_samples(chains[end.chain], end.at_start) for end in ends]
+    spines = [_spines(chain, along=True) for chain in walked]
     trim = 0.0
     for a in range(len(samples)):
         for b in range(a + 1, len(samples)):
             pa, da, ra = samples[a]
             pb, db, rb = samples[b]
-            gap = np.linalg.norm(pa[:, None, :] - pb[None, :, :], axis=2) - SEPARATION * (ra[:, None] + rb[None, :])
+            (ta, ba, ha, sa), (tb, bb, hb, sb) = spines[a], spines[b]
+            # Spines farther apart than their lengths and widths allow are apart: only the rest
+            # are measured exactly.
+            la, lb = np.linalg.norm(ta - ba, axis=1), np.linalg.norm(tb - bb, axis=1)
+            middle = np.linalg.norm(0.5 * (ta + ba)[:, None, :] - 0.5 * (tb + bb)[None, :, :], axis=2)
+            bound = 0.5 * (la[:, None] + lb[None, :]) + SEPARATION * (ha[:, None] + hb[None, :])
+            ia, ib = np.nonzero(middle < bound)
+            if len(ia) == 0:
+                continue
+            gap = _segment_distances(ta[ia], ba[ia], tb[ib], bb[ib]) - SEPARATION * (ha[ia] + hb[ib])
             close = gap < 0
             if close.any():
-                ia, ib = np.nonzero(close)
-                trim = max(trim, float(np.max(np.maximum(da[ia], db[ib]))))
+                trim = max(trim, float(np.max(np.maximum(sa[ia[close]], sb[ib[close]]))))
     # The end volume at the node reaches one radius beyond it: keep the bodies clear of it too.
     reach = max(float(s[2][0]) for s in samples)
     return trim + SEPARATION * reach
@@ -425,11 +481,12 @@ class _Piece:
 SPINES_PER_SEGMENT = 8
 
 
-def _spines(chain: Chain) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _spines(chain: Chain, along: bool = False) -> tuple[np.ndarray, ...]:
     """The tube as *spines*: segments from a ring's highest point to its deepest along the normal,
     at every ring and between rings (as many as make them no farther apart than the ring's width,
     up to :data:`SPINES_PER_SEGMENT`), each with the half width across plus half the spacing, so
-    that the tube lies within them: tops ``(s, 3)``, bottoms ``(s, 3)``, half widths ``(s,)``."""
+    that the tube lies within them: tops ``(s, 3)``, bottoms ``(s, 3)``, half widths ``(s,)``;
+    with ``along``, each spine's distance from the chain's start along it ``(s,)`` too."""
     sections = chain.sections
     top = chain.points - (sections[..., 1].min(axis=1))[:, None] * chain.normals
     bottom = chain.points - (sections[..., 1].max(axis=1))[:, None] * chain.normals
@@ -438,7 +495,7 @@ def _spines(chain: Chain) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     ends = half.copy()
     ends[1:-1] = 0.0
     if len(top) < 2:
-        return top, bottom, half + ends
+        return (top, bottom, half + ends) + ((np.zeros(len(top)),) if along else ())
     steps = np.linalg.norm(np.diff(chain.points, axis=0), axis=1)
     width = np.minimum(half[:-1], half[1:]) * 2.0
     count = np.clip(np.ceil(steps / np.maximum(width, 1e-300)), 1, SPINES_PER_SEGMENT).astype(np.int64)
@@ -449,7 +506,10 @@ def _spines(chain: Chain) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     spacing = np.append(steps[segment] / count[segment], 0.0)
     halves = np.append((1 - s[:, 0]) * half[segment] + s[:, 0] * half[segment + 1], half[-1])
     reach = np.append((1 - s[:, 0]) * ends[segment] + s[:, 0] * ends[segment + 1], ends[-1])
-    return tops, bottoms, halves + 0.5 * np.maximum(spacing, np.roll(spacing, 1)) + reach
+    widths = halves + 0.5 * np.maximum(spacing, np.roll(spacing, 1)) + reach
+    if along:
+        return tops, bottoms, widths, np.concatenate([[0.0], np.cumsum(spacing[:-1])])
+    return tops, bottoms, widths
 
 
 def _segment_distances(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:

@@ -704,6 +704,18 @@ def steady_frames(chain: Chain) -> Chain:
 MAX_TILT_STEPS = 32
 
 
+def _tilt_excess(chain: Chain) -> np.ndarray:
+    """``(k - 1,)`` per segment, how far its rings lean against each other across the section
+    (see :func:`refine_tilts`) as a multiple of half the section's width: above 1 the walls of a
+    thin section may cross between the rings."""
+    across = np.cross(chain.normals, chain.directions)
+    width = np.ptp(chain.sections[..., 0], axis=1)
+    reach = np.abs(chain.sections[..., 1]).max(axis=1)
+    lean = np.maximum(np.abs(np.einsum("ij,ij->i", chain.normals[1:], across[:-1])),
+                      np.abs(np.einsum("ij,ij->i", chain.normals[:-1], across[1:])))
+    return lean * np.maximum(reach[:-1], reach[1:]) / np.maximum(0.5 * np.minimum(width[:-1], width[1:]), 1e-300)
+
+
 def refine_tilts(chain: Chain) -> Chain:
     """Insert rings into segments where consecutive rings tilt against each other by more than
     half the section's width at its depth.
@@ -718,16 +730,27 @@ def refine_tilts(chain: Chain) -> Chain:
     count = len(chain.points)
     if count < 2:
         return chain
-    across = np.cross(chain.normals, chain.directions)
-    width = np.ptp(chain.sections[..., 0], axis=1)
-    reach = np.abs(chain.sections[..., 1]).max(axis=1)
-    lean = np.maximum(np.abs(np.einsum("ij,ij->i", chain.normals[1:], across[:-1])),
-                      np.abs(np.einsum("ij,ij->i", chain.normals[:-1], across[1:])))
-    excess = lean * np.maximum(reach[:-1], reach[1:]) / np.maximum(0.5 * np.minimum(width[:-1], width[1:]), 1e-300)
+    excess = _tilt_excess(chain)
     pieces = np.clip(np.ceil(np.sqrt(np.maximum(excess, 1.0))), 1, MAX_TILT_STEPS).astype(np.int64)
     if pieces.max() == 1:
         return chain
     return _subdivided(chain, pieces)
+
+
+#: Most rounds of :func:`settle_tilts`.
+TILT_ROUNDS = 2
+
+
+def settle_tilts(chain: Chain) -> Chain:
+    """:func:`refine_tilts` and :func:`steady_frames` in turn until no segment needs more rings
+    (or :data:`TILT_ROUNDS` rounds): carrying the frames again over the shorter steps changes
+    their roll, which can leave a segment that tilts too much once more."""
+    for _ in range(TILT_ROUNDS):
+        refined = refine_tilts(chain)
+        if len(refined.points) == len(chain.points):
+            break
+        chain = steady_frames(refined)  # frames carried again over the new, shorter steps
+    return chain
 
 
 def split_at_creases(chain: Chain, first_key: int) -> list[Chain]:
