@@ -30,6 +30,7 @@ from dataclasses import dataclass, field, replace
 
 import manifold3d
 import numpy as np
+from scipy.spatial import cKDTree
 
 from pipeline.crack.template import CrackTemplate
 from pipeline.errors import CrackleError
@@ -266,11 +267,13 @@ def _trim_distance(ends: list[_End], chains: list[Chain]) -> float:
             # Spines farther apart than their lengths and widths allow are apart: only the rest
             # are measured exactly.
             la, lb = np.linalg.norm(ta - ba, axis=1), np.linalg.norm(tb - bb, axis=1)
-            middle = np.linalg.norm(0.5 * (ta + ba)[:, None, :] - 0.5 * (tb + bb)[None, :, :], axis=2)
-            bound = 0.5 * (la[:, None] + lb[None, :]) + SEPARATION * (ha[:, None] + hb[None, :])
-            ia, ib = np.nonzero(middle < bound)
-            if len(ia) == 0:
+            reach_a, reach_b = 0.5 * la + SEPARATION * ha, 0.5 * lb + SEPARATION * hb
+            near = cKDTree(0.5 * (tb + bb)).query_ball_point(0.5 * (ta + ba), reach_a + float(reach_b.max()))
+            sizes = np.fromiter((len(n) for n in near), dtype=np.int64, count=len(near))
+            if sizes.sum() == 0:
                 continue
+            ia = np.repeat(np.arange(len(near)), sizes)
+            ib = np.fromiter((j for n in near for j in n), dtype=np.int64, count=int(sizes.sum()))
             gap = _segment_distances(ta[ia], ba[ia], tb[ib], bb[ib]) - SEPARATION * (ha[ia] + hb[ib])
             close = gap < 0
             if close.any():
@@ -530,8 +533,6 @@ def _conflicts(pieces: list[_Piece]) -> list[tuple[int, int]]:
     """Pairs of pieces whose tubes may touch without sharing a junction: two pieces conflict
     where spines of theirs (see :func:`_spines`) come within :data:`SEPARATION` times the sum of
     their half widths of each other."""
-    from scipy.spatial import cKDTree
-
     tops, bottoms, halves, owners = [], [], [], []
     for k, piece in enumerate(pieces):
         top, bottom, half = _spines(piece.chain)
