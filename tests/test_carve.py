@@ -393,12 +393,14 @@ def test_cracks_open_the_bunny_along_their_length(meshes: dict[str, SurfaceMesh]
     top = mesh.vertices[np.argmax(mesh.vertices[:, 2])]
     result = crack_mesh(mesh, shipped_templates[key], anchor_at(mesh, top), np.array([1.0, 0.2, 0.1]),
                         DEFAULT_SCALE * mesh.scale)
-    # Measured on a flat box, the same templates open 0.93-1.00 (junction corners are not rim).
-    assert opened_share(result) > 0.78
+    # Measured on a flat box, the same templates open 0.93-1.00 (junction corners are not rim);
+    # on the bunny 0.93-1.00 since lids are raised again for resampled segments (ice/impact was
+    # 0.82 before).
+    assert opened_share(result) > 0.9
     assert crossing_pairs(result.volume.vertices, result.volume.faces, result.volume.parts).valid
     carried = crack_mesh(mesh, shipped_templates[key], anchor_at(mesh, top), np.array([1.0, 0.2, 0.1]),
                          DEFAULT_SCALE * mesh.scale, carrier=True)
-    assert opened_share(carried) > 0.5  # mapped on the carrier, the crack still breaks the object's surface
+    assert opened_share(carried) > 0.85  # mapped on the carrier, the crack still breaks the object's surface
 
 
 def bumpy_sphere() -> SurfaceMesh:

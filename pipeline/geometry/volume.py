@@ -623,6 +623,11 @@ def resample_chain(chain: Chain) -> Chain:
         p, n, d, x, r, c, merged = _merge_pass(p, n, d, x, r, c)
         if not merged:
             break
+    # The lids were raised for the segments as mapped: merged vertices are farther apart, and a
+    # longer chord lies deeper under a curved surface, so they are raised again for these (never
+    # lowered). Measured on the bunny: ice/shatter's merged segments, 0.039 long, left most of
+    # their chains unopened under lids sized for 0.005.
+    x = _raised(x, surface_clearance(p, n, x), c[:, 1])
     merged_chain = replace(chain, points=p, normals=n, directions=d, sections=x, along=c[:, 0], levels=c[:, 1])
     # Splitting, all segments at once: the fewest equal pieces no longer than 2 (r_i + r_j).
     gaps = np.linalg.norm(np.diff(p, axis=0), axis=1)
