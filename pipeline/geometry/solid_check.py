@@ -84,9 +84,9 @@ def candidate_pairs(corners: np.ndarray, cell: float | None = None) -> np.ndarra
 
     Args:
         corners: ``(m, 3, 3)`` triangle corners.
-        cell: grid cell size (default: the median bounding-box extent; measured fastest on
-            carving volumes, whose long thin strips make larger cells crowded and smaller ones
-            long to fill).
+        cell: grid cell size (default: the cheapest of :data:`CELL_TRIALS` times the median
+            bounding-box extent; carving volumes' long thin strips make larger cells crowded
+            and smaller ones long to fill).
     """
     m = len(corners)
     if m < 2:
@@ -95,30 +95,17 @@ def candidate_pairs(corners: np.ndarray, cell: float | None = None) -> np.ndarra
     extent = float(np.max(high.max(axis=0) - low.min(axis=0)))
     tiny = 1e-12 * max(extent, 1e-300)
     low, high = low - tiny, high + tiny
-    if cell is None:
-        cell = float(np.median((high - low).max(axis=1)))
-    cell = max(cell, extent / 2048.0, 1e-300)
     origin = low.min(axis=0)
-    first = np.floor((low - origin) / cell).astype(np.int64)
-    last = np.floor((high - origin) / cell).astype(np.int64)
-    span = last - first + 1
-    count = span.prod(axis=1)
-    while int(count.sum()) > MAX_INCIDENCES:  # huge triangles among tiny ones: coarser cells
-        cell *= 2.0
-        first = np.floor((low - origin) / cell).astype(np.int64)
-        last = np.floor((high - origin) / cell).astype(np.int64)
-        span = last - first + 1
-        count = span.prod(axis=1)
-    triangle = np.repeat(np.arange(m), count)
-    offset = np.arange(len(triangle)) - np.repeat(np.cumsum(count) - count, count)
-    sy, sz = span[triangle, 1], span[triangle, 2]
-    cx = first[triangle, 0] + offset // (sy * sz)
-    cy = first[triangle, 1] + (offset // sz) % sy
-    cz = first[triangle, 2] + offset % sz
-    size = last.max(axis=0) + 2
-    key = (cx * size[1] + cy) * size[2] + cz
-    order = np.argsort(key, kind="stable")
-    key, triangle = key[order], triangle[order]
+    if cell is None:
+        # The cheapest of a few cell sizes about the median bounding-box extent, by the pairs its
+        # cells hold plus its incidences: which is fastest depends on the mesh (measured: half the
+        # median took 5.9 s against 14.6 s on the cube's glass/star cutter, the median 3.9 s
+        # against 9.5 s on the bunny's); every size finds the same pairs.
+        median = float(np.median((high - low).max(axis=1)))
+        trials = [_cell_grid(low, high, origin, max(median * f, extent / 2048.0, 1e-300)) for f in CELL_TRIALS]
+        key, triangle = min(trials, key=lambda grid: grid[2])[:2]
+    else:
+        key, triangle, _ = _cell_grid(low, high, origin, max(cell, extent / 2048.0, 1e-300))
     boundaries = np.flatnonzero(np.concatenate([[True], key[1:] != key[:-1], [True]]))
     group_size = np.diff(boundaries)
     group_start = boundaries[:-1]
@@ -134,12 +121,45 @@ def candidate_pairs(corners: np.ndarray, cell: float | None = None) -> np.ndarra
     left = np.repeat(member, after)
     right = left + 1 + (np.arange(len(left)) - np.repeat(np.cumsum(after) - after, after))
     a, b = triangle[left], triangle[right]
-    pairs = np.column_stack([np.minimum(a, b), np.maximum(a, b)])
-    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
-    pairs = distinct(pairs[:, 0] * m + pairs[:, 1])
-    pairs = np.column_stack([pairs // m, pairs % m])
-    overlap = np.all((low[pairs[:, 0]] <= high[pairs[:, 1]]) & (low[pairs[:, 1]] <= high[pairs[:, 0]]), axis=1)
-    return pairs[overlap]
+    # Boxes that do not overlap go first (most of a crowded cell's pairs), duplicates after.
+    keep = a != b
+    for axis in range(3):
+        keep &= (low[a, axis] <= high[b, axis]) & (low[b, axis] <= high[a, axis])
+    a, b = a[keep], b[keep]
+    pairs = distinct(np.minimum(a, b) * m + np.maximum(a, b))
+    return np.column_stack([pairs // m, pairs % m])
+
+
+#: Cell sizes tried by :func:`candidate_pairs`, as multiples of the median triangle extent.
+CELL_TRIALS = (0.5, 1.0, 2.0)
+
+
+def _cell_grid(low: np.ndarray, high: np.ndarray, origin: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray, int]:
+    """The (cell key, triangle) incidences of a uniform grid, sorted by key, and the work they
+    mean: incidences plus pairs within cells. Cells are coarsened until the incidences fit
+    :data:`MAX_INCIDENCES` (huge triangles among tiny ones)."""
+    first = np.floor((low - origin) / cell).astype(np.int64)
+    last = np.floor((high - origin) / cell).astype(np.int64)
+    span = last - first + 1
+    count = span.prod(axis=1)
+    while int(count.sum()) > MAX_INCIDENCES:
+        cell *= 2.0
+        first = np.floor((low - origin) / cell).astype(np.int64)
+        last = np.floor((high - origin) / cell).astype(np.int64)
+        span = last - first + 1
+        count = span.prod(axis=1)
+    triangle = np.repeat(np.arange(len(low)), count)
+    offset = np.arange(len(triangle)) - np.repeat(np.cumsum(count) - count, count)
+    sy, sz = span[triangle, 1], span[triangle, 2]
+    cx = first[triangle, 0] + offset // (sy * sz)
+    cy = first[triangle, 1] + (offset // sz) % sy
+    cz = first[triangle, 2] + offset % sz
+    size = last.max(axis=0) + 2
+    key = (cx * size[1] + cy) * size[2] + cz
+    order = np.argsort(key, kind="stable")
+    key, triangle = key[order], triangle[order]
+    groups = np.diff(np.flatnonzero(np.concatenate([[True], key[1:] != key[:-1], [True]])))
+    return key, triangle, int(len(key) + (groups * (groups - 1) // 2).sum())
 
 
 def _ranges(starts: np.ndarray, sizes: np.ndarray) -> np.ndarray:
