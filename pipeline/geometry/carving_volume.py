@@ -256,19 +256,18 @@ def _trim_distance(ends: list[_End], chains: list[Chain]) -> float:
     triangle pairs past a trim that kept their skeletons apart).
     """
     walked = [chains[end.chain] if end.at_start else chains[end.chain].reversed() for end in ends]
-    samples = [_end_samples(chains[end.chain], end.at_start) for end in ends]
+    # Per end, once: its spines, their middles and how far from its middle each may reach.
     spines = [_spines(chain, along=True) for chain in walked]
+    middles = [0.5 * (top + bottom) for top, bottom, _, _ in spines]
+    reaches = [0.5 * np.linalg.norm(top - bottom, axis=1) + SEPARATION * half for top, bottom, half, _ in spines]
+    trees = [cKDTree(middle) for middle in middles]
     trim = 0.0
-    for a in range(len(samples)):
-        for b in range(a + 1, len(samples)):
-            pa, da, ra = samples[a]
-            pb, db, rb = samples[b]
+    for a in range(len(walked)):
+        for b in range(a + 1, len(walked)):
             (ta, ba, ha, sa), (tb, bb, hb, sb) = spines[a], spines[b]
             # Spines farther apart than their lengths and widths allow are apart: only the rest
             # are measured exactly.
-            la, lb = np.linalg.norm(ta - ba, axis=1), np.linalg.norm(tb - bb, axis=1)
-            reach_a, reach_b = 0.5 * la + SEPARATION * ha, 0.5 * lb + SEPARATION * hb
-            near = cKDTree(0.5 * (tb + bb)).query_ball_point(0.5 * (ta + ba), reach_a + float(reach_b.max()))
+            near = trees[b].query_ball_point(middles[a], reaches[a] + float(reaches[b].max()))
             sizes = np.fromiter((len(n) for n in near), dtype=np.int64, count=len(near))
             if sizes.sum() == 0:
                 continue
@@ -278,8 +277,8 @@ def _trim_distance(ends: list[_End], chains: list[Chain]) -> float:
             close = gap < 0
             if close.any():
                 trim = max(trim, float(np.max(np.maximum(sa[ia[close]], sb[ib[close]]))))
-    # The end volume at the node reaches one radius beyond it: keep the bodies clear of it too.
-    reach = max(float(s[2][0]) for s in samples)
+    # The end volume at the node reaches one half width beyond it: keep the bodies clear of it too.
+    reach = max(float(np.abs(chain.sections[0, :, 0]).max()) for chain in walked)
     return trim + SEPARATION * reach
 
 
