@@ -132,7 +132,7 @@ def command_carve(arguments: argparse.Namespace) -> int:
     summary = {"command": "carve", "output": str(output), **result.summary()}
     status = 0
     if arguments.check_volume:
-        from pipeline.geometry.carve import WELD_TOLERANCE, weld_report
+        from pipeline.geometry.weld import WELD_TOLERANCE, weld_report
         from pipeline.geometry.solid_check import crossing_pairs
 
         started = time.perf_counter()
@@ -142,10 +142,14 @@ def command_carve(arguments: argparse.Namespace) -> int:
         check["seconds"] = round(time.perf_counter() - started, 4)
         summary["volume_check"] = check
         # What an importer's weld (points closer than 1e-7 of the object's size) would do to the
-        # output: reported, not (yet) an error (issue 10, section 5).
+        # output, counted independently of the carve that made it weld-safe (issue 10, section 5).
         cracked = result.cracked
-        summary["output_weld"] = weld_report(cracked.vertices, cracked.faces,
-                                             WELD_TOLERANCE * result.mesh.scale).summary()
+        weld = weld_report(cracked.vertices, cracked.faces, WELD_TOLERANCE * result.mesh.scale)
+        summary["output_weld"] = weld.summary()
+        if not weld.safe:
+            print(f"crackle: the output is not safe to weld at 1e-7 of the object's size: {weld.close_groups} groups "
+                  f"of points closer than that, {weld.zero_area_faces} zero-area faces", file=sys.stderr)
+            status = 1
         if not report.valid:
             print(f"crackle: the carving volume is not a valid solid: {check['self_intersecting_parts']} of its "
                   f"{check['parts']} parts cross themselves, {check['overlapping_part_pairs']} pairs of parts overlap "

@@ -19,7 +19,8 @@ from hypothesis import strategies as st
 from pipeline.crack.atlas import Atlas, crack_template
 from pipeline.errors import MeshError
 from pipeline.geometry.carrier import carrier_surface
-from pipeline.geometry.carve import CarveError, carve, weld_report
+from pipeline.geometry.carve import CarveError, carve
+from pipeline.geometry.weld import WELD_TOLERANCE, weld_report
 from pipeline.geometry.mesh_files import (
     boundary_loops,
     cap_holes,
@@ -109,33 +110,6 @@ def test_the_open_mesh_fails_clearly_and_repairs(shipped_templates: dict) -> Non
     mesh = loaded.mesh
     result = crack_mesh(mesh, shipped_templates["stone/branching"], anchor_at(mesh, mesh.vertices[0]), np.array([1.0, 0, 0]), 0.2)
     assert_valid_crack(mesh, result)
-
-
-def two_boxes_touching_along_an_edge() -> tuple[np.ndarray, np.ndarray]:
-    """Two unit boxes meeting along one edge, each with its own vertices there (a pinch)."""
-    first = trimesh.creation.box(extents=(1, 1, 1))
-    second = trimesh.creation.box(extents=(1, 1, 1))
-    second.apply_translation([1.0, 1.0, 0.0])
-    vertices = np.concatenate([first.vertices, second.vertices])
-    return vertices, np.concatenate([first.faces, second.faces + len(first.vertices)])
-
-
-def test_the_weld_report_sees_a_pinch() -> None:
-    vertices, faces = two_boxes_touching_along_an_edge()
-    report = weld_report(vertices, faces, 3e-7)
-    # The shared edge: its two ends are pairs of distinct points at one place; welded, the edge
-    # has four faces.
-    assert (report.close_groups, report.non_manifold_edges, report.zero_area_faces, report.collapsed_faces) == (2, 1, 0, 0)
-    assert not report.safe and report.open_edges == 0
-    apart = vertices.copy()
-    apart[len(vertices) // 2:] += 1e-3
-    assert weld_report(apart, faces, 3e-7).safe
-
-
-def test_a_sliver_is_a_zero_area_face() -> None:
-    vertices = np.array([[0, 0, 0], [1, 0, 0], [0.5, 1e-15, 0], [0, 1, 0.0]])
-    report = weld_report(vertices, np.array([[0, 1, 2], [0, 1, 3]]), 1e-7)
-    assert report.zero_area_faces == 1 and report.close_groups == 0 and not report.safe
 
 
 def test_cap_holes_closes_a_box_with_a_missing_face() -> None:
@@ -284,6 +258,15 @@ def solid_of(vertices: np.ndarray, faces: np.ndarray) -> manifold3d.Manifold:
     return manifold3d.Manifold(manifold3d.Mesh64(np.array(vertices, order="C"), np.array(faces, dtype=np.uint64, order="C")))
 
 
+def weld_slack(mesh: SurfaceMesh, cutter_vertices: np.ndarray, cutter_faces: np.ndarray) -> float:
+    """How far the carved volume may be from object ∩ cutter once the output is made weld-safe:
+    every point moves less than the weld distance, so the volume changes by less than that
+    distance times the moved surface, which lies on the cutter's (measured: at most 0.12 of it)."""
+    corners = np.asarray(cutter_vertices)[np.asarray(cutter_faces)]
+    area = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1).sum()
+    return WELD_TOLERANCE * mesh.scale * float(area) + 1e-12 * mesh.scale ** 3
+
+
 def assert_carves_exactly(mesh: SurfaceMesh, result, samples: int = 600, seed: int = 0) -> None:
     """The carving volume is valid by the independent check, the volume removed is the volume of
     object ∩ cutter (by manifold3d, to 1e-6), and that volume agrees with a Monte Carlo estimate by
@@ -293,7 +276,7 @@ def assert_carves_exactly(mesh: SurfaceMesh, result, samples: int = 600, seed: i
     assert report.valid, report.summary()
     removed = signed_volume(mesh.vertices, mesh.faces) - result.cracked.volume
     common = (solid_of(mesh.vertices, mesh.faces) ^ solid_of(volume.vertices, volume.faces)).volume()
-    assert removed == pytest.approx(common, rel=1e-6, abs=1e-12 * mesh.scale ** 3)
+    assert removed == pytest.approx(common, rel=1e-6, abs=weld_slack(mesh, volume.vertices, volume.faces))
     rng = np.random.default_rng(seed)
     low, high = volume.vertices.min(axis=0), volume.vertices.max(axis=0)
     points = rng.uniform(low, high, size=(samples, 3))
@@ -364,6 +347,66 @@ def creased_crack(case: tuple[str, str], templates: dict):
     mesh = property_mesh(name)
     top = mesh.vertices[np.argmax(mesh.vertices[:, 2])]
     return crack_mesh(mesh, templates[key], anchor_at(mesh, top), np.array([1.0, 0.2, 0.1]), DEFAULT_SCALE * mesh.scale)
+
+
+def assert_weld_safe(mesh: SurfaceMesh, result) -> None:
+    """Issue 10, section 5: no zero-area face, no two points an importer's weld would merge, and
+    crackle's output is crackle's valid input."""
+    cracked = result.cracked
+    weld = weld_report(cracked.vertices, cracked.faces, WELD_TOLERANCE * mesh.scale)
+    assert weld.safe and weld.non_manifold_edges == weld.open_edges == 0, weld
+    SurfaceMesh(cracked.vertices, cracked.faces)
+
+
+#: (mesh, template, anchor: one of three_anchors' or "top", scale share of the diagonal). Before the
+#: output was made weld-safe each had tens to thousands of zero-area faces and close groups (the
+#: fandisk with glass/star 2,070 and 1,321, 97 edges pinched by a weld); the last four are the
+#: cases the first version of the pass left one to four faces or points in.
+WELD_CASES = [("fandisk", "glass/star", "top", 0.25), ("eight", "glass/star", "top", 0.25),
+              ("knot1", "clay/network", "top", 0.25), ("fandisk", "glass/star", 2, DEFAULT_SCALE),
+              ("fandisk", "clay/mud", 0, DEFAULT_SCALE), ("fandisk", "metal/fatigue", 1, DEFAULT_SCALE),
+              ("cube", "glass/star", "thin", 0.8 / np.sqrt(12))]
+
+
+@pytest.mark.parametrize("case", WELD_CASES, ids=lambda c: f"{c[0]}-{c[1]}-{c[2]}")
+def test_carved_outputs_are_weld_safe(meshes: dict[str, SurfaceMesh], shipped_templates: dict, case) -> None:
+    name, key, anchor, scale = case
+    mesh = meshes[name]
+    if anchor == "top":
+        point, toward = mesh.vertices[np.argmax(mesh.vertices[:, 2])], np.array([1.0, 0.2, 0.0])
+    elif anchor == "thin":
+        point, toward = np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0])
+    else:
+        point = three_anchors(mesh)[anchor]
+        toward = np.array([[1.0, 0.2, 0.1], [0.3, 1.0, 0.0], [0.0, 0.4, 1.0]][anchor])
+    result = crack_mesh(mesh, shipped_templates[key], anchor_at(mesh, point), toward, scale * mesh.scale)
+    assert_valid_crack(mesh, result)
+    assert_weld_safe(mesh, result)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 10 §5: zero-volume fins (two coincident sheets, normals alike) are "
+                                       "neither welded nor parted")
+def test_known_weld_pinches_of_coincident_sheets(meshes: dict[str, SurfaceMesh], shipped_templates: dict) -> None:
+    mesh = meshes["bunny00"]
+    point = three_anchors(mesh)[1]
+    result = crack_mesh(mesh, shipped_templates["wood/cap"], anchor_at(mesh, point), np.array([0.3, 1.0, 0.0]),
+                        DEFAULT_SCALE * mesh.scale)
+    assert_weld_safe(mesh, result)
+
+
+def test_a_cracked_glass_cube_cracks_again(shipped_templates: dict) -> None:
+    """Before the output was made weld-safe, the glass/star cube had 2,209 zero-area faces and 1,255
+    groups of points closer than 1e-7 of its size: crackle refused its own output as input."""
+    cube = load_mesh(DATA / "cube.off").mesh
+    first = crack_mesh(cube, shipped_templates["glass/star"], anchor_at(cube, [0.3, 0.2, 1.0]), np.array([1.0, 0.2, 0.0]),
+                       0.25 * cube.scale)
+    assert_valid_crack(cube, first)
+    assert_weld_safe(cube, first)
+    cracked = SurfaceMesh(first.cracked.vertices, first.cracked.faces)
+    second = crack_mesh(cracked, shipped_templates["stone/branching"], anchor_at(cracked, [0.2, -1.0, -0.3]),
+                        np.array([0.0, 0.0, 1.0]), 0.25 * cube.scale)
+    assert_valid_crack(cracked, second)
+    assert second.cracked.volume < first.cracked.volume
 
 
 @pytest.mark.parametrize("case", CREASED_CASES)
@@ -465,7 +508,7 @@ def test_cli_carve_writes_the_mesh_and_one_json_line(tmp_path: Path, suffix: str
     summary = json.loads(result.stdout.strip().splitlines()[-1])
     assert set(summary) == {"command", "output", "triangles_in", "triangles_out", "volume_in", "volume_out", "watertight",
                             "skeleton_vertices", "seconds"}
-    assert set(summary["seconds"]) == {"map", "sweep", "boolean", "total"}
+    assert set(summary["seconds"]) == {"map", "sweep", "boolean", "weld", "total"}
     assert summary["watertight"] and summary["volume_out"] < summary["volume_in"] and summary["triangles_in"] == 12
     assert output.stat().st_size > 0 and (tmp_path / "v.ply").exists() and (tmp_path / "s.obj").exists()
     if suffix == ".ply":
@@ -528,16 +571,17 @@ def test_cli_carve_checks_the_volume(tmp_path: Path, key: str) -> None:
     assert cutter.is_watertight and check["parts"] > 1
     # The report is the independent check of that very mesh; exit 1 and a message when it fails.
     assert crossing_pairs(cutter.vertices, cutter.faces).valid == check["valid"]
-    assert result.returncode == (0 if check["valid"] else 1), result.stderr
+    assert result.returncode == (0 if check["valid"] and summary["output_weld"]["weld_safe"] else 1), result.stderr
     assert ("not a valid solid" in result.stderr) == (not check["valid"])
     if key == "stone/branching":
         assert check["valid"] and check["crossing_triangle_pairs"] == 0
     # The output's weld report: the independent count of what a weld at 1e-7 of the size would do.
     carved = trimesh.load(output, process=False)
     assert summary["output_weld"] == weld_report(carved.vertices, carved.faces, 1e-7 * cube.scale).summary()
+    assert summary["output_weld"]["weld_safe"], summary["output_weld"]
     removed = summary["volume_in"] - summary["volume_out"]
     common = (solid_of(cube.vertices, cube.faces) ^ solid_of(cutter.vertices, cutter.faces)).volume()
-    assert removed == pytest.approx(common, rel=1e-6)
+    assert removed == pytest.approx(common, rel=1e-6, abs=weld_slack(cube, cutter.vertices, cutter.faces))
 
 
 @pytest.mark.parametrize("name", CLOSED_MESHES)

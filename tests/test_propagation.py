@@ -27,6 +27,7 @@ from pipeline.geometry.propagation import (
 )
 from pipeline.geometry.skeleton import anchor_at, map_pattern
 from pipeline.geometry.surface import signed_volume
+from pipeline.geometry.weld import WELD_TOLERANCE
 from pipeline.stages.cracking import grow
 
 DATA = REPO / "tests" / "data"
@@ -287,6 +288,14 @@ def growth_mesh(name: str):
 PUT_BACK_SHARE = 5e-4
 
 
+def weld_slack(mesh, cracked) -> float:
+    """Volume a frame may differ by from the exact Boolean: the output is made weld-safe, which
+    moves points of the crack's walls (and its rim) less than the weld distance."""
+    corners = cracked.vertices[cracked.faces[cracked.crack]]
+    area = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1).sum()
+    return WELD_TOLERANCE * mesh.scale * float(area) + 1e-12 * mesh.scale ** 3
+
+
 def put_back(earlier, later) -> float:
     """Volume present in ``later`` that ``earlier`` had carved away (the Boolean itself)."""
     return max((solid_of(later.vertices, later.faces) - solid_of(earlier.vertices, earlier.faces)).volume(), 0.0)
@@ -327,7 +336,8 @@ def test_a_growing_crack_never_puts_material_back(case: tuple[str, str], vertex:
     whole = signed_volume(mesh.vertices, mesh.faces)
     for earlier, later in zip(frames, frames[1:]):
         carved = whole - earlier.cracked.volume
-        assert put_back(earlier.cracked, later.cracked) <= PUT_BACK_SHARE * carved + 1e-12 * whole, (earlier.time, later.time)
+        assert put_back(earlier.cracked, later.cracked) <= PUT_BACK_SHARE * carved + weld_slack(mesh, later.cracked), \
+            (earlier.time, later.time)
     assert all(f.cracked.is_watertight() for f in frames)
 
 

@@ -4,10 +4,9 @@ Double precision throughout (``Mesh64``): the glass templates' cracks are thinne
 the object. Face provenance survives the Boolean through manifold's original ids, so the result
 knows which faces are the original surface and which are the crack's inner walls.
 
-:func:`weld_report` says what a DCC tool's weld on import (points closer than a small share of
-the object's size) would do to a carved mesh: where the crack's blades are thinner than the weld
-distance or pinch at a junction, welding makes edges shared by more than two faces (issue 10,
-section 5: measured, not yet prevented; ``crackle carve --check-volume`` reports it).
+The result is made safe for an importer's weld (issue 10, section 5): manifold's ``simplify`` at
+the weld distance collapses the Boolean's slivers, then :func:`pipeline.geometry.weld.weld_safe`
+welds, parts or flips what is left, every point moving less than the weld distance.
 """
 
 from __future__ import annotations
@@ -17,51 +16,15 @@ from dataclasses import dataclass
 
 import manifold3d
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
 
 from pipeline.errors import CrackleError
 from pipeline.geometry.surface import SurfaceMesh, distinct, signed_volume
 from pipeline.geometry.carving_volume import CarvingVolume
+from pipeline.geometry.weld import WELD_TOLERANCE, weld_safe
 
 
 class CarveError(CrackleError):
     """The Boolean difference failed (invalid input solid or result)."""
-
-
-#: Share of the object's size (bounding-box diagonal) below which an importer may weld points; the
-#: area ``(WELD_TOLERANCE * size)**2`` is what :class:`SurfaceMesh` refuses as a degenerate face.
-WELD_TOLERANCE = 1e-7
-
-
-@dataclass(frozen=True)
-class WeldReport:
-    """What welding a mesh's points closer than a tolerance would do to it.
-
-    Attributes:
-        close_groups: groups of distinct vertices closer than the tolerance (a weld merges each).
-        zero_area_faces: faces of area at most ``tolerance**2`` (what :class:`SurfaceMesh` refuses
-            as degenerate: crackle's output must be crackle's valid input).
-        collapsed_faces: faces the weld would collapse (two corners merged).
-        non_manifold_edges: edges of the welded mesh shared by more than two faces.
-        open_edges: edges of the welded mesh with one face.
-    """
-
-    close_groups: int
-    zero_area_faces: int
-    collapsed_faces: int
-    non_manifold_edges: int
-    open_edges: int
-
-    @property
-    def safe(self) -> bool:
-        """Welding changes nothing and there are no zero-area faces."""
-        return self.close_groups == 0 and self.zero_area_faces == 0
-
-    def summary(self) -> dict[str, int | bool]:
-        return {"weld_safe": self.safe, "close_vertex_groups": self.close_groups,
-                "zero_area_faces": self.zero_area_faces, "non_manifold_edges_after_weld": self.non_manifold_edges}
 
 
 @dataclass(frozen=True)
@@ -114,40 +77,6 @@ class CrackedMesh:
         return len(distinct(key)) == len(key) and bool(np.isin(key, twin).all())
 
 
-def weld_report(vertices: np.ndarray, faces: np.ndarray, tolerance: float) -> WeldReport:
-    """What welding the points of a mesh closer than ``tolerance`` would do (independent of manifold3d).
-
-    Args:
-        vertices: ``(n, 3)``.
-        faces: ``(m, 3)``.
-        tolerance: the weld distance (object units).
-    """
-    vertices = np.asarray(vertices, dtype=np.float64)
-    faces = np.asarray(faces, dtype=np.int64)
-    labels = _weld_labels(vertices, tolerance)
-    group_sizes = np.bincount(labels)
-    corners = vertices[faces]
-    areas = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
-    welded = labels[faces]
-    collapsed = (welded[:, 0] == welded[:, 1]) | (welded[:, 1] == welded[:, 2]) | (welded[:, 2] == welded[:, 0])
-    kept = welded[~collapsed]
-    a = np.concatenate([kept[:, 0], kept[:, 1], kept[:, 2]])
-    b = np.concatenate([kept[:, 1], kept[:, 2], kept[:, 0]])
-    key = np.minimum(a, b) * (len(vertices) + 1) + np.maximum(a, b)
-    _, counts = np.unique(key, return_counts=True)
-    return WeldReport(int(np.sum(group_sizes > 1)), int(np.sum(areas <= tolerance**2)), int(collapsed.sum()),
-                      int(np.sum(counts > 2)), int(np.sum(counts == 1)))
-
-
-def _weld_labels(vertices: np.ndarray, tolerance: float) -> np.ndarray:
-    """``(n,)`` one label per group of vertices chained by distances below ``tolerance``."""
-    pairs = cKDTree(vertices).query_pairs(tolerance, output_type="ndarray")
-    if len(pairs) == 0:
-        return np.arange(len(vertices))
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(vertices),) * 2)
-    return connected_components(graph, directed=False)[1]
-
-
 def _manifold(vertices: np.ndarray, faces: np.ndarray, what: str) -> manifold3d.Manifold:
     # Copies: manifold's bindings refuse read-only arrays.
     solid = manifold3d.Manifold(manifold3d.Mesh64(np.array(vertices, dtype=np.float64, order="C"),
@@ -170,7 +99,7 @@ def cutter_solid(volume: CarvingVolume) -> manifold3d.Manifold:
 
 def carve(mesh: SurfaceMesh, volumes: CarvingVolume | Sequence[CarvingVolume], solid: manifold3d.Manifold | None = None,
           cutters: Sequence[manifold3d.Manifold] | None = None) -> CrackedMesh:
-    """``mesh`` minus the carving volumes: one Boolean difference.
+    """``mesh`` minus the carving volumes: one Boolean difference, made weld-safe.
 
     Args:
         mesh: the closed, outward object.
@@ -178,25 +107,57 @@ def carve(mesh: SurfaceMesh, volumes: CarvingVolume | Sequence[CarvingVolume], s
         solid: ``object_solid(mesh)`` when the caller already has it (animation reuses it).
         cutters: the volumes' solids when the caller already has them (``cutter_solid``).
     """
+    base = object_solid(mesh) if solid is None else solid
+    result = subtract(base, volumes, cutters)
+    return CrackedMesh.untouched(mesh) if result is None else weld_safe_result(result, base, mesh.scale)
+
+
+def subtract(solid: manifold3d.Manifold, volumes: CarvingVolume | Sequence[CarvingVolume],
+             cutters: Sequence[manifold3d.Manifold] | None = None) -> manifold3d.Manifold | None:
+    """The object's solid minus the carving volumes (None where no volume has a face).
+
+    Args:
+        solid: ``object_solid(mesh)``.
+        volumes: one carving volume per crack.
+        cutters: the volumes' solids when the caller already has them (``cutter_solid``).
+
+    Raises:
+        CarveError: the Boolean failed.
+    """
     volumes = [volumes] if isinstance(volumes, CarvingVolume) else list(volumes)
     volumes_with_faces = [v for v in volumes if len(v.faces)]
-    base = object_solid(mesh) if solid is None else solid
-    base_id = base.original_id()
     if not volumes_with_faces:
-        return CrackedMesh.untouched(mesh)
+        return None
     if cutters is None:
         cutters = [cutter_solid(v) for v in volumes_with_faces]
     # Several cracks on one object may cross: the batch unites their cutters, then subtracts once.
-    result = base - cutters[0] if len(cutters) == 1 else manifold3d.Manifold.batch_boolean(
-        [base, *cutters], manifold3d.OpType.Subtract)
+    result = solid - cutters[0] if len(cutters) == 1 else manifold3d.Manifold.batch_boolean(
+        [solid, *cutters], manifold3d.OpType.Subtract)
     status = result.status()
     if status != manifold3d.Error.NoError:
         raise CarveError(f"the Boolean difference failed ({status.name})")
-    out = result.to_mesh64()
+    return result
+
+
+def weld_safe_result(result: manifold3d.Manifold, solid: manifold3d.Manifold, scale: float) -> CrackedMesh:
+    """The Boolean's result as a cracked mesh an importer's weld leaves as it is.
+
+    Args:
+        result: :func:`subtract`'s solid.
+        solid: the object's solid it was carved from (its original id marks the surface faces).
+        scale: the object's size (bounding-box diagonal); the weld distance is
+            ``WELD_TOLERANCE * scale``.
+    """
+    # The Boolean leaves slivers and points closer than an importer's weld; manifold collapses
+    # most of them keeping the solid manifold and the faces' provenance, weld_safe the rest.
+    tolerance = WELD_TOLERANCE * scale
+    out = result.simplify(tolerance).to_mesh64()
     vertices = np.asarray(out.vert_properties, dtype=np.float64)[:, :3]
     faces = np.asarray(out.tri_verts, dtype=np.int64)
     run_index = np.asarray(out.run_index, dtype=np.int64)
     run_original = np.asarray(out.run_original_id, dtype=np.int64)
     per_run = np.diff(run_index) // 3
+    base_id = solid.original_id()
     original = np.repeat(run_original, per_run) if len(per_run) else np.full(len(faces), base_id)
-    return CrackedMesh(vertices, faces, original != base_id, float(result.volume()))
+    safe = weld_safe(vertices, faces, original != base_id, tolerance)
+    return CrackedMesh(safe.vertices, safe.faces, safe.flags, signed_volume(safe.vertices, safe.faces))

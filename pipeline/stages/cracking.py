@@ -21,7 +21,7 @@ from pipeline.crack.atlas import Atlas, crack_template
 from pipeline.crack.template import CrackTemplate
 from pipeline.errors import CrackleError, CrackSetupError, MeshError
 from pipeline.geometry.carrier import carrier_surface, surface_gaps
-from pipeline.geometry.carve import CarveError, CrackedMesh, carve, object_solid
+from pipeline.geometry.carve import CarveError, CrackedMesh, carve, object_solid, subtract, weld_safe_result
 from pipeline.geometry.mesh_files import load_mesh
 from pipeline.geometry.object_frame import apply_transform
 from pipeline.geometry.propagation import (
@@ -130,10 +130,14 @@ def crack_mesh(mesh: SurfaceMesh, template: CrackTemplate, anchor: SurfacePoint,
     mapped = time.perf_counter()
     volume = carving_volume(skeleton, template, scale, resample=resample, gaps=gaps)
     swept = time.perf_counter()
-    cracked = carve(mesh, volume)
+    solid = object_solid(mesh)
+    result = subtract(solid, volume)
+    subtracted = time.perf_counter()
+    cracked = CrackedMesh.untouched(mesh) if result is None else weld_safe_result(result, solid, mesh.scale)
     finished = time.perf_counter()
     notices = crack_notices(mesh, skeleton, volume, cracked, carrier, resample)
-    seconds = {"map": mapped - started, "sweep": swept - mapped, "boolean": finished - swept, "total": finished - started}
+    seconds = {"map": mapped - started, "sweep": swept - mapped, "boolean": subtracted - swept,
+               "weld": finished - subtracted, "total": finished - started}
     return CrackResult(mesh, skeleton, volume, cracked, seconds, tuple(notices))
 
 
@@ -290,7 +294,7 @@ def _untouched(mesh: SurfaceMesh, seconds: float, notices: tuple[str, ...]) -> C
     cracked = CrackedMesh.untouched(mesh)
     skeleton = Skeleton(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=bool), ())
     return CrackResult(mesh, skeleton, CarvingVolume.empty(), cracked,
-                       {"map": 0.0, "sweep": 0.0, "boolean": 0.0, "total": seconds}, notices)
+                       {"map": 0.0, "sweep": 0.0, "boolean": 0.0, "weld": 0.0, "total": seconds}, notices)
 
 
 def crack_timing(template: CrackTemplate, spec: CrackSpec, scale: float, object_scale: float = 1.0) -> TimedTemplate:
@@ -411,10 +415,14 @@ def crack_object(path: Path, spec: CrackSpec, atlas: Atlas, repair: bool = False
     if not len(volume.faces):
         notices.append(f"at t = {time_s} s the crack has not started: the object is unchanged")
         return _untouched(loaded.mesh, time.perf_counter() - started, tuple(notices))
-    cracked = carve(loaded.mesh, volume)
+    solid = object_solid(loaded.mesh)
+    result = subtract(solid, volume)
+    subtracted = time.perf_counter()
+    cracked = CrackedMesh.untouched(loaded.mesh) if result is None else weld_safe_result(result, solid, loaded.mesh.scale)
     carved = time.perf_counter()
     skeleton = crack.skeleton if time_s is None else \
         instance_skeleton(crack.surface, crack.skeleton, instance(crack.timing, time_s), crack.scale)
     notices += crack_notices(loaded.mesh, crack.skeleton, volume, cracked, spec.carrier, spec.resample)
-    seconds = {"map": mapped - started, "sweep": swept - mapped, "boolean": carved - swept, "total": time.perf_counter() - started}
+    seconds = {"map": mapped - started, "sweep": swept - mapped, "boolean": subtracted - swept, "weld": carved - subtracted,
+               "total": time.perf_counter() - started}
     return CrackResult(loaded.mesh, skeleton, volume, cracked, seconds, tuple(notices))
