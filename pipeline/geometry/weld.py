@@ -25,8 +25,9 @@ from scipy.spatial import cKDTree
 #: area ``(WELD_TOLERANCE * size)**2`` is what :class:`SurfaceMesh` refuses as a degenerate face.
 WELD_TOLERANCE = 1e-7
 
-#: Rounds of weld-or-part and cap flips: each round fixes what the last one uncovered (measured:
-#: two rounds settle every shared mesh with every template; the bound keeps bad input bounded).
+#: Rounds of weld-or-part and cap mending: each round fixes what the last one uncovered (the
+#: probed carves settle in two or three, the last finding nothing; the bound keeps the work on any
+#: input bounded).
 WELD_ROUNDS = 8
 
 #: Points moved apart end this much further than the weld distance, so rounding cannot bring them
@@ -74,7 +75,7 @@ class WeldSafeMesh:
             face the cap lay against).
         welded: points merged (a group of k points counts k - 1).
         parted: moves of points parted because merging them would have pinched the mesh (a point
-            may move in two rounds: along its normal, then away from the point still too close).
+            may move in several rounds, once per round it is still too close).
         mended: zero-area faces removed by an edge flip or collapse.
         report: :func:`weld_report` of the result.
     """
