@@ -230,7 +230,7 @@ def test_a_crack_that_removes_the_whole_object_is_an_error(monkeypatch: pytest.M
     from pipeline.stages import cracking
 
     nothing = CrackedMesh(np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), np.zeros(0, dtype=bool), 0.0)
-    monkeypatch.setattr(cracking, "weld_safe_result", lambda result, solid, scale: nothing)
+    monkeypatch.setattr(cracking, "weld_safe_result", lambda result, solid, mesh: nothing)
     mesh = load_mesh(REPO / "tests" / "data" / "cube.off").mesh
     template = Atlas(ATLAS_ROOT).load("stone/branching")
     with pytest.raises(CarveError, match="the crack removes the whole object: lower the scale"):

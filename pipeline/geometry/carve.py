@@ -6,7 +6,7 @@ knows which faces are the original surface and which are the crack's inner walls
 
 The result is made safe for an importer's weld (issue 10, section 5): manifold's ``simplify`` at
 the weld distance collapses the Boolean's slivers, then :func:`pipeline.geometry.weld.weld_safe`
-welds, parts or flips what is left, every point moving less than the weld distance.
+welds, parts, flips or collapses what is left, each point moving about the weld distance or less.
 """
 
 from __future__ import annotations
@@ -108,8 +108,7 @@ def carve(mesh: SurfaceMesh, volumes: CarvingVolume | Sequence[CarvingVolume], s
         cutters: the volumes' solids when the caller already has them (``cutter_solid``).
     """
     base = object_solid(mesh) if solid is None else solid
-    result = subtract(base, volumes, cutters)
-    return CrackedMesh.untouched(mesh) if result is None else weld_safe_result(result, base, mesh.scale)
+    return weld_safe_result(subtract(base, volumes, cutters), base, mesh)
 
 
 def subtract(solid: manifold3d.Manifold, volumes: CarvingVolume | Sequence[CarvingVolume],
@@ -139,18 +138,19 @@ def subtract(solid: manifold3d.Manifold, volumes: CarvingVolume | Sequence[Carvi
     return result
 
 
-def weld_safe_result(result: manifold3d.Manifold, solid: manifold3d.Manifold, scale: float) -> CrackedMesh:
+def weld_safe_result(result: manifold3d.Manifold | None, solid: manifold3d.Manifold, mesh: SurfaceMesh) -> CrackedMesh:
     """The Boolean's result as a cracked mesh an importer's weld leaves as it is.
 
     Args:
-        result: :func:`subtract`'s solid.
+        result: :func:`subtract`'s solid; None (nothing subtracted) gives ``mesh`` untouched.
         solid: the object's solid it was carved from (its original id marks the surface faces).
-        scale: the object's size (bounding-box diagonal); the weld distance is
-            ``WELD_TOLERANCE * scale``.
+        mesh: the object; the weld distance is ``WELD_TOLERANCE * mesh.scale``.
     """
+    if result is None:
+        return CrackedMesh.untouched(mesh)
     # The Boolean leaves slivers and points closer than an importer's weld; manifold collapses
     # most of them keeping the solid manifold and the faces' provenance, weld_safe the rest.
-    tolerance = WELD_TOLERANCE * scale
+    tolerance = WELD_TOLERANCE * mesh.scale
     out = result.simplify(tolerance).to_mesh64()
     vertices = np.asarray(out.vert_properties, dtype=np.float64)[:, :3]
     faces = np.asarray(out.tri_verts, dtype=np.int64)

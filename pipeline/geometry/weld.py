@@ -186,7 +186,8 @@ def _weld_or_part(vertices: np.ndarray, faces: np.ndarray, flags: np.ndarray, la
     parted_count = int(np.sum(sizes[pinching]))
     if merged_count == 0:
         return moved, faces, flags, 0, parted_count
-    # Merged points sit at their group's mean: each moves less than the weld distance.
+    # Merged points sit at their group's mean: each moves by at most its group's extent (under
+    # the weld distance for a pair; a chain of close points can reach further).
     _, compact = np.unique(labels, return_inverse=True)
     counts = np.bincount(compact)
     means = np.stack([np.bincount(compact, weights=moved[:, k]) for k in range(3)], axis=1) / counts[:, None]

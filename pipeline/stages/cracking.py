@@ -133,7 +133,7 @@ def crack_mesh(mesh: SurfaceMesh, template: CrackTemplate, anchor: SurfacePoint,
     solid = object_solid(mesh)
     result = subtract(solid, volume)
     subtracted = time.perf_counter()
-    cracked = CrackedMesh.untouched(mesh) if result is None else weld_safe_result(result, solid, mesh.scale)
+    cracked = weld_safe_result(result, solid, mesh)
     finished = time.perf_counter()
     notices = crack_notices(mesh, skeleton, volume, cracked, carrier, resample)
     seconds = {"map": mapped - started, "sweep": swept - mapped, "boolean": subtracted - swept,
@@ -418,7 +418,7 @@ def crack_object(path: Path, spec: CrackSpec, atlas: Atlas, repair: bool = False
     solid = object_solid(loaded.mesh)
     result = subtract(solid, volume)
     subtracted = time.perf_counter()
-    cracked = CrackedMesh.untouched(loaded.mesh) if result is None else weld_safe_result(result, solid, loaded.mesh.scale)
+    cracked = weld_safe_result(result, solid, loaded.mesh)
     carved = time.perf_counter()
     skeleton = crack.skeleton if time_s is None else \
         instance_skeleton(crack.surface, crack.skeleton, instance(crack.timing, time_s), crack.scale)
