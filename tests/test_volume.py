@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import manifold3d
 import numpy as np
 import pytest
@@ -15,11 +17,14 @@ from pipeline.geometry.skeleton import anchor_at, map_pattern
 from pipeline.geometry.carving_volume import DEGENERATE_SHARE, _End, _trim_distance, _unclosed_parts, carving_volume, contracted
 from pipeline.geometry.solid_check import crossing_pairs
 from pipeline.geometry.volume import (
+    SHARP_TURN,
     Chain,
     build_chains,
     chain_tube,
+    ends_on_own_side,
     folded_segments,
     resample_chain,
+    tube_mesh,
 )
 
 
@@ -191,3 +196,39 @@ def test_tubes_that_lean_into_each_other_are_trimmed_where_their_depths_part() -
     # Upright, the same two part where their widths (and the spines' spacing) let them.
     upright_too = straight_chain(0, 1, along, 1.0, np.array([0.0, 0.0, 1.0]))
     assert _trim_distance([_End(0, True), _End(1, True)], [upright_too, upright]) < 0.5
+
+
+@pytest.mark.parametrize("turned, at_start, at_end", [(110.0, True, False), (110.0, False, True), (110.0, True, True),
+                                                      (50.0, True, True)])
+def test_an_end_normal_far_off_its_neighbours_takes_its_neighbours(turned: float, at_start: bool, at_end: bool) -> None:
+    """A node on a tip: every chain there starts from one vertex normal, which can be 110 degrees
+    off a chain's next normal once resampling has merged its first vertices (the bunny's lowest
+    vertex); a deep blade pitched that far over one segment folds into itself."""
+    x, z = np.array([1.0, 0, 0]), np.array([0, 0, 1.0])
+    chain = straight_chain(0, 1, x, 1.0, z)
+    angle = np.radians(turned)
+    normals, directions = chain.normals.copy(), chain.directions.copy()
+    # Pitched away from the chain: the end ring's depth hangs back over its neighbour's.
+    for flag, end, sign in ((at_start, 0, -1.0), (at_end, -1, 1.0)):
+        if flag:
+            normals[end] = [sign * np.sin(angle), 0.0, np.cos(angle)]
+            directions[end] = [np.cos(angle), 0.0, -sign * np.sin(angle)]
+    chain = replace(chain, normals=normals, directions=directions)
+    settled = ends_on_own_side(chain)
+    if turned > SHARP_TURN:
+        folded = tube_mesh(chain)
+        assert len(crossing_pairs(folded.vertices, folded.faces).pairs) > 0
+        assert np.allclose(settled.normals, z) and np.allclose(settled.directions, x)
+        tube = tube_mesh(settled)
+        assert len(crossing_pairs(tube.vertices, tube.faces).pairs) == 0
+    else:
+        assert settled is chain  # a turn a section can follow stays
+
+
+def test_a_loop_has_no_ends_to_turn() -> None:
+    x, z = np.array([1.0, 0, 0]), np.array([0, 0, 1.0])
+    loop = replace(straight_chain(0, 0, x, 1.0, z), loop=True)
+    normals = loop.normals.copy()
+    normals[0] = [0.0, 1.0, 0.0]
+    loop = replace(loop, normals=normals)
+    assert ends_on_own_side(loop) is loop

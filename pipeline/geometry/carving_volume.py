@@ -36,9 +36,9 @@ from pipeline.crack.template import CrackTemplate
 from pipeline.errors import CrackleError
 from pipeline.geometry.skeleton import Skeleton
 from pipeline.geometry.surface import distinct, signed_volume
-from pipeline.geometry.volume import (SECTION_POINTS, Chain, TubeMesh, _chain_of, chain_runs, end_kind, folded_segments,
-                                      VIRTUAL_NODES, resample_chain, settle_tilts, split_at_creases, split_at_sharp_turns, steady_frames, tube_mesh,
-                                      unfold_chain)
+from pipeline.geometry.volume import (SECTION_POINTS, VIRTUAL_NODES, Chain, TubeMesh, _chain_of, chain_runs, end_kind,
+                                      ends_on_own_side, folded_segments, resample_chain, settle_tilts, split_at_creases,
+                                      split_at_sharp_turns, steady_frames, tube_mesh, unfold_chain)
 
 #: Tubes of one node count as apart when their centres are this many times their radii apart.
 SEPARATION = 1.25
@@ -165,7 +165,7 @@ def swept_chains(skeleton: Skeleton, template: CrackTemplate, scale: float, resa
             virtual += len(sides)
             pieces = []
             for side in sides:
-                smooth = settle_tilts(steady_frames(resample_chain(side)))
+                smooth = settle_tilts(steady_frames(ends_on_own_side(resample_chain(side))))
                 cut = split_at_sharp_turns(smooth, virtual)
                 virtual += len(cut)
                 if len(cut) > 1:

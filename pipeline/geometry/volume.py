@@ -790,6 +790,19 @@ def split_at_creases(chain: Chain, first_key: int) -> list[Chain]:
     return [_facing_own_side(piece, piece.start in keys, piece.end in keys) for piece in pieces]
 
 
+def ends_on_own_side(chain: Chain) -> Chain:
+    """The chain with an end's normal taken from its neighbour where the two are more than
+    :data:`SHARP_TURN` degrees apart: a node on a tip or a crease (all its chains share one vertex
+    normal), or merged vertices whose mean normal has turned away from the end's (measured on the
+    bunny's lowest vertex with wood/cap: 111 degrees over a chain's first segment after resampling,
+    a 5:1 blade twisted into itself, 177 crossing triangle pairs)."""
+    if chain.loop or len(chain.points) < 2:
+        return chain
+    cosines = np.einsum("ij,ij->i", chain.normals[[0, -1]], chain.normals[[1, -2]])
+    at_start, at_end = (cosines < math.cos(math.radians(SHARP_TURN))).tolist()
+    return _facing_own_side(chain, at_start, at_end)
+
+
 def _facing_own_side(chain: Chain, at_start: bool, at_end: bool) -> Chain:
     """The chain with the normal at a crease end taken from its neighbour on its own side: the
     vertex normal on the crease is an average of both sides' (45 degrees off each on a cube), and a
@@ -803,7 +816,8 @@ def _facing_own_side(chain: Chain, at_start: bool, at_end: bool) -> Chain:
             normals[end] = normals[neighbour]
             d = directions[end] - (directions[end] @ normals[end]) * normals[end]
             size = np.linalg.norm(d)
-            directions[end] = d / size if size > 0 else directions[neighbour]
+            # A direction pitched past the new normal projects backwards: that would mirror the ring.
+            directions[end] = d / size if size > 0 and d @ directions[neighbour] > 0 else directions[neighbour]
     return replace(chain, normals=normals, directions=directions)
 
 
