@@ -566,7 +566,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "mesh's bounding-box diagonal, so a template spans about half the object)")
     carve.add_argument("--seed", type=int, help="re-synthesize the template from its recipe with this seed")
     carve.add_argument("--carrier", action="store_true", help="map onto a smooth carrier surface (bumpy meshes)")
-    carve.add_argument("--repair", action="store_true", help="cap holes of an open mesh with flat fans first")
+    carve.add_argument("--repair", action="store_true", help="close an open mesh first: join rim points on one spot, cap holes with flat fans")
     carve.add_argument("--no-resample", action="store_true", help="skip the adaptive resampling of the skeleton")
     carve.add_argument("-o", "--output", required=True, metavar="OUT.ply|.obj|.glb")
     carve.add_argument("--volume-out", metavar="FILE", help="also write the carving volume, exactly as subtracted")

@@ -26,11 +26,13 @@ from pipeline.geometry.mesh_files import (
     cap_holes,
     load_mesh,
     ply_bytes,
+    stitch_seams,
     write_mesh,
 )
 from pipeline.geometry.skeleton import SurfacePoint, anchor_at
 from pipeline.geometry.surface import SurfaceMesh, signed_volume
 from pipeline.geometry.carving_volume import CarvingVolume
+from pipeline.geometry.volume import tube_mesh
 from pipeline.geometry.solid_check import crossing_pairs, winding_numbers
 from pipeline.stages.cracking import (
     DEFAULT_SCALE,
@@ -110,6 +112,76 @@ def test_the_open_mesh_fails_clearly_and_repairs(shipped_templates: dict) -> Non
     mesh = loaded.mesh
     result = crack_mesh(mesh, shipped_templates["stone/branching"], anchor_at(mesh, mesh.vertices[0]), np.array([1.0, 0, 0]), 0.2)
     assert_valid_crack(mesh, result)
+
+
+def test_the_repaired_elephant_is_weld_safe_and_its_cracks_too(shipped_templates: dict) -> None:
+    """Its holes' rims pass through 65 points twice (two vertices on one spot, a figure eight):
+    capped as one loop each, those points stayed apart on one spot, 65 close groups that a weld
+    pinched into 65 edges of four faces, and the carved elephant kept 61 of them."""
+    loaded = load_mesh(DATA / "elephant-with-holes.off", repair=True)
+    mesh = loaded.mesh
+    assert loaded.stitched == 65
+    assert weld_report(mesh.vertices, mesh.faces, WELD_TOLERANCE * mesh.scale).safe
+    result = crack_mesh(mesh, shipped_templates["stone/branching"], anchor_at(mesh, mesh.vertices[0]), np.array([1.0, 0, 0]),
+                        0.2)
+    assert_valid_crack(mesh, result)
+    assert_weld_safe(mesh, result)
+
+
+def figure_eight_box(split: bool) -> tuple[np.ndarray, np.ndarray, int]:
+    """A subdivided box without two faces that share only one vertex: one rim through that vertex
+    twice; with ``split``, one of the faces round it refers to a copy of it on the same spot."""
+    box = trimesh.creation.box().subdivide()
+    vertices, faces = np.asarray(box.vertices, dtype=np.float64), np.asarray(box.faces, dtype=np.int64)
+    corner = int(np.argmax(np.bincount(faces.ravel()) == 6))  # a vertex with six faces round it
+    around = np.flatnonzero((faces == corner).any(axis=1))
+    shared = [(f, g) for f in around for g in around
+              if f < g and len(set(faces[f].tolist()) & set(faces[g].tolist())) == 1]
+    first, second = shared[0]
+    kept = np.delete(np.arange(len(faces)), [first, second])
+    if split:
+        vertices = np.vstack([vertices, vertices[corner]])
+        # The faces on one side of the pinch take the copy (those that share an edge with ``first``'s side).
+        side = [f for f in around if f not in (first, second) and len(set(faces[f].tolist()) & set(faces[first].tolist())) == 2]
+        for f in side:
+            faces[f][faces[f] == corner] = len(vertices) - 1
+    return vertices, faces[kept], corner
+
+
+@pytest.mark.parametrize("split", [False, True])
+def test_a_rim_through_one_point_twice_is_capped_as_two_loops(split: bool) -> None:
+    vertices, faces, corner = figure_eight_box(split)
+    stitched_vertices, stitched_faces, stitched = stitch_seams(vertices, faces, 1e-9)
+    assert stitched == (1 if split else 0)
+    loops = boundary_loops(stitched_faces)
+    assert sorted(len(loop) for loop in loops) == [3, 3]
+    closed_vertices, closed_faces, capped, holes = cap_holes(stitched_vertices, stitched_faces)
+    assert holes == 2
+    closed = SurfaceMesh(closed_vertices, closed_faces)
+    assert closed.boundary_edge_count == 0
+    assert weld_report(closed.vertices, closed.faces, 1e-7 * closed.scale).safe
+    # The pinch point is a manifold point: the far edges of its faces make one loop round it.
+    point = int(np.flatnonzero(np.all(closed.vertices == vertices[corner], axis=1))[0])
+    link = [tuple(int(v) for v in face if v != point) for face in closed.faces if point in face]
+    assert len(link) == 4 + 2 * 2 and all(count == 2 for count in np.bincount(np.ravel(link)) if count)  # 2 fan faces a loop
+    reached, frontier = {link[0][0]}, [link[0][0]]
+    while frontier:
+        here = frontier.pop()
+        for edge in link:
+            for there in edge:
+                if here in edge and there not in reached:
+                    reached.add(there)
+                    frontier.append(there)
+    assert len(reached) == len(link)
+
+
+def test_coincident_rims_running_the_same_way_are_not_stitched() -> None:
+    """Two copies of one open box: merging their rims would run each rim edge the same way twice."""
+    box = trimesh.creation.box()
+    vertices, faces = np.asarray(box.vertices, dtype=np.float64), np.asarray(box.faces, dtype=np.int64)[2:]
+    twice_vertices, twice_faces = np.vstack([vertices, vertices]), np.vstack([faces, faces + len(vertices)])
+    out_vertices, out_faces, stitched = stitch_seams(twice_vertices, twice_faces, 1e-9)
+    assert stitched == 0 and np.array_equal(out_faces, twice_faces) and np.array_equal(out_vertices, twice_vertices)
 
 
 def test_cap_holes_closes_a_box_with_a_missing_face() -> None:
@@ -384,13 +456,20 @@ def test_carved_outputs_are_weld_safe(meshes: dict[str, SurfaceMesh], shipped_te
     assert_weld_safe(mesh, result)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 10 §5: zero-volume fins (two coincident sheets, normals alike) are "
-                                       "neither welded nor parted")
-def test_known_weld_pinches_of_coincident_sheets(meshes: dict[str, SurfaceMesh], shipped_templates: dict) -> None:
+def test_a_node_on_a_tip_gives_no_coincident_sheets(meshes: dict[str, SurfaceMesh], shipped_templates: dict) -> None:
+    """The bunny's lowest vertex with wood/cap: once resampled, one chain's first normal (the node's)
+    was 111 degrees off its second and another's 109, their tubes twisted into themselves (177 and 33
+    crossing triangle pairs); manifold3d's union of the node's pieces then held a pocket of winding
+    -1 under two coincident sheets of one orientation, which a weld pinched at 30 groups of points
+    (61 edges)."""
     mesh = meshes["bunny00"]
     point = three_anchors(mesh)[1]
     result = crack_mesh(mesh, shipped_templates["wood/cap"], anchor_at(mesh, point), np.array([0.3, 1.0, 0.0]),
                         DEFAULT_SCALE * mesh.scale)
+    for chain in result.volume.chains:
+        tube = tube_mesh(chain)
+        assert len(crossing_pairs(tube.vertices, tube.faces).pairs) == 0
+    assert_valid_crack(mesh, result)
     assert_weld_safe(mesh, result)
 
 

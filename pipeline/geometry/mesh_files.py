@@ -10,14 +10,19 @@ walls), OBJ two groups (``surface`` and ``crack``), glTF two meshes of those nam
 from __future__ import annotations
 
 import io
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 from pipeline.atomic import writable_problem, write_atomically
 from pipeline.errors import MeshError
 from pipeline.geometry.surface import SurfaceMesh, signed_volume
+from pipeline.geometry.weld import WELD_TOLERANCE
 
 READ_SUFFIXES = (".off", ".ply", ".obj", ".stl", ".glb", ".gltf")
 WRITE_SUFFIXES = (".ply", ".obj", ".glb")
@@ -32,35 +37,113 @@ class LoadedMesh:
         flipped: it was inside out and has been turned.
         capped_faces: ``(m,)`` bool, faces added by ``repair`` to close holes.
         holes: number of holes that were capped.
+        stitched: boundary points merged with another on the same spot by ``repair`` (seams an
+            exporter left open: zero-width slits that a fan would cap into two touching sheets).
     """
 
     mesh: SurfaceMesh
     flipped: bool
     capped_faces: np.ndarray
     holes: int
+    stitched: int = 0
 
 
 def boundary_loops(faces: np.ndarray) -> list[np.ndarray]:
-    """The holes of a mesh: each a loop of vertex indices following its boundary half-edges."""
+    """The holes of a mesh: each a loop of vertex indices following its boundary half-edges.
+
+    A rim that passes through one point twice (a figure-eight, once :func:`stitch_seams` has
+    merged the two points on one spot) gives two simple loops, split there: a fan over each then
+    closes the point to a manifold one, where one fan over both would pinch it.
+    """
     a = faces.ravel()
     b = np.roll(faces, -1, axis=1).ravel()
     edges = set(zip(a.tolist(), b.tolist()))
-    boundary = {(x, y) for x, y in edges if (y, x) not in edges}
-    following = {x: y for x, y in boundary}
+    outgoing: dict[int, list[int]] = {}
+    for x, y in sorted((x, y) for x, y in edges if (y, x) not in edges):
+        outgoing.setdefault(x, []).append(y)
     loops: list[np.ndarray] = []
-    seen: set[int] = set()
-    for start in sorted(following):
-        if start in seen:
-            continue
-        loop = [start]
-        seen.add(start)
-        node = following[start]
-        while node != start and node not in seen and node in following:
-            loop.append(node)
-            seen.add(node)
-            node = following[node]
-        loops.append(np.array(loop, dtype=np.int64))
+    for start in sorted(outgoing):
+        while outgoing.get(start):
+            path, where = [start], {start: 0}
+            node = start
+            while outgoing.get(node):
+                node = outgoing[node].pop(0)
+                if node in where:
+                    # Closed a cycle: it is a loop; the walk goes on from where it closed.
+                    cut = where[node]
+                    loops.append(np.array(path[cut:], dtype=np.int64))
+                    for vertex in path[cut + 1:]:
+                        del where[vertex]
+                    path = path[:cut + 1]
+                    if node == start and len(path) == 1:
+                        break
+                else:
+                    where[node] = len(path)
+                    path.append(node)
+            else:
+                if len(path) > 1:
+                    loops.append(np.array(path, dtype=np.int64))  # a rim that does not close
     return loops
+
+
+def stitch_seams(vertices: np.ndarray, faces: np.ndarray, tolerance: float) -> tuple[np.ndarray, np.ndarray, int]:
+    """Merge boundary points that lie within ``tolerance`` of each other where that closes the mesh
+    along them: an open seam (two rims on one line) becomes interior edges instead of a slit.
+
+    Measured on the CGAL elephant with holes: 65 of its rim points sit exactly on another; capped
+    with fans, each pair was two sheets touching, which an importer's weld pinched (65 edges shared
+    by four faces). A group whose merge would make an edge shared by more than two faces, or run one
+    way twice, stays apart (and its hole is capped).
+
+    Returns:
+        ``vertices (n', 3)``, ``faces (m', 3)`` and the number of points merged away.
+    """
+    faces = np.asarray(faces, dtype=np.int64)
+    a, b = faces.ravel(), np.roll(faces, -1, axis=1).ravel()
+    n = len(vertices) + 1
+    directed = np.sort(a * n + b)
+    position = np.minimum(np.searchsorted(directed, b * n + a), len(directed) - 1)
+    open_edge = directed[position] != b * n + a
+    rim = np.unique(np.concatenate([a[open_edge], b[open_edge]]))
+    if len(rim) < 2:
+        return vertices, faces, 0
+    pairs = rim[cKDTree(vertices[rim]).query_pairs(tolerance, output_type="ndarray")]
+    if len(pairs) == 0:
+        return vertices, faces, 0
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(vertices),) * 2)
+    labels = connected_components(graph, directed=False)[1].astype(np.int64)
+    # Each group merges into its smallest point.
+    representative = np.full(labels.max() + 1, len(vertices))
+    np.minimum.at(representative, labels, np.arange(len(vertices)))
+    allowed = np.bincount(labels) > 1
+    for _ in range(int(allowed.sum())):
+        merged_to = np.where(allowed[labels], representative[labels], np.arange(len(vertices)))
+        new_faces = merged_to[faces]
+        bad = _collapsed_faces(new_faces) | _faces_on_bad_edges(new_faces, len(vertices))
+        if not bad.any():
+            used, compact = np.unique(new_faces, return_inverse=True)
+            return vertices[used], compact.reshape(-1, 3), int(len(np.unique(faces)) - len(used))
+        refused = np.unique(labels[faces[bad].ravel()])
+        refused = refused[allowed[refused]]
+        if len(refused) == 0:
+            break  # what is bad was not made by a merge
+        allowed[refused] = False
+    return vertices, faces, 0
+
+
+def _collapsed_faces(faces: np.ndarray) -> np.ndarray:
+    return (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 2] == faces[:, 0])
+
+
+def _faces_on_bad_edges(faces: np.ndarray, vertex_count: int) -> np.ndarray:
+    """``(m,)`` faces with an edge shared by more than two faces or run the same way twice."""
+    a, b = faces.ravel(), np.roll(faces, -1, axis=1).ravel()
+    n = vertex_count + 1
+    undirected = np.minimum(a, b) * n + np.maximum(a, b)
+    _, inverse, counts = np.unique(undirected, return_inverse=True, return_counts=True)
+    _, directed_inverse, directed_counts = np.unique(a * n + b, return_inverse=True, return_counts=True)
+    bad_edge = (counts[inverse] > 2) | (directed_counts[directed_inverse] > 1)
+    return bad_edge.reshape(-1, 3).any(axis=1)
 
 
 def cap_holes(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
@@ -97,9 +180,8 @@ def mis_wound_faces(faces: np.ndarray) -> np.ndarray:
     a = faces.ravel()
     b = np.roll(faces, -1, axis=1).ravel()
     n = int(faces.max()) + 1 if len(faces) else 1
-    key = a * n + b
-    order = np.argsort(key, kind="stable")
-    same = key[order][1:] == key[order][:-1]
+    key = np.sort(a * n + b)
+    same = key[1:] == key[:-1]
     if not same.any():
         return np.zeros(0, dtype=np.int64)
     # Faces on either side of a repeated directed edge disagree; flood orientation from face 0 of
@@ -141,31 +223,35 @@ def read_triangle_off(path: Path) -> tuple[np.ndarray, np.ndarray] | None:
 
     Returns None for anything else (polygons, colours, comments inside the data, a malformed
     file), which then goes to trimesh's general reader and its messages. trimesh's OFF reader
-    splits every line in Python: 0.85 s of a 0.96 s bunny load (75k faces); this takes 0.05 s.
+    splits every line in Python: 0.85 s of a 0.96 s bunny load (75k faces); numpy's C text
+    parser (``loadtxt``) takes 0.05 s, half of splitting the text in Python and converting tokens.
     """
     try:
-        text = path.read_bytes().decode("ascii")
+        raw = path.read_bytes()
+        raw.decode("ascii")
     except (OSError, UnicodeDecodeError):
         return None
-    lines = text.split("\n", 2)
-    if len(lines) < 3 or lines[0].strip() != "OFF" or "#" in text:
+    lines = raw.split(b"\n", 2)
+    if len(lines) < 3 or lines[0].strip() != b"OFF" or b"#" in raw:
         return None
     try:
         counts = [int(t) for t in lines[1].split()]
-        if len(counts) != 3:
+        if len(counts) != 3 or min(counts) < 0:
             return None
         n_vertices, n_faces = counts[0], counts[1]
-        tokens = lines[2].split()
-        if len(tokens) != 3 * n_vertices + 4 * n_faces:
-            return None  # colours, polygons or a truncated file
-        vertices = np.array(tokens[: 3 * n_vertices], dtype=np.float64)
-        face_tokens = np.array(tokens[3 * n_vertices:], dtype=np.int64)
+        body = io.BytesIO(lines[2])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # loadtxt warns about blank lines it skips
+            vertices = np.loadtxt(body, dtype=np.float64, max_rows=n_vertices, ndmin=2)
+            face_table = np.loadtxt(body, dtype=np.int64, max_rows=n_faces, ndmin=2)
+            rest = body.read()
     except ValueError:
-        return None
-    face_table = face_tokens.reshape(-1, 4)
+        return None  # rows of another length (colours, polygons) or text that is no number
+    if vertices.shape != (n_vertices, 3) or face_table.shape != (n_faces, 4) or rest.strip():
+        return None  # a truncated file, or more than the header says
     if not np.all(face_table[:, 0] == 3):
         return None
-    return vertices.reshape(-1, 3), face_table[:, 1:].copy()
+    return vertices, np.ascontiguousarray(face_table[:, 1:])
 
 
 def load_mesh(path: Path, repair: bool = False) -> LoadedMesh:
@@ -201,7 +287,7 @@ def load_mesh(path: Path, repair: bool = False) -> LoadedMesh:
         if not np.all(np.isfinite(vertices)):
             bad = int(np.count_nonzero(~np.all(np.isfinite(vertices), axis=1)))
             raise MeshError(f"{bad} vertex position(s) are NaN or infinite; fix or remove them")
-        holes = 0
+        holes = stitched = 0
         capped = np.zeros(len(faces), dtype=bool)
         mesh = SurfaceMesh(vertices, faces)
         if mesh.boundary_edge_count:
@@ -210,6 +296,7 @@ def load_mesh(path: Path, repair: bool = False) -> LoadedMesh:
                     f"the mesh is not watertight: {mesh.boundary_edge_count} boundary edges in "
                     f"{len(boundary_loops(faces))} hole(s); close it, or pass --repair to cap the holes with flat fans"
                 )
+            vertices, faces, stitched = stitch_seams(vertices, faces, WELD_TOLERANCE * mesh.scale)
             vertices, faces, capped, holes = cap_holes(vertices, faces)
             mesh = SurfaceMesh(vertices, faces)
             if mesh.boundary_edge_count:
@@ -219,17 +306,17 @@ def load_mesh(path: Path, repair: bool = False) -> LoadedMesh:
             raise MeshError(f"{len(wrong)} face(s) are wound against their neighbours (first: face {int(wrong[0])}, "
                             "vertices " + " ".join(str(int(i)) for i in mesh.faces[wrong[0]]) + "); orient the faces "
                             "consistently (every edge used once in each direction), e.g. with your modeller's 'recalculate normals'")
-        enclosed = abs(signed_volume(mesh.vertices, mesh.faces))
-        if not enclosed > 1e-9 * mesh.scale ** 3:
-            raise MeshError(f"the mesh encloses no volume ({enclosed:.3g} for a size of {mesh.scale:.3g}): it is flat or "
+        enclosed = signed_volume(mesh.vertices, mesh.faces)
+        if not abs(enclosed) > 1e-9 * mesh.scale ** 3:
+            raise MeshError(f"the mesh encloses no volume ({abs(enclosed):.3g} for a size of {mesh.scale:.3g}): it is flat or "
                             "folded onto itself; a crack needs a solid")
         flipped = False
-        if signed_volume(mesh.vertices, mesh.faces) < 0:
+        if enclosed < 0:
             mesh = SurfaceMesh(mesh.vertices, mesh.faces[:, ::-1])
             flipped = True
     except MeshError as error:
         raise MeshError([f"{path}: {problem}" for problem in error.problems]) from None
-    return LoadedMesh(mesh, flipped, capped, holes)
+    return LoadedMesh(mesh, flipped, capped, holes, stitched)
 
 
 def check_output_path(path: Path) -> Path:

@@ -83,7 +83,8 @@ class SurfaceMesh:
         b = np.roll(self.faces, -1, axis=1)
         lo, hi = np.minimum(a, b).ravel(), np.maximum(a, b).ravel()
         key = lo * (len(self.vertices) + 1) + hi
-        order = np.argsort(key, kind="stable")
+        # Any sort: an edge has at most two faces, and a pair's two faces get each other either way.
+        order = np.argsort(key)
         sorted_key = key[order]
         counts = np.diff(np.flatnonzero(np.concatenate([[True], sorted_key[1:] != sorted_key[:-1], [True]])))
         if np.any(counts > 2):

@@ -404,7 +404,8 @@ def crack_object(path: Path, spec: CrackSpec, atlas: Atlas, repair: bool = False
     loaded = load_mesh(path, repair=repair)
     notices: list[str] = []
     if loaded.holes:
-        notices.append(f"{path}: --repair capped {loaded.holes} hole(s) with flat fans")
+        stitched = f", after joining {loaded.stitched} rim point(s) that lay on another" if loaded.stitched else ""
+        notices.append(f"{path}: --repair capped {loaded.holes} hole(s) with flat fans{stitched}")
     if loaded.flipped:
         notices.append(f"{path}: the mesh was inside out; it has been turned the right way")
     crack = prepare_crack(loaded.mesh, spec, atlas)
