@@ -433,17 +433,18 @@ def assert_weld_safe(mesh: SurfaceMesh, result) -> None:
 #: (mesh, template, anchor: one of three_anchors' or "top", scale share of the diagonal). Before the
 #: output was made weld-safe each had tens to thousands of zero-area faces and close groups (the
 #: fandisk with glass/star 2,070 and 1,321, 97 edges pinched by a weld); the last four are the
-#: cases the first version of the pass left one to four faces or points in.
+#: cases the first version of the pass left one to four faces or points in; the camel's (the mesh of
+#: the issue) kept one face of area 0.17 that no flip or collapse could take (see weld._lift).
 WELD_CASES = [("fandisk", "glass/star", "top", 0.25), ("eight", "glass/star", "top", 0.25),
               ("knot1", "clay/network", "top", 0.25), ("fandisk", "glass/star", 2, DEFAULT_SCALE),
               ("fandisk", "clay/mud", 0, DEFAULT_SCALE), ("fandisk", "metal/fatigue", 1, DEFAULT_SCALE),
-              ("cube", "glass/star", "thin", 0.8 / np.sqrt(12))]
+              ("cube", "glass/star", "thin", 0.8 / np.sqrt(12)), ("camel", "glass/star", 0, DEFAULT_SCALE)]
 
 
 @pytest.mark.parametrize("case", WELD_CASES, ids=lambda c: f"{c[0]}-{c[1]}-{c[2]}")
 def test_carved_outputs_are_weld_safe(meshes: dict[str, SurfaceMesh], shipped_templates: dict, case) -> None:
     name, key, anchor, scale = case
-    mesh = meshes[name]
+    mesh = meshes[name] if name in meshes else load_mesh(DATA / f"{name}.off").mesh
     if anchor == "top":
         point, toward = mesh.vertices[np.argmax(mesh.vertices[:, 2])], np.array([1.0, 0.2, 0.0])
     elif anchor == "thin":

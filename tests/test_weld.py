@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
 from pipeline.geometry.surface import signed_volume
-from pipeline.geometry.weld import WeldReport, weld_report, weld_safe
+from pipeline.geometry.weld import LIFT_AREA, WeldReport, _areas, _Incidence, _lift, weld_report, weld_safe
 
 
 def two_boxes_touching_along_an_edge(padding: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -182,3 +182,25 @@ def test_weld_safe_leaves_nothing_to_weld(subdivisions: int, picks: list[tuple[i
     assert is_closed_manifold(safe.faces)
     assert moved_at_most(vertices, safe.vertices) < tolerance
     assert signed_volume(safe.vertices, safe.faces) == pytest.approx(signed_volume(vertices, faces), abs=1e-5)
+
+
+@pytest.mark.parametrize("mesh", ["tiny face", "cap"])
+def test_a_face_no_flip_or_collapse_can_take_is_lifted(mesh: str) -> None:
+    """The last resort of the mending (the camel with glass/star left one such face): the corner
+    opposite the longest edge moves across it, in the surface round it, until the face has area."""
+    tolerance = 1e-7
+    vertices, faces = sphere_with_a_tiny_face(tolerance) if mesh == "tiny face" else sphere_with_a_cap()
+    cap = int(np.argmin(_areas(vertices, faces)))
+    assert _areas(vertices, faces)[cap] <= tolerance**2
+    before = vertices.copy()
+    normals = np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]], vertices[faces[:, 2]] - vertices[faces[:, 0]])
+    assert not _lift(vertices, faces, _Incidence(faces, faces[cap]), cap, tolerance, {int(faces[cap, 0])})  # touched: later
+    assert _lift(vertices, faces, _Incidence(faces, faces[cap]), cap, tolerance, set())
+    areas = _areas(vertices, faces)
+    assert areas[cap] == pytest.approx(LIFT_AREA * tolerance**2, rel=1e-6) and areas.min() > tolerance**2
+    after = np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]], vertices[faces[:, 2]] - vertices[faces[:, 0]])
+    others = np.arange(len(faces)) != cap
+    assert np.all(np.einsum("ij,ij->i", normals[others], after[others]) > 0)  # nothing folded
+    assert np.count_nonzero(np.any(vertices != before, axis=1)) == 1
+    assert moved_at_most(before, vertices) < 3 * tolerance
+    assert weld_report(vertices, faces, tolerance).safe

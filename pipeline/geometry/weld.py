@@ -34,6 +34,9 @@ WELD_ROUNDS = 8
 #: back inside it.
 PART_MARGIN = 1.05
 
+#: A lifted face ends this many times the zero-area bound (see :func:`_lift`).
+LIFT_AREA = 1.5
+
 
 @dataclass(frozen=True)
 class WeldReport:
@@ -239,7 +242,8 @@ def _mend_caps(vertices: np.ndarray, faces: np.ndarray, flags: np.ndarray, caps:
         corners = vertices[faces[cap]]
         shortest_first = np.argsort(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)).tolist()
         done = _flip(vertices, faces, flags, around, cap, tolerance, touched) or \
-            any(_collapse(vertices, faces, around, cap, edge, tolerance, touched, removed) for edge in shortest_first)
+            any(_collapse(vertices, faces, around, cap, edge, tolerance, touched, removed) for edge in shortest_first) or \
+            _lift(vertices, faces, around, cap, tolerance, touched)
         mended += done
     return vertices, faces[~removed], flags[~removed], mended
 
@@ -324,6 +328,49 @@ def _collapse(vertices: np.ndarray, faces: np.ndarray, around: _Incidence, cap: 
     removed[on_edge] = True
     touched.update(faces[near].ravel().tolist())
     touched.update((u, v))
+    return True
+
+
+def _lift(vertices: np.ndarray, faces: np.ndarray, around: _Incidence, cap: int, tolerance: float,
+          touched: set[int]) -> bool:
+    """Move the corner of ``cap`` opposite its longest edge away from that edge, across it in the
+    surface round it, until the face's area is ``LIFT_AREA`` times ``tolerance**2`` (in place):
+    the last resort where neither a flip nor a collapse can go (a crumpled patch a few weld
+    distances across, measured on the camel with glass/star: a face 1.1, 1.3 and 2.3 weld distances
+    long of area 0.17, whose every collapse failed the link condition or folded a neighbour).
+    False where the move would fold a face round the corner or leave one of area
+    ``tolerance**2`` or less."""
+    corners = vertices[faces[cap]]
+    k = int(np.argmax(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)))
+    a, b, c = (int(faces[cap, (k + i) % 3]) for i in range(3))
+    if touched.intersection((a, b, c)):
+        return False
+    ring = around.faces_of(c)
+    normal = np.zeros(3)
+    for face in ring.tolist():
+        if face != cap:
+            normal += np.cross(vertices[faces[face, 1]] - vertices[faces[face, 0]], vertices[faces[face, 2]] - vertices[faces[face, 0]])
+    edge = vertices[b] - vertices[a]
+    length = float(np.linalg.norm(edge))
+    across = np.cross(normal, edge)
+    size = float(np.linalg.norm(across))
+    if size == 0.0 or length == 0.0:
+        return False
+    across /= size
+    # The face a-b-c runs counter-clockwise about the normal: c lies on the side ``normal x edge``.
+    height = float((vertices[c] - vertices[a]) @ across)
+    wanted = 2.0 * LIFT_AREA * tolerance**2 / length
+    if height >= wanted:
+        return False
+    target = vertices[c] + (wanted - height) * across
+    old_normals = [_normal(vertices[faces[face]]) for face in ring.tolist()]
+    moved = vertices[faces[ring]]
+    moved[faces[ring] == c] = target
+    for face, new, old in zip(ring.tolist(), moved, old_normals):
+        if _area(new) <= tolerance**2 or (face != cap and float(_normal(new) @ old) <= 0):
+            return False
+    vertices[c] = target
+    touched.update(faces[ring].ravel().tolist())
     return True
 
 

@@ -258,14 +258,25 @@ def bench_issue9() -> dict:
             bare_start = time.perf_counter()
             base = manifold3d.Manifold(manifold3d.Mesh64(np.array(mesh.vertices, order="C"), np.array(mesh.faces, dtype=np.uint64, order="C")))
             cutter = manifold3d.Manifold(manifold3d.Mesh64(np.array(vertices, order="C"), np.array(faces, dtype=np.uint64, order="C")))
+            built = time.perf_counter()
             (base - cutter).to_mesh64()
             bare = time.perf_counter() - bare_start
-            run = {"load": loaded - started, **result.seconds, "whole_carve": total, "bare_subtraction": bare}
+            # The subtraction alone, both solids freshly built before the clock starts: what the
+            # one-tube floor times.
+            base = object_solid(mesh)
+            cutter = manifold3d.Manifold(manifold3d.Mesh64(np.array(vertices, order="C"), np.array(faces, dtype=np.uint64, order="C")))
+            alone_start = time.perf_counter()
+            manifold3d.Manifold.batch_boolean([base, cutter], manifold3d.OpType.Subtract).to_mesh64()
+            alone = time.perf_counter() - alone_start
+            run = {"load": loaded - started, **result.seconds, "whole_carve": total, "bare_subtraction": bare,
+                   "building_solids": built - bare_start, "subtraction_only": alone}
             best = run if not best or run["whole_carve"] < best["whole_carve"] else best
         floor, floor_triangles = single_tube_reference(mesh, template, 0.25 * mesh.scale, len(faces))
         row = {"template": key, "cutter_triangles": len(faces), **{k: round(v, 4) for k, v in best.items()},
                "one_tube_floor": round(floor, 4), "one_tube_triangles": floor_triangles,
                "boolean_over_one_tube": round(best["boolean"] / floor, 3),
+               # Like with like: the floor's operands are built before its clock starts.
+               "subtraction_over_one_tube": round(best["subtraction_only"] / floor, 3),
                "whole_over_bare": round(best["whole_carve"] / best["bare_subtraction"], 3)}
         blender = blender_seconds(mesh, vertices, faces)
         row.update(blender)
