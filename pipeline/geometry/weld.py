@@ -6,7 +6,7 @@ shared by more than two faces; zero-area slivers left by the Boolean are refused
 in line (crackle's own loader among them). :func:`weld_safe` makes the carved mesh one a weld
 leaves unchanged, with every change about the weld distance or less: it welds the close points
 itself where that keeps the mesh manifold, pushes them apart where a weld would pinch it, and
-flips or collapses an edge of each zero-area face. :func:`weld_report` is the independent count of what a
+flips or collapses an edge of each zero-area face (or, last, lifts a corner of it). :func:`weld_report` is the independent count of what a
 weld would do, used to check it.
 
 Pure numpy (and scipy's k-d tree); positions in object units.
@@ -116,7 +116,8 @@ def weld_report(vertices: np.ndarray, faces: np.ndarray, tolerance: float) -> We
 def weld_safe(vertices: np.ndarray, faces: np.ndarray, flags: np.ndarray, tolerance: float) -> WeldSafeMesh:
     """The closed manifold mesh made safe for a weld at ``tolerance``: merged points sit at their
     group's mean, parted ones move about half the tolerance, a collapse keeps an edge's midpoint or
-    one of its ends (measured: no output point is a tolerance from every input point).
+    one of its ends (measured: no output point is a tolerance from every input point), a lifted
+    corner moves about a tolerance (1.1 on the camel, the one case seen).
 
     Args:
         vertices: ``(n, 3)`` float64, object units.
