@@ -221,6 +221,8 @@ def command_grow(arguments: argparse.Namespace) -> int:
     mesh = loaded.mesh
     if loaded.flipped:
         print(f"crackle: {arguments.mesh}: the mesh was inside out; it has been turned the right way", file=sys.stderr)
+    if loaded.repair_notice:
+        print(f"crackle: {arguments.mesh}: {loaded.repair_notice}", file=sys.stderr)
     with _options_named(arguments.mesh):
         crack = prepare_crack(mesh, _crack_spec(arguments, grows=True), _atlas(arguments))
     timing = crack.timing
@@ -597,7 +599,7 @@ def build_parser() -> argparse.ArgumentParser:
     grow.add_argument("--scale", type=_positive)
     grow.add_argument("--seed", type=int)
     grow.add_argument("--carrier", action="store_true")
-    grow.add_argument("--repair", action="store_true")
+    grow.add_argument("--repair", action="store_true", help="close an open mesh first: join rim points on one spot, cap holes with flat fans")
     grow.add_argument("--no-resample", action="store_true")
     grow.add_argument("-o", "--output", required=True, metavar="DIR/")
     grow.add_argument("--atlas", metavar="DIR")

@@ -373,3 +373,12 @@ def test_the_last_frame_is_the_whole_crack() -> None:
     static = crack_mesh(mesh, template, anchor, np.array([1.0, 0.0, 0.0]), 0.5)
     np.testing.assert_array_equal(last.volume.vertices, static.volume.vertices)
     np.testing.assert_array_equal(last.volume.faces, static.volume.faces)
+
+
+def test_grow_says_what_repair_did(tmp_path: Path) -> None:
+    vertex = [line for line in (DATA / "elephant-with-holes.off").read_text().splitlines()[2:] if line.strip()][0].split()
+    result = run_cli("grow", str(DATA / "elephant-with-holes.off"), "--repair", "--template", "stone/branching",
+                     "--at", ",".join(vertex), "--toward", "1,0,0", "--frames", "0-1", "--fps", "2",
+                     "-o", str(tmp_path / "frames"))
+    assert result.returncode == 0, result.stderr
+    assert "--repair capped 171 hole(s) with flat fans, after joining 65 rim point(s)" in result.stderr

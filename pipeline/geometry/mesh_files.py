@@ -47,6 +47,14 @@ class LoadedMesh:
     holes: int
     stitched: int = 0
 
+    @property
+    def repair_notice(self) -> str | None:
+        """What ``repair`` did, for the user (None when it did nothing)."""
+        if not self.holes:
+            return None
+        stitched = f", after joining {self.stitched} rim point(s) that lay on another" if self.stitched else ""
+        return f"--repair capped {self.holes} hole(s) with flat fans{stitched}"
+
 
 def boundary_loops(faces: np.ndarray) -> list[np.ndarray]:
     """The holes of a mesh: each a loop of vertex indices following its boundary half-edges.

@@ -403,9 +403,8 @@ def crack_object(path: Path, spec: CrackSpec, atlas: Atlas, repair: bool = False
     started = time.perf_counter()
     loaded = load_mesh(path, repair=repair)
     notices: list[str] = []
-    if loaded.holes:
-        stitched = f", after joining {loaded.stitched} rim point(s) that lay on another" if loaded.stitched else ""
-        notices.append(f"{path}: --repair capped {loaded.holes} hole(s) with flat fans{stitched}")
+    if loaded.repair_notice:
+        notices.append(f"{path}: {loaded.repair_notice}")
     if loaded.flipped:
         notices.append(f"{path}: the mesh was inside out; it has been turned the right way")
     crack = prepare_crack(loaded.mesh, spec, atlas)
