@@ -151,7 +151,7 @@ def figure_eight_box(split: bool) -> tuple[np.ndarray, np.ndarray, int]:
 @pytest.mark.parametrize("split", [False, True])
 def test_a_rim_through_one_point_twice_is_capped_as_two_loops(split: bool) -> None:
     vertices, faces, corner = figure_eight_box(split)
-    stitched_vertices, stitched_faces, stitched = stitch_seams(vertices, faces, 1e-9)
+    stitched_vertices, stitched_faces, stitched = stitch_seams(SurfaceMesh(vertices, faces), 1e-9)
     assert stitched == (1 if split else 0)
     loops = boundary_loops(stitched_faces)
     assert sorted(len(loop) for loop in loops) == [3, 3]
@@ -180,7 +180,7 @@ def test_coincident_rims_running_the_same_way_are_not_stitched() -> None:
     box = trimesh.creation.box()
     vertices, faces = np.asarray(box.vertices, dtype=np.float64), np.asarray(box.faces, dtype=np.int64)[2:]
     twice_vertices, twice_faces = np.vstack([vertices, vertices]), np.vstack([faces, faces + len(vertices)])
-    out_vertices, out_faces, stitched = stitch_seams(twice_vertices, twice_faces, 1e-9)
+    out_vertices, out_faces, stitched = stitch_seams(SurfaceMesh(twice_vertices, twice_faces), 1e-9)
     assert stitched == 0 and np.array_equal(out_faces, twice_faces) and np.array_equal(out_vertices, twice_vertices)
 
 

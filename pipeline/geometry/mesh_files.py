@@ -15,14 +15,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
 
 from pipeline.atomic import writable_problem, write_atomically
 from pipeline.errors import MeshError
 from pipeline.geometry.surface import SurfaceMesh, signed_volume
-from pipeline.geometry.weld import WELD_TOLERANCE
+from pipeline.geometry.weld import WELD_TOLERANCE, collapsed_faces, weld_labels
 
 READ_SUFFIXES = (".off", ".ply", ".obj", ".stl", ".glb", ".gltf")
 WRITE_SUFFIXES = (".ply", ".obj", ".glb")
@@ -94,9 +91,10 @@ def boundary_loops(faces: np.ndarray) -> list[np.ndarray]:
     return loops
 
 
-def stitch_seams(vertices: np.ndarray, faces: np.ndarray, tolerance: float) -> tuple[np.ndarray, np.ndarray, int]:
-    """Merge boundary points that lie within ``tolerance`` of each other where that closes the mesh
-    along them: an open seam (two rims on one line) becomes interior edges instead of a slit.
+def stitch_seams(mesh: SurfaceMesh, tolerance: float) -> tuple[np.ndarray, np.ndarray, int]:
+    """Merge boundary points of ``mesh`` that lie within ``tolerance`` of each other where that
+    closes the mesh along them: an open seam (two rims on one line) becomes interior edges instead
+    of a slit, a rim through one point twice (two vertices) passes one vertex twice.
 
     Measured on the CGAL elephant with holes: 65 of its rim points sit exactly on another; capped
     with fans, each pair was two sheets touching, which an importer's weld pinched (65 edges shared
@@ -106,20 +104,16 @@ def stitch_seams(vertices: np.ndarray, faces: np.ndarray, tolerance: float) -> t
     Returns:
         ``vertices (n', 3)``, ``faces (m', 3)`` and the number of points merged away.
     """
-    faces = np.asarray(faces, dtype=np.int64)
-    a, b = faces.ravel(), np.roll(faces, -1, axis=1).ravel()
-    n = len(vertices) + 1
-    directed = np.sort(a * n + b)
-    position = np.minimum(np.searchsorted(directed, b * n + a), len(directed) - 1)
-    open_edge = directed[position] != b * n + a
-    rim = np.unique(np.concatenate([a[open_edge], b[open_edge]]))
-    if len(rim) < 2:
+    vertices, faces = mesh.vertices, mesh.faces
+    open_face, open_edge = np.nonzero(mesh.neighbours < 0)
+    rim = np.unique(np.concatenate([faces[open_face, open_edge], faces[open_face, (open_edge + 1) % 3]]))
+    rim_labels = weld_labels(vertices[rim], tolerance)
+    if rim_labels is None:
         return vertices, faces, 0
-    pairs = rim[cKDTree(vertices[rim]).query_pairs(tolerance, output_type="ndarray")]
-    if len(pairs) == 0:
-        return vertices, faces, 0
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(vertices),) * 2)
-    labels = connected_components(graph, directed=False)[1].astype(np.int64)
+    # One label per vertex: the rim's groups, every other point a group of its own.
+    labels = np.arange(len(vertices)) + len(rim)
+    labels[rim] = rim_labels
+    _, labels = np.unique(labels, return_inverse=True)
     # Each group merges into its smallest point.
     representative = np.full(labels.max() + 1, len(vertices))
     np.minimum.at(representative, labels, np.arange(len(vertices)))
@@ -127,7 +121,7 @@ def stitch_seams(vertices: np.ndarray, faces: np.ndarray, tolerance: float) -> t
     for _ in range(int(allowed.sum())):
         merged_to = np.where(allowed[labels], representative[labels], np.arange(len(vertices)))
         new_faces = merged_to[faces]
-        bad = _collapsed_faces(new_faces) | _faces_on_bad_edges(new_faces, len(vertices))
+        bad = collapsed_faces(new_faces) | _faces_on_bad_edges(new_faces, len(vertices))
         if not bad.any():
             used, compact = np.unique(new_faces, return_inverse=True)
             return vertices[used], compact.reshape(-1, 3), int(len(np.unique(faces)) - len(used))
@@ -137,10 +131,6 @@ def stitch_seams(vertices: np.ndarray, faces: np.ndarray, tolerance: float) -> t
             break  # what is bad was not made by a merge
         allowed[refused] = False
     return vertices, faces, 0
-
-
-def _collapsed_faces(faces: np.ndarray) -> np.ndarray:
-    return (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 2] == faces[:, 0])
 
 
 def _faces_on_bad_edges(faces: np.ndarray, vertex_count: int) -> np.ndarray:
@@ -236,11 +226,10 @@ def read_triangle_off(path: Path) -> tuple[np.ndarray, np.ndarray] | None:
     """
     try:
         raw = path.read_bytes()
-        raw.decode("ascii")
-    except (OSError, UnicodeDecodeError):
+    except OSError:
         return None
     lines = raw.split(b"\n", 2)
-    if len(lines) < 3 or lines[0].strip() != b"OFF" or b"#" in raw:
+    if not raw.isascii() or len(lines) < 3 or lines[0].strip() != b"OFF" or b"#" in raw:
         return None
     try:
         counts = [int(t) for t in lines[1].split()]
@@ -304,7 +293,7 @@ def load_mesh(path: Path, repair: bool = False) -> LoadedMesh:
                     f"the mesh is not watertight: {mesh.boundary_edge_count} boundary edges in "
                     f"{len(boundary_loops(faces))} hole(s); close it, or pass --repair to cap the holes with flat fans"
                 )
-            vertices, faces, stitched = stitch_seams(vertices, faces, WELD_TOLERANCE * mesh.scale)
+            vertices, faces, stitched = stitch_seams(mesh, WELD_TOLERANCE * mesh.scale)
             vertices, faces, capped, holes = cap_holes(vertices, faces)
             mesh = SurfaceMesh(vertices, faces)
             if mesh.boundary_edge_count:

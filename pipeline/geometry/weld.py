@@ -102,12 +102,12 @@ def weld_report(vertices: np.ndarray, faces: np.ndarray, tolerance: float) -> We
     """
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
-    labels = _weld_labels(vertices, tolerance)
+    labels = weld_labels(vertices, tolerance)
     if labels is None:
         labels = np.arange(len(vertices))
     group_sizes = np.bincount(labels)
     welded = labels[faces]
-    collapsed = _collapsed(welded)
+    collapsed = collapsed_faces(welded)
     counts = _edge_counts(welded[~collapsed], len(vertices))
     return WeldReport(int(np.sum(group_sizes > 1)), int(np.sum(_areas(vertices, faces) <= tolerance**2)),
                       int(collapsed.sum()), int(np.sum(counts > 2)), int(np.sum(counts == 1)))
@@ -134,7 +134,7 @@ def weld_safe(vertices: np.ndarray, faces: np.ndarray, flags: np.ndarray, tolera
         report = WeldReport(0, 0, 0, 0, 0)
     for _ in range(WELD_ROUNDS if len(faces) else 0):
         pairs = _close_pairs(vertices, tolerance)
-        labels = _weld_labels(vertices, tolerance, pairs)
+        labels = weld_labels(vertices, tolerance, pairs)
         if labels is not None:
             vertices, faces, flags, merged, moved = _weld_or_part(vertices, faces, flags, labels, pairs, tolerance)
             welded, parted = welded + merged, parted + moved
@@ -165,7 +165,7 @@ def _compact(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.nd
 def _weld_or_part(vertices: np.ndarray, faces: np.ndarray, flags: np.ndarray, labels: np.ndarray, pairs: np.ndarray,
                   tolerance: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int]:
     """One round: merge each group of close points (``labels`` of the close ``pairs``, see
-    :func:`_weld_labels`) whose
+    :func:`weld_labels`) whose
     merge keeps every edge shared by two faces running opposite ways; move the points of the other
     groups apart (``(vertices, faces, flags, merged, moved)``)."""
     sizes = np.bincount(labels)
@@ -174,7 +174,7 @@ def _weld_or_part(vertices: np.ndarray, faces: np.ndarray, flags: np.ndarray, la
     fresh = len(sizes)
     for _ in range(len(sizes)):
         merged = labels[faces]
-        bad = _bad_edge_ends(merged[~_collapsed(merged)], fresh)
+        bad = _bad_edge_ends(merged[~collapsed_faces(merged)], fresh)
         bad = bad[bad < len(sizes)]
         bad = bad[sizes[bad] > 1]
         if len(bad) == 0:
@@ -196,7 +196,7 @@ def _weld_or_part(vertices: np.ndarray, faces: np.ndarray, flags: np.ndarray, la
     counts = np.bincount(compact)
     means = np.stack([np.bincount(compact, weights=moved[:, k]) for k in range(3)], axis=1) / counts[:, None]
     new_faces = compact[faces]
-    keep = ~_collapsed(new_faces)
+    keep = ~collapsed_faces(new_faces)
     return means, new_faces[keep], flags[keep], merged_count, parted_count
 
 
@@ -388,7 +388,7 @@ def _close_pairs(vertices: np.ndarray, tolerance: float) -> np.ndarray:
     return close[cKDTree(vertices[close]).query_pairs(tolerance, output_type="ndarray")].astype(np.int64)
 
 
-def _weld_labels(vertices: np.ndarray, tolerance: float, pairs: np.ndarray | None = None) -> np.ndarray | None:
+def weld_labels(vertices: np.ndarray, tolerance: float, pairs: np.ndarray | None = None) -> np.ndarray | None:
     """``(n,)`` one label per group of vertices chained by distances of at most ``tolerance``
     (``pairs``: :func:`_close_pairs` when the caller has them); None where no two are that close."""
     pairs = _close_pairs(vertices, tolerance) if pairs is None else pairs
@@ -399,7 +399,7 @@ def _weld_labels(vertices: np.ndarray, tolerance: float, pairs: np.ndarray | Non
     return connected_components(graph, directed=False)[1].astype(np.int64)
 
 
-def _collapsed(faces: np.ndarray) -> np.ndarray:
+def collapsed_faces(faces: np.ndarray) -> np.ndarray:
     """``(m,)`` faces with two equal corners."""
     return (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 2] == faces[:, 0])
 
