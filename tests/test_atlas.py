@@ -51,13 +51,48 @@ def test_cycles_are_in_the_atlas(shipped_templates: dict[str, CrackTemplate]) ->
     assert shipped_templates["glass/star"].pattern.has_cycles
 
 
-def test_committed_templates_match_their_recipes_byte_for_byte(tmp_path: Path) -> None:
+def same_document(committed: Any, built: Any, where: str = "") -> str | None:
+    """Where two parsed templates differ beyond floating-point noise, or None."""
+    if isinstance(committed, dict) and isinstance(built, dict):
+        if committed.keys() != built.keys():
+            return f"{where}: fields {sorted(committed)} != {sorted(built)}"
+        return next((d for k in committed if (d := same_document(committed[k], built[k], f"{where}.{k}"))), None)
+    if isinstance(committed, list) and isinstance(built, list):
+        if len(committed) != len(built):
+            return f"{where}: {len(committed)} items != {len(built)}"
+        return next((d for k, (a, b) in enumerate(zip(committed, built)) if (d := same_document(a, b, f"{where}[{k}]"))), None)
+    if isinstance(committed, float) and isinstance(built, float):
+        return None if abs(committed - built) <= 1e-9 * max(abs(committed), abs(built)) + 1e-15 else f"{where}: {committed} != {built}"
+    return None if type(committed) is type(built) and committed == built else f"{where}: {committed!r} != {built!r}"
+
+
+def test_committed_templates_match_their_recipes(tmp_path: Path) -> None:
+    """Built again from the recipes, every committed template is the same, to floating-point
+    noise: numpy's transcendental functions differ in the last bit between CPUs (SIMD code paths:
+    this machine's AVX2 gives about 1 in 3 floats of the atlas built on the last one one unit off
+    in the 16th digit), so bytes match only on the machine that built the atlas."""
     recipes = read_recipes(ATLAS_ROOT / "recipes.toml")
     paths = build_atlas(recipes, Atlas(tmp_path))
     assert len(paths) == len(recipes)
     for path in paths:
         committed = ATLAS_ROOT / path.relative_to(tmp_path)
-        assert committed.read_bytes() == path.read_bytes(), f"{committed} is stale: run `crackle atlas build`"
+        difference = same_document(tomllib.loads(committed.read_text()), tomllib.loads(path.read_text()))
+        assert difference is None, f"{committed} is stale ({difference}): run `crackle atlas build`"
+
+
+def test_building_the_atlas_twice_gives_the_same_bytes(tmp_path: Path) -> None:
+    recipes = [r for r in read_recipes(ATLAS_ROOT / "recipes.toml") if r["name"] in ("star", "branching", "grain")]
+    first = build_atlas(recipes, Atlas(tmp_path / "first"))
+    second = build_atlas(recipes, Atlas(tmp_path / "second"))
+    assert [a.read_bytes() for a in first] == [b.read_bytes() for b in second]
+
+
+def test_a_stale_template_is_told_apart_from_noise() -> None:
+    built = {"nodes": [{"points": [[1.0, 2.0]]}], "name": "star"}
+    assert same_document(built, {"nodes": [{"points": [[1.0 + 2e-16, 2.0]]}], "name": "star"}) is None
+    assert same_document(built, {"nodes": [{"points": [[1.0 + 1e-6, 2.0]]}], "name": "star"}) == ".nodes[0].points[0][0]: 1.0 != 1.000001"
+    assert same_document(built, {"nodes": [], "name": "star"}) == ".nodes: 1 items != 0"
+    assert same_document(built, {"nodes": built["nodes"], "name": "wine"}) == ".name: 'star' != 'wine'"
 
 
 @pytest.mark.parametrize("key", sorted(p.parent.name + "/" + p.stem for p in ATLAS_ROOT.glob("*/*.toml")))
