@@ -107,6 +107,10 @@ def _options_named(mesh: str):
         raise CrackleError([f"{mesh}: {option}: {p}" for p in error.problems]) from None
 
 
+#: Below this share of its length opened, ``carve --check-volume`` says the crack is buried.
+OPENED_NOTICE = 0.95
+
+
 def command_carve(arguments: argparse.Namespace) -> int:
     from pipeline.geometry.mesh_files import check_output_path, write_mesh
     from pipeline.stages.cracking import crack_object
@@ -141,6 +145,12 @@ def command_carve(arguments: argparse.Namespace) -> int:
         check = report.summary(int(volume.parts.max()) + 1 if len(volume.parts) else 0)
         check["seconds"] = round(time.perf_counter() - started, 4)
         summary["volume_check"] = check
+        # Where the crack breaks the surface, by rays down its tubes onto the output (issue 9).
+        opened = result.opened_share()
+        summary["opened_share"] = round(opened, 4)
+        if opened < OPENED_NOTICE:
+            print(f"crackle: the crack breaks the surface along {opened:.1%} of its length only; the rest is buried "
+                  f"under it", file=sys.stderr)
         # What an importer's weld (points closer than 1e-7 of the object's size) would do to the
         # output, counted independently of the carve that made it weld-safe (issue 10, section 5).
         cracked = result.cracked

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 import os
 import subprocess
 import sys
@@ -18,7 +19,7 @@ from hypothesis import strategies as st
 
 from pipeline.crack.atlas import Atlas, crack_template
 from pipeline.errors import MeshError
-from pipeline.geometry.carrier import carrier_surface
+from pipeline.geometry.carrier import carrier_surface, gaps_along_normals
 from pipeline.geometry.carve import CarveError, carve
 from pipeline.geometry.weld import WELD_TOLERANCE, weld_report
 from pipeline.geometry.mesh_files import (
@@ -31,8 +32,8 @@ from pipeline.geometry.mesh_files import (
 )
 from pipeline.geometry.skeleton import SurfacePoint, anchor_at
 from pipeline.geometry.surface import SurfaceMesh, signed_volume
-from pipeline.geometry.carving_volume import CarvingVolume
-from pipeline.geometry.volume import tube_mesh
+from pipeline.geometry.carving_volume import CarvingVolume, _on_object
+from pipeline.geometry.volume import Chain, tube_mesh
 from pipeline.geometry.solid_check import crossing_pairs, winding_numbers
 from pipeline.stages.cracking import (
     DEFAULT_SCALE,
@@ -516,14 +517,51 @@ def test_cracks_open_the_bunny_along_their_length(meshes: dict[str, SurfaceMesh]
     top = mesh.vertices[np.argmax(mesh.vertices[:, 2])]
     result = crack_mesh(mesh, shipped_templates[key], anchor_at(mesh, top), np.array([1.0, 0.2, 0.1]),
                         DEFAULT_SCALE * mesh.scale)
-    # Measured on a flat box, the same templates open 0.93-1.00 (junction corners are not rim);
-    # on the bunny 0.93-1.00 since lids are raised again for resampled segments (ice/impact was
-    # 0.82 before).
+    # The rim measure: on a flat slab the same templates give 0.93-1.00 (junction corners and
+    # tips are not rim), on the bunny 0.93-1.00 since lids are raised for resampled segments.
     assert opened_share(result) > 0.9
+    assert result.opened_share() == 1.0  # open along every tube
     assert crossing_pairs(result.volume.vertices, result.volume.faces, result.volume.parts).valid
     carried = crack_mesh(mesh, shipped_templates[key], anchor_at(mesh, top), np.array([1.0, 0.2, 0.1]),
                          DEFAULT_SCALE * mesh.scale, carrier=True)
-    assert opened_share(carried) > 0.85  # mapped on the carrier, the crack still breaks the object's surface
+    # Mapped on the carrier, the crack still breaks the object's surface: before the gaps were
+    # measured down each final normal, metal/fatigue opened 0.965 of its length and wood/grain 0.953.
+    assert carried.opened_share() >= 0.99
+    assert opened_share(carried) > 0.85  # the skeleton lies on the carrier, longer than the rim
+    assert crossing_pairs(carried.volume.vertices, carried.volume.faces, carried.volume.parts).valid
+
+
+#: Issue 9's sphere (r = 0.5, 20,480 triangles) and the bunny.
+OPENED_MESHES: dict[str, SurfaceMesh | None] = {"sphere": None, "bunny00": None}
+
+
+def opened_mesh(name: str) -> SurfaceMesh:
+    if OPENED_MESHES[name] is None:
+        if name == "sphere":
+            ball = trimesh.creation.icosphere(subdivisions=5, radius=0.5)
+            OPENED_MESHES[name] = SurfaceMesh(ball.vertices, ball.faces)
+        else:
+            OPENED_MESHES[name] = load_mesh(DATA / f"{name}.off").mesh
+    return OPENED_MESHES[name]
+
+
+#: The bench (``bench_carve.py opened``) runs every template at the top of both, with and
+#: without the carrier; this samples anchors and headings. The costliest templates (glass/pan,
+#: ice/shatter and clay/mud: 20-150 s a carve on the bunny) are left to the bench.
+OPENED_TEMPLATES = sorted(set(Atlas(ATLAS_ROOT).keys()) - {"glass/pan", "ice/shatter", "clay/mud"})
+
+
+@settings(max_examples=6, deadline=None, derandomize=True)
+@given(name=st.sampled_from(sorted(OPENED_MESHES)), key=st.sampled_from(OPENED_TEMPLATES), carrier=st.booleans(),
+       vertex=st.integers(0, 100_000), heading=st.floats(0.0, 6.28))
+def test_cracks_break_the_surface_along_their_whole_length(name: str, key: str, carrier: bool, vertex: int,
+                                                           heading: float) -> None:
+    mesh = opened_mesh(name)
+    template = load_template(Atlas(ATLAS_ROOT), key, None)
+    point = mesh.vertices[vertex % len(mesh.vertices)]
+    toward = np.array([np.cos(heading), np.sin(heading), 0.3])
+    result = crack_mesh(mesh, template, anchor_at(mesh, point), toward, DEFAULT_SCALE * mesh.scale, carrier=carrier)
+    assert result.opened_share() >= 0.95
 
 
 def bumpy_sphere() -> SurfaceMesh:
@@ -547,6 +585,55 @@ def test_the_carrier_is_smooth_and_embeds_the_object() -> None:
         n = m.face_normals
         return float(np.mean(1.0 - np.einsum("ij,ij->i", n[:, None, :].repeat(3, 1).reshape(-1, 3), n[m.neighbours.ravel()])))
     assert roughness(carrier) < 0.5 * roughness(mesh)
+
+
+@pytest.mark.parametrize("tilt", [0.0, 0.3, 0.6])
+def test_gaps_are_measured_down_each_normal(tilt: float) -> None:
+    """Points 0.1 above a unit sphere, their normals tilted: the gap down the tilted normal is the
+    chord to the sphere, longer than 0.1 (what the radial normal gives)."""
+    ball = trimesh.creation.icosphere(subdivisions=6)
+    mesh = SurfaceMesh(ball.vertices, ball.faces)
+    angles = np.linspace(0.0, 2 * np.pi, 9)[:-1]
+    radial = np.column_stack([np.cos(angles) * 0.6, np.sin(angles) * 0.6, np.full(8, 0.8)])
+    sideways = np.cross(radial, [0.0, 0.0, 1.0])
+    sideways /= np.linalg.norm(sideways, axis=1, keepdims=True)
+    normals = np.cos(tilt) * radial + np.sin(tilt) * sideways
+    points = 1.1 * radial
+    gaps = gaps_along_normals(mesh, points, normals, np.full(8, -1.0), np.full(8, 1.0))
+    # |p - t n| = 1 with |p| = 1.1 and p.n = 1.1 cos(tilt): the nearer root.
+    b = 1.1 * np.cos(tilt)
+    expected = b - np.sqrt(b * b - (1.1**2 - 1.0))
+    assert np.allclose(gaps, expected, rtol=2e-3)  # the icosphere is within 1e-3 of the sphere
+    missed = gaps_along_normals(mesh, points, -normals, np.full(8, 0.25), np.full(8, 1.0))
+    assert np.array_equal(missed, np.full(8, 0.25))  # pointing away: the guess is kept
+
+
+def test_a_carrier_crack_follows_the_object_down_into_a_groove() -> None:
+    """A straight two-vertex chain 0.01 above a block's top, whose section reaches 0.004 into the
+    object, over a V groove 0.01 deep: the straight sweep would pass over the groove; a vertex is
+    added over it, hung from the groove's floor."""
+    block = manifold3d.Manifold.cube([2.0, 2.0, 1.0], center=True).translate([0.0, 0.0, -0.5])
+    groove = manifold3d.Manifold.extrude(manifold3d.CrossSection([[[-0.1, 0.01], [0.0, -0.01], [0.1, 0.01]]]), 4.0)
+    groove = groove.rotate([90.0, 0.0, 0.0]).translate([0.0, 2.0, 0.0])
+    solid = (block - groove).to_mesh()
+    mesh = SurfaceMesh(np.asarray(solid.vert_properties)[:, :3], np.asarray(solid.tri_verts))
+    x, z = np.array([1.0, 0, 0]), np.array([0, 0, 1.0])
+    section = np.array([[-0.002, -0.01], [0.002, -0.01], [0.002, 0.014], [-0.002, 0.014]])  # the object: v = 0.01
+    chain = Chain(np.array([[-0.3, 0.0, 0.01], [0.3, 0.0, 0.01]]), np.tile(z, (2, 1)), np.tile(x, (2, 1)),
+                  np.tile(section, (2, 1, 1)), start=0, end=1, levels=np.full(2, 0.01))
+    followed = _on_object(chain, mesh)
+    assert np.allclose(followed.levels[[0, -1]], 0.01)
+    deepest = int(np.argmax(followed.levels))
+    assert len(followed.points) > 2 and abs(followed.points[deepest, 0]) < 0.02
+    assert followed.levels[deepest] > 0.017  # the groove's floor lies 0.02 below the chain
+    bottom = followed.sections[deepest, :, 1].max()
+    assert bottom - followed.levels[deepest] == pytest.approx(0.004, abs=1e-9)  # as deep into the object as elsewhere
+    assert np.allclose(followed.sections[:, :, 1].min(axis=1), -0.01)  # the lid stays
+    tube = tube_mesh(followed)
+    assert crossing_pairs(tube.vertices, tube.faces).valid
+    beside = replace(chain, points=np.array([[0.5, -0.3, 0.01], [0.5, 0.3, 0.01]]), directions=np.tile([0, 1.0, 0], (2, 1)))
+    flat = _on_object(beside, mesh)  # along the groove, away from it
+    assert len(flat.points) == 2 and np.allclose(flat.levels, 0.01)
 
 
 def test_cracking_on_the_carrier(shipped_templates: dict) -> None:
@@ -655,6 +742,7 @@ def test_cli_carve_checks_the_volume(tmp_path: Path, key: str) -> None:
     assert ("not a valid solid" in result.stderr) == (not check["valid"])
     if key == "stone/branching":
         assert check["valid"] and check["crossing_triangle_pairs"] == 0
+    assert summary["opened_share"] == 1.0 and "buried" not in result.stderr
     # The output's weld report: the independent count of what a weld at 1e-7 of the size would do.
     carved = trimesh.load(output, process=False)
     assert summary["output_weld"] == weld_report(carved.vertices, carved.faces, 1e-7 * cube.scale).summary()
@@ -736,3 +824,19 @@ def test_a_crack_width_makes_the_widest_section_that_wide(width: float) -> None:
     # Depth is the depth field's: the deepest section moves only by its lid's clearance.
     assert deepest(wide) == pytest.approx(deepest(plain), rel=0.05)
     assert (wide.volume() > plain.volume()) == (widest(wide) > widest(plain))
+
+
+def test_cli_carve_says_when_the_crack_is_buried(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    """The notice is the measure's: forced low here (no shipped template is buried any more)."""
+    from pipeline.cli import main
+    from pipeline.stages.cracking import CrackResult
+
+    monkeypatch.setenv("CRACKLE_ATLAS", str(ATLAS_ROOT))
+    monkeypatch.setattr(CrackResult, "opened_share", lambda self, spacing=None: 0.61)
+    status = main(["carve", str(DATA / "cube.off"), "--template", "stone/branching", "--at", "0,0,1", "--toward", "1,0.3,0",
+                   "-o", str(tmp_path / "cube.ply"), "--check-volume"])
+    captured = capsys.readouterr()
+    assert status == 0  # a quality notice, not an invalid result
+    assert json.loads(captured.out.strip().splitlines()[-1])["opened_share"] == 0.61
+    assert "breaks the surface along 61.0% of its length only" in captured.err

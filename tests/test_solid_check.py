@@ -3,13 +3,15 @@ generalized winding number, tested on cases whose answer is known by constructio
 
 from __future__ import annotations
 
+import manifold3d
 import numpy as np
 import pytest
 import trimesh
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipeline.geometry.solid_check import crossing_pairs, triangles_cross, winding_numbers
+from pipeline.geometry.solid_check import crossing_pairs, opened_fraction, triangles_cross, winding_numbers
+from pipeline.geometry.surface import ray_hits
 
 FLAT = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 
@@ -115,3 +117,39 @@ def test_the_torus_hole_is_outside() -> None:
     mesh = torus()
     w = winding_numbers(mesh.vertices, mesh.faces, np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.1]]))
     np.testing.assert_allclose(w, [0, 1, 1], atol=1e-9)
+
+
+def test_rays_meet_the_first_face_within_their_reach() -> None:
+    box = trimesh.creation.box(extents=(2.0, 2.0, 2.0))
+    origins = np.array([[0.2, 0.3, 5.0], [0.2, 0.3, 5.0], [3.0, 3.0, 5.0], [0.0, 0.0, 0.0], [0.1, 0.1, 5.0]])
+    directions = np.array([[0, 0, -1.0], [0, 0, -1.0], [0, 0, -1.0], [1.0, 0, 0], [0, 0, 1.0]])
+    reach = np.array([10.0, 3.0, 10.0, 10.0, 10.0])
+    faces, distances = ray_hits(np.asarray(box.vertices)[np.asarray(box.faces)], origins, directions, reach)
+    assert np.allclose(distances[[0, 3]], [4.0, 1.0])
+    normals = np.asarray(box.face_normals)
+    assert np.allclose(normals[faces[0]], [0, 0, 1.0]) and np.allclose(normals[faces[3]], [1.0, 0, 0])
+    # Too short, beside the box, pointing away.
+    assert (faces[[1, 2, 4]] == -1).all() and np.isinf(distances[[1, 2, 4]]).all()
+
+
+def test_a_slot_is_open_along_its_line_and_shut_beside_it() -> None:
+    """A box with a slot cut in its top: rays down the slot's middle meet its walls first; rays
+    beside it meet the top; a slot under a skin of the top is shut all along."""
+    block = manifold3d.Manifold.cube([4.0, 4.0, 1.0], center=True)
+    slot = manifold3d.Manifold.cube([3.0, 0.02, 0.5], center=True).translate([0.0, 0.0, 0.4])
+    buried = manifold3d.Manifold.cube([3.0, 0.02, 0.3], center=True).translate([0.0, 1.0, 0.2])
+    cut = block - slot - buried
+    mesh = cut.to_mesh()
+    vertices, faces = np.asarray(mesh.vert_properties)[:, :3].astype(np.float64), np.asarray(mesh.tri_verts).astype(np.int64)
+    normals = np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]], vertices[faces[:, 2]] - vertices[faces[:, 0]])
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    centres = vertices[faces].mean(axis=1)
+    # Crack walls: every face that is not on the box's own outside.
+    crack = ~((np.abs(normals).max(axis=1) > 0.999) & (np.abs(centres).max(axis=1) >= 0.5 - 1e-9)
+              & ((np.abs(centres[:, 2]) > 0.5 - 1e-9) | (np.abs(centres[:, :2]).max(axis=1) > 2.0 - 1e-9)))
+    along = np.linspace(-1.4, 1.4, 29)
+    up = np.tile([0, 0, 1.0], (29, 1))
+    line = np.column_stack([along, np.zeros(29), np.full(29, 0.5)])
+    assert opened_fraction(vertices, faces, crack, line, up, 0.01, 1.0).all()
+    assert not opened_fraction(vertices, faces, crack, line + [0, 0.2, 0], up, 0.01, 1.0).any()
+    assert not opened_fraction(vertices, faces, crack, line + [0, 1.0, 0], up, 0.01, 1.0).any()

@@ -23,6 +23,7 @@ from pipeline.geometry.volume import (
     chain_tube,
     ends_on_own_side,
     folded_segments,
+    releveled,
     resample_chain,
     tube_mesh,
 )
@@ -232,3 +233,55 @@ def test_a_loop_has_no_ends_to_turn() -> None:
     normals[0] = [0.0, 1.0, 0.0]
     loop = replace(loop, normals=normals)
     assert ends_on_own_side(loop) is loop
+
+
+@pytest.mark.parametrize("shift", [0.05, -0.004, 0.0])
+def test_releveling_moves_what_is_below_the_surface_and_keeps_the_lid(shift: float) -> None:
+    """A carrier's gap re-measured down a turned normal: the section below the object's surface
+    follows it (depth measured from the surface), the lid's top stays above the carrier."""
+    x, z = np.array([1.0, 0, 0]), np.array([0, 0, 1.0])
+    level = 0.005
+    chain = straight_chain(0, 1, x, 1.0, z)
+    chain = replace(chain, sections=chain.sections + [0.0, level], levels=np.full(len(chain.points), level))
+    moved = releveled(chain, chain.levels + shift)
+    v_old, v_new = chain.sections[..., 1], moved.sections[..., 1]
+    assert np.allclose(moved.levels, level + shift)
+    assert np.allclose(v_new.min(axis=1), v_old.min(axis=1))  # the lid's top
+    assert np.allclose(v_new.max(axis=1), v_old.max(axis=1) + shift)  # the bottom, as deep below the surface
+    assert np.array_equal(np.argsort(v_new, axis=1, kind="stable"), np.argsort(v_old, axis=1, kind="stable"))
+    assert np.array_equal(moved.sections[..., 0], chain.sections[..., 0])
+    tube = tube_mesh(moved)
+    assert len(crossing_pairs(tube.vertices, tube.faces).pairs) == 0
+
+
+def test_the_surface_can_not_rise_over_the_lid() -> None:
+    x, z = np.array([1.0, 0, 0]), np.array([0, 0, 1.0])
+    chain = straight_chain(0, 1, x, 1.0, z)
+    chain = replace(chain, sections=chain.sections + [0.0, 0.02], levels=np.full(len(chain.points), 0.02))
+    top = chain.sections[..., 1].min(axis=1)  # 0.01 below the carrier: a lid not raised
+    moved = releveled(chain, np.zeros(len(chain.points)))
+    assert (moved.levels > top).all()
+    assert np.allclose(moved.sections[..., 1].min(axis=1), top)
+
+
+@pytest.mark.parametrize("loop", [False, True])
+def test_the_surface_trace_runs_inside_the_tube_at_the_surface(loop: bool) -> None:
+    """Points at the middle of each section, on the object's surface (``levels`` below the
+    chain), at most ``spacing`` apart and never on a ring."""
+    z = np.array([0, 0, 1.0])
+    angles = np.linspace(0.0, 2 * np.pi, 13)[:-1] if loop else np.linspace(0.0, 1.5, 7)
+    points = np.column_stack([np.cos(angles), np.sin(angles), np.zeros(len(angles))])
+    headings = np.column_stack([-np.sin(angles), np.cos(angles), np.zeros(len(angles))])
+    blade = np.array([[0.01, 0.0], [0.03, 0.0], [0.03, 0.3], [0.01, 0.3]])  # off-centre: u from 0.01 to 0.03
+    chain = Chain(points, np.tile(z, (len(points), 1)), headings, np.tile(blade, (len(points), 1, 1)), loop=loop,
+                  start=0, end=0 if loop else 1, levels=np.full(len(points), 0.002))
+    trace, normals = chain.surface_trace(0.01)
+    steps = np.linalg.norm(np.diff(trace, axis=0), axis=1)
+    assert steps.max() <= 0.0101 and np.allclose(normals, z)
+    assert np.allclose(trace[:, 2], -0.002)
+    # u = 0.02 to the left of travel: radius 1 - 0.02, shrunk a little by the chords.
+    radius = np.linalg.norm(trace[:, :2], axis=1)
+    assert (radius < 0.98 + 1e-9).all() and (radius > 0.98 * np.cos(np.pi / 12) - 1e-9).all()
+    length = (2 * np.pi if loop else 1.5) * 0.98
+    assert len(trace) >= length / 0.01 * 0.95
+    assert np.min(np.linalg.norm(trace[:, None] - (points * 0.98)[None], axis=2)) > 1e-4  # midpoints, not rings

@@ -19,7 +19,7 @@ import scipy.sparse
 
 from pipeline.errors import MeshError
 from pipeline.geometry.skeleton import Skeleton
-from pipeline.geometry.surface import SurfaceMesh
+from pipeline.geometry.surface import SurfaceMesh, ray_hits
 
 
 def _adjacency(mesh: SurfaceMesh) -> scipy.sparse.csr_matrix:
@@ -77,6 +77,30 @@ def surface_gaps(carrier: SurfaceMesh, mesh: SurfaceMesh, skeleton: Skeleton) ->
         below = np.einsum("ki,kij->kj", weights, mesh.corners[arc.faces])
         gaps[index] = np.maximum(np.einsum("ij,ij->i", arc.points - below, arc.normals), 0.0)
     return gaps
+
+
+def gaps_along_normals(mesh: SurfaceMesh, points: np.ndarray, normals: np.ndarray, guess: np.ndarray,
+                       reach: np.ndarray) -> np.ndarray:
+    """How far the object's surface lies below points on its carrier, down the given normals.
+
+    :func:`surface_gaps` measures the gap down the skeleton's normals; resampling, steadying
+    and unfolding then turn a sweep's frames (by up to 70 degrees at the tip of a thin part,
+    measured on the bunny's ear), and a section hangs down its own normal. Down that normal
+    the object can lie much deeper (the bunny's ear with wood/split: 0.0096 of its size where
+    the skeleton's normal said 0.0037), and a shallow section there no longer reaches it.
+
+    Args:
+        mesh: the object.
+        points: ``(k, 3)`` sweep vertices on the carrier.
+        normals: ``(k, 3)`` their unit normals.
+        guess: ``(k,)`` the gaps as measured before; kept where the ray meets nothing.
+        reach: ``(k,)`` how far down to look (object units).
+
+    Returns:
+        ``(k,)`` gaps, object units, >= 0.
+    """
+    faces, distances = ray_hits(mesh.corners, points, -normals, reach, mesh.face_bounds)
+    return np.where(faces >= 0, distances, guess)
 
 
 def _barycentric_many(triangles: np.ndarray, points: np.ndarray) -> np.ndarray:

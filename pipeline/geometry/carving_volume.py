@@ -35,11 +35,21 @@ from scipy.spatial import cKDTree
 from pipeline.crack.template import CrackTemplate
 from pipeline.errors import CrackleError
 from pipeline.geometry.skeleton import Skeleton
-from pipeline.geometry.surface import distinct, signed_volume
+from pipeline.geometry.carrier import gaps_along_normals
+from pipeline.geometry.surface import SurfaceMesh, distinct, signed_volume
 from pipeline.geometry.volume import (SECTION_POINTS, VIRTUAL_NODES, Chain, TubeMesh, _chain_of, chain_runs, end_kind,
                                       ends_on_own_side, folded_segments, resample_chain, settle_tilts, split_at_creases,
-                                      split_at_sharp_turns, steady_frames, tube_mesh, unfold_chain)
+                                      interpolated, releveled, split_at_sharp_turns, steady_frames, tube_mesh, unfold_chain)
 
+#: Under a carrier, how far the object may dip below the straight sweep between two vertices, as
+#: a share of the section's depth below the surface there, before a vertex is added; at most
+#: DIP_SAMPLES places per segment are probed (one per edge of the object), DIP_PASSES times.
+OBJECT_DIP = 0.25
+DIP_SAMPLES = 8
+DIP_PASSES = 3
+#: The gap down a turned normal may be up to this many times the gap as mapped (measured at the
+#: tip of the bunny's ear with wood/split: 2.6 times, down a normal turned 70 degrees).
+GAP_SLACK = 3.0
 #: Tubes of one node count as apart when their centres are this many times their radii apart.
 SEPARATION = 1.25
 #: Times a junction whose union cut into a ring is done again with the bodies glued there.
@@ -130,8 +140,12 @@ class SweepCache:
 
 def swept_chains(skeleton: Skeleton, template: CrackTemplate, scale: float, resample: bool = True,
                  count: int = SECTION_POINTS, gaps: dict[int, np.ndarray] | None = None,
-                 cache: SweepCache | None = None) -> tuple[list[Chain], int, int]:
+                 cache: SweepCache | None = None, beneath: SurfaceMesh | None = None) -> tuple[list[Chain], int, int]:
     """The chains of a skeleton with their sections, resampled and unfolded.
+
+    ``gaps`` and ``beneath`` (the object) are given for a skeleton mapped on a carrier: the gaps
+    place the object's surface in each section as mapped, and once the frames are final each
+    vertex's gap is measured again down its own normal (:func:`gaps_along_normals`).
 
     Returns:
         The chains, the folded segments before resampling, and those left after unfolding.
@@ -178,6 +192,8 @@ def swept_chains(skeleton: Skeleton, template: CrackTemplate, scale: float, resa
             unfolded = [unfold_chain(piece) for piece in pieces]
             pieces = [piece for piece, _ in unfolded]
             chain_folds = sum(left for _, left in unfolded)
+        if beneath is not None and gaps is not None:
+            pieces = [_on_object(piece, beneath) for piece in pieces]
         # A piece of no length (a walk that arrived where it started) carves nothing.
         pieces = [piece for piece in pieces if piece.loop or len(piece.points) > 1
                   and float(np.linalg.norm(np.diff(piece.points, axis=0), axis=1).sum()) > 1e-12 * max(1.0, scale)]
@@ -186,6 +202,65 @@ def swept_chains(skeleton: Skeleton, template: CrackTemplate, scale: float, resa
         if cache is not None:
             cache.put(key, (pieces, chain_raw, chain_folds, virtual - key[-1]))
     return contracted(chains), raw_folds, folds
+
+
+def _on_object(chain: Chain, beneath: SurfaceMesh) -> Chain:
+    """A carrier chain whose sections hang from the object's surface down each final normal,
+    with vertices added where the object dips below the straight sweep between two vertices by
+    more than :data:`OBJECT_DIP` of the section's depth there (a shallow tip over a bump of
+    the object: metal/fatigue on the bunny, a 3e-4-deep section over a 1e-3 dip)."""
+    if len(chain.points) == 0:
+        return chain
+    chain = releveled(chain, gaps_along_normals(beneath, chain.points, chain.normals, chain.levels,
+                                                _gap_reach(chain)))
+    for _ in range(DIP_PASSES):
+        deeper = _with_dips(chain, beneath)
+        if deeper is chain:
+            break
+        chain = deeper
+    return chain
+
+
+def _gap_reach(chain: Chain) -> np.ndarray:
+    """How far down each vertex's normal the object is looked for: GAP_SLACK times the gap as
+    measured, plus the section's depth below it. Further down, the ray has slipped past the
+    object's edge where its normal grazes the surface (ice/impact on the bunny: 0.037 of its
+    size where the object lay 0.004 away), and the measured gap is kept."""
+    return GAP_SLACK * chain.levels + np.maximum(chain.sections[..., 1].max(axis=1) - chain.levels, 0.0)
+
+
+def _with_dips(chain: Chain, beneath: SurfaceMesh) -> Chain:
+    """One pass of :func:`_on_object`'s added vertices: in each segment, the sample where the
+    object lies deepest below the straight sweep, if deeper than allowed; else ``chain`` itself."""
+    n = len(chain.points)
+    segments = np.arange(n if chain.loop and n > 2 else n - 1)
+    if len(segments) == 0:
+        return chain
+    a, b = segments, (segments + 1) % n
+    steps = np.linalg.norm(chain.points[b] - chain.points[a], axis=1)
+    per = np.clip(np.ceil(steps / beneath.mean_edge), 1, DIP_SAMPLES).astype(np.int64)
+    which = np.repeat(np.arange(len(segments)), per)
+    first = np.concatenate([[0], np.cumsum(per)[:-1]])
+    lam = (np.arange(int(per.sum())) - np.repeat(first, per) + 1.0) / (np.repeat(per, per) + 1.0)
+    probe = interpolated(chain, a[which], b[which], lam)
+    gaps = gaps_along_normals(beneath, probe.points, probe.normals, probe.levels, _gap_reach(probe))
+    depth = probe.sections[..., 1].max(axis=1) - probe.levels
+    excess = (gaps - probe.levels) - OBJECT_DIP * np.maximum(depth, 0.0)
+    best = np.full(len(segments), -1)
+    for sample in np.argsort(excess):  # ascending: the deepest sample of a segment is written last
+        if excess[sample] > 0:
+            best[which[sample]] = sample
+    if (best < 0).all():
+        return chain
+    # The new vertex order: each vertex, then its segment's added sample (lambda 0 copies a vertex).
+    order_a, order_b, order_lam, new_gaps = [], [], [], []
+    for k in range(n):
+        order_a.append(k), order_b.append(k), order_lam.append(0.0), new_gaps.append(chain.levels[k])
+        if k < len(segments) and best[k] >= 0:
+            sample = best[k]
+            order_a.append(a[k]), order_b.append(b[k]), order_lam.append(lam[sample]), new_gaps.append(gaps[sample])
+    grown = interpolated(chain, np.array(order_a), np.array(order_b), np.array(order_lam))
+    return releveled(grown, np.array(new_gaps))
 
 
 #: A chain shorter than this share of its widest section's radius is a section turning in place
@@ -327,7 +402,7 @@ def _closed_edges(faces: np.ndarray, vertex_count: int) -> bool:
 
 def carving_volume(skeleton: Skeleton, template: CrackTemplate, scale: float, resample: bool = True,
                    count: int = SECTION_POINTS, cache: SweepCache | None = None,
-                   gaps: dict[int, np.ndarray] | None = None) -> CarvingVolume:
+                   gaps: dict[int, np.ndarray] | None = None, beneath: SurfaceMesh | None = None) -> CarvingVolume:
     """Sweep the template's profiles along ``skeleton`` and join them into one cutter.
 
     Args:
@@ -340,8 +415,9 @@ def carving_volume(skeleton: Skeleton, template: CrackTemplate, scale: float, re
             that have stopped changing are built once, not once per frame.
         gaps: per skeleton arc, the depth of the object's surface below each skeleton point (a
             skeleton mapped on a carrier), see :func:`pipeline.geometry.carrier.surface_gaps`.
+        beneath: the object under the carrier (with ``gaps``): see :func:`swept_chains`.
     """
-    chains, raw_folds, folds = swept_chains(skeleton, template, scale, resample, count, gaps, cache)
+    chains, raw_folds, folds = swept_chains(skeleton, template, scale, resample, count, gaps, cache, beneath)
     return joined_volume(chains, cache, folds, raw_folds)
 
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.geometry.surface import distinct
+from pipeline.geometry.surface import distinct, ray_hits
 
 #: Triangles whose height is below this share of the mesh's size count as slivers (segments).
 SLIVER = 1e-6
@@ -388,3 +388,27 @@ def winding_numbers(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray,
                        + np.einsum("pfi,pfi->pf", c, a) * lb)
         result[start:start + step] = 2.0 * np.arctan2(numerator, denominator).sum(axis=1) / (4.0 * np.pi)
     return result
+
+
+def opened_fraction(vertices: np.ndarray, faces: np.ndarray, crack: np.ndarray, points: np.ndarray,
+                    normals: np.ndarray, above: float, reach: float) -> np.ndarray:
+    """Whether a carved mesh is open at each point of a crack's path: ``(k,)`` bool.
+
+    A ray from ``above`` over each point, down its normal, meets a crack wall first where the
+    crack breaks the surface there, and the object's own surface first where the crack is buried
+    under it (or never cut it). A ray that meets nothing within ``reach`` went into a cut through
+    the object: open.
+
+    Args:
+        vertices, faces: the carved mesh, ``(n, 3)`` and ``(m, 3)``.
+        crack: ``(m,)`` bool, True for crack-wall faces.
+        points: ``(k, 3)`` points of the crack's path (the skeleton, object units).
+        normals: ``(k, 3)`` unit outward normals there.
+        above: how far above each point the ray starts (object units).
+        reach: how far the ray goes.
+    """
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    normals = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
+    corners = np.asarray(vertices, dtype=np.float64)[np.asarray(faces, dtype=np.int64)]
+    hits, _ = ray_hits(corners, points + above * normals, -normals, reach)
+    return (hits < 0) | np.asarray(crack, dtype=bool)[np.maximum(hits, 0)]

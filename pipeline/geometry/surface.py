@@ -49,6 +49,16 @@ class SurfaceMesh:
         return float(np.linalg.norm(np.ptp(self.vertices, axis=0)))
 
     @cached_property
+    def face_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(m, 3)`` lows and highs of each face's box (for :func:`ray_hits`)."""
+        return self.corners.min(axis=1), self.corners.max(axis=1)
+
+    @cached_property
+    def mean_edge(self) -> float:
+        """Mean edge length (object units)."""
+        return float(np.linalg.norm(self.corners - np.roll(self.corners, 1, axis=1), axis=2).mean())
+
+    @cached_property
     def corners(self) -> np.ndarray:
         """``(m, 3, 3)`` positions of each face's three vertices."""
         return self.vertices[self.faces]
@@ -208,6 +218,64 @@ def closest_points_on_triangles(point: np.ndarray, triangles: np.ndarray) -> np.
     result = np.where(((d3 >= 0) & (d4 <= d3))[:, None], b, result)
     result = np.where(((d6 >= 0) & (d5 <= d6))[:, None], c, result)
     return result
+
+
+def ray_hits(corners: np.ndarray, origins: np.ndarray, directions: np.ndarray, reach: float | np.ndarray,
+             bounds: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The first face each ray meets within ``reach``, and how far along the ray.
+
+    Args:
+        corners: ``(m, 3, 3)`` the faces' corners (``vertices[faces]``).
+        origins: ``(k, 3)`` ray origins.
+        directions: ``(k, 3)`` unit ray directions.
+        reach: how far each ray goes (object units; a scalar or ``(k,)``).
+        bounds: the faces' boxes, ``(m, 3)`` lows and highs, when the caller keeps them for
+            many calls (else computed here).
+
+    Returns:
+        ``(k,)`` int64 face indices, -1 where a ray meets none, and ``(k,)`` float64 distances
+        (inf where none).
+
+    Möller and Trumbore's test against the faces whose boxes meet the box of all the rays'
+    segments: no acceleration structure, meant for hundreds of rays near one crack.
+    """
+    corners = np.asarray(corners, dtype=np.float64).reshape(-1, 3, 3)
+    origins = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
+    directions = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
+    reach = np.broadcast_to(np.asarray(reach, dtype=np.float64), (len(origins),))
+    faces_hit = np.full(len(origins), -1, dtype=np.int64)
+    distances = np.full(len(origins), np.inf)
+    if len(origins) == 0:
+        return faces_hit, distances
+    ends = origins + reach[:, None] * directions
+    low, high = np.minimum(origins, ends).min(axis=0), np.maximum(origins, ends).max(axis=0)
+    face_low, face_high = (corners.min(axis=1), corners.max(axis=1)) if bounds is None else bounds
+    near = np.flatnonzero(((face_high >= low) & (face_low <= high)).all(axis=1))
+    if len(near) == 0:
+        return faces_hit, distances
+    a = corners[near, 0]
+    e1, e2 = corners[near, 1] - a, corners[near, 2] - a
+    step = max(1, 2_000_000 // len(near))
+    for start in range(0, len(origins), step):
+        rows = slice(start, start + step)
+        o, d = origins[rows, None], directions[rows, None]
+        p = np.cross(d, e2[None])
+        det = np.einsum("fi,rfi->rf", e1, p)
+        usable = np.abs(det) > 1e-300
+        safe = np.where(usable, det, 1.0)
+        s = o - a[None]
+        u = np.einsum("rfi,rfi->rf", s, p) / safe
+        q = np.cross(s, e1[None])
+        v = np.einsum("rfi,rfi->rf", np.broadcast_to(d, q.shape), q) / safe
+        t = np.einsum("fi,rfi->rf", e2, q) / safe
+        hit = usable & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t <= reach[rows, None])
+        t = np.where(hit, t, np.inf)
+        nearest = np.argmin(t, axis=1)
+        best = t[np.arange(len(t)), nearest]
+        found = np.isfinite(best)
+        faces_hit[rows] = np.where(found, near[nearest], -1)
+        distances[rows] = best
+    return faces_hit, distances
 
 
 def distinct(values: np.ndarray) -> np.ndarray:

@@ -175,10 +175,57 @@ class Chain:
     def binormals(self) -> np.ndarray:
         return np.cross(self.normals, self.directions)
 
+    def surface_trace(self, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+        """Points where the middle of each section meets the object's surface, at most
+        ``spacing`` apart along every segment (midpoints of equal steps, so no point falls on a
+        ring), with their normals: ``(j, 3)`` and ``(j, 3)``.
+
+        Between two vertices a tube is the straight blend of their rings, so these points lie
+        inside the tube however thin it is (a glass crack is 4e-5 of its scale wide).
+        """
+        u = self.sections[..., 0]
+        middle = 0.5 * (u.min(axis=1) + u.max(axis=1))
+        base = self.points + middle[:, None] * self.binormals - self.levels[:, None] * self.normals
+        if self.loop and len(base) > 1:
+            base, normals = np.concatenate([base, base[:1]]), np.concatenate([self.normals, self.normals[:1]])
+        else:
+            normals = self.normals
+        if len(base) < 2:
+            return np.zeros((0, 3)), np.zeros((0, 3))
+        steps = np.maximum(np.ceil(np.linalg.norm(np.diff(base, axis=0), axis=1) / spacing).astype(np.int64), 1)
+        segment = np.repeat(np.arange(len(steps)), steps)
+        offsets = np.concatenate([[0], np.cumsum(steps)[:-1]])
+        t = ((np.arange(int(steps.sum())) - np.repeat(offsets, steps) + 0.5) / np.repeat(steps, steps))[:, None]
+        points = (1 - t) * base[segment] + t * base[segment + 1]
+        blended = (1 - t) * normals[segment] + t * normals[segment + 1]
+        length = np.linalg.norm(blended, axis=1, keepdims=True)
+        return points, blended / np.where(length > 0, length, 1.0)
+
     def rings(self) -> np.ndarray:
         """``(k, p, 3)`` the sections placed in their frames."""
         u, v = self.sections[..., :1], self.sections[..., 1:]
         return self.points[:, None, :] + u * self.binormals[:, None, :] - v * self.normals[:, None, :]
+
+
+def releveled(chain: Chain, levels: np.ndarray) -> Chain:
+    """The chain with the object's surface found at ``levels`` ``(k,)`` (``v``) instead of its
+    own: the part of each section below the surface moves with it, so that depths stay measured
+    from the object's surface (paper, Section 3.5), and the lid's top stays where it was.
+
+    Between the lid's top and the surface ``v`` is stretched linearly, so each section's points
+    keep their order in ``v`` (a section stays a simple polygon)."""
+    levels = np.asarray(levels, dtype=np.float64)
+    old = chain.levels
+    top = chain.sections[..., 1].min(axis=1)
+    span = old - top
+    # The surface cannot rise to the lid's top (that would bury the lid); a carrier's gap is >= 0.
+    levels = np.maximum(levels, np.maximum(0.0, top + 0.05 * span))
+    shift = np.where(span > 0, levels - old, 0.0)
+    v = chain.sections[..., 1]
+    weight = np.where(span[:, None] > 0, np.clip((v - top[:, None]) / np.where(span > 0, span, 1.0)[:, None], 0.0, 1.0), 1.0)
+    sections = chain.sections.copy()
+    sections[..., 1] = v + weight * shift[:, None]
+    return replace(chain, sections=sections, levels=np.where(span > 0, levels, old))
 
 
 def interpolated(chain: Chain, a: np.ndarray, b: np.ndarray, lam: np.ndarray) -> Chain:

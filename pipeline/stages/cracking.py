@@ -40,6 +40,7 @@ from pipeline.geometry.skeleton import (
     crack_span_problem,
     map_pattern,
 )
+from pipeline.geometry.solid_check import opened_fraction
 from pipeline.geometry.surface import SurfaceMesh, signed_volume
 from pipeline.geometry.carving_volume import CarvingVolume, SweepCache, carving_volume, joined_volume, swept_chains
 from pipeline.geometry.volume import Chain
@@ -50,6 +51,10 @@ DEFAULT_SCALE = 0.25
 #: Share of folded skeleton segments (before resampling) above which the carrier is suggested:
 #: smooth meshes fold at a few percent of segments (where crossings bunch up), rough ones far more.
 FOLD_NOTICE_FRACTION = 0.05
+#: Where the opened share's rays start above the surface and how far they go, as shares of the
+#: object's size: close enough that no other part of the object lies between, far enough to
+#: pass through a crack's depth.
+OPENED_ABOVE, OPENED_REACH = 5e-3, 0.2
 #: Share of the object's volume above which a crack's removal is reported (a crack is thin).
 REMOVED_NOTICE_FRACTION = 0.25
 
@@ -76,6 +81,28 @@ class CrackResult:
             "skeleton_vertices": int(self.skeleton.vertex_count),
             "seconds": {k: round(v, 4) for k, v in self.seconds.items()},
         }
+
+    def opened_share(self, spacing: float | None = None) -> float:
+        """Share of the crack's length along which it breaks the object's surface (1 where the
+        carving volume's lid clears the surface everywhere; less where the crack is buried).
+
+        Measured on the output, independently of how the lid was built: a ray down from just
+        above each point of every tube's surface trace (:meth:`Chain.surface_trace`, points at
+        most ``spacing`` apart, default 1/2000 of the object's size) must meet a crack wall
+        first, not the object's surface (:func:`opened_fraction`).
+        """
+        spacing = self.mesh.scale / 2000 if spacing is None else spacing
+        traces = [chain.surface_trace(spacing) for chain in self.volume.chains]
+        if not traces:
+            return 0.0
+        points = np.concatenate([t[0] for t in traces])
+        normals = np.concatenate([t[1] for t in traces])
+        if len(points) == 0:
+            return 0.0
+        cracked = self.cracked
+        opened = opened_fraction(cracked.vertices, cracked.faces, cracked.crack, points, normals,
+                                 OPENED_ABOVE * self.mesh.scale, OPENED_REACH * self.mesh.scale)
+        return float(opened.mean())
 
     def volume_mesh(self) -> tuple[np.ndarray, np.ndarray]:
         """The carving volume exactly as it is subtracted: one closed mesh."""
@@ -128,7 +155,7 @@ def crack_mesh(mesh: SurfaceMesh, template: CrackTemplate, anchor: SurfacePoint,
     skeleton = map_pattern(surface, template.pattern, start, toward, scale)
     gaps = surface_gaps(surface, mesh, skeleton) if carrier else None
     mapped = time.perf_counter()
-    volume = carving_volume(skeleton, template, scale, resample=resample, gaps=gaps)
+    volume = carving_volume(skeleton, template, scale, resample=resample, gaps=gaps, beneath=mesh if carrier else None)
     swept = time.perf_counter()
     solid = object_solid(mesh)
     result = subtract(solid, volume)
@@ -250,7 +277,8 @@ def swept_crack(mesh: SurfaceMesh, surface: SurfaceMesh, start: SurfacePoint, ti
     (``surface is not mesh``) with ``start`` on it."""
     skeleton = map_pattern(surface, timing.template.pattern, start, toward, scale)
     gaps = surface_gaps(surface, mesh, skeleton) if surface is not mesh else None
-    chains, raw_folds, folds = swept_chains(skeleton, timing.template, scale, resample, gaps=gaps)
+    chains, raw_folds, folds = swept_chains(skeleton, timing.template, scale, resample, gaps=gaps,
+                                            beneath=mesh if surface is not mesh else None)
     return GrowingCrack(timing, surface, skeleton, tuple(chains), folds, raw_folds, scale)
 
 

@@ -1,9 +1,15 @@
 """Benchmarks of cracking objects (paper, Section 3). Prints one JSON object per benchmark.
 
-    .venv/bin/python tests/bench/bench_carve.py [issue9] [bunny] [pane] [mesh-size] [pattern-size]
+    .venv/bin/python tests/bench/bench_carve.py [issue9] [opened] [bunny] [pane] [mesh-size] [pattern-size]
 
 ``issue9`` also times Blender's Boolean solvers when ``CRACKLE_BPY_PYTHON`` names a Python with
 ``bpy==5.0.1`` installed (its own venv; bpy is never a crackle dependency), and says so when not.
+
+``opened`` is a survey, not a timing: every atlas template but glass/pan at the top of a flat
+slab, a sphere (r = 0.5, 20,480 triangles: issue 9's) and the bunny, with and without the
+carrier, each with the share of its length where the crack breaks the surface
+(``CrackResult.opened_share``) and the older rim measure (crack rim over twice the skeleton's
+length, which junction corners and tips keep below 1 even on the flat slab).
 
 Not unit tests: timings on a shared machine are noisy, so each benchmark reports ratios
 measured within one run (our stages against the Boolean, the Boolean against a reference
@@ -286,7 +292,39 @@ def bench_issue9() -> dict:
     return {"benchmark": "issue9-bunny", "rows": rows}
 
 
-BENCHMARKS = {"issue9": bench_issue9, "bunny": bench_bunny, "pane": bench_pane, "mesh-size": bench_mesh_size, "pattern-size": bench_pattern_size}
+def bench_opened() -> dict:
+    from pipeline.crack.atlas import Atlas, crack_template
+    from pipeline.stages.cracking import DEFAULT_SCALE
+
+    atlas = Atlas(HERE.parent.parent / "atlas")
+    ball = trimesh.creation.icosphere(subdivisions=5, radius=0.5)
+    sphere = SurfaceMesh(ball.vertices, ball.faces)
+    slab = trimesh.creation.box(extents=(8.0, 8.0, 1.0))
+    meshes = {"flat": SurfaceMesh(slab.vertices, slab.faces), "sphere": sphere, "bunny": load_mesh(DATA / "bunny00.off").mesh}
+    rows = []
+    for name, mesh in meshes.items():
+        # The slab carries the sphere's crack size, so the two differ only by the curvature.
+        scale = DEFAULT_SCALE * (sphere.scale if name == "flat" else mesh.scale)
+        top = np.array([0.1, 0.05, 0.5]) if name == "flat" else mesh.vertices[np.argmax(mesh.vertices[:, 2])]
+        for key in atlas.keys():
+            if key == "glass/pan":
+                continue
+            template = crack_template(atlas, key, None, None)
+            for carrier in (False,) if name == "flat" else (False, True):
+                result = crack_mesh(mesh, template, anchor_at(mesh, top), np.array([1.0, 0.2, 0.1]), scale, carrier=carrier)
+                length = sum(arc.length for arc in result.skeleton.arcs)
+                rows.append({"mesh": name, "template": key, "carrier": carrier,
+                             "opened": round(result.opened_share(sphere.scale / 2000 if name == "flat" else None), 4),
+                             "rim": round(result.cracked.rim_length() / (2 * length), 4)})
+                print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
+    lowest = {}
+    for row in rows:
+        group = f"{row['mesh']}{' carrier' if row['carrier'] else ''}"
+        lowest[group] = min(lowest.get(group, 1.0), row["opened"])
+    return {"benchmark": "opened", "rows": rows, "lowest_opened": lowest}
+
+
+BENCHMARKS = {"issue9": bench_issue9, "opened": bench_opened, "bunny": bench_bunny, "pane": bench_pane, "mesh-size": bench_mesh_size, "pattern-size": bench_pattern_size}
 
 
 def main(names: list[str]) -> None:
