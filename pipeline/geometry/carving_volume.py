@@ -39,7 +39,7 @@ from pipeline.geometry.carrier import gaps_along_normals
 from pipeline.geometry.surface import SurfaceMesh, distinct, signed_volume
 from pipeline.geometry.volume import (SECTION_POINTS, VIRTUAL_NODES, Chain, TubeMesh, _chain_of, chain_runs, end_kind,
                                       ends_on_own_side, folded_segments, resample_chain, settle_tilts, split_at_creases,
-                                      interpolated, releveled, split_at_sharp_turns, steady_frames, tube_mesh, unfold_chain)
+                                      interpolated, releveled, segment_steps, split_at_sharp_turns, steady_frames, tube_mesh, unfold_chain)
 
 #: Under a carrier, how far the object may dip below the straight sweep between two vertices, as
 #: a share of the section's depth below the surface there, before a vertex is added; at most
@@ -239,28 +239,23 @@ def _with_dips(chain: Chain, beneath: SurfaceMesh) -> Chain:
     a, b = segments, (segments + 1) % n
     steps = np.linalg.norm(chain.points[b] - chain.points[a], axis=1)
     per = np.clip(np.ceil(steps / beneath.mean_edge), 1, DIP_SAMPLES).astype(np.int64)
-    which = np.repeat(np.arange(len(segments)), per)
-    first = np.concatenate([[0], np.cumsum(per)[:-1]])
-    lam = (np.arange(int(per.sum())) - np.repeat(first, per) + 1.0) / (np.repeat(per, per) + 1.0)
+    which, rank = segment_steps(per)
+    lam = (rank + 1.0) / (per[which] + 1.0)
     probe = interpolated(chain, a[which], b[which], lam)
     gaps = gaps_along_normals(beneath, probe.points, probe.normals, probe.levels, _gap_reach(probe))
     depth = probe.sections[..., 1].max(axis=1) - probe.levels
     excess = (gaps - probe.levels) - OBJECT_DIP * np.maximum(depth, 0.0)
-    best = np.full(len(segments), -1)
-    for sample in np.argsort(excess):  # ascending: the deepest sample of a segment is written last
-        if excess[sample] > 0:
-            best[which[sample]] = sample
-    if (best < 0).all():
+    deep = np.flatnonzero(excess > 0)
+    if len(deep) == 0:
         return chain
+    by_segment = deep[np.lexsort((excess[deep], which[deep]))]
+    chosen = by_segment[np.append(which[by_segment][1:] != which[by_segment][:-1], True)]  # each segment's deepest
     # The new vertex order: each vertex, then its segment's added sample (lambda 0 copies a vertex).
-    order_a, order_b, order_lam, new_gaps = [], [], [], []
-    for k in range(n):
-        order_a.append(k), order_b.append(k), order_lam.append(0.0), new_gaps.append(chain.levels[k])
-        if k < len(segments) and best[k] >= 0:
-            sample = best[k]
-            order_a.append(a[k]), order_b.append(b[k]), order_lam.append(lam[sample]), new_gaps.append(gaps[sample])
-    grown = interpolated(chain, np.array(order_a), np.array(order_b), np.array(order_lam))
-    return releveled(grown, np.array(new_gaps))
+    order = np.argsort(np.concatenate([np.arange(n), which[chosen] + 0.5]), kind="stable")
+    ends_a = np.concatenate([np.arange(n), a[which[chosen]]])[order]
+    ends_b = np.concatenate([np.arange(n), b[which[chosen]]])[order]
+    grown = interpolated(chain, ends_a, ends_b, np.concatenate([np.zeros(n), lam[chosen]])[order])
+    return releveled(grown, np.concatenate([chain.levels, gaps[chosen]])[order])
 
 
 #: A chain shorter than this share of its widest section's radius is a section turning in place

@@ -402,7 +402,7 @@ def opened_fraction(vertices: np.ndarray, faces: np.ndarray, crack: np.ndarray, 
     Args:
         vertices, faces: the carved mesh, ``(n, 3)`` and ``(m, 3)``.
         crack: ``(m,)`` bool, True for crack-wall faces.
-        points: ``(k, 3)`` points of the crack's path (the skeleton, object units).
+        points: ``(k, 3)`` points of the crack's path on the object's surface (object units).
         normals: ``(k, 3)`` unit outward normals there.
         above: how far above each point the ray starts (object units).
         reach: how far the ray goes.

@@ -148,16 +148,7 @@ class SurfaceMesh:
             direction = np.asarray(direction, dtype=np.float64)
             direction = direction / np.linalg.norm(direction)
             c = self.corners
-            e1, e2 = c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]
-            p = np.cross(direction, e2)
-            det = np.einsum("ij,ij->i", e1, p)
-            ok = np.abs(det) > 1e-300
-            inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-            s = origin - c[:, 0]
-            u = np.einsum("ij,ij->i", s, p) * inv
-            q = np.cross(s, e1)
-            v = (q @ direction) * inv
-            t = np.einsum("ij,ij->i", e2, q) * inv
+            u, v, t, ok = _ray_triangle(origin, direction[None], c[:, 0], c[:, 1] - c[:, 0], c[:, 2] - c[:, 0])
             hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 1e-12 * self.scale)
         if not hit.any():
             return None
@@ -220,6 +211,31 @@ def closest_points_on_triangles(point: np.ndarray, triangles: np.ndarray) -> np.
     return result
 
 
+def _ray_triangle(origin: np.ndarray, direction: np.ndarray, a: np.ndarray, e1: np.ndarray, e2: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Möller and Trumbore's ray-triangle test, broadcast over rays and faces.
+
+    Args:
+        origin: ``(..., 3)`` ray origins.
+        direction: ``(..., 1, 3)`` unit ray directions (one row per ray, against every face).
+        a, e1, e2: ``(m, 3)`` each face's first corner and its two edges from it.
+
+    Returns:
+        ``u``, ``v`` (barycentric coordinates of the second and third corner), ``t`` (distance
+        along the ray) and whether the ray is not parallel to the face, each ``(...)``.
+    """
+    p = np.cross(direction, e2)
+    det = np.einsum("...i,...i->...", e1, p)
+    ok = np.abs(det) > 1e-300
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    s = origin - a
+    u = np.einsum("...i,...i->...", s, p) * inv
+    q = np.cross(s, e1)
+    v = np.matmul(q, np.swapaxes(direction, -1, -2))[..., 0] * inv  # a matrix product, as cast_ray always had
+    t = np.einsum("...i,...i->...", e2, q) * inv
+    return u, v, t, ok
+
+
 def ray_hits(corners: np.ndarray, origins: np.ndarray, directions: np.ndarray, reach: float | np.ndarray,
              bounds: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The first face each ray meets within ``reach``, and how far along the ray.
@@ -258,16 +274,7 @@ def ray_hits(corners: np.ndarray, origins: np.ndarray, directions: np.ndarray, r
     step = max(1, 2_000_000 // len(near))
     for start in range(0, len(origins), step):
         rows = slice(start, start + step)
-        o, d = origins[rows, None], directions[rows, None]
-        p = np.cross(d, e2[None])
-        det = np.einsum("fi,rfi->rf", e1, p)
-        usable = np.abs(det) > 1e-300
-        safe = np.where(usable, det, 1.0)
-        s = o - a[None]
-        u = np.einsum("rfi,rfi->rf", s, p) / safe
-        q = np.cross(s, e1[None])
-        v = np.einsum("rfi,rfi->rf", np.broadcast_to(d, q.shape), q) / safe
-        t = np.einsum("fi,rfi->rf", e2, q) / safe
+        u, v, t, usable = _ray_triangle(origins[rows, None], directions[rows, None], a, e1, e2)
         hit = usable & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t <= reach[rows, None])
         t = np.where(hit, t, np.inf)
         nearest = np.argmin(t, axis=1)

@@ -193,9 +193,8 @@ class Chain:
         if len(base) < 2:
             return np.zeros((0, 3)), np.zeros((0, 3))
         steps = np.maximum(np.ceil(np.linalg.norm(np.diff(base, axis=0), axis=1) / spacing).astype(np.int64), 1)
-        segment = np.repeat(np.arange(len(steps)), steps)
-        offsets = np.concatenate([[0], np.cumsum(steps)[:-1]])
-        t = ((np.arange(int(steps.sum())) - np.repeat(offsets, steps) + 0.5) / np.repeat(steps, steps))[:, None]
+        segment, rank = segment_steps(steps)
+        t = ((rank + 0.5) / steps[segment])[:, None]
         points = (1 - t) * base[segment] + t * base[segment + 1]
         blended = (1 - t) * normals[segment] + t * normals[segment + 1]
         length = np.linalg.norm(blended, axis=1, keepdims=True)
@@ -260,11 +259,18 @@ def joined(parts: list[Chain]) -> Chain:
                    along=np.concatenate([c.along for c in parts]), levels=np.concatenate([c.levels for c in parts]))
 
 
+def segment_steps(counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For ``counts`` ``(s,)`` steps in each segment: the segment of every step and its rank in
+    it (0, 1, ...), ``(sum(counts),)`` int64 each."""
+    segment = np.repeat(np.arange(len(counts)), counts)
+    return segment, np.arange(len(segment)) - np.repeat(np.cumsum(counts) - counts, counts)
+
+
 def _subdivided(chain: Chain, pieces: np.ndarray) -> Chain:
     """Each segment ``i`` of an open chain cut into ``pieces[i]`` equal steps (new vertices are
     plain interpolations; the chain's own vertices are kept exactly)."""
-    segment = np.repeat(np.arange(len(pieces)), pieces)            # the segment each output vertex starts in
-    lam = (np.arange(len(segment)) - np.repeat(np.cumsum(pieces) - pieces, pieces)) / pieces[segment]
+    segment, rank = segment_steps(pieces)  # the segment each output vertex starts in
+    lam = rank / pieces[segment]
     return joined([interpolated(chain, segment, segment + 1, lam), chain.taken(slice(-1, None))])
 
 

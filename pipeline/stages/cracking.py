@@ -93,10 +93,8 @@ class CrackResult:
         """
         spacing = self.mesh.scale / 2000 if spacing is None else spacing
         traces = [chain.surface_trace(spacing) for chain in self.volume.chains]
-        if not traces:
-            return 0.0
-        points = np.concatenate([t[0] for t in traces])
-        normals = np.concatenate([t[1] for t in traces])
+        points = np.concatenate([np.zeros((0, 3))] + [t[0] for t in traces])
+        normals = np.concatenate([np.zeros((0, 3))] + [t[1] for t in traces])
         if len(points) == 0:
             return 0.0
         cracked = self.cracked
