@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 from pipeline.crack.atlas import Atlas, crack_template
 from pipeline.errors import MeshError
 from pipeline.geometry.carrier import carrier_surface, gaps_along_normals
-from pipeline.geometry.carve import CarveError, carve
+from pipeline.geometry.carve import CarveError, carve, cutter_solid, object_solid
 from pipeline.geometry.weld import WELD_TOLERANCE, weld_report
 from pipeline.geometry.mesh_files import (
     boundary_loops,
@@ -290,6 +290,11 @@ def test_invalid_cutters_are_refused(meshes: dict[str, SurfaceMesh]) -> None:
     closed = trimesh.creation.box(extents=(0.1, 0.1, 0.1))
     with pytest.raises(CarveError, match="the object mesh is not a valid solid"):
         carve(SurfaceMesh(*open_tube), CarvingVolume(np.asarray(closed.vertices), np.asarray(closed.faces), np.zeros(12, dtype=np.int64), (), 0))
+    # A solid of two meshes: its faces carry two run ids, and neither is the object's surface alone.
+    cutter = CarvingVolume(np.asarray(closed.vertices), np.asarray(closed.faces), np.zeros(12, dtype=np.int64), (), 0)
+    joined = object_solid(mesh) + cutter_solid(replace(cutter, vertices=cutter.vertices + 2.0))
+    with pytest.raises(CarveError, match="has 2 runs of faces.*object_solid"):
+        carve(mesh, cutter, solid=joined)
 
 
 def torus() -> SurfaceMesh:

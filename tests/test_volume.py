@@ -285,3 +285,30 @@ def test_the_surface_trace_runs_inside_the_tube_at_the_surface(loop: bool) -> No
     length = (2 * np.pi if loop else 1.5) * 0.98
     assert len(trace) >= length / 0.01 * 0.95
     assert np.min(np.linalg.norm(trace[:, None] - (points * 0.98)[None], axis=2)) > 1e-4  # midpoints, not rings
+
+
+def rolled_blade(roll_degrees: float, width: float, depth: float = 0.3, rings: int = 4, per_wall: int = 8) -> Chain:
+    """A straight chain along x of a thin blade ``width`` wide and ``depth`` deep (each wall
+    sampled at ``per_wall`` points), every ring rolled ``roll_degrees`` about x from the last."""
+    down = np.linspace(-0.01, depth, per_wall)
+    blade = np.concatenate([np.column_stack([np.full(per_wall, width / 2), down]),        # right wall, downwards
+                            np.column_stack([np.full(per_wall, -width / 2), down[::-1]])])  # left wall, upwards
+    angles = np.radians(roll_degrees) * np.arange(rings)
+    normals = np.column_stack([np.zeros(rings), -np.sin(angles), np.cos(angles)])
+    heading = np.array([1.0, 0.0, 0.0])
+    points = np.outer(np.linspace(0.0, 0.2, rings), heading)
+    return Chain(points, normals, np.tile(heading, (rings, 1)), np.tile(blade, (rings, 1, 1)), start=0, end=1)
+
+
+@pytest.mark.parametrize("roll", [-10.0, -2.0, -0.5, 0.5, 2.0, 10.0])
+@pytest.mark.parametrize("aspect", [50.0, 500.0])
+def test_a_thin_blade_rolled_between_rings_does_not_cross_itself(roll: float, aspect: float) -> None:
+    """Rings of a blade up to 500 times deeper than wide (the glass templates' blades) rolled
+    against each other either way: the two walls' quads are split the same way in depth, so
+    their triangles stay a blade's width apart. Split by outline order, they slanted opposite
+    ways and the 1:500 blade crossed itself at -2 and -10 degrees."""
+    chain = rolled_blade(roll, 0.3 / aspect)
+    tube = tube_mesh(chain)
+    assert crossing_pairs(tube.vertices, tube.faces).valid
+    # Still the tube of the chain: closed, outward, every ring's points used.
+    assert solid(tube.vertices, tube.faces).volume() > 0

@@ -84,7 +84,19 @@ def _manifold(vertices: np.ndarray, faces: np.ndarray, what: str) -> manifold3d.
     status = solid.status()
     if status != manifold3d.Error.NoError:
         raise CarveError(f"{what} is not a valid solid for the Boolean ({status.name})")
-    return solid.as_original()
+    # A solid built from a mesh already has its own run id, which the Boolean's result keeps on
+    # its faces (see :func:`_run_id`); ``as_original`` would give the same provenance for 17 ms of
+    # the bunny's 75k triangles.
+    return solid
+
+
+def _run_id(solid: manifold3d.Manifold) -> int:
+    """The run id the faces of a solid built by :func:`_manifold` carry through a Boolean."""
+    ids = np.asarray(solid.to_mesh64().run_original_id, dtype=np.int64)
+    if len(ids) != 1:
+        raise CarveError(f"the object's solid has {len(ids)} runs of faces, so its surface can not be told from the "
+                         "crack's walls; build it from the object's mesh alone with object_solid(mesh)")
+    return int(ids[0])
 
 
 def object_solid(mesh: SurfaceMesh) -> manifold3d.Manifold:
@@ -157,7 +169,7 @@ def weld_safe_result(result: manifold3d.Manifold | None, solid: manifold3d.Manif
     run_index = np.asarray(out.run_index, dtype=np.int64)
     run_original = np.asarray(out.run_original_id, dtype=np.int64)
     per_run = np.diff(run_index) // 3
-    base_id = solid.original_id()
+    base_id = _run_id(solid)
     original = np.repeat(run_original, per_run) if len(per_run) else np.full(len(faces), base_id)
     safe = weld_safe(vertices, faces, original != base_id, tolerance)
     return CrackedMesh(safe.vertices, safe.faces, safe.flags, signed_volume(safe.vertices, safe.faces))

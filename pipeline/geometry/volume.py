@@ -784,6 +784,11 @@ def refine_tilts(chain: Chain) -> Chain:
     falls with the square of the turn, so ``m`` rings per segment cut it by ``m²`` once the frames
     are carried over the shorter steps again (:func:`steady_frames`); the new rings here are plain
     interpolations, for that.
+
+    Since :func:`tube_mesh` splits both walls' quads the same way in depth, a lean no longer bends
+    the two walls into each other between rings; the rings added here still keep thin blades open
+    and whole on curved meshes (measured without them, bunny, glass/star at three anchors: opened
+    0.987, 0.908, 0.984 of the length instead of 0.999, 0.978, 1.000).
     """
     count = len(chain.points)
     if count < 2:
@@ -1037,6 +1042,39 @@ def end_kind(chain: Chain, at_start: bool) -> str:
     return "apex" if radius <= tiny else "dome"
 
 
+def _strip_faces(depths: np.ndarray, a: np.ndarray, b: np.ndarray, i: np.ndarray, j: np.ndarray,
+                 strips: np.ndarray, count: int) -> np.ndarray:
+    """Two triangles per quad between consecutive rings, each quad split along the diagonal from
+    its shallower point on the first ring to its deeper point on the next.
+
+    A section's outline runs down one wall and up the other: split by outline order, the two walls
+    of a thin deep blade took diagonals slanting opposite ways in depth, and where consecutive
+    rings roll against each other by ``phi`` each wall's triangles bow off the blend of the rings
+    by about ``phi * dv / 4`` (``dv`` the depth between outline points), one wall towards the other
+    for one sense of roll: they meet at ``phi`` about ``2 w / dv``, and a 1:500 blade of 16
+    points (7 down each wall) crossed itself at 2 degrees. Split by depth, the two walls'
+    triangles are near translates of each other, a blade's width apart, and bow the same way.
+
+    Args:
+        depths: ``(c, p)`` each ring's ``v`` per outline point (``c`` rings).
+        a, b: ``(s, 1)`` first vertex index of each strip's two rings.
+        i, j: ``(p,)`` each outline edge's two points.
+        strips: ``(s,)`` ring index of each strip's first ring.
+        count: rings in all (a loop's last strip wraps to the first).
+
+    Returns:
+        ``(2 s p, 3)`` the strips' triangles (all first triangles of the quads, then the second).
+    """
+    here = depths[strips]
+    there = depths[(strips + 1) % count]
+    deeper = (here[:, j] + there[:, j]) >= (here[:, i] + there[:, i])  # the outline runs down here
+    down = np.stack([a + i, b + i, b + j], axis=-1), np.stack([a + i, b + j, a + j], axis=-1)
+    up = np.stack([a + i, b + i, a + j], axis=-1), np.stack([b + i, b + j, a + j], axis=-1)
+    first = np.where(deeper[..., None], down[0], up[0])
+    second = np.where(deeper[..., None], down[1], up[1])
+    return np.concatenate([first.reshape(-1, 3), second.reshape(-1, 3)])
+
+
 def tube_mesh(chain: Chain, start: str | None = None, end: str | None = None) -> TubeMesh:
     """The tube of a chain with the ends asked for (default: an end volume at each end).
 
@@ -1078,8 +1116,10 @@ def tube_mesh(chain: Chain, start: str | None = None, end: str | None = None) ->
     strips = np.arange(count - 1 + (1 if chain.loop else 0))
     a = (strips * p)[:, None]
     b = (((strips + 1) % count) * p)[:, None]
-    faces.append(np.stack([a + i, b + i, b + j], axis=-1).reshape(-1, 3))
-    faces.append(np.stack([a + i, b + j, a + j], axis=-1).reshape(-1, 3))
+    v = chain.sections[..., 1]
+    body_v = v[1 if apex_start else 0: len(rings) - (1 if apex_end else 0)]
+    depths = np.concatenate([np.repeat(v[:1], len(start_rings), axis=0), body_v, np.repeat(v[-1:], len(end_rings), axis=0)])
+    faces.append(_strip_faces(depths, a, b, i, j, strips, count))
     caps = [np.zeros(sum(len(f) for f in faces), dtype=np.int8)]  # 0 wall, 1 cap, 2 cap to drop
     last = (count - 1) * p
     phi = np.radians(DOME_ANGLE)
