@@ -696,11 +696,16 @@ def steady_frames(chain: Chain) -> Chain:
 
     Frames are carried from vertex to vertex by the smallest rotation that turns one direction of
     travel into the next (they do not twist on their own), then rolled towards the surface normal
-    there, by at most a quarter of the section's width over its depth: a thin deep section (the
-    glass templates' blades are a thousand times deeper than wide) whose consecutive rings roll by
-    more than that crosses itself between them (:func:`refine_tilts` then adds rings). A surface
-    normal that jitters from face to face
-    is thereby smoothed; a surface that really twists the crack is followed a little later.
+    there, by at most a quarter of the section's width over its depth (the glass templates' blades
+    are a thousand times deeper than wide). The limit was set when :func:`tube_mesh` split the
+    walls by outline order and a roll bent them into each other; split by depth they bow together,
+    but off the blend of the two rings by about the roll times the depth between outline points,
+    so a frame free to roll needs rings no more than about ``2 w / dv`` apart in roll to keep its
+    slot where its rings put it (1.6 degrees for the 1:500 blades). On a thin blade the limit lets
+    the frame drift off the surface normal where the surface banks under the chain (measured on the
+    bunny's tail, glass/star: up to 104 degrees); past a right angle it is set back in one step
+    (below). A surface normal that jitters from face to face is thereby smoothed; a surface that
+    really twists the crack is followed a little later.
     The directions of travel are taken from the polyline (central differences), so that the
     frames, the end volumes and the rings agree with where the chain really goes.
     """
