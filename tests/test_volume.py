@@ -312,3 +312,4 @@ def test_a_thin_blade_rolled_between_rings_does_not_cross_itself(roll: float, as
     assert crossing_pairs(tube.vertices, tube.faces).valid
     # Still the tube of the chain: closed, outward, every ring's points used.
     assert solid(tube.vertices, tube.faces).volume() > 0
+    assert len(np.unique(tube.faces)) == len(tube.vertices)

@@ -1047,8 +1047,7 @@ def end_kind(chain: Chain, at_start: bool) -> str:
     return "apex" if radius <= tiny else "dome"
 
 
-def _strip_faces(depths: np.ndarray, a: np.ndarray, b: np.ndarray, i: np.ndarray, j: np.ndarray,
-                 strips: np.ndarray, count: int) -> np.ndarray:
+def _strip_faces(depths: np.ndarray, loop: bool) -> np.ndarray:
     """Two triangles per quad between consecutive rings, each quad split along the diagonal from
     its shallower point on the first ring to its deeper point on the next.
 
@@ -1061,15 +1060,19 @@ def _strip_faces(depths: np.ndarray, a: np.ndarray, b: np.ndarray, i: np.ndarray
     triangles are near translates of each other, a blade's width apart, and bow the same way.
 
     Args:
-        depths: ``(c, p)`` each ring's ``v`` per outline point (``c`` rings).
-        a, b: ``(s, 1)`` first vertex index of each strip's two rings.
-        i, j: ``(p,)`` each outline edge's two points.
-        strips: ``(s,)`` ring index of each strip's first ring.
-        count: rings in all (a loop's last strip wraps to the first).
+        depths: ``(c, p)`` each ring's ``v`` per outline point, the rings' vertices numbered ring
+            by ring (``c`` rings of ``p`` points).
+        loop: a last strip joins the last ring to the first.
 
     Returns:
-        ``(2 s p, 3)`` the strips' triangles (all first triangles of the quads, then the second).
+        ``(2 s p, 3)`` the ``s`` strips' triangles (all first triangles of the quads, then the second).
     """
+    count, p = depths.shape
+    i = np.arange(p)
+    j = (i + 1) % p
+    strips = np.arange(count - 1 + (1 if loop else 0))
+    a = (strips * p)[:, None]
+    b = (((strips + 1) % count) * p)[:, None]
     here = depths[strips]
     there = depths[(strips + 1) % count]
     deeper = (here[:, j] + there[:, j]) >= (here[:, i] + there[:, i])  # the outline runs down here
@@ -1111,20 +1114,18 @@ def tube_mesh(chain: Chain, start: str | None = None, end: str | None = None) ->
             end_rings = _dome(chain.points[-1], chain.normals[-1], chain.directions[-1], chain.sections[-1], 1.0)
     apex_start = not chain.loop and start == "apex"
     apex_end = not chain.loop and end == "apex"
-    body = rings[1 if apex_start else 0: len(rings) - (1 if apex_end else 0)]
-    all_rings = start_rings + body + end_rings
+    body_span = slice(1 if apex_start else 0, len(rings) - (1 if apex_end else 0))
+    all_rings = start_rings + rings[body_span] + end_rings
     vertices = [np.concatenate(all_rings)]
     faces = []
     count = len(all_rings)
     i = np.arange(p)
     j = (i + 1) % p
-    strips = np.arange(count - 1 + (1 if chain.loop else 0))
-    a = (strips * p)[:, None]
-    b = (((strips + 1) % count) * p)[:, None]
+    # Each ring's depths: an end volume's rings keep the end section's (see _dome).
     v = chain.sections[..., 1]
-    body_v = v[1 if apex_start else 0: len(rings) - (1 if apex_end else 0)]
-    depths = np.concatenate([np.repeat(v[:1], len(start_rings), axis=0), body_v, np.repeat(v[-1:], len(end_rings), axis=0)])
-    faces.append(_strip_faces(depths, a, b, i, j, strips, count))
+    depths = np.concatenate([np.repeat(v[:1], len(start_rings), axis=0), v[body_span],
+                             np.repeat(v[-1:], len(end_rings), axis=0)])
+    faces.append(_strip_faces(depths, chain.loop))
     caps = [np.zeros(sum(len(f) for f in faces), dtype=np.int8)]  # 0 wall, 1 cap, 2 cap to drop
     last = (count - 1) * p
     phi = np.radians(DOME_ANGLE)
