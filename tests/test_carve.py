@@ -502,6 +502,21 @@ def test_thin_sections_over_creases_do_not_cross(case: tuple[str, str], shipped_
     assert report.valid, report.summary()
 
 
+def test_a_crack_wound_round_a_leg_does_not_cross_itself(shipped_templates: dict) -> None:
+    """clay/network at the camel's lowest vertex (a hoof) winds round the leg and comes back
+    beside its own path: one chain's tube crossed itself in 122 triangle pairs (269 in the whole
+    volume). Cut where it returns, the passes are united like any two tubes that come close."""
+    mesh = load_mesh(DATA / "camel.off").mesh
+    point = three_anchors(mesh)[1]
+    result = crack_mesh(mesh, shipped_templates["clay/network"], anchor_at(mesh, point), np.array([0.3, 1.0, 0.0]),
+                        DEFAULT_SCALE * mesh.scale)
+    volume = result.volume
+    report = crossing_pairs(volume.vertices, volume.faces, volume.parts)
+    assert report.valid, report.summary()
+    assert_valid_crack(mesh, result)
+    assert_carves_exactly(mesh, result)
+
+
 @pytest.mark.xfail(strict=True, reason="issue 9: one crossing inside a junction union manifold3d made from valid tubes")
 @pytest.mark.parametrize("case", KNOWN_CROSSING_TESTED)
 def test_known_crossings_on_creased_meshes(case: tuple[str, str], shipped_templates: dict) -> None:

@@ -14,8 +14,10 @@ from pipeline.crack.pattern import Arc, CrackPattern
 from pipeline.crack.profile import ProfileCurve
 from pipeline.crack.template import CrackTemplate, NodeProfiles
 from pipeline.geometry.skeleton import anchor_at, map_pattern
-from pipeline.geometry.carving_volume import DEGENERATE_SHARE, _End, _trim_distance, _unclosed_parts, carving_volume, contracted
+from pipeline.geometry.carving_volume import (DEGENERATE_SHARE, _End, _trim_distance, _unclosed_parts, carving_volume, contracted,
+                                              joined_volume, split_where_it_returns)
 from pipeline.geometry.solid_check import crossing_pairs
+from pipeline.geometry.surface import signed_volume
 from pipeline.geometry.volume import (
     SHARP_TURN,
     Chain,
@@ -313,3 +315,68 @@ def test_a_thin_blade_rolled_between_rings_does_not_cross_itself(roll: float, as
     # Still the tube of the chain: closed, outward, every ring's points used.
     assert solid(tube.vertices, tube.faces).volume() > 0
     assert len(np.unique(tube.faces)) == len(tube.vertices)
+
+
+def wound_chain(turns: float, rise: float, rings: int = 90, radius: float = 0.05, width: float = 0.006,
+                depth: float = 0.004) -> Chain:
+    """A chain winding ``turns`` times round the z axis on a cylinder of ``radius``, rising
+    ``rise`` a turn: a crack round a leg. Sections are boxes ``width`` wide, ``depth`` deep."""
+    per_wall = 6
+    down = np.linspace(-0.001, depth, per_wall)
+    box = np.concatenate([np.column_stack([np.full(per_wall, width / 2), down]),
+                          np.column_stack([np.full(per_wall, -width / 2), down[::-1]])])
+    angles = np.linspace(0.0, 2 * np.pi * turns, rings)
+    normals = np.column_stack([np.cos(angles), np.sin(angles), np.zeros(rings)])
+    points = np.column_stack([radius * normals[:, :2], rise * angles / (2 * np.pi)])
+    tangents = np.column_stack([-np.sin(angles), np.cos(angles), np.full(rings, rise / (2 * np.pi * radius))])
+    directions = tangents / np.linalg.norm(tangents, axis=1, keepdims=True)
+    return Chain(points, normals, directions, np.tile(box, (rings, 1, 1)), start=0, end=1)
+
+
+def test_a_crack_winding_back_beside_itself_is_cut_into_pieces_that_are_united() -> None:
+    """clay/network at the camel's hoof wound round the leg and came back beside its own path: its
+    one tube crossed itself (122 triangle pairs). Cut where it returns, its pieces are tubes of
+    their own, united where they come close (here the junction at the cut reaches round to the
+return: its trim distance covers all spines of the pieces that come close), and the carving
+volume crosses nowhere."""
+    chain = wound_chain(turns=1.2, rise=0.003)  # a turn up, half a width: the passes overlap
+    whole = tube_mesh(chain)
+    assert not crossing_pairs(whole.vertices, whole.faces).valid
+    pieces = split_where_it_returns(chain, 100)
+    assert len(pieces) >= 2
+    # The same vertices in the same order, each cut vertex shared by the pieces it ends and starts.
+    assert np.array_equal(np.concatenate([pieces[0].points] + [p.points[1:] for p in pieces[1:]]), chain.points)
+    assert [p.start for p in pieces] == [0] + list(range(100, 100 + len(pieces) - 1))
+    assert [p.end for p in pieces] == list(range(100, 100 + len(pieces) - 1)) + [1]
+    volume = joined_volume(pieces)
+    assert crossing_pairs(volume.vertices, volume.faces, volume.parts).valid
+    assert volume.fallbacks == 0
+    tubes = [tube_mesh(p) for p in pieces]
+    cutter = solid(volume.vertices, volume.faces)
+    assert cutter.status() == manifold3d.Error.NoError
+    # Less than the pieces' tubes apart (their overlap is counted once), more than the largest.
+    assert max(signed_volume(t.vertices, t.faces) for t in tubes) < cutter.volume() < sum(
+        signed_volume(t.vertices, t.faces) for t in tubes)
+
+
+@pytest.mark.parametrize("turns, rise", [(1.2, 0.02), (0.8, 0.003)])
+def test_a_crack_that_does_not_come_back_beside_itself_is_not_cut(turns: float, rise: float) -> None:
+    """A turn up by three widths and more, or less than a turn round: the tube never meets itself."""
+    chain = wound_chain(turns, rise)
+    whole = tube_mesh(chain)
+    assert crossing_pairs(whole.vertices, whole.faces).valid
+    assert split_where_it_returns(chain, 100) == [chain]
+
+
+def test_a_loop_that_returns_is_opened_and_cut() -> None:
+    """A closed loop that comes back beside itself part way (a figure of a turn and a bit, closed):
+    opened where the return starts, then cut between the passes."""
+    chain = replace(wound_chain(turns=1.2, rise=0.003), loop=True, start=5, end=5)
+    pieces = split_where_it_returns(chain, 100)
+    assert len(pieces) >= 2 and not any(p.loop for p in pieces)
+    assert crossing_pairs(*_joined(pieces)).valid
+
+
+def _joined(pieces: list[Chain]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    volume = joined_volume(pieces)
+    return volume.vertices, volume.faces, volume.parts

@@ -39,7 +39,8 @@ from pipeline.geometry.carrier import gaps_along_normals
 from pipeline.geometry.surface import SurfaceMesh, distinct, signed_volume
 from pipeline.geometry.volume import (SECTION_POINTS, VIRTUAL_NODES, Chain, TubeMesh, _chain_of, chain_runs, end_kind,
                                       ends_on_own_side, folded_segments, resample_chain, settle_tilts, split_at_creases,
-                                      interpolated, releveled, segment_steps, split_at_sharp_turns, steady_frames, tube_mesh, unfold_chain)
+                                      _cut_chain, interpolated, releveled, segment_steps, split_at_sharp_turns, steady_frames,
+                                      tube_mesh, unfold_chain)
 
 #: Under a carrier, how far the object may dip below the straight sweep between two vertices, as
 #: a share of the section's depth below the surface there, before a vertex is added; at most
@@ -54,6 +55,9 @@ GAP_SLACK = 3.0
 SEPARATION = 1.25
 #: Times a junction whose union cut into a ring is done again with the bodies glued there.
 GLUE_RETRIES = 3
+#: A chain *returns* to itself where two of its spines (see :func:`_spines`) come as close as two
+#: tubes' at a conflict but lie more than this many times their reaches apart along the chain.
+RETURN_ALONG = 2.0
 #: Face id given to the caps of stubs (manifold keeps face ids as 32-bit ints), above every real one.
 CAP_ID = 2**31 - 2
 
@@ -182,6 +186,12 @@ def swept_chains(skeleton: Skeleton, template: CrackTemplate, scale: float, resa
                 smooth = settle_tilts(steady_frames(ends_on_own_side(resample_chain(side))))
                 cut = split_at_sharp_turns(smooth, virtual)
                 virtual += len(cut)
+                returned = []
+                for piece in cut:
+                    pieces_of_piece = split_where_it_returns(piece, virtual)
+                    returned.extend(pieces_of_piece)
+                    virtual += len(pieces_of_piece)
+                cut = returned
                 if len(cut) > 1:
                     # A cut piece's end ring faces along its own last segment, not across the
                     # turn: the frames carried over the turn then roll against it (measured on
@@ -202,6 +212,73 @@ def swept_chains(skeleton: Skeleton, template: CrackTemplate, scale: float, resa
         if cache is not None:
             cache.put(key, (pieces, chain_raw, chain_folds, virtual - key[-1]))
     return contracted(chains), raw_folds, folds
+
+
+def split_where_it_returns(chain: Chain, first_key: int) -> list[Chain]:
+    """The chain cut until no piece returns to itself: where a crack winds round a thin part of
+    the object (a leg) and comes back beside its own path, the tube of one chain crosses itself
+    there (clay/network at the camel's hoof: 122 crossing triangle pairs). Cut, the two passes are
+    tubes of different pieces, which :func:`joined_volume` unites like any two tubes that come
+    close (see :func:`_conflicts`).
+
+    Args:
+        chain: a resampled chain.
+        first_key: node key for the first cut; the next take the following integers, no more
+            of them than pieces are returned.
+    """
+    pending, pieces, key = [chain], [], first_key
+    while pending:
+        piece = pending.pop()
+        cut = _return_cut(piece)
+        if cut is None:
+            pieces.append(piece)
+        elif piece.loop:
+            pending.append(piece.opened_at(cut, key))
+            key += 1
+        else:
+            first, second = _cut_chain(piece, [cut], {cut: key})
+            key += 1
+            pending.extend([second, first])  # the first piece is taken next: pieces stay in order
+    return pieces
+
+
+def _return_cut(chain: Chain) -> int | None:
+    """The vertex to cut ``chain`` at where it returns to itself (see
+    :func:`split_where_it_returns`): the one halfway along between the closest return's two
+    spines (a loop: where the return starts, opening it); None where it does not return."""
+    count = len(chain.points)
+    if count < 3:
+        return None
+    top, bottom, half, along = _spines(chain, along=True)
+    middle = 0.5 * (top + bottom)
+    reach = 0.5 * np.linalg.norm(top - bottom, axis=1) + SEPARATION * half
+    steps = np.linalg.norm(np.diff(chain.points, axis=0), axis=1)
+    length = float(steps.sum()) + (float(np.linalg.norm(chain.points[0] - chain.points[-1])) if chain.loop else 0.0)
+    if length <= RETURN_ALONG * 2.0 * float(reach.min()):
+        return None  # too short to come back to itself
+    pairs = cKDTree(middle).query_pairs(r=2.0 * float(reach.max()), output_type="ndarray")
+    if len(pairs) == 0:
+        return None
+    i, j = pairs.min(axis=1), pairs.max(axis=1)
+    gap = along[j] - along[i]
+    if chain.loop:
+        gap = np.minimum(gap, length - gap)
+    keep = (gap > RETURN_ALONG * (reach[i] + reach[j])) & (np.linalg.norm(middle[i] - middle[j], axis=1) < reach[i] + reach[j])
+    i, j, gap = i[keep], j[keep], gap[keep]
+    close = _segment_distances(top[i], bottom[i], top[j], bottom[j]) < SEPARATION * (half[i] + half[j])
+    if not close.any():
+        return None
+    i, j, gap = i[close], j[close], gap[close]
+    closest = int(np.lexsort((j, i, gap))[0])  # the tightest return (ties: the first along)
+    vertex_along = np.concatenate([[0.0], np.cumsum(steps)])
+    if chain.loop:
+        return int(np.argmin(np.abs(vertex_along - along[i[closest]])))
+    inside = np.flatnonzero((vertex_along > along[i[closest]]) & (vertex_along < along[j[closest]]))
+    inside = inside[(inside > 0) & (inside < count - 1)]
+    if len(inside) == 0:
+        return None
+    halfway = 0.5 * (along[i[closest]] + along[j[closest]])
+    return int(inside[np.argmin(np.abs(vertex_along[inside] - halfway))])
 
 
 def _on_object(chain: Chain, beneath: SurfaceMesh) -> Chain:
