@@ -383,19 +383,14 @@ def property_mesh(name: str) -> SurfaceMesh:
 #: over the turn, the walk left zero-length pieces round the cube's corner and junction trims
 #: compared skeleton points, not spines. Two of them run here (each takes 15-30 s on two cores).
 CREASED_CASES = [("cube", "glass/star"), ("knot1", "glass/star")]
-#: Still known (issue 9): one crossing pair inside a junction union that manifold3d made from
-#: valid tubes (a 6e-6 sliver against a neighbour) on the fandisk with glass/star, and one on the
-#: eight with clay/mud. Strict, so a fix shows up as XPASS.
-KNOWN_CROSSING = {("fandisk", "glass/star"), ("eight", "clay/mud")}
-KNOWN_CROSSING_TESTED = [("fandisk", "glass/star")]
-#: The property runs on every property mesh, creased ones too (28 random cases on the cube, the
-#: eight, knot1 and the fandisk: 27 valid, the 28th clay/mud's many short pieces, one crossing
-#: inside a manifold3d union of valid tubes, as above), but for clay/mud on creased meshes.
-CREASED = ("cube", "eight", "knot1", "fandisk")
+#: The property runs on every property mesh, creased ones too, with every template but glass/pan.
+#: (clay/mud on creased meshes was left out while the check found one crossing pair in a junction
+#: union of the eight: a sliver that missed a face by 2.9e-9 in exact arithmetic, see
+#: test_solid_check.py's near-miss case.)
 #: glass/pan (the pan glass's 6,670-node star, ~30 s a carve) is measured by its scene, not sampled here.
 STRESS_TEMPLATES = {"glass/pan"}
 PROPERTY_CASES = sorted((name, key) for name in PROPERTY_MESHES for key in Atlas(ATLAS_ROOT).keys()
-                        if key not in STRESS_TEMPLATES and not (name in CREASED and key == "clay/mud"))
+                        if key not in STRESS_TEMPLATES)
 
 
 # Derandomized: the same examples on every run, so CI is repeatable (random exploration happens
@@ -517,9 +512,13 @@ def test_a_crack_wound_round_a_leg_does_not_cross_itself(shipped_templates: dict
     assert_carves_exactly(mesh, result)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 9: one crossing inside a junction union manifold3d made from valid tubes")
-@pytest.mark.parametrize("case", KNOWN_CROSSING_TESTED)
-def test_known_crossings_on_creased_meshes(case: tuple[str, str], shipped_templates: dict) -> None:
+@pytest.mark.parametrize("case", [("fandisk", "glass/star"), ("eight", "clay/mud")])
+def test_slivers_that_touch_a_face_are_not_crossings(case: tuple[str, str], shipped_templates: dict) -> None:
+    """The fandisk with glass/star and the eight with clay/mud were known to cross (one and two
+    pairs inside junction unions, a strict xfail): each pair was a sliver whose corner sat within
+    the check's tolerance of the other face's plane, at the end of an edge nearly in that plane,
+    and taking it as on the plane stretched its interval past the other's. In exact arithmetic
+    none of them meet (the fandisk's are 2.9e-9 apart)."""
     volume = creased_crack(case, shipped_templates).volume
     assert crossing_pairs(volume.vertices, volume.faces, volume.parts).valid
 

@@ -12,7 +12,7 @@ import pytest
 from conftest import ATLAS_ROOT, REPO, V_PROFILE, template_of
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from test_carve import KNOWN_CROSSING, STRESS_TEMPLATES, icosphere, solid_of, torus
+from test_carve import STRESS_TEMPLATES, icosphere, solid_of, torus
 from test_skeleton import sphere
 
 from pipeline.crack.atlas import Atlas
@@ -301,10 +301,9 @@ def put_back(earlier, later) -> float:
     return max((solid_of(later.vertices, later.faces) - solid_of(earlier.vertices, earlier.faces)).volume(), 0.0)
 
 
-#: Every mesh with every template, but the known defects of issue 9 (one crossing pair in a
-#: junction union of clay/mud on the eight: a Boolean on a self-crossing cutter is not reliable).
+#: Every mesh with every template but glass/pan.
 GROWTH_CASES = sorted((name, key) for name in GROWTH_MESHES for key in Atlas(ATLAS_ROOT).keys()
-                      if (name, key) not in KNOWN_CROSSING and key not in STRESS_TEMPLATES)
+                      if key not in STRESS_TEMPLATES)
 
 
 @settings(max_examples=4, deadline=None, derandomize=True)

@@ -35,6 +35,33 @@ def test_triangle_pairs_with_a_known_answer(name: str) -> None:
     assert triangles_cross(second[None], FLAT[None], 1e-12)[0] == expected  # symmetric
 
 
+#: A face and a sliver of the fandisk's glass/star carving volume (object units, size 0.58): they
+#: meet at nearly one point (two vertices 2e-11 apart) and, in exact rational arithmetic, the
+#: segments where each meets the other's plane are 2.9e-9 apart: they do not cross. The sliver's
+#: corner at that point is 6e-11 off the face's plane, at the end of an edge that meets the plane
+#: 3e-9 from it; snapped onto the plane (the tolerance is 5.8e-10 for a mesh of that size) it
+#: stretched the sliver's interval past the face's, and the check found a crossing.
+NEAR_MISS = (np.array([[-0.0021709920399978237, -0.16775078181871753, 0.4379076391091538],
+                       [-0.002107486903135882, -0.17856857019554445, 0.44072254083728984],
+                       [-0.0015614443661448906, -0.16775078181871753, 0.43790763910915387]]),
+             np.array([[-0.0021085923606100196, -0.17874637460509052, 0.44077274396756594],
+                       [-0.0021074869125297722, -0.17856856860209733, 0.440722540360083],
+                       [-0.0021074865355475893, -0.17857021344420138, 0.4407164827648602]]))
+
+
+@pytest.mark.parametrize("tolerance", [0.0, 4.5e-11, 5.8e-10, 1e-8])
+def test_a_sliver_that_misses_a_face_is_not_a_crossing_at_any_tolerance(tolerance: float) -> None:
+    face, sliver = NEAR_MISS
+    assert not triangles_cross(face[None], sliver[None], tolerance)[0]
+    assert not triangles_cross(sliver[None], face[None], tolerance)[0]
+    # A hair further in they cross: the sliver slid 1e-7 along the line where the two planes meet
+    # (each still straddles the other's plane) one way overlaps the face's segment by about that.
+    line = np.cross(np.cross(face[1] - face[0], face[2] - face[0]), np.cross(sliver[1] - sliver[0], sliver[2] - sliver[0]))
+    line *= 1e-7 / np.linalg.norm(line)
+    crossing = [bool(triangles_cross(face[None], (sliver + sign * line)[None], tolerance)[0]) for sign in (1.0, -1.0)]
+    assert sorted(crossing) == [False, True]
+
+
 def rotation(angles: tuple[float, float, float]) -> np.ndarray:
     a, b, c = angles
     rx = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])

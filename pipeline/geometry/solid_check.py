@@ -199,10 +199,10 @@ def triangles_cross(first: np.ndarray, second: np.ndarray, tolerance: float) -> 
     n1 = n1 / np.where(l1 > 0, l1, 1.0)[:, None]
     n2 = n2 / np.where(l2 > 0, l2, 1.0)[:, None]
     # Signed distances of each triangle's corners to the other's plane.
-    d1 = np.einsum("kij,kj->ki", first - second[:, :1], n2)   # first's corners vs second's plane
-    d2 = np.einsum("kij,kj->ki", second - first[:, :1], n1)
-    d1 = np.where(np.abs(d1) < tolerance, 0.0, d1)
-    d2 = np.where(np.abs(d2) < tolerance, 0.0, d2)
+    raw1 = np.einsum("kij,kj->ki", first - second[:, :1], n2)   # first's corners vs second's plane
+    raw2 = np.einsum("kij,kj->ki", second - first[:, :1], n1)
+    d1 = np.where(np.abs(raw1) < tolerance, 0.0, raw1)
+    d2 = np.where(np.abs(raw2) < tolerance, 0.0, raw2)
     separated = (np.all(d1 > 0, axis=1) | np.all(d1 < 0, axis=1) | np.all(d2 > 0, axis=1) | np.all(d2 < 0, axis=1))
     coplanar = np.all(d1 == 0, axis=1) | np.all(d2 == 0, axis=1)
     # Interiors cross only where each triangle has corners strictly on both sides of the other's
@@ -214,8 +214,13 @@ def triangles_cross(first: np.ndarray, second: np.ndarray, tolerance: float) -> 
         direction = _cross(n1[index], n2[index])
         length = np.linalg.norm(direction, axis=1)
         direction = direction / np.where(length > 0, length, 1.0)[:, None]
-        a0, a1 = _interval(first[index], d1[index], direction)
-        b0, b1 = _interval(second[index], d2[index], direction)
+        # The intervals from the distances as they are: the snapped ones decide which side a
+        # corner is on, but a corner within the tolerance of the other plane may sit at the end of
+        # an edge that meets the plane far from it (an edge nearly in that plane), and taken as on
+        # the plane it stretched the interval past the other's (fandisk, glass/star: a sliver
+        # touching a face it missed by 2.9e-9 in exact arithmetic was found crossing it by 3e-9).
+        a0, a1 = _interval(first[index], raw1[index], direction)
+        b0, b1 = _interval(second[index], raw2[index], direction)
         overlap = np.minimum(a1, b1) - np.maximum(a0, b0)
         result[index] = overlap > tolerance
     # Coplanar triangles matter only facing the same way (a region covered twice: winding number
