@@ -3,6 +3,8 @@ generalized winding number, tested on cases whose answer is known by constructio
 
 from __future__ import annotations
 
+from fractions import Fraction
+
 import manifold3d
 import numpy as np
 import pytest
@@ -49,17 +51,101 @@ NEAR_MISS = (np.array([[-0.0021709920399978237, -0.16775078181871753, 0.43790763
                        [-0.0021074865355475893, -0.17857021344420138, 0.4407164827648602]]))
 
 
+#: Drawn by the property below's construction (1 in 3,000 draws): the second triangle's first
+#: corner 7e-10 off the first's plane, its edge to the second corner 2.8e-9 off on the other side:
+#: that edge meets the plane a fifth of the way along it. The exact segments miss by 0.15; with
+#: the corner snapped onto the plane (tolerance 1e-9) the check found them crossing.
+GRAZING = (np.array([[-0.8634066129091817, -0.01519778234497604, 0.1268377027735912],
+                     [0.1458401701745129, -0.9330092400530188, -0.8351070512098726],
+                     [-0.9302277380549056, -0.04116237499005382, 0.027865717338756202]]),
+           np.array([[-0.5492647266913955, -0.32978979853495766, -0.22680121068277473],
+                     [0.008388901455939322, -0.29283199377447955, 0.26209390802024796],
+                     [-0.4943774205583776, 0.4835469359046883, -0.9147773802990853]]))
+
+
+@pytest.mark.parametrize("tolerance", [0.0, 4.5e-11, 5.8e-10, 1e-9, 1e-8])
+@pytest.mark.parametrize("pair", ["near miss", "grazing"])
+def test_triangles_that_miss_in_exact_arithmetic_do_not_cross_at_any_tolerance(pair: str, tolerance: float) -> None:
+    first, second = {"near miss": NEAR_MISS, "grazing": GRAZING}[pair]
+    assert exact_overlap(first, second) < 0
+    assert not triangles_cross(first[None], second[None], tolerance)[0]
+    assert not triangles_cross(second[None], first[None], tolerance)[0]
+
+
 @pytest.mark.parametrize("tolerance", [0.0, 4.5e-11, 5.8e-10, 1e-8])
-def test_a_sliver_that_misses_a_face_is_not_a_crossing_at_any_tolerance(tolerance: float) -> None:
+def test_the_near_miss_slid_into_the_face_crosses(tolerance: float) -> None:
+    """The fandisk pair a hair further in: the sliver slid 1e-7 along the line where the two planes
+    meet (each still straddles the other's plane) one way overlaps the face's segment by about that."""
     face, sliver = NEAR_MISS
-    assert not triangles_cross(face[None], sliver[None], tolerance)[0]
-    assert not triangles_cross(sliver[None], face[None], tolerance)[0]
-    # A hair further in they cross: the sliver slid 1e-7 along the line where the two planes meet
-    # (each still straddles the other's plane) one way overlaps the face's segment by about that.
     line = np.cross(np.cross(face[1] - face[0], face[2] - face[0]), np.cross(sliver[1] - sliver[0], sliver[2] - sliver[0]))
     line *= 1e-7 / np.linalg.norm(line)
     crossing = [bool(triangles_cross(face[None], (sliver + sign * line)[None], tolerance)[0]) for sign in (1.0, -1.0)]
     assert sorted(crossing) == [False, True]
+
+
+def exact_overlap(first: np.ndarray, second: np.ndarray) -> Fraction | None:
+    """In exact rational arithmetic on the floats given: the length (in units of the planes' line
+    direction, unnormalized) by which the segments where each triangle meets the other's plane
+    overlap; negative where they miss, None where a triangle lies wholly on one side of the other's
+    plane or both are coplanar (no segments)."""
+    def sub(a, b): return [x - y for x, y in zip(a, b)]
+    def cross(a, b): return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    def dot(a, b): return sum(x * y for x, y in zip(a, b))
+    a = [[Fraction(float(x)) for x in p] for p in first]
+    b = [[Fraction(float(x)) for x in p] for p in second]
+    na, nb = cross(sub(a[1], a[0]), sub(a[2], a[0])), cross(sub(b[1], b[0]), sub(b[2], b[0]))
+    da, db = [dot(sub(p, b[0]), nb) for p in a], [dot(sub(p, a[0]), na) for p in b]
+    if min(da) >= 0 or max(da) <= 0 or min(db) >= 0 or max(db) <= 0:
+        return None
+    line = cross(na, nb)
+    def segment(t: list, d: list) -> tuple:
+        ends = [dot(t[i], line) for i in range(3) if d[i] == 0]
+        for i in range(3):
+            j = (i + 1) % 3
+            if d[i] * d[j] < 0:
+                w = d[i] / (d[i] - d[j])
+                ends.append(dot([t[i][k] + w * (t[j][k] - t[i][k]) for k in range(3)], line))
+        return min(ends), max(ends)
+    (a0, a1), (b0, b1) = segment(a, da), segment(b, db)
+    return (min(a1, b1) - max(a0, b0)) / Fraction(float(np.sqrt(float(dot(line, line)))))
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(corners=st.lists(st.floats(-1.0, 1.0), min_size=12, max_size=12), offset=st.floats(-14.0, -6.0),
+       graze=st.floats(-9.0, -3.0), side=st.sampled_from([-1.0, 1.0]), at_corner=st.booleans(),
+       tolerance=st.sampled_from([0.0, 1e-12, 1e-10, 1e-9]))
+def test_the_crossing_check_agrees_with_exact_arithmetic(corners: list, offset: float, graze: float, side: float,
+                                                         at_corner: bool, tolerance: float) -> None:
+    """Pairs built like the near misses a Boolean leaves: a corner of the second triangle a hair
+    (1e-14 to 1e-6) off the first's plane, at one of the first's corners or inside it, with an
+    edge from it nearly in that plane (its other end 1e-9 to 1e-3 off on the other side). Where
+    the exact segments miss, the check says they do not cross, whatever its tolerance; where they
+    overlap by more than the tolerance and no corner lies within it of the other plane, it says
+    they do. (Before the intervals were taken from unsnapped distances, 1 in 3,000 such draws was
+    found crossing where the exact segments missed: GRAZING, kept above as a known answer.)"""
+    first = np.array(corners[:9]).reshape(3, 3)
+    normal = np.cross(first[1] - first[0], first[2] - first[0])
+    if np.linalg.norm(normal) < 1e-3:
+        return  # a degenerate first triangle: no plane to be near
+    normal /= np.linalg.norm(normal)
+    base = first[0] if at_corner else first.mean(axis=0)
+    near = base + side * 10.0 ** offset * normal
+    along = np.array(corners[9:12]) - (np.array(corners[9:12]) @ normal) * normal  # in the first's plane
+    if np.linalg.norm(along) < 1e-3:
+        return
+    grazing = near + along - side * 10.0 ** graze * normal
+    far = base - 0.5 * along + side * normal
+    second = np.array([near, grazing, far])
+    overlap = exact_overlap(first, second)
+    if overlap is None:
+        return
+    found = bool(triangles_cross(first[None], second[None], tolerance)[0])
+    if overlap < -1e-12:
+        assert not found
+    distances = np.concatenate([(first - second[0]) @ np.cross(second[1] - second[0], second[2] - second[0]),
+                                (second - first[0]) @ normal])
+    if overlap > tolerance + 1e-12 and np.abs(distances).min() > 10 * tolerance + 1e-15:
+        assert found
 
 
 def rotation(angles: tuple[float, float, float]) -> np.ndarray:
