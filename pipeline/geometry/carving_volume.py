@@ -178,7 +178,8 @@ def swept_chains(skeleton: Skeleton, template: CrackTemplate, scale: float, resa
         pieces = [chain]
         if resample:
             # Creases first (on the skeleton as mapped, before merging smears them), then each
-            # side resampled, its frames steadied and its tilts refined, then cut at sharp turns.
+            # side resampled, its frames steadied and its tilts refined, then cut at sharp turns
+            # and where it comes back beside itself.
             sides = split_at_creases(chain, virtual)
             virtual += len(sides)
             pieces = []
