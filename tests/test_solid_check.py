@@ -130,7 +130,8 @@ def test_the_crossing_check_agrees_with_exact_arithmetic(corners: list, offset: 
     normal /= np.linalg.norm(normal)
     base = first[0] if at_corner else first.mean(axis=0)
     near = base + side * 10.0 ** offset * normal
-    along = np.array(corners[9:12]) - (np.array(corners[9:12]) @ normal) * normal  # in the first's plane
+    step = np.array(corners[9:12])
+    along = step - (step @ normal) * normal  # in the first's plane
     if np.linalg.norm(along) < 1e-3:
         return
     grazing = near + along - side * 10.0 ** graze * normal

@@ -289,12 +289,18 @@ def test_the_surface_trace_runs_inside_the_tube_at_the_surface(loop: bool) -> No
     assert np.min(np.linalg.norm(trace[:, None] - (points * 0.98)[None], axis=2)) > 1e-4  # midpoints, not rings
 
 
+def walled_section(width: float, top: float, depth: float, per_wall: int) -> np.ndarray:
+    """``(2 per_wall, 2)`` a box section ``width`` wide from ``v = top`` to ``depth``, counter-clockwise:
+    down its right wall, up its left."""
+    down = np.linspace(top, depth, per_wall)
+    return np.concatenate([np.column_stack([np.full(per_wall, width / 2), down]),
+                           np.column_stack([np.full(per_wall, -width / 2), down[::-1]])])
+
+
 def rolled_blade(roll_degrees: float, width: float, depth: float = 0.3, rings: int = 4, per_wall: int = 8) -> Chain:
     """A straight chain along x of a thin blade ``width`` wide and ``depth`` deep (each wall
     sampled at ``per_wall`` points), every ring rolled ``roll_degrees`` about x from the last."""
-    down = np.linspace(-0.01, depth, per_wall)
-    blade = np.concatenate([np.column_stack([np.full(per_wall, width / 2), down]),        # right wall, downwards
-                            np.column_stack([np.full(per_wall, -width / 2), down[::-1]])])  # left wall, upwards
+    blade = walled_section(width, -0.01, depth, per_wall)
     angles = np.radians(roll_degrees) * np.arange(rings)
     normals = np.column_stack([np.zeros(rings), -np.sin(angles), np.cos(angles)])
     heading = np.array([1.0, 0.0, 0.0])
@@ -321,10 +327,7 @@ def wound_chain(turns: float, rise: float, rings: int = 90, radius: float = 0.05
                 depth: float = 0.004) -> Chain:
     """A chain winding ``turns`` times round the z axis on a cylinder of ``radius``, rising
     ``rise`` a turn: a crack round a leg. Sections are boxes ``width`` wide, ``depth`` deep."""
-    per_wall = 6
-    down = np.linspace(-0.001, depth, per_wall)
-    box = np.concatenate([np.column_stack([np.full(per_wall, width / 2), down]),
-                          np.column_stack([np.full(per_wall, -width / 2), down[::-1]])])
+    box = walled_section(width, -0.001, depth, 6)
     angles = np.linspace(0.0, 2 * np.pi * turns, rings)
     normals = np.column_stack([np.cos(angles), np.sin(angles), np.zeros(rings)])
     points = np.column_stack([radius * normals[:, :2], rise * angles / (2 * np.pi)])
@@ -337,8 +340,8 @@ def test_a_crack_winding_back_beside_itself_is_cut_into_pieces_that_are_united()
     """clay/network at the camel's hoof wound round the leg and came back beside its own path: its
     one tube crossed itself (122 triangle pairs). Cut where it returns, its pieces are tubes of
     their own, united where they come close (here the junction at the cut reaches round to the
-return: its trim distance covers all spines of the pieces that come close), and the carving
-volume crosses nowhere."""
+    return: its trim distance covers all spines of the pieces that come close), and the carving
+    volume crosses nowhere."""
     chain = wound_chain(turns=1.2, rise=0.003)  # a turn up, half a width: the passes overlap
     whole = tube_mesh(chain)
     assert not crossing_pairs(whole.vertices, whole.faces).valid
@@ -374,9 +377,5 @@ def test_a_loop_that_returns_is_opened_and_cut() -> None:
     chain = replace(wound_chain(turns=1.2, rise=0.003), loop=True, start=5, end=5)
     pieces = split_where_it_returns(chain, 100)
     assert len(pieces) >= 2 and not any(p.loop for p in pieces)
-    assert crossing_pairs(*_joined(pieces)).valid
-
-
-def _joined(pieces: list[Chain]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     volume = joined_volume(pieces)
-    return volume.vertices, volume.faces, volume.parts
+    assert crossing_pairs(volume.vertices, volume.faces, volume.parts).valid

@@ -26,6 +26,7 @@ no part crosses itself or another.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import manifold3d
@@ -251,26 +252,21 @@ def _return_cut(chain: Chain) -> int | None:
     if count < 3:
         return None
     top, bottom, half, along = _spines(chain, along=True)
-    middle = 0.5 * (top + bottom)
-    reach = 0.5 * np.linalg.norm(top - bottom, axis=1) + SEPARATION * half
+    reach = _spine_reach(top, bottom, half)
     steps = np.linalg.norm(np.diff(chain.points, axis=0), axis=1)
     length = float(steps.sum()) + (float(np.linalg.norm(chain.points[0] - chain.points[-1])) if chain.loop else 0.0)
     if length <= RETURN_ALONG * 2.0 * float(reach.min()):
         return None  # too short to come back to itself
-    pairs = cKDTree(middle).query_pairs(r=2.0 * float(reach.max()), output_type="ndarray")
-    if len(pairs) == 0:
+
+    def along_gap(i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        gap = along[j] - along[i]
+        return np.minimum(gap, length - gap) if chain.loop else gap
+
+    i, j = _close_spine_pairs(top, bottom, half,
+                              lambda i, j: along_gap(i, j) > RETURN_ALONG * (reach[i] + reach[j]))
+    if len(i) == 0:
         return None
-    i, j = pairs.min(axis=1), pairs.max(axis=1)
-    gap = along[j] - along[i]
-    if chain.loop:
-        gap = np.minimum(gap, length - gap)
-    keep = (gap > RETURN_ALONG * (reach[i] + reach[j])) & (np.linalg.norm(middle[i] - middle[j], axis=1) < reach[i] + reach[j])
-    i, j, gap = i[keep], j[keep], gap[keep]
-    close = _segment_distances(top[i], bottom[i], top[j], bottom[j]) < SEPARATION * (half[i] + half[j])
-    if not close.any():
-        return None
-    i, j, gap = i[close], j[close], gap[close]
-    closest = int(np.lexsort((j, i, gap))[0])  # the tightest return (ties: the first along)
+    closest = int(np.lexsort((j, i, along_gap(i, j)))[0])  # the tightest return (ties: the first along)
     vertex_along = np.concatenate([[0.0], np.cumsum(steps)])
     if chain.loop:
         return int(np.argmin(np.abs(vertex_along - along[i[closest]])))
@@ -407,7 +403,7 @@ def _trim_distance(ends: list[_End], chains: list[Chain]) -> float:
     # Per end, once: its spines, their middles and how far from its middle each may reach.
     spines = [_spines(chain, along=True) for chain in walked]
     middles = [0.5 * (top + bottom) for top, bottom, _, _ in spines]
-    reaches = [0.5 * np.linalg.norm(top - bottom, axis=1) + SEPARATION * half for top, bottom, half, _ in spines]
+    reaches = [_spine_reach(top, bottom, half) for top, bottom, half, _ in spines]
     trees = [cKDTree(middle) for middle in middles]
     trim = 0.0
     for a in range(len(walked)):
@@ -677,6 +673,33 @@ def _segment_distances(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.nd
     return np.linalg.norm(p0 + s[:, None] * u - q0 - t_[:, None] * v, axis=1)
 
 
+def _spine_reach(top: np.ndarray, bottom: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """``(s,)`` how far from its middle each spine's tube may reach: half its length plus
+    :data:`SEPARATION` times its half width."""
+    return 0.5 * np.linalg.norm(top - bottom, axis=1) + SEPARATION * half
+
+
+def _close_spine_pairs(top: np.ndarray, bottom: np.ndarray, half: np.ndarray,
+                       wanted: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs ``i < j`` of spines (:func:`_spines`: tops, bottoms, half widths ``(s, ...)``)
+    whose tubes come within :data:`SEPARATION` times the sum of their half widths of each other,
+    among those ``wanted(i, j)`` (a ``(k,)`` mask) keeps; the mask is applied before the exact
+    segment distances, which cost the most."""
+    empty = np.zeros(0, dtype=np.int64)
+    if len(top) < 2:
+        return empty, empty
+    middle = 0.5 * (top + bottom)
+    reach = _spine_reach(top, bottom, half)
+    pairs = cKDTree(middle).query_pairs(r=2.0 * float(reach.max()), output_type="ndarray")
+    if len(pairs) == 0:
+        return empty, empty
+    i, j = pairs[:, 0], pairs[:, 1]
+    keep = wanted(i, j) & (np.linalg.norm(middle[i] - middle[j], axis=1) < reach[i] + reach[j])
+    i, j = i[keep], j[keep]
+    close = _segment_distances(top[i], bottom[i], top[j], bottom[j]) < SEPARATION * (half[i] + half[j])
+    return i[close], j[close]
+
+
 def _conflicts(pieces: list[_Piece]) -> list[tuple[int, int]]:
     """Pairs of pieces whose tubes may touch without sharing a junction: two pieces conflict
     where spines of theirs (see :func:`_spines`) come within :data:`SEPARATION` times the sum of
@@ -689,19 +712,9 @@ def _conflicts(pieces: list[_Piece]) -> list[tuple[int, int]]:
         halves.append(half)
         owners.append(np.full(len(top), k))
     top, bottom, half, owner = np.concatenate(tops), np.concatenate(bottoms), np.concatenate(halves), np.concatenate(owners)
-    if len(top) < 2:
-        return []
-    middle = 0.5 * (top + bottom)
-    radius = 0.5 * np.linalg.norm(top - bottom, axis=1) + SEPARATION * half
-    pairs = cKDTree(middle).query_pairs(r=2.0 * float(radius.max()), output_type="ndarray")
-    if len(pairs) == 0:
-        return []
-    i, j = pairs[:, 0], pairs[:, 1]
-    keep = (owner[i] != owner[j]) & (np.linalg.norm(middle[i] - middle[j], axis=1) < radius[i] + radius[j])
-    i, j = i[keep], j[keep]
-    close = _segment_distances(top[i], bottom[i], top[j], bottom[j]) < SEPARATION * (half[i] + half[j])
+    i, j = _close_spine_pairs(top, bottom, half, lambda i, j: owner[i] != owner[j])
     found = set()
-    for a, b in zip(owner[i[close]].tolist(), owner[j[close]].tolist()):
+    for a, b in zip(owner[i].tolist(), owner[j].tolist()):
         if pieces[a].source == pieces[b].source:
             continue  # pieces of one chain meet at their shared rings only
         if pieces[a].nodes & pieces[b].nodes:
