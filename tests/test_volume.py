@@ -19,6 +19,7 @@ from pipeline.geometry.carving_volume import (DEGENERATE_SHARE, _End, _trim_dist
 from pipeline.geometry.solid_check import crossing_pairs
 from pipeline.geometry.surface import signed_volume
 from pipeline.geometry.volume import (
+    ROLL_CUT,
     SHARP_TURN,
     Chain,
     build_chains,
@@ -27,6 +28,8 @@ from pipeline.geometry.volume import (
     folded_segments,
     releveled,
     resample_chain,
+    segment_rolls,
+    split_at_rolls,
     tube_mesh,
 )
 
@@ -321,6 +324,84 @@ def test_a_thin_blade_rolled_between_rings_does_not_cross_itself(roll: float, as
     # Still the tube of the chain: closed, outward, every ring's points used.
     assert solid(tube.vertices, tube.faces).volume() > 0
     assert len(np.unique(tube.faces)) == len(tube.vertices)
+
+
+def set_back_blade(rolls: dict[int, float], rings: int = 8, aspect: float = 370.0, loop: bool = False) -> Chain:
+    """A straight chain along x (a circle in the xy plane for a loop) of a blade ``aspect``
+    times deeper than wide, its frame rolled ``rolls[k]`` degrees about the travel over segment
+    ``k`` and not at all elsewhere: a frame set back onto the surface normal in one step."""
+    depth = 0.3
+    blade = walled_section(depth / aspect, -0.01, depth, 8)
+    steps = np.zeros(rings)
+    for segment, degrees in rolls.items():
+        steps[segment + 1:] += np.radians(degrees)
+    if loop:
+        around = np.linspace(0.0, 2 * np.pi, rings, endpoint=False)
+        points = 0.5 * np.column_stack([np.cos(around), np.sin(around), np.zeros(rings)])
+        headings = np.column_stack([-np.sin(around), np.cos(around), np.zeros(rings)])
+    else:
+        points = np.outer(np.linspace(0.0, 0.35, rings), [1.0, 0.0, 0.0])
+        headings = np.tile([1.0, 0.0, 0.0], (rings, 1))
+    up = np.tile([0.0, 0.0, 1.0], (rings, 1))
+    side = np.cross(headings, up)
+    normals = np.cos(steps)[:, None] * up + np.sin(steps)[:, None] * side
+    return Chain(points, normals, headings, np.tile(blade, (rings, 1, 1)), loop=loop, start=0, end=0 if loop else 1)
+
+
+@pytest.mark.parametrize("roll", [91.8, -90.6, 150.0])
+def test_a_frame_set_back_in_one_step_is_cut_there(roll: float) -> None:
+    """steady_frames sets a thin blade's frame back onto the surface normal in one step once it has
+    drifted a right angle off it: the strip over that step joined rings rolled ~90 degrees and
+    crossed itself (camel, glass/star at the hoof: 177 of 178 crossing pairs). Cut there, the
+    piece before keeps the frame it arrived with, the piece after starts set back, and the two are
+    united like an n-ary node's tubes."""
+    chain = set_back_blade({3: roll})
+    whole = tube_mesh(chain)
+    assert not crossing_pairs(whole.vertices, whole.faces).valid
+    pieces = split_at_rolls(chain, 100)
+    assert len(pieces) == 2
+    first, second = pieces
+    assert np.array_equal(np.concatenate([first.points, second.points[1:]]), chain.points)
+    assert (first.start, first.end, second.start, second.end) == (0, 100, 100, 1)
+    assert np.allclose(first.normals, chain.normals[0])  # up to the cut vertex the frame it arrived with
+    assert np.array_equal(second.normals, chain.normals[4:]) and np.array_equal(second.normals[0], chain.normals[4])
+    assert all(np.abs(segment_rolls(piece)).max() < 1e-9 for piece in pieces)
+    volume = joined_volume(pieces)
+    assert crossing_pairs(volume.vertices, volume.faces, volume.parts).valid
+    cutter = solid(volume.vertices, volume.faces)
+    assert cutter.status() == manifold3d.Error.NoError
+    tubes = [tube_mesh(piece) for piece in pieces]
+    assert max(signed_volume(t.vertices, t.faces) for t in tubes) < cutter.volume() < sum(
+        signed_volume(t.vertices, t.faces) for t in tubes)
+
+
+@pytest.mark.parametrize("rolls", [{}, {3: 0.04}, {3: ROLL_CUT - 1.0}, {1: -ROLL_CUT + 1.0, 5: ROLL_CUT - 1.0}])
+def test_a_frame_that_rolls_less_than_the_cut_is_one_piece(rolls: dict[int, float]) -> None:
+    chain = set_back_blade(rolls)
+    assert split_at_rolls(chain, 100) == [chain]
+
+
+def test_a_roll_over_the_last_segment_is_not_a_cut() -> None:
+    """Rolled over its last segment the chain is not cut (no piece of one vertex): its last ring
+    takes the frame it arrived with."""
+    chain = set_back_blade({6: 90.0})
+    (piece,) = split_at_rolls(chain, 100)
+    assert (piece.start, piece.end) == (0, 1)
+    assert np.allclose(piece.normals, chain.normals[0])
+    assert np.array_equal(piece.points, chain.points)
+
+
+def test_a_loop_set_back_in_one_step_is_opened_and_cut() -> None:
+    """A loop whose frame rolls over two segments (there, and back over the closing segment):
+    opened after the closing one, cut after the other; no piece rolls any more."""
+    chain = set_back_blade({2: 90.0}, rings=12, loop=True)
+    assert np.abs(segment_rolls(chain)).max() > ROLL_CUT  # and the closing segment rolls back
+    pieces = split_at_rolls(chain, 100)
+    assert len(pieces) == 2 and not any(piece.loop for piece in pieces)
+    assert (pieces[0].start, pieces[0].end, pieces[1].start, pieces[1].end) == (100, 101, 101, 100)
+    assert all(np.abs(segment_rolls(piece)).max() < 1e-9 for piece in pieces)
+    volume = joined_volume(pieces)
+    assert crossing_pairs(volume.vertices, volume.faces, volume.parts).valid
 
 
 def wound_chain(turns: float, rise: float, rings: int = 90, radius: float = 0.05, width: float = 0.006,

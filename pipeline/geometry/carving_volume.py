@@ -40,7 +40,7 @@ from pipeline.geometry.carrier import gaps_along_normals
 from pipeline.geometry.surface import SurfaceMesh, distinct, signed_volume
 from pipeline.geometry.volume import (SECTION_POINTS, VIRTUAL_NODES, Chain, TubeMesh, _chain_of, chain_runs, end_kind,
                                       ends_on_own_side, folded_segments, resample_chain, settle_tilts, split_at_creases,
-                                      _cut_chain, interpolated, releveled, segment_steps, split_at_sharp_turns, steady_frames,
+                                      _cut_chain, interpolated, releveled, segment_steps, split_at_rolls, split_at_sharp_turns, steady_frames,
                                       tube_mesh, unfold_chain)
 
 #: Under a carrier, how far the object may dip below the straight sweep between two vertices, as
@@ -200,7 +200,11 @@ def swept_chains(skeleton: Skeleton, template: CrackTemplate, scale: float, resa
                     # the eight: 15 degrees in one segment of a 300:1 blade), so each piece's
                     # frames are carried again from its own start.
                     cut = [settle_tilts(steady_frames(piece)) for piece in cut]
-                pieces.extend(cut)
+                # Last, with the frames final: cut where a frame is set back onto the normal.
+                for piece in cut:
+                    rolled = split_at_rolls(piece, virtual)
+                    virtual += len(rolled)
+                    pieces.extend(rolled)
             unfolded = [unfold_chain(piece) for piece in pieces]
             pieces = [piece for piece, _ in unfolded]
             chain_folds = sum(left for _, left in unfolded)

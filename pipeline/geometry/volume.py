@@ -919,6 +919,95 @@ def split_at_sharp_turns(chain: Chain, first_key: int) -> list[Chain]:
     return _cut_chain(chain, sorted(int(v) for v in sharp), keys)
 
 
+#: Degrees a frame may roll about the direction of travel over one segment before the chain is
+#: cut there (:func:`split_at_rolls`). :func:`steady_frames` rolls a frame by at most a quarter of
+#: its section's width over its depth a vertex (14 degrees for a square section, hundredths of a
+#: degree for a glass blade) except where it sets it back onto the normal (90 degrees and more).
+ROLL_CUT = 60.0
+
+
+def _carried(normals: np.ndarray, before: np.ndarray, after: np.ndarray) -> np.ndarray:
+    """``(k, 3)`` unit normals turned by the smallest rotation taking each direction of travel
+    ``before`` to ``after`` (unit, ``(k, 3)`` each), then made orthogonal to ``after``: the frame
+    carried over a segment without rolling, as :func:`steady_frames` carries it."""
+    cosine = np.einsum("ij,ij->i", before, after)
+    both = before + after
+    turned = (normals - (np.einsum("ij,ij->i", both, normals) / np.maximum(1.0 + cosine, 1e-12))[:, None] * both
+              + 2.0 * np.einsum("ij,ij->i", before, normals)[:, None] * after)
+    turned = np.where((cosine > -0.999999)[:, None], turned, normals)
+    turned -= np.einsum("ij,ij->i", turned, after)[:, None] * after
+    return turned / np.maximum(np.linalg.norm(turned, axis=1, keepdims=True), 1e-300)
+
+
+def segment_rolls(chain: Chain) -> np.ndarray:
+    """``(k - 1,)`` degrees each segment's end frame is rolled, about its direction of travel,
+    against the start frame carried over the segment (a loop's closing segment is not included)."""
+    if len(chain.points) < 2:
+        return np.zeros(0)
+    carried = _carried(chain.normals[:-1], chain.directions[:-1], chain.directions[1:])
+    side = np.cross(chain.directions[1:], chain.normals[1:])
+    return np.degrees(np.arctan2(np.einsum("ij,ij->i", carried, side), np.einsum("ij,ij->i", carried, chain.normals[1:])))
+
+
+def split_at_rolls(chain: Chain, first_key: int) -> list[Chain]:
+    """The chain cut where its frame rolls more than :data:`ROLL_CUT` degrees over one segment.
+
+    :func:`steady_frames` lets a thin section's frame drift off the surface normal, and once it is
+    more than a right angle off sets it back in one step. The strip over that step joins two rings
+    rolled about 90 degrees against each other: on a blade 370 times deeper than wide its two
+    walls cross (camel, glass/star at the hoof: 177 of 178 crossing triangle pairs, all in such
+    strips). Cut there, the piece before ends in the frame it arrived with, the piece after starts
+    in the frame set back, and the two meet at the cut vertex like the tubes of an n-ary node
+    (:func:`pipeline.geometry.carving_volume.joined_volume` unites them): the section turns in
+    place instead of through a twisted strip.
+
+    Args:
+        chain: a chain with its frames final.
+        first_key: node key for the first cut (the next cuts take the following integers).
+    """
+    count = len(chain.points)
+    if count < 2:
+        return [chain]
+    if chain.loop:
+        closing = replace(chain.taken(np.array([count - 1, 0])), loop=False)
+        rolls = np.concatenate([segment_rolls(chain), segment_rolls(closing)])
+    else:
+        rolls = segment_rolls(chain)
+    rolled = np.flatnonzero(np.abs(rolls) > ROLL_CUT)
+    if len(rolled) == 0:
+        return [chain]
+    if chain.loop:
+        # Opened at the end of its first rolled segment: that segment becomes the last one.
+        start = int((rolled[0] + 1) % count)
+        opened = chain.opened_at(start, first_key)
+        order = (np.arange(count + 1) + start) % count
+        ends = [int(np.flatnonzero(order == (v + 1) % count)[0]) for v in rolled[1:]]
+        return _cut_at_rolls(opened, [len(opened.points) - 1] + ends, first_key + 1)
+    return _cut_at_rolls(chain, [int(v) + 1 for v in rolled], first_key)
+
+
+def _cut_at_rolls(chain: Chain, ends: list[int], first_key: int) -> list[Chain]:
+    """``chain`` cut at vertices ``ends`` (each the far vertex of a rolled segment): the piece
+    before a cut takes, at the cut, its previous vertex's frame carried over the segment; the piece
+    after keeps the cut vertex's own frame."""
+    normals = chain.normals.copy()
+    directions = chain.directions
+    last = len(chain.points) - 1
+    ends_at = np.array(ends)
+    normals[ends_at] = _carried(normals[ends_at - 1], directions[ends_at - 1], directions[ends_at])
+    cuts = sorted(v for v in set(ends) if 0 < v < last)
+    arrived = replace(chain, normals=normals)
+    keys = {v: first_key + k for k, v in enumerate(cuts)}
+    pieces, previous = [], 0
+    for cut in cuts + [last]:
+        piece = arrived.piece(previous, cut)
+        if previous in keys:  # from a cut on, the chain's own frame
+            piece = replace(piece, normals=np.vstack([chain.normals[previous:previous + 1], piece.normals[1:]]))
+        pieces.append(replace(piece, start=keys.get(previous, chain.start), end=keys.get(cut, chain.end)))
+        previous = cut
+    return pieces
+
+
 def _cut_chain(chain: Chain, cuts: list[int], keys: dict[int, int]) -> list[Chain]:
     """``chain`` cut at vertex indices ``cuts`` (each cut vertex ends one piece and starts the next)."""
     pieces, previous = [], 0
