@@ -30,10 +30,11 @@ from pipeline.geometry.mesh_files import (
     stitch_seams,
     write_mesh,
 )
-from pipeline.geometry.skeleton import SurfacePoint, anchor_at
+from pipeline.geometry.skeleton import SurfacePoint, anchor_at, map_pattern
 from pipeline.geometry.surface import SurfaceMesh, signed_volume
-from pipeline.geometry.carving_volume import CarvingVolume, _on_object
-from pipeline.geometry.volume import Chain, tube_mesh
+import pipeline.geometry.carving_volume as carving_volume_stage
+from pipeline.geometry.carving_volume import CarvingVolume, _on_object, swept_chains
+from pipeline.geometry.volume import ROLL_CUT, Chain, chain_tube, segment_rolls, tube_mesh
 from pipeline.geometry.solid_check import crossing_pairs, winding_numbers
 from pipeline.stages.cracking import (
     DEFAULT_SCALE,
@@ -473,6 +474,39 @@ def test_a_node_on_a_tip_gives_no_coincident_sheets(meshes: dict[str, SurfaceMes
         assert len(crossing_pairs(tube.vertices, tube.faces).pairs) == 0
     assert_valid_crack(mesh, result)
     assert_weld_safe(mesh, result)
+
+
+def test_no_frame_is_set_back_through_a_strip(meshes: dict[str, SurfaceMesh], shipped_templates: dict,
+                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    """glass/star at the bunny's lowest vertex (its tail): steady_frames sets thin blades' frames
+    back onto the normal in one step, 90 degrees and more, and the strips over those steps crossed
+    themselves. Swept now, no segment of any chain rolls more than ROLL_CUT, and the pieces that
+    meet where a frame was set back have tubes that do not cross; without the cut the set-backs are
+    there and their tubes cross."""
+    mesh = meshes["bunny00"]
+    template = shipped_templates["glass/star"]
+    scale = DEFAULT_SCALE * mesh.scale
+    skeleton = map_pattern(mesh, template.pattern, anchor_at(mesh, three_anchors(mesh)[1]), np.array([0.3, 1.0, 0.0]), scale)
+
+    def rolled_ends(chain: Chain) -> np.ndarray:
+        return chain.points[np.flatnonzero(np.abs(segment_rolls(chain)) > ROLL_CUT) + 1]
+
+    chains, _, _ = swept_chains(skeleton, template, scale)
+    assert all(len(rolled_ends(chain)) == 0 for chain in chains)
+    monkeypatch.setattr(carving_volume_stage, "split_at_rolls", lambda chain, first_key: [chain])
+    uncut, _, _ = swept_chains(skeleton, template, scale)
+    setbacks = [(chain, rolled_ends(chain)) for chain in uncut if len(rolled_ends(chain))]
+    assert setbacks, "the tail's chains no longer set a frame back: pick a case that does"
+    assert any(len(crossing_pairs(*chain_tube(chain)).pairs) for chain, _ in setbacks)
+    sites = np.concatenate([points for _, points in setbacks])
+    # Each set-back is a cut: the end of one piece (and the start of the next, unless it was the
+    # chain's last segment).
+    ends = np.concatenate([chain.points[[0, -1]] for chain in chains])
+    near = np.linalg.norm(sites[:, None] - ends[None], axis=2) < 1e-12 * mesh.scale
+    assert near.any(axis=1).all()
+    met = [chain for k, chain in enumerate(chains) if near[:, 2 * k:2 * k + 2].any()]
+    for chain in met:
+        assert len(crossing_pairs(*chain_tube(chain)).pairs) == 0
 
 
 def test_a_cracked_glass_cube_cracks_again(shipped_templates: dict) -> None:
