@@ -35,6 +35,11 @@ ring along the segment: the generalized cylinder then turns inside out and inter
 a section's width; :func:`unfold_chain` shrinks the sections there (about their skeleton vertex)
 until no segment folds: the paper's intent, a volume swept along the skeleton, is kept, with a
 crack narrower at a hairpin than its profile says.
+
+Frames roll towards the surface normal a little at each vertex (:func:`steady_frames`); where a
+thin section's frame is set back onto the normal in one step instead, the strip over that step
+would twist the section through itself, so the chain is cut there (:func:`split_at_rolls`) and the
+section turns in place, at a junction of the two pieces.
 """
 
 from __future__ import annotations
