@@ -378,7 +378,8 @@ def test_a_frame_set_back_in_one_step_is_cut_there(roll: float) -> None:
 @pytest.mark.parametrize("rolls", [{}, {3: 0.04}, {3: ROLL_CUT - 1.0}, {1: -ROLL_CUT + 1.0, 5: ROLL_CUT - 1.0}])
 def test_a_frame_that_rolls_less_than_the_cut_is_one_piece(rolls: dict[int, float]) -> None:
     chain = set_back_blade(rolls)
-    assert split_at_rolls(chain, 100) == [chain]
+    (piece,) = split_at_rolls(chain, 100)
+    assert piece is chain
 
 
 def test_a_roll_over_the_last_segment_is_not_a_cut() -> None:

@@ -960,8 +960,8 @@ def split_at_rolls(chain: Chain, first_key: int) -> list[Chain]:
     :func:`steady_frames` lets a thin section's frame drift off the surface normal, and once it is
     more than a right angle off sets it back in one step. The strip over that step joins two rings
     rolled about 90 degrees against each other: on a blade 370 times deeper than wide its two
-    walls cross (camel, glass/star at the hoof: 177 of 178 crossing triangle pairs, all in such
-    strips). Cut there, the piece before ends in the frame it arrived with, the piece after starts
+    walls cross (camel, glass/star at the hoof: 177 of its 178 crossing triangle pairs lay in 8
+    such strips). Cut there, the piece before ends in the frame it arrived with, the piece after starts
     in the frame set back, and the two meet at the cut vertex like the tubes of an n-ary node
     (:func:`pipeline.geometry.carving_volume.joined_volume` unites them): the section turns in
     place instead of through a twisted strip.
