@@ -14,7 +14,7 @@ from pipeline.crack.pattern import Arc, CrackPattern
 from pipeline.crack.profile import ProfileCurve
 from pipeline.crack.template import CrackTemplate, NodeProfiles
 from pipeline.geometry.skeleton import anchor_at, map_pattern
-from pipeline.geometry.carving_volume import (DEGENERATE_SHARE, _End, _trim_distance, _unclosed_parts, carving_volume, contracted,
+from pipeline.geometry.carving_volume import (DEGENERATE_SHARE, CarvingVolume, _End, _trim_distance, _unclosed_parts, carving_volume, contracted,
                                               joined_volume, split_where_it_returns)
 from pipeline.geometry.solid_check import crossing_pairs
 from pipeline.geometry.surface import signed_volume
@@ -366,6 +366,13 @@ def test_a_frame_set_back_in_one_step_is_cut_there(roll: float) -> None:
     assert np.allclose(first.normals, chain.normals[0])  # up to the cut vertex the frame it arrived with
     assert np.array_equal(second.normals, chain.normals[4:]) and np.array_equal(second.normals[0], chain.normals[4])
     assert all(np.abs(segment_rolls(piece)).max() < 1e-9 for piece in pieces)
+    assert_united(pieces)
+
+
+def assert_united(pieces: list[Chain]) -> CarvingVolume:
+    """The pieces' joined volume crosses nowhere by the independent check, is a valid solid for
+    manifold3d, and holds less than their tubes apart (their overlap counted once) and more than
+    the largest."""
     volume = joined_volume(pieces)
     assert crossing_pairs(volume.vertices, volume.faces, volume.parts).valid
     cutter = solid(volume.vertices, volume.faces)
@@ -373,6 +380,7 @@ def test_a_frame_set_back_in_one_step_is_cut_there(roll: float) -> None:
     tubes = [tube_mesh(piece) for piece in pieces]
     assert max(signed_volume(t.vertices, t.faces) for t in tubes) < cutter.volume() < sum(
         signed_volume(t.vertices, t.faces) for t in tubes)
+    return volume
 
 
 @pytest.mark.parametrize("rolls", [{}, {3: 0.04}, {3: ROLL_CUT - 1.0}, {1: -ROLL_CUT + 1.0, 5: ROLL_CUT - 1.0}])
@@ -433,15 +441,7 @@ def test_a_crack_winding_back_beside_itself_is_cut_into_pieces_that_are_united()
     assert np.array_equal(np.concatenate([pieces[0].points] + [p.points[1:] for p in pieces[1:]]), chain.points)
     assert [p.start for p in pieces] == [0] + list(range(100, 100 + len(pieces) - 1))
     assert [p.end for p in pieces] == list(range(100, 100 + len(pieces) - 1)) + [1]
-    volume = joined_volume(pieces)
-    assert crossing_pairs(volume.vertices, volume.faces, volume.parts).valid
-    assert volume.fallbacks == 0
-    tubes = [tube_mesh(p) for p in pieces]
-    cutter = solid(volume.vertices, volume.faces)
-    assert cutter.status() == manifold3d.Error.NoError
-    # Less than the pieces' tubes apart (their overlap is counted once), more than the largest.
-    assert max(signed_volume(t.vertices, t.faces) for t in tubes) < cutter.volume() < sum(
-        signed_volume(t.vertices, t.faces) for t in tubes)
+    assert assert_united(pieces).fallbacks == 0
 
 
 @pytest.mark.parametrize("turns, rise", [(1.2, 0.02), (0.8, 0.003)])

@@ -188,12 +188,7 @@ def swept_chains(skeleton: Skeleton, template: CrackTemplate, scale: float, resa
                 smooth = settle_tilts(steady_frames(ends_on_own_side(resample_chain(side))))
                 cut = split_at_sharp_turns(smooth, virtual)
                 virtual += len(cut)
-                returned = []
-                for piece in cut:
-                    pieces_of_piece = split_where_it_returns(piece, virtual)
-                    returned.extend(pieces_of_piece)
-                    virtual += len(pieces_of_piece)
-                cut = returned
+                cut, virtual = _cut_each(cut, split_where_it_returns, virtual)
                 if len(cut) > 1:
                     # A cut piece's end ring faces along its own last segment, not across the
                     # turn: the frames carried over the turn then roll against it (measured on
@@ -201,10 +196,8 @@ def swept_chains(skeleton: Skeleton, template: CrackTemplate, scale: float, resa
                     # frames are carried again from its own start.
                     cut = [settle_tilts(steady_frames(piece)) for piece in cut]
                 # Last, with the frames final: cut where a frame is set back onto the normal.
-                for piece in cut:
-                    rolled = split_at_rolls(piece, virtual)
-                    virtual += len(rolled)
-                    pieces.extend(rolled)
+                cut, virtual = _cut_each(cut, split_at_rolls, virtual)
+                pieces.extend(cut)
             unfolded = [unfold_chain(piece) for piece in pieces]
             pieces = [piece for piece, _ in unfolded]
             chain_folds = sum(left for _, left in unfolded)
@@ -218,6 +211,18 @@ def swept_chains(skeleton: Skeleton, template: CrackTemplate, scale: float, resa
         if cache is not None:
             cache.put(key, (pieces, chain_raw, chain_folds, virtual - key[-1]))
     return contracted(chains), raw_folds, folds
+
+
+def _cut_each(chains: list[Chain], cut: Callable[[Chain, int], list[Chain]], key: int) -> tuple[list[Chain], int]:
+    """Every chain cut by ``cut(chain, first_key)``, in order, each taking its node keys from
+    ``key`` on; returns the pieces and the next free key (one per piece returned, as many as the
+    cuts can use)."""
+    pieces: list[Chain] = []
+    for chain in chains:
+        cut_pieces = cut(chain, key)
+        pieces.extend(cut_pieces)
+        key += len(cut_pieces)
+    return pieces, key
 
 
 def split_where_it_returns(chain: Chain, first_key: int) -> list[Chain]:

@@ -847,9 +847,8 @@ def split_at_creases(chain: Chain, first_key: int) -> list[Chain]:
     cuts = [int(run[len(run) // 2]) for run in runs]
     if chain.loop:
         start = cuts[0]
-        order = np.r_[np.arange(start, count), np.arange(0, start + 1)]
         opened = chain.opened_at(start, first_key)
-        rest = [int(np.flatnonzero(order == c)[0]) for c in cuts[1:]]
+        rest = _opened_positions(cuts[1:], start, count)
         pieces = _cut_chain(opened, sorted(rest), {position: first_key + 1 + k for k, position in enumerate(sorted(rest))})
         keys = {first_key} | {first_key + 1 + k for k in range(len(rest))}
     else:
@@ -916,9 +915,8 @@ def split_at_sharp_turns(chain: Chain, first_key: int) -> list[Chain]:
     if chain.loop:
         # Open the loop at its first sharp vertex, then cut at the others.
         start = int(sharp[0])
-        order = np.r_[np.arange(start, count), np.arange(0, start + 1)]
         opened = chain.opened_at(start, keys[start])
-        cuts = [int(np.flatnonzero(order == v)[0]) for v in sharp[1:]]
+        cuts = _opened_positions(sharp[1:], start, count)
         keys = {position: keys[int(v)] for position, v in zip(cuts, sharp[1:])}
         return _cut_chain(opened, sorted(cuts), keys)
     return _cut_chain(chain, sorted(int(v) for v in sharp), keys)
@@ -985,8 +983,7 @@ def split_at_rolls(chain: Chain, first_key: int) -> list[Chain]:
         # Opened at the end of its first rolled segment: that segment becomes the last one.
         start = int((rolled[0] + 1) % count)
         opened = chain.opened_at(start, first_key)
-        order = (np.arange(count + 1) + start) % count
-        ends = [int(np.flatnonzero(order == (v + 1) % count)[0]) for v in rolled[1:]]
+        ends = _opened_positions((rolled[1:] + 1) % count, start, count)
         return _cut_at_rolls(opened, [len(opened.points) - 1] + ends, first_key + 1)
     return _cut_at_rolls(chain, [int(v) + 1 for v in rolled], first_key)
 
@@ -1001,42 +998,54 @@ def _cut_at_rolls(chain: Chain, ends: list[int], first_key: int) -> list[Chain]:
     ends_at = np.array(ends)
     normals[ends_at] = _carried(normals[ends_at - 1], directions[ends_at - 1], directions[ends_at])
     cuts = sorted(v for v in set(ends) if 0 < v < last)
-    arrived = replace(chain, normals=normals)
     keys = {v: first_key + k for k, v in enumerate(cuts)}
-    pieces, previous = [], 0
+    pieces = []
+    for piece, first, _ in _pieces_between(replace(chain, normals=normals), cuts, keys):
+        if first in keys:  # from a cut on, the chain's own frame
+            piece = replace(piece, normals=np.vstack([chain.normals[first:first + 1], piece.normals[1:]]))
+        pieces.append(piece)
+    return pieces
+
+
+def _opened_positions(vertices: np.ndarray | list[int], start: int, count: int) -> list[int]:
+    """Where vertices of a loop of ``count`` vertices lie in it opened at vertex ``start``
+    (:meth:`Chain.opened_at`), for vertices other than ``start``."""
+    return [int((v - start) % count) for v in vertices]
+
+
+def _pieces_between(chain: Chain, cuts: list[int], keys: dict[int, int]) -> list[tuple[Chain, int, int]]:
+    """``chain`` cut at vertex indices ``cuts`` (sorted; each cut vertex ends one piece and starts
+    the next), each piece with its first and last vertex index in ``chain``. A piece starts at the
+    key of the cut before it (the chain's start for the first) and ends at ``keys[cut]`` (the
+    chain's end for the last)."""
+    pieces, previous, start_key = [], 0, chain.start
+    last = len(chain.points) - 1
     for cut in cuts + [last]:
-        piece = arrived.piece(previous, cut)
-        if previous in keys:  # from a cut on, the chain's own frame
-            piece = replace(piece, normals=np.vstack([chain.normals[previous:previous + 1], piece.normals[1:]]))
-        pieces.append(replace(piece, start=keys.get(previous, chain.start), end=keys.get(cut, chain.end)))
-        previous = cut
+        if cut <= previous:
+            continue
+        end_key = keys.get(cut, chain.end) if cut != last else chain.end
+        pieces.append((replace(chain.piece(previous, cut), loop=False, start=start_key, end=end_key), previous, cut))
+        start_key, previous = end_key, cut
     return pieces
 
 
 def _cut_chain(chain: Chain, cuts: list[int], keys: dict[int, int]) -> list[Chain]:
     """``chain`` cut at vertex indices ``cuts`` (each cut vertex ends one piece and starts the next)."""
-    pieces, previous = [], 0
-    start_key = chain.start
-    for cut in cuts + [len(chain.points) - 1]:
-        if cut <= previous:
-            continue
-        piece = chain.piece(previous, cut)
-        end_key = keys.get(cut, chain.end) if cut != len(chain.points) - 1 else chain.end
+    pieces = []
+    for piece, first, last in _pieces_between(chain, cuts, keys):
         # At a cut the chain's direction is a central difference across the sharp turn: sideways,
         # or backwards at a hairpin, which mirrors the ring there and twists the last strip. Each
         # piece's end frame follows its own last segment instead.
         directions = piece.directions.copy()
-        for end, chord, is_cut in ((0, piece.points[1] - piece.points[0], previous in keys),
-                                   (-1, piece.points[-1] - piece.points[-2], cut in keys)):
+        for end, chord, is_cut in ((0, piece.points[1] - piece.points[0], first in keys),
+                                   (-1, piece.points[-1] - piece.points[-2], last in keys)):
             if not is_cut:
                 continue
             chord = chord - (chord @ piece.normals[end]) * piece.normals[end]
             size = np.linalg.norm(chord)
             if size > 0:
                 directions[end] = chord / size
-        pieces.append(replace(piece, directions=directions, loop=False, start=start_key, end=end_key))
-        start_key = end_key
-        previous = cut
+        pieces.append(replace(piece, directions=directions))
     return pieces
 
 
