@@ -33,7 +33,7 @@ from pipeline.geometry.mesh_files import (
 from pipeline.geometry.skeleton import SurfacePoint, anchor_at, map_pattern
 from pipeline.geometry.surface import SurfaceMesh, signed_volume
 import pipeline.geometry.carving_volume as carving_volume_stage
-from pipeline.geometry.carving_volume import CarvingVolume, _on_object, swept_chains
+from pipeline.geometry.carving_volume import CarvingVolume, _on_object, joined_volume, swept_chains
 from pipeline.geometry.volume import ROLL_CUT, Chain, chain_tube, segment_rolls, tube_mesh
 from pipeline.geometry.solid_check import crossing_pairs, winding_numbers
 from pipeline.stages.cracking import (
@@ -507,6 +507,24 @@ def test_no_frame_is_set_back_through_a_strip(meshes: dict[str, SurfaceMesh], sh
     met = [chain for k, chain in enumerate(chains) if near[:, 2 * k:2 * k + 2].any()]
     for chain in met:
         assert len(crossing_pairs(*chain_tube(chain)).pairs) == 0
+
+
+def test_a_tube_that_folds_at_the_bunnys_tail_is_swept_as_hulls(meshes: dict[str, SurfaceMesh], shipped_templates: dict,
+                                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    """glass/star at the bunny's tail: one chain's tube folded (5 crossing triangle pairs in the
+    carving volume, the last of the tail's). Swept as the union of its steps' hulls, the carving
+    volume has no crossing at all; built as its tube, it crosses itself there."""
+    mesh = meshes["bunny00"]
+    template = shipped_templates["glass/star"]
+    scale = DEFAULT_SCALE * mesh.scale
+    skeleton = map_pattern(mesh, template.pattern, anchor_at(mesh, three_anchors(mesh)[1]), np.array([0.3, 1.0, 0.0]), scale)
+    chains, _, _ = swept_chains(skeleton, template, scale)
+    assert carving_volume_stage.folding_chains(chains), "no tube folds at the tail now: pick a case where one does"
+    volume = joined_volume(chains)
+    assert crossing_pairs(volume.vertices, volume.faces, volume.parts).valid
+    monkeypatch.setattr(carving_volume_stage, "folding_chains", lambda chains, cache=None: set())
+    as_tubes = joined_volume(chains)
+    assert not crossing_pairs(as_tubes.vertices, as_tubes.faces, as_tubes.parts).valid
 
 
 def test_a_cracked_glass_cube_cracks_again(shipped_templates: dict) -> None:

@@ -14,9 +14,11 @@ from pipeline.crack.pattern import Arc, CrackPattern
 from pipeline.crack.profile import ProfileCurve
 from pipeline.crack.template import CrackTemplate, NodeProfiles
 from pipeline.geometry.skeleton import anchor_at, map_pattern
-from pipeline.geometry.carving_volume import (DEGENERATE_SHARE, CarvingVolume, _End, _trim_distance, _unclosed_parts, carving_volume, contracted,
+from pipeline.geometry.carving_volume import (DEGENERATE_SHARE, TURN_CHECK, CarvingVolume, SweepCache, _End, _trim_distance,
+                                              _unclosed_parts, carving_volume, contracted, folding_chains, hull_tube,
                                               joined_volume, split_where_it_returns)
-from pipeline.geometry.solid_check import crossing_pairs
+import pipeline.geometry.carving_volume as carving_volume_module
+from pipeline.geometry.solid_check import crossing_pairs, winding_numbers
 from pipeline.geometry.surface import signed_volume
 from pipeline.geometry.volume import (
     ROLL_CUT,
@@ -461,3 +463,89 @@ def test_a_loop_that_returns_is_opened_and_cut() -> None:
     assert len(pieces) >= 2 and not any(p.loop for p in pieces)
     volume = joined_volume(pieces)
     assert crossing_pairs(volume.vertices, volume.faces, volume.parts).valid
+
+
+def pitched_blade(pitch_degrees: float, rings: int = 8, step: float = 0.01, depth: float = 0.3,
+                  width: float = 0.02) -> Chain:
+    """A blade ``depth`` deep swept along a path that pitches ``pitch_degrees`` a ring about the
+    binormal (y): where ``depth * sin(pitch)`` exceeds ``step`` its deep points go backwards and
+    the tube folds (the camel's glass/star clusters: rings 6e-7 apart pitching 1-2 degrees each)."""
+    angles = np.radians(pitch_degrees) * np.arange(rings)
+    directions = np.column_stack([np.cos(angles), np.zeros(rings), -np.sin(angles)])
+    normals = np.column_stack([np.sin(angles), np.zeros(rings), np.cos(angles)])
+    points = np.concatenate([[np.zeros(3)], np.cumsum(step * directions[:-1], axis=0)])
+    blade = walled_section(width, -0.01, depth, 6)
+    return Chain(points, normals, directions, np.tile(blade, (rings, 1, 1)), start=0, end=1)
+
+
+@pytest.mark.parametrize("pitch", [10.0, 25.0])
+def test_a_sweep_that_folds_is_built_from_the_hulls_of_its_steps(pitch: float) -> None:
+    """The deep points of a blade pitching faster than it advances run backwards: its tube
+    crosses itself (a Boolean engine then answers wrongly, silently). Detected, the chain is the
+    union of the convex hulls of its steps: a valid solid holding every section."""
+    chain = pitched_blade(pitch)
+    tube = tube_mesh(chain)
+    assert len(crossing_pairs(tube.vertices, tube.faces).pairs) > 0
+    assert folding_chains([chain]) == {0}
+    volume = joined_volume([chain])
+    report = crossing_pairs(volume.vertices, volume.faces, volume.parts)
+    assert report.valid and solid(volume.vertices, volume.faces).status() == manifold3d.Error.NoError
+    assert _unclosed_parts(volume.faces, len(volume.vertices), volume.parts) == []
+    # Every section's middle (half way down, between the walls) is inside, once.
+    middles = chain.points - 0.5 * 0.3 * chain.normals
+    assert np.allclose(winding_numbers(volume.vertices, volume.faces, middles), 1.0, atol=1e-6)
+
+
+@pytest.mark.parametrize("pitch", [0.0, 1.0])
+def test_a_sweep_that_does_not_fold_keeps_its_tube(pitch: float) -> None:
+    chain = pitched_blade(pitch)
+    assert folding_chains([chain]) == set()
+    volume = joined_volume([chain])
+    tube = tube_mesh(chain)
+    assert np.array_equal(volume.vertices, tube.vertices) and np.array_equal(volume.faces, tube.faces)
+
+
+def test_the_hulls_of_a_straight_sweep_are_its_tube() -> None:
+    """For a convex section each step's hull is the sweep between its two rings: the hulls'
+    union holds exactly the tube's volume (flat ends; an end volume's rings are not planar)."""
+    chain = pitched_blade(0.0)
+    tube = tube_mesh(chain, "flat", "flat")
+    hulls = hull_tube(chain, "flat", "flat")
+    assert abs(signed_volume(hulls.vertices, hulls.faces) / signed_volume(tube.vertices, tube.faces) - 1) < 1e-9
+    assert crossing_pairs(hulls.vertices, hulls.faces).valid
+
+
+@pytest.mark.parametrize("turn, suspect", [(TURN_CHECK + 5.0, True), (TURN_CHECK - 20.0, False)])
+def test_a_chain_turning_sharply_is_checked(turn: float, suspect: bool, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A chain whose direction turns more than TURN_CHECK between two vertices is checked exactly
+    even with its rings in order (a 3-vertex clay/mud chain on the camel turned 48 degrees and
+    crossed itself); one turning less, with its rings in order, is not."""
+    angles = np.radians([0.0, 0.0, turn])
+    directions = np.column_stack([np.cos(angles), np.sin(angles), np.zeros(3)])
+    points = np.array([[0.0, 0, 0], [0.1, 0, 0], [0.2, 0, 0]])
+    chain = Chain(points, np.tile([0.0, 0, 1], (3, 1)), directions, np.tile(walled_section(0.01, -0.002, 0.02, 4), (3, 1, 1)),
+                  start=0, end=1)
+    checked = []
+    real = carving_volume_module.crossing_pairs
+    monkeypatch.setattr(carving_volume_module, "crossing_pairs", lambda *a: checked.append(1) or real(*a))
+    assert folding_chains([chain]) == set()
+    assert bool(checked) == suspect
+
+
+def test_a_fold_verdict_is_kept_in_the_sweep_cache(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A growing crack's chains that stopped changing are not checked again each frame."""
+    cache = SweepCache()
+    chain = pitched_blade(25.0)
+    assert folding_chains([chain], cache) == {0}
+    monkeypatch.setattr(carving_volume_module, "crossing_pairs", lambda *a: pytest.fail("checked again"))
+    assert folding_chains([chain], cache) == {0}
+
+
+def test_a_union_that_is_not_a_valid_solid_is_refused() -> None:
+    """Every union of the carving volume (junctions, hulls, the whole-tube fallback) goes through
+    one check: an invalid result names what was united."""
+    from pipeline.geometry.carving_volume import VolumeError, _united
+    open_triangle = manifold3d.Manifold(manifold3d.Mesh64(np.eye(3), np.array([[0, 1, 2]], dtype=np.uint64)))
+    assert open_triangle.status() != manifold3d.Error.NoError
+    with pytest.raises(VolumeError, match="the junction of 1 tube pieces is not a valid solid"):
+        _united([open_triangle], "the junction of 1 tube pieces")

@@ -15,6 +15,11 @@ the whole crack. Instead, at every n-ary node:
 * each chain's *body* (between its cuts, with end volumes at leaves) is glued to the junction
   solids at those rings: the same vertices, so the pieces share faces instead of overlapping.
 
+A chain whose tube crosses itself (:func:`folding_chains`: an exact check of the chains whose
+rings fall out of order or whose frames turn sharply) is built instead as the union of the convex
+hulls of its sweep's steps (:func:`hull_tube`), whole and inside its junctions' union: the set its
+section sweeps, and a valid solid however the sweep folds.
+
 A chain too short to leave its junctions becomes part of them whole, merging their unions; a
 chain of (almost) no length is dropped and the nodes at its ends become one. The
 result is one closed mesh whose parts (bodies and junction solids) meet only at shared rings: it
@@ -37,11 +42,12 @@ from pipeline.crack.template import CrackTemplate
 from pipeline.errors import CrackleError
 from pipeline.geometry.skeleton import Skeleton
 from pipeline.geometry.carrier import gaps_along_normals
+from pipeline.geometry.solid_check import crossing_pairs
 from pipeline.geometry.surface import SurfaceMesh, distinct, signed_volume
 from pipeline.geometry.volume import (SECTION_POINTS, VIRTUAL_NODES, Chain, TubeMesh, _chain_of, chain_runs, end_kind,
                                       ends_on_own_side, folded_segments, resample_chain, settle_tilts, split_at_creases,
                                       _cut_chain, interpolated, releveled, segment_steps, split_at_rolls, split_at_sharp_turns, steady_frames,
-                                      tube_mesh, unfold_chain)
+                                      swept_hulls, tube_mesh, unfold_chain)
 
 #: Under a carrier, how far the object may dip below the straight sweep between two vertices, as
 #: a share of the section's depth below the surface there, before a vertex is added; at most
@@ -59,6 +65,9 @@ GLUE_RETRIES = 3
 #: A chain *returns* to itself where two of its spines (see :func:`_spines`) come as close as two
 #: tubes' at a conflict but lie more than this many times their reaches apart along the chain.
 RETURN_ALONG = 2.0
+#: Chains whose frames turn more than this between two vertices (degrees) have their tubes checked
+#: for crossing themselves (see :func:`folding_chains`).
+TURN_CHECK = 30.0
 #: Face id given to the caps of stubs (manifold keeps face ids as 32-bit ints), above every real one.
 CAP_ID = 2**31 - 2
 
@@ -530,8 +539,17 @@ def joined_volume(chains: list[Chain], cache: SweepCache | None = None, folds: i
         for end in ends_at[node]:
             cut[(end.chain, end.at_start)] = _cut_index(chains[end.chain], end.at_start, trim)
     pieces: list[_Piece] = []
+    at_junctions = set(junction_nodes)
+    folding = folding_chains(chains, cache)
     for index, chain in enumerate(chains):
         last = len(chain.points) - 1
+        if index in folding:
+            # Its tube crosses itself: the chain is swept whole as hulls (see hull_tube), united
+            # with the junctions at its ends, where it is not cut.
+            nodes = frozenset(n for n in (chain.start, chain.end) if n in at_junctions and not chain.loop)
+            pieces.append(_Piece(chain, None, None, nodes, min(nodes) if nodes else None, f"chain {index}'s hulls",
+                                 index, hulls=True))
+            continue
         first_cut, last_cut = cut.get((index, True)), cut.get((index, False))
         start_at = first_cut if first_cut is not None else 0
         end_at = last - last_cut if last_cut is not None else last
@@ -575,7 +593,7 @@ def joined_volume(chains: list[Chain], cache: SweepCache | None = None, folds: i
         united: list[list[tuple[TubeMesh, str]]] = []
         united_members: list[list[int]] = []
         for ks in members.values():
-            if len(ks) == 1 and pieces[ks[0]].anchor is None:
+            if len(ks) == 1 and pieces[ks[0]].anchor is None and not pieces[ks[0]].hulls:
                 piece = pieces[ks[0]]
                 bodies.append((_cached_tube(cache, piece.chain, piece.start, piece.end), ks[0]))
                 continue
@@ -585,7 +603,8 @@ def joined_volume(chains: list[Chain], cache: SweepCache | None = None, folds: i
                 # Inside a union an open end is capped (tagged): the union keeps the ring for gluing.
                 start = "cap" if piece.start == "open" else piece.start
                 end = "cap" if piece.end == "open" else piece.end
-                group.append((_cached_tube(cache, piece.chain, start, end), piece.what))
+                build = _cached_hull_tube if piece.hulls else _cached_tube
+                group.append((build(cache, piece.chain, start, end), piece.what))
             united.append(group)
             united_members.append(ks)
         junction_meshes = _junction_solids(united, cache)
@@ -609,7 +628,7 @@ def joined_volume(chains: list[Chain], cache: SweepCache | None = None, folds: i
                     keys.append(("piece", k))
             for key in keys[1:]:
                 groups.join(keys[0], key)
-    vertices, faces, parts = _union_of_whole_tubes(chains)
+    vertices, faces, parts = _union_of_whole_tubes(chains, folding)
     return CarvingVolume(vertices, faces, parts, tuple(chains), folds, raw_folds, len(junction_nodes), 1, (),
                          len(conflicts), retries)
 
@@ -631,6 +650,7 @@ class _Piece:
     anchor: int | None
     what: str
     source: int = -1  # the chain it is a piece of
+    hulls: bool = False  # built as hull_tube, not tube_mesh
 
 
 #: Spines sampled per segment at most (see :func:`_spines`).
@@ -745,6 +765,109 @@ def _cached_tube(cache: SweepCache | None, chain: Chain, start: str | None, end:
     return hit
 
 
+def folding_chains(chains: list[Chain], cache: SweepCache | None = None) -> set[int]:
+    """The chains whose tubes (:func:`tube_mesh`, end volumes included) cross themselves.
+
+    Exact (:func:`pipeline.geometry.solid_check.crossing_pairs`) on the suspects only: chains
+    with two rings within reach of each other out of order (:func:`_rings_out_of_order`) or with
+    consecutive frames turned more than :data:`TURN_CHECK`. On the 24 carves of the camel and the
+    bunny measured, every tube that crossed itself was a suspect.
+
+    Args:
+        chains: swept chains.
+        cache: verdicts of chains checked before (a growing crack's frames).
+    """
+    suspects = sorted(_rings_out_of_order(chains) | _sharp_turns(chains))
+    verdicts: dict[int, bool] = {}
+    unchecked = []
+    for index in suspects:
+        chain = chains[index]
+        key = ("folds", chain.points.tobytes(), chain.sections.tobytes(), chain.normals.tobytes(), chain.loop)
+        hit = cache.get(key) if cache is not None else None
+        if hit is None:
+            unchecked.append((index, key))
+        else:
+            verdicts[index] = hit
+    if unchecked:
+        # One check for all of them: each tube is a part, and only crossings within a part count.
+        tubes = [tube_mesh(chains[index]) for index, _ in unchecked]
+        offsets = np.cumsum([0] + [len(tube.vertices) for tube in tubes])
+        vertices = np.concatenate([tube.vertices for tube in tubes])
+        faces = np.concatenate([tube.faces + offset for tube, offset in zip(tubes, offsets)])
+        parts = np.concatenate([np.full(len(tube.faces), k) for k, tube in enumerate(tubes)])
+        folded = set(crossing_pairs(vertices, faces, parts).folded_parts().tolist())
+        for k, (index, key) in enumerate(unchecked):
+            verdicts[index] = k in folded
+            if cache is not None:
+                cache.put(key, k in folded)
+    return {index for index, folds in verdicts.items() if folds}
+
+
+def _rings_out_of_order(chains: list[Chain]) -> set[int]:
+    """Chains with two rings ``i`` before ``j`` closer than their radii together where ring ``j``
+    is not wholly ahead of ring ``i``'s plane, or ring ``i`` not wholly behind ``j``'s (planes
+    through the skeleton points, across the directions): where every such pair is in order, the
+    strips between rings lie in disjoint wedges and the tube does not fold."""
+    if not chains:
+        return set()
+    rings = np.concatenate([chain.rings() for chain in chains])
+    points = np.concatenate([chain.points for chain in chains])
+    directions = np.concatenate([chain.directions for chain in chains])
+    radii = np.concatenate([chain.radii for chain in chains])
+    owner = np.concatenate([np.full(len(chain.points), c) for c, chain in enumerate(chains)])
+    index = np.concatenate([np.arange(len(chain.points)) for chain in chains])
+    size = np.concatenate([np.full(len(chain.points), len(chain.points)) for chain in chains])
+    loop = np.concatenate([np.full(len(chain.points), chain.loop) for chain in chains])
+    pairs = cKDTree(points).query_pairs(2.0 * float(radii.max()), output_type="ndarray")
+    if len(pairs) == 0:
+        return set()
+    a, b = pairs[:, 0], pairs[:, 1]
+    near = (owner[a] == owner[b]) & (np.linalg.norm(points[a] - points[b], axis=1) < radii[a] + radii[b])
+    a, b = a[near], b[near]
+    # a before b along the chain (round a loop, the shorter way).
+    offset = index[b] - index[a]
+    swap = (offset < 0) ^ (loop[a] & (np.abs(offset) > size[a] / 2))
+    a, b = np.where(swap, b, a), np.where(swap, a, b)
+    ahead = np.einsum("jpk,jk->jp", rings[b] - points[a][:, None], directions[a]).min(axis=1)
+    behind = np.einsum("jpk,jk->jp", rings[a] - points[b][:, None], directions[b]).max(axis=1)
+    return set(np.unique(owner[a[(ahead <= 0) | (behind >= 0)]]).tolist())
+
+
+def _sharp_turns(chains: list[Chain]) -> set[int]:
+    """Chains whose direction or normal turns more than :data:`TURN_CHECK` between two vertices
+    (a 3-vertex clay/mud chain on the camel turning 48 degrees crossed itself with every pair of
+    rings in order)."""
+    limit = np.cos(np.radians(TURN_CHECK))
+    turned = set()
+    for c, chain in enumerate(chains):
+        if len(chain.points) < 2:
+            continue
+        d, n = chain.directions, chain.normals
+        if min(float(np.einsum("ij,ij->i", d[1:], d[:-1]).min()), float(np.einsum("ij,ij->i", n[1:], n[:-1]).min())) < limit:
+            turned.add(c)
+    return turned
+
+
+def _cached_hull_tube(cache: SweepCache | None, chain: Chain, start: str | None, end: str | None) -> TubeMesh:
+    key = ("hulls", chain.points.tobytes(), chain.sections.tobytes(), chain.normals.tobytes(), chain.loop, start, end)
+    hit = cache.get(key) if cache is not None else None
+    if hit is None:
+        hit = hull_tube(chain, start, end)
+        if cache is not None:
+            cache.put(key, hit)
+    return hit
+
+
+def hull_tube(chain: Chain, start: str | None = None, end: str | None = None) -> TubeMesh:
+    """A chain's tube as the union of the convex hulls of its sweep's steps (:func:`swept_hulls`):
+    a valid solid however the sweep folds."""
+    hulls = [manifold3d.Manifold.hull_points(np.ascontiguousarray(points, dtype=np.float64))
+             for points in swept_hulls(chain, start, end)]
+    vertices, faces, _ = _united(hulls, "the union of a tube's hulls")
+    none = np.zeros(0, dtype=np.int64)
+    return TubeMesh(vertices, faces, np.zeros(len(faces), dtype=bool), (none, none))
+
+
 def _junction_solids(groups: list[list[tuple[TubeMesh, str]]], cache: SweepCache | None
                      ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """The union of each group's pieces: ``(vertices, faces, is_cap)`` each."""
@@ -758,14 +881,8 @@ def _junction_solids(groups: list[list[tuple[TubeMesh, str]]], cache: SweepCache
                 results.append(hit)
                 continue
         solids = [_solid(tube, k, f"the {what}") for k, (tube, what) in enumerate(members)]
-        union = manifold3d.Manifold.batch_boolean(solids, manifold3d.OpType.Add) if len(solids) > 1 else solids[0]
-        if union.status() != manifold3d.Error.NoError:
-            raise VolumeError(f"the junction of {len(members)} tube pieces is not a valid solid ({union.status().name})")
-        out = union.to_mesh64()
-        vertices = np.asarray(out.vert_properties, dtype=np.float64)[:, :3]
-        faces = np.asarray(out.tri_verts, dtype=np.int64)
-        is_cap = np.asarray(out.face_id, dtype=np.uint64) == np.uint64(CAP_ID)
-        result = (vertices, faces, is_cap)
+        vertices, faces, face_ids = _united(solids, f"the junction of {len(members)} tube pieces")
+        result = (vertices, faces, face_ids == np.uint64(CAP_ID))
         if cache is not None:
             cache.put(key, result)
         results.append(result)
@@ -857,13 +974,23 @@ def _weld_boundaries(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarra
     return vertices[used], compact.reshape(-1, 3)
 
 
-def _union_of_whole_tubes(chains: list[Chain]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The fallback: every chain as a whole closed tube, united by manifold3d."""
-    solids = [_solid(tube_mesh(chain), k, f"chain {k}'s tube") for k, chain in enumerate(chains)]
+def _union_of_whole_tubes(chains: list[Chain], folding: set[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The fallback: every chain as a whole closed tube (hulls where it folds), united by manifold3d."""
+    solids = [_solid(hull_tube(chain) if k in folding else tube_mesh(chain), k, f"chain {k}'s tube")
+              for k, chain in enumerate(chains)]
+    vertices, faces, _ = _united(solids, "the union of the crack's tubes")
+    return vertices, faces, np.zeros(len(faces), dtype=np.int64)
+
+
+def _united(solids: list[manifold3d.Manifold], what: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The union of ``solids`` as ``(vertices (v, 3), faces (f, 3), face ids (f,) uint64)``.
+
+    Raises:
+        VolumeError: the union is not a valid solid (``what`` names it).
+    """
     union = manifold3d.Manifold.batch_boolean(solids, manifold3d.OpType.Add) if len(solids) > 1 else solids[0]
     if union.status() != manifold3d.Error.NoError:
-        raise VolumeError(f"the union of the crack's tubes is not a valid solid ({union.status().name})")
+        raise VolumeError(f"{what} is not a valid solid ({union.status().name})")
     out = union.to_mesh64()
-    vertices = np.asarray(out.vert_properties, dtype=np.float64)[:, :3]
-    faces = np.asarray(out.tri_verts, dtype=np.int64)
-    return vertices, faces, np.zeros(len(faces), dtype=np.int64)
+    return (np.asarray(out.vert_properties, dtype=np.float64)[:, :3], np.asarray(out.tri_verts, dtype=np.int64),
+            np.asarray(out.face_id, dtype=np.uint64))

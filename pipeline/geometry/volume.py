@@ -1186,13 +1186,32 @@ def _strip_faces(depths: np.ndarray, loop: bool) -> np.ndarray:
     return np.concatenate([first.reshape(-1, 3), second.reshape(-1, 3)])
 
 
-def tube_mesh(chain: Chain, start: str | None = None, end: str | None = None) -> TubeMesh:
-    """The tube of a chain with the ends asked for (default: an end volume at each end).
+@dataclass(frozen=True)
+class _TubeLayout:
+    """The rings of a tube as :func:`tube_mesh` builds it.
 
-    Args:
-        chain: the chain (a loop has no ends).
-        start, end: one of :data:`END_KINDS` each.
+    Attributes:
+        start, end: the end kinds built (``open`` built as ``cap``).
+        dropped: whether each end's cap is dropped afterwards (an ``open`` end).
+        rings: ``(c, p, 3)`` every ring, end volumes' included, in order along the tube.
+        start_rings, end_rings: how many of them belong to the end volumes.
+        body_span: the chain's rings among them.
+        apexes: ``(3,)`` the point each end closes on where it is an ``apex`` (its section has no
+            width), else None.
     """
+
+    start: str
+    end: str
+    dropped: tuple[bool, bool]
+    rings: np.ndarray
+    start_rings: int
+    end_rings: int
+    body_span: slice
+    apexes: tuple[np.ndarray | None, np.ndarray | None]
+
+
+def _tube_layout(chain: Chain, start: str | None, end: str | None) -> _TubeLayout:
+    """The rings and ends of ``chain``'s tube with the ends asked for (see :func:`tube_mesh`)."""
     start = start or end_kind(chain, True)
     end = end or end_kind(chain, False)
     if not chain.loop and (start == "dome" or end == "dome"):
@@ -1207,7 +1226,6 @@ def tube_mesh(chain: Chain, start: str | None = None, end: str | None = None) ->
     dropped = (start == "open", end == "open")
     start, end = ("cap" if dropped[0] else start), ("cap" if dropped[1] else end)
     rings = list(chain.rings())
-    p = chain.sections.shape[1]
     start_rings: list[np.ndarray] = []
     end_rings: list[np.ndarray] = []
     if not chain.loop:
@@ -1219,6 +1237,24 @@ def tube_mesh(chain: Chain, start: str | None = None, end: str | None = None) ->
     apex_end = not chain.loop and end == "apex"
     body_span = slice(1 if apex_start else 0, len(rings) - (1 if apex_end else 0))
     all_rings = start_rings + rings[body_span] + end_rings
+    apexes = (chain.points[0] - chain.sections[0, 0, 1] * chain.normals[0] if apex_start else None,
+              chain.points[-1] - chain.sections[-1, 0, 1] * chain.normals[-1] if apex_end else None)
+    return _TubeLayout(start, end, dropped, np.stack(all_rings), len(start_rings), len(end_rings), body_span, apexes)
+
+
+def tube_mesh(chain: Chain, start: str | None = None, end: str | None = None) -> TubeMesh:
+    """The tube of a chain with the ends asked for (default: an end volume at each end).
+
+    Args:
+        chain: the chain (a loop has no ends).
+        start, end: one of :data:`END_KINDS` each.
+    """
+    layout = _tube_layout(chain, start, end)
+    start, end, dropped, body_span = layout.start, layout.end, layout.dropped, layout.body_span
+    apex_start, apex_end = (apex is not None for apex in layout.apexes)
+    all_rings = list(layout.rings)
+    start_rings, end_rings = all_rings[:layout.start_rings], all_rings[len(all_rings) - layout.end_rings:]
+    p = chain.sections.shape[1]
     vertices = [np.concatenate(all_rings)]
     faces = []
     count = len(all_rings)
@@ -1237,7 +1273,7 @@ def tube_mesh(chain: Chain, start: str | None = None, end: str | None = None) ->
     if not chain.loop:
         extra = count * p
         if apex_start:
-            vertices.append(chain.points[:1] - chain.sections[0, :1, 1:] * chain.normals[:1])
+            vertices.append(layout.apexes[0][None])
             faces.append(np.column_stack([np.full(p, extra), i, j]))
             caps.append(np.zeros(p, dtype=np.int8))
             extra += 1
@@ -1246,7 +1282,7 @@ def tube_mesh(chain: Chain, start: str | None = None, end: str | None = None) ->
             faces.append(cap)
             caps.append(np.full(len(cap), 2 if dropped[0] else (1 if start == "cap" else 0)))
         if apex_end:
-            vertices.append(chain.points[-1:] - chain.sections[-1, :1, 1:] * chain.normals[-1:])
+            vertices.append(layout.apexes[1][None])
             faces.append(np.column_stack([np.full(p, extra), last + j, last + i]))
             caps.append(np.zeros(p, dtype=np.int8))
         elif end in ("dome", "cap", "flat"):
@@ -1260,6 +1296,34 @@ def tube_mesh(chain: Chain, start: str | None = None, end: str | None = None) ->
     # then pieces of one chain disagree where they are joined.)
     keep = tags != 2
     return TubeMesh(vertices_all, faces_all[keep], tags[keep] == 1, (first_ring, last_ring))
+
+
+def swept_hulls(chain: Chain, start: str | None = None, end: str | None = None) -> list[np.ndarray]:
+    """The points of each step of a chain's sweep, for convex hulls whose union is the tube.
+
+    Step ``i`` holds ring ``i`` and ring ``i + 1`` of :func:`tube_mesh`'s tube (end volumes'
+    included; a loop's last step joins its last ring to its first; an apex end adds a step of the
+    point and the ring next to it). For a convex section each hull is the sweep of the section
+    between two rings, and the union of the hulls is the tube where the tube does not fold, and a
+    valid solid where it does (it is the set the section sweeps, which a folded tube's faces are not).
+
+    Args:
+        chain: the chain.
+        start, end: as for :func:`tube_mesh` (an ``open`` end is closed like a ``cap``).
+
+    Returns:
+        ``(2 p, 3)`` or ``(p + 1, 3)`` point sets, one per step.
+    """
+    layout = _tube_layout(chain, start, end)
+    rings = layout.rings
+    steps = [np.concatenate([rings[i], rings[i + 1]]) for i in range(len(rings) - 1)]
+    if chain.loop:
+        steps.append(np.concatenate([rings[-1], rings[0]]))
+    if layout.apexes[0] is not None:
+        steps.insert(0, np.concatenate([layout.apexes[0][None], rings[0]]))
+    if layout.apexes[1] is not None:
+        steps.append(np.concatenate([rings[-1], layout.apexes[1][None]]))
+    return steps
 
 
 def chain_tube(chain: Chain) -> tuple[np.ndarray, np.ndarray]:
