@@ -160,3 +160,29 @@ def test_mesh_errors() -> None:
     with pytest.raises(MeshError, match="non-manifold"):
         fan.neighbours
     assert grid(2).boundary_edge_count == 8
+
+
+BUNNY_FOR_CLOSEST: list[SurfaceMesh] = []
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(shape=st.sampled_from(["sphere", "cube", "bunny"]), share=st.tuples(*[st.floats(-0.3, 1.3)] * 3),
+       on_vertex=st.booleans(), index=st.integers(0, 10**6))
+def test_the_closest_point_is_the_nearest_of_every_face(shape: str, share: tuple, on_vertex: bool, index: int) -> None:
+    """SurfaceMesh.closest_point tests only faces whose boxes lie within the nearest vertex's
+    distance; it must give exactly what testing every face gives (points inside, outside, on vertices)."""
+    from pipeline.geometry.mesh_files import load_mesh
+    from pipeline.geometry.surface import barycentric, closest_points_on_triangles
+    if shape == "bunny":
+        if not BUNNY_FOR_CLOSEST:
+            BUNNY_FOR_CLOSEST.append(load_mesh(REPO / "tests" / "data" / "bunny00.off").mesh)
+        mesh = BUNNY_FOR_CLOSEST[0]
+    else:
+        mesh = sphere(3) if shape == "sphere" else cube()
+    low, high = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
+    point = mesh.vertices[index % len(mesh.vertices)] if on_vertex else low + np.array(share) * (high - low)
+    face, weights, distance = mesh.closest_point(point)
+    everywhere = closest_points_on_triangles(point, mesh.corners)
+    distances = np.linalg.norm(everywhere - point, axis=1)
+    assert face == int(np.argmin(distances)) and distance == distances[face]
+    assert np.array_equal(weights, barycentric(mesh.corners[face], everywhere[face]))
