@@ -521,6 +521,7 @@ def test_a_tube_that_folds_at_the_bunnys_tail_is_swept_as_hulls(meshes: dict[str
     chains, _, _ = swept_chains(skeleton, template, scale)
     assert carving_volume_stage.folding_chains(chains), "no tube folds at the tail now: pick a case where one does"
     volume = joined_volume(chains)
+    assert volume.hulled == len(carving_volume_stage.folding_chains(chains))
     assert crossing_pairs(volume.vertices, volume.faces, volume.parts).valid
     monkeypatch.setattr(carving_volume_stage, "folding_chains", lambda chains, cache=None: set())
     as_tubes = joined_volume(chains)
@@ -745,7 +746,8 @@ def test_cli_carve_writes_the_mesh_and_one_json_line(tmp_path: Path, suffix: str
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout.strip().splitlines()[-1])
     assert set(summary) == {"command", "output", "triangles_in", "triangles_out", "volume_in", "volume_out", "watertight",
-                            "skeleton_vertices", "seconds"}
+                            "skeleton_vertices", "chains_swept_as_hulls", "seconds"}
+    assert summary["chains_swept_as_hulls"] == 0
     assert set(summary["seconds"]) == {"map", "sweep", "boolean", "weld", "total"}
     assert summary["watertight"] and summary["volume_out"] < summary["volume_in"] and summary["triangles_in"] == 12
     assert output.stat().st_size > 0 and (tmp_path / "v.ply").exists() and (tmp_path / "s.obj").exists()

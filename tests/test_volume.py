@@ -488,6 +488,7 @@ def test_a_sweep_that_folds_is_built_from_the_hulls_of_its_steps(pitch: float) -
     assert len(crossing_pairs(tube.vertices, tube.faces).pairs) > 0
     assert folding_chains([chain]) == {0}
     volume = joined_volume([chain])
+    assert volume.hulled == 1
     report = crossing_pairs(volume.vertices, volume.faces, volume.parts)
     assert report.valid and solid(volume.vertices, volume.faces).status() == manifold3d.Error.NoError
     assert _unclosed_parts(volume.faces, len(volume.vertices), volume.parts) == []
@@ -501,6 +502,7 @@ def test_a_sweep_that_does_not_fold_keeps_its_tube(pitch: float) -> None:
     chain = pitched_blade(pitch)
     assert folding_chains([chain]) == set()
     volume = joined_volume([chain])
+    assert volume.hulled == 0
     tube = tube_mesh(chain)
     assert np.array_equal(volume.vertices, tube.vertices) and np.array_equal(volume.faces, tube.faces)
 

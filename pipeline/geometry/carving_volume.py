@@ -93,6 +93,7 @@ class CarvingVolume:
             solids), for inspection and ``--volume-out``.
         conflicts: pairs of pieces that came close without sharing a junction (united instead).
         retries: times unions were done again with the bodies at their rings included.
+        hulled: chains whose tubes crossed themselves, swept as hulls instead (:func:`hull_tube`).
     """
 
     vertices: np.ndarray
@@ -106,6 +107,7 @@ class CarvingVolume:
     tubes: tuple[tuple[np.ndarray, np.ndarray], ...] = field(default=())
     conflicts: int = 0
     retries: int = 0
+    hulled: int = 0
 
     @classmethod
     def empty(cls) -> CarvingVolume:
@@ -609,7 +611,7 @@ def joined_volume(chains: list[Chain], cache: SweepCache | None = None, folds: i
             united_members.append(ks)
         junction_meshes = _junction_solids(united, cache)
         volume, bad_parts = _assemble(chains, bodies, junction_meshes, folds, raw_folds, len(junction_nodes),
-                                      len(conflicts), retries)
+                                      len(conflicts), retries, len(folding))
         if not bad_parts:
             return volume
         # Where a union cut into a ring it should have kept (another piece reached the cap), the
@@ -630,7 +632,7 @@ def joined_volume(chains: list[Chain], cache: SweepCache | None = None, folds: i
                 groups.join(keys[0], key)
     vertices, faces, parts = _union_of_whole_tubes(chains, folding)
     return CarvingVolume(vertices, faces, parts, tuple(chains), folds, raw_folds, len(junction_nodes), 1, (),
-                         len(conflicts), retries)
+                         len(conflicts), retries, len(folding))
 
 
 @dataclass(frozen=True)
@@ -891,7 +893,8 @@ def _junction_solids(groups: list[list[tuple[TubeMesh, str]]], cache: SweepCache
 
 def _assemble(chains: list[Chain], bodies: list[tuple[TubeMesh, int]],
               junctions: list[tuple[np.ndarray, np.ndarray, np.ndarray]], folds: int, raw_folds: int,
-              junction_count: int, conflicts: int = 0, retries: int = 0) -> tuple[CarvingVolume, list[int]]:
+              junction_count: int, conflicts: int = 0, retries: int = 0, hulled: int = 0
+              ) -> tuple[CarvingVolume, list[int]]:
     """Glue bodies and junction solids at their shared rings into one mesh (exact vertex match).
 
     Returns:
@@ -921,7 +924,7 @@ def _assemble(chains: list[Chain], bodies: list[tuple[TubeMesh, int]],
     welded_vertices, welded_faces = _weld_boundaries(all_vertices, all_faces)
     bad = _unclosed_parts(welded_faces, len(welded_vertices), all_parts)
     volume = CarvingVolume(welded_vertices, welded_faces, all_parts, tuple(chains), folds, raw_folds, junction_count,
-                           0, tuple(tubes), conflicts, retries)
+                           0, tuple(tubes), conflicts, retries, hulled)
     return volume, bad
 
 

@@ -79,6 +79,8 @@ class CrackResult:
             "volume_out": self.cracked.volume,
             "watertight": self.cracked.is_watertight(),
             "skeleton_vertices": int(self.skeleton.vertex_count),
+            # Chains whose tubes crossed themselves, carved as the union of their sweep's hulls.
+            "chains_swept_as_hulls": int(self.volume.hulled),
             "seconds": {k: round(v, 4) for k, v in self.seconds.items()},
         }
 
