@@ -30,6 +30,7 @@ from pipeline.geometry.volume import (
     folded_segments,
     releveled,
     resample_chain,
+    convex_pieces,
     segment_rolls,
     split_at_rolls,
     tube_mesh,
@@ -551,3 +552,55 @@ def test_a_union_that_is_not_a_valid_solid_is_refused() -> None:
     assert open_triangle.status() != manifold3d.Error.NoError
     with pytest.raises(VolumeError, match="the junction of 1 tube pieces is not a valid solid"):
         _united([open_triangle], "the junction of 1 tube pieces")
+
+
+def hollow_section(points_per_wall: int = 8, width: float = 0.02, depth: float = 0.1) -> np.ndarray:
+    """``(2 k + 1, 2)`` a crack section whose walls bow inwards (a cusp, like the stone and wood
+    profiles: their hulls are 7-16 % larger than they are), counter-clockwise from the lid's left end."""
+    v = np.linspace(0.0, depth, points_per_wall + 1)[:-1]
+    u = 0.5 * width * (1.0 - v / depth) ** 2
+    left = np.column_stack([-u, v])            # down the left wall (v grows downwards)
+    right = np.column_stack([u, v])[::-1]      # up the right wall
+    section = np.concatenate([left, [[0.0, depth]], right])
+    # Counter-clockwise in (u, v) as the chains store them.
+    area = 0.5 * np.sum(section[:, 0] * np.roll(section[:, 1], -1) - np.roll(section[:, 0], -1) * section[:, 1])
+    return section if area > 0 else section[::-1]
+
+
+def polygon_area(polygon: np.ndarray) -> float:
+    return 0.5 * float(np.sum(polygon[:, 0] * np.roll(polygon[:, 1], -1) - np.roll(polygon[:, 0], -1) * polygon[:, 1]))
+
+
+@pytest.mark.parametrize("section", [
+    hollow_section(),
+    hollow_section(3),
+    np.array([[0.0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2]]),  # an L
+], ids=["cusp", "coarse-cusp", "L"])
+def test_a_hollow_section_is_split_into_convex_pieces_that_tile_it(section: np.ndarray) -> None:
+    pieces = convex_pieces(section)
+    assert len(pieces) > 1
+    for piece in pieces:
+        turns = np.diff(section[np.append(piece, piece[:2])], axis=0)
+        assert np.all(turns[:-1, 0] * turns[1:, 1] - turns[:-1, 1] * turns[1:, 0] >= -1e-12)
+    assert sum(polygon_area(section[piece]) for piece in pieces) == pytest.approx(polygon_area(section), rel=1e-12)
+    assert set(np.concatenate(pieces).tolist()) == set(range(len(section)))
+
+
+def test_a_convex_section_is_one_piece() -> None:
+    section = walled_section(0.02, -0.01, 0.3, 6)
+    pieces = convex_pieces(section)
+    assert len(pieces) == 1 and np.array_equal(pieces[0], np.arange(len(section)))
+
+
+def test_the_hulls_of_a_straight_sweep_of_a_hollow_section_are_its_tube() -> None:
+    """Hulls of the whole section would fill its hollows (49 % more area for this cusp); hulls of
+    its convex pieces hold exactly the tube's volume."""
+    section = hollow_section()
+    rings = 6
+    heading = np.array([1.0, 0.0, 0.0])
+    chain = Chain(np.outer(np.linspace(0.0, 0.1, rings), heading), np.tile([0.0, 0, 1], (rings, 1)),
+                  np.tile(heading, (rings, 1)), np.tile(section, (rings, 1, 1)), start=0, end=1)
+    tube = tube_mesh(chain, "flat", "flat")
+    hulls = hull_tube(chain, "flat", "flat")
+    assert abs(signed_volume(hulls.vertices, hulls.faces) / signed_volume(tube.vertices, tube.faces) - 1) < 1e-9
+    assert crossing_pairs(hulls.vertices, hulls.faces).valid

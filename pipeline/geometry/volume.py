@@ -1209,6 +1209,11 @@ class _TubeLayout:
     body_span: slice
     apexes: tuple[np.ndarray | None, np.ndarray | None]
 
+    def sections(self, chain: Chain) -> np.ndarray:
+        """``(c, p, 2)`` the section each ring was placed from (an end volume's: its end's)."""
+        return np.concatenate([np.repeat(chain.sections[:1], self.start_rings, axis=0), chain.sections[self.body_span],
+                               np.repeat(chain.sections[-1:], self.end_rings, axis=0)])
+
 
 def _tube_layout(chain: Chain, start: str | None, end: str | None) -> _TubeLayout:
     """The rings and ends of ``chain``'s tube with the ends asked for (see :func:`tube_mesh`)."""
@@ -1301,29 +1306,83 @@ def tube_mesh(chain: Chain, start: str | None = None, end: str | None = None) ->
 def swept_hulls(chain: Chain, start: str | None = None, end: str | None = None) -> list[np.ndarray]:
     """The points of each step of a chain's sweep, for convex hulls whose union is the tube.
 
-    Step ``i`` holds ring ``i`` and ring ``i + 1`` of :func:`tube_mesh`'s tube (end volumes'
+    Step ``i`` joins ring ``i`` to ring ``i + 1`` of :func:`tube_mesh`'s tube (end volumes'
     included; a loop's last step joins its last ring to its first; an apex end adds a step of the
-    point and the ring next to it). For a convex section each hull is the sweep of the section
-    between two rings, and the union of the hulls is the tube where the tube does not fold, and a
-    valid solid where it does (it is the set the section sweeps, which a folded tube's faces are not).
+    point and the ring next to it). A section that is not convex is split into convex pieces
+    (:func:`convex_pieces`, of ring ``i``'s section) and each piece is a step of its own, so the
+    hulls do not fill the section's hollows. Each hull is then the sweep of a convex piece between
+    two rings: the union of the hulls is the tube where the tube does not fold, and a valid solid
+    where it does (the set the section sweeps, which a folded tube's faces do not bound).
 
     Args:
         chain: the chain.
         start, end: as for :func:`tube_mesh` (an ``open`` end is closed like a ``cap``).
 
     Returns:
-        ``(2 p, 3)`` or ``(p + 1, 3)`` point sets, one per step.
+        Point sets ``(k, 3)``, one per step and piece.
     """
     layout = _tube_layout(chain, start, end)
     rings = layout.rings
-    steps = [np.concatenate([rings[i], rings[i + 1]]) for i in range(len(rings) - 1)]
-    if chain.loop:
-        steps.append(np.concatenate([rings[-1], rings[0]]))
-    if layout.apexes[0] is not None:
-        steps.insert(0, np.concatenate([layout.apexes[0][None], rings[0]]))
-    if layout.apexes[1] is not None:
-        steps.append(np.concatenate([rings[-1], layout.apexes[1][None]]))
+    sections = layout.sections(chain)
+    count = len(rings)
+    pairs = [(i, i + 1) for i in range(count - 1)] + ([(count - 1, 0)] if chain.loop else [])
+    steps = [np.concatenate([rings[i][piece], rings[j][piece]]) for i, j in pairs for piece in convex_pieces(sections[i])]
+    for apex, ring, section in ((layout.apexes[0], rings[0], sections[0]), (layout.apexes[1], rings[-1], sections[-1])):
+        if apex is not None:
+            steps.extend(np.concatenate([apex[None], ring[piece]]) for piece in convex_pieces(section))
     return steps
+
+
+def convex_pieces(section: np.ndarray) -> list[np.ndarray]:
+    """A counter-clockwise section ``(p, 2)`` as convex polygons: index arrays into it.
+
+    One piece (every index) when the section is convex (the glass, ice, clay and metal profiles);
+    else its triangulation with every diagonal dropped whose two sides make a convex polygon
+    (Hertel and Mehlhorn: at most four times the fewest pieces). Turns smaller than ``1e-9`` of
+    the section's size squared count as straight.
+    """
+    section = np.asarray(section, dtype=np.float64)
+    p = len(section)
+    tolerance = 1e-9 * float(np.ptp(section, axis=0).max()) ** 2
+    if _is_convex(section, tolerance):
+        return [np.arange(p)]
+    pieces = [list(t) for t in np.asarray(manifold3d.triangulate([section]), dtype=np.int64).reshape(-1, 3)]
+    merged = True
+    while merged:
+        merged = False
+        for a in range(len(pieces)):
+            for b in range(a + 1, len(pieces)):
+                joined_piece = _merged_polygon(pieces[a], pieces[b])
+                if joined_piece is not None and _is_convex(section[joined_piece], tolerance):
+                    pieces[a] = joined_piece
+                    del pieces[b]
+                    merged = True
+                    break
+            if merged:
+                break
+    return [np.asarray(piece, dtype=np.int64) for piece in pieces]
+
+
+def _is_convex(polygon: np.ndarray, tolerance: float) -> bool:
+    """Every turn of the counter-clockwise ``polygon`` ``(k, 2)`` is to the left (or straight)."""
+    edges = np.roll(polygon, -1, axis=0) - polygon
+    turns = edges[:, 0] * np.roll(edges, -1, axis=0)[:, 1] - edges[:, 1] * np.roll(edges, -1, axis=0)[:, 0]
+    return bool(np.all(turns >= -tolerance))
+
+
+def _merged_polygon(first: list[int], second: list[int]) -> list[int] | None:
+    """Two counter-clockwise polygons (index lists) sharing exactly one edge, as one; else None."""
+    for k in range(len(first)):
+        a, b = first[k], first[(k + 1) % len(first)]
+        if a in second and b in second:
+            j = second.index(b)
+            if second[(j + 1) % len(second)] != a:
+                continue
+            # first runs a -> b; second runs b -> a: splice second's other vertices in between.
+            rest = [second[(j + 1 + m) % len(second)] for m in range(1, len(second) - 1)]
+            merged = first[:k + 1] + rest + first[k + 1:]
+            return merged if len(set(merged)) == len(merged) else None
+    return None
 
 
 def chain_tube(chain: Chain) -> tuple[np.ndarray, np.ndarray]:
