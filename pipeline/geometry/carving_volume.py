@@ -605,8 +605,7 @@ def joined_volume(chains: list[Chain], cache: SweepCache | None = None, folds: i
                 # Inside a union an open end is capped (tagged): the union keeps the ring for gluing.
                 start = "cap" if piece.start == "open" else piece.start
                 end = "cap" if piece.end == "open" else piece.end
-                build = _cached_hull_tube if piece.hulls else _cached_tube
-                group.append((build(cache, piece.chain, start, end), piece.what))
+                group.append((_cached_tube(cache, piece.chain, start, end, piece.hulls), piece.what))
             united.append(group)
             united_members.append(ks)
         junction_meshes = _junction_solids(united, cache)
@@ -756,13 +755,17 @@ def _conflicts(pieces: list[_Piece]) -> list[tuple[int, int]]:
     return sorted(found)
 
 
-def _cached_tube(cache: SweepCache | None, chain: Chain, start: str | None, end: str | None) -> TubeMesh:
+def _cached_tube(cache: SweepCache | None, chain: Chain, start: str | None, end: str | None,
+                 hulls: bool = False) -> TubeMesh:
+    """:func:`tube_mesh` (or :func:`hull_tube` with ``hulls``) of a chain, from ``cache`` when it was built before."""
+    build = hull_tube if hulls else tube_mesh
     if cache is None:
-        return tube_mesh(chain, start, end)
-    key = ("tube", chain.points.tobytes(), chain.sections.tobytes(), chain.normals.tobytes(), chain.loop, start, end)
+        return build(chain, start, end)
+    key = ("hulls" if hulls else "tube", chain.points.tobytes(), chain.sections.tobytes(), chain.normals.tobytes(),
+           chain.loop, start, end)
     hit = cache.get(key)
     if hit is None:
-        hit = tube_mesh(chain, start, end)
+        hit = build(chain, start, end)
         cache.put(key, hit)
     return hit
 
@@ -808,8 +811,9 @@ def folding_chains(chains: list[Chain], cache: SweepCache | None = None) -> set[
 def _rings_out_of_order(chains: list[Chain]) -> set[int]:
     """Chains with two rings ``i`` before ``j`` closer than their radii together where ring ``j``
     is not wholly ahead of ring ``i``'s plane, or ring ``i`` not wholly behind ``j``'s (planes
-    through the skeleton points, across the directions): where every such pair is in order, the
-    strips between rings lie in disjoint wedges and the tube does not fold."""
+    through the skeleton points, across the directions). A tube that folds back between rings
+    (deeper than it bends, neighbours or not) has such a pair; one twisted inside a strip or at
+    an end volume may not (see :func:`_sharp_turns`)."""
     if not chains:
         return set()
     rings = np.concatenate([chain.rings() for chain in chains])
@@ -848,16 +852,6 @@ def _sharp_turns(chains: list[Chain]) -> set[int]:
         if min(float(np.einsum("ij,ij->i", d[1:], d[:-1]).min()), float(np.einsum("ij,ij->i", n[1:], n[:-1]).min())) < limit:
             turned.add(c)
     return turned
-
-
-def _cached_hull_tube(cache: SweepCache | None, chain: Chain, start: str | None, end: str | None) -> TubeMesh:
-    key = ("hulls", chain.points.tobytes(), chain.sections.tobytes(), chain.normals.tobytes(), chain.loop, start, end)
-    hit = cache.get(key) if cache is not None else None
-    if hit is None:
-        hit = hull_tube(chain, start, end)
-        if cache is not None:
-            cache.put(key, hit)
-    return hit
 
 
 def hull_tube(chain: Chain, start: str | None = None, end: str | None = None) -> TubeMesh:

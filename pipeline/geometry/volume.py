@@ -1336,8 +1336,8 @@ def swept_hulls(chain: Chain, start: str | None = None, end: str | None = None) 
 def convex_pieces(section: np.ndarray) -> list[np.ndarray]:
     """A counter-clockwise section ``(p, 2)`` as convex polygons: index arrays into it.
 
-    One piece (every index) when the section is convex (the glass, ice, clay and metal profiles);
-    else its triangulation with every diagonal dropped whose two sides make a convex polygon
+    One piece (every index) when the section is convex (the glass profiles, most of the ice ones;
+    clay's come in 2, metal's in 3, stone's in 4-6, wood's in 5); else its triangulation with every diagonal dropped whose two sides make a convex polygon
     (Hertel and Mehlhorn: at most four times the fewest pieces). Turns smaller than ``1e-9`` of
     the section's size squared count as straight.
     """
