@@ -186,3 +186,20 @@ def test_the_closest_point_is_the_nearest_of_every_face(shape: str, share: tuple
     distances = np.linalg.norm(everywhere - point, axis=1)
     assert face == int(np.argmin(distances)) and distance == distances[face]
     assert np.array_equal(weights, barycentric(mesh.corners[face], everywhere[face]))
+
+
+@pytest.mark.parametrize("shape", ["grid", "sphere", "cube", "bunny"])
+def test_each_edge_enters_the_same_edge_of_the_face_across_it(shape: str) -> None:
+    """entry_edges comes from the half-edge pairing (not a search of the neighbour's three edges):
+    edge k of a face is edge entry[k] of the face across it, run the other way; -1 exactly on a
+    boundary (the grid's rim)."""
+    from pipeline.geometry.mesh_files import load_mesh
+    mesh = {"grid": grid, "sphere": sphere, "cube": cube,
+            "bunny": lambda: load_mesh(REPO / "tests" / "data" / "bunny00.off").mesh}[shape]()
+    faces, across, entry = mesh.faces, mesh.neighbours, mesh.entry_edges
+    assert np.array_equal(across < 0, entry < 0)
+    assert (shape == "grid") == bool((across < 0).any())
+    face, k = np.nonzero(across >= 0)
+    other, e = across[face, k], entry[face, k]
+    assert np.array_equal(faces[face, k], faces[other, (e + 1) % 3])
+    assert np.array_equal(faces[face, (k + 1) % 3], faces[other, e])

@@ -85,9 +85,10 @@ class SurfaceMesh:
         return sums / np.where(length == 0, 1.0, length)
 
     @cached_property
-    def neighbours(self) -> np.ndarray:
-        """``(m, 3)`` the face across edge k of each face (edge k runs from corner k to corner
-        k+1); -1 on a boundary. Edges shared by more than two faces raise :class:`MeshError`."""
+    def _twin_edges(self) -> np.ndarray:
+        """``(3 m,)`` for each face's edge k (at ``3 face + k``, from corner k to corner k+1), the
+        same edge of the face across it, likewise numbered; -1 on a boundary. Edges shared by
+        more than two faces raise :class:`MeshError`."""
         m = len(self.faces)
         a = self.faces
         b = np.roll(self.faces, -1, axis=1)
@@ -99,12 +100,19 @@ class SurfaceMesh:
         counts = np.diff(np.flatnonzero(np.concatenate([[True], sorted_key[1:] != sorted_key[:-1], [True]])))
         if np.any(counts > 2):
             raise MeshError(f"{int(np.sum(counts > 2))} edge(s) are shared by more than two faces (non-manifold)")
-        neighbours = np.full(3 * m, -1, dtype=np.int64)
+        twins = np.full(3 * m, -1, dtype=np.int64)
         same = np.flatnonzero(sorted_key[1:] == sorted_key[:-1])
         first, second = order[same], order[same + 1]
-        neighbours[first] = second // 3
-        neighbours[second] = first // 3
-        neighbours = neighbours.reshape(m, 3)
+        twins[first] = second
+        twins[second] = first
+        return twins
+
+    @cached_property
+    def neighbours(self) -> np.ndarray:
+        """``(m, 3)`` the face across edge k of each face (edge k runs from corner k to corner
+        k+1); -1 on a boundary. Edges shared by more than two faces raise :class:`MeshError`."""
+        twins = self._twin_edges
+        neighbours = np.where(twins >= 0, twins // 3, -1).reshape(-1, 3)
         neighbours.setflags(write=False)
         return neighbours
 
@@ -112,19 +120,10 @@ class SurfaceMesh:
     def entry_edges(self) -> np.ndarray:
         """``(m, 3)`` for edge k of each face, the index of the same edge in the face across it
         (-1 on a boundary): where a walk that crosses edge k enters the next face."""
-        following = self.neighbours
-        m = len(self.faces)
-        entry = np.full((m, 3), -1, dtype=np.int64)
-        a = self.faces
-        b = np.roll(self.faces, -1, axis=1)
-        for k in range(3):
-            has = following[:, k] >= 0
-            g = following[has, k]
-            row_a, row_b = self.faces[g], np.roll(self.faces[g], -1, axis=1)
-            # Consistent winding: the neighbour runs the shared edge the other way round.
-            match = (row_a == b[has, k][:, None]) & (row_b == a[has, k][:, None])
-            match |= (row_a == a[has, k][:, None]) & (row_b == b[has, k][:, None])
-            entry[np.flatnonzero(has), k] = np.argmax(match, axis=1)
+        # The twin half-edge's corner: known from the pairing itself (searching the neighbour's
+        # three edges for the shared one took 40 ms of the bunny's 75k faces).
+        twins = self._twin_edges
+        entry = np.where(twins >= 0, twins % 3, -1).reshape(-1, 3)
         entry.setflags(write=False)
         return entry
 
