@@ -142,7 +142,8 @@ class SurfaceMesh:
         # Only faces whose boxes are no farther than the nearest vertex can hold the nearest point
         # (the exact test on all 75k faces of the bunny took 35 ms; on these, well under 1).
         low, high = self.face_boxes
-        reach = float(np.sqrt(np.min(np.einsum("ij,ij->i", self.vertices - point, self.vertices - point))))
+        offsets = self.vertices - point
+        reach = float(np.sqrt(np.min(np.einsum("ij,ij->i", offsets, offsets))))
         gap = np.maximum(np.maximum(low - point, point - high), 0.0)
         candidates = np.flatnonzero(np.einsum("ij,ij->i", gap, gap) <= reach * reach * (1 + 1e-9))
         if len(candidates) == 0:  # a point of nan or inf: the exact test decides (and fails) as before

@@ -1337,9 +1337,10 @@ def convex_pieces(section: np.ndarray) -> list[np.ndarray]:
     """A counter-clockwise section ``(p, 2)`` as convex polygons: index arrays into it.
 
     One piece (every index) when the section is convex (the glass profiles, most of the ice ones;
-    clay's come in 2, metal's in 3, stone's in 4-6, wood's in 5); else its triangulation with every diagonal dropped whose two sides make a convex polygon
-    (Hertel and Mehlhorn: at most four times the fewest pieces). Turns smaller than ``1e-9`` of
-    the section's size squared count as straight.
+    clay's come in 2, metal's in 3, stone's in 4-6, wood's in 5); else its triangulation with
+    every diagonal dropped whose two sides make a convex polygon (Hertel and Mehlhorn: at most
+    four times the fewest pieces). Turns smaller than ``1e-9`` of the section's size squared count
+    as straight.
     """
     section = np.asarray(section, dtype=np.float64)
     p = len(section)
@@ -1366,7 +1367,8 @@ def convex_pieces(section: np.ndarray) -> list[np.ndarray]:
 def _is_convex(polygon: np.ndarray, tolerance: float) -> bool:
     """Every turn of the counter-clockwise ``polygon`` ``(k, 2)`` is to the left (or straight)."""
     edges = np.roll(polygon, -1, axis=0) - polygon
-    turns = edges[:, 0] * np.roll(edges, -1, axis=0)[:, 1] - edges[:, 1] * np.roll(edges, -1, axis=0)[:, 0]
+    following = np.roll(edges, -1, axis=0)
+    turns = edges[:, 0] * following[:, 1] - edges[:, 1] * following[:, 0]
     return bool(np.all(turns >= -tolerance))
 
 
