@@ -204,3 +204,50 @@ def test_a_face_no_flip_or_collapse_can_take_is_lifted(mesh: str) -> None:
     assert np.count_nonzero(np.any(vertices != before, axis=1)) == 1
     assert moved_at_most(before, vertices) < 3 * tolerance
     assert weld_report(vertices, faces, tolerance).safe
+
+
+def defective_mesh(kind: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(vertices, faces, defect)``: a mesh with one thing a weld would change, and the points of it."""
+    tolerance = 1e-7
+    if kind == "pinch":
+        vertices, faces = two_boxes_touching_along_an_edge()
+        defect = np.flatnonzero(np.isclose(vertices[:, 0], 0.5) & np.isclose(vertices[:, 1], 0.5))
+    elif kind == "short edge":
+        vertices, faces, first = sphere_with_a_short_edge(tolerance)
+        defect = np.array([first, faces[0, 1]])
+    elif kind == "cap":
+        vertices, faces = sphere_with_a_cap()
+        defect = np.unique(faces[np.argmin(_areas(vertices, faces))])
+    else:
+        vertices, faces = sphere_with_a_tiny_face(tolerance)
+        defect = np.unique(faces[np.argmin(_areas(vertices, faces))])
+    return vertices, faces, defect
+
+
+@pytest.mark.parametrize("kind", ["pinch", "short edge", "cap", "tiny face"])
+def test_a_region_round_the_defect_gives_the_same_mesh(kind: str) -> None:
+    """The region a carve passes (its crack's box) only saves searching: round the defect, the
+    result is bit for bit the one the whole-mesh pass gives."""
+    vertices, faces, defect = defective_mesh(kind)
+    tolerance = 3e-7 if kind == "pinch" else 1e-7
+    flags = np.arange(len(faces)) % 2 == 0
+    whole = weld_safe(vertices, faces, flags, tolerance)
+    local = weld_safe(vertices, faces, flags, tolerance, (vertices[defect].min(axis=0), vertices[defect].max(axis=0)))
+    assert whole.welded + whole.parted + whole.mended > 0
+    for field in ("vertices", "faces", "flags"):
+        np.testing.assert_array_equal(getattr(local, field), getattr(whole, field))
+    assert (local.welded, local.parted, local.mended, local.report) == (whole.welded, whole.parted, whole.mended, whole.report)
+
+
+@pytest.mark.parametrize("kind", ["pinch", "short edge", "cap", "tiny face"])
+def test_outside_the_region_the_mesh_is_passed_through(kind: str) -> None:
+    """Away from the region (a box beyond the mesh) nothing is searched, so the defect stays, and the
+    report, which covers the region, finds nothing there: the caller vouches for the rest (a carve's
+    object, loaded and checked)."""
+    vertices, faces, _ = defective_mesh(kind)
+    far = (np.full(3, 50.0), np.full(3, 51.0))
+    local = weld_safe(vertices, faces, np.zeros(len(faces), dtype=bool), 1e-7, far)
+    np.testing.assert_array_equal(local.vertices, vertices)
+    np.testing.assert_array_equal(local.faces, faces)
+    assert local.report.safe and (local.welded, local.parted, local.mended) == (0, 0, 0)
+    assert not weld_report(vertices, faces, 1e-7).safe

@@ -171,5 +171,10 @@ def weld_safe_result(result: manifold3d.Manifold | None, solid: manifold3d.Manif
     per_run = np.diff(run_index) // 3
     base_id = _run_id(solid)
     original = np.repeat(run_original, per_run) if len(per_run) else np.full(len(faces), base_id)
-    safe = weld_safe(vertices, faces, original != base_id, tolerance)
+    crack = original != base_id
+    # Every point the Boolean made lies on a crack wall (its rim included), so the weld need only
+    # look round them: away from the crack the surface is the object's own, as loaded.
+    walls = vertices[faces[crack]].reshape(-1, 3)
+    region = (walls.min(axis=0), walls.max(axis=0)) if len(walls) else None
+    safe = weld_safe(vertices, faces, crack, tolerance, region)
     return CrackedMesh(safe.vertices, safe.faces, safe.flags, signed_volume(safe.vertices, safe.faces))

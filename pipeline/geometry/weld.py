@@ -34,6 +34,11 @@ WELD_ROUNDS = 8
 #: back inside it.
 PART_MARGIN = 1.05
 
+#: How far (in weld distances) past a caller's region :func:`weld_safe` still looks: each round
+#: moves a point about a weld distance or less (a part, a collapse's midpoint, a lift of 1.1), so
+#: nothing it moves in ``WELD_ROUNDS`` rounds leaves the region widened by this much.
+REGION_MARGIN = 4 * WELD_ROUNDS
+
 #: A lifted face ends this many times the zero-area bound (see :func:`_lift`).
 LIFT_AREA = 1.5
 
@@ -113,7 +118,8 @@ def weld_report(vertices: np.ndarray, faces: np.ndarray, tolerance: float) -> We
                       int(collapsed.sum()), int(np.sum(counts > 2)), int(np.sum(counts == 1)))
 
 
-def weld_safe(vertices: np.ndarray, faces: np.ndarray, flags: np.ndarray, tolerance: float) -> WeldSafeMesh:
+def weld_safe(vertices: np.ndarray, faces: np.ndarray, flags: np.ndarray, tolerance: float,
+              region: tuple[np.ndarray, np.ndarray] | None = None) -> WeldSafeMesh:
     """The closed manifold mesh made safe for a weld at ``tolerance``: merged points sit at their
     group's mean, parted ones move about half the tolerance, a collapse keeps an edge's midpoint or
     one of its ends (measured: no output point is a tolerance from every input point), a lifted
@@ -124,6 +130,12 @@ def weld_safe(vertices: np.ndarray, faces: np.ndarray, flags: np.ndarray, tolera
         faces: ``(m, 3)`` int64, a closed edge-manifold mesh.
         flags: ``(m,)`` bool per face (the crack's walls), carried to the result.
         tolerance: the weld distance (object units, > 0).
+        region: ``(low (3,), high (3,))``, a box holding every point the caller made or moved (a
+            carve: its crack's walls). Outside it, widened by :data:`REGION_MARGIN` tolerances, the
+            mesh is taken as safe already (faces of area above ``tolerance**2``, which
+            :class:`~pipeline.geometry.surface.SurfaceMesh` guarantees of a loaded object) and
+            passed through unsearched, and the report covers the points inside it. None: the whole
+            mesh.
     """
     vertices = np.array(vertices, dtype=np.float64)
     faces = np.array(faces, dtype=np.int64)
@@ -133,18 +145,22 @@ def weld_safe(vertices: np.ndarray, faces: np.ndarray, flags: np.ndarray, tolera
     if len(faces) == 0:
         report = WeldReport(0, 0, 0, 0, 0)
     for _ in range(WELD_ROUNDS if len(faces) else 0):
-        pairs = _close_pairs(vertices, tolerance)
+        active = _inside(vertices, region, REGION_MARGIN * tolerance)
+        pairs = _close_pairs(vertices, tolerance, active)
         labels = weld_labels(vertices, tolerance, pairs)
         if labels is not None:
             vertices, faces, flags, merged, moved = _weld_or_part(vertices, faces, flags, labels, pairs, tolerance)
             welded, parted = welded + merged, parted + moved
-        caps = np.flatnonzero(_areas(vertices, faces) <= tolerance**2)
+            active = _inside(vertices, region, REGION_MARGIN * tolerance)
+        # A face wholly outside the region is the caller's own, above the zero-area bound.
+        near = np.arange(len(faces)) if active is None else np.flatnonzero(active[faces].any(axis=1))
+        caps = near[_areas(vertices, faces[near]) <= tolerance**2]
         if labels is None and len(caps) == 0:
             # Nothing to weld and no zero-area face: the report needs only the edges.
-            counts = _edge_counts(faces, len(vertices))
+            counts = _edge_counts(faces, len(vertices), active)
             report = WeldReport(0, 0, 0, int(np.sum(counts > 2)), int(np.sum(counts == 1)))
             break
-        vertices, faces, flags, mended = _mend_caps(vertices, faces, flags, caps, tolerance)
+        vertices, faces, flags, mended = _mend_caps(vertices, faces, flags, caps, tolerance, near)
         vertices, faces = _compact(vertices, faces)
         fixed += mended
     if report is None:
@@ -152,9 +168,18 @@ def weld_safe(vertices: np.ndarray, faces: np.ndarray, flags: np.ndarray, tolera
     return WeldSafeMesh(vertices, faces, flags, welded, parted, fixed, report)
 
 
+def _inside(vertices: np.ndarray, region: tuple[np.ndarray, np.ndarray] | None, margin: float) -> np.ndarray | None:
+    """``(n,)`` the points inside the box ``region`` widened by ``margin`` (None: no region, all)."""
+    if region is None:
+        return None
+    low, high = region
+    return np.all((vertices >= np.asarray(low) - margin) & (vertices <= np.asarray(high) + margin), axis=1)
+
+
 def _compact(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The vertices some face uses, and the faces renumbered to them."""
-    used = np.unique(faces)
+    # A count, not np.unique: the same sorted indices without sorting the corners.
+    used = np.flatnonzero(np.bincount(faces.ravel(), minlength=len(vertices)))
     if len(used) == len(vertices):
         return vertices, faces
     remap = np.full(len(vertices), -1, dtype=np.int64)
@@ -172,8 +197,10 @@ def _weld_or_part(vertices: np.ndarray, faces: np.ndarray, flags: np.ndarray, la
     groups = labels
     pinching = np.zeros(len(sizes), dtype=bool)
     fresh = len(sizes)
+    # Only edges with an end in a group change; every face on such an edge holds that end.
+    grouped = faces[(sizes[labels] > 1)[faces].any(axis=1)]
     for _ in range(len(sizes)):
-        merged = labels[faces]
+        merged = labels[grouped]
         bad = _bad_edge_ends(merged[~collapsed_faces(merged)], fresh)
         bad = bad[bad < len(sizes)]
         bad = bad[sizes[bad] > 1]
@@ -225,14 +252,15 @@ def _parted(vertices: np.ndarray, faces: np.ndarray, pairs: np.ndarray, pinching
 
 
 def _mend_caps(vertices: np.ndarray, faces: np.ndarray, flags: np.ndarray, caps: np.ndarray,
-               tolerance: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+               tolerance: float, near: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """Remove the faces of area at most ``tolerance**2``: a cap (a corner on the opposite edge) by
     flipping that edge, a small face whose edges are all longer than the weld distance by
     collapsing its shortest edge that can go (then the next); neither where it would fold a face or pinch the mesh. Faces and
-    points an operation touched wait for the next round (``(vertices, faces, flags, mended)``)."""
+    points an operation touched wait for the next round (``(vertices, faces, flags, mended)``).
+    ``near``: indices of faces holding every face that has a corner of a cap (None: all)."""
     if len(caps) == 0:
         return vertices, faces, flags, 0
-    around = _Incidence(faces, np.unique(faces[caps]))
+    around = _Incidence(faces, np.unique(faces[caps]), near)
     vertices, faces, flags = vertices.copy(), faces.copy(), flags.copy()
     removed = np.zeros(len(faces), dtype=bool)
     touched: set[int] = set()
@@ -254,8 +282,9 @@ class _Incidence:
     face with, as they were when built (callers skip what they changed): ``faces_of`` is complete
     for the ``centres`` and, for any other vertex, holds its faces that touch a centre."""
 
-    def __init__(self, faces: np.ndarray, centres: np.ndarray) -> None:
-        near = np.flatnonzero(np.isin(faces, centres).any(axis=1))
+    def __init__(self, faces: np.ndarray, centres: np.ndarray, among: np.ndarray | None = None) -> None:
+        among = np.arange(len(faces)) if among is None else among
+        near = among[np.isin(faces[among], centres).any(axis=1)]
         corners = faces[near].ravel()
         order = np.argsort(corners, kind="stable")
         self.corners = corners[order]
@@ -375,8 +404,12 @@ def _lift(vertices: np.ndarray, faces: np.ndarray, around: _Incidence, cap: int,
     return True
 
 
-def _close_pairs(vertices: np.ndarray, tolerance: float) -> np.ndarray:
-    """``(k, 2)`` the pairs of vertices at most ``tolerance`` apart."""
+def _close_pairs(vertices: np.ndarray, tolerance: float, among: np.ndarray | None = None) -> np.ndarray:
+    """``(k, 2)`` the pairs of vertices at most ``tolerance`` apart (both ``among``, ``(n,)`` bool,
+    where given)."""
+    if among is not None:
+        which = np.flatnonzero(among)
+        return which[_close_pairs(vertices[which], tolerance)]
     if len(vertices) < 2:
         return np.zeros((0, 2), dtype=np.int64)
     tree = cKDTree(vertices, balanced_tree=False, compact_nodes=False)
@@ -404,9 +437,13 @@ def collapsed_faces(faces: np.ndarray) -> np.ndarray:
     return (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 2] == faces[:, 0])
 
 
-def _edge_counts(faces: np.ndarray, vertex_count: int) -> np.ndarray:
-    """Faces per undirected edge, one entry per distinct edge."""
+def _edge_counts(faces: np.ndarray, vertex_count: int, among: np.ndarray | None = None) -> np.ndarray:
+    """Faces per undirected edge, one entry per distinct edge (with an end ``among``, ``(n,)``
+    bool, where given: every face on such an edge holds that end)."""
     a, b = faces.ravel(), np.roll(faces, -1, axis=1).ravel()
+    if among is not None:
+        keep = among[a] | among[b]
+        a, b = a[keep], b[keep]
     key = np.minimum(a, b) * (vertex_count + 1) + np.maximum(a, b)
     return np.unique(key, return_counts=True)[1]
 
