@@ -39,6 +39,7 @@ from pipeline.geometry.carve import object_solid  # noqa: E402
 from pipeline.geometry.mesh_files import load_mesh  # noqa: E402
 from pipeline.geometry.skeleton import anchor_at, anchor_by_ray, map_pattern  # noqa: E402
 from pipeline.geometry.surface import SurfaceMesh  # noqa: E402
+from pipeline.geometry.weld import WELD_TOLERANCE  # noqa: E402
 from pipeline.geometry.volume import Chain, build_chains, chain_tube  # noqa: E402
 from pipeline.stages.cracking import crack_mesh  # noqa: E402
 
@@ -274,8 +275,17 @@ def bench_issue9() -> dict:
             alone_start = time.perf_counter()
             manifold3d.Manifold.batch_boolean([base, cutter], manifold3d.OpType.Subtract).to_mesh64()
             alone = time.perf_counter() - alone_start
+            # The floor of any carve that subtracts from the whole object's solid and makes the
+            # result weld-safe with manifold's simplify, as ours does: the object's solid, the
+            # cutter's, the subtraction and the simplify, with every stage of ours (read, map,
+            # sweep, weld) at no cost.
+            floor_start = time.perf_counter()
+            base = object_solid(mesh)
+            cutter = manifold3d.Manifold(manifold3d.Mesh64(np.array(vertices, order="C"), np.array(faces, dtype=np.uint64, order="C")))
+            (base - cutter).simplify(WELD_TOLERANCE * mesh.scale).to_mesh64()
+            engine_floor = time.perf_counter() - floor_start
             run = {"load": loaded - started, **result.seconds, "whole_carve": total, "bare_subtraction": bare,
-                   "building_solids": built - bare_start, "subtraction_only": alone}
+                   "building_solids": built - bare_start, "subtraction_only": alone, "whole_object_floor": engine_floor}
             best = run if not best or run["whole_carve"] < best["whole_carve"] else best
         floor, floor_triangles = single_tube_reference(mesh, template, 0.25 * mesh.scale, len(faces))
         row = {"template": key, "cutter_triangles": len(faces), **{k: round(v, 4) for k, v in best.items()},
@@ -283,11 +293,13 @@ def bench_issue9() -> dict:
                "boolean_over_one_tube": round(best["boolean"] / floor, 3),
                # Like with like: the floor's operands are built before its clock starts.
                "subtraction_over_one_tube": round(best["subtraction_only"] / floor, 3),
-               "whole_over_bare": round(best["whole_carve"] / best["bare_subtraction"], 3)}
+               "whole_over_bare": round(best["whole_carve"] / best["bare_subtraction"], 3),
+               "whole_object_floor_over_bare": round(best["whole_object_floor"] / best["bare_subtraction"], 3)}
         blender = blender_seconds(mesh, vertices, faces)
         row.update(blender)
         if isinstance(blender.get("blender_manifold"), float):
             row["whole_over_blender_manifold"] = round(best["whole_carve"] / blender["blender_manifold"], 3)
+            row["whole_object_floor_over_blender_manifold"] = round(best["whole_object_floor"] / blender["blender_manifold"], 3)
         rows.append(row)
     return {"benchmark": "issue9-bunny", "rows": rows}
 
