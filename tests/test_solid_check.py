@@ -4,6 +4,7 @@ generalized winding number, tested on cases whose answer is known by constructio
 from __future__ import annotations
 
 from fractions import Fraction
+from unittest import mock
 
 import manifold3d
 import numpy as np
@@ -13,7 +14,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from pipeline.geometry.solid_check import crossing_pairs, opened_fraction, triangles_cross, winding_numbers
-from pipeline.geometry.surface import ray_hits
+from pipeline.geometry import surface
+from pipeline.geometry.surface import _ray_triangle, ray_hits
 
 FLAT = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 
@@ -244,6 +246,46 @@ def test_rays_meet_the_first_face_within_their_reach() -> None:
     assert np.allclose(normals[faces[0]], [0, 0, 1.0]) and np.allclose(normals[faces[3]], [1.0, 0, 0])
     # Too short, beside the box, pointing away.
     assert (faces[[1, 2, 4]] == -1).all() and np.isinf(distances[[1, 2, 4]]).all()
+
+
+def every_ray_against_every_face(corners: np.ndarray, origins: np.ndarray, directions: np.ndarray,
+                                 reach: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The reference for :func:`ray_hits`: no grouping, no boxes; the nearest hit, the lowest face on a tie."""
+    a = corners[:, 0]
+    u, v, t, usable = _ray_triangle(origins[:, None], directions[:, None], a, corners[:, 1] - a, corners[:, 2] - a)
+    hit = usable & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t <= reach[:, None])
+    t = np.where(hit, t, np.inf)
+    nearest = np.argmin(t, axis=1)
+    best = t[np.arange(len(t)), nearest]
+    return np.where(np.isfinite(best), nearest, -1), best
+
+
+@settings(max_examples=30, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 2**31), count=st.integers(20, 400), reach=st.floats(0.3, 3.0), spread=st.floats(0.0, 1.5))
+def test_grouped_rays_meet_what_every_ray_against_every_face_meets(seed: int, count: int, reach: float,
+                                                                     spread: float) -> None:
+    """Grouping rays by cells and looking a short reach first changes nothing: each ray meets the
+    face, at the distance, that testing it against every face gives (a bumpy sphere, rays from
+    near its surface in and out, of mixed reaches, some along its faces' edges)."""
+    rng = np.random.default_rng(seed)
+    ball = trimesh.creation.icosphere(subdivisions=3)
+    vertices = np.asarray(ball.vertices) * (1.0 + 0.05 * rng.standard_normal((len(ball.vertices), 1)))
+    corners = vertices[np.asarray(ball.faces)]
+    on_edges = corners[rng.integers(0, len(corners), count), 0]  # through a vertex: faces tie there
+    points = rng.standard_normal((count, 3))
+    points = np.where(rng.random((count, 1)) < 0.2, on_edges, points / np.linalg.norm(points, axis=1, keepdims=True))
+    directions = -points + spread * rng.standard_normal((count, 3))
+    directions /= np.maximum(np.linalg.norm(directions, axis=1, keepdims=True), 1e-12)
+    origins = points * (1.0 + 0.1 * rng.random((count, 1))) - 0.05 * directions
+    reaches = reach * (0.2 + 0.8 * rng.random(count))
+    expected_faces, expected_distances = every_ray_against_every_face(corners, origins, directions, reaches)
+    # The default batch tests these few pairs plainly; a small one groups them and batches each group.
+    for batch in (surface.RAY_FACE_BATCH, 500):
+        with mock.patch.object(surface, "RAY_FACE_BATCH", batch):
+            faces, distances = ray_hits(corners, origins, directions, reaches)
+        np.testing.assert_array_equal(faces, expected_faces)
+        np.testing.assert_array_equal(distances, expected_distances)
+    assert (faces >= 0).any()
 
 
 def test_a_slot_is_open_along_its_line_and_shut_beside_it() -> None:

@@ -250,6 +250,16 @@ def _ray_triangle(origin: np.ndarray, direction: np.ndarray, a: np.ndarray, e1: 
     return u, v, t, ok
 
 
+#: :func:`ray_hits` looks down every ray this share of the longest reach first, then down the
+#: rays that met nothing the next share, and so on, the whole reach last: most rays stop near
+#: where they start (the opened share's, at a surface or a crack's wall: 0.04-0.07 of their reach
+#: at the median, measured on the bunny, camel and fandisk), and a short reach meets few faces.
+REACH_SHARES = (1 / 16, 1 / 4)
+
+#: Rays and faces :func:`ray_hits` tests at once, at most (memory: a few arrays of this many doubles).
+RAY_FACE_BATCH = 2_000_000
+
+
 def ray_hits(corners: np.ndarray, origins: np.ndarray, directions: np.ndarray, reach: float | np.ndarray,
              bounds: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The first face each ray meets within ``reach``, and how far along the ray.
@@ -267,7 +277,12 @@ def ray_hits(corners: np.ndarray, origins: np.ndarray, directions: np.ndarray, r
         (inf where none).
 
     Möller and Trumbore's test against the faces whose boxes meet the box of all the rays'
-    segments: no acceleration structure, meant for hundreds of rays near one crack.
+    segments. Where that is more than :data:`RAY_FACE_BATCH` ray-face pairs, rays are grouped by
+    the cell of a grid their origins fall in, and each group is tested against the faces whose
+    boxes meet the box of its segments: first over the shares :data:`REACH_SHARES` of the longest
+    reach (cells that long), the rays that met nothing that near going on to the next, then over
+    their whole reach. Among equally near faces the lowest index wins, as when every ray is tested
+    against every face.
     """
     corners = np.asarray(corners, dtype=np.float64).reshape(-1, 3, 3)
     origins = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
@@ -275,28 +290,83 @@ def ray_hits(corners: np.ndarray, origins: np.ndarray, directions: np.ndarray, r
     reach = np.broadcast_to(np.asarray(reach, dtype=np.float64), (len(origins),))
     faces_hit = np.full(len(origins), -1, dtype=np.int64)
     distances = np.full(len(origins), np.inf)
-    if len(origins) == 0:
+    if len(origins) == 0 or len(corners) == 0:
         return faces_hit, distances
-    ends = origins + reach[:, None] * directions
-    low, high = np.minimum(origins, ends).min(axis=0), np.maximum(origins, ends).max(axis=0)
     face_low, face_high = (corners.min(axis=1), corners.max(axis=1)) if bounds is None else bounds
-    near = np.flatnonzero(((face_high >= low) & (face_low <= high)).all(axis=1))
-    if len(near) == 0:
+    everything = np.arange(len(origins))
+    pool, pad = _faces_near(face_low, face_high, origins, directions, reach, everything, None)
+    longest = float(reach.max())
+    if len(pool) * len(origins) <= RAY_FACE_BATCH or not np.isfinite(longest) or longest <= 0:
+        # Few pairs: the plain test, no grouping to pay for (the carrier's gaps, a few rays a call).
+        _test(corners, pool, origins, directions, reach, everything, faces_hit, distances)
         return faces_hit, distances
+    pool = pool[np.argsort(face_low[pool, 0], kind="stable")]
+    rays = everything
+    for span in [*(np.minimum(reach, share * longest) for share in REACH_SHARES), reach]:
+        # A ray whose first hit lies within the shorter span has it in the longer too: it is done.
+        _grouped_hits(corners, face_low, face_high, pool, pad, origins, directions, span, rays, faces_hit, distances)
+        rays = rays[(faces_hit[rays] < 0) & (span[rays] < reach[rays])]
+        if len(rays) == 0:
+            break
+    return faces_hit, distances
+
+
+def _faces_near(face_low: np.ndarray, face_high: np.ndarray, origins: np.ndarray, directions: np.ndarray,
+                reach: np.ndarray, rays: np.ndarray, among: np.ndarray | None) -> tuple[np.ndarray, float]:
+    """The faces (of ``among``, all where None; ascending there) whose boxes meet the box of the
+    segments of ``rays``, a hair wider so that a hit on its edge survives rounding; and that pad."""
+    ends = origins[rays] + reach[rays, None] * directions[rays]
+    low, high = np.minimum(origins[rays], ends).min(axis=0), np.maximum(origins[rays], ends).max(axis=0)
+    pad = 1e-9 * max(float(np.max(high - low)), float(np.max(np.abs(high))), 1e-300)
+    if among is None:
+        return np.flatnonzero(((face_high >= low - pad) & (face_low <= high + pad)).all(axis=1)), pad
+    return among[((face_high[among] >= low - pad) & (face_low[among] <= high + pad)).all(axis=1)], pad
+
+
+def _grouped_hits(corners: np.ndarray, face_low: np.ndarray, face_high: np.ndarray, pool: np.ndarray, pad: float,
+                  origins: np.ndarray, directions: np.ndarray, reach: np.ndarray, rays: np.ndarray,
+                  faces_hit: np.ndarray, distances: np.ndarray) -> None:
+    """:func:`ray_hits` for the rays ``rays`` over ``reach`` ``(k,)``, grouped by grid cells as
+    long as the longest of their reaches, each against the faces of ``pool`` (sorted by their
+    boxes' lowest x) its segments' box meets; writes ``faces_hit`` and ``distances`` in place."""
+    ends = origins[rays] + reach[rays, None] * directions[rays]
+    low, high = np.minimum(origins[rays], ends), np.maximum(origins[rays], ends)
+    keys = np.floor((origins[rays] - origins[rays].min(axis=0)) / float(reach[rays].max())).astype(np.int64)
+    group = np.unique(keys, axis=0, return_inverse=True)[1].ravel()
+    order = np.argsort(group, kind="stable")
+    starts = np.flatnonzero(np.concatenate([[True], group[order][1:] != group[order][:-1]]))
+    pool_low, pool_high = face_low[pool], face_high[pool]
+    # A group's candidates are one slice of the pool: faces starting before its box ends and no
+    # more than the widest face before it starts.
+    widest = float(np.max(pool_high[:, 0] - pool_low[:, 0]))
+    for members in np.split(order, starts[1:]):
+        lo, hi = low[members].min(axis=0) - pad, high[members].max(axis=0) + pad
+        first, last = np.searchsorted(pool_low[:, 0], (lo[0] - widest, hi[0]), side="right")
+        inside = ((pool_high[first:last] >= lo) & (pool_low[first:last] <= hi)).all(axis=1)
+        # Ascending face indices: among equally near faces the lowest wins.
+        _test(corners, np.sort(pool[first:last][inside]), origins, directions, reach, rays[members], faces_hit, distances)
+
+
+def _test(corners: np.ndarray, near: np.ndarray, origins: np.ndarray, directions: np.ndarray, reach: np.ndarray,
+          rays: np.ndarray, faces_hit: np.ndarray, distances: np.ndarray) -> None:
+    """Each ray of ``rays`` against each face of ``near`` (ascending indices): its nearest hit
+    within ``reach``, written into ``faces_hit`` and ``distances`` (-1 and inf where none)."""
+    if len(near) == 0:
+        faces_hit[rays], distances[rays] = -1, np.inf
+        return
     a = corners[near, 0]
     e1, e2 = corners[near, 1] - a, corners[near, 2] - a
-    step = max(1, 2_000_000 // len(near))
-    for start in range(0, len(origins), step):
-        rows = slice(start, start + step)
-        u, v, t, usable = _ray_triangle(origins[rows, None], directions[rows, None], a, e1, e2)
-        hit = usable & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t <= reach[rows, None])
+    step = max(1, RAY_FACE_BATCH // len(near))
+    for begin in range(0, len(rays), step):
+        batch = rays[begin:begin + step]
+        u, v, t, usable = _ray_triangle(origins[batch, None], directions[batch, None], a, e1, e2)
+        hit = usable & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t <= reach[batch, None])
         t = np.where(hit, t, np.inf)
         nearest = np.argmin(t, axis=1)
         best = t[np.arange(len(t)), nearest]
         found = np.isfinite(best)
-        faces_hit[rows] = np.where(found, near[nearest], -1)
-        distances[rows] = best
-    return faces_hit, distances
+        faces_hit[batch] = np.where(found, near[nearest], -1)
+        distances[batch] = best
 
 
 def distinct(values: np.ndarray) -> np.ndarray:
