@@ -294,7 +294,7 @@ def ray_hits(corners: np.ndarray, origins: np.ndarray, directions: np.ndarray, r
         return faces_hit, distances
     face_low, face_high = (corners.min(axis=1), corners.max(axis=1)) if bounds is None else bounds
     everything = np.arange(len(origins))
-    pool, pad = _faces_near(face_low, face_high, origins, directions, reach, everything, None)
+    pool, pad = _faces_near(face_low, face_high, origins, directions, reach)
     longest = float(reach.max())
     if len(pool) * len(origins) <= RAY_FACE_BATCH or not np.isfinite(longest) or longest <= 0:
         # Few pairs: the plain test, no grouping to pay for (the carrier's gaps, a few rays a call).
@@ -312,15 +312,13 @@ def ray_hits(corners: np.ndarray, origins: np.ndarray, directions: np.ndarray, r
 
 
 def _faces_near(face_low: np.ndarray, face_high: np.ndarray, origins: np.ndarray, directions: np.ndarray,
-                reach: np.ndarray, rays: np.ndarray, among: np.ndarray | None) -> tuple[np.ndarray, float]:
-    """The faces (of ``among``, all where None; ascending there) whose boxes meet the box of the
-    segments of ``rays``, a hair wider so that a hit on its edge survives rounding; and that pad."""
-    ends = origins[rays] + reach[rays, None] * directions[rays]
-    low, high = np.minimum(origins[rays], ends).min(axis=0), np.maximum(origins[rays], ends).max(axis=0)
+                reach: np.ndarray) -> tuple[np.ndarray, float]:
+    """The faces (ascending) whose boxes meet the box of all the rays' segments, a hair wider so
+    that a hit on its edge survives rounding; and that pad (object units)."""
+    ends = origins + reach[:, None] * directions
+    low, high = np.minimum(origins, ends).min(axis=0), np.maximum(origins, ends).max(axis=0)
     pad = 1e-9 * max(float(np.max(high - low)), float(np.max(np.abs(high))), 1e-300)
-    if among is None:
-        return np.flatnonzero(((face_high >= low - pad) & (face_low <= high + pad)).all(axis=1)), pad
-    return among[((face_high[among] >= low - pad) & (face_low[among] <= high + pad)).all(axis=1)], pad
+    return np.flatnonzero(((face_high >= low - pad) & (face_low <= high + pad)).all(axis=1)), pad
 
 
 def _grouped_hits(corners: np.ndarray, face_low: np.ndarray, face_high: np.ndarray, pool: np.ndarray, pad: float,
