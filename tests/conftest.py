@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import settings
 
 from pipeline.crack.atlas import Atlas
 from pipeline.crack.pattern import Arc, CrackPattern
@@ -15,13 +17,19 @@ from pipeline.crack.template import CrackTemplate, NodeProfiles
 REPO = Path(__file__).resolve().parent.parent
 ATLAS_ROOT = REPO / "atlas"
 
+# Property tests draw the same cases on every run by default, so that a submission passes or fails
+# CI on its own code, not on the luck of the draw (a random draw once failed CI on a growth bug no
+# change had touched). HYPOTHESIS_PROFILE=explore draws fresh cases on every run, to hunt for new
+# counterexamples; add what it finds to its test as an @example.
+settings.register_profile("repeatable", derandomize=True)
+settings.register_profile("explore", derandomize=False)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "repeatable"))
+
 
 @pytest.fixture(scope="session", autouse=True)
 def private_stage_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The commands' stage cache for this test session (and the CLI processes it starts), never
     the user's ~/.cache/crackle."""
-    import os
-
     root = tmp_path_factory.mktemp("crackle-cache")
     os.environ["CRACKLE_CACHE"] = str(root)
     return root

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import ATLAS_ROOT, REPO, V_PROFILE, template_of
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from test_carve import STRESS_TEMPLATES, icosphere, solid_of, torus
 from test_skeleton import sphere
@@ -107,9 +107,13 @@ def test_closing_arcs_are_cut_until_they_arrive(square_pattern: CrackPattern) ->
 KEYS = ["glass/star", "clay/network", "stone/branching", "wood/grain", "ice/impact", "metal/fatigue"]
 
 
-@settings(max_examples=25, deadline=None)
+# Derandomized, so that CI runs the same cases every time; the example is the case a random run
+# found in CI (a closing arc that arrived before its head node started was left out, so the crack
+# shrank from t = 4.5 to 4.75 s).
+@settings(max_examples=25, deadline=None, derandomize=True)
 @given(key=st.sampled_from(KEYS), speed=st.floats(0.2, 5.0), tau=st.floats(0.01, 1.0),
        t1=st.floats(-0.5, 8.0), dt=st.floats(0.0, 2.0))
+@example(key="clay/network", speed=0.203125, tau=1.0, t1=4.5, dt=0.25)
 def test_growth_is_monotonic_ends_at_f_and_starts_empty(key: str, speed: float, tau: float, t1: float, dt: float) -> None:
     template = Atlas(ATLAS_ROOT).load(key)
     timing = timed(template, speed, tau)
@@ -123,6 +127,27 @@ def test_growth_is_monotonic_ends_at_f_and_starts_empty(key: str, speed: float, 
     for arc, share in zip(first.arc_of.tolist(), first.fraction.tolist()):
         assert arc in share_later and share_later[arc] >= share - 1e-12  # arcs only grow
     assert set(first.node_of.tolist()) <= set(second.node_of.tolist())  # nodes only appear
+
+
+def test_a_closing_arc_that_arrives_before_its_head_node_ends_at_a_leaf_of_its_own() -> None:
+    """clay/network at 0.203125 pattern units a second: closing arc 158 arrives at its head node
+    before the tree does. In between it is whole, ending at a new leaf (a tip with a point
+    profile), and once the node starts it closes its cycle there."""
+    template = Atlas(ATLAS_ROOT).load("clay/network")
+    timing = timed(template, 0.203125, 1.0)
+    arc = template.pattern.arcs[158]
+    arrives, node_starts = timing.arrival(158), float(timing.start[arc.head])
+    assert arc.closing and arrives < node_starts
+    for t0, closes in ((0.5 * (arrives + node_starts), False), (node_starts + 1e-9, True)):
+        frame = instance(timing, t0)
+        index = frame.arc_of.tolist().index(158)
+        placed = frame.template.pattern.arcs[index]
+        assert frame.fraction[index] == 1.0 and placed.length == arc.length
+        assert placed.closing == closes
+        assert frame.node_of[placed.head] == arc.head
+        leaf = frame.template.profiles[placed.head]
+        assert (frame.template.pattern.degrees[placed.head] == 1) != closes
+        assert all(curve.is_point for curve in leaf.curves) != closes
 
 
 @settings(max_examples=20, deadline=None)
@@ -162,9 +187,10 @@ def test_mapping_once_equals_mapping_each_frame(key: str) -> None:
         for a, b in zip(cut.arcs, fresh.arcs):
             assert a.arc == b.arc
             source = int(frame.arc_of[a.arc])
-            if pattern.arcs[source].closing and frame.fraction[a.arc] < 1.0:
-                # A closing arc steers towards its head, so while it grows it is the first part of
-                # its whole (curved) path, not a fresh straight march of the shortened arc.
+            if pattern.arcs[source].closing and not frame.template.pattern.arcs[a.arc].closing:
+                # A closing arc steers towards its head, so while it grows (and once it has
+                # arrived, until the tree reaches its head node) it is the first part of its whole
+                # (curved) path ending at a tip, not a fresh straight march of the arc.
                 whole = next(w for w in full.arcs if w.arc == source)
                 np.testing.assert_allclose(a.points[0], b.points[0], atol=1e-12)
                 along = np.linalg.norm(np.diff(a.points, axis=0), axis=1).sum()

@@ -14,7 +14,8 @@ typos (``a_i > t0`` for kept nodes, ``a_i < t0 < b_j`` for cut arcs); we read th
 * a tree arc ``A_ij`` with ``a_i <= t0`` is kept whole when ``t0 >= a_j``; when ``t0 < a_j`` it is cut
   by a new leaf ``N_k`` with ``δ_ik = (t0 - a_i) / (a_j - a_i) · δ_ij`` and ``α_ik = α_ij``;
 * a closing arc ``A_ij`` travels from its tail and arrives at ``a_i + δ_ij / v``: it is whole
-  from then on (and closes its cycle), cut like a tree arc before;
+  from then on, cut like a tree arc before; it closes its cycle once ``N_j`` is in ``G(t0)``,
+  and ends at a new leaf of its own while the tree has not reached ``N_j`` yet;
 * the new leaves (the crack tips in flight) carry single-point profiles; the pattern's own
   leaves keep their profiles, so that ``F(t_end) = F``. Arcs cut at zero length are left out.
 
@@ -213,18 +214,17 @@ def instance(timing: TimedTemplate, t0: float) -> Instance:
         return len(node_of) - 1
 
     new_id[0] = add_node(0)
+    arrived: list[int] = []  # closing arcs that have arrived: placed once every node has its id
     for k, arc in enumerate(pattern.arcs):
         if not reached[arc.tail] or new_id[arc.tail] < 0:
             continue
         a_tail, a_head = float(timing.start[arc.tail]), timing.arrival(k)
         if t0 >= a_head and (arc.closing or reached[arc.head]):
             if arc.closing:
-                if new_id[arc.head] < 0:
-                    continue
-                arcs.append(Arc(int(new_id[arc.tail]), int(new_id[arc.head]), arc.length, arc.angle, closing=True))
-            else:
-                new_id[arc.head] = add_node(arc.head)
-                arcs.append(Arc(int(new_id[arc.tail]), int(new_id[arc.head]), arc.length, arc.angle))
+                arrived.append(k)
+                continue
+            new_id[arc.head] = add_node(arc.head)
+            arcs.append(Arc(int(new_id[arc.tail]), int(new_id[arc.head]), arc.length, arc.angle))
             arc_of.append(k)
             fraction.append(1.0)
             continue
@@ -236,6 +236,22 @@ def instance(timing: TimedTemplate, t0: float) -> Instance:
         arcs.append(Arc(int(new_id[arc.tail]), tip, arc.length * share, arc.angle))
         arc_of.append(k)
         fraction.append(share)
+    for k in arrived:
+        arc = pattern.arcs[k]
+        if new_id[arc.head] >= 0:
+            arcs.append(Arc(int(new_id[arc.tail]), int(new_id[arc.head]), arc.length, arc.angle, closing=True))
+        else:
+            # Arrived before the tree reaches its head node: whole, ending at a leaf of its own
+            # until that node starts (dropping it there would shrink the crack from one frame to
+            # the next).
+            tip = add_node(arc.head)
+            tips.append(tip)
+            arcs.append(Arc(int(new_id[arc.tail]), tip, arc.length, arc.angle))
+        arc_of.append(k)
+        fraction.append(1.0)
+    # The arcs in F's order (the arrived closing arcs were placed last).
+    in_order = np.argsort(np.array(arc_of, dtype=np.int64), kind="stable")
+    arcs, arc_of, fraction = [arcs[i] for i in in_order], [arc_of[i] for i in in_order], [fraction[i] for i in in_order]
     # Number the nodes as in F (kept nodes in their original order, the root first), then the
     # tips: F(t_end) is then F itself, node for node.
     tip_set = set(tips)
