@@ -396,7 +396,7 @@ PROPERTY_CASES = sorted((name, key) for name in PROPERTY_MESHES for key in Atlas
 
 # Derandomized: the same examples on every run, so CI is repeatable (random exploration happens
 # when a developer runs hypothesis with --hypothesis-seed).
-@settings(max_examples=3, deadline=None, derandomize=True)
+@settings(max_examples=3, deadline=None)
 @given(
     case=st.sampled_from(PROPERTY_CASES),
     vertex=st.integers(0, 100_000),
@@ -623,7 +623,7 @@ def opened_mesh(name: str) -> SurfaceMesh:
 OPENED_TEMPLATES = sorted(set(Atlas(ATLAS_ROOT).keys()) - {"glass/pan", "ice/shatter", "clay/mud"})
 
 
-@settings(max_examples=6, deadline=None, derandomize=True)
+@settings(max_examples=6, deadline=None)
 @given(name=st.sampled_from(sorted(OPENED_MESHES)), key=st.sampled_from(OPENED_TEMPLATES), carrier=st.booleans(),
        vertex=st.integers(0, 100_000), heading=st.floats(0.0, 6.28))
 def test_cracks_break_the_surface_along_their_whole_length(name: str, key: str, carrier: bool, vertex: int,

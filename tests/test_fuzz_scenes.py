@@ -58,7 +58,7 @@ def mutated(path: tuple, replacement: object, drop: bool) -> dict:
     return document
 
 
-@settings(max_examples=100, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(path=st.sampled_from(PATHS), replacement=st.sampled_from(REPLACEMENTS), drop=st.booleans(),
        second=st.one_of(st.none(), st.tuples(st.sampled_from(PATHS), st.sampled_from(REPLACEMENTS))))
 def test_mutated_scenes_are_valid_or_a_clear_error(tmp_path: Path, path: tuple, replacement: object, drop: bool,

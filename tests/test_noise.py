@@ -108,7 +108,7 @@ def _score(reference, test, spp: int = 16) -> float:
 # Derandomized like the suite's other properties: noise alone fails the check now and then by
 # design (measured: 3 of 800 frames at sigma 0.3 and 1.0 against the 1 in 1,000 it is set for), so
 # a search of fresh seeds on every run fails one CI run in a dozen or so.
-@settings(max_examples=25, deadline=None, derandomize=True)
+@settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), sigma=st.floats(0.01, 1.0))
 def test_noise_of_a_known_variance_passes(seed: int, sigma: float) -> None:
     rng = np.random.default_rng(seed)

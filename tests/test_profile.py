@@ -115,7 +115,7 @@ def test_polygon_is_simple_detects_a_bow_tie() -> None:
     assert polygon_is_simple(np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]), closed=True)
 
 
-@settings(max_examples=40, deadline=None, derandomize=True)
+@settings(max_examples=40, deadline=None)
 @given(width=st.floats(1e-6, 1.0), height=st.floats(1e-3, 10.0), count=st.integers(4, 64))
 def test_resampling_keeps_every_corner_of_a_thin_rectangle(width: float, height: float, count: int) -> None:
     # Evenly spaced samples miss a thin rectangle's short sides: its ring then ends in 1-degree

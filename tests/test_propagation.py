@@ -107,10 +107,9 @@ def test_closing_arcs_are_cut_until_they_arrive(square_pattern: CrackPattern) ->
 KEYS = ["glass/star", "clay/network", "stone/branching", "wood/grain", "ice/impact", "metal/fatigue"]
 
 
-# Derandomized, so that CI runs the same cases every time; the example is the case a random run
-# found in CI (a closing arc that arrived before its head node started was left out, so the crack
-# shrank from t = 4.5 to 4.75 s).
-@settings(max_examples=25, deadline=None, derandomize=True)
+# The example is the case a random draw found in CI (a closing arc that arrived before its head
+# node started was left out, so the crack shrank from t = 4.5 to 4.75 s).
+@settings(max_examples=25, deadline=None)
 @given(key=st.sampled_from(KEYS), speed=st.floats(0.2, 5.0), tau=st.floats(0.01, 1.0),
        t1=st.floats(-0.5, 8.0), dt=st.floats(0.0, 2.0))
 @example(key="clay/network", speed=0.203125, tau=1.0, t1=4.5, dt=0.25)
@@ -332,7 +331,7 @@ GROWTH_CASES = sorted((name, key) for name in GROWTH_MESHES for key in Atlas(ATL
                       if key not in STRESS_TEMPLATES)
 
 
-@settings(max_examples=4, deadline=None, derandomize=True)
+@settings(max_examples=4, deadline=None)
 @given(
     case=st.sampled_from(GROWTH_CASES),
     vertex=st.integers(0, 100_000),

@@ -165,7 +165,7 @@ def test_mesh_errors() -> None:
 BUNNY_FOR_CLOSEST: list[SurfaceMesh] = []
 
 
-@settings(max_examples=60, deadline=None, derandomize=True)
+@settings(max_examples=60, deadline=None)
 @given(shape=st.sampled_from(["sphere", "cube", "bunny"]), share=st.tuples(*[st.floats(-0.3, 1.3)] * 3),
        on_vertex=st.booleans(), index=st.integers(0, 10**6))
 def test_the_closest_point_is_the_nearest_of_every_face(shape: str, share: tuple, on_vertex: bool, index: int) -> None:

@@ -112,7 +112,7 @@ def exact_overlap(first: np.ndarray, second: np.ndarray) -> Fraction | None:
     return (min(a1, b1) - max(a0, b0)) / Fraction(float(np.sqrt(float(dot(line, line)))))
 
 
-@settings(max_examples=300, deadline=None, derandomize=True)
+@settings(max_examples=300, deadline=None)
 @given(corners=st.lists(st.floats(-1.0, 1.0), min_size=12, max_size=12), offset=st.floats(-14.0, -6.0),
        graze=st.floats(-9.0, -3.0), side=st.sampled_from([-1.0, 1.0]), at_corner=st.booleans(),
        tolerance=st.sampled_from([0.0, 1e-12, 1e-10, 1e-9]))
@@ -260,7 +260,7 @@ def every_ray_against_every_face(corners: np.ndarray, origins: np.ndarray, direc
     return np.where(np.isfinite(best), nearest, -1), best
 
 
-@settings(max_examples=30, deadline=None, derandomize=True)
+@settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 2**31), count=st.integers(20, 400), reach=st.floats(0.3, 3.0), spread=st.floats(0.0, 1.5))
 def test_grouped_rays_meet_what_every_ray_against_every_face_meets(seed: int, count: int, reach: float,
                                                                      spread: float) -> None:

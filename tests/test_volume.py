@@ -563,11 +563,11 @@ def hollow_section(points_per_wall: int = 8, width: float = 0.02, depth: float =
     right = np.column_stack([u, v])[::-1]      # up the right wall
     section = np.concatenate([left, [[0.0, depth]], right])
     # Counter-clockwise in (u, v) as the chains store them.
-    area = 0.5 * np.sum(section[:, 0] * np.roll(section[:, 1], -1) - np.roll(section[:, 0], -1) * section[:, 1])
-    return section if area > 0 else section[::-1]
+    return section if polygon_area(section) > 0 else section[::-1]
 
 
 def polygon_area(polygon: np.ndarray) -> float:
+    """Signed area of a polygon ``(k, 2)``, positive counter-clockwise."""
     return 0.5 * float(np.sum(polygon[:, 0] * np.roll(polygon[:, 1], -1) - np.roll(polygon[:, 0], -1) * polygon[:, 1]))
 
 

@@ -160,7 +160,7 @@ def test_an_empty_mesh_stays_empty() -> None:
     assert len(safe.faces) == 0 and safe.report.safe
 
 
-@settings(max_examples=25, deadline=None, derandomize=True)
+@settings(max_examples=25, deadline=None)
 @given(
     subdivisions=st.integers(1, 3),
     picks=st.lists(st.tuples(st.integers(0, 10_000), st.integers(0, 2), st.floats(0.0, 2.0)), min_size=1, max_size=12),

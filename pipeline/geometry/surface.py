@@ -50,7 +50,7 @@ class SurfaceMesh:
 
     @cached_property
     def face_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(m, 3)`` lows and highs of each face's box (for :func:`ray_hits`)."""
+        """``(m, 3)`` lows and highs of each face's box (for :func:`ray_hits` and :meth:`closest_point`)."""
         return self.corners.min(axis=1), self.corners.max(axis=1)
 
     @cached_property
@@ -131,17 +131,12 @@ class SurfaceMesh:
     def boundary_edge_count(self) -> int:
         return int(np.sum(self.neighbours < 0))
 
-    @cached_property
-    def face_boxes(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(m, 3)`` low and high corners of each face's bounding box."""
-        return self.corners.min(axis=1), self.corners.max(axis=1)
-
     def closest_point(self, point: np.ndarray) -> tuple[int, np.ndarray, float]:
         """The surface point nearest ``point``: ``(face, barycentric (3,), distance)``."""
         point = np.asarray(point, dtype=np.float64)
         # Only faces whose boxes are no farther than the nearest vertex can hold the nearest point
         # (the exact test on all 75k faces of the bunny took 35 ms; on these, well under 1).
-        low, high = self.face_boxes
+        low, high = self.face_bounds
         offsets = self.vertices - point
         reach = float(np.sqrt(np.min(np.einsum("ij,ij->i", offsets, offsets))))
         gap = np.maximum(np.maximum(low - point, point - high), 0.0)
