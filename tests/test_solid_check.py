@@ -13,7 +13,9 @@ import trimesh
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipeline.geometry.solid_check import crossing_pairs, opened_fraction, triangles_cross, winding_numbers
+from pipeline.geometry import solid_check
+from pipeline.geometry.solid_check import (candidate_pairs, crossing_pairs, free_heights, opened_fraction, triangles_cross,
+                                          winding_numbers)
 from pipeline.geometry import surface
 from pipeline.geometry.surface import _ray_triangle, ray_hits
 
@@ -200,6 +202,36 @@ def test_overlapping_parts_and_folds_are_told_apart() -> None:
     assert apart.valid
 
 
+@pytest.mark.parametrize("chunk", [1, 7, 1 << 23])
+def test_candidate_pairs_are_every_pair_of_overlapping_boxes(chunk: int) -> None:
+    """Made a few pairs at a time or all at once, the candidates are exactly the pairs of triangles
+    whose boxes overlap (every pair tested): 200 scattered triangles and a crowded cell of 60
+    thin ones through one point."""
+    rng = np.random.default_rng(5)
+    scattered = rng.uniform(0.0, 1.0, (200, 1, 3)) + rng.normal(0.0, 0.03, (200, 3, 3))
+    angles = rng.uniform(0.0, np.pi, 60)
+    spoke = np.column_stack([np.cos(angles), np.sin(angles), np.zeros(60)]) * 0.2
+    crowded = np.stack([0.5 - spoke, 0.5 + spoke, 0.5 + spoke + [0.0, 0.0, 1e-3]], axis=1)
+    corners = np.concatenate([scattered, crowded])
+    with mock.patch.object(solid_check, "PAIR_CHUNK", chunk):
+        pairs = candidate_pairs(corners)
+    low, high = corners.min(axis=1), corners.max(axis=1)
+    i, j = np.triu_indices(len(corners), 1)
+    overlap = np.all((low[i] <= high[j]) & (low[j] <= high[i]), axis=1)
+    assert np.array_equal(pairs, np.column_stack([i[overlap], j[overlap]]))
+
+
+def test_crossings_found_a_few_pairs_at_a_time_are_the_same() -> None:
+    a, b = trimesh.creation.box(), trimesh.creation.box()
+    b.apply_translation([0.5, 0.3, 0.2])
+    vertices = np.vstack([a.vertices, b.vertices])
+    faces = np.vstack([a.faces, b.faces + len(a.vertices)])
+    whole = crossing_pairs(vertices, faces)
+    with mock.patch.object(solid_check, "PAIR_CHUNK", 3):
+        chunked = crossing_pairs(vertices, faces)
+    assert len(whole.pairs) > 0 and np.array_equal(chunked.pairs, whole.pairs)
+
+
 def test_a_folded_sweep_is_found() -> None:
     """The paper's Fig. 7 case swept without resampling folds; with resampling it does not."""
     from test_volume import sharp_turn
@@ -309,3 +341,74 @@ def test_a_slot_is_open_along_its_line_and_shut_beside_it() -> None:
     assert opened_fraction(vertices, faces, crack, line, up, 0.01, 1.0).all()
     assert not opened_fraction(vertices, faces, crack, line + [0, 0.2, 0], up, 0.01, 1.0).any()
     assert not opened_fraction(vertices, faces, crack, line + [0, 1.0, 0], up, 0.01, 1.0).any()
+
+
+@pytest.mark.parametrize("under", [False, True])
+def test_a_slot_under_an_overhang_is_measured_from_the_air_between(under: bool) -> None:
+    """The slotted box of the test above, with a plate hanging 0.004 over its top (another part
+    of the object, like an ear over a head): a ray from 0.01 above the slot would start inside
+    the plate and meet its underside. Started from :func:`free_heights`, halfway up the gap, the
+    open slot is open and the buried one and the top beside them still shut; a point 0.001 under
+    the top counts from where it leaves the block. Without the plate every height is 0.01."""
+    block = manifold3d.Manifold.cube([4.0, 4.0, 1.0], center=True)
+    slot = manifold3d.Manifold.cube([3.0, 0.02, 0.352], center=True).translate([0.0, 0.0, 0.326])  # up into the gap
+    buried = manifold3d.Manifold.cube([3.0, 0.02, 0.3], center=True).translate([0.0, 1.0, 0.2])
+    plate = manifold3d.Manifold.cube([4.0, 4.0, 0.05]).translate([-2.0, -2.0, 0.504])
+    whole = (block + plate) if under else block
+    carved = whole - slot - buried
+    def arrays(solid: manifold3d.Manifold) -> tuple[np.ndarray, np.ndarray]:
+        mesh = solid.to_mesh()
+        return np.asarray(mesh.vert_properties)[:, :3].astype(np.float64), np.asarray(mesh.tri_verts).astype(np.int64)
+    vertices, faces = arrays(carved)
+    normals = np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]], vertices[faces[:, 2]] - vertices[faces[:, 0]])
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    centres = vertices[faces].mean(axis=1)
+    # Crack walls: every face that is not on the box's or the plate's outside.
+    crack = ~((np.abs(normals).max(axis=1) > 0.999) & (np.abs(centres).max(axis=1) >= 0.5 - 1e-9)
+              & ((np.abs(centres[:, 2]) > 0.5 - 1e-9) | (np.abs(centres[:, :2]).max(axis=1) > 2.0 - 1e-9)))
+    original = arrays(whole)
+    corners = original[0][original[1]]
+    along = np.linspace(-1.4, 1.4, 29)
+    up = np.tile([0, 0, 1.0], (29, 1))
+    line = np.column_stack([along, np.zeros(29), np.full(29, 0.5)])
+    heights, depths = free_heights(corners, line, up, 0.01)
+    assert np.allclose(heights, 0.002 if under else 0.01) and np.all(depths == 0)
+    heights, depths = free_heights(corners, line + [0, 0.5, -0.001], up, 0.01)
+    assert np.allclose(heights, 0.003 if under else 0.01) and np.allclose(depths, 0.001)
+    assert opened_fraction(vertices, faces, crack, line, up, heights, 1.0).all()
+    for beside in ([0, 0.2, 0], [0, 1.0, 0]):
+        beside_heights, beside_depths = free_heights(corners, line + beside, up, 0.01)
+        assert not opened_fraction(vertices, faces, crack, line + beside, up, beside_heights, 1.0, beside_depths).any()
+    # Started inside the plate, the open slot looks shut: what the fixed height measured.
+    assert opened_fraction(vertices, faces, crack, line, up, 0.01, 1.0).all() != under
+
+
+def test_a_cut_through_a_thin_part_is_open() -> None:
+    """A plate 0.05 thick over a floor (another part of the object), one slot cut through the
+    plate and one buried in it. Down the through slot a ray meets the floor, not a crack wall;
+    it reached the slot's path 0.01 under the plate's top before meeting anything, so the slot is
+    open there. The buried slot stays shut, and without the depths the through slot looks shut."""
+    plate = manifold3d.Manifold.cube([4.0, 4.0, 0.05]).translate([-2.0, -2.0, 0.0])
+    floor = manifold3d.Manifold.cube([4.0, 4.0, 0.1]).translate([-2.0, -2.0, -0.5])
+    through = manifold3d.Manifold.cube([3.0, 0.02, 0.2], center=True).translate([0.0, 0.0, 0.025])
+    buried = manifold3d.Manifold.cube([3.0, 0.02, 0.02], center=True).translate([0.0, 1.0, 0.02])
+    whole = plate + floor
+    def arrays(solid: manifold3d.Manifold) -> tuple[np.ndarray, np.ndarray]:
+        mesh = solid.to_mesh()
+        return np.asarray(mesh.vert_properties)[:, :3].astype(np.float64), np.asarray(mesh.tri_verts).astype(np.int64)
+    vertices, faces = arrays(whole - through - buried)
+    centres = vertices[faces].mean(axis=1)
+    # Crack walls: the faces on the slots' boxes.
+    crack = np.zeros(len(faces), dtype=bool)
+    for low, high in (([-1.5, -0.01, -0.075], [1.5, 0.01, 0.125]), ([-1.5, 0.99, 0.01], [1.5, 1.01, 0.03])):
+        crack |= np.all((centres >= np.array(low) - 1e-6) & (centres <= np.array(high) + 1e-6), axis=1)
+    original = arrays(whole)
+    corners = original[0][original[1]]
+    up = np.tile([0, 0, 1.0], (29, 1))
+    along = np.linspace(-1.4, 1.4, 29)
+    for y, z, expected in ((0.0, 0.04, True), (1.0, 0.02, False)):
+        path = np.column_stack([along, np.full(29, y), np.full(29, z)])
+        heights, depths = free_heights(corners, path, up, 0.05)
+        assert np.allclose(depths, 0.05 - z)
+        assert np.all(opened_fraction(vertices, faces, crack, path, up, heights, 1.0, depths) == expected)
+        assert not opened_fraction(vertices, faces, crack, path, up, heights, 1.0).any()

@@ -28,6 +28,8 @@ SLIVER = 1e-6
 TOUCHING = 1e-9
 #: Cap on (triangle, grid cell) incidences: the grid coarsens until it fits (bounded memory and time).
 MAX_INCIDENCES = 4_000_000
+#: Pairs of cell members made at a time by :func:`candidate_pairs` (bounded memory: 16 bytes each).
+PAIR_CHUNK = 1 << 23
 
 
 @dataclass(frozen=True)
@@ -118,15 +120,26 @@ def candidate_pairs(corners: np.ndarray, cell: float | None = None) -> np.ndarra
     after = group_size[member_group] - 1 - rank
     if after.sum() == 0:
         return np.zeros((0, 2), dtype=np.int64)
-    left = np.repeat(member, after)
-    right = left + 1 + (np.arange(len(left)) - np.repeat(np.cumsum(after) - after, after))
-    a, b = triangle[left], triangle[right]
-    # Boxes that do not overlap go first (most of a crowded cell's pairs), duplicates after.
-    keep = a != b
-    for axis in range(3):
-        keep &= (low[a, axis] <= high[b, axis]) & (low[b, axis] <= high[a, axis])
-    a, b = a[keep], b[keep]
-    pairs = distinct(np.minimum(a, b) * m + np.maximum(a, b))
+    # Made and filtered a bounded number of pairs at a time: crowded cells hold far more pairs than
+    # overlap (measured: glass/pan's 965k-triangle cutter on the camel, 1.0e9 pairs in its cells,
+    # 24 GB at once).
+    reach = np.cumsum(after)
+    cuts = np.searchsorted(reach, np.arange(PAIR_CHUNK, int(reach[-1]), PAIR_CHUNK), side="left")
+    found = []
+    for start, stop in zip(np.concatenate([[0], cuts]), np.concatenate([cuts, [len(member)]])):
+        steps = after[start:stop]
+        if steps.sum() == 0:
+            continue
+        left = np.repeat(member[start:stop], steps)
+        right = left + 1 + (np.arange(len(left)) - np.repeat(np.cumsum(steps) - steps, steps))
+        a, b = triangle[left], triangle[right]
+        # Boxes that do not overlap go first (most of a crowded cell's pairs), duplicates after.
+        keep = a != b
+        for axis in range(3):
+            keep &= (low[a, axis] <= high[b, axis]) & (low[b, axis] <= high[a, axis])
+        a, b = a[keep], b[keep]
+        found.append(distinct(np.minimum(a, b) * m + np.maximum(a, b)))
+    pairs = distinct(np.concatenate(found)) if found else np.zeros(0, dtype=np.int64)
     return np.column_stack([pairs // m, pairs % m])
 
 
@@ -306,8 +319,15 @@ def crossing_pairs(vertices: np.ndarray, faces: np.ndarray, parts: np.ndarray | 
     solid_faces = area2 > SLIVER * size * np.maximum(edges, 1e-300)
     pairs = candidate_pairs(corners)
     pairs = pairs[solid_faces[pairs[:, 0]] & solid_faces[pairs[:, 1]]]
-    if len(pairs) == 0:
-        return IntersectionReport(pairs, parts)
+    # Tested a bounded number at a time (glass/pan's cutter on the camel: 47 million pairs, 17 GB
+    # at once).
+    found = [pairs[:0]] + [_crossing_among(corners, faces, pairs[start:start + PAIR_CHUNK], tolerance)
+                           for start in range(0, len(pairs), PAIR_CHUNK)]
+    return IntersectionReport(np.concatenate(found), parts)
+
+
+def _crossing_among(corners: np.ndarray, faces: np.ndarray, pairs: np.ndarray, tolerance: float) -> np.ndarray:
+    """The pairs ``(k, 2)`` of faces that cross, of those given (see :func:`crossing_pairs`)."""
     fa, fb = faces[pairs[:, 0]], faces[pairs[:, 1]]
     shared = (fa[:, :, None] == fb[:, None, :])
     shared_count = shared.any(axis=2).sum(axis=1)
@@ -320,7 +340,7 @@ def crossing_pairs(vertices: np.ndarray, faces: np.ndarray, parts: np.ndarray | 
     # Neighbours across an edge never cross: folded flat onto each other they are two sheets of
     # opposite orientation, which leave the winding number 0 or 1 everywhere (a zero-volume fin,
     # as Boolean engines leave where two solids touch).
-    return IntersectionReport(pairs[crossing], parts)
+    return pairs[crossing]
 
 
 def _cross_beyond_shared_vertex(corners: np.ndarray, pairs: np.ndarray, shared: np.ndarray, tolerance: float) -> np.ndarray:
@@ -395,12 +415,56 @@ def winding_numbers(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray,
     return result
 
 
+def free_heights(corners: np.ndarray, points: np.ndarray, normals: np.ndarray, most: float,
+                 bounds: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """How high above each point a ray for :func:`opened_fraction` may start, and how deep under
+    the object's surface the point lies (0 where it is not inside): ``(k,)`` each, object units.
+
+    ``most`` where the object leaves that much free space above the point; where another part of
+    the object hangs lower over it (an ear over the head, a leg beside the body), halfway between
+    the surface and that part, so that the ray starts in the air above this surface, not inside
+    the other part (measured on the camel: from 5e-3 of its size above, every point of
+    metal/fatigue's crack that seemed buried lay under such a part, the gap 2e-3 at the median).
+    A point under the surface (a chord between two vertices of a curved crack) counts from where
+    the ray up leaves the object.
+
+    Args:
+        corners: ``(m, 3, 3)`` the object's triangles, before it was carved.
+        points: ``(k, 3)`` points of the crack's path.
+        normals: ``(k, 3)`` unit outward normals there.
+        most: the highest start (object units).
+        bounds: the triangles' boxes, ``(m, 3)`` low and high, if known.
+    """
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    normals = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
+    corners = np.asarray(corners, dtype=np.float64)
+    face_normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    reach = np.full(len(points), most)
+    faces, distances = ray_hits(corners, points, normals, reach, bounds)
+    facing = np.einsum("ij,ij->i", face_normals[np.maximum(faces, 0)], normals)
+    leaving = (faces >= 0) & (facing > 0)
+    exits = np.where(leaving, distances, 0.0)
+    # Above the exit, the next face met is the underside of another part (the first face met
+    # where the point was not inside at all).
+    gaps = np.where((faces >= 0) & (facing < 0), distances, np.inf)
+    if leaving.any():
+        rows = np.flatnonzero(leaving)
+        # From just past the exit, so that the face left is not met again.
+        past = exits[rows] + 1e-6 * most
+        again, beyond = ray_hits(corners, points[rows] + past[:, None] * normals[rows], normals[rows], reach[rows], bounds)
+        entering = again >= 0
+        gaps[rows[entering]] = past[entering] - exits[rows[entering]] + beyond[entering]
+    heights = np.where(exits < most, np.minimum(most, exits + 0.5 * gaps), exits + np.minimum(0.5 * gaps, most))
+    return heights, exits
+
+
 def opened_fraction(vertices: np.ndarray, faces: np.ndarray, crack: np.ndarray, points: np.ndarray,
-                    normals: np.ndarray, above: float, reach: float) -> np.ndarray:
+                    normals: np.ndarray, above: float | np.ndarray, reach: float,
+                    depths: np.ndarray | None = None) -> np.ndarray:
     """Whether a carved mesh is open at each point of a crack's path: ``(k,)`` bool.
 
-    A ray from ``above`` over each point, down its normal, meets a crack wall first where the
-    crack breaks the surface there, and the object's own surface first where the crack is buried
+    A ray from ``above`` over each point (:func:`free_heights` tells how high it may start), down
+    its normal, meets a crack wall first where the crack breaks the surface there, and the object's own surface first where the crack is buried
     under it (or never cut it). A ray that meets nothing within ``reach`` went into a cut through
     the object: open.
 
@@ -409,11 +473,19 @@ def opened_fraction(vertices: np.ndarray, faces: np.ndarray, crack: np.ndarray, 
         crack: ``(m,)`` bool, True for crack-wall faces.
         points: ``(k, 3)`` points of the crack's path on the object's surface (object units).
         normals: ``(k, 3)`` unit outward normals there.
-        above: how far above each point the ray starts (object units).
+        above: how far above each point the ray starts (object units): one for all, or ``(k,)``.
         reach: how far the ray goes.
+        depths: ``(k,)`` how far under the object's surface each point lies, before it was carved
+            (:func:`free_heights`). A ray from outside that reaches such a point before it meets
+            any face has crossed the surface through an opening: open, whatever it meets below
+            (the far side of a thin part cut through, measured on the camel with wood/split).
     """
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     normals = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
     corners = np.asarray(vertices, dtype=np.float64)[np.asarray(faces, dtype=np.int64)]
-    hits, _ = ray_hits(corners, points + above * normals, -normals, reach)
-    return (hits < 0) | np.asarray(crack, dtype=bool)[np.maximum(hits, 0)]
+    above = np.broadcast_to(np.asarray(above, dtype=np.float64), (len(points),))
+    hits, distances = ray_hits(corners, points + above[:, None] * normals, -normals, reach)
+    opened = (hits < 0) | np.asarray(crack, dtype=bool)[np.maximum(hits, 0)]
+    if depths is not None:
+        opened |= (np.asarray(depths) > 0) & (distances > above)
+    return opened

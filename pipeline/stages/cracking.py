@@ -40,7 +40,7 @@ from pipeline.geometry.skeleton import (
     crack_span_problem,
     map_pattern,
 )
-from pipeline.geometry.solid_check import opened_fraction
+from pipeline.geometry.solid_check import free_heights, opened_fraction
 from pipeline.geometry.surface import SurfaceMesh, signed_volume
 from pipeline.geometry.carving_volume import CarvingVolume, SweepCache, carving_volume, joined_volume, swept_chains
 from pipeline.geometry.volume import Chain
@@ -91,7 +91,10 @@ class CrackResult:
         Measured on the output, independently of how the lid was built: a ray down from just
         above each point of every tube's surface trace (:meth:`Chain.surface_trace`, points at
         most ``spacing`` apart, default 1/2000 of the object's size) must meet a crack wall
-        first, not the object's surface (:func:`opened_fraction`).
+        first, not the object's surface (:func:`opened_fraction`). It starts
+        :data:`OPENED_ABOVE` of the object's size above, or lower where another part of the
+        object hangs over the point (:func:`free_heights`); a ray that reaches a point under the
+        surface before it meets a face went in through an opening.
         """
         spacing = self.mesh.scale / 2000 if spacing is None else spacing
         traces = [chain.surface_trace(spacing) for chain in self.volume.chains]
@@ -100,8 +103,9 @@ class CrackResult:
         if len(points) == 0:
             return 0.0
         cracked = self.cracked
-        opened = opened_fraction(cracked.vertices, cracked.faces, cracked.crack, points, normals,
-                                 OPENED_ABOVE * self.mesh.scale, OPENED_REACH * self.mesh.scale)
+        above, depths = free_heights(self.mesh.corners, points, normals, OPENED_ABOVE * self.mesh.scale, self.mesh.face_bounds)
+        opened = opened_fraction(cracked.vertices, cracked.faces, cracked.crack, points, normals, above,
+                                 OPENED_REACH * self.mesh.scale, depths)
         return float(opened.mean())
 
     def volume_mesh(self) -> tuple[np.ndarray, np.ndarray]:
