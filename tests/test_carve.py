@@ -34,7 +34,7 @@ from pipeline.geometry.skeleton import SurfacePoint, anchor_at, map_pattern
 from pipeline.geometry.surface import SurfaceMesh, signed_volume
 import pipeline.geometry.carving_volume as carving_volume_stage
 from pipeline.geometry.carving_volume import CarvingVolume, _on_object, joined_volume, swept_chains
-from pipeline.geometry.volume import ROLL_CUT, Chain, chain_tube, segment_rolls, tube_mesh
+from pipeline.geometry.volume import ROLL_CUT, Chain, chain_tube, segment_rolls, surface_clearance, tube_mesh
 from pipeline.geometry.solid_check import crossing_pairs, winding_numbers
 from pipeline.stages.cracking import (
     DEFAULT_SCALE,
@@ -913,3 +913,50 @@ def test_cli_carve_says_when_the_crack_is_buried(tmp_path: Path, monkeypatch: py
     assert status == 0  # a quality notice, not an invalid result
     assert json.loads(captured.out.strip().splitlines()[-1])["opened_share"] == 0.61
     assert "breaks the surface along 61.0% of its length only" in captured.err
+
+
+def test_lids_clear_the_surface_over_vertices_under_it() -> None:
+    """Chains inside a sphere (r = 0.5), 0.001 to 0.004 under its surface, with radial normals:
+    each lid is raised to clear the sphere (the icosphere lies inside it), by no more than the
+    depth there or at the middle of a segment next to it, plus the lid's clearance; the part
+    below the vertex stays. A chain outside the sphere,
+    with its normals up or pointing at the sphere, is returned as it is."""
+    ball = trimesh.creation.icosphere(subdivisions=5, radius=0.5)
+    mesh = SurfaceMesh(ball.vertices, ball.faces)
+    angles = np.linspace(0.2, 0.8, 7)
+    radial = np.column_stack([np.cos(angles), np.sin(angles), np.zeros(7)])
+    blade = np.array([[-2e-4, -1e-4], [2e-4, -1e-4], [2e-4, 0.005], [-2e-4, 0.005]])  # v down, the lid 1e-4 high
+    def chain_at(points: np.ndarray, normals: np.ndarray) -> Chain:
+        headings = np.cross(normals, [0.0, 0.0, 1.0])
+        return Chain(points, normals, headings, np.tile(blade, (7, 1, 1)), start=0, end=1)
+    inside = chain_at((0.5 - np.linspace(0.001, 0.004, 7))[:, None] * radial, radial)
+    above = chain_at(0.502 * radial, radial)
+    facing = chain_at(0.51 * radial, -radial)
+    lifted, same, also_same = carving_volume_stage.clear_of_object([inside, above, facing], mesh)
+    assert same is above and also_same is facing
+    tops = -lifted.sections[..., 1].min(axis=1)
+    depths = 0.5 - np.linalg.norm(inside.points, axis=1)
+    assert np.all(tops >= depths)
+    # No higher than the deepest of the vertex and the middles of its segments, plus its clearance.
+    middles = 0.5 - np.linalg.norm(0.5 * (inside.points[1:] + inside.points[:-1]), axis=1)
+    nearby = np.maximum(depths, np.maximum(np.append(middles, 0.0), np.insert(middles, 0, 0.0)))
+    assert np.all(tops <= nearby + surface_clearance(inside.points, inside.normals, inside.sections) + 1e-9)
+    below = inside.sections[..., 1] >= 0
+    assert np.array_equal(lifted.sections[..., 1][below], inside.sections[..., 1][below])
+    assert np.array_equal(lifted.sections[..., 0], inside.sections[..., 0])
+
+
+def test_lids_clear_a_ridge_between_two_vertices() -> None:
+    """A straight chain whose two vertices lie on a block's top, over a ridge 0.003 high between
+    them: its normals agree, so no curvature tells the ridge is there; the segment's probe finds
+    it and both lids are raised to clear it."""
+    block = manifold3d.Manifold.cube([2.0, 2.0, 1.0], center=True).translate([0.0, 0.0, -0.5])
+    ridge = manifold3d.Manifold.extrude(manifold3d.CrossSection([[[-0.01, -0.001], [0.01, -0.001], [0.0, 0.003]]]), 4.0)
+    solid = (block + ridge.rotate([90.0, 0.0, 0.0]).translate([0.0, 2.0, 0.0])).to_mesh()
+    mesh = SurfaceMesh(np.asarray(solid.vert_properties)[:, :3], np.asarray(solid.tri_verts))
+    blade = np.array([[-2e-4, -1e-4], [2e-4, -1e-4], [2e-4, 0.005], [-2e-4, 0.005]])
+    chain = Chain(np.array([[-0.05, 0.0, 0.0], [0.05, 0.0, 0.0]]), np.tile([0.0, 0, 1], (2, 1)), np.tile([1.0, 0, 0], (2, 1)),
+                  np.tile(blade, (2, 1, 1)), start=0, end=1)
+    (lifted,) = carving_volume_stage.clear_of_object([chain], mesh)
+    assert np.allclose(-lifted.sections[..., 1].min(axis=1), 0.003)
+    assert np.array_equal(lifted.sections[..., 1][chain.sections[..., 1] >= 0], chain.sections[..., 1][chain.sections[..., 1] >= 0])

@@ -43,11 +43,11 @@ from pipeline.errors import CrackleError
 from pipeline.geometry.skeleton import Skeleton
 from pipeline.geometry.carrier import gaps_along_normals
 from pipeline.geometry.solid_check import crossing_pairs
-from pipeline.geometry.surface import SurfaceMesh, distinct, signed_volume
+from pipeline.geometry.surface import SurfaceMesh, distinct, ray_hits, signed_volume
 from pipeline.geometry.volume import (SECTION_POINTS, VIRTUAL_NODES, Chain, TubeMesh, _chain_of, chain_runs, end_kind,
                                       ends_on_own_side, folded_segments, resample_chain, settle_tilts, split_at_creases,
-                                      _cut_chain, interpolated, releveled, segment_steps, split_at_rolls, split_at_sharp_turns, steady_frames,
-                                      swept_hulls, tube_mesh, unfold_chain)
+                                      _cut_chain, _raised, interpolated, releveled, segment_steps, split_at_rolls, split_at_sharp_turns,
+                                      steady_frames, surface_clearance, swept_hulls, tube_mesh, unfold_chain)
 
 #: Under a carrier, how far the object may dip below the straight sweep between two vertices, as
 #: a share of the section's depth below the surface there, before a vertex is added; at most
@@ -58,6 +58,9 @@ DIP_PASSES = 3
 #: The gap down a turned normal may be up to this many times the gap as mapped (measured at the
 #: tip of the bunny's ear with wood/split: 2.6 times, down a normal turned 70 degrees).
 GAP_SLACK = 3.0
+#: How far up its normal, in its section's radii, the object's surface is looked for above a
+#: vertex of a chain swept on the object itself (see :func:`clear_of_object`).
+SINK_REACH = 4.0
 #: Tubes of one node count as apart when their centres are this many times their radii apart.
 SEPARATION = 1.25
 #: Times a junction whose union cut into a ring is done again with the bodies glued there.
@@ -161,7 +164,9 @@ def swept_chains(skeleton: Skeleton, template: CrackTemplate, scale: float, resa
 
     ``gaps`` and ``beneath`` (the object) are given for a skeleton mapped on a carrier: the gaps
     place the object's surface in each section as mapped, and once the frames are final each
-    vertex's gap is measured again down its own normal (:func:`gaps_along_normals`).
+    vertex's gap is measured again down its own normal (:func:`gaps_along_normals`). ``beneath``
+    without ``gaps`` is the object the skeleton was mapped on: the lids are raised over vertices
+    that resampling left under its surface (:func:`clear_of_object`).
 
     Returns:
         The chains, the folded segments before resampling, and those left after unfolding.
@@ -214,6 +219,8 @@ def swept_chains(skeleton: Skeleton, template: CrackTemplate, scale: float, resa
             chain_folds = sum(left for _, left in unfolded)
         if beneath is not None and gaps is not None:
             pieces = [_on_object(piece, beneath) for piece in pieces]
+        elif beneath is not None:
+            pieces = clear_of_object(pieces, beneath)
         # A piece of no length (a walk that arrived where it started) carves nothing.
         pieces = [piece for piece in pieces if piece.loop or len(piece.points) > 1
                   and float(np.linalg.norm(np.diff(piece.points, axis=0), axis=1).sum()) > 1e-12 * max(1.0, scale)]
@@ -313,6 +320,60 @@ def _on_object(chain: Chain, beneath: SurfaceMesh) -> Chain:
             break
         chain = deeper
     return chain
+
+
+def clear_of_object(chains: list[Chain], mesh: SurfaceMesh) -> list[Chain]:
+    """Chains swept on ``mesh`` itself, each lid raised by how far the object's surface lies above
+    its vertex and above the segments next to it, up their normals (rays that leave the object
+    within :data:`SINK_REACH` radii; the segments probed at up to :data:`DIP_SAMPLES` places, one
+    per edge of the object).
+
+    The skeleton lies on the surface, but resampling merges vertices into weighted means, which
+    lie under a curved surface, and the rings added later lie on their chords: on the camel with
+    glass/star, 75 % of the final vertices lay inside the object, the median 3e-4 of its size deep
+    and one in ten deeper than 3e-3, below lids sized for the vertex (a glass blade's radius is
+    4e-5 to 4e-3 there), so that 7 % of the crack did not open the surface. Between vertices a
+    rough surface can rise over the chord with no turn of the normals to tell (wood/split on the
+    camel: segments 0.012 long over edges 0.01 long). Each section's part above the vertex is
+    stretched up (:func:`pipeline.geometry.volume._raised`) to clear the highest of those by the
+    clearance the vertex's own lid had; a chain with nothing under the surface is returned as it is.
+    """
+    if not chains:
+        return chains
+    probes, segments = [], []
+    for chain in chains:
+        n = len(chain.points)
+        a = np.arange(n if chain.loop and n > 2 else max(n - 1, 0))
+        b = (a + 1) % max(n, 1)
+        steps = np.linalg.norm(chain.points[b] - chain.points[a], axis=1)
+        per = np.clip(np.ceil(steps / mesh.mean_edge), 1, DIP_SAMPLES).astype(np.int64)
+        which, rank = segment_steps(per)
+        probes.append(interpolated(chain, a[which], b[which], (rank + 1.0) / (per[which] + 1.0)))
+        segments.append((a, b, which))
+    points = np.concatenate([chain.points for chain in chains] + [probe.points for probe in probes])
+    normals = np.concatenate([chain.normals for chain in chains] + [probe.normals for probe in probes])
+    reach = SINK_REACH * np.concatenate([chain.radii for chain in chains] + [probe.radii for probe in probes])
+    faces, distances = ray_hits(mesh.corners, points, normals, reach, mesh.face_bounds)
+    # Only a ray that leaves the object started inside it; one that enters another part (a leg
+    # beside the crack) started outside.
+    leaving = (faces >= 0) & (np.einsum("ij,ij->i", mesh.face_normals[np.maximum(faces, 0)], normals) > 0)
+    counts = [len(chain.points) for chain in chains] + [len(probe.points) for probe in probes]
+    sinks = np.split(np.where(leaving, distances, 0.0), np.cumsum(counts)[:-1])
+    lifted = []
+    for chain, sink, probe_sink, (a, b, which) in zip(chains, sinks[:len(chains)], sinks[len(chains):], segments):
+        if not (sink > 0).any() and not (probe_sink > 0).any():
+            lifted.append(chain)
+            continue
+        # A segment's highest surface is cleared by the lids at both its ends (the lid between
+        # two rings is their blend).
+        over_segment = np.zeros(len(a))
+        np.maximum.at(over_segment, which, probe_sink)
+        need = sink.copy()
+        np.maximum.at(need, a, over_segment)
+        np.maximum.at(need, b, over_segment)
+        clearance = np.where(need > 0, surface_clearance(chain.points, chain.normals, chain.sections) + need, 0.0)
+        lifted.append(replace(chain, sections=_raised(chain.sections, clearance, chain.levels)))
+    return lifted
 
 
 def _gap_reach(chain: Chain) -> np.ndarray:
@@ -504,7 +565,8 @@ def carving_volume(skeleton: Skeleton, template: CrackTemplate, scale: float, re
             that have stopped changing are built once, not once per frame.
         gaps: per skeleton arc, the depth of the object's surface below each skeleton point (a
             skeleton mapped on a carrier), see :func:`pipeline.geometry.carrier.surface_gaps`.
-        beneath: the object under the carrier (with ``gaps``): see :func:`swept_chains`.
+        beneath: the object: under the carrier (with ``gaps``), or the one mapped on; see
+            :func:`swept_chains`.
     """
     chains, raw_folds, folds = swept_chains(skeleton, template, scale, resample, count, gaps, cache, beneath)
     return joined_volume(chains, cache, folds, raw_folds)

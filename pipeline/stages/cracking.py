@@ -159,7 +159,7 @@ def crack_mesh(mesh: SurfaceMesh, template: CrackTemplate, anchor: SurfacePoint,
     skeleton = map_pattern(surface, template.pattern, start, toward, scale)
     gaps = surface_gaps(surface, mesh, skeleton) if carrier else None
     mapped = time.perf_counter()
-    volume = carving_volume(skeleton, template, scale, resample=resample, gaps=gaps, beneath=mesh if carrier else None)
+    volume = carving_volume(skeleton, template, scale, resample=resample, gaps=gaps, beneath=mesh)
     swept = time.perf_counter()
     solid = object_solid(mesh)
     result = subtract(solid, volume)
@@ -281,8 +281,7 @@ def swept_crack(mesh: SurfaceMesh, surface: SurfaceMesh, start: SurfacePoint, ti
     (``surface is not mesh``) with ``start`` on it."""
     skeleton = map_pattern(surface, timing.template.pattern, start, toward, scale)
     gaps = surface_gaps(surface, mesh, skeleton) if surface is not mesh else None
-    chains, raw_folds, folds = swept_chains(skeleton, timing.template, scale, resample, gaps=gaps,
-                                            beneath=mesh if surface is not mesh else None)
+    chains, raw_folds, folds = swept_chains(skeleton, timing.template, scale, resample, gaps=gaps, beneath=mesh)
     return GrowingCrack(timing, surface, skeleton, tuple(chains), folds, raw_folds, scale)
 
 
