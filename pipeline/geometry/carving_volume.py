@@ -219,8 +219,6 @@ def swept_chains(skeleton: Skeleton, template: CrackTemplate, scale: float, resa
             chain_folds = sum(left for _, left in unfolded)
         if beneath is not None and gaps is not None:
             pieces = [_on_object(piece, beneath) for piece in pieces]
-        elif beneath is not None:
-            pieces = clear_of_object(pieces, beneath)
         # A piece of no length (a walk that arrived where it started) carves nothing.
         pieces = [piece for piece in pieces if piece.loop or len(piece.points) > 1
                   and float(np.linalg.norm(np.diff(piece.points, axis=0), axis=1).sum()) > 1e-12 * max(1.0, scale)]
@@ -228,6 +226,8 @@ def swept_chains(skeleton: Skeleton, template: CrackTemplate, scale: float, resa
         raw_folds, folds = raw_folds + chain_raw, folds + chain_folds
         if cache is not None:
             cache.put(key, (pieces, chain_raw, chain_folds, virtual - key[-1]))
+    if beneath is not None and gaps is None:
+        chains = clear_of_object(chains, beneath)  # all chains' rays in one call: each call looks over the whole crack
     return contracted(chains), raw_folds, folds
 
 

@@ -251,6 +251,9 @@ def _ray_triangle(origin: np.ndarray, direction: np.ndarray, a: np.ndarray, e1: 
 #: at the median, measured on the bunny, camel and fandisk), and a short reach meets few faces.
 REACH_SHARES = (1 / 16, 1 / 4)
 
+#: Rays a group of :func:`ray_hits`'s grid holds on average, at least (cells are coarsened to it).
+GROUP_RAYS = 16
+
 #: Rays and faces :func:`ray_hits` tests at once, at most (memory: a few arrays of this many doubles).
 RAY_FACE_BATCH = 2_000_000
 
@@ -324,8 +327,16 @@ def _grouped_hits(corners: np.ndarray, face_low: np.ndarray, face_high: np.ndarr
     boxes' lowest x) its segments' box meets; writes ``faces_hit`` and ``distances`` in place."""
     ends = origins[rays] + reach[rays, None] * directions[rays]
     low, high = np.minimum(origins[rays], ends), np.maximum(origins[rays], ends)
-    keys = np.floor((origins[rays] - origins[rays].min(axis=0)) / float(reach[rays].max())).astype(np.int64)
-    group = np.unique(keys, axis=0, return_inverse=True)[1].ravel()
+    cell, corner = float(reach[rays].max()), origins[rays].min(axis=0)
+    while True:
+        keys = np.floor((origins[rays] - corner) / cell).astype(np.int64)
+        group = np.unique(keys, axis=0, return_inverse=True)[1].ravel()
+        # Cells coarsened until they hold GROUP_RAYS rays on average: each group's test costs
+        # about 0.25 ms however few its rays (the lids' probes, 900 rays of stone/branching
+        # spread along the bunny's crack, made 430 groups and took 0.1 s).
+        if int(group.max()) + 1 <= max(1, len(rays) // GROUP_RAYS):
+            break
+        cell *= 2.0
     order = np.argsort(group, kind="stable")
     starts = np.flatnonzero(np.concatenate([[True], group[order][1:] != group[order][:-1]]))
     pool_low, pool_high = face_low[pool], face_high[pool]
