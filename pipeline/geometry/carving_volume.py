@@ -340,16 +340,8 @@ def clear_of_object(chains: list[Chain], mesh: SurfaceMesh) -> list[Chain]:
     """
     if not chains:
         return chains
-    probes, segments = [], []
-    for chain in chains:
-        n = len(chain.points)
-        a = np.arange(n if chain.loop and n > 2 else max(n - 1, 0))
-        b = (a + 1) % max(n, 1)
-        steps = np.linalg.norm(chain.points[b] - chain.points[a], axis=1)
-        per = np.clip(np.ceil(steps / mesh.mean_edge), 1, DIP_SAMPLES).astype(np.int64)
-        which, rank = segment_steps(per)
-        probes.append(interpolated(chain, a[which], b[which], (rank + 1.0) / (per[which] + 1.0)))
-        segments.append((a, b, which))
+    sampled = [_segment_probes(chain, mesh) for chain in chains]
+    probes = [probe for *_, probe in sampled]
     points = np.concatenate([chain.points for chain in chains] + [probe.points for probe in probes])
     normals = np.concatenate([chain.normals for chain in chains] + [probe.normals for probe in probes])
     reach = SINK_REACH * np.concatenate([chain.radii for chain in chains] + [probe.radii for probe in probes])
@@ -360,7 +352,7 @@ def clear_of_object(chains: list[Chain], mesh: SurfaceMesh) -> list[Chain]:
     counts = [len(chain.points) for chain in chains] + [len(probe.points) for probe in probes]
     sinks = np.split(np.where(leaving, distances, 0.0), np.cumsum(counts)[:-1])
     lifted = []
-    for chain, sink, probe_sink, (a, b, which) in zip(chains, sinks[:len(chains)], sinks[len(chains):], segments):
+    for chain, sink, probe_sink, (a, b, which, _, _) in zip(chains, sinks[:len(chains)], sinks[len(chains):], sampled):
         if not (sink > 0).any() and not (probe_sink > 0).any():
             lifted.append(chain)
             continue
@@ -384,19 +376,31 @@ def _gap_reach(chain: Chain) -> np.ndarray:
     return GAP_SLACK * chain.levels + np.maximum(chain.sections[..., 1].max(axis=1) - chain.levels, 0.0)
 
 
+def _segment_probes(chain: Chain, mesh: SurfaceMesh) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, Chain]:
+    """Where the object is probed between a chain's vertices: up to :data:`DIP_SAMPLES` places
+    per segment, one per edge of ``mesh``, evenly inside it.
+
+    Returns:
+        Each segment's start and end vertex ``(s,)``, the segment of each probe and its ``λ``
+        ``(j,)``, and the probes as a chain of interpolated vertices (:func:`interpolated`).
+    """
+    n = len(chain.points)
+    a = np.arange(n if chain.loop and n > 2 else max(n - 1, 0))
+    b = (a + 1) % max(n, 1)
+    steps = np.linalg.norm(chain.points[b] - chain.points[a], axis=1)
+    per = np.clip(np.ceil(steps / mesh.mean_edge), 1, DIP_SAMPLES).astype(np.int64)
+    which, rank = segment_steps(per)
+    lam = (rank + 1.0) / (per[which] + 1.0)
+    return a, b, which, lam, interpolated(chain, a[which], b[which], lam)
+
+
 def _with_dips(chain: Chain, beneath: SurfaceMesh) -> Chain:
     """One pass of :func:`_on_object`'s added vertices: in each segment, the sample where the
     object lies deepest below the straight sweep, if deeper than allowed; else ``chain`` itself."""
     n = len(chain.points)
-    segments = np.arange(n if chain.loop and n > 2 else n - 1)
-    if len(segments) == 0:
+    if (n if chain.loop and n > 2 else n - 1) <= 0:
         return chain
-    a, b = segments, (segments + 1) % n
-    steps = np.linalg.norm(chain.points[b] - chain.points[a], axis=1)
-    per = np.clip(np.ceil(steps / beneath.mean_edge), 1, DIP_SAMPLES).astype(np.int64)
-    which, rank = segment_steps(per)
-    lam = (rank + 1.0) / (per[which] + 1.0)
-    probe = interpolated(chain, a[which], b[which], lam)
+    a, b, which, lam, probe = _segment_probes(chain, beneath)
     gaps = gaps_along_normals(beneath, probe.points, probe.normals, probe.levels, _gap_reach(probe))
     depth = probe.sections[..., 1].max(axis=1) - probe.levels
     excess = (gaps - probe.levels) - OBJECT_DIP * np.maximum(depth, 0.0)

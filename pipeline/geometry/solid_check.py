@@ -123,8 +123,8 @@ def candidate_pairs(corners: np.ndarray, cell: float | None = None) -> np.ndarra
     # Made and filtered a bounded number of pairs at a time: crowded cells hold far more pairs than
     # overlap (measured: glass/pan's 965k-triangle cutter on the camel, 1.0e9 pairs in its cells,
     # 24 GB at once).
-    reach = np.cumsum(after)
-    cuts = np.searchsorted(reach, np.arange(PAIR_CHUNK, int(reach[-1]), PAIR_CHUNK), side="left")
+    made = np.cumsum(after)  # pairs made up to and including each member
+    cuts = np.searchsorted(made, np.arange(PAIR_CHUNK, int(made[-1]), PAIR_CHUNK), side="left")
     found = []
     for start, stop in zip(np.concatenate([[0], cuts]), np.concatenate([cuts, [len(member)]])):
         steps = after[start:stop]
