@@ -10,7 +10,10 @@ them 0600, unreadable to the other users of a farm).
 
 from __future__ import annotations
 
+import ctypes
+import errno
 import os
+import shutil
 import socket
 import tempfile
 from collections.abc import Iterator
@@ -54,7 +57,10 @@ def remove_stale_temporaries(folder: Path) -> list[Path]:
             continue
         if int(parts[1]) != os.getpid() and not _alive(int(parts[1])):
             try:
-                entry.unlink()
+                if entry.is_dir() and not entry.is_symlink():
+                    shutil.rmtree(entry)  # a killed bless's staging folder, or a swapped-out old set
+                else:
+                    entry.unlink()
                 removed.append(entry)
             except OSError:
                 pass
@@ -134,3 +140,57 @@ def writable_problem(folder: Path) -> str | None:
     except OSError as error:
         return f"cannot create files in {probe}: {error.strerror or error}"
     return None
+
+
+def _exchange(first: Path, second: Path) -> bool:
+    """Swap two paths in one step (Linux ``renameat2(RENAME_EXCHANGE)``); False where the system or
+    the file system cannot."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        renameat2 = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    at_fdcwd, rename_exchange = -100, 2
+    if renameat2(at_fdcwd, os.fsencode(first), at_fdcwd, os.fsencode(second), rename_exchange) == 0:
+        return True
+    code = ctypes.get_errno()
+    if code in (errno.ENOSYS, errno.EINVAL, errno.EOPNOTSUPP):
+        return False
+    raise OSError(code, os.strerror(code), str(second))
+
+
+@contextmanager
+def replacing_folder(folder: Path) -> Iterator[Path]:
+    """A new, empty folder beside ``folder`` to fill; on success it takes ``folder``'s place whole
+    (swapped in one step where Linux can, else by two renames), and the old folder is removed;
+    on failure (a render that fails, a kill) ``folder`` is left byte for byte as it was, and the
+    staging folder is removed (by a later call, after a kill: it is named like the temporaries).
+
+    Raises:
+        OutputError: the staging folder cannot be made, or the swap fails (the message names it).
+    """
+    folder = Path(folder)
+    try:
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        remove_stale_temporaries(folder.parent)
+        staging = Path(tempfile.mkdtemp(prefix=f"{PREFIX}{_host()}.{os.getpid()}.{folder.name}.", dir=folder.parent))
+    except OSError as error:
+        raise OutputError(f"{folder}: cannot write: {error.strerror or error}") from None
+    try:
+        yield staging
+        os.chmod(staging, 0o777 & ~_umask())
+        if not folder.exists():
+            os.rename(staging, folder)
+        elif _exchange(staging, folder):
+            shutil.rmtree(staging)  # now the old folder
+        else:
+            old = Path(tempfile.mkdtemp(prefix=f"{PREFIX}{_host()}.{os.getpid()}.{folder.name}.old.", dir=folder.parent))
+            os.rename(folder, old / folder.name)
+            os.rename(staging, folder)
+            shutil.rmtree(old)
+    except OSError as error:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise OutputError(f"{folder}: cannot replace it: {error.strerror or error}") from None
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise

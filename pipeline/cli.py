@@ -70,8 +70,11 @@ def _vector(text: str, size: int = 3) -> np.ndarray:
         values = [float(part) for part in text.split(",")]
     except ValueError:
         values = []
-    if len(values) != size or not all(np.isfinite(values)):
-        raise argparse.ArgumentTypeError(f"expected {size} comma-separated numbers, got {text!r}")
+    from pipeline.validation import MAX_MAGNITUDE
+
+    if len(values) != size or not all(np.isfinite(values)) or max(map(abs, values), default=0) > MAX_MAGNITUDE:
+        raise argparse.ArgumentTypeError(f"expected {size} comma-separated numbers of magnitude at most "
+                                         f"{MAX_MAGNITUDE:g}, got {text[:80]!r}")
     return np.array(values)
 
 
@@ -188,22 +191,30 @@ def _frames(text: str) -> tuple[int, int]:
 
 
 def _finite(text: str) -> float:
+    from pipeline.validation import MAX_MAGNITUDE
+
     try:
         value = float(text)
     except ValueError:
         value = math.nan
     if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text[:80]!r}")
+    if abs(value) > MAX_MAGNITUDE:
+        raise argparse.ArgumentTypeError(f"expected a number of magnitude at most {MAX_MAGNITUDE:g}, got {text[:80]!r}")
     return value
 
 
 def _positive(text: str) -> float:
+    from pipeline.validation import MAX_MAGNITUDE, MIN_POSITIVE
+
     try:
         value = float(text)
     except ValueError:
         value = float("nan")
     if not (np.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text[:80]!r}")
+    if not MIN_POSITIVE <= value <= MAX_MAGNITUDE:
+        raise argparse.ArgumentTypeError(f"expected a number from {MIN_POSITIVE:g} to {MAX_MAGNITUDE:g}, got {text[:80]!r}")
     return value
 
 
@@ -286,8 +297,8 @@ def _positive_int(text: str) -> int:
         value = int(text)
     except ValueError:
         value = 0
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"expected a whole number > 0, got {text!r}")
+    if not 0 < value <= 2**31 - 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number > 0 (at most {2**31 - 1}), got {text[:80]!r}")
     return value
 
 
@@ -340,16 +351,26 @@ def command_render(arguments: argparse.Namespace) -> int:
     _check_writable_folder(out_dir, "--out")
     cache = _stage_cache(arguments)
     variant = choose_variant(arguments.variant or scene.render.variant)
-    if arguments.workers or arguments.scheduler:
-        from pipeline.stages.farm import render_on_cluster
+    from pipeline.stages.sequence import SequenceWriteError
 
-        summary = render_on_cluster(Path(arguments.scene), frames, out_dir, variant, arguments.resolution, arguments.spp,
-                                    arguments.denoise, cache.root, _atlas(arguments).root, arguments.force,
-                                    workers=arguments.workers, scheduler=arguments.scheduler, progress=_progress)
-    else:
-        summary = render_sequence(scene, frames, out_dir, variant, arguments.resolution, arguments.spp, _atlas(arguments),
-                                  _progress, arguments.denoise, cache=cache, force=arguments.force, keep_going=True)
+    try:
+        if arguments.workers or arguments.scheduler:
+            from pipeline.stages.farm import render_on_cluster
+
+            summary = render_on_cluster(Path(arguments.scene), frames, out_dir, variant, arguments.resolution,
+                                        arguments.spp, arguments.denoise, cache.root, _atlas(arguments).root,
+                                        arguments.force, workers=arguments.workers, scheduler=arguments.scheduler,
+                                        progress=_progress)
+        else:
+            summary = render_sequence(scene, frames, out_dir, variant, arguments.resolution, arguments.spp,
+                                      _atlas(arguments), _progress, arguments.denoise, cache=cache, force=arguments.force,
+                                      keep_going=True)
+    except SequenceWriteError as error:  # what was written before the write that failed, then the error
+        print(json.dumps(error.summary.as_json()) if arguments.json else error.summary.line())
+        raise CrackleError(error.problems) from None
     cache.record_run("render", summary.cache)
+    for notice in summary.notices:
+        print(f"crackle: {notice}", file=sys.stderr)
     if arguments.json:
         print(json.dumps(summary.as_json()))
     else:
@@ -376,20 +397,31 @@ def command_cache_info(arguments: argparse.Namespace) -> int:
     return 0
 
 
+def _removal_report(what: str, removal) -> int:  # removal: pipeline.stages.cache.Removal
+    print(what)
+    if removal.failed:
+        print(f"crackle: error: could not remove {removal.failed} entries ({_size(removal.failed_bytes)}): "
+              f"{removal.reason}; is the cache read-only?", file=sys.stderr)
+        return 1
+    return 0
+
+
 def command_cache_prune(arguments: argparse.Namespace) -> int:
     from pipeline.stages.cache import parse_size
 
     limit = parse_size(arguments.max_size)
-    removed, freed = _stage_cache(arguments).prune(limit)
-    print(f"removed {removed} entries ({_size(freed)}), least recently used first; the cache now holds at most {_size(limit)}")
-    return 0
+    cache = _stage_cache(arguments)
+    removal = cache.prune(limit)
+    return _removal_report(f"removed {removal.removed} entries ({_size(removal.removed_bytes)}) from {cache.root}, least "
+                           f"recently used first; the cache now holds {_size(sum(e[2] for e in cache.entries()))} "
+                           f"(limit {_size(limit)})", removal)
 
 
 def command_cache_clear(arguments: argparse.Namespace) -> int:
     cache = _stage_cache(arguments)
-    freed = cache.clear()
-    print(f"cleared {cache.root} ({_size(freed)})")
-    return 0
+    removal = cache.clear()
+    return _removal_report(f"cleared {cache.root}: removed {removal.removed} entries ({_size(removal.removed_bytes)})",
+                           removal)
 
 
 def _size(count: int) -> str:
@@ -417,7 +449,7 @@ def command_diff(arguments: argparse.Namespace) -> int:
         _check_writable_folder(Path(arguments.report), "--report")
     report = diff(Path(arguments.reference), Path(arguments.test), thresholds, Path(arguments.output) if arguments.output else None,
                   report_to=Path(arguments.report) if arguments.report else None)
-    print(json.dumps(report.as_dict()) if arguments.json else report_table(report))
+    print(json.dumps(report.as_dict(), allow_nan=False) if arguments.json else report_table(report))
     if arguments.report and not arguments.json:
         print(f"report: {Path(arguments.report) / 'index.html'}")
     return 0 if report.passed else 1
@@ -434,26 +466,38 @@ def _reference_scene(arguments: argparse.Namespace):  # -> (scene, folder, varia
 
 
 def command_reference_bless(arguments: argparse.Namespace) -> int:
-    from pipeline.check.reference import ReferenceSettings, bless
+    from pipeline.check.reference import PROVENANCE, ReferenceSettings, bless, read_provenance, settings_of
+    from pipeline.render.variants import choose_variant
 
-    scene, folder, variant = _reference_scene(arguments)
+    scene, folder, _ = _reference_scene(arguments)
     if folder.exists() and not folder.is_dir():
         raise CrackleError(f"--reference {folder}: exists and is not a folder")
     _check_writable_folder(folder, "--reference")
-    settings = ReferenceSettings(arguments.frames or scene.render.frames, arguments.resolution, arguments.spp)
+    given = ReferenceSettings(arguments.frames or (), arguments.resolution, arguments.spp, arguments.denoise,
+                              arguments.variant, arguments.seed)
+    existing = None
+    if (folder / PROVENANCE).is_file():
+        existing = settings_of(read_provenance(scene, folder))  # what is not given stays the set's own
+        given = given.or_else(existing)
+        given = dataclasses.replace(given, frames=given.frames or existing.frames)
+    settings = dataclasses.replace(given, frames=given.frames or scene.render.frames)
+    variant = choose_variant(settings.variant or scene.render.variant)
     provenance = bless(scene, folder, settings, variant, _atlas(arguments), _stage_cache(arguments))
     frames = settings.frames
     if int(provenance["recorded"]["spp"] or 0) < 16:
         print(f"crackle: warning: {provenance['recorded']['spp']} spp: each pixel's noise is then estimated from "
               "so few samples that checks against this set miss real changes; bless with --spp 16 or more", file=sys.stderr)
-    print(f"blessed {frames[1] - frames[0] + 1} frame(s) of {scene.name} in {folder}/ "
-          f"({provenance['recorded']['variant']}, {provenance['recorded']['spp']} spp); provenance in {folder}/provenance.json")
+    recorded = provenance["settings"]
+    kept = " (the set's own settings where none were given)" if existing else ""
+    print(f"blessed {frames[1] - frames[0] + 1} frame(s) of {scene.name} in {folder}/ at {recorded['resolution'][0]}x"
+          f"{recorded['resolution'][1]}, {recorded['spp']} spp, {provenance['recorded']['variant']}, seed "
+          f"{recorded['seed']}{kept}; provenance in {folder}/provenance.json")
     return 0
 
 
 def command_reference_check(arguments: argparse.Namespace) -> int:
     from pipeline.check.diff import Thresholds, report_table
-    from pipeline.check.reference import check
+    from pipeline.check.reference import bless_command, check, settings_of
 
     scene, folder, variant = _reference_scene(arguments)
     if arguments.seed is not None:  # the same picture with other noise: what the thresholds must pass
@@ -466,13 +510,13 @@ def command_reference_check(arguments: argparse.Namespace) -> int:
                                Path(arguments.output) if arguments.output else None,
                                report_to=Path(arguments.report) if arguments.report else None,
                                frames=arguments.frames)
-    print(json.dumps(report.as_dict()) if arguments.json else report_table(report))
+    print(json.dumps(report.as_dict(), allow_nan=False) if arguments.json else report_table(report))
     if arguments.report and not arguments.json:
         print(f"report: {Path(arguments.report) / 'index.html'}")
     if not report.passed:
         print(f"crackle: {scene.name} differs from its reference in {folder}/ (blessed {provenance['date']} with "
               f"{provenance['recorded']['variant']}); if the change is intended, bless it again: "
-              f"crackle reference bless {scene.path} --reference {folder}", file=sys.stderr)
+              f"{bless_command(scene, folder, settings_of(provenance))}", file=sys.stderr)
     return 0 if report.passed else 1
 
 
@@ -649,7 +693,10 @@ def build_parser() -> argparse.ArgumentParser:
     reference = commands.add_parser("reference", help="reference sets: bless frames as right, check renders against them",
                                     description="A reference set is a folder of frames and their provenance.json.")
     reference_commands = reference.add_subparsers(dest="reference_command", metavar="ACTION", required=True)
-    bless_parser = reference_commands.add_parser("bless", help="render a scene's frames into its reference set")
+    bless_parser = reference_commands.add_parser(
+        "bless", help="render a scene's frames into its reference set",
+        description="Render frames into a new reference set and swap it in whole. Into an existing set, every "
+                    "setting not given (frames, resolution, spp, variant, seed, denoise) is the set's own.")
     check_parser = reference_commands.add_parser("check", help="render the reference's frames at its settings and compare "
                                                  "(exit 0 all pass, 1 some differ, 2 bad input or no reference)")
     for action in (bless_parser, check_parser):
@@ -661,6 +708,10 @@ def build_parser() -> argparse.ArgumentParser:
     bless_parser.add_argument("--frames", type=_frames, metavar="A-B", help="frames to bless (default: the scene's)")
     bless_parser.add_argument("--spp", type=_positive_int, metavar="N")
     bless_parser.add_argument("--resolution", type=_resolution, metavar="WxH")
+    bless_parser.add_argument("--seed", type=int, metavar="N", help="the scene seed to render with (default: the set's, "
+                              "else the scene's)")
+    bless_parser.add_argument("--denoise", action=argparse.BooleanOptionalAction, default=None,
+                              help="denoise the frames (default: the set's, else the scene's render.denoise)")
     bless_parser.set_defaults(run=command_reference_bless)
     check_parser.add_argument("--json", action="store_true")
     check_parser.add_argument("-o", "--output", metavar="DIR", help="heat maps and reference | test | error pictures")

@@ -41,6 +41,28 @@ class PreviewError(CrackleError):
     """Frames cannot be previewed (no frames, a missing layer, an output crackle cannot write)."""
 
 
+#: Exposure in stops a preview takes: 2**64 already turns the dimmest half-float white.
+MAX_EXPOSURE = 64.0
+#: Movie frame rates a preview writes (GIF stores delays in hundredths of a second; players take
+#: H.264 up to a few hundred).
+MIN_FPS, MAX_FPS = 0.1, 240.0
+#: Most columns of a contact sheet.
+MAX_COLUMNS = 256
+
+
+def settings_problems(settings: PreviewSettings) -> list[str]:
+    """Why ``settings`` cannot be honoured, each naming its option (empty when they can)."""
+    problems = []
+    if not (math.isfinite(settings.exposure) and abs(settings.exposure) <= MAX_EXPOSURE):
+        problems.append(f"--exposure {settings.exposure:g}: give a number of stops from -{MAX_EXPOSURE:g} to "
+                        f"{MAX_EXPOSURE:g}")
+    if settings.fps is not None and not (math.isfinite(settings.fps) and MIN_FPS <= settings.fps <= MAX_FPS):
+        problems.append(f"--fps {settings.fps:g}: give a frame rate from {MIN_FPS:g} to {MAX_FPS:g}")
+    if settings.columns is not None and not 1 <= settings.columns <= MAX_COLUMNS:
+        problems.append(f"--columns {settings.columns}: give 1 to {MAX_COLUMNS} columns")
+    return problems
+
+
 @dataclass(frozen=True)
 class PreviewSettings:
     """How frames are shown. ``exposure`` in stops; ``columns`` of a contact sheet (None: about square)."""
@@ -203,7 +225,47 @@ def write_movie(path: Path, pictures: Sequence[np.ndarray], fps: float) -> Path:
                     writer.append_data(_even(picture))
             finally:
                 writer.close()
+        check_movie(temporary, len(pictures), path)  # before the rename: a failed movie replaces nothing
     return path
+
+
+def header_fps(header: dict, path: Path) -> float:
+    """The frame rate a frame's header records (24 when it records none).
+
+    Raises:
+        PreviewError: a rate that is not a number from :data:`MIN_FPS` to :data:`MAX_FPS`.
+    """
+    value = header.get("fps", 24.0)
+    try:
+        fps = float(value)
+    except (TypeError, ValueError):
+        fps = math.nan
+    if not (math.isfinite(fps) and MIN_FPS <= fps <= MAX_FPS):
+        raise PreviewError(f"{path}: its header's fps is {str(value)[:40]}, not a frame rate from {MIN_FPS:g} to "
+                           f"{MAX_FPS:g}; give the movie's rate with --fps")
+    return fps
+
+
+def check_movie(path: Path, frames: int, named: Path | None = None) -> None:
+    """Read back the movie just written (at ``path``; ``named``: the output it becomes): a file of
+    no bytes or of no frames is an error, not a success (ffmpeg can exit cleanly having written
+    nothing).
+
+    Raises:
+        PreviewError: the file is empty or holds no frame.
+    """
+    import imageio.v3 as imageio
+
+    size = path.stat().st_size if path.is_file() else 0
+    count = 0
+    if size:
+        try:
+            count = sum(1 for _ in imageio.imiter(path, plugin="FFMPEG" if path.suffix.lower() == ".mp4" else None))
+        except Exception:
+            count = 0
+    if count == 0:
+        raise PreviewError(f"-o {named or path}: the movie came out empty ({size} bytes, no readable frame of {frames}); "
+                           "nothing was kept. Try a .gif, or check the frames and --fps")
 
 
 def preview(source: Path, out: Path, settings: PreviewSettings = PreviewSettings(), sheet: bool = False,
@@ -228,6 +290,9 @@ def preview(source: Path, out: Path, settings: PreviewSettings = PreviewSettings
         raise PreviewError(f"-o {out}: write a .png (a picture or, with --sheet, a contact sheet), a .gif or an .mp4")
     if settings.layer not in PREVIEW_LAYERS:
         raise PreviewError(f"--layer {settings.layer!r}: one of {', '.join(PREVIEW_LAYERS)}")
+    problems = settings_problems(settings)
+    if problems:
+        raise PreviewError(problems)
     listed = frames_of(source)
     if frames is not None:
         listed = [(n, p) for n, p in listed if n is not None and frames[0] <= n <= frames[1]]
@@ -245,7 +310,7 @@ def preview(source: Path, out: Path, settings: PreviewSettings = PreviewSettings
         if depth_range is None and settings.layer == "depth":
             depth_range = depth_range_of(channels)
         if fps is None:
-            fps = float(header.get("fps", 24.0))
+            fps = header_fps(header, path) if kind == "movie" else None
         pictures.append(layer_picture(channels, settings, depth_range, path))
         labels.append(f"frame {number}" if number is not None else path.stem)
         if progress:

@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import difflib
 import math
+import os
 import re
+import stat
 import tomllib
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
@@ -35,6 +37,108 @@ def frame_range_problem(first: int, last: int) -> str | None:
 
 #: Largest input file read as TOML (a scene or template is a few kB; a recipe atlas a few hundred).
 MAX_TOML_BYTES = 64 * 2**20
+#: Largest image a scene may name as a texture or environment (8192 x 8192: 800 MB as float RGB
+#: in the renderer); a header that claims more is refused before anything is allocated.
+MAX_IMAGE_PIXELS = 8192 * 8192
+#: Largest image file read (a compressed 8192 x 8192 float EXR is well under this).
+MAX_IMAGE_BYTES = 2 * 2**30
+
+
+def input_problem(path: Path, most: int, what: str = "file") -> str | None:
+    """Why ``path`` is not an input file crackle may read whole (None when it is): missing, a name
+    the file system cannot hold, not a regular file (a FIFO, a device, a folder: the type is
+    checked, not the size, since ``/dev/zero`` has size 0 and never ends), or over ``most`` bytes."""
+    try:
+        status = os.stat(path)
+    except OSError as error:
+        return f"cannot read the {what}: {error.strerror or error}"
+    if not stat.S_ISREG(status.st_mode):
+        return f"the {what} is not a regular file (a folder, a device or a pipe); give a file"
+    if status.st_size > most:
+        return f"the {what} is {_mib(status.st_size)}, more than crackle reads ({_mib(most)}); is it the right file?"
+    return None
+
+
+def _mib(count: int) -> str:
+    return f"{count / 2**20:,.1f} MiB" if count < 2**30 else f"{count / 2**30:,.1f} GiB"
+
+
+def read_input(path: Path, most: int, what: str = "file") -> bytes:
+    """The bytes of the regular file at ``path``, at most ``most`` of them.
+
+    Opened without blocking (a FIFO does not wait for a writer), checked on the open file (no
+    race with a rename), read with a bound (a file that grows while read is cut at ``most + 1``
+    bytes and refused).
+
+    Raises:
+        ValueError: why it cannot be read, without the path (the caller names the file and field).
+    """
+    problem = input_problem(path, most, what)
+    if problem:
+        raise ValueError(problem)
+    try:
+        handle = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    except OSError as error:
+        raise ValueError(f"cannot read the {what}: {error.strerror or error}") from None
+    try:
+        status = os.fstat(handle)
+        if not stat.S_ISREG(status.st_mode):
+            raise ValueError(f"the {what} is not a regular file (a folder, a device or a pipe); give a file")
+        chunks, total = [], 0
+        while total <= most:
+            chunk = os.read(handle, min(2**24, most + 1 - total))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            total += len(chunk)
+    except OSError as error:
+        raise ValueError(f"cannot read the {what}: {error.strerror or error}") from None
+    finally:
+        os.close(handle)
+    if total > most:
+        raise ValueError(f"the {what} is larger than crackle reads ({_mib(most)}); is it the right file?")
+    return b"".join(chunks)
+
+
+def image_size(path: Path) -> tuple[int, int] | None:
+    """``(width, height)`` an image file's header claims, read from the header alone (PNG, JPEG,
+    EXR, Radiance HDR); None when the header cannot be read."""
+    suffix = Path(path).suffix.lower()
+    try:
+        if suffix == ".exr":
+            import OpenEXR
+
+            with OpenEXR.File(str(path), header_only=True) as image:
+                (x0, y0), (x1, y1) = image.header()["dataWindow"]
+            return int(x1) - int(x0) + 1, int(y1) - int(y0) + 1
+        if suffix == ".hdr":
+            with open(path, "rb") as stream:
+                head = stream.read(65536)
+            match = re.search(rb"\n\s*[-+]Y\s+(\d{1,12})\s+[-+]X\s+(\d{1,12})\s*\n", head)
+            return (int(match.group(2)), int(match.group(1))) if match else None
+        from PIL import Image
+
+        Image.MAX_IMAGE_PIXELS = None  # the size is judged below, by crackle's bound
+        with Image.open(path) as image:  # lazy: reads the header only
+            return image.size
+    except Exception:  # a header the reader cannot parse: the image is unreadable
+        return None
+
+
+def image_problem(path: Path) -> str | None:
+    """Why the image at ``path`` cannot be a texture or environment (None when it can): not a
+    readable regular file, a header that cannot be read, or more than :data:`MAX_IMAGE_PIXELS`."""
+    problem = input_problem(path, MAX_IMAGE_BYTES, "image")
+    if problem:
+        return problem
+    size = image_size(path)
+    if size is None:
+        return "its header cannot be read as an image of its kind; is the file damaged?"
+    width, height = size
+    if width <= 0 or height <= 0 or width * height > MAX_IMAGE_PIXELS:
+        return (f"its header claims {width:,} x {height:,} pixels, more than crackle renders "
+                f"({MAX_IMAGE_PIXELS:,} pixels, e.g. 8192 x 8192); scale the image down")
+    return None
 
 
 def read_toml(path: Path, what: str) -> tuple[str, dict[str, Any]]:
@@ -46,12 +150,9 @@ def read_toml(path: Path, what: str) -> tuple[str, dict[str, Any]]:
     """
     path = Path(path)
     try:
-        if path.stat().st_size > MAX_TOML_BYTES:
-            raise ValueError(f"{path}: the {what} is {path.stat().st_size / 2**20:.0f} MiB, more than a {what} can be "
-                             f"({MAX_TOML_BYTES // 2**20} MiB); is it the right file?")
-        data = path.read_bytes()
-    except OSError as error:
-        raise ValueError(f"{path}: cannot read the {what}: {error.strerror or error}") from None
+        data = read_input(path, MAX_TOML_BYTES, what)
+    except ValueError as error:
+        raise ValueError(f"{path}: {error}") from None
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as error:
@@ -189,13 +290,32 @@ def integer(problems: Problems, where: str, value: Any, minimum: int | None = No
     return None
 
 
+#: Largest magnitude of any number a scene gives without a bound of its own (positions, sizes,
+#: speeds, times): beyond it float32 geometry in the renderer has no precision left, and squares
+#: overflow (1e308 ** 2).
+MAX_MAGNITUDE = 1e9
+#: Smallest positive number a field that must be > 0 takes (denormals like 5e-324 divide to inf).
+MIN_POSITIVE = 1e-9
+
+
 def number(problems: Problems, where: str, value: Any, minimum: float | None = None, maximum: float | None = None,
            above: float | None = None, below: float | None = None) -> float | None:
-    """A finite number; ``minimum``/``maximum`` are inclusive bounds, ``above``/``below`` exclusive."""
+    """A finite number; ``minimum``/``maximum`` are inclusive bounds, ``above``/``below`` exclusive.
+
+    Without an upper bound a number is at most :data:`MAX_MAGNITUDE` in magnitude; one that must
+    be > 0 is at least :data:`MIN_POSITIVE`: every number a user gives is one the code can honour.
+    """
     ok = is_number(value)
     ok = ok and (minimum is None or value >= minimum) and (maximum is None or value <= maximum)
     ok = ok and (above is None or value > above) and (below is None or value < below)
     if ok:
+        if abs(value) > MAX_MAGNITUDE and maximum is None and below is None:
+            problems.add(where, f"must be a finite number of magnitude at most {MAX_MAGNITUDE:g}, got {shown(value)}")
+            return None
+        if above == 0 and (minimum is None or minimum < MIN_POSITIVE) and value < MIN_POSITIVE:
+            problems.add(where, f"must be at least {MIN_POSITIVE:g} (a smaller number cannot be computed with), "
+                                f"got {shown(value)}")
+            return None
         return float(value)
     parts = []
     if above is not None:
@@ -249,25 +369,26 @@ def choice(problems: Problems, where: str, value: Any, choices: Iterable[str], w
 
 def vector(problems: Problems, where: str, value: Any, size: int = 3, nonzero: bool = False) -> tuple[float, ...] | None:
     """``size`` finite numbers (a non-zero vector when ``nonzero``)."""
-    if isinstance(value, list) and len(value) == size and all(is_number(v) for v in value):
-        if nonzero and math.sqrt(sum(float(v) ** 2 for v in value)) < 1e-12:
+    if isinstance(value, list) and len(value) == size and all(is_number(v) and abs(v) <= MAX_MAGNITUDE for v in value):
+        # hypot: no overflow or underflow on the way (1e308 squared is inf, 1e-200 squared is 0).
+        if nonzero and math.hypot(*(float(v) for v in value)) < 1e-12:
             problems.add(where, f"must not be the zero vector, got {shown(value)}")
             return None
         return tuple(float(v) for v in value)
-    problems.add(where, f"must be a list of {size} finite numbers, got {shown(value)}")
+    problems.add(where, f"must be a list of {size} finite numbers of magnitude at most {MAX_MAGNITUDE:g}, got {shown(value)}")
     return None
 
 
 def colour(problems: Problems, where: str, value: Any, maximum: float | None = None) -> tuple[float, float, float] | None:
     """A colour: one number >= 0 (grey) or three ``[r, g, b]`` (at most ``maximum`` when given)."""
     def ok(v: Any) -> bool:
-        return is_number(v) and v >= 0 and (maximum is None or v <= maximum)
+        return is_number(v) and v >= 0 and v <= (MAX_MAGNITUDE if maximum is None else maximum)
 
     if ok(value):
         return (float(value),) * 3
     if isinstance(value, list) and len(value) == 3 and all(ok(v) for v in value):
         return tuple(float(v) for v in value)
-    limit = f" in 0..{maximum:g}" if maximum is not None else " >= 0"
+    limit = f" in 0..{maximum:g}" if maximum is not None else f" in 0..{MAX_MAGNITUDE:g}"
     problems.add(where, f"must be a number{limit} or three of them [r, g, b], got {shown(value)}")
     return None
 

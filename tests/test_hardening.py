@@ -158,8 +158,8 @@ def test_a_full_disk_stops_a_sequence_at_the_frame(monkeypatch: pytest.MonkeyPat
     submitted = 0
     with pytest.raises(OutputError, match="0002.exr: cannot write: No space left on device"):
         for frame in range(1, 10):
-            writer.submit(tmp_path / f"f.{frame:04d}.exr", {"beauty": np.zeros((1, 1, 4))}, {})
+            writer.submit(frame, tmp_path / f"f.{frame:04d}.exr", {"beauty": np.zeros((1, 1, 4))}, {})
             submitted += 1
     assert submitted <= 3  # stopped within a frame of the failure, not after all nine
-    with pytest.raises(OutputError):
-        writer.close()
+    writer.close()  # the failure was raised once; the writes queued after it finish
+    assert writer.written[0] == 1 and 2 not in writer.written

@@ -69,7 +69,8 @@ def test_bless_then_check_and_another_crack_fails(tmp_path: Path, capsys: pytest
                     *atlas]) == 0
     folder = tmp_path / "scene" / "references" / "tiny_ice"
     provenance = json.loads((folder / "provenance.json").read_text())
-    assert provenance["settings"] == {"frames": [2, 3], "resolution": [40, 24], "spp": 16, "denoise": None}
+    assert provenance["settings"] == {"frames": [2, 3], "resolution": [40, 24], "spp": 16, "denoise": False,
+                                      "variant": provenance["recorded"]["variant"], "seed": 5}
     assert provenance["recorded"]["spp"] == 16 and provenance["software"]["mitsuba"] == "3.9.1"
     assert sorted(p.name for p in folder.glob("*.exr")) == ["tiny_ice.0002.exr", "tiny_ice.0003.exr"]
     from pipeline.render.exr import read_exr

@@ -138,7 +138,7 @@ def test_an_unwritable_cache_warns_once_and_the_work_goes_on(tmp_path: Path) -> 
     cache = StageCache(blocker, warn=warnings.append)
     assert cache.get_or_compute("stage", "ef" * 32, lambda: 7) == 7
     assert cache.get_or_compute("stage", "ef" * 33, lambda: 8) == 8
-    assert len(warnings) == 1 and "cannot write the cache entry" in warnings[0] and not cache.enabled
+    assert len(warnings) == 1 and "is a file, not a folder" in warnings[0] and not cache.enabled
 
 
 @pytest.mark.parametrize("limit", [0, 3000, 10**9])

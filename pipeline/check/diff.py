@@ -101,6 +101,9 @@ class Thresholds:
             if not (np.isfinite(number) and number >= 0) or (name == "noise.alpha" and not 0 < number < 1):
                 raise DiffError(f"--threshold {text!r}: the value must be a number >= 0"
                                 + (" and < 1, e.g. noise.alpha=0.0001" if name == "noise.alpha" else f", e.g. {name}=0.05"))
+            if name == "noise.floor" and number < 1e-12:
+                # A pixel without noise is judged by its difference over the floor: 0 would divide by 0.
+                raise DiffError(f"--threshold {text!r}: noise.floor must be > 0 (at least 1e-12), e.g. noise.floor=1e-5")
             values[self.NAMES[name]] = number
         return dataclasses.replace(self, **values)
 
@@ -137,10 +140,27 @@ class DiffReport:
         return all(frame.passed for frame in self.frames)
 
     def as_dict(self) -> dict[str, Any]:
+        """The report as plain JSON types: every non-finite number is None (``json.dumps`` of it never
+        writes the NaN literal that JSON lacks)."""
         compared = [f for f in self.frames if f.missing is None]
-        return {"passed": self.passed, "frames": len(self.frames), "failed": sum(not f.passed for f in self.frames),
+        return json_safe({"passed": self.passed, "frames": len(self.frames), "failed": sum(not f.passed for f in self.frames),
                 "frames_per_second": round(len(compared) / self.seconds, 3) if self.seconds > 0 else None,
-                "thresholds": dataclasses.asdict(self.thresholds), "results": [f.as_dict() for f in self.frames]}
+                "thresholds": dataclasses.asdict(self.thresholds), "results": [f.as_dict() for f in self.frames]})
+
+
+def json_safe(value: Any) -> Any:
+    """``value`` with numpy scalars as Python numbers and NaN or infinite floats as None."""
+    if isinstance(value, dict):
+        return {str(key): json_safe(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(item) for item in value]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if np.isfinite(value) else None
+    return value
 
 
 def _channels(path: Path) -> tuple[dict[str, np.ndarray], dict]:
@@ -148,6 +168,60 @@ def _channels(path: Path) -> tuple[dict[str, np.ndarray], dict]:
         return read_exr(path)
     except Exception as error:  # OpenEXR raises plain exceptions for unreadable files
         raise DiffError(f"{path}: cannot read it as an EXR frame ({error}); give crackle render output") from None
+
+
+def finite_channels(reference: dict[str, np.ndarray], test: dict[str, np.ndarray],
+                    ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], dict[str, dict[str, int]]]:
+    """Both frames' channels with every NaN or infinite value as 0 (and every negative variance
+    as 0), and what was found, by channel.
+
+    Comparisons with NaN are false: without this, one NaN pixel made a FLIP, an MSE or the noise
+    test's maximum pass a frame that differs everywhere. The counts (only channels with something
+    to report) are ``reference`` and ``test`` (values that are not finite, or negative variances)
+    and ``mismatched`` (pixels where one side is a number and the other is not, or the two are
+    different kinds of non-number): each of those is a difference.
+    """
+    clean_reference, clean_test = dict(reference), dict(test)
+    report: dict[str, dict[str, int]] = {}
+    for name in sorted(set(reference) | set(test)):
+        masks = []
+        for channels, clean in ((reference, clean_reference), (test, clean_test)):
+            if name not in channels:
+                masks.append(None)
+                continue
+            values = np.asarray(channels[name])
+            bad = ~np.isfinite(values)
+            if name.startswith("variance."):
+                bad |= values < 0
+            if bad.any():
+                clean[name] = np.where(bad, 0, values).astype(values.dtype)
+            masks.append(bad)
+        counts = {side: int(mask.sum()) for side, mask in zip(("reference", "test"), masks) if mask is not None and mask.any()}
+        if masks[0] is not None and masks[1] is not None and masks[0].shape == masks[1].shape and counts:
+            kind = [np.where(np.isnan(np.asarray(c[name], dtype=np.float64)), 1, np.sign(np.asarray(c[name], dtype=np.float64)) + 2)
+                    for c in (reference, test)]
+            mismatched = (masks[0] != masks[1]) | (masks[0] & masks[1] & (kind[0] != kind[1]))
+            if mismatched.any():
+                counts["mismatched"] = int(mismatched.sum())
+        if counts:
+            report[name] = counts
+    return clean_reference, clean_test, report
+
+
+def invalid_failures(invalid: dict[str, dict[str, int]], reference_path: Path, test_path: Path) -> list[str]:
+    """The failures :func:`finite_channels`' counts make: a value that is a number on one side and
+    not on the other, and any damaged variance (its noise estimate cannot be trusted)."""
+    failures = []
+    for name, counts in invalid.items():
+        if name.startswith("variance."):
+            for side, path in (("reference", reference_path), ("test", test_path)):
+                if counts.get(side):
+                    failures.append(f"{name}: {counts[side]} value(s) of {path.name} are negative, NaN or infinite: its "
+                                    "noise estimate is damaged (render or bless it again)")
+        elif counts.get("mismatched"):
+            failures.append(f"{name}: {counts['mismatched']} pixel(s) are NaN or infinite on one side and not on the other "
+                            f"(test {counts.get('test', 0)}, reference {counts.get('reference', 0)} non-finite)")
+    return failures
 
 
 def _layer(channels: dict[str, np.ndarray], names: tuple[str, ...]) -> np.ndarray | None:
@@ -309,6 +383,7 @@ def _noise_test(t: np.ndarray, var_t: np.ndarray, alpha: float, count: int, chan
     significance = np.zeros((h, w), dtype=np.float32)
     tests = 0
     for statistic, block, score, z, limit in noise_tests(t, var_t, alpha, count):
+        score = np.nan_to_num(score, nan=np.inf)  # a statistic that is not a number fails, never passes unseen
         tests += score.size
         y, x, c = np.unravel_index(int(np.argmax(score)), score.shape)
         if worst is None or score[y, x, c] > worst.score:
@@ -357,6 +432,7 @@ def compare_frames(reference_path: Path, test_path: Path, thresholds: Thresholds
         DiffError: a file cannot be read, the sizes differ, or the test lacks a layer the reference has.
     """
     (reference, reference_header), (test, test_header) = _channels(reference_path), _channels(test_path)
+    reference, test, invalid = finite_channels(reference, test)
     ref_rgb, test_rgb = _layer(reference, ("R", "G", "B")), _layer(test, ("R", "G", "B"))
     for path, rgb in ((reference_path, ref_rgb), (test_path, test_rgb)):
         if rgb is None:
@@ -369,6 +445,9 @@ def compare_frames(reference_path: Path, test_path: Path, thresholds: Thresholds
     metrics: dict[str, dict[str, float]] = {}
     failures: list[str] = []
     judged: list[str] = []  # absolute-mode failures, judged only in that mode
+    if invalid:
+        metrics["invalid"] = {name: dict(counts) for name, counts in invalid.items()}
+        failures += invalid_failures(invalid, reference_path, test_path)
 
     flip, error_map = flip_map(ref_rgb, test_rgb)
     rel_mse = float(np.mean((test_rgb - ref_rgb) ** 2 / (ref_rgb ** 2 + 0.01)))
@@ -407,7 +486,7 @@ def compare_frames(reference_path: Path, test_path: Path, thresholds: Thresholds
             judged.append(f"crack.mad {mad:.4f} > {thresholds.crack_mad}")
     pictures = {"reference": ref_rgb, "test": test_rgb, "error": error_map}
     if not noise_mode:
-        return FrameDiff(test_path.name, frame, metrics, tuple(judged), mode="absolute"), pictures
+        return FrameDiff(test_path.name, frame, metrics, tuple(failures + judged), mode="absolute"), pictures
 
     # The noise test: on the raw render (what the denoiser was given), and the data layers.
     dofs = [max(float(header.get("spp", 2)) - 1.0, 1.0) for header in (reference_header, test_header)]
@@ -445,11 +524,20 @@ def compare_frames(reference_path: Path, test_path: Path, thresholds: Thresholds
 
 
 def frame_files(folder: Path) -> dict[int | str, Path]:
-    """The EXR files of a folder by frame number (by name when a file has no number)."""
+    """The EXR files of a folder by frame number (by name when a file has no number).
+
+    Raises:
+        DiffError: two files carry one frame number (``shot.1.exr`` and ``shot.0001.exr``): which
+            one is the frame is not for crackle to guess.
+    """
     files: dict[int | str, Path] = {}
     for path in sorted(Path(folder).glob("*.exr")):
         match = FRAME_NUMBER.search(path.name)
-        files[int(match.group(1)) if match else path.name] = path
+        key: int | str = int(match.group(1)) if match else path.name
+        if key in files:
+            raise DiffError(f"{folder}: {files[key].name} and {path.name} are both frame {key}; keep one of them "
+                            "(move the other out of the folder)")
+        files[key] = path
     return files
 
 

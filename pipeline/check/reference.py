@@ -9,6 +9,13 @@ compares them with :func:`pipeline.check.diff.diff`.
 
 Default folder: ``<scene folder>/references/<scene name>/`` (the shipped scenes' sets are in the
 repository, small: a few frames at a reduced size).
+
+A set is written whole or not at all: ``bless`` renders into a staging folder beside the set and
+swaps it in (:func:`pipeline.atomic.replacing_folder`), so a killed bless leaves the old set as it
+was and a set never mixes frames of two blessings. Its provenance records each frame's render key
+and SHA-256, and the settings resolved to numbers (frames, resolution, spp, denoiser, variant,
+seed); ``check`` refuses a set whose frames disagree with it, and the bless command it prints
+reproduces those settings.
 """
 
 from __future__ import annotations
@@ -23,8 +30,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import OpenEXR
+
 from pipeline import __version__
-from pipeline.atomic import write_atomically
+from pipeline.atomic import PREFIX, replacing_folder, write_atomically
 from pipeline.check.diff import DiffReport, Thresholds, diff
 from pipeline.crack.atlas import Atlas
 from pipeline.errors import CrackleError
@@ -32,7 +41,7 @@ from pipeline.render.exr import read_exr
 from pipeline.scene.model import Scene
 from pipeline.stages.cache import StageCache
 from pipeline.stages.graph import GEOMETRY_LIBRARIES, RENDER_LIBRARIES, SceneGraph, library_versions
-from pipeline.stages.sequence import render_key_settings, render_sequence
+from pipeline.stages.sequence import output_path, render_key_settings, render_sequence
 
 PROVENANCE = "provenance.json"
 FORMAT = "crackle.reference"
@@ -50,43 +59,134 @@ class ReferenceSettings:
     resolution: tuple[int, int] | None = None
     spp: int | None = None
     denoise: bool | None = None
+    variant: str | None = None
+    seed: int | None = None
+
+    def resolved(self, scene: Scene) -> ReferenceSettings:
+        """Every setting as a value: the scene's where this one has None (the variant stays as given)."""
+        return dataclasses.replace(self, resolution=tuple(self.resolution or scene.render.resolution),
+                                   spp=int(self.spp or scene.render.spp),
+                                   denoise=scene.render.denoise if self.denoise is None else bool(self.denoise),
+                                   seed=scene.seed if self.seed is None else int(self.seed))
+
+    def or_else(self, other: ReferenceSettings) -> ReferenceSettings:
+        """These settings, with ``other``'s where these have None (frames always these)."""
+        return ReferenceSettings(self.frames, self.resolution or other.resolution, self.spp or other.spp,
+                                 other.denoise if self.denoise is None else self.denoise,
+                                 self.variant or other.variant, other.seed if self.seed is None else self.seed)
 
 
 def default_reference_folder(scene: Scene) -> Path:
     return Path(scene.path).parent / "references" / scene.name
 
 
-def bless_command(scene: Scene, folder: Path) -> str:
-    return f"crackle reference bless {scene.path} --reference {folder}"
+def bless_command(scene: Scene, folder: Path, settings: ReferenceSettings | None = None) -> str:
+    """The command that blesses ``folder`` again with ``settings`` (the set's own, from its
+    provenance): the same frames, size, samples, variant and seed, not the scene's defaults."""
+    command = f"crackle reference bless {scene.path} --reference {folder}"
+    if settings is None:
+        return command
+    first, last = settings.frames
+    command += f" --frames {first}-{last}"
+    if settings.resolution:
+        command += f" --resolution {settings.resolution[0]}x{settings.resolution[1]}"
+    if settings.spp:
+        command += f" --spp {settings.spp}"
+    if settings.variant:
+        command += f" --variant {settings.variant}"
+    if settings.seed is not None:
+        command += f" --seed {settings.seed}"
+    if settings.denoise is not None and settings.denoise != scene.render.denoise:
+        command += " --denoise" if settings.denoise else " --no-denoise"
+    return command
+
+
+def _file_digest(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def bless(scene: Scene, folder: Path, settings: ReferenceSettings, variant: str, atlas: Atlas,
           cache: StageCache | None = None) -> dict[str, Any]:
-    """Render ``settings.frames`` of ``scene`` into ``folder`` and write its provenance; returns it."""
+    """Render ``settings.frames`` of ``scene`` into a new set and swap it in for ``folder``'s
+    whole (files of the old set that are not frames, a README, are carried over); returns its
+    provenance. A failure or a kill leaves the old set as it was.
+
+    Raises:
+        OutputError: the set cannot be written.
+    """
     folder = Path(folder)
-    summary = render_sequence(scene, settings.frames, folder, variant, settings.resolution, settings.spp, atlas,
-                              denoise_frames=settings.denoise, cache=cache, force=True, variance=True)
-    graph = SceneGraph(scene, atlas, StageCache(None))
-    denoised = scene.render.denoise if settings.denoise is None else settings.denoise
-    key_settings = render_key_settings(variant, settings.resolution, settings.spp, denoised, variance=True)
-    inputs = {f"objects[{index}]": {"mesh": graph.mesh_key(index),
-                                    "cracks": [graph.mapping_key(index, k) for k in range(len(spec.cracks))]}
-              for index, spec in enumerate(scene.objects)}
-    _, header = read_exr(summary.paths[0])
-    provenance = {
-        "format": FORMAT, "version": 1, "scene": scene.name,
-        "scene_file_sha256": hashlib.sha256(Path(scene.path).read_bytes()).hexdigest(),
-        "inputs": inputs, "render_keys": {str(n): graph.render_key(n, key_settings)
-                                          for n in range(settings.frames[0], settings.frames[1] + 1)},
-        "settings": {"frames": list(settings.frames), "resolution": list(settings.resolution) if settings.resolution else None,
-                     "spp": settings.spp, "denoise": settings.denoise},
-        "recorded": {key: header.get(key) for key in ("variant", "sampler", "spp", "renderer", "denoiser", "integrator",
-                                                       "variance")},
-        "software": {"crackle": __version__, **library_versions(GEOMETRY_LIBRARIES + RENDER_LIBRARIES)},
-        "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-    }
-    write_atomically(folder / PROVENANCE, json.dumps(provenance, indent=1, sort_keys=True) + "\n")
+    settings = dataclasses.replace(settings.resolved(scene), variant=variant)
+    rendered_scene = dataclasses.replace(scene, seed=settings.seed)
+    with replacing_folder(folder) as staging:
+        summary = render_sequence(rendered_scene, settings.frames, staging, variant, settings.resolution, settings.spp,
+                                  atlas, denoise_frames=settings.denoise, cache=cache, force=True, variance=True)
+        if folder.is_dir():
+            for kept in folder.iterdir():
+                if kept.name == PROVENANCE or kept.suffix.lower() == ".exr" or kept.name.startswith(PREFIX):
+                    continue
+                if kept.is_dir():
+                    shutil.copytree(kept, staging / kept.name, symlinks=True)
+                else:
+                    shutil.copy2(kept, staging / kept.name, follow_symlinks=False)
+        graph = SceneGraph(rendered_scene, atlas, StageCache(None))
+        key_settings = render_key_settings(variant, settings.resolution, settings.spp, settings.denoise, variance=True)
+        inputs = {f"objects[{index}]": {"mesh": graph.mesh_key(index),
+                                        "cracks": [graph.mapping_key(index, k) for k in range(len(spec.cracks))]}
+                  for index, spec in enumerate(scene.objects)}
+        _, header = read_exr(summary.paths[0])
+        numbers = range(settings.frames[0], settings.frames[1] + 1)
+        provenance = {
+            "format": FORMAT, "version": 2, "scene": scene.name,
+            "scene_file_sha256": hashlib.sha256(Path(scene.path).read_bytes()).hexdigest(),
+            "inputs": inputs, "render_keys": {str(n): graph.render_key(n, key_settings) for n in numbers},
+            "frames_sha256": {str(n): _file_digest(output_path(rendered_scene, staging, n)) for n in numbers},
+            "settings": {"frames": list(settings.frames), "resolution": list(settings.resolution), "spp": settings.spp,
+                         "denoise": settings.denoise, "variant": variant, "seed": settings.seed},
+            "recorded": {key: header.get(key) for key in ("variant", "sampler", "spp", "renderer", "denoiser",
+                                                           "integrator", "variance")},
+            "software": {"crackle": __version__, **library_versions(GEOMETRY_LIBRARIES + RENDER_LIBRARIES)},
+            "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        }
+        write_atomically(staging / PROVENANCE, json.dumps(provenance, indent=1, sort_keys=True) + "\n")
     return provenance
+
+
+def verify_set(scene: Scene, folder: Path, provenance: dict[str, Any], frames: tuple[int, int]) -> None:
+    """Check that the set's frames are the ones its provenance records: every frame there, each
+    with its recorded render key and (sets of version 2) its SHA-256, and no frame besides.
+
+    Raises:
+        ReferenceError: naming the first frame that disagrees, with the bless command.
+    """
+    from pipeline.check.diff import frame_files
+
+    again = bless_command(scene, Path(folder), settings_of(provenance))
+    keys, digests = provenance.get("render_keys", {}), provenance.get("frames_sha256", {})
+    first, last = (int(n) for n in provenance["settings"]["frames"])
+    try:
+        files = frame_files(Path(folder))
+    except CrackleError as error:
+        raise ReferenceError([f"{p}; bless the set again with: {again}" for p in error.problems]) from None
+    for number, path in files.items():
+        if not (isinstance(number, int) and first <= number <= last):
+            raise ReferenceError(f"{path}: frame {number} is not one of the set's frames {first}-{last} "
+                                 f"({PROVENANCE}); remove it, or bless the set again with: {again}")
+    for number in range(frames[0], frames[1] + 1):
+        path = files.get(number)
+        if path is None:
+            raise ReferenceError(f"{folder}: frame {number} of the set is missing; bless the set again with: {again}")
+        digest = digests.get(str(number))
+        if digest is not None and _file_digest(path) != digest:
+            raise ReferenceError(f"{path}: frame {number} is not the frame {PROVENANCE} records (its SHA-256 differs: "
+                                 f"damaged, or copied from another set); bless the set again with: {again}")
+        try:
+            with OpenEXR.File(str(path), header_only=True) as image:
+                recorded = image.header().get("renderKey")
+        except Exception:
+            recorded = None
+        if keys.get(str(number)) is not None and recorded != keys[str(number)]:
+            raise ReferenceError(f"{path}: frame {number} was rendered with other settings than {PROVENANCE} records "
+                                 f"(its render key differs): the set mixes blessings; bless it again with: {again}")
 
 
 def read_provenance(scene: Scene, folder: Path) -> dict[str, Any]:
@@ -112,9 +212,11 @@ def read_provenance(scene: Scene, folder: Path) -> dict[str, Any]:
 
 
 def settings_of(provenance: dict[str, Any]) -> ReferenceSettings:
+    """The settings a set was blessed with (a set of version 1 records no variant or seed)."""
     settings = provenance["settings"]
     return ReferenceSettings(tuple(settings["frames"]), tuple(settings["resolution"]) if settings["resolution"] else None,
-                             settings["spp"], settings["denoise"])
+                             settings["spp"], settings["denoise"],
+                             settings.get("variant") or provenance.get("recorded", {}).get("variant"), settings.get("seed"))
 
 
 def check(scene: Scene, folder: Path, variant: str, atlas: Atlas, cache: StageCache | None = None,
@@ -143,6 +245,7 @@ def check(scene: Scene, folder: Path, variant: str, atlas: Atlas, cache: StageCa
         if not (first <= frames[0] <= frames[1] <= last):
             raise ReferenceError(f"--frames {frames[0]}-{frames[1]}: the set in {folder} holds frames {first}-{last} only")
         settings = dataclasses.replace(settings, frames=tuple(frames))
+    verify_set(scene, folder, provenance, settings.frames)
     with tempfile.TemporaryDirectory(prefix="crackle-check-") as scratch:
         out = Path(render_to) if render_to else Path(scratch)
         render_sequence(scene, settings.frames, out, variant, settings.resolution, settings.spp, atlas,
@@ -150,7 +253,7 @@ def check(scene: Scene, folder: Path, variant: str, atlas: Atlas, cache: StageCa
         context = {"scene": str(scene.path), "reference": f"{folder} (blessed {provenance.get('date')} with "
                    f"{provenance['recorded'].get('variant')}, {provenance['recorded'].get('spp')} spp)",
                    "this render": f"{variant}, seed {scene.seed}",
-                   "if the change is intended, bless it again": bless_command(scene, Path(folder))}
+                   "if the change is intended, bless it again": bless_command(scene, Path(folder), settings_of(provenance))}
         report = diff(Path(folder), out, thresholds, pictures_to, only=range(settings.frames[0], settings.frames[1] + 1),
                       report_to=report_to, report_context=context,
                       report_title=f"crackle reference check: {scene.name} against {folder}")
@@ -182,5 +285,5 @@ def assert_matches_reference(scene_path: Path | str, folder: Path | str | None =
     if not report.passed:
         raise AssertionError(f"{scene.name} differs from its reference in {folder}/:\n{report_table(report)}\n"
                              f"report: {pictures / 'index.html'} (pictures: reference | test | error in {pictures}/)\n"
-                             f"if the change is intended: {bless_command(scene, folder)}")
+                             f"if the change is intended: {bless_command(scene, folder, settings_of(read_provenance(scene, folder)))}")
     return report

@@ -10,6 +10,8 @@ walls), OBJ two groups (``surface`` and ``crack``), glTF two meshes of those nam
 from __future__ import annotations
 
 import io
+import os
+import re
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,11 +20,21 @@ import numpy as np
 
 from pipeline.atomic import writable_problem, write_atomically
 from pipeline.errors import MeshError
+from pipeline.validation import read_input
 from pipeline.geometry.surface import SurfaceMesh, signed_volume
 from pipeline.geometry.weld import WELD_TOLERANCE, collapsed_faces, weld_labels
 
 READ_SUFFIXES = (".off", ".ply", ".obj", ".stl", ".glb", ".gltf")
 WRITE_SUFFIXES = (".ply", ".obj", ".glb")
+#: Largest mesh file read, and largest side file (an OBJ's materials, a glTF's buffers): a
+#: 10-million-triangle binary PLY is 200 MiB. A bound on what a path naming a device, a sparse
+#: file or a hostile header can make crackle read.
+MAX_MESH_BYTES = 2**30
+#: Text formats crackle decodes itself (UTF-8, else Latin-1, which every byte is): trimesh would
+#: reach for the optional charset_normalizer on anything but UTF-8.
+TEXT_SUFFIXES = (".off", ".obj")
+#: Fewest bytes a vertex and a face take in a text OFF file (``0 0 0\n``, ``3 0 0 0\n``).
+OFF_VERTEX_BYTES, OFF_FACE_BYTES = 6, 8
 
 
 @dataclass(frozen=True)
@@ -216,7 +228,141 @@ def mis_wound_faces(faces: np.ndarray) -> np.ndarray:
     return np.array(sorted(wrong), dtype=np.int64)
 
 
-def read_triangle_off(path: Path) -> tuple[np.ndarray, np.ndarray] | None:
+def claimed_size_problem(data: bytes, suffix: str) -> str | None:
+    """Why a mesh file's header claims more than the file holds (None when it does not): checked
+    before any reader allocates what a header says (an OFF header of two billion vertices made
+    trimesh allocate 44.7 GiB). OFF: the fewest bytes its vertices and faces take as text; PLY:
+    each element's fewest bytes (binary: its fixed properties' sizes; text: two bytes a value)."""
+    if suffix == ".off":
+        tokens = re.sub(rb"#[^\n]*", b" ", data[:4096]).split()
+        if tokens and tokens[0].upper().endswith(b"OFF") and len(tokens) >= 3:
+            head = tokens[1:3]
+            try:
+                vertices, faces = (int(t) for t in head)
+            except ValueError:
+                return None  # the reader says what is wrong
+            if vertices < 0 or faces < 0:
+                return f"its header claims {vertices} vertices and {faces} faces; counts cannot be negative"
+            if vertices * OFF_VERTEX_BYTES + faces * OFF_FACE_BYTES > len(data):
+                return (f"its header claims {vertices:,} vertices and {faces:,} faces, more than its {len(data):,} bytes "
+                        "can hold: the file is truncated or its header is wrong")
+        return None
+    if suffix == ".ply" and data.startswith(b"ply"):
+        end = data.find(b"end_header", 0, 1 << 20)
+        if end < 0:
+            return None
+        sizes = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2, "int16": 2, "uint16": 2,
+                 "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4, "double": 8, "float64": 8}
+        binary, elements = True, []
+        for line in data[:end].decode("latin-1").splitlines():
+            words = line.split()
+            if words[:1] == ["format"] and len(words) > 1:
+                binary = words[1] != "ascii"
+            elif words[:1] == ["element"] and len(words) == 3 and words[2].isdigit():
+                elements.append([words[1], int(words[2]), 0])
+            elif words[:1] == ["property"] and elements and len(words) >= 3:
+                # A list takes its count at least; a plain property its size (text: a digit and a space).
+                size = sizes.get(words[2], 1) if words[1] == "list" else sizes.get(words[1], 1)
+                elements[-1][2] += size if binary else 2
+        least = sum(count * max(row, 1) for _, count, row in elements)
+        if least > len(data) - end:
+            claims = ", ".join(f"{count:,} of element {name!r}" for name, count, _ in elements)
+            return (f"its header claims {claims}, more than its {len(data):,} bytes can hold: the file is truncated or "
+                    "its header is wrong")
+    return None
+
+
+def decoded_text(data: bytes) -> str:
+    """A text mesh file's characters: UTF-8, else Latin-1 (a comment in another encoding must not
+    stop a mesh from loading; the numbers are ASCII in every one)."""
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError:
+        return data.decode("latin-1")
+
+
+def _bounded_resolver(folder: Path):
+    """A trimesh resolver for an OBJ's materials and a glTF's buffers that reads only regular files,
+    each at most :data:`MAX_MESH_BYTES` (a side file named ``/dev/zero`` would never end)."""
+    from trimesh.resolvers import FilePathResolver
+
+    class BoundedResolver(FilePathResolver):
+        def get(self, name: str) -> bytes:
+            path = Path(self.parent) / str(name).strip()
+            try:
+                return read_input(path, MAX_MESH_BYTES, f"file {name!r} the mesh names")
+            except ValueError as error:
+                raise MeshError(str(error)) from None
+
+    return BoundedResolver(str(folder))
+
+
+def weld_soup(vertices: np.ndarray, faces: np.ndarray, tolerance: float) -> tuple[np.ndarray, np.ndarray]:
+    """Corners within ``tolerance`` merged into one vertex (an STL stores every triangle's corners
+    apart, as every STL reader welds before it looks at the topology): ``vertices (n', 3)``,
+    ``faces (m, 3)``; faces that collapse are dropped."""
+    labels = weld_labels(vertices, tolerance)
+    if labels is None:
+        return vertices, faces
+    _, first = np.unique(labels, return_index=True)
+    _, compact = np.unique(labels, return_inverse=True)
+    welded = compact[faces]
+    keep = ~collapsed_faces(welded)
+    return vertices[first], welded[keep]
+
+
+def shell_problems(mesh: SurfaceMesh) -> list[str]:
+    """Why a closed, consistently wound mesh of several shells is not one solid (empty when it is):
+    two shells that cross each other, a shell inside another wound the same way (it counts twice),
+    or a shell wound inside out on its own. A cavity, a shell inside another wound inward, is a
+    valid solid (a hollow object). The test: the winding number of the whole mesh is 0 or 1 just
+    outside and just inside every shell, and no two shells' triangles cross."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from pipeline.geometry.solid_check import crossing_pairs, winding_numbers
+
+    faces = mesh.faces
+    n = len(mesh.vertices)
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]]])
+    graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
+    count, vertex_shell = connected_components(graph, directed=False)
+    face_shell = vertex_shell[faces[:, 0]]
+    if len(np.unique(face_shell)) < 2:
+        return []
+    _, face_shell = np.unique(face_shell, return_inverse=True)
+    shells = int(face_shell.max()) + 1
+    sizes = np.bincount(face_shell)
+    problems = []
+    report = crossing_pairs(mesh.vertices, faces, face_shell)
+    for a, b in report.overlapping_parts()[:5]:
+        problems.append(f"shells {a} and {b} (of {shells}; {sizes[a]:,} and {sizes[b]:,} faces) cross each other: the mesh "
+                        "is not one solid, and a carve of it would be wrong; unite them (a Boolean union in your modeller) "
+                        "or keep one")
+    corners = mesh.vertices[faces]
+    normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    areas = np.linalg.norm(normals, axis=1)
+    probes, owners = [], []
+    for shell in range(shells):
+        members = np.nonzero(face_shell == shell)[0]
+        face = members[np.argmax(areas[members])]
+        centre = corners[face].mean(axis=0)
+        step = 1e-6 * mesh.scale * normals[face] / max(areas[face], 1e-300)
+        probes += [centre + step, centre - step]
+        owners.append(shell)
+    winding = np.rint(winding_numbers(mesh.vertices, faces, np.array(probes))).astype(int).reshape(-1, 2)
+    for shell, (outside, inside) in zip(owners, winding):
+        if inside - outside == -1:
+            problems.append(f"shell {shell} (of {shells}; {sizes[shell]:,} faces) is wound inside out, and lies inside no "
+                            "shell that would make it a cavity; turn its faces the right way")
+        elif not (0 <= outside <= 1 and 0 <= inside <= 1):
+            problems.append(f"shell {shell} (of {shells}; {sizes[shell]:,} faces) lies inside another shell wound the same "
+                            "way, so the space inside it counts twice: wind it inward to make it a cavity (a hollow "
+                            "object), or remove it")
+    return problems
+
+
+def read_triangle_off(path: Path, raw: bytes | None = None) -> tuple[np.ndarray, np.ndarray] | None:
     """A plain triangle OFF file read with numpy alone: ``vertices (n, 3)``, ``faces (m, 3)``.
 
     Returns None for anything else (polygons, colours, comments inside the data, a malformed
@@ -224,10 +370,11 @@ def read_triangle_off(path: Path) -> tuple[np.ndarray, np.ndarray] | None:
     splits every line in Python: 0.85 s of a 0.96 s bunny load (75k faces); numpy's C text
     parser (``loadtxt``) takes 0.05 s, half of splitting the text in Python and converting tokens.
     """
-    try:
-        raw = path.read_bytes()
-    except OSError:
-        return None
+    if raw is None:
+        try:
+            raw = read_input(path, MAX_MESH_BYTES, "mesh")
+        except ValueError:
+            return None
     lines = raw.split(b"\n", 2)
     if not raw.isascii() or len(lines) < 3 or lines[0].strip() != b"OFF" or b"#" in raw:
         return None
@@ -259,22 +406,41 @@ def load_mesh(path: Path, repair: bool = False) -> LoadedMesh:
             non-manifold edges, or holes (without ``repair``); each message names the file.
     """
     path = Path(path)
-    if path.suffix.lower() not in READ_SUFFIXES:
+    suffix = path.suffix.lower()
+    if suffix not in READ_SUFFIXES:
         raise MeshError(f"{path}: unknown mesh format {path.suffix!r}; use one of {', '.join(READ_SUFFIXES)}")
-    if not path.is_file():
-        raise MeshError(f"{path}: no such file")
-    triangles = read_triangle_off(path) if path.suffix.lower() == ".off" else None
+    try:
+        os.lstat(path)
+    except FileNotFoundError:
+        raise MeshError(f"{path}: no such file") from None
+    except OSError:
+        pass  # a name too long and the like: the reader says what
+    try:
+        data = read_input(path, MAX_MESH_BYTES, "mesh")
+    except ValueError as error:
+        raise MeshError(f"{path}: {error}") from None
+    claimed = claimed_size_problem(data, suffix)
+    if claimed:
+        raise MeshError(f"{path}: {claimed}")
+    triangles = read_triangle_off(path, data) if suffix == ".off" else None
     if triangles is not None:
         vertices, faces = triangles
     else:
         import trimesh  # heavy (1.5 s to import): only the general reader needs it
 
+        source = io.StringIO(decoded_text(data)) if suffix in TEXT_SUFFIXES else io.BytesIO(data)
         try:
-            loaded = trimesh.load(path, process=False, force="mesh")
+            loaded = trimesh.load(source, file_type=suffix[1:], resolver=_bounded_resolver(path.parent), process=False,
+                                  force="mesh")
+        except MeshError as error:
+            raise MeshError([f"{path}: {problem}" for problem in error.problems]) from None
         except Exception as error:  # trimesh raises many types for broken files
-            raise MeshError(f"{path}: cannot read the mesh: {error}") from None
-        vertices = np.asarray(loaded.vertices, dtype=np.float64)
-        faces = np.asarray(loaded.faces, dtype=np.int64)
+            raise MeshError(f"{path}: cannot read the mesh: {str(error)[:300]}") from None
+        vertices = np.asarray(getattr(loaded, "vertices", np.zeros((0, 3))), dtype=np.float64).reshape(-1, 3)
+        faces = np.asarray(getattr(loaded, "faces", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
+        if suffix == ".stl" and len(faces) and np.all(np.isfinite(vertices)):
+            size = float(np.linalg.norm(np.ptp(vertices, axis=0)))
+            vertices, faces = weld_soup(vertices, faces, WELD_TOLERANCE * size)
     if len(faces) and (faces.min() < 0 or faces.max() >= len(vertices)):
         raise MeshError(f"{path}: a face refers to vertex {int(faces.max()) if faces.max() >= len(vertices) else int(faces.min())}, "
                         f"but the file has {len(vertices)} vertices; fix the face list")
@@ -311,6 +477,9 @@ def load_mesh(path: Path, repair: bool = False) -> LoadedMesh:
         if enclosed < 0:
             mesh = SurfaceMesh(mesh.vertices, mesh.faces[:, ::-1])
             flipped = True
+        shells = shell_problems(mesh)
+        if shells:
+            raise MeshError(shells)
     except MeshError as error:
         raise MeshError([f"{path}: {problem}" for problem in error.problems]) from None
     return LoadedMesh(mesh, flipped, capped, holes, stitched)

@@ -312,6 +312,10 @@ def steer(mesh: SurfaceMesh, start: SurfacePoint, direction: np.ndarray, target:
 #: How far a crack may reach along its arcs from its root, in sizes (bounding-box diagonals) of the
 #: object: beyond that it wraps the object again and again (and the walk's work grows with it).
 MAX_CRACK_SPAN = 8.0
+#: How little a crack may reach, in sizes of its object: below that its cross sections are
+#: smaller than the Boolean's tolerance (about 1e-12 of the size in double precision, after the
+#: section's own 1e-3 of the arc) and the carve comes out empty or unchanged.
+MIN_CRACK_SPAN = 1e-5
 
 
 def crack_span_problem(pattern: CrackPattern, scale: float, mesh: SurfaceMesh) -> str | None:
@@ -327,6 +331,10 @@ def crack_span_problem(pattern: CrackPattern, scale: float, mesh: SurfaceMesh) -
     reach = float(np.max(distances[np.isfinite(distances)])) * scale
     longest = max(arc.length for arc in pattern.arcs) * scale
     limit = MAX_CRACK_SPAN * mesh.scale
+    if not reach >= MIN_CRACK_SPAN * mesh.scale:
+        smallest = MIN_CRACK_SPAN * mesh.scale / max(reach / scale, 1e-300)
+        return (f"the crack is too small to carve: at scale {scale:g} it reaches {reach:.3g} object units, less than "
+                f"{MIN_CRACK_SPAN:g} of the object's size ({mesh.scale:.3g}); use a scale of at least {smallest:.3g}")
     if max(reach, longest) > limit:
         largest = limit / max(reach / scale, longest / scale)
         return (f"the crack is far larger than its object: at scale {scale:g} it reaches {max(reach, longest):.3g} "

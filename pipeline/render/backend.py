@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib
 import inspect
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -55,6 +56,54 @@ class Renderer(Protocol):
 
     def close(self) -> None:
         """Release what the renderer holds."""
+
+
+#: Memory a render takes, measured with Mitsuba's llvm_ad_rgb on this project's machines (peak
+#: resident memory of one frame of the tiny ice field, denoised, every layer: 487 MiB at 500 x 500,
+#: 1,143 MiB at 1000 x 1000 with 16 or 64 spp alike, 1,289 MiB with second moments): a base for
+#: the libraries and JIT, and bytes per pixel and film channel (second moments add their own).
+RENDER_BASE_BYTES = 300 * 2**20
+BYTES_PER_PIXEL_CHANNEL = 70
+MOMENT_BYTES_PER_PIXEL_CHANNEL = 12
+#: Share of the machine's available memory a render may plan to take (the estimate is a fit).
+MEMORY_SHARE = 0.8
+
+
+def film_memory_bytes(width: int, height: int, channels: int, variance: bool = False) -> int:
+    """Bytes a ``width x height`` render of ``channels`` film channels (RGBA, the filter weight and
+    every layer's) needs, by the fit above; with ``variance`` its second moments too."""
+    per_pixel = channels * (BYTES_PER_PIXEL_CHANNEL + (MOMENT_BYTES_PER_PIXEL_CHANNEL if variance else 0))
+    return int(RENDER_BASE_BYTES + width * height * per_pixel)
+
+
+def available_memory() -> int:
+    """Bytes of memory available to a new allocation (``MemAvailable``; else all physical memory)."""
+    try:
+        with open("/proc/meminfo") as stream:
+            for line in stream:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+
+
+def film_memory_problem(width: int, height: int, layers: Sequence[str], variance: bool = False,
+                        available: int | None = None) -> str | None:
+    """Why a ``width x height`` render with ``layers`` does not fit in this machine's memory (None
+    when it does): a 9000 x 9000 film crashed the renderer under 8 GB; this says so first."""
+    from pipeline.layers import LAYERS
+
+    channels = 5 + sum(len(LAYERS[name].channels) for name in layers if name in LAYERS)
+    needed = film_memory_bytes(width, height, channels, variance)
+    available = available_memory() if available is None else available
+    if needed <= MEMORY_SHARE * available:
+        return None
+    per_pixel = (needed - RENDER_BASE_BYTES) / max(width * height, 1)
+    side = int(max(MEMORY_SHARE * available - RENDER_BASE_BYTES, 0) / per_pixel) ** 0.5 if per_pixel else 0
+    return (f"{width} x {height} pixels with {channels} film channels needs about {needed / 2**30:.1f} GiB of memory; "
+            f"{available / 2**30:.1f} GiB is available here: render at most about {int(side)} x {int(side)} (or the "
+            "same number of pixels), with fewer render.aovs, or on a larger machine")
 
 
 #: Backend name -> ``module:Class`` implementing :class:`Renderer`.

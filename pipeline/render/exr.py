@@ -1,18 +1,49 @@
 """EXR frames: one part, the layers of :mod:`pipeline.layers` (beauty ``R,G,B,A`` and ``noisy.*``
 in half, data layers in float), ZIP compression (lossless: frames are compared as references).
 
-Files are written to a temporary name and renamed: a reader never sees half a frame.
+Files are written to a temporary name and renamed: a reader never sees half a frame. Each frame's
+header carries ``pixelsSha256``, the SHA-256 of its channels as stored, so that a reader can tell a
+whole frame from a truncated or damaged one (:func:`verified_frame`) before trusting its header.
 """
 
 from __future__ import annotations
 
+import hashlib
+import os
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 import OpenEXR
 
-from pipeline.atomic import replacing
+from pipeline.atomic import OutputError, replacing
+from pipeline.errors import CrackleError
 from pipeline.layers import LAYERS
+from pipeline.validation import input_problem
+
+#: The header attribute holding :func:`pixel_digest` of the frame's channels.
+CHECKSUM = "pixelsSha256"
+#: Largest EXR crackle reads (a 16384 x 16384 frame of every layer, uncompressed, is 11 GiB; a
+#: frame of crackle's is tens of MiB): a bound on what a damaged or hostile file can make us read.
+MAX_EXR_BYTES = 16 * 2**30
+#: Most pixels an EXR crackle reads may claim in its header (the largest film it renders).
+MAX_FRAME_PIXELS = 16384 * 16384
+
+
+class ImageFileError(CrackleError):
+    """An image file cannot be read: missing, not a regular file, too large, or not an EXR."""
+
+
+def pixel_digest(channels: dict[str, np.ndarray]) -> str:
+    """SHA-256 of channels by name: names, types, shapes and bytes, in name order."""
+    digest = hashlib.sha256()
+    for name in sorted(channels):
+        values = np.ascontiguousarray(channels[name])
+        digest.update(f"{name}\0{values.dtype.str}\0{values.shape}\0".encode())
+        digest.update(values.tobytes())
+    return digest.hexdigest()
 
 
 def exr_channels(layers: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -49,17 +80,72 @@ def write_exr(path: Path, layers: dict[str, np.ndarray], attributes: dict[str, i
     header.update({key: (value if isinstance(value, str) else float(value) if isinstance(value, float) else int(value))
                    for key, value in attributes.items()})
     channels = exr_channels(layers)
+    header[CHECKSUM] = pixel_digest(channels)
     path = Path(path)
     with replacing(path) as temporary:
-        OpenEXR.File(header, channels).write(str(temporary))
+        try:
+            OpenEXR.File(header, channels).write(str(temporary))
+        except OSError:
+            raise
+        except Exception as error:  # OpenEXR reports a full disk or an I/O error as a plain exception
+            raise OutputError(f"{path}: cannot write the frame: {error}") from None
     return path
 
 
 def read_exr(path: Path) -> tuple[dict[str, np.ndarray], dict]:
-    """Channels by exact name and the header of a single-part EXR."""
+    """Channels by exact name and the header of a single-part EXR.
+
+    Raises:
+        ImageFileError: not a regular file, or larger than :data:`MAX_EXR_BYTES` (OpenEXR raises
+            its own exceptions for a file that is not an EXR; callers name the file).
+    """
+    problem = input_problem(Path(path), MAX_EXR_BYTES, "frame")
+    if problem:
+        raise ImageFileError(f"{path}: {problem}")
+    with OpenEXR.File(str(path), header_only=True) as image:
+        (x0, y0), (x1, y1) = image.header()["dataWindow"]
+    pixels = (int(x1) - int(x0) + 1) * (int(y1) - int(y0) + 1)
+    if not 0 < pixels <= MAX_FRAME_PIXELS:  # a header may claim what no memory holds
+        raise ImageFileError(f"{path}: its header claims {pixels:,} pixels, more than crackle reads "
+                             f"({MAX_FRAME_PIXELS:,}: 16384 x 16384)")
     with OpenEXR.File(str(path), separate_channels=True) as image:
         channels = {name: np.array(channel.pixels) for name, channel in image.channels().items()}
         return channels, dict(image.header())
+
+
+@contextmanager
+def _silenced() -> Iterator[None]:
+    """OpenEXR's C library prints what it finds wrong with a file on the process's stdout and
+    stderr; a damaged frame that is about to be rendered again must not break ``--json`` output."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    quiet = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(quiet, 1)
+        os.dup2(quiet, 2)
+        yield
+    finally:
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for handle in (*saved, quiet):
+            os.close(handle)
+
+
+def verified_frame(path: Path) -> dict | None:
+    """The header of the frame at ``path`` when the file reads whole and its pixels match the
+    checksum its header records; None for anything else (no file, not an EXR, truncated,
+    damaged, or written without a checksum). A full read: a header alone can survive the loss
+    of the pixels after it."""
+    try:
+        with _silenced():
+            channels, header = read_exr(Path(path))
+    except Exception:  # a damaged or foreign file: OpenEXR raises plain exceptions
+        return None
+    recorded = header.get(CHECKSUM)
+    if not isinstance(recorded, str) or recorded != pixel_digest(channels):
+        return None
+    return header
 
 
 def write_image(path: Path, image: np.ndarray) -> Path:

@@ -8,8 +8,10 @@ model a renderer receives is complete. The schema is documented in ``scenes/READ
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +20,7 @@ import numpy as np
 from pipeline import validation as check
 from pipeline.crack.atlas import Atlas, crack_template
 from pipeline.errors import CrackSetupError
+from pipeline.geometry.mesh_files import MAX_MESH_BYTES
 from pipeline.geometry.primitives import PRIMITIVE_SIZES, primitive_size_problem
 from pipeline.layers import AOVS, LAYERS
 from pipeline.materials import KINDS
@@ -239,7 +242,7 @@ def _camera(value: Any, problems: Problems) -> Camera | None:
         problems.add("camera", "needs a [camera] table with fov and keys = [{ time, origin, target, up }]")
         return None
     problems.unknown("camera", value, CAMERA_KEYS)
-    fov = check.get(problems, "camera", value, "fov", check.number, 40.0, above=0, below=180)
+    fov = check.get(problems, "camera", value, "fov", check.number, 40.0, minimum=0.01, below=180)
     sensor = check.get(problems, "camera", value, "sensor_width", check.number, SENSOR_WIDTH_MM, above=0)
     keys = value.get("keys")
     if not isinstance(keys, list) or not keys:
@@ -334,18 +337,39 @@ def _environment(value: Any, path: Path, problems: Problems) -> Environment | No
 
 
 def _file(problems: Problems, where: str, value: Any, scene_path: Path, suffixes: tuple[str, ...], what: str) -> Path | None:
-    """An existing file relative to the scene file, with one of ``suffixes``."""
+    """An existing image file relative to the scene file, with one of ``suffixes``: a regular file
+    whose header the renderer can honour (:func:`pipeline.validation.image_problem`)."""
     if not isinstance(value, str) or not value:
         problems.add(where, f"must be the path of {what}, relative to the scene file; got {check.shown(value)}")
         return None
-    file = (scene_path.parent / value).resolve()
+    file = _scene_relative(scene_path, value)
     if file.suffix.lower() not in suffixes:
-        problems.add(where, f"{value!r} is not {what}; use a file ending in {', '.join(suffixes)}")
+        problems.add(where, f"{check.shown(value)} is not {what}; use a file ending in {', '.join(suffixes)}")
         return None
-    if not file.is_file():
-        problems.add(where, f"no file at {file} (paths are relative to the scene file)")
+    if not _exists(file):
+        problems.add(where, f"no file at {check.shown(str(file), 200)} (paths are relative to the scene file)")
+        return None
+    problem = check.image_problem(file)
+    if problem:
+        problems.add(where, f"{check.shown(str(file), 200)}: {problem}")
         return None
     return file
+
+
+def _scene_relative(scene_path: Path, value: str) -> Path:
+    """``value`` relative to the scene's folder, made absolute (no symlinks resolved: a name too
+    long for the file system is then reported by the checks that read it, not raised here)."""
+    return Path(os.path.normpath(os.path.join(os.path.abspath(scene_path.parent), value)))
+
+
+def _exists(path: Path) -> bool:
+    """Whether anything is at ``path``; False for a name the file system cannot hold."""
+    try:
+        os.stat(path)
+    except OSError as error:
+        # Only "nothing there" is missing; any other failure (a name too long) is told by the reader.
+        return error.errno not in (errno.ENOENT, errno.ENOTDIR)
+    return True
 
 
 def _lights(value: Any, problems: Problems) -> tuple[Light, ...]:
@@ -509,9 +533,16 @@ def _objects(value: Any, path: Path, problems: Problems, atlas: Atlas) -> tuple[
             if not isinstance(mesh, str):
                 problems.add(f"{where}.mesh", f"must be a file path (relative to the scene file), got {check.shown(mesh)}")
             else:
-                mesh_path = (path.parent / mesh).resolve()
-                if not mesh_path.is_file():
-                    problems.add(f"{where}.mesh", f"no mesh file at {mesh_path} (paths are relative to the scene file)")
+                mesh_path = _scene_relative(path, mesh)
+                if not _exists(mesh_path):
+                    problems.add(f"{where}.mesh", f"no mesh file at {check.shown(str(mesh_path), 200)} (paths are "
+                                                  "relative to the scene file)")
+                    mesh_path = None
+                else:
+                    problem = check.input_problem(mesh_path, MAX_MESH_BYTES, "mesh")
+                    if problem:
+                        problems.add(f"{where}.mesh", f"{check.shown(str(mesh_path), 200)}: {problem}")
+                        mesh_path = None
         else:
             primitive = check.choice(problems, f"{where}.primitive", primitive, PRIMITIVES, "primitive")
         size = item.get("size", [])
@@ -559,7 +590,7 @@ def _cracks(items: Any, where: str, path: Path, problems: Problems, atlas: Atlas
             problems.add(at_where, 'give exactly one of template = "material/name" or template_file = "file.toml"')
         else:
             if template_file is not None:
-                file_path = (path.parent / str(template_file)).resolve()
+                file_path = _scene_relative(path, str(template_file))
             try:
                 # The template as it will render (re-synthesized when seeded): edits are checked
                 # against its nodes, not the stored template's.

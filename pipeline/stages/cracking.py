@@ -57,6 +57,9 @@ FOLD_NOTICE_FRACTION = 0.05
 OPENED_ABOVE, OPENED_REACH = 5e-3, 0.2
 #: Share of the object's volume above which a crack's removal is reported (a crack is thin).
 REMOVED_NOTICE_FRACTION = 0.25
+#: Deepest a crack may be, in sizes (bounding-box diagonals) of its object: deeper, it cuts through
+#: the whole object (a scene's crack 100 times deeper than its object carved it away without a word).
+MAX_DEPTH_SHARE = 0.5
 
 
 @dataclass(frozen=True)
@@ -402,6 +405,11 @@ def prepare_crack(mesh: SurfaceMesh, spec: CrackSpec, atlas: Atlas, to_object: n
             down = spec.depth / object_scale / (max(c.depth for c in root) * scale) if spec.depth else 1.0
             across = spec.width / object_scale / (max(c.width for c in root) * scale) if spec.width else 1.0
             template = template.with_profiles_scaled(across, down)
+        deepest = max(c.depth for c in template.profiles[0].curves) * scale
+        if not deepest <= MAX_DEPTH_SHARE * mesh.scale:
+            raise MeshError(f"the crack is {deepest * object_scale:.3g} deep (world units), {deepest / mesh.scale:.3g} times "
+                            f"the object's size: it would cut through the whole object and leave nothing to render; "
+                            f"give a depth of at most {MAX_DEPTH_SHARE * mesh.scale * object_scale:.3g}")
         timing = crack_timing(template, spec, scale, object_scale)
         field = "carrier"
         surface, start = mesh, anchor

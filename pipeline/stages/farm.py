@@ -25,10 +25,15 @@ from pipeline.errors import CrackleError
 from pipeline.scene.loader import load_scene
 from pipeline.stages.cache import CacheStats, StageCache
 from pipeline.stages.graph import SceneGraph
-from pipeline.stages.sequence import SequenceSummary, output_path, render_sequence
+from pipeline.stages.sequence import SequenceSummary, SequenceWriteError, output_path, render_sequence
 
 #: Attempts per chunk: the first and two retries.
 ATTEMPTS = 3
+#: Seconds the cluster may have no worker at all, with chunks waiting, before the render gives up
+#: (a farm whose last worker died would otherwise wait forever).
+NO_WORKER_TIMEOUT = 120.0
+#: How often the wait for chunks looks at the cluster (seconds).
+POLL_SECONDS = 1.0
 PROGRESS_TOPIC = "crackle-progress"
 
 
@@ -62,18 +67,23 @@ def render_chunk(scene_path: str, first: int, last: int, out_dir: str, variant: 
     atlas = Atlas(Path(atlas_root))
     scene = load_scene(Path(scene_path), atlas)
     cache = StageCache(Path(cache_root) if cache_root else None)
-    summary = render_sequence(scene, (first, last), Path(out_dir), variant, resolution, spp, atlas, progress, denoise,
-                              backend, cache=cache, force=force, keep_going=True, threads=threads)
+    output_error = None
+    try:
+        summary = render_sequence(scene, (first, last), Path(out_dir), variant, resolution, spp, atlas, progress, denoise,
+                                  backend, cache=cache, force=force, keep_going=True, threads=threads)
+    except SequenceWriteError as error:  # a full disk: what was written, and why it stopped
+        summary, output_error = error.summary, str(error)
     return {"worker": worker.address if worker is not None else "local", "rendered": list(summary.rendered),
             "skipped": list(summary.skipped), "failed": [list(f) for f in summary.failed], "cache": summary.cache,
-            "seconds": summary.as_json()["seconds"]}
+            "seconds": summary.as_json()["seconds"], "output_error": output_error}
 
 
 def render_on_cluster(scene_path: Path, frames: tuple[int, int], out_dir: Path, variant: str,
                       resolution: tuple[int, int] | None, spp: int | None, denoise: bool | None, cache_root: Path | None,
                       atlas_root: Path, force: bool = False, workers: int | None = None, scheduler: str | None = None,
                       progress: Callable[[int, int, str], None] | None = None, chunks: int | None = None,
-                      backend: str = "mitsuba", threads: int | None = None, connect_timeout: str = "20s") -> SequenceSummary:
+                      backend: str = "mitsuba", threads: int | None = None, connect_timeout: str = "20s",
+                      no_worker_timeout: float = NO_WORKER_TIMEOUT) -> SequenceSummary:
     """Render a sequence on a local cluster of ``workers`` processes, or on the one at ``scheduler``.
 
     Args:
@@ -88,9 +98,13 @@ def render_on_cluster(scene_path: Path, frames: tuple[int, int], out_dir: Path, 
         chunks: number of chunks (default: two per worker).
         backend, threads: as for :func:`render_sequence` (``threads`` defaults to 1 on a local cluster).
         connect_timeout: how long to wait for the scheduler at ``scheduler``.
+        no_worker_timeout: seconds without any worker, chunks waiting, before giving up.
 
     Raises:
-        FarmError: the cluster cannot be started or reached.
+        FarmError: the cluster cannot be started or reached, or has had no worker for
+            ``no_worker_timeout`` seconds (the message says what was rendered).
+        SequenceWriteError: a frame could not be written (a full disk); every chunk was stopped,
+            and its ``summary`` says what was written.
         SceneError: the scene's geometry cannot be prepared (found here, before any chunk is sent).
     """
     started = time.perf_counter()
@@ -133,7 +147,14 @@ def render_on_cluster(scene_path: Path, frames: tuple[int, int], out_dir: Path, 
         for chunk in chunks_of(first, last, chunks or 2 * len(addresses)):
             future = client.submit(render_chunk, str(Path(scene_path).absolute()), *chunk, *arguments, pure=False)
             pending[future] = (chunk, 1, None)
-        results = _collect(client, pending, addresses, scene_path, arguments)
+        try:
+            results, output_error = _collect(client, pending, addresses, scene_path, arguments, no_worker_timeout)
+        except FarmStalled as stalled:
+            summary = _summary(scene, frames, out_dir, variant, stalled.results, preparation.stats, prepare_seconds,
+                               time.perf_counter() - started)
+            raise FarmError(f"{stalled}; {len(summary.rendered)} frame(s) were rendered to {out_dir}/ before "
+                            f"({', '.join(map(str, summary.rendered)) or 'none'}); start workers and render again "
+                            "(frames on disk are kept)") from None
         client.unsubscribe_topic(PROGRESS_TOPIC)
         if progress and done[0] < total:  # events still in flight when the last chunk returned
             progress(total, total, "all chunks done")
@@ -141,12 +162,46 @@ def render_on_cluster(scene_path: Path, frames: tuple[int, int], out_dir: Path, 
         client.close()
         if cluster is not None:
             cluster.close()
-    return _summary(scene, frames, out_dir, variant, results, preparation.stats, prepare_seconds, time.perf_counter() - started)
+    summary = _summary(scene, frames, out_dir, variant, results, preparation.stats, prepare_seconds,
+                       time.perf_counter() - started)
+    if output_error:
+        raise SequenceWriteError(f"{output_error} (on the farm: every chunk was stopped)", summary)
+    return summary
+
+
+class FarmStalled(FarmError):
+    """No worker has been left for too long; ``results`` are the chunks that came back before."""
+
+    def __init__(self, problems: str, results: list[dict]) -> None:
+        super().__init__(problems)
+        self.results = results
+
+
+def scheduler_address_problem(address: str) -> str | None:
+    """Why ``address`` is not a scheduler address (None when it looks like one): Dask's own parser
+    (``scheme://host:port``), and a port from 1 to 65535."""
+    from distributed.comm import parse_address, parse_host_port
+
+    hint = ("give one such as tcp://farm-head:8786 (a scheme: tcp, tls, ws, wss or ucx; a host; a port from 1 to "
+            "65535), as `dask scheduler` prints it")
+    try:
+        scheme, location = parse_address(str(address), strict=True)
+        if scheme != "inproc":
+            _, port = parse_host_port(location)
+            if not 0 < int(port) <= 65535:
+                raise ValueError(f"port {port} is out of range")
+    except (ValueError, TypeError) as error:
+        return f"{str(address)[:80]!r} is not a scheduler address ({error}); {hint}"
+    return None
 
 
 def _client(workers: int | None, scheduler: str | None, connect_timeout: str):
     from distributed import Client, LocalCluster
 
+    if scheduler:
+        problem = scheduler_address_problem(scheduler)
+        if problem:
+            raise FarmError(f"--scheduler: {problem}")
     try:
         if scheduler:
             return Client(scheduler, timeout=connect_timeout), None
@@ -154,38 +209,67 @@ def _client(workers: int | None, scheduler: str | None, connect_timeout: str):
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
                                silence_logs=logging.ERROR, env={"OMP_NUM_THREADS": "1"})
         return Client(cluster), cluster
-    except (OSError, TimeoutError) as error:
+    except (OSError, TimeoutError, ValueError) as error:
         where = f"the scheduler at {scheduler}" if scheduler else f"a local cluster of {workers} workers"
         raise FarmError(f"cannot use {where}: {error}") from None
 
 
-def _collect(client, pending: dict, addresses: list[str], scene_path: Path, arguments: tuple) -> list[dict]:
-    """Wait for every chunk; send a chunk with failed frames again, to another worker."""
-    from distributed import as_completed
+def _collect(client, pending: dict, addresses: list[str], scene_path: Path, arguments: tuple,
+             no_worker_timeout: float = NO_WORKER_TIMEOUT) -> tuple[list[dict], str | None]:
+    """Wait for every chunk; send a chunk with failed frames again, to another worker. Stops at
+    the first chunk whose write failed (cancelling the rest: a full disk fails every chunk).
 
-    results = []
-    queue = as_completed(list(pending))
-    for future in queue:
-        chunk, attempt, _ = pending.pop(future)
+    Returns:
+        The chunks' results, and the first write failure's message (None when none).
+
+    Raises:
+        FarmStalled: the cluster has had no worker for ``no_worker_timeout`` seconds.
+    """
+    from distributed import wait
+
+    results: list[dict] = []
+    alone_since: float | None = None
+    while pending:
         try:
-            result = future.result()
-        except Exception as error:  # the task itself died (a killed worker, an import error)
-            result = {"worker": None, "rendered": [], "skipped": [], "cache": {}, "seconds": {},
-                      "failed": [[frame, f"{type(error).__name__}: {error}".splitlines()[0]]
-                                 for frame in range(chunk[0], chunk[1] + 1)]}
-        if result["failed"] and attempt < ATTEMPTS:
-            live = sorted(client.scheduler_info()["workers"]) or addresses  # workers come and go on a farm
-            others = [a for a in live if a != result["worker"]] or None
-            # Another worker as a preference, not a pin: a pinned retry would wait forever if that
-            # worker were lost, so Dask may still run it where it failed (work stealing, when the
-            # failed worker is idle first and the other busy).
-            retry = client.submit(render_chunk, str(Path(scene_path).absolute()), *chunk, *arguments, pure=False,
-                                  workers=others, allow_other_workers=True)
-            pending[retry] = (chunk, attempt + 1, result["worker"])
-            queue.add(retry)
-            result = {**result, "failed": []}  # the retry reports what is still failing
-        results.append(result)
-    return results
+            done = wait(list(pending), timeout=POLL_SECONDS, return_when="FIRST_COMPLETED").done
+        except TimeoutError:
+            done = set()
+        if not done:
+            if client.scheduler_info()["workers"]:
+                alone_since = None
+            elif alone_since is None:
+                alone_since = time.monotonic()
+            elif time.monotonic() - alone_since > no_worker_timeout:
+                for future in pending:
+                    future.cancel()
+                raise FarmStalled(f"the Dask cluster has had no worker for {no_worker_timeout:g} s with "
+                                  f"{len(pending)} chunk(s) still to render", results)
+            continue
+        for future in done:
+            chunk, attempt, _ = pending.pop(future)
+            try:
+                result = future.result()
+            except Exception as error:  # the task itself died (a killed worker, an import error)
+                result = {"worker": None, "rendered": [], "skipped": [], "cache": {}, "seconds": {},
+                          "failed": [[frame, f"{type(error).__name__}: {error}".splitlines()[0]]
+                                     for frame in range(chunk[0], chunk[1] + 1)]}
+            if result.get("output_error"):
+                results.append(result)
+                for other in pending:
+                    other.cancel()
+                return results, result["output_error"]
+            if result["failed"] and attempt < ATTEMPTS:
+                live = sorted(client.scheduler_info()["workers"]) or addresses  # workers come and go on a farm
+                others = [a for a in live if a != result["worker"]] or None
+                # Another worker as a preference, not a pin: a pinned retry would wait forever if that
+                # worker were lost, so Dask may still run it where it failed (work stealing, when the
+                # failed worker is idle first and the other busy).
+                retry = client.submit(render_chunk, str(Path(scene_path).absolute()), *chunk, *arguments, pure=False,
+                                      workers=others, allow_other_workers=True)
+                pending[retry] = (chunk, attempt + 1, result["worker"])
+                result = {**result, "failed": []}  # the retry reports what is still failing
+            results.append(result)
+    return results, None
 
 
 def _summary(scene, frames: tuple[int, int], out_dir: Path, variant: str, results: list[dict], preparation: CacheStats,

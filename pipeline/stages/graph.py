@@ -309,6 +309,22 @@ class SceneGraph:
         if problems:
             raise SceneError(problems)
 
+    def removed_shares(self, objects: list[ObjectFrame]) -> dict[int, float]:
+        """For each cracked object (by index) of one frame's ``objects``, the share of its volume
+        its cracks remove: what ``crackle carve`` warns about, on the scene path too."""
+        from pipeline.geometry.surface import signed_volume
+
+        shares = {}
+        for index, (spec, posed) in enumerate(zip(self.scene.objects, objects)):
+            if not spec.cracks:
+                continue
+            mesh = self.mesh(index)
+            whole = abs(signed_volume(mesh.vertices, mesh.faces)) * abs(float(np.linalg.det(spec.to_world()[:3, :3])))
+            # Signed volume adds over faces: the surface and the crack walls together are closed.
+            left = sum(signed_volume(part.vertices, part.faces) for part in (posed.surface, posed.crack) if len(part.faces))
+            shares[index] = float(1.0 - abs(left) / whole) if whole > 0 else 0.0
+        return shares
+
     def objects_at(self, frame: int) -> list[ObjectFrame]:
         """Every object at frame ``frame``, carved by its cracks as grown then (world space)."""
         time = self.scene.frame_time(frame)

@@ -16,17 +16,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import OpenEXR
 
 from pipeline import __version__
 from pipeline.atomic import OutputError, remove_stale_temporaries
 from pipeline.crack.atlas import Atlas
 from pipeline.layers import DENOISER_GUIDES, VARIANCE_OF
-from pipeline.render.backend import RenderedFrame, Renderer, open_renderer
+from pipeline.render.backend import RenderedFrame, Renderer, RenderError, film_memory_problem, open_renderer
 from pipeline.render.denoise import denoise, denoiser_description
-from pipeline.render.exr import write_exr
+from pipeline.render.exr import verified_frame, write_exr
 from pipeline.scene.model import Scene, SceneError
 from pipeline.stages.cache import StageCache
+from pipeline.stages.cracking import REMOVED_NOTICE_FRACTION
 from pipeline.stages.graph import SceneGraph
 
 
@@ -39,6 +39,7 @@ class SequenceSummary:
         rendered, skipped: frame numbers rendered now, and those already up to date.
         failed: ``(frame, message)`` of frames that could not be rendered (``keep_going``).
         cache: hits, misses and seconds per stage (:meth:`CacheStats.as_dict`).
+        notices: what a user should hear (a crack that removes much of its object).
     """
 
     paths: tuple[Path, ...]
@@ -54,6 +55,7 @@ class SequenceSummary:
     failed: tuple[tuple[int, str], ...] = ()
     cache: dict = field(default_factory=dict)
     out_dir: Path | None = None
+    notices: tuple[str, ...] = ()
 
     def line(self) -> str:
         frames = len(self.rendered)
@@ -72,6 +74,7 @@ class SequenceSummary:
         return {"command": "render", "output": str(self.out_dir), "variant": self.variant,
                 "frames": {"rendered": len(self.rendered), "skipped": len(self.skipped), "failed": len(self.failed)},
                 "failed": [{"frame": frame, "error": message} for frame, message in self.failed],
+                "notices": list(self.notices),
                 "cache": self.cache,
                 "seconds": {"prepare": round(self.prepare_seconds, 4), "geometry": round(self.geometry_seconds, 4),
                             "render": round(self.render_seconds, 4), "denoise": round(self.denoise_seconds, 4),
@@ -98,30 +101,51 @@ def release_free_memory() -> None:
 _LIBC: ctypes.CDLL | bool | None = None
 
 
+class SequenceWriteError(OutputError):
+    """A frame could not be written (a full disk, a folder gone): the sequence stopped there.
+    ``summary`` says what was written before it."""
+
+    def __init__(self, problems: str, summary: SequenceSummary) -> None:
+        super().__init__(problems)
+        self.summary = summary
+
+
 class FrameWriter:
     """Writes EXRs on a background thread while the next frame is computed and rendered: OpenEXR
-    compresses without holding the GIL, so the write overlaps with the render. :meth:`close`
-    waits for every write and re-raises the first failure."""
+    compresses without holding the GIL, so the write overlaps with the render. ``written`` lists
+    the frames whose files are on disk, whole; a failed write is raised (as
+    :class:`~pipeline.atomic.OutputError`, naming the file) by the next :meth:`submit` or by
+    :meth:`close`."""
 
     def __init__(self) -> None:
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="exr")
-        self._pending: list[Future] = []
+        self._pending: list[tuple[int, Future]] = []
+        self.written: list[int] = []
 
-    def submit(self, path: Path, layers: dict[str, np.ndarray], attributes: dict) -> None:
-        """Queue one frame's write; first wait for the frame before the previous one and raise its
-        failure, so a full disk stops the sequence within a frame of where it happened (instead
-        of rendering every frame and failing at the end) and at most two frames wait in memory."""
-        if len(self._pending) >= 2:
-            self._pending[-2].result()
-        for future in self._pending:
-            if future.done():
-                future.result()  # raises a write's failure now
-        self._pending.append(self._pool.submit(write_exr, path, layers, attributes))
+    def _settle(self, keep: int) -> None:
+        """Wait for all but the newest ``keep`` writes, and take every finished one; raise the
+        first failure."""
+        while self._pending and (len(self._pending) > keep or self._pending[0][1].done()):
+            number, future = self._pending.pop(0)
+            future.result()
+            self.written.append(number)
 
-    def close(self) -> list[Path]:
+    def submit(self, number: int, path: Path, layers: dict[str, np.ndarray], attributes: dict) -> None:
+        """Queue one frame's write; first wait for the one before and raise any failure, so a full
+        disk stops the sequence within a frame of where it happened (instead of rendering every
+        frame and failing at the end) and at most two frames wait in memory."""
+        self._settle(keep=1)
+        self._pending.append((number, self._pool.submit(write_exr, path, layers, attributes)))
+
+    def close(self) -> None:
+        """Wait for every write; raise the first failure (after the others have finished)."""
         try:
-            return [future.result() for future in self._pending]
+            self._settle(keep=0)
         finally:
+            for number, future in self._pending:  # after a failure: let the rest finish, count them
+                if future.exception() is None:
+                    self.written.append(number)
+            self._pending = []
             self._pool.shutdown(wait=True)
 
 
@@ -199,14 +223,10 @@ def render_key_settings(variant: str, resolution: tuple[int, int] | None, spp: i
 
 
 def recorded_render_key(path: Path) -> str | None:
-    """The ``renderKey`` in the header of the frame at ``path`` (None: no file, or not ours)."""
-    if not Path(path).is_file():
-        return None
-    try:
-        with OpenEXR.File(str(path), header_only=True) as image:
-            value = image.header().get("renderKey")
-    except Exception:  # a damaged or foreign file is re-rendered, whatever OpenEXR raises
-        return None
+    """The ``renderKey`` of the frame at ``path`` once the whole file is read and its pixels match
+    its checksum (None: no file, not ours, truncated or damaged: the frame is rendered again)."""
+    header = verified_frame(Path(path))
+    value = header.get("renderKey") if header else None
     return value if isinstance(value, str) else None
 
 
@@ -243,20 +263,27 @@ def render_sequence(scene: Scene, frames: tuple[int, int], out_dir: Path, varian
 
     Raises:
         SceneError: the scene's geometry cannot be prepared (whatever ``keep_going`` says).
+        SequenceWriteError: a frame could not be written (whatever ``keep_going`` says): the
+            sequence stops there, and the error's ``summary`` says what was written before.
     """
     started = time.perf_counter()
     denoised = scene.render.denoise if denoise_frames is None else denoise_frames
     graph = SceneGraph(scene, atlas or Atlas.default(), cache or StageCache(None))
     produced, _ = frame_layers(scene, denoised)
+    width, height = resolution or scene.render.resolution
+    too_large = film_memory_problem(width, height, produced, variance)
+    if too_large:  # before any geometry or render: the renderer would crash (or the machine swap) otherwise
+        raise RenderError(f"--resolution {width}x{height}: {too_large}")
     settings = render_key_settings(variant, resolution, spp, denoised, backend, variance)
     numbers = list(range(frames[0], frames[1] + 1))
     remove_stale_temporaries(Path(out_dir))  # a killed render's half-written frames, even if nothing is left to write
     writer = FrameWriter()
     renderer: Renderer | None = None
     prepare_seconds = geometry_seconds = render_seconds = denoise_seconds = write_seconds = 0.0
-    rendered: list[int] = []
     skipped: list[int] = []
     failed: list[tuple[int, str]] = []
+    write_error: OutputError | None = None
+    removed: dict[int, tuple[float, int]] = {}  # object -> (largest share its cracks remove, at frame)
     try:
         for done, number in enumerate(numbers, start=1):
             path = output_path(scene, out_dir, number)
@@ -270,6 +297,9 @@ def render_sequence(scene: Scene, frames: tuple[int, int], out_dir: Path, varian
                 t = scene.frame_time(number)
                 began = time.perf_counter()
                 objects = graph.objects_at(number)
+                for index, share in graph.removed_shares(objects).items():
+                    if share > REMOVED_NOTICE_FRACTION and share > removed.get(index, (0.0, 0))[0]:
+                        removed[index] = (share, number)
                 geometry_seconds += time.perf_counter() - began
                 if renderer is None:
                     began = time.perf_counter()
@@ -283,10 +313,13 @@ def render_sequence(scene: Scene, frames: tuple[int, int], out_dir: Path, varian
                 attributes["renderKey"] = key
                 denoise_seconds += seconds
                 wrote = time.perf_counter()
-                writer.submit(path, layers, attributes)
+                writer.submit(number, path, layers, attributes)
                 release_free_memory()
                 write_seconds += time.perf_counter() - wrote
-            except (SceneError, OutputError, KeyboardInterrupt):
+            except OutputError as error:  # a write failed (this frame's or the one before): stop here
+                write_error = error
+                break
+            except (SceneError, KeyboardInterrupt):
                 raise
             except Exception as error:
                 if not keep_going:
@@ -295,15 +328,26 @@ def render_sequence(scene: Scene, frames: tuple[int, int], out_dir: Path, varian
                 if progress:
                     progress(done, len(numbers), f"frame {number} FAILED")
                 continue
-            rendered.append(number)
             if progress:
                 progress(done, len(numbers), f"frame {number} ({frame.seconds:.2f} s render)")
     finally:
-        writer.close()
+        try:
+            writer.close()
+        except OutputError as error:
+            write_error = write_error or error
         if renderer is not None:
             renderer.close()
-    failed_numbers = {number for number, _ in failed}
-    paths = tuple(output_path(scene, out_dir, n) for n in numbers if n not in failed_numbers)
-    return SequenceSummary(paths, variant, prepare_seconds, geometry_seconds, render_seconds, denoise_seconds,
-                           write_seconds, time.perf_counter() - started, tuple(rendered), tuple(skipped), tuple(failed),
-                           graph.cache.stats.as_dict(), Path(out_dir))
+    rendered = sorted(writer.written)
+    done_numbers = set(rendered) | set(skipped)
+    paths = tuple(output_path(scene, out_dir, n) for n in numbers if n in done_numbers)
+    notices = tuple(f"{scene.path}: objects[{index}] ({scene.objects[index].name}): at frame {frame} its cracks remove "
+                    f"{100 * share:.1f} % of its volume: cracks this large break it apart rather than crack it; a "
+                    "smaller scale or depth keeps it whole" for index, (share, frame) in sorted(removed.items()))
+    summary = SequenceSummary(paths, variant, prepare_seconds, geometry_seconds, render_seconds, denoise_seconds,
+                              write_seconds, time.perf_counter() - started, tuple(rendered), tuple(skipped), tuple(failed),
+                              graph.cache.stats.as_dict(), Path(out_dir), notices)
+    if write_error is not None:
+        raise SequenceWriteError(f"{write_error}; stopped there: {len(rendered)} frame(s) written to {out_dir}/ "
+                                 f"before it ({', '.join(map(str, rendered)) or 'none'}); free space or choose another "
+                                 "--out, then render again (frames on disk are kept)", summary)
+    return summary
