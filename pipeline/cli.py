@@ -475,12 +475,10 @@ def command_reference_bless(arguments: argparse.Namespace) -> int:
     _check_writable_folder(folder, "--reference")
     given = ReferenceSettings(arguments.frames or (), arguments.resolution, arguments.spp, arguments.denoise,
                               arguments.variant, arguments.seed)
-    existing = None
-    if (folder / PROVENANCE).is_file():
-        existing = settings_of(read_provenance(scene, folder))  # what is not given stays the set's own
-        given = given.or_else(existing)
-        given = dataclasses.replace(given, frames=given.frames or existing.frames)
-    settings = dataclasses.replace(given, frames=given.frames or scene.render.frames)
+    existing = (folder / PROVENANCE).is_file()
+    if existing:
+        given = given.or_else(settings_of(read_provenance(scene, folder)))  # what is not given stays the set's own
+    settings = given.or_else(ReferenceSettings(scene.render.frames))
     variant = choose_variant(settings.variant or scene.render.variant)
     provenance = bless(scene, folder, settings, variant, _atlas(arguments), _stage_cache(arguments))
     frames = settings.frames

@@ -52,6 +52,11 @@ def input_problem(path: Path, most: int, what: str = "file") -> str | None:
         status = os.stat(path)
     except OSError as error:
         return f"cannot read the {what}: {error.strerror or error}"
+    return _status_problem(status, most, what)
+
+
+def _status_problem(status: os.stat_result, most: int, what: str) -> str | None:
+    """Why a file of ``status`` is not one to read whole: not a regular file, or over ``most`` bytes."""
     if not stat.S_ISREG(status.st_mode):
         return f"the {what} is not a regular file (a folder, a device or a pipe); give a file"
     if status.st_size > most:
@@ -66,24 +71,21 @@ def _mib(count: int) -> str:
 def read_input(path: Path, most: int, what: str = "file") -> bytes:
     """The bytes of the regular file at ``path``, at most ``most`` of them.
 
-    Opened without blocking (a FIFO does not wait for a writer), checked on the open file (no
-    race with a rename), read with a bound (a file that grows while read is cut at ``most + 1``
+    Opened without blocking (a FIFO does not wait for a writer), judged on the open file (its
+    type and size, with no race with a rename), read with a bound (a file that grows while read is cut at ``most + 1``
     bytes and refused).
 
     Raises:
         ValueError: why it cannot be read, without the path (the caller names the file and field).
     """
-    problem = input_problem(path, most, what)
-    if problem:
-        raise ValueError(problem)
     try:
         handle = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
     except OSError as error:
         raise ValueError(f"cannot read the {what}: {error.strerror or error}") from None
     try:
-        status = os.fstat(handle)
-        if not stat.S_ISREG(status.st_mode):
-            raise ValueError(f"the {what} is not a regular file (a folder, a device or a pipe); give a file")
+        problem = _status_problem(os.fstat(handle), most, what)
+        if problem:
+            raise ValueError(problem)
         chunks, total = [], 0
         while total <= most:
             chunk = os.read(handle, min(2**24, most + 1 - total))

@@ -70,8 +70,8 @@ class ReferenceSettings:
                                    seed=scene.seed if self.seed is None else int(self.seed))
 
     def or_else(self, other: ReferenceSettings) -> ReferenceSettings:
-        """These settings, with ``other``'s where these have None (frames always these)."""
-        return ReferenceSettings(self.frames, self.resolution or other.resolution, self.spp or other.spp,
+        """These settings, with ``other``'s where these have none (None, or no frames)."""
+        return ReferenceSettings(self.frames or other.frames, self.resolution or other.resolution, self.spp or other.spp,
                                  other.denoise if self.denoise is None else self.denoise,
                                  self.variant or other.variant, other.seed if self.seed is None else self.seed)
 

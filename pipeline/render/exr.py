@@ -21,7 +21,7 @@ import OpenEXR
 from pipeline.atomic import OutputError, replacing
 from pipeline.errors import CrackleError
 from pipeline.layers import LAYERS
-from pipeline.validation import input_problem
+from pipeline.validation import image_size, input_problem
 
 #: The header attribute holding :func:`pixel_digest` of the frame's channels.
 CHECKSUM = "pixelsSha256"
@@ -102,11 +102,9 @@ def read_exr(path: Path) -> tuple[dict[str, np.ndarray], dict]:
     problem = input_problem(Path(path), MAX_EXR_BYTES, "frame")
     if problem:
         raise ImageFileError(f"{path}: {problem}")
-    with OpenEXR.File(str(path), header_only=True) as image:
-        (x0, y0), (x1, y1) = image.header()["dataWindow"]
-    pixels = (int(x1) - int(x0) + 1) * (int(y1) - int(y0) + 1)
-    if not 0 < pixels <= MAX_FRAME_PIXELS:  # a header may claim what no memory holds
-        raise ImageFileError(f"{path}: its header claims {pixels:,} pixels, more than crackle reads "
+    size = image_size(Path(path))  # None: not an EXR header; OpenEXR's own read below says why
+    if size is not None and not 0 < size[0] * size[1] <= MAX_FRAME_PIXELS:  # a header may claim what no memory holds
+        raise ImageFileError(f"{path}: its header claims {size[0]:,} x {size[1]:,} pixels, more than crackle reads "
                              f"({MAX_FRAME_PIXELS:,}: 16384 x 16384)")
     with OpenEXR.File(str(path), separate_channels=True) as image:
         channels = {name: np.array(channel.pixels) for name, channel in image.channels().items()}
