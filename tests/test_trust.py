@@ -257,6 +257,18 @@ def test_the_same_nan_on_both_sides_is_no_difference(tmp_path: Path) -> None:
     assert report.passed and report.frames[0].metrics["invalid"]["R"] == {"reference": 1, "test": 1}
 
 
+def test_nan_against_minus_infinity_is_a_difference(tmp_path: Path) -> None:
+    from pipeline.check.diff import diff
+
+    image = np.full((8, 8, 3), 0.5)
+    image[1, 1, 0] = np.nan
+    frame_file(tmp_path / "a.exr", image)
+    image[1, 1, 0] = -np.inf
+    frame_file(tmp_path / "b.exr", image)
+    report = diff(tmp_path / "a.exr", tmp_path / "b.exr")
+    assert not report.passed and report.frames[0].metrics["invalid"]["R"]["mismatched"] == 1
+
+
 def test_diff_json_of_a_nan_frame_is_valid_json(tmp_path: Path) -> None:
     image = np.full((8, 8, 3), 0.5)
     frame_file(tmp_path / "a.exr", image)
@@ -572,6 +584,7 @@ def test_an_obj_with_a_latin1_comment_loads(tmp_path: Path) -> None:
 @pytest.mark.parametrize("layout,message", [
     ("overlapping", "cross each other"),
     ("nested", "lies inside another shell wound the same way"),
+    ("inside_out", "is wound inside out, and lies inside no shell"),
     ("hollow", None),
     ("apart", None),
 ])
@@ -585,8 +598,9 @@ def test_a_mesh_of_several_shells_must_be_one_solid(tmp_path: Path, layout: str,
     other = {"overlapping": trimesh.creation.box().apply_translation([0.5, 0.3, 0.2]),
              "nested": trimesh.creation.box(extents=[0.5] * 3),
              "hollow": trimesh.creation.box(extents=[0.5] * 3),
-             "apart": trimesh.creation.box().apply_translation([3.0, 0.0, 0.0])}[layout]
-    if layout == "hollow":
+             "apart": trimesh.creation.box().apply_translation([3.0, 0.0, 0.0]),
+             "inside_out": trimesh.creation.box(extents=[0.5] * 3).apply_translation([3.0, 0.0, 0.0])}[layout]
+    if layout in ("hollow", "inside_out"):
         other.invert()  # a cavity: wound inward
     trimesh.util.concatenate([outer, other]).export(tmp_path / "shells.off")
     if message is None:

@@ -198,8 +198,8 @@ def finite_channels(reference: dict[str, np.ndarray], test: dict[str, np.ndarray
             masks.append(bad)
         counts = {side: int(mask.sum()) for side, mask in zip(("reference", "test"), masks) if mask is not None and mask.any()}
         if masks[0] is not None and masks[1] is not None and masks[0].shape == masks[1].shape and counts:
-            kind = [np.where(np.isnan(np.asarray(c[name], dtype=np.float64)), 1, np.sign(np.asarray(c[name], dtype=np.float64)) + 2)
-                    for c in (reference, test)]
+            # NaN 0, -inf -1, +inf +1 (and a negative variance -1): two bad values of different kinds differ.
+            kind = [np.nan_to_num(np.sign(np.asarray(c[name], dtype=np.float64)), nan=0.0) for c in (reference, test)]
             mismatched = (masks[0] != masks[1]) | (masks[0] & masks[1] & (kind[0] != kind[1]))
             if mismatched.any():
                 counts["mismatched"] = int(mismatched.sum())

@@ -326,12 +326,11 @@ def shell_problems(mesh: SurfaceMesh) -> list[str]:
     n = len(mesh.vertices)
     edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]]])
     graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
-    count, vertex_shell = connected_components(graph, directed=False)
-    face_shell = vertex_shell[faces[:, 0]]
-    if len(np.unique(face_shell)) < 2:
-        return []
-    _, face_shell = np.unique(face_shell, return_inverse=True)
+    vertex_shell = connected_components(graph, directed=False)[1]
+    _, face_shell = np.unique(vertex_shell[faces[:, 0]], return_inverse=True)
     shells = int(face_shell.max()) + 1
+    if shells < 2:
+        return []
     sizes = np.bincount(face_shell)
     problems = []
     report = crossing_pairs(mesh.vertices, faces, face_shell)
@@ -339,23 +338,22 @@ def shell_problems(mesh: SurfaceMesh) -> list[str]:
         problems.append(f"shells {a} and {b} (of {shells}; {sizes[a]:,} and {sizes[b]:,} faces) cross each other: the mesh "
                         "is not one solid, and a carve of it would be wrong; unite them (a Boolean union in your modeller) "
                         "or keep one")
+    # Each shell's largest face: a probe just off it on either side.
     corners = mesh.vertices[faces]
     normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
     areas = np.linalg.norm(normals, axis=1)
-    probes, owners = [], []
-    for shell in range(shells):
-        members = np.nonzero(face_shell == shell)[0]
-        face = members[np.argmax(areas[members])]
-        centre = corners[face].mean(axis=0)
-        step = 1e-6 * mesh.scale * normals[face] / max(areas[face], 1e-300)
-        probes += [centre + step, centre - step]
-        owners.append(shell)
-    winding = np.rint(winding_numbers(mesh.vertices, faces, np.array(probes))).astype(int).reshape(-1, 2)
-    for shell, (outside, inside) in zip(owners, winding):
-        if inside - outside == -1:
+    order = np.lexsort((-areas, face_shell))
+    largest = order[np.searchsorted(face_shell[order], np.arange(shells))]
+    centres = corners[largest].mean(axis=1)
+    steps = 1e-6 * mesh.scale * normals[largest] / np.maximum(areas[largest], 1e-300)[:, None]
+    probes = np.stack([centres + steps, centres - steps], axis=1).reshape(-1, 3)
+    winding = np.rint(winding_numbers(mesh.vertices, faces, probes)).astype(int).reshape(-1, 2)
+    for shell, (outside, inside) in enumerate(winding):
+        # Across a face against its normal the winding number rises by one, so only the levels say what is wrong.
+        if min(outside, inside) < 0:
             problems.append(f"shell {shell} (of {shells}; {sizes[shell]:,} faces) is wound inside out, and lies inside no "
                             "shell that would make it a cavity; turn its faces the right way")
-        elif not (0 <= outside <= 1 and 0 <= inside <= 1):
+        elif max(outside, inside) > 1:
             problems.append(f"shell {shell} (of {shells}; {sizes[shell]:,} faces) lies inside another shell wound the same "
                             "way, so the space inside it counts twice: wind it inward to make it a cavity (a hollow "
                             "object), or remove it")
