@@ -78,10 +78,25 @@ def _vector(text: str, size: int = 3) -> np.ndarray:
     return np.array(values)
 
 
-def _timing_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--speed", type=_positive, metavar="V", help="propagation speed, object units per second "
-                        "(default: the farthest node is reached after one second)")
+def _crack_options(parser: argparse.ArgumentParser) -> None:
+    """The fields of a scene's ``[[objects.cracks]]`` table that ``carve`` and ``grow`` take as
+    options (same names, same meaning), so a crack carved here is the one a scene renders."""
+    parser.add_argument("--scale", type=_positive, help="object units per pattern unit (default: 0.25 of the "
+                        "mesh's bounding-box diagonal, so a template spans about half the object)")
+    parser.add_argument("--depth", type=_positive, metavar="D", help="make the deepest cross section this deep (object units)")
+    parser.add_argument("--width", type=_positive, metavar="W", help="make the widest cross section this wide (object units)")
+    parser.add_argument("--seed", type=int, help="re-synthesize the template from its recipe with this seed")
+    parser.add_argument("--carrier", action="store_true", help="map onto a smooth carrier surface (bumpy meshes)")
+    parser.add_argument("--repair", action="store_true", help="close an open mesh first: join rim points on one spot, "
+                        "cap holes with flat fans")
+    parser.add_argument("--no-resample", action="store_true", help="skip the adaptive resampling of the skeleton")
+    timing = parser.add_mutually_exclusive_group()
+    timing.add_argument("--duration", type=_positive, metavar="S", help="seconds from --start-time until the crack "
+                        "reaches its farthest node (default 1)")
+    timing.add_argument("--speed", type=_positive, metavar="V", help="propagation speed, object units per second "
+                        "(instead of --duration)")
     parser.add_argument("--growth-time", type=_positive, metavar="TAU", help="seconds a cross section takes to grow (default 0.25)")
+    parser.add_argument("--start-time", type=_finite, metavar="T", help="seconds at which the crack starts (default 0)")
 
 
 def _crack_spec(arguments: argparse.Namespace, grows: bool):  # -> CrackSpec
@@ -92,10 +107,12 @@ def _crack_spec(arguments: argparse.Namespace, grows: bool):  # -> CrackSpec
     def triple(vector: np.ndarray | None) -> tuple[float, ...] | None:
         return None if vector is None else tuple(float(v) for v in vector)
 
+    start = arguments.start_time if arguments.start_time is not None else (0.0 if grows else None)
     return CrackSpec(template=arguments.template, template_file=None, at=triple(arguments.at), ray=triple(arguments.ray),
                      toward=triple(arguments.toward), scale=arguments.scale, seed=arguments.seed, speed=arguments.speed,
-                     growth_time=arguments.growth_time, start_time=0.0 if grows else None, carrier=arguments.carrier,
-                     resample=not arguments.no_resample)
+                     growth_time=arguments.growth_time, start_time=start, carrier=arguments.carrier,
+                     resample=not arguments.no_resample, depth=arguments.depth, width=arguments.width,
+                     duration=arguments.duration)
 
 
 @contextlib.contextmanager
@@ -107,17 +124,43 @@ def _options_named(mesh: str):
         yield
     except CrackSetupError as error:
         option = "--" + error.field.replace("_", "-")
-        raise CrackleError([f"{mesh}: {option}: {p}" for p in error.problems]) from None
+        raise CrackleError([f"{mesh}: {option}: {_as_options(p)}" for p in error.problems]) from None
+
+
+def _as_options(problem: str) -> str:
+    """A scene-worded hint (``ray = [5.0, 5.0, 5.0, -0.86, -1.0, -1.0]``) as the option to type
+    (``--ray=5.0,5.0,5.0,-0.86,-1.0,-1.0``)."""
+    import re
+
+    return re.sub(r"\b(ray|at|toward) = \[([^\]]*)\]", lambda m: f"--{m.group(1)}={m.group(2).replace(' ', '')}", problem)
 
 
 #: Below this share of its length opened, ``carve --check-volume`` says the crack is buried.
 OPENED_NOTICE = 0.95
 
 
+#: Options that describe a crack: a scene's carve takes its cracks from the scene instead.
+CRACK_OPTIONS = ("template", "at", "ray", "toward", "scale", "depth", "width", "seed", "speed", "duration", "growth_time",
+                 "start_time", "time", "volume_out", "skeleton_out")
+
+
 def command_carve(arguments: argparse.Namespace) -> int:
     from pipeline.geometry.mesh_files import check_output_path, write_mesh
     from pipeline.stages.cracking import crack_object
 
+    if Path(arguments.mesh).suffix.lower() == ".toml":
+        return _carve_scene_frame(arguments)
+    for option in (arguments.scene_object, arguments.frame):
+        if option is not None:
+            raise CrackleError(f"{arguments.mesh}: --object and --frame take a scene file (.toml), not a mesh")
+    if arguments.object_space:
+        raise CrackleError(f"{arguments.mesh}: --object-space takes a scene file (.toml); a mesh is carved in its own space")
+    missing = [f"--{name}" for name in ("template", "toward") if getattr(arguments, name) is None]
+    if arguments.at is None and arguments.ray is None:
+        missing.append("--at or --ray")
+    if missing:
+        raise CrackleError(f"{arguments.mesh}: carving a mesh needs {', '.join(missing)} (or give a scene file, "
+                           "whose crack it is)")
     output = check_output_path(Path(arguments.output))
     for extra in (arguments.volume_out, arguments.skeleton_out):
         if extra:
@@ -173,6 +216,59 @@ def command_carve(arguments: argparse.Namespace) -> int:
     return status
 
 
+def _carve_scene_frame(arguments: argparse.Namespace) -> int:
+    """``crackle carve SCENE --object NAME --frame N -o OUT``: write the mesh frame ``N`` rendered
+    for that object (its surface, then its crack walls, flagged), world space or ``--object-space``,
+    through the stage cache (a frame already rendered is read, not carved again)."""
+    from pipeline.geometry.mesh_files import check_output_path, write_mesh
+    from pipeline.geometry.object_frame import apply_transform
+    from pipeline.stages.graph import SceneGraph, checked_scene
+
+    scene_path = Path(arguments.mesh)
+    given = [f"--{name.replace('_', '-')}" for name in CRACK_OPTIONS if getattr(arguments, name, None) is not None]
+    given += [f"--{name.replace('_', '-')}" for name in ("carrier", "repair", "no_resample", "check_volume")
+              if getattr(arguments, name)]
+    if given:
+        raise CrackleError(f"{scene_path}: {', '.join(given)}: a scene's carve takes its cracks from the scene; remove "
+                           "them (or edit the scene)")
+    output = check_output_path(Path(arguments.output))
+    cache = _stage_cache(arguments)
+    atlas = _atlas(arguments)
+    scene = checked_scene(scene_path, atlas, cache)
+    names = [spec.name for spec in scene.objects]
+    if arguments.scene_object is None:
+        raise CrackleError(f"{scene_path}: give --object NAME, one of {', '.join(names)}")
+    if arguments.scene_object not in names:
+        from pipeline.validation import did_you_mean
+
+        raise CrackleError(f"{scene_path}: --object {arguments.scene_object!r}: no such object"
+                           f"{did_you_mean(arguments.scene_object, names)}; the scene has {', '.join(names)}")
+    index = names.index(arguments.scene_object)
+    frame = scene.render.frames[1] if arguments.frame is None else arguments.frame
+    graph = SceneGraph(scene, atlas, cache)
+    try:
+        posed = graph.object_at(index, frame)
+    except CrackleError as error:
+        from pipeline.scene.model import SceneError
+
+        raise graph.every_problem(error) if isinstance(error, SceneError) else error from None
+    surface, crack = posed.surface, posed.crack
+    vertices = np.concatenate([surface.vertices, crack.vertices])
+    faces = np.concatenate([surface.faces, crack.faces + len(surface.vertices)])
+    flags = np.concatenate([np.zeros(len(surface.faces), bool), np.ones(len(crack.faces), bool)])
+    if arguments.object_space:
+        vertices = apply_transform(np.linalg.inv(scene.objects[index].to_world()), vertices)
+    write_mesh(output, vertices, faces, flags)
+    cache.record_run("carve", graph.cache.stats.as_dict())
+    stats = graph.cache.stats.as_dict().get("frame_geometry", {})
+    print(json.dumps({"command": "carve", "scene": str(scene_path), "object": arguments.scene_object, "frame": frame,
+                      "time": scene.frame_time(frame), "output": str(output),
+                      "space": "object" if arguments.object_space else "world",
+                      "triangles": int(len(faces)), "crack_triangles": int(len(crack.faces)),
+                      "from_cache": bool(stats.get("hits", 0)) and not stats.get("misses", 0)}))
+    return 0
+
+
 def _frames(text: str) -> tuple[int, int]:
     """``"A-B"`` (inclusive, A <= B, both >= 0) or a single frame ``"A"`` (argparse type)."""
     parts = text.split("-")
@@ -188,6 +284,14 @@ def _frames(text: str) -> tuple[int, int]:
     if problem:
         raise argparse.ArgumentTypeError(problem)
     return first, last
+
+
+def _frame_number(text: str) -> int:
+    """A frame number ``N >= 0`` (argparse type)."""
+    first, last = _frames(text)
+    if first != last:
+        raise argparse.ArgumentTypeError(f"expected one frame number, got {text!r}")
+    return first
 
 
 def _finite(text: str) -> float:
@@ -218,15 +322,43 @@ def _positive(text: str) -> float:
     return value
 
 
-def _progress(done: int, total: int, message: str) -> None:
-    """A progress bar on a terminal; one line per step in logs (render farms read those)."""
-    width = 30
-    filled = int(width * done / total)
-    bar = f"[{'#' * filled}{'.' * (width - filled)}] {done}/{total} {message}"
-    if sys.stderr.isatty():
-        print(f"\r{bar}", end="" if done < total else "\n", file=sys.stderr, flush=True)
-    else:
-        print(bar, file=sys.stderr, flush=True)
+class Progress:
+    """Progress of long work on stderr: a tqdm bar on a terminal (redrawn in place, with rate and
+    time left), one plain line per step otherwise (render farms and CI logs read those, and a
+    redrawn bar would write a line per redraw there), nothing when ``quiet``.
+
+    Called as ``progress(done, total, message)`` after each step; the bar closes at ``total``.
+    """
+
+    def __init__(self, quiet: bool = False, stream=None) -> None:
+        self.quiet = quiet
+        self.stream = stream or sys.stderr
+        self._bar = None
+
+    def __call__(self, done: int, total: int, message: str) -> None:
+        if self.quiet:
+            return
+        if not self.stream.isatty():
+            print(f"{done}/{total} {message}", file=self.stream, flush=True)
+            return
+        from tqdm import tqdm
+
+        if self._bar is None or self._bar.total != total or done < self._bar.n:
+            self.close()
+            self._bar = tqdm(total=total, file=self.stream, unit="step", dynamic_ncols=True, leave=True)
+        self._bar.set_postfix_str(message, refresh=False)
+        self._bar.update(done - self._bar.n)
+        if done >= total:
+            self.close()
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+
+
+def _progress(arguments: argparse.Namespace) -> Progress:
+    return Progress(getattr(arguments, "quiet", False))
 
 
 def command_grow(arguments: argparse.Namespace) -> int:
@@ -252,13 +384,14 @@ def command_grow(arguments: argparse.Namespace) -> int:
     frames = list(range(first, last + 1))
     times = [frame / arguments.fps for frame in frames]
     stem = Path(arguments.mesh).stem
+    progress = _progress(arguments)
     written: list[Path] = []
     per_frame: list[float] = []
     for number, frame in zip(frames, grown_frames(mesh, crack, times)):
         path = write_mesh(out_dir / f"{stem}.{number:04d}.ply", frame.cracked.vertices, frame.cracked.faces, frame.cracked.crack)
         written.append(path)
         per_frame.append(frame.seconds["total"])
-        _progress(len(written), len(frames), f"frame {number} t={frame.time:.3f}s {frame.cracked.triangle_count} triangles")
+        progress(len(written), len(frames), f"frame {number} t={frame.time:.3f}s {frame.cracked.triangle_count} triangles")
     total = time.perf_counter() - started
     if arguments.json:
         print(json.dumps({"command": "grow", "output": str(out_dir), "frames": {"written": len(written)},
@@ -303,24 +436,35 @@ def _positive_int(text: str) -> int:
 
 
 def command_validate(arguments: argparse.Namespace) -> int:
-    from pipeline.scene.loader import load_scene
-    from pipeline.stages.graph import SceneGraph
+    from pipeline.stages.graph import SceneGraph, checked_scene
 
     problems: list[str] = []
     cache = _stage_cache(arguments)
     for path in arguments.scenes:
         try:
-            scene = load_scene(Path(path), _atlas(arguments))
             # The geometry checks (meshes, anchors, spans) are the render's own preparation: what
             # validates renders. Through the cache, so a render right after starts with it done.
-            SceneGraph(scene, _atlas(arguments), cache).validate()
+            scene = checked_scene(Path(path), _atlas(arguments), cache, geometry=True)
             print(f"{path}: ok ({len(scene.objects)} objects, frames {scene.render.frames[0]}-{scene.render.frames[1]})")
+            _print_schedule(SceneGraph(scene, _atlas(arguments), cache), sys.stdout)
         except CrackleError as error:
             problems.extend(error.problems)
     cache.record_run("validate")
     if problems:
         raise CrackleError(problems)
     return 0
+
+
+def _print_schedule(graph, stream, quiet: bool = False) -> None:  # graph: SceneGraph
+    """Each crack's start and completion (seconds and frames), and warnings about them (measured
+    against the scene's frames) on stderr."""
+    from pipeline.stages.graph import schedule_report
+
+    lines, warnings = schedule_report(graph.schedule(), graph.scene.render.frames, graph.scene.render.fps)
+    for line in [] if quiet else lines:
+        print(f"  {line}", file=stream)
+    for warning in warnings:
+        print(f"crackle: warning: {graph.scene.path}: {warning}", file=sys.stderr)
 
 
 def _stage_cache(arguments: argparse.Namespace):  # -> StageCache
@@ -334,10 +478,12 @@ def _stage_cache(arguments: argparse.Namespace):  # -> StageCache
 
 def command_render(arguments: argparse.Namespace) -> int:
     from pipeline.render.variants import choose_variant
-    from pipeline.scene.loader import load_scene
+    from pipeline.scene.model import SceneError
+    from pipeline.stages.graph import checked_scene
     from pipeline.stages.sequence import render_sequence
 
-    scene = load_scene(Path(arguments.scene), _atlas(arguments))
+    cache = _stage_cache(arguments)
+    scene = checked_scene(Path(arguments.scene), _atlas(arguments), cache)
     frames = arguments.frames or scene.render.frames
     out_dir = Path(arguments.out) if arguments.out else Path("renders") / scene.name
     if out_dir.exists() and not out_dir.is_dir():
@@ -349,7 +495,13 @@ def command_render(arguments: argparse.Namespace) -> int:
         if problem:
             raise CrackleError(f"--resolution: {problem}")
     _check_writable_folder(out_dir, "--out")
-    cache = _stage_cache(arguments)
+    from pipeline.stages.graph import SceneGraph
+
+    schedule = SceneGraph(scene, _atlas(arguments), cache)
+    try:
+        _print_schedule(schedule, sys.stderr, arguments.quiet)
+    except CrackleError as error:  # a geometry problem: every one of them, as validate reports them
+        raise schedule.every_problem(error) if isinstance(error, SceneError) else error from None
     variant = choose_variant(arguments.variant or scene.render.variant)
     from pipeline.stages.sequence import SequenceWriteError
 
@@ -360,10 +512,10 @@ def command_render(arguments: argparse.Namespace) -> int:
             summary = render_on_cluster(Path(arguments.scene), frames, out_dir, variant, arguments.resolution,
                                         arguments.spp, arguments.denoise, cache.root, _atlas(arguments).root,
                                         arguments.force, workers=arguments.workers, scheduler=arguments.scheduler,
-                                        progress=_progress)
+                                        progress=_progress(arguments))
         else:
             summary = render_sequence(scene, frames, out_dir, variant, arguments.resolution, arguments.spp,
-                                      _atlas(arguments), _progress, arguments.denoise, cache=cache, force=arguments.force,
+                                      _atlas(arguments), _progress(arguments), arguments.denoise, cache=cache, force=arguments.force,
                                       keep_going=True)
     except SequenceWriteError as error:  # what was written before the write that failed, then the error
         print(json.dumps(error.summary.as_json()) if arguments.json else error.summary.line())
@@ -458,9 +610,9 @@ def command_diff(arguments: argparse.Namespace) -> int:
 def _reference_scene(arguments: argparse.Namespace):  # -> (scene, folder, variant)
     from pipeline.check.reference import default_reference_folder
     from pipeline.render.variants import choose_variant
-    from pipeline.scene.loader import load_scene
+    from pipeline.stages.graph import checked_scene
 
-    scene = load_scene(Path(arguments.scene), _atlas(arguments))
+    scene = checked_scene(Path(arguments.scene), _atlas(arguments), _stage_cache(arguments))
     folder = Path(arguments.reference) if arguments.reference else default_reference_folder(scene)
     return scene, folder, choose_variant(arguments.variant or scene.render.variant)
 
@@ -526,7 +678,7 @@ def command_preview(arguments: argparse.Namespace) -> int:
     if out.exists() and out.is_dir():
         raise CrackleError(f"-o {out}: is a folder; give a file name ending in .png, .gif or .mp4")
     settings = PreviewSettings(arguments.layer, arguments.exposure, arguments.view, arguments.columns, arguments.fps)
-    written = preview(Path(arguments.source), out, settings, arguments.sheet, arguments.frames, _progress)
+    written = preview(Path(arguments.source), out, settings, arguments.sheet, arguments.frames, _progress(arguments))
     if arguments.json:
         print(json.dumps(written))
     else:
@@ -541,19 +693,22 @@ def command_wedge(arguments: argparse.Namespace) -> int:
     from pipeline.scene.wedge import parse_set, variations
     from pipeline.stages.wedge import render_wedge, validate_variations
 
-    fields = [parse_set(text) for text in arguments.set]
+    from pipeline.stages.graph import checked_scene
+
+    fields = [parse_set(text) for text in arguments.set or []] + [parse_set(text, "--link") for text in arguments.link or []]
     atlas = _atlas(arguments)
+    cache = _stage_cache(arguments)
+    checked_scene(Path(arguments.scene), atlas, cache)  # the file itself first, its problems as every command words them
     made = variations(Path(arguments.scene), fields, atlas)
     scene = made[0].scene
     out_dir = Path(arguments.out) if arguments.out else Path("renders") / f"{scene.name}-wedge"
     if out_dir.exists() and not out_dir.is_dir():
         raise CrackleError(f"--out {out_dir}: exists and is not a folder")
     _check_writable_folder(out_dir, "--out")
-    cache = _stage_cache(arguments)
     validate_variations(made, atlas, cache)  # every variation's geometry before anything renders
     frames = arguments.frames or (scene.render.frames[1], scene.render.frames[1])  # the last: the crack grown
     variant = choose_variant(arguments.variant or scene.render.variant)
-    summary = render_wedge(made, frames, out_dir, variant, arguments.resolution, arguments.spp, atlas, cache, _progress,
+    summary = render_wedge(made, frames, out_dir, variant, arguments.resolution, arguments.spp, atlas, cache, _progress(arguments),
                            arguments.force)
     cache.record_run("wedge", summary["cache"])
     if arguments.json:
@@ -561,8 +716,12 @@ def command_wedge(arguments: argparse.Namespace) -> int:
     else:
         stages = ", ".join(f"{name} {numbers.get('hits', 0)} hit(s) / {numbers.get('misses', 0)} computed"
                            for name, numbers in summary["cache"].items() if isinstance(numbers, dict))
+        rendered = sum(v["rendered"] for v in summary["variations"])
+        skipped = sum(v["skipped"] for v in summary["variations"])
+        frames_said = (f"every one of the {skipped} frame(s) was up to date and skipped (--force renders them again)"
+                       if not rendered else f"{rendered} frame(s) rendered, {skipped} up to date and skipped")
         print(f"wrote {len(made)} variation(s) of {scene.name} to {out_dir}/ (one folder each) and the contact sheet "
-              f"{summary['sheet']} in {summary['seconds']:.1f} s; cache: {stages}")
+              f"{summary['sheet']} in {summary['seconds']:.1f} s; {frames_said}; cache: {stages}")
     return 0
 
 
@@ -608,21 +767,21 @@ def build_parser() -> argparse.ArgumentParser:
         "carve", help="crack a mesh: map a template onto it, sweep the carving volume, subtract it",
         description="Map an atlas template onto a closed mesh from an anchor and a direction, sweep its "
                     "profiles into a carving volume and carve it out. Prints one line of JSON.")
-    carve.add_argument("mesh", metavar="MESH", help="closed triangle mesh (.off .ply .obj .stl .glb)")
-    carve.add_argument("--template", required=True, metavar="MATERIAL/NAME")
-    anchor = carve.add_mutually_exclusive_group(required=True)
+    carve.add_argument("mesh", metavar="MESH_OR_SCENE", help="closed triangle mesh (.off .ply .obj .stl .glb), or a "
+                       "scene (.toml) with --object and --frame: the mesh that frame rendered")
+    carve.add_argument("--template", metavar="MATERIAL/NAME")
+    anchor = carve.add_mutually_exclusive_group()
     anchor.add_argument("--at", type=_vector, metavar="X,Y,Z", help="anchor point on the surface")
     anchor.add_argument("--ray", type=lambda t: _vector(t, 6), metavar="OX,OY,OZ,DX,DY,DZ",
                         help="anchor where this ray first hits the surface (e.g. a staff striking ice)")
-    carve.add_argument("--toward", type=_vector, required=True, metavar="DX,DY,DZ",
+    carve.add_argument("--toward", type=_vector, metavar="DX,DY,DZ",
                        help="direction of the pattern's reference axis (projected onto the surface)")
-    carve.add_argument("--scale", type=_positive, help="object units per pattern unit (default: 0.25 of the "
-                       "mesh's bounding-box diagonal, so a template spans about half the object)")
-    carve.add_argument("--seed", type=int, help="re-synthesize the template from its recipe with this seed")
-    carve.add_argument("--carrier", action="store_true", help="map onto a smooth carrier surface (bumpy meshes)")
-    carve.add_argument("--repair", action="store_true", help="close an open mesh first: join rim points on one spot, cap holes with flat fans")
-    carve.add_argument("--no-resample", action="store_true", help="skip the adaptive resampling of the skeleton")
+    _crack_options(carve)
     carve.add_argument("-o", "--output", required=True, metavar="OUT.ply|.obj|.glb")
+    carve.add_argument("--object", dest="scene_object", metavar="NAME", help="with a scene: the object to write")
+    carve.add_argument("--frame", type=_frame_number, metavar="N", help="with a scene: the frame (default: its last)")
+    carve.add_argument("--object-space", action="store_true", help="with a scene: write the mesh in the object's own "
+                       "space (default: world space, as rendered)")
     carve.add_argument("--volume-out", metavar="FILE", help="also write the carving volume, exactly as subtracted")
     carve.add_argument("--check-volume", action="store_true",
                        help="check the carving volume for self-intersections and overlaps (exact triangle tests, "
@@ -631,7 +790,7 @@ def build_parser() -> argparse.ArgumentParser:
     carve.add_argument("--json", action="store_true", help="the summary is always one JSON line; accepted for "
                        "symmetry with render and grow")
     carve.add_argument("--time", type=_finite, metavar="T", help="carve the crack as grown at T seconds (F(T))")
-    _timing_options(carve)
+    _cache_options(carve)
     carve.add_argument("--atlas", metavar="DIR", help="atlas folder (default: $CRACKLE_ATLAS or the repository's atlas/)")
     carve.set_defaults(run=command_carve)
 
@@ -647,15 +806,11 @@ def build_parser() -> argparse.ArgumentParser:
     grow.add_argument("--toward", type=_vector, required=True, metavar="DX,DY,DZ")
     grow.add_argument("--frames", type=_frames, required=True, metavar="A-B", help="frame range, inclusive")
     grow.add_argument("--fps", type=_positive, required=True, metavar="F", help="frames per second (frame n is at n / F s)")
-    _timing_options(grow)
-    grow.add_argument("--scale", type=_positive)
-    grow.add_argument("--seed", type=int)
-    grow.add_argument("--carrier", action="store_true")
-    grow.add_argument("--repair", action="store_true", help="close an open mesh first: join rim points on one spot, cap holes with flat fans")
-    grow.add_argument("--no-resample", action="store_true")
+    _crack_options(grow)
     grow.add_argument("-o", "--output", required=True, metavar="DIR/")
     grow.add_argument("--atlas", metavar="DIR")
     grow.add_argument("--json", action="store_true", help="print one JSON line at the end instead of the summary")
+    grow.add_argument("-q", "--quiet", action="store_true", help="no progress lines (errors and warnings still)")
     grow.set_defaults(run=command_grow)
 
     environment = commands.add_parser("environment", help="write an HDR environment map crackle makes itself",
@@ -735,15 +890,20 @@ def build_parser() -> argparse.ArgumentParser:
     look.add_argument("--frames", type=_frames, metavar="A-B", help="only these frames of a folder")
     look.add_argument("--fps", type=_positive, metavar="F", help="movie frame rate (default: the frames' fps header)")
     look.add_argument("--json", action="store_true", help="one JSON line instead of the summary")
+    look.add_argument("-q", "--quiet", action="store_true", help="no progress lines (errors and warnings still)")
     look.set_defaults(run=command_preview)
 
     wedge = commands.add_parser("wedge", help="render a scene once per combination of field values, with a contact sheet",
                                 description="Look development: --set FIELD=V1,V2,... (repeatable; dotted scene paths, "
                                             "e.g. objects.vase.material.ior=1.4,1.5,1.6 or objects.vase.cracks.0.seed=1,2,3) "
-                                            "renders every combination into its own folder and writes DIR/wedge.png.")
+                                            "and --link FIELD,FIELD=V1,V2,... (fields varied together) render every "
+                                            "combination into its own folder and write DIR/wedge.png.")
     wedge.add_argument("scene", metavar="SCENE")
-    wedge.add_argument("--set", action="append", required=True, metavar="FIELD=V1,V2,...",
+    wedge.add_argument("--set", action="append", metavar="FIELD=V1,V2,...",
                        help="a field and its values (repeatable: every combination is rendered)")
+    wedge.add_argument("--link", action="append", metavar="FIELD,FIELD=V1,V2,...",
+                       help="fields that take each value together (e.g. a material's ior and its crack material's); "
+                            "repeatable, combined with every --set")
     wedge.add_argument("--frames", type=_frames, metavar="A-B", help="frames to render (default: the scene's last, "
                        "where its cracks have grown)")
     wedge.add_argument("--spp", type=_positive_int, metavar="N")
@@ -754,6 +914,7 @@ def build_parser() -> argparse.ArgumentParser:
     _cache_options(wedge)
     wedge.add_argument("--force", action="store_true", help="re-render frames that are already up to date")
     wedge.add_argument("--json", action="store_true", help="one JSON line instead of the summary")
+    wedge.add_argument("-q", "--quiet", action="store_true", help="no progress lines (errors and warnings still)")
     wedge.set_defaults(run=command_wedge)
 
     render = commands.add_parser("render", help="render a scene to an EXR sequence (renders/<scene>/<scene>.<frame>.exr)")
@@ -773,6 +934,7 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--workers", type=_positive_int, metavar="N",
                         help="render on a local Dask cluster of N worker processes")
     render.add_argument("--scheduler", metavar="ADDRESS", help="render on a running Dask cluster (tcp://host:8786)")
+    render.add_argument("-q", "--quiet", action="store_true", help="no progress lines (errors and warnings still)")
     render.set_defaults(run=command_render)
 
     cache = commands.add_parser("cache", help="the stage cache: info, prune, clear",

@@ -51,3 +51,21 @@ class FailingRenderer(FakeRenderer):
             if len(attempts.read_text().splitlines()) <= times:
                 raise RuntimeError(f"injected failure of frame {frame}")
         return super().render(objects, time, seed)
+
+
+class RecordingRenderer(FakeRenderer):
+    """Saves what it receives, per frame, to ``$CRACKLE_TEST_RECORD/<frame>.npz``: each object's
+    surface and crack positions and faces, exactly as given (tests compare exports with them)."""
+
+    def render(self, objects, time, seed) -> RenderedFrame:
+        frame = int(round(time * self.scene.render.fps))
+        arrays = {}
+        for item in objects:
+            for part in ("surface", "crack"):
+                mesh = getattr(item, part)
+                arrays[f"{item.name}.{part}.vertices"] = mesh.vertices
+                arrays[f"{item.name}.{part}.faces"] = mesh.faces
+        folder = Path(os.environ["CRACKLE_TEST_RECORD"])
+        folder.mkdir(parents=True, exist_ok=True)
+        np.savez(folder / f"{frame}.npz", **arrays)
+        return super().render(objects, time, seed)

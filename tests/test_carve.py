@@ -765,7 +765,7 @@ def test_cli_carve_writes_the_mesh_and_one_json_line(tmp_path: Path, suffix: str
         (["MESH_OPEN", "--template", "wood/grain", "--at", "0,0,0", "--toward", "1,0,0"], "not watertight"),
         (["MESH", "--template", "stone/brnching", "--at", "0,0,1", "--toward", "1,0,0"], "did you mean 'branching'"),
         (["MESH", "--template", "stone/branching", "--at", "0,0,3", "--toward", "1,0,0"], "from the surface"),
-        (["MESH", "--template", "stone/branching", "--ray", "5,5,5,1,0,0", "--toward", "1,0,0"], "misses the mesh"),
+        (["MESH", "--template", "stone/branching", "--ray", "5,5,5,1,0,0", "--toward", "1,0,0"], "misses the object (it points away from the object); the object's nearest point to it is [1.0, 1.0, 1.0], 6.93 from the ray; this ray hits it: --ray=5.0,5.0,5.0,-0.86,-1.0,-1.0"),
         (["MESH", "--template", "stone/branching", "--at", "0,0,1", "--toward", "0,0,1"], "along the surface normal"),
         (["MESH", "--template", "stone/branching", "--at", "0,0,1", "--toward", "1,0,0", "--scale", "-1"], "argument --scale: expected a number > 0"),
         (["MESH", "--template", "stone/branching", "--at", "0,0,1", "--toward", "1,0,0", "--format"], "unrecognized arguments"),

@@ -405,4 +405,4 @@ def test_grow_says_what_repair_did(tmp_path: Path) -> None:
                      "--at", ",".join(vertex), "--toward", "1,0,0", "--frames", "0-1", "--fps", "2",
                      "-o", str(tmp_path / "frames"))
     assert result.returncode == 0, result.stderr
-    assert "--repair capped 171 hole(s) with flat fans, after joining 65 rim point(s)" in result.stderr
+    assert "repair capped 171 hole(s) with flat fans, after joining 65 rim point(s)" in result.stderr

@@ -103,7 +103,9 @@ def test_every_frame_of_a_sequence_is_rendered_at_its_samples(variant: str, tmp_
     render_sequence(scene, (3, 3), tmp_path / "alone", variant, spp=spp, atlas=Atlas(ATLAS_ROOT))
     together, header = read_exr(tmp_path / "sequence" / "tiny_ice.0003.exr")
     alone, alone_header = read_exr(tmp_path / "alone" / "tiny_ice.0003.exr")
-    assert header["spp"] == alone_header["spp"] == (spp if spp == 24 else 42)  # multijitter: 40 -> 42
+    assert header["spp"] == alone_header["spp"] == spp  # the count asked for, exactly
+    # multijitter stratifies 40 as 36 + 4 (it would take 42 in one pass): two passes, each seeded.
+    assert header["sampling"] == ("multijitter 24" if spp == 24 else "multijitter 36 + 4 (40 spp)")
     for name in alone:
         if name.split(".")[0] in ("albedo", "N"):
             # The auxiliary layers are normalized sums whose float32 rounding can differ by an ulp

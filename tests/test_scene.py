@@ -37,7 +37,7 @@ BAD_SCENES = {
     "camera_looks_nowhere.toml": "camera.keys[0].target: must differ from origin",
     "two_anchors.toml": "objects[0].cracks[0]: give exactly one anchor",
     "bad_aov.toml": "render.aovs: unknown AOV 'normals'",
-    "ray_misses.toml": "objects[0].cracks[0].ray: the ray from [5.0, 5.0, 5.0] along [1.0, 0.0, 0.0] misses the mesh",
+    "ray_misses.toml": "objects[0].cracks[0].ray: the ray from [5.0, 5.0, 5.0] along [1.0, 0.0, 0.0] misses the object (it points away from the object); the object's nearest point to it is [1.0, 1.0, 1.0], 6.93 from the ray; this ray hits it: ray = [5.0, 5.0, 5.0, -0.86, -1.0, -1.0]",
     "bad_resolution.toml": "render.resolution: must be [width, height]",
     "duplicate_names.toml": "objects[1].name: 'block' is used by an earlier object",
     "bad_edit_node.toml": "objects[0].cracks[0].edits[0].node: must be a node of the template (0..195)",
@@ -79,6 +79,12 @@ BAD_SCENES = {
     "deeply_nested.toml": "not valid TOML for crackle: arrays or tables nested too deeply to read",
     "camera_through_target.toml": "camera.keys: at frame 24 (t = 1 s) the interpolated camera sits on its target",
     "camera_up_flips.toml": "camera.keys: at frame 24 (t = 1 s) the interpolated up vector is zero or along the view",
+    # issue 32: timing by duration, repair in a scene, file and geometry problems in one pass
+    "duration_and_speed.toml": "objects[0].cracks[0].duration: give speed or duration, not both",
+    "zero_duration.toml": "objects[0].cracks[0].duration: must be a finite number > 0, got 0.0",
+    "repair_on_primitive.toml": "objects[0].repair: only a mesh file can be repaired",
+    "ray_without_direction.toml": "objects[0].cracks[0].ray: its direction [0.0, 0.0, 0.0] is zero",
+    "file_and_geometry_problems.toml": "objects[0].cracks[0].ray: the ray from [5.0, 5.0, 5.0] along [1.0, 0.0, 0.0] misses",
 }
 
 

@@ -119,6 +119,8 @@ class FrameDiff:
     failures: tuple[str, ...] = ()
     missing: str | None = None
     mode: str = "absolute"
+    #: What changed, in words, before the statistics (see :func:`change_in_words`).
+    words: tuple[str, ...] = ()
 
     @property
     def passed(self) -> bool:
@@ -126,7 +128,7 @@ class FrameDiff:
 
     def as_dict(self) -> dict[str, Any]:
         return {"name": self.name, "frame": self.frame, "passed": self.passed, "missing": self.missing, "mode": self.mode,
-                "failures": list(self.failures), "metrics": self.metrics}
+                "summary": list(self.words), "failures": list(self.failures), "metrics": self.metrics}
 
 
 @dataclass(frozen=True)
@@ -456,6 +458,20 @@ def compare_frames(reference_path: Path, test_path: Path, thresholds: Thresholds
         judged.append(f"beauty.flip {flip:.4f} > {thresholds.beauty_flip}")
     if rel_mse > thresholds.beauty_rel_mse:
         judged.append(f"beauty.rel_mse {rel_mse:.5f} > {thresholds.beauty_rel_mse}")
+    # The crack first: when its mask moved, that is the change; the data layers follow from it.
+    ref_crack, test_crack = _layer(reference, ("crack.Y",)), _layer(test, ("crack.Y",))
+    if ref_crack is not None:
+        if test_crack is None:
+            raise DiffError(f"{test_path}: has no crack layer (crack.Y) but its reference {reference_path} has")
+        a, b = ref_crack[..., 0] > 0.5, test_crack[..., 0] > 0.5
+        union = np.logical_or(a, b).sum()
+        iou = float(np.logical_and(a, b).sum() / union) if union else 1.0
+        mad = float(np.mean(np.abs(ref_crack - test_crack)))
+        metrics["crack"] = {"iou": round(iou, 5), "mad": round(mad, 6)}
+        if iou < thresholds.crack_iou:
+            judged.append(f"crack.iou {iou:.3f} < {thresholds.crack_iou}")
+        if mad > thresholds.crack_mad:
+            judged.append(f"crack.mad {mad:.4f} > {thresholds.crack_mad}")
     for layer, (names, tolerance_field) in DATA_LAYERS.items():
         ref_layer, test_layer = _layer(reference, names), _layer(test, names)
         if ref_layer is None:
@@ -471,22 +487,10 @@ def compare_frames(reference_path: Path, test_path: Path, thresholds: Thresholds
                           "share_off": round(share, 6)}
         if share > thresholds.data_share:
             judged.append(f"{layer}.share_off {share:.4f} > {thresholds.data_share} (pixels off by more than {tolerance})")
-    ref_crack, test_crack = _layer(reference, ("crack.Y",)), _layer(test, ("crack.Y",))
-    if ref_crack is not None:
-        if test_crack is None:
-            raise DiffError(f"{test_path}: has no crack layer (crack.Y) but its reference {reference_path} has")
-        a, b = ref_crack[..., 0] > 0.5, test_crack[..., 0] > 0.5
-        union = np.logical_or(a, b).sum()
-        iou = float(np.logical_and(a, b).sum() / union) if union else 1.0
-        mad = float(np.mean(np.abs(ref_crack - test_crack)))
-        metrics["crack"] = {"iou": round(iou, 5), "mad": round(mad, 6)}
-        if iou < thresholds.crack_iou:
-            judged.append(f"crack.iou {iou:.3f} < {thresholds.crack_iou}")
-        if mad > thresholds.crack_mad:
-            judged.append(f"crack.mad {mad:.4f} > {thresholds.crack_mad}")
     pictures = {"reference": ref_rgb, "test": test_rgb, "error": error_map}
     if not noise_mode:
-        return FrameDiff(test_path.name, frame, metrics, tuple(failures + judged), mode="absolute"), pictures
+        words = change_in_words(ref_rgb, test_rgb, error_map > VISIBLE_FLIP, ref_crack, test_crack, metrics)
+        return FrameDiff(test_path.name, frame, metrics, tuple(failures + judged), mode="absolute", words=tuple(words)), pictures
 
     # The noise test: on the raw render (what the denoiser was given), and the data layers.
     dofs = [max(float(header.get("spp", 2)) - 1.0, 1.0) for header in (reference_header, test_header)]
@@ -520,7 +524,71 @@ def compare_frames(reference_path: Path, test_path: Path, thresholds: Thresholds
                             f"|Z| {abs(result.z):.1f} > {result.limit:.1f} (score {result.score:.2f})")
     metrics.setdefault("noise", {})["score"] = round(worst[0], 4)
     pictures["significance"] = significance
-    return FrameDiff(test_path.name, frame, metrics, tuple(failures), mode="noise"), pictures
+    # Between two renders only what lies beyond the noise is a change: the FLIP map shows noise too.
+    words = change_in_words(ref_rgb, test_rgb, significance > 1.0, ref_crack, test_crack, metrics,
+                            within_noise=metrics.get("beauty", {}).get("noise_score", 0.0) <= 1.0)
+    return FrameDiff(test_path.name, frame, metrics, tuple(failures), mode="noise", words=tuple(words)), pictures
+
+
+#: Mean FLIP of a pixel above which a person sees the change (FLIP's own reading: 0 identical, 1 most different).
+VISIBLE_FLIP = 0.2
+
+
+def change_in_words(reference: np.ndarray, test: np.ndarray, changed: np.ndarray, ref_crack: np.ndarray | None,
+                    test_crack: np.ndarray | None, metrics: dict[str, dict[str, float]],
+                    within_noise: bool | None = None) -> list[str]:
+    """What changed between two frames, in sentences a person reads before the statistics:
+    brightness over the whole frame, where the picture changed, the crack mask, the data layers.
+
+    Args:
+        reference, test: ``(h, w, 3)`` linear RGB.
+        changed: ``(h, w)`` bool, pixels that changed (visibly, or beyond the noise).
+        ref_crack, test_crack: ``(h, w, 1)`` crack masks, or None.
+        metrics: the frame's metrics (data layers' ``share_off``).
+        within_noise: whether the brightness change lies within the beauty's noise (None: not known).
+    """
+    words = []
+    weights = np.array([0.2126, 0.7152, 0.0722], dtype=np.float64)
+    before, after = float(np.mean(reference @ weights)), float(np.mean(test @ weights))
+    if before > 0:
+        change = after / before - 1.0
+        noise = " (within the noise)" if within_noise else ""
+        words.append(f"about {100 * abs(change):.1f} % {'brighter' if change > 0 else 'darker'} over the whole frame{noise}"
+                     if abs(change) >= 5e-4 else "the same brightness over the whole frame (within 0.05 %)")
+    share = float(np.mean(changed))
+    if share > 0:
+        rows, columns = np.nonzero(changed)
+        words.append(f"changed over {_percent(share)} % of the frame, within x {columns.min()}-{columns.max()}, "
+                     f"y {rows.min()}-{rows.max()}")
+    else:
+        words.append("no pixel changed" + (" beyond the noise" if within_noise is not None else " visibly"))
+    if ref_crack is not None and test_crack is not None:
+        a, b = ref_crack[..., 0] > 0.5, test_crack[..., 0] > 0.5
+        count_a, count_b = int(a.sum()), int(b.sum())
+        iou = metrics.get("crack", {}).get("iou", 1.0)
+        if count_a == 0 and count_b:
+            words.append(f"a crack appeared ({count_b} pixels) where the reference has none")
+        elif count_b == 0 and count_a:
+            words.append(f"the crack is gone (the reference shows {count_a} crack pixels)")
+        elif count_a and iou < 0.999:
+            grown = count_b / count_a - 1.0
+            shift = float(np.linalg.norm(np.argwhere(b).mean(axis=0) - np.argwhere(a).mean(axis=0)))
+            if abs(grown) > 0.05 and shift < 2.0:
+                words.append(f"the crack {'grew' if grown > 0 else 'shrank'} by {100 * abs(grown):.0f} % of its pixels "
+                             f"(IoU {iou:.2f})")
+            else:
+                words.append(f"the crack mask moved: IoU {iou:.2f}, its centre by {shift:.1f} pixels")
+    for layer in DATA_LAYERS:
+        off = metrics.get(layer, {}).get("share_off", 0.0)
+        if off > 0:
+            words.append(f"{layer} differs at {_percent(off)} % of the pixels")
+    return words
+
+
+def _percent(share: float) -> str:
+    """A share as a percentage a person reads: ``100``, ``4``, ``0.61``."""
+    value = 100 * share
+    return f"{value:.0f}" if value >= 10 else f"{value:.2g}"
 
 
 def frame_files(folder: Path) -> dict[int | str, Path]:
@@ -645,7 +713,7 @@ def report_table(report: DiffReport) -> str:
     for result in sorted(report.frames, key=lambda f: (f.passed, f.frame if f.frame is not None else -1)):
         beauty = result.metrics.get("beauty", {})
         crack = result.metrics.get("crack", {})
-        why = result.missing or "; ".join(result.failures)
+        why = result.missing or "; ".join(result.words[:3] if result.passed else list(result.words) + list(result.failures))
         rows.append((result.name, "ok" if result.passed else "DIFFERS", f"{beauty['flip']:.4f}" if beauty else "-",
                      f"{beauty['rel_mse']:.5f}" if beauty else "-", f"{crack['iou']:.3f}" if crack else "-", why))
     widths = [max(len(row[k]) for row in rows) for k in range(5)]

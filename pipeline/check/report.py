@@ -66,6 +66,8 @@ def _frame_section(result: FrameDiff, images: dict[str, bytes] | None) -> str:
              + "</h2>"]
     if result.missing:
         parts.append(f"<p class=why>{html.escape(result.missing)}</p>")
+    if result.words:
+        parts.append("<p class=words>" + html.escape("; ".join(result.words)) + "</p>")
     if result.failures:
         parts.append("<ul class=why>" + "".join(f"<li>{html.escape(f)}</li>" for f in result.failures) + "</ul>")
     if images:

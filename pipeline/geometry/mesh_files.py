@@ -62,7 +62,7 @@ class LoadedMesh:
         if not self.holes:
             return None
         stitched = f", after joining {self.stitched} rim point(s) that lay on another" if self.stitched else ""
-        return f"--repair capped {self.holes} hole(s) with flat fans{stitched}"
+        return f"repair capped {self.holes} hole(s) with flat fans{stitched}"
 
 
 def boundary_loops(faces: np.ndarray) -> list[np.ndarray]:
@@ -396,8 +396,13 @@ def read_triangle_off(path: Path, raw: bytes | None = None) -> tuple[np.ndarray,
     return vertices, np.ascontiguousarray(face_table[:, 1:])
 
 
-def load_mesh(path: Path, repair: bool = False) -> LoadedMesh:
+def load_mesh(path: Path, repair: bool = False, repair_hint: str = "pass --repair") -> LoadedMesh:
     """Read and check a mesh file.
+
+    Args:
+        repair: close holes (stitch seams, cap the rest with flat fans).
+        repair_hint: how the caller asks for ``repair`` (the not-watertight message says it): the
+            command line's flag, or a scene's ``repair = true``.
 
     Raises:
         MeshError: unreadable or unknown format, NaN or infinite vertices, degenerate faces,
@@ -433,7 +438,7 @@ def load_mesh(path: Path, repair: bool = False) -> LoadedMesh:
         except MeshError as error:
             raise MeshError([f"{path}: {problem}" for problem in error.problems]) from None
         except Exception as error:  # trimesh raises many types for broken files
-            raise MeshError(f"{path}: cannot read the mesh: {str(error)[:300]}") from None
+            raise MeshError(f"{path}: cannot read the mesh as {suffix[1:].upper()}: {str(error)[:300]}") from None
         vertices = np.asarray(getattr(loaded, "vertices", np.zeros((0, 3))), dtype=np.float64).reshape(-1, 3)
         faces = np.asarray(getattr(loaded, "faces", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
         if suffix == ".stl" and len(faces) and np.all(np.isfinite(vertices)):
@@ -455,13 +460,13 @@ def load_mesh(path: Path, repair: bool = False) -> LoadedMesh:
             if not repair:
                 raise MeshError(
                     f"the mesh is not watertight: {mesh.boundary_edge_count} boundary edges in "
-                    f"{len(boundary_loops(faces))} hole(s); close it, or pass --repair to cap the holes with flat fans"
+                    f"{len(boundary_loops(faces))} hole(s); close it, or {repair_hint} to cap the holes with flat fans"
                 )
             vertices, faces, stitched = stitch_seams(mesh, WELD_TOLERANCE * mesh.scale)
             vertices, faces, capped, holes = cap_holes(vertices, faces)
             mesh = SurfaceMesh(vertices, faces)
             if mesh.boundary_edge_count:
-                raise MeshError(f"--repair could not close every hole ({mesh.boundary_edge_count} boundary edges remain)")
+                raise MeshError(f"repair could not close every hole ({mesh.boundary_edge_count} boundary edges remain)")
         wrong = mis_wound_faces(mesh.faces)
         if len(wrong):
             raise MeshError(f"{len(wrong)} face(s) are wound against their neighbours (first: face {int(wrong[0])}, "

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import os
 import time as clock
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -314,12 +314,14 @@ class MitsubaRenderer:
         self.resolution = resolution or scene.render.resolution
         self.normal_mode = normal_mode
         settings = scene.render
-        # The count the sampler really takes (multijitter rounds up to a count it can stratify);
-        # the rounding is documented and recorded in the header, so Mitsuba's warning is muted.
+        # The count asked for is the count used: where the sampler cannot stratify it, passes of
+        # counts it can add up to it (sample_passes); Mitsuba's rounding warning is muted.
         level = mi.log_level()
         mi.set_log_level(mi.LogLevel.Error)
         try:
-            self.spp = int(mi.load_dict({"type": settings.sampler, "sample_count": spp or settings.spp}).sample_count())
+            self.spp = int(spp or settings.spp)
+            self.passes = sample_passes(self.spp, lambda n: int(mi.load_dict({"type": settings.sampler,
+                                                                              "sample_count": n}).sample_count()))
         finally:
             mi.set_log_level(level)
         self.absorbing = any(o.material.absorbing or o.crack_material.absorbing for o in scene.objects)
@@ -332,7 +334,8 @@ class MitsubaRenderer:
 
     def settings(self) -> dict[str, str | int | float]:
         return {"renderer": f"mitsuba {self.mi.__version__}", "variant": self.variant, "sampler": self.scene.render.sampler,
-                "spp": self.spp, "integrator": self.integrator_name, "maxDepth": int(self.scene.render.max_depth),
+                "spp": self.spp, "sampling": sampling_text(self.scene.render.sampler, self.passes),
+                "integrator": self.integrator_name, "maxDepth": int(self.scene.render.max_depth),
                 "auxNormal": self.normal_mode, "clamp": float(self.scene.render.clamp)}
 
     # --- the scene description --------------------------------------------------------------------
@@ -365,7 +368,7 @@ class MitsubaRenderer:
             "to_world": self.mi.ScalarTransform4f().look_at(origin=list(key.origin), target=list(key.target), up=list(key.up)),
             "film": {"type": "hdrfilm", "width": width, "height": height, "rfilter": {"type": "box"},
                      "component_format": "float32", "pixel_format": "rgba"},
-            "sampler": {"type": self.scene.render.sampler, "sample_count": self.spp},
+            "sampler": {"type": self.scene.render.sampler, "sample_count": self.passes[0]},
         }
         if camera.thin_lens:
             sensor.update(aperture_radius=max(key.aperture_radius, 1e-9), focus_distance=key.focus_distance)
@@ -436,13 +439,19 @@ class MitsubaRenderer:
         except RuntimeError as error:
             raise RenderError(f"Mitsuba refused the scene at t = {time:.4g} s: {error}") from None
         started = clock.perf_counter()
-        try:
-            self.mi.render(self._mi_scene, integrator=self._integrator, seed=seed, spp=self.spp)
-            self.dr.sync_thread()
-        except RuntimeError as error:
-            raise RenderError(f"Mitsuba failed to render the frame at t = {time:.4g} s: {error}") from None
-        bitmap = self._mi_scene.sensors()[0].film().bitmap()
-        parts = {name: np.array(layer, dtype=np.float32) for name, layer in bitmap.split()}
+        parts: dict[str, np.ndarray] = {}
+        for number, count in enumerate(self.passes):
+            try:
+                self.mi.render(self._mi_scene, integrator=self._integrator, seed=pass_seed(seed, number), spp=count)
+                self.dr.sync_thread()
+            except RuntimeError as error:
+                raise RenderError(f"Mitsuba failed to render the frame at t = {time:.4g} s: {error}") from None
+            bitmap = self._mi_scene.sensors()[0].film().bitmap()
+            # Every layer is a per-pixel mean of its samples (box filter): passes mix by their counts.
+            share = count / self.spp
+            for name, layer in bitmap.split():
+                values = np.array(layer, dtype=np.float32)
+                parts[name] = values if len(self.passes) == 1 else parts.get(name, 0.0) + np.float32(share) * values
         beauty = parts.get("<root>")
         height, width = beauty.shape[:2]
         layers: dict[str, np.ndarray] = {}
@@ -459,6 +468,37 @@ class MitsubaRenderer:
     def close(self) -> None:
         self._mi_scene = self._params = self._integrator = None
         self._textures.clear()
+
+
+def sample_passes(spp: int, stratified_count: Callable[[int], int]) -> tuple[int, ...]:
+    """Sample counts, largest first, that add up to ``spp`` and that the sampler stratifies as
+    asked: ``stratified_count(n)`` is the count it would take for ``n`` (multijitter takes 35 for
+    32, so 32 is 30 + 2). Their renders, mixed by their counts, are one render of ``spp`` samples.
+
+    Raises:
+        RenderError: the sampler stratifies no count up to what is left (not even 1).
+    """
+    passes, left = [], spp
+    while left > 0:
+        count = next((n for n in range(left, 0, -1) if stratified_count(n) == n), None)
+        if count is None:
+            raise RenderError(f"the sampler cannot take {left} samples exactly; use another sampler")
+        passes.append(count)
+        left -= count
+    return tuple(passes)
+
+
+def pass_seed(seed: int, number: int) -> int:
+    """The sampler seed of pass ``number`` of a frame: the frame's own for the first (so a count
+    stratified in one pass renders as it always did), derived from it for the rest."""
+    if number == 0:
+        return seed
+    return int(np.random.SeedSequence([seed, number]).generate_state(1)[0] % (2**31 - 1))
+
+
+def sampling_text(sampler: str, passes: tuple[int, ...]) -> str:
+    """How a frame was sampled, for its header: ``multijitter 30 + 2 (32 spp)``."""
+    return f"{sampler} {' + '.join(map(str, passes))}" + (f" ({sum(passes)} spp)" if len(passes) > 1 else "")
 
 
 def _arrays(shaded: ShadedMesh, smooth: bool, textured: bool):

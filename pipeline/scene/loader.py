@@ -8,10 +8,12 @@ model a renderer receives is complete. The schema is documented in ``scenes/READ
 
 from __future__ import annotations
 
+import dataclasses
 import errno
 import hashlib
 import math
 import os
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -71,21 +73,40 @@ LIGHT_KEYS = {
     "sphere": ("type", "position", "radius", "radiance"),
 }
 OBJECT_KEYS = ("name", "mesh", "primitive", "size", "translate", "rotate", "scale", "material", "crack_material", "cracks",
-               "smooth", "crease_angle")
+               "smooth", "crease_angle", "repair")
 MATERIAL_KEYS = ("type", "color", "roughness", "ior", "frosted", "tint", "tint_distance", "texture", "two_sided")
 TEXTURE_KEYS = ("type", "file", "scale", "seed", "resolution")
-CRACK_KEYS = ("template", "template_file", "at", "ray", "toward", "scale", "depth", "width", "seed", "speed", "growth_time",
-              "start_time", "carrier", "edits")
+CRACK_KEYS = ("template", "template_file", "at", "ray", "toward", "scale", "depth", "width", "seed", "speed", "duration",
+              "growth_time", "start_time", "carrier", "edits")
 EDIT_KEYS = ("node", "delay", "growth_scale")
 #: Full-frame sensor width (mm) for converting f-numbers to aperture radii.
 SENSOR_WIDTH_MM = 36.0
 
 
-def load_scene(path: Path, atlas: Atlas | None = None) -> Scene:
-    """Read and validate a scene file; every problem is reported at once.
+@dataclass(frozen=True)
+class SceneReading:
+    """A scene file read as far as its problems allow.
+
+    Attributes:
+        problems: every problem found reading the file (``<file>:<line>: <field>: <message>``).
+        scene: the whole scene, when there are no problems.
+        checkable: the objects that have no problems of their own, in a scene the geometry checks
+            can prepare (a missing environment file must not hide a ray that misses); None when
+            no object can be checked.
+        fields: ``checkable.objects[i]``'s field in the file (``objects[7]``).
+    """
+
+    problems: tuple[str, ...]
+    scene: Scene | None
+    checkable: Scene | None = None
+    fields: tuple[str, ...] = ()
+
+
+def read_scene(path: Path, atlas: Atlas | None = None) -> SceneReading:
+    """Read and validate a scene file, keeping what can still be checked when it has problems.
 
     Raises:
-        SceneError: unreadable, not TOML, empty, or invalid; each line starts with the file's path.
+        SceneError: the file cannot be read as TOML at all, or is empty.
     """
     path = Path(path)
     try:
@@ -95,10 +116,26 @@ def load_scene(path: Path, atlas: Atlas | None = None) -> Scene:
     if not document:
         raise SceneError(f"{path}: the scene is empty; it needs at least `version = {VERSION}`, [camera] and [[objects]]")
     problems = Problems(str(path), text)
-    scene = _scene(document, path, problems, atlas or Atlas.default())
+    digest = hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
+    scene, checkable, fields = _scene(document, path, problems, atlas or Atlas.default())
+    if checkable is not None:
+        checkable = dataclasses.replace(checkable, digest=digest, text=text)
     if problems or scene is None:
-        raise SceneError(problems.items or [f"{path}: invalid scene"])
-    return Scene(**{**scene.__dict__, "digest": hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]})
+        return SceneReading(tuple(problems.items or [f"{path}: invalid scene"]), None, checkable, fields)
+    return SceneReading((), dataclasses.replace(scene, digest=digest, text=text), checkable, fields)
+
+
+def load_scene(path: Path, atlas: Atlas | None = None) -> Scene:
+    """Read and validate a scene file; every problem of the file is reported at once (the geometry
+    checks are :func:`pipeline.stages.graph.checked_scene`'s).
+
+    Raises:
+        SceneError: unreadable, not TOML, empty, or invalid; each line starts with the file's path.
+    """
+    reading = read_scene(path, atlas)
+    if reading.scene is None:
+        raise SceneError(reading.problems)
+    return reading.scene
 
 
 def scene_from_document(document: dict, path: Path, atlas: Atlas | None = None, origin: str | None = None) -> Scene:
@@ -115,13 +152,15 @@ def scene_from_document(document: dict, path: Path, atlas: Atlas | None = None, 
     text = tomli_w.dumps(document)
     # No text for line numbers: the edited document's lines are not the file's.
     problems = Problems(f"{path} ({origin})" if origin else str(path))
-    scene = _scene(document, path, problems, atlas or Atlas.default())
+    scene, _, _ = _scene(document, path, problems, atlas or Atlas.default())
     if problems or scene is None:
         raise SceneError(problems.items or [f"{path}: invalid scene"])
-    return Scene(**{**scene.__dict__, "digest": hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]})
+    return dataclasses.replace(scene, digest=hashlib.sha256(text.encode("utf-8")).hexdigest()[:16])
 
 
-def _scene(document: dict, path: Path, problems: Problems, atlas: Atlas) -> Scene | None:
+def _scene(document: dict, path: Path, problems: Problems, atlas: Atlas) -> tuple[Scene | None, Scene | None, tuple[str, ...]]:
+    """The scene (None when it has problems), the part of it the geometry checks can still
+    prepare, and that part's objects' fields (see :class:`SceneReading`)."""
     problems.unknown("", document, TOP_KEYS)
     version = document.get("version")
     if not check.is_int(version) or version != VERSION:
@@ -133,13 +172,19 @@ def _scene(document: dict, path: Path, problems: Problems, atlas: Atlas) -> Scen
     camera = _camera(document.get("camera"), problems)
     environment = _environment(document.get("environment", {}), path, problems)
     lights = _lights(document.get("lights", []), problems)
-    objects = _objects(document.get("objects"), path, problems, atlas)
+    placed = _objects(document.get("objects"), path, problems, atlas)
+    objects = tuple(item for _, item, _ in placed) if placed is not None else None
+    # What the geometry checks can prepare whatever else is wrong: the objects without problems.
+    sound = [(k, item) for k, item, clean in placed or [] if clean]
+    checkable = Scene(path, name, seed, render or RenderSettings(), Camera(40.0, (CameraKey(0.0, (0.0, -1.0, 0.0), (0.0, 0.0, 0.0)),)),
+                      environment or Environment(), lights, tuple(item for _, item in sound)) if sound else None
+    fields = tuple(f"objects[{k}]" for k, _ in sound)
     if render is None or camera is None or objects is None or environment is None:
-        return None
+        return None, checkable, fields
     problem = camera_path_problem(camera, render.frames, render.fps)
     if problem:
         problems.add("camera.keys", problem)
-    return Scene(path, name, seed, render, camera, environment, lights, objects)
+    return Scene(path, name, seed, render, camera, environment, lights, objects), checkable, fields
 
 
 def camera_path_problem(camera: Camera, frames: tuple[int, int], fps: float) -> str | None:
@@ -508,7 +553,9 @@ def _texture(problems: Problems, where: str, value: Any, scene_path: Path) -> Te
     return Texture(kind, file, scale, seed, resolution)
 
 
-def _objects(value: Any, path: Path, problems: Problems, atlas: Atlas) -> tuple[SceneObject, ...] | None:
+def _objects(value: Any, path: Path, problems: Problems, atlas: Atlas) -> list[tuple[int, SceneObject, bool]] | None:
+    """Each object that could be built: its index in the file, the object, and whether it had no
+    problem of its own."""
     if not isinstance(value, list) or not value:
         problems.add("objects", "needs at least one [[objects]] table")
         return None
@@ -516,6 +563,7 @@ def _objects(value: Any, path: Path, problems: Problems, atlas: Atlas) -> tuple[
     names: set[str] = set()
     for k, item in enumerate(value):
         where = f"objects[{k}]"
+        before = len(problems.items)
         if not isinstance(item, dict):
             problems.add(where, f"must be a table, got {check.shown(item)}")
             continue
@@ -564,11 +612,15 @@ def _objects(value: Any, path: Path, problems: Problems, atlas: Atlas) -> tuple[
             crack_material = _material(problems, f"{where}.crack_material", item["crack_material"], path)
         smooth = check.get(problems, where, item, "smooth", check.boolean, True)
         crease = check.get(problems, where, item, "crease_angle", check.number, 40.0, minimum=0, maximum=180)
+        repair = check.get(problems, where, item, "repair", check.boolean, False)
+        if repair and mesh is None:
+            problems.add(f"{where}.repair", "only a mesh file can be repaired; a primitive is closed already (remove repair)")
         cracks = _cracks(item.get("cracks", []), f"{where}.cracks", path, problems, atlas)
         if material and crack_material:
-            objects.append(SceneObject(name, mesh_path, primitive if mesh is None else None, tuple(float(s) for s in size),
-                                       translate, rotate, float(scale), material, crack_material, cracks, smooth, crease))
-    return tuple(objects)
+            objects.append((k, SceneObject(name, mesh_path, primitive if mesh is None else None, tuple(float(s) for s in size),
+                                           translate, rotate, float(scale), material, crack_material, cracks, smooth, crease,
+                                           bool(repair)), len(problems.items) == before))
+    return objects
 
 
 def _cracks(items: Any, where: str, path: Path, problems: Problems, atlas: Atlas) -> tuple[CrackSpec, ...]:
@@ -602,10 +654,17 @@ def _cracks(items: Any, where: str, path: Path, problems: Problems, atlas: Atlas
             problems.add(at_where, "give exactly one anchor: at = [x, y, z] on the surface or ray = [ox, oy, oz, dx, dy, dz]")
         at = check.vector(problems, f"{at_where}.at", at) if at is not None else None
         ray = check.vector(problems, f"{at_where}.ray", ray, 6) if ray is not None else None
+        if ray and not any(ray[3:]):
+            problems.add(f"{at_where}.ray", f"its direction {list(ray[3:])} is zero: give [ox, oy, oz, dx, dy, dz] with "
+                                            "a direction towards the object")
+            ray = None
         toward = check.vector(problems, f"{at_where}.toward", item.get("toward"), nonzero=True)
         values: dict[str, Any] = {}
-        for key in ("scale", "depth", "width", "speed", "growth_time"):
+        for key in ("scale", "depth", "width", "speed", "duration", "growth_time"):
             values[key] = check.get(problems, at_where, item, key, check.number, None, above=0)
+        if values["speed"] is not None and values["duration"] is not None:
+            problems.add(f"{at_where}.duration", "give speed or duration, not both (duration sets the speed: the farthest "
+                                                 "node is reached duration seconds after start_time)")
         start_time = check.get(problems, at_where, item, "start_time", check.number, None)
         carrier = check.get(problems, at_where, item, "carrier", check.boolean, False)
         edits = []
@@ -630,6 +689,6 @@ def _cracks(items: Any, where: str, path: Path, problems: Problems, atlas: Atlas
         if toward and (at or ray) and (template or template_file):
             cracks.append(CrackSpec(template, file_path, at, ray, toward, values["scale"], seed, values["speed"],
                                     values["growth_time"], None if start_time is None else float(start_time), carrier, tuple(edits), values["depth"],
-                                    values["width"]))
+                                    values["width"], duration=values["duration"]))
     return tuple(cracks)
 

@@ -20,8 +20,8 @@ from pipeline.geometry.primitives import PRIMITIVE_SIZES
 
 VERSION = 1
 VARIANTS = ("auto", "cuda_ad_rgb", "llvm_ad_rgb", "scalar_rgb")
-#: Samplers a scene may choose; multijitter (stratified, unbiased) is the default. Counts it cannot
-#: stratify are rounded up (5 -> 6, 17 -> 20); EXR headers record the count used.
+#: Samplers a scene may choose; multijitter (stratified, unbiased) is the default. A count it cannot
+#: stratify in one pass is rendered in passes it can (32: 30 + 2); EXR headers record the passes.
 SAMPLERS = ("multijitter", "stratified", "independent")
 DENOISE_QUALITIES = ("high", "balanced", "fast")
 #: Built-in meshes (the one table of them is :data:`pipeline.geometry.primitives.PRIMITIVE_SIZES`).
@@ -38,7 +38,7 @@ class RenderSettings:
 
     Attributes:
         resolution: ``(width, height)`` pixels.
-        spp: samples per pixel asked for (a sampler may round it up).
+        spp: samples per pixel, used exactly (in several stratified passes where one cannot take it).
         max_depth: longest light path (glass and ice want 16 or more).
         frames: first and last frame, inclusive.
         fps: frames per second: frame ``n`` is at ``n / fps`` seconds.
@@ -277,9 +277,12 @@ class CrackSpec:
     The one description of a crack: scenes load into it and ``crackle carve``/``grow`` build it
     from their options (see :func:`pipeline.stages.cracking.prepare_crack`).
 
-    Timing: with none of ``speed``, ``growth_time``, ``start_time`` the crack is complete at
-    every frame (a still shows it); giving any of them makes it grow, starting at ``start_time``
-    (0 when not given).
+    Timing: with none of ``speed``, ``duration``, ``growth_time``, ``start_time`` the crack is
+    complete at every frame (a still shows it); giving any of them makes it grow, starting at
+    ``start_time`` (0 when not given). It reaches its farthest node ``duration`` seconds after it
+    starts (1 s when neither ``duration`` nor ``speed`` is given); ``speed`` (world units per
+    second along the surface) is the other way to say it. Each cross section then takes
+    ``growth_time`` to open, so the crack is complete ``growth_time`` after its farthest node.
     """
 
     template: str | None
@@ -299,11 +302,13 @@ class CrackSpec:
     width: float | None = None
     #: Adaptive resampling of the skeleton (Section 3.4); only ``crackle carve --no-resample`` turns it off.
     resample: bool = True
+    #: Seconds from ``start_time`` until the crack reaches its farthest node (the speed follows).
+    duration: float | None = None
 
     @property
     def grows(self) -> bool:
         """Whether the crack grows over the frames (any timing field given)."""
-        return self.speed is not None or self.growth_time is not None or self.start_time is not None
+        return any(value is not None for value in (self.speed, self.duration, self.growth_time, self.start_time))
 
 
 @dataclass(frozen=True)
@@ -313,6 +318,7 @@ class SceneObject:
     Attributes:
         smooth: shade the object's surface with smooth normals (crack walls stay flat).
         crease_angle: degrees; edges between faces turning more than this stay hard.
+        repair: close the mesh file's holes before cracking it (``crackle carve --repair``).
     """
 
     name: str
@@ -327,6 +333,7 @@ class SceneObject:
     cracks: tuple[CrackSpec, ...]
     smooth: bool = True
     crease_angle: float = 40.0
+    repair: bool = False
 
     def to_world(self) -> np.ndarray:
         """``(4, 4)`` object-to-world matrix: scale, then rotate X, Y, Z (degrees), then translate."""
@@ -352,6 +359,8 @@ class Scene:
     lights: tuple[Light, ...]
     objects: tuple[SceneObject, ...]
     digest: str = field(default="")
+    #: The scene file's text, to name the line of a field in messages; never part of a cache key.
+    text: str = field(default="", repr=False, compare=False)
 
     def frame_time(self, frame: int) -> float:
         return frame / self.render.fps

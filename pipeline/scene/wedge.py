@@ -37,76 +37,124 @@ class WedgeError(CrackleError):
 
 @dataclass(frozen=True)
 class FieldValues:
-    """One ``--set``: the dotted path and its values, in order."""
+    """One ``--set`` (one field) or ``--link`` (fields that take each value together): the dotted
+    paths and the values, in order."""
 
     text: str
-    path: tuple[str, ...]
+    paths: tuple[tuple[str, ...], ...]
     values: tuple[Any, ...]
+    option: str = "--set"
+
+    @property
+    def path(self) -> tuple[str, ...]:
+        """The first (for ``--set`` the only) field's path."""
+        return self.paths[0]
 
 
 @dataclass(frozen=True)
 class Variation:
-    """One combination: ``(field, value)`` pairs, its label and the scene it makes."""
+    """One combination: for each ``--set`` or ``--link``, its fields and the value they take."""
 
     index: int
-    settings: tuple[tuple[str, Any], ...]
+    groups: tuple[tuple[tuple[str, ...], Any], ...]
     scene: Scene
 
     @property
+    def settings(self) -> tuple[tuple[str, Any], ...]:
+        """``(dotted field, value)`` for every field set."""
+        return tuple((path, value) for paths, value in self.groups for path in paths)
+
+    def _named(self) -> list[str]:
+        short = iter(_short_names([path for path, _ in self.settings]))
+        return [f"{'+'.join(next(short) for _ in paths)}={toml_value(value)}" for paths, value in self.groups]
+
+    @property
     def label(self) -> str:
-        return " ".join(f"{path.rsplit('.', 1)[-1]}={_shown(value)}" for path, value in self.settings)
+        """``ior=1.5 seed=2``: each field by its last name (or more of its path where two would read
+        the same), linked fields joined by ``+``, values as TOML writes them."""
+        return " ".join(self._named())
 
     @property
     def folder_name(self) -> str:
-        slug = re.sub(r"[^A-Za-z0-9._=-]+", "_", "_".join(f"{p.rsplit('.', 1)[-1]}={_shown(v)}" for p, v in self.settings))
+        slug = re.sub(r"[^A-Za-z0-9._=+-]+", "_", "_".join(self._named()))
         return f"{self.index:02d}_{slug}"[:120]
 
 
-def _shown(value: Any) -> str:
-    return f"{value:g}" if isinstance(value, float) else str(value).replace(" ", "")
+def _short_names(paths: Sequence[str]) -> list[str]:
+    """Each dotted path by its last part, or as many last parts as tell it from the others."""
+    names = []
+    for path in paths:
+        parts = path.split(".")
+        for count in range(1, len(parts) + 1):
+            name = ".".join(parts[-count:])
+            if sum(".".join(other.split(".")[-count:]) == name for other in paths) == 1 or count == len(parts):
+                break
+        names.append(name)
+    return names
 
 
-def parse_set(text: str) -> FieldValues:
-    """``"objects.vase.material.ior=1.4,1.5"`` as a path and values.
+def toml_value(value: Any) -> str:
+    """``value`` as TOML writes it on the right of ``=`` (``true``, ``1.5``, ``"glass/star"``, ``[1, 2]``)."""
+    import tomli_w
+
+    return tomli_w.dumps({"v": value}).strip().partition("=")[2].strip()
+
+
+def parse_set(text: str, option: str = "--set") -> FieldValues:
+    """``"objects.vase.material.ior=1.4,1.5"`` as a path and values; with ``option="--link"``,
+    ``"FIELD,FIELD=V1,V2"``: fields that take each value together.
 
     Raises:
-        WedgeError: no ``=``, an empty path segment, or no values.
+        WedgeError: no ``=``, an empty path segment, a field linked twice, or no values.
     """
     field, sep, values_text = text.partition("=")
-    path = tuple(field.strip().split("."))
-    if not sep or not field.strip() or any(not part for part in path):
-        raise WedgeError(f"--set {text!r}: write FIELD=V1,V2,... with a dotted scene path, "
-                         "e.g. objects.vase.material.ior=1.4,1.5,1.6")
+    names = [name.strip() for name in field.split(",")] if option == "--link" else [field.strip()]
+    paths = tuple(tuple(name.split(".")) for name in names)
+    if not sep or not field.strip() or any(not part for path in paths for part in path):
+        example = ("objects.bear.material.ior,objects.bear.crack_material.ior=1.33,1.5" if option == "--link"
+                   else "objects.vase.material.ior=1.4,1.5,1.6")
+        raise WedgeError(f"{option} {text!r}: write {'FIELD,FIELD' if option == '--link' else 'FIELD'}=V1,V2,... with "
+                         f"dotted scene paths, e.g. {example}")
+    if option == "--link" and len(paths) < 2:
+        raise WedgeError(f"{option} {text!r}: link two or more fields (FIELD,FIELD=V1,V2,...); one field is --set")
+    if len(set(paths)) < len(paths):
+        raise WedgeError(f"{option} {text!r}: a field is named twice")
     if not values_text.strip():
-        raise WedgeError(f"--set {text!r}: give at least one value after '='")
+        raise WedgeError(f"{option} {text!r}: give at least one value after '='")
     try:
         values = tomllib.loads(f"values = [{values_text}]")["values"]
     except tomllib.TOMLDecodeError:
         values = [part.strip() for part in values_text.split(",")]  # bare words: strings
     if not values or any(value == "" for value in values):
-        raise WedgeError(f"--set {text!r}: an empty value; separate values by single commas")
-    return FieldValues(text, path, tuple(values))
+        raise WedgeError(f"{option} {text!r}: an empty value; separate values by single commas")
+    return FieldValues(text, paths, tuple(values), option)
 
 
 def with_value(document: dict, field: FieldValues, value: Any) -> dict:
-    """A copy of the scene ``document`` with ``field`` set to ``value``.
+    """A copy of the scene ``document`` with ``field`` (each of its linked paths) set to ``value``.
 
     Raises:
-        WedgeError: a segment of the path is not in the document (the message lists what is).
+        WedgeError: a segment of a path is not in the document (the message lists what is).
     """
     edited = copy.deepcopy(document)
+    for path in field.paths:
+        _set_path(edited, field, path, value)
+    return edited
+
+
+def _set_path(edited: dict, field: FieldValues, path: tuple[str, ...], value: Any) -> None:
     node: Any = edited
     where = ""
-    for depth, part in enumerate(field.path):
-        last = depth == len(field.path) - 1
+    for depth, part in enumerate(path):
+        last = depth == len(path) - 1
         here = f"{where}.{part}" if where else part
         if isinstance(node, list):
-            name_key = NAMED_ARRAYS.get(field.path[depth - 1]) if depth else None
+            name_key = NAMED_ARRAYS.get(path[depth - 1]) if depth else None
             index = _index_of(node, part, name_key)
             if index is None:
                 names = [str(item.get(name_key)) for item in node if isinstance(item, dict)] if name_key else []
                 known = f"indices 0..{len(node) - 1}" + (f" or names {', '.join(names)}" if names else "")
-                raise WedgeError(f"--set {field.text!r}: {here}: not in the scene ({where} has {known})")
+                raise WedgeError(f"{field.option} {field.text!r}: {here}: not in the scene ({where} has {known})")
             if last:
                 node[index] = value
             else:
@@ -118,15 +166,14 @@ def with_value(document: dict, field: FieldValues, value: Any) -> dict:
                 node[part] = value
             else:
                 if part not in node:
-                    raise WedgeError(f"--set {field.text!r}: {here}: not in the scene "
+                    raise WedgeError(f"{field.option} {field.text!r}: {here}: not in the scene "
                                      f"({where or 'the scene'} has {', '.join(map(str, node)) or 'nothing'})")
                 if isinstance(node[part], str) and part in ("material", "crack_material"):
                     node[part] = {"type": node[part]}  # a material by name takes keys as its table
                 node = node[part]
         else:
-            raise WedgeError(f"--set {field.text!r}: {where} is a value ({node!r}), not a table: {here} cannot be set")
+            raise WedgeError(f"{field.option} {field.text!r}: {where} is a value ({node!r}), not a table: {here} cannot be set")
         where = here
-    return edited
 
 
 def _index_of(items: list, part: str, name_key: str | None) -> int | None:
@@ -151,7 +198,7 @@ def variations(scene_path: Path, fields: Sequence[FieldValues], atlas=None) -> l
     from pipeline.scene.loader import scene_from_document
 
     if not fields:
-        raise WedgeError("give at least one --set FIELD=V1,V2,...")
+        raise WedgeError("give at least one --set FIELD=V1,V2,... or --link FIELD,FIELD=V1,V2,...")
     try:
         _, document = check.read_toml(Path(scene_path), "scene")
     except ValueError as error:
@@ -162,10 +209,10 @@ def variations(scene_path: Path, fields: Sequence[FieldValues], atlas=None) -> l
         edited = document
         for field, value in zip(fields, combination):
             edited = with_value(edited, field, value)
-        settings = tuple((".".join(f.path), v) for f, v in zip(fields, combination))
-        origin = "wedge " + ", ".join(f"{p}={_shown(v)}" for p, v in settings)
+        groups = tuple((tuple(".".join(path) for path in f.paths), v) for f, v in zip(fields, combination))
+        origin = "wedge " + ", ".join(f"{p}={toml_value(v)}" for paths, v in groups for p in paths)
         try:
-            made.append(Variation(index, settings, scene_from_document(edited, Path(scene_path), atlas, origin)))
+            made.append(Variation(index, groups, scene_from_document(edited, Path(scene_path), atlas, origin)))
         except SceneError as error:
             problems.extend(error.problems)
     if problems:

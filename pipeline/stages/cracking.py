@@ -40,12 +40,15 @@ from pipeline.geometry.skeleton import (
     crack_span_problem,
     map_pattern,
 )
+from pipeline.geometry.placement import off_surface_message, ray_miss_message, toward_message, world_normal
 from pipeline.geometry.solid_check import free_heights, opened_fraction
 from pipeline.geometry.surface import SurfaceMesh, signed_volume
 from pipeline.geometry.carving_volume import CarvingVolume, SweepCache, carving_volume, joined_volume, swept_chains
 from pipeline.geometry.volume import Chain
 from pipeline.scene.model import CrackSpec
 
+#: How far from the surface an ``at`` anchor may lie, in sizes of the object (never a silent snap).
+ANCHOR_TOLERANCE = 1e-3
 #: Default crack size: object units per pattern unit, relative to the bounding-box diagonal.
 DEFAULT_SCALE = 0.25
 #: Share of folded skeleton segments (before resampling) above which the carrier is suggested:
@@ -335,11 +338,20 @@ def crack_timing(template: CrackTemplate, spec: CrackSpec, scale: float, object_
     """The timing of ``spec``'s crack: speed and growth time, start, and the per-node edits.
 
     Raises:
-        CrackSetupError: field ``speed``, ``start_time`` or ``edits``.
+        CrackSetupError: field ``speed``, ``duration``, ``start_time`` or ``edits``.
     """
-    field = "speed"
+    field = "duration" if spec.duration is not None else "speed"
     try:
         speed = spec.speed / object_scale if spec.speed else None
+        if spec.duration is not None:
+            if spec.speed is not None:
+                raise TimingError("give speed or duration, not both")
+            if not (np.isfinite(spec.duration) and spec.duration > 0):
+                raise TimingError(f"must be a number of seconds > 0, got {spec.duration}")
+            # The speed that reaches the farthest node in ``duration``: arcs are mapped onto the
+            # surface at their length times the scale, so these are the mapped lengths.
+            reached = timed(template, 1.0, 1.0).start  # at unit speed: each node's distance along its arcs
+            speed = float(np.max(reached)) * scale / spec.duration
         timing = default_timing(template, scale, speed, spec.growth_time)
         field = "start_time"
         if not spec.grows:
@@ -386,10 +398,7 @@ def prepare_crack(mesh: SurfaceMesh, spec: CrackSpec, atlas: Atlas, to_object: n
     anchor_field = "at" if spec.at is not None else "ray"
     field = anchor_field
     try:
-        point = apply_transform(to_object, np.array(spec.at, dtype=float)) if spec.at is not None else None
-        ray = (np.concatenate([apply_transform(to_object, np.array(spec.ray[:3], dtype=float)),
-                               linear @ np.array(spec.ray[3:], dtype=float)]) if spec.ray is not None else None)
-        anchor = resolve_anchor(mesh, point, ray)
+        anchor = _anchor(mesh, spec, to_object)
         field = "scale"
         scale = spec.scale / object_scale if spec.scale else DEFAULT_SCALE * mesh.scale
         if not (np.isfinite(scale) and scale > 0):
@@ -421,14 +430,31 @@ def prepare_crack(mesh: SurfaceMesh, spec: CrackSpec, atlas: Atlas, to_object: n
         normal = surface.face_normals[start.face]
         along = toward - (toward @ normal) * normal
         if not np.linalg.norm(along) > 1e-9 * max(np.linalg.norm(toward), 1e-300):
-            raise MeshError(f"toward {list(spec.toward)} is zero or along the surface normal at the anchor "
-                            f"({np.round(normal, 3).tolist()} in object space): give a direction along the surface")
+            raise MeshError(toward_message(spec.toward, world_normal(np.linalg.inv(to_object), normal)))
         field = anchor_field
         return swept_crack(mesh, surface, start, timing, toward, scale, spec.resample)
     except CrackSetupError:
         raise
     except CrackleError as error:
         raise CrackSetupError(field, error.problems) from None
+
+
+def _anchor(mesh: SurfaceMesh, spec: CrackSpec, to_object: np.ndarray) -> SurfacePoint:
+    """Where ``spec``'s crack starts on ``mesh`` (object space), from its world-space ``at`` or
+    ``ray``; a miss is told in world space, with a hint (:mod:`pipeline.geometry.placement`)."""
+    to_world = np.linalg.inv(to_object)
+    if spec.ray is not None:
+        origin, direction = np.array(spec.ray[:3], dtype=float), np.array(spec.ray[3:], dtype=float)
+        hit = mesh.cast_ray(apply_transform(to_object, origin), to_object[:3, :3] @ direction)
+        if hit is None:
+            raise MeshError(ray_miss_message(mesh, to_world, spec.ray[:3], spec.ray[3:]))
+        return SurfacePoint(*hit)
+    point = apply_transform(to_object, np.array(spec.at, dtype=float))
+    face, weights, distance = mesh.closest_point(point)
+    tolerance = ANCHOR_TOLERANCE * mesh.scale
+    if distance > tolerance:
+        raise MeshError(off_surface_message(mesh, to_world, spec.at, distance, tolerance))
+    return SurfacePoint(face, weights)
 
 
 def crack_object(path: Path, spec: CrackSpec, atlas: Atlas, repair: bool = False, time_s: float | None = None) -> CrackResult:

@@ -57,9 +57,11 @@ from pipeline.geometry.mesh_files import load_mesh
 from pipeline.geometry.object_frame import ObjectFrame
 from pipeline.geometry.primitives import primitive_mesh
 from pipeline.geometry.surface import SurfaceMesh
+from pipeline.scene.loader import read_scene
 from pipeline.scene.model import CrackSpec, Scene, SceneError, SceneObject
 from pipeline.stages.cache import StageCache
 from pipeline.stages.cracking import DEFAULT_SCALE, GrowingCrack, crack_timing, prepare_crack
+from pipeline.validation import Problems
 from pipeline.stages.frames import PreparedObject, object_at, prepared_object, uv_scale
 
 
@@ -149,6 +151,48 @@ def content_key(stage: Stage, parts: Any, libraries: dict[str, str]) -> str:
     return hashlib.sha256(json.dumps(document, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
+@dataclass(frozen=True)
+class CrackWindow:
+    """When one crack grows: it starts at ``start`` and is complete (every section open) at
+    ``end``, seconds. ``field`` is its place in the scene file, ``name`` its object and template."""
+
+    field: str
+    name: str
+    grows: bool
+    start: float
+    end: float
+
+
+def schedule_report(windows: list[CrackWindow], frames: tuple[int, int], fps: float) -> tuple[list[str], list[str]]:
+    """What ``validate`` and ``render`` say of each crack's timing, and the warnings: a growing
+    crack not complete by the last frame, or complete before the first (it renders still).
+
+    Returns:
+        ``(lines, warnings)``.
+    """
+    first, last = frames
+    lines, warnings = [], []
+
+    def frame_of(t: float) -> int:
+        return max(0, math.ceil(t * fps - 1e-9))  # the first frame at or after t
+
+    for window in windows:
+        head = f"{window.field} ({window.name})"
+        if not window.grows:
+            lines.append(f"{head}: complete at every frame (no timing fields: it does not grow)")
+            continue
+        lines.append(f"{head}: starts at {window.start:.3f} s (frame {frame_of(window.start)}), complete at "
+                     f"{window.end:.3f} s (frame {frame_of(window.end)})")
+        if window.end > last / fps:
+            warnings.append(f"{head} is not complete by the last frame ({last}, {last / fps:.3f} s): it is complete at "
+                            f"{window.end:.3f} s (frame {frame_of(window.end)}); render more frames, or give a shorter "
+                            "duration or an earlier start_time")
+        elif window.end <= first / fps:
+            warnings.append(f"{head} is complete at {window.end:.3f} s, before the first frame ({first}, {first / fps:.3f} s): "
+                            "every frame shows it whole; give a later start_time or render earlier frames to see it grow")
+    return lines, warnings
+
+
 class SceneGraph:
     """The stages of one scene, evaluated lazily through a cache.
 
@@ -161,8 +205,11 @@ class SceneGraph:
         cache: the stage cache (``StageCache(None)``: compute everything, keep nothing).
     """
 
-    def __init__(self, scene: Scene, atlas: Atlas, cache: StageCache) -> None:
+    def __init__(self, scene: Scene, atlas: Atlas, cache: StageCache, fields: tuple[str, ...] = ()) -> None:
         self.scene = scene
+        #: Each object's field in the scene file (``objects[7]``), where ``scene`` holds only some
+        #: of the file's objects (see :func:`checked_scene`).
+        self.fields = fields or tuple(f"objects[{index}]" for index in range(len(scene.objects)))
         self.atlas = atlas
         self.cache = cache
         self.digest = FileDigests()
@@ -178,6 +225,8 @@ class SceneGraph:
         spec = self.scene.objects[index]
         source = {"file": self.digest(spec.mesh)} if spec.mesh is not None else \
             {"primitive": spec.primitive, "size": canonical(spec.size, self.digest)}
+        if spec.repair:
+            source["repair"] = True
         return content_key(MESH, source, self.geometry_libraries)
 
     def template_key(self, crack: CrackSpec) -> str:
@@ -225,10 +274,24 @@ class SceneGraph:
             try:
                 timing = crack_timing(template, crack, scale, spec.scale)
             except CrackSetupError as error:
-                raise SceneError([f"{self.scene.path}: objects[{index}].cracks[{k}].{error.field}: {p}"
-                                  for p in error.problems]) from None
+                raise self.scene_problems(f"{self.fields[index]}.cracks[{k}].{error.field}", error.problems) from None
             self._memo[memo] = (float(np.min(timing.start)), float(timing.end_time))
         return self._memo[memo]
+
+    def schedule(self) -> list[CrackWindow]:
+        """When each crack of the scene starts and is complete.
+
+        Raises:
+            SceneError: a crack's timing or mesh cannot be set up.
+        """
+        windows = []
+        for index, spec in enumerate(self.scene.objects):
+            for k, crack in enumerate(spec.cracks):
+                start, end = self._window(index, k)
+                what = crack.template or (crack.template_file.name if crack.template_file else "?")
+                windows.append(CrackWindow(f"{self.fields[index]}.cracks[{k}]", f"{spec.name}, {what}", crack.grows,
+                                           start, end))
+        return windows
 
     def render_key(self, frame: int, settings: dict[str, Any]) -> str:
         """The key of frame ``frame`` rendered with ``settings`` (overrides, variant, backend)."""
@@ -242,16 +305,37 @@ class SceneGraph:
         """The scene, canonical, but for what frame keys carry (crack geometry), once per graph."""
         if ("scene",) not in self._memo:
             objects = [dataclasses.replace(spec, cracks=(), mesh=None) for spec in self.scene.objects]
-            rest = dataclasses.replace(self.scene, path=Path(self.scene.name), digest="", objects=tuple(objects))
+            rest = dataclasses.replace(self.scene, path=Path(self.scene.name), digest="", text="", objects=tuple(objects))
             self._memo[("scene",)] = canonical(rest, self.digest)
         return self._memo[("scene",)]
 
     # --- values -----------------------------------------------------------------------------------
 
+    def scene_problems(self, where: str, messages: Any) -> SceneError:
+        """``messages`` about field ``where`` as the loader words them: ``<scene>:<line>: <field>: ...``."""
+        problems = Problems(str(self.scene.path), self.scene.text or None)
+        problems.extend(where, messages)
+        return SceneError(problems.items)
+
     def mesh(self, index: int) -> SurfaceMesh:
+        """Object ``index``'s checked mesh, object space.
+
+        Raises:
+            SceneError: the mesh file cannot be used, under the object's ``mesh`` field.
+        """
         spec = self.scene.objects[index]
-        return self._cached(MESH, self.mesh_key(index),
-                            lambda: load_mesh(spec.mesh).mesh if spec.mesh is not None else primitive_mesh(spec.primitive, spec.size))
+
+        def load() -> SurfaceMesh:
+            if spec.mesh is None:
+                return primitive_mesh(spec.primitive, spec.size)
+            return load_mesh(spec.mesh, spec.repair, "set repair = true on the object").mesh
+
+        try:
+            return self._cached(MESH, self.mesh_key(index), load)
+        except SceneError:
+            raise
+        except CrackleError as error:
+            raise self.scene_problems(f"{self.fields[index]}.mesh", error.problems) from None
 
     def template(self, crack: CrackSpec) -> CrackTemplate:
         return self._cached(TEMPLATE, self.template_key(crack),
@@ -277,19 +361,15 @@ class SceneGraph:
         return self._memo[memo]
 
     def _prepare(self, index: int) -> PreparedObject:
-        where = f"{self.scene.path}: objects[{index}]"
         spec: SceneObject = self.scene.objects[index]
-        try:
-            mesh = self.mesh(index)
-        except CrackleError as error:
-            raise SceneError([f"{where}.mesh: {p}" for p in error.problems]) from None
+        mesh = self.mesh(index)
         problems: list[str] = []
         cracks = []
         for k in range(len(spec.cracks)):
             try:
                 cracks.append(self.mapping(index, k))
             except CrackSetupError as error:
-                problems.extend(f"{where}.cracks[{k}].{error.field}: {p}" for p in error.problems)
+                problems.extend(self.scene_problems(f"{self.fields[index]}.cracks[{k}].{error.field}", error.problems).problems)
         if problems:
             raise SceneError(problems)
         return prepared_object(spec, mesh, tuple(cracks))
@@ -309,6 +389,16 @@ class SceneGraph:
         if problems:
             raise SceneError(problems)
 
+    def every_problem(self, first: SceneError) -> SceneError:
+        """``first`` (a problem met on the way, e.g. by a render) and every other geometry problem
+        of the scene: what ``crackle validate`` would report."""
+        problems = list(first.problems)
+        try:
+            self.validate()
+        except SceneError as error:
+            problems += [p for p in error.problems if p not in problems]
+        return SceneError(problems)
+
     def removed_shares(self, objects: list[ObjectFrame]) -> dict[int, float]:
         """For each cracked object (by index) of one frame's ``objects``, the share of its volume
         its cracks remove: what ``crackle carve`` warns about, on the scene path too."""
@@ -326,16 +416,44 @@ class SceneGraph:
         return shares
 
     def objects_at(self, frame: int) -> list[ObjectFrame]:
-        """Every object at frame ``frame``, carved by its cracks as grown then (world space)."""
+        """Every object at frame ``frame``, carved by its cracks as grown then (world space):
+        exactly what the renderer receives."""
+        return [self.object_at(index, frame) for index in range(len(self.scene.objects))]
+
+    def object_at(self, index: int, frame: int) -> ObjectFrame:
+        """Object ``index`` at frame ``frame`` (world space), through the frame-geometry cache."""
         time = self.scene.frame_time(frame)
-        objects = []
-        for index in range(len(self.scene.objects)):
-            key = self.frame_key(index, time)
-            last = self._last_frames.get(index)
-            if last is not None and last[0] == key:
-                objects.append(last[1])  # nothing changed since the last frame
-                continue
-            posed = self.cache.get_or_compute(FRAME_GEOMETRY.name, key, lambda: object_at(self.prepared(index), time))
-            self._last_frames[index] = (key, posed)
-            objects.append(posed)
-        return objects
+        key = self.frame_key(index, time)
+        last = self._last_frames.get(index)
+        if last is not None and last[0] == key:
+            return last[1]  # nothing changed since the last frame
+        posed = self.cache.get_or_compute(FRAME_GEOMETRY.name, key, lambda: object_at(self.prepared(index), time))
+        self._last_frames[index] = (key, posed)
+        return posed
+
+
+def checked_scene(path: Path, atlas: Atlas, cache: StageCache, geometry: bool = False) -> Scene:
+    """Load a scene the way every command does: all of the file's problems, and with them (or with
+    ``geometry``, as ``crackle validate`` asks) the geometry checks of every object that has no
+    problem of its own, so one run reports everything, each problem in the same words.
+
+    Raises:
+        SceneError: every problem, ordered by line.
+    """
+    reading = read_scene(path, atlas)
+    problems = list(reading.problems)
+    if reading.checkable is not None and (problems or geometry):
+        try:
+            SceneGraph(reading.checkable, atlas, cache, reading.fields).validate()
+        except SceneError as error:
+            problems += [p for p in error.problems if p not in problems]
+    if problems:
+        raise SceneError(sorted(problems, key=_line_of_problem))
+    return reading.scene
+
+
+def _line_of_problem(problem: str) -> int:
+    """The line a ``<file>:<line>: ...`` problem names (problems without one first)."""
+    head = problem.split(": ", 1)[0]
+    number = head.rsplit(":", 1)[-1]
+    return int(number) if number.isdigit() else 0

@@ -60,8 +60,12 @@ class SequenceSummary:
     def line(self) -> str:
         frames = len(self.rendered)
         per_frame = self.total_seconds / max(frames, 1)
-        where = self.out_dir or (self.paths[0].parent if self.paths else "nowhere")
+        # Absolute: the default folder is relative to where crackle ran, which a log does not show.
+        where = Path(self.out_dir or (self.paths[0].parent if self.paths else ".")).absolute()
         names = f"{self.paths[0].name} .. {self.paths[-1].name}" if self.paths else "no frames"
+        if not frames and self.skipped and not self.failed:
+            return (f"nothing to render: all {len(self.skipped)} frame(s) in {where}/ ({names}) were up to date and "
+                    f"skipped (--force renders them again), {self.total_seconds:.1f} s")
         denoised = f", denoise {self.denoise_seconds / max(frames, 1):.2f} s" if self.denoise_seconds else ""
         skipped = f"; {len(self.skipped)} frame(s) already up to date, skipped" if self.skipped else ""
         failed = f"; {len(self.failed)} frame(s) FAILED: {', '.join(str(f) for f, _ in self.failed)}" if self.failed else ""
@@ -330,6 +334,8 @@ def render_sequence(scene: Scene, frames: tuple[int, int], out_dir: Path, varian
                 continue
             if progress:
                 progress(done, len(numbers), f"frame {number} ({frame.seconds:.2f} s render)")
+    except SceneError as error:  # the first geometry problem met: report every one, as validate does
+        raise graph.every_problem(error) from None
     finally:
         try:
             writer.close()

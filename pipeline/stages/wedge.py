@@ -60,7 +60,8 @@ def render_wedge(variations: Sequence[Variation], frames: tuple[int, int], out_d
             pictures.append(view_rgb(rgb))
             labels.append(variation.label + (f" | frame {header.get('frame')}" if frames[1] > frames[0] else ""))
         results.append({"variation": variation.index, "settings": {k: v for k, v in variation.settings},
-                        "output": str(folder), "frames": len(summary.paths), "seconds": round(time.perf_counter() - began, 3)})
+                        "output": str(folder), "frames": len(summary.paths), "rendered": len(summary.rendered),
+                        "skipped": len(summary.skipped), "seconds": round(time.perf_counter() - began, 3)})
         if progress:
             progress(done, len(variations), f"{variation.label}: {len(summary.paths)} frame(s)")
     columns = frames[1] - frames[0] + 1
