@@ -344,6 +344,16 @@ def test_linked_fields_take_each_value_together() -> None:
     assert edited["material"] == {"type": "glass", "ior": 1.33} and edited["crack_material"]["ior"] == 1.33
 
 
+def test_labels_print_toml_and_fit_a_contact_sheet() -> None:
+    from pipeline.scene.wedge import Variation
+
+    variation = Variation(0, ((("objects.bear.material.ior", "objects.bear.crack_material.ior"), 1.5),
+                              (("render.denoise",), True), (("objects.bear.cracks.0.template",), "glass/star")), None)
+    assert variation.label == 'material.ior+crack_material.ior=1.5 denoise=true template="glass/star"'
+    assert variation.short_label == 'ior=1.5 denoise=true template="glass/star"'
+    assert variation.folder_name == '00_material.ior+crack_material.ior=1.5_denoise=true_template=_glass_star_'
+
+
 @pytest.mark.parametrize("text,message", [
     ("objects.a.material.ior=1.3", "link two or more fields"),
     ("objects.a.material.ior,objects.a.material.ior=1.3", "a field is named twice"),

@@ -532,6 +532,8 @@ def compare_frames(reference_path: Path, test_path: Path, thresholds: Thresholds
 
 #: Mean FLIP of a pixel above which a person sees the change (FLIP's own reading: 0 identical, 1 most different).
 VISIBLE_FLIP = 0.2
+#: Fewest pixels in or out of the crack mask on one side only that the words call a change.
+MIN_CRACK_CHANGE = 4
 
 
 def change_in_words(reference: np.ndarray, test: np.ndarray, changed: np.ndarray, ref_crack: np.ndarray | None,
@@ -566,7 +568,9 @@ def change_in_words(reference: np.ndarray, test: np.ndarray, changed: np.ndarray
         a, b = ref_crack[..., 0] > 0.5, test_crack[..., 0] > 0.5
         count_a, count_b = int(a.sum()), int(b.sum())
         iou = metrics.get("crack", {}).get("iou", 1.0)
-        if count_a == 0 and count_b:
+        if int(np.count_nonzero(a ^ b)) < MIN_CRACK_CHANGE:
+            pass  # a pixel or two at the mask's edge: nothing a person would call a change
+        elif count_a == 0 and count_b:
             words.append(f"a crack appeared ({count_b} pixels) where the reference has none")
         elif count_b == 0 and count_a:
             words.append(f"the crack is gone (the reference shows {count_a} crack pixels)")

@@ -75,6 +75,16 @@ class Variation:
         return " ".join(self._named())
 
     @property
+    def short_label(self) -> str:
+        """The label a contact sheet's narrow tile can show: each ``--set`` or ``--link`` by the last
+        names of its fields (linked fields of one name once: ``ior=1.5``), then its value."""
+        parts = []
+        for paths, value in self.groups:
+            names = list(dict.fromkeys(path.rsplit(".", 1)[-1] for path in paths))
+            parts.append(f"{'+'.join(names)}={toml_value(value)}")
+        return " ".join(parts)
+
+    @property
     def folder_name(self) -> str:
         slug = re.sub(r"[^A-Za-z0-9._=+-]+", "_", "_".join(self._named()))
         return f"{self.index:02d}_{slug}"[:120]

@@ -58,7 +58,7 @@ def render_wedge(variations: Sequence[Variation], frames: tuple[int, int], out_d
             channels, header = read_exr(path)
             rgb = np.stack([channels[c] for c in ("R", "G", "B")], axis=-1)
             pictures.append(view_rgb(rgb))
-            labels.append(variation.label + (f" | frame {header.get('frame')}" if frames[1] > frames[0] else ""))
+            labels.append(variation.short_label + (f" | frame {header.get('frame')}" if frames[1] > frames[0] else ""))
         results.append({"variation": variation.index, "settings": {k: v for k, v in variation.settings},
                         "output": str(folder), "frames": len(summary.paths), "rendered": len(summary.rendered),
                         "skipped": len(summary.skipped), "seconds": round(time.perf_counter() - began, 3)})
