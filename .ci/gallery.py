@@ -28,6 +28,7 @@ from pipeline.render.variants import choose_variant  # noqa: E402
 from pipeline.scene.loader import load_scene  # noqa: E402
 from pipeline.stages.cache import StageCache, default_cache_root  # noqa: E402
 from pipeline.stages.graph import SceneGraph  # noqa: E402
+from pipeline.stages.request import RenderRequest  # noqa: E402
 from pipeline.stages.sequence import render_sequence  # noqa: E402
 
 WIDTH = 256
@@ -57,8 +58,12 @@ def main(names: list[str]) -> None:
         graph.validate()
         prepare = time.perf_counter() - began
         with tempfile.TemporaryDirectory() as scratch:
-            summary = render_sequence(scene, (frame, frame), Path(scratch), variant, resolution, 16, atlas,
-                                      denoise_frames=True, cache=cache, force=True)
+            summary = render_sequence(
+                scene,
+                RenderRequest((frame, frame), Path(scratch), variant, resolution, 16, denoise=True, force=True),
+                atlas,
+                cache,
+            )
             channels, _ = read_exr(summary.paths[0])
         picture = layer_picture(channels, PreviewSettings(), None, summary.paths[0])
         Image.fromarray(picture).quantize(256, dither=Image.Dither.FLOYDSTEINBERG).save(out / f"{scene.name}.png", optimize=True)
@@ -67,8 +72,11 @@ def main(names: list[str]) -> None:
         triangles_in = sum(len(graph.mesh(k).faces) for k in cracked)
         objects = graph.objects_at(frame)
         triangles_out = sum(len(objects[k].surface.faces) + len(objects[k].crack.faces) for k in cracked)
-        print(f"| {scene.name} | {figure_of(path)} | {' + '.join(map(str, nodes))} | {triangles_in} | {triangles_out} "
-              f"| {prepare + summary.geometry_seconds:.1f} | {summary.render_seconds:.1f} |", flush=True)
+        print(
+            f"| {scene.name} | {figure_of(path)} | {' + '.join(map(str, nodes))} | {triangles_in} | {triangles_out} "
+            f"| {prepare + summary.geometry_seconds:.1f} | {summary.render_seconds:.1f} |",
+            flush=True,
+        )
     print(f"gallery: {len(scenes)} picture(s) in {out}/", file=sys.stderr)
 
 

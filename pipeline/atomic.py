@@ -52,7 +52,7 @@ def remove_stale_temporaries(folder: Path) -> list[Path]:
     except OSError:
         return removed
     for entry in entries:
-        parts = entry.name[len(PREFIX):].split(".")
+        parts = entry.name[len(PREFIX) :].split(".")
         if len(parts) < 3 or parts[0] != host or not parts[1].isdigit():
             continue
         if int(parts[1]) != os.getpid() and not _alive(int(parts[1])):

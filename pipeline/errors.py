@@ -48,6 +48,10 @@ class MeshError(CrackleError):
     """A mesh cannot be used (non-finite, degenerate, non-manifold) or an anchor is off it."""
 
 
+class VolumeError(CrackleError):
+    """A carving volume cannot be built (a tube, a junction or their union is not a valid solid)."""
+
+
 class CrackSetupError(CrackleError):
     """A crack cannot be set up on its object; ``field`` names the input that caused it (a scene
     key such as ``toward``, or the command-line option of the same name), so that every caller

@@ -35,23 +35,50 @@ class Layer:
 LAYERS: dict[str, Layer] = {
     layer.name or "beauty": layer
     for layer in (
-        Layer("", ("R", "G", "B", "A"), True, False,
-              "the image: denoised when the denoiser ran (header 'denoiser'), else the raw render"),
+        Layer(
+            "",
+            ("R", "G", "B", "A"),
+            True,
+            False,
+            "the image: denoised when the denoiser ran (header 'denoiser'), else the raw render",
+        ),
         Layer("noisy", ("R", "G", "B", "A"), True, False, "the raw render before denoising; present only when denoised"),
-        Layer("albedo", ("R", "G", "B"), False, True,
-              "albedo at the first non-specular hit, times the tint of the specular chain before it"),
-        Layer("N", ("X", "Y", "Z"), False, True,
-              "world-space shading normal at the first non-specular hit (0 where the path leaves the scene)"),
+        Layer(
+            "albedo",
+            ("R", "G", "B"),
+            False,
+            True,
+            "albedo at the first non-specular hit, times the tint of the specular chain before it",
+        ),
+        Layer(
+            "N",
+            ("X", "Y", "Z"),
+            False,
+            True,
+            "world-space shading normal at the first non-specular hit (0 where the path leaves the scene)",
+        ),
         Layer("depth", ("Z",), False, True, "distance from the camera to the first hit, world units (0: nothing hit)"),
-        Layer("crack", ("Y",), False, True,
-              "share of samples whose path meets a crack wall on its specular chain, up to its first non-specular hit"),
+        Layer(
+            "crack",
+            ("Y",),
+            False,
+            True,
+            "share of samples whose path meets a crack wall on its specular chain, up to its first non-specular hit",
+        ),
         # Reference renders only (``variance=True``): the noise each pixel's value carries, for
         # comparisons that tell Monte Carlo noise from change (pipeline.check.diff). Half floats:
         # a variance below half's range (6e-8) is far inside the comparison's tolerance anyway.
-        Layer("variance", ("R", "G", "B"), True, False,
-              "variance of the raw render's pixel mean, from its samples' second moments: (E[x^2] - E[x]^2) / (spp - 1)"),
-        *(Layer(f"variance.{name}", channels, True, False, f"variance of the {name} layer's pixel mean, as the beauty's")
-          for name, channels in (("albedo", ("R", "G", "B")), ("N", ("X", "Y", "Z")), ("depth", ("Z",)), ("crack", ("Y",)))),
+        Layer(
+            "variance",
+            ("R", "G", "B"),
+            True,
+            False,
+            "variance of the raw render's pixel mean, from its samples' second moments: (E[x^2] - E[x]^2) / (spp - 1)",
+        ),
+        *(
+            Layer(f"variance.{name}", channels, True, False, f"variance of the {name} layer's pixel mean, as the beauty's")
+            for name, channels in (("albedo", ("R", "G", "B")), ("N", ("X", "Y", "Z")), ("depth", ("Z",)), ("crack", ("Y",)))
+        ),
     )
 }
 

@@ -32,9 +32,14 @@ from pipeline.render.exr import read_exr
 VIEWS = ("srgb", "filmic")
 PREVIEW_LAYERS = ("beauty", "noisy", "albedo", "N", "depth", "crack")
 SUFFIXES = (".png", ".gif", ".mp4")
-LAYER_CHANNELS = {"beauty": ("R", "G", "B"), "noisy": ("noisy.R", "noisy.G", "noisy.B"),
-                  "albedo": ("albedo.R", "albedo.G", "albedo.B"), "N": ("N.X", "N.Y", "N.Z"), "depth": ("depth.Z",),
-                  "crack": ("crack.Y",)}
+LAYER_CHANNELS = {
+    "beauty": ("R", "G", "B"),
+    "noisy": ("noisy.R", "noisy.G", "noisy.B"),
+    "albedo": ("albedo.R", "albedo.G", "albedo.B"),
+    "N": ("N.X", "N.Y", "N.Z"),
+    "depth": ("depth.Z",),
+    "crack": ("crack.Y",),
+}
 
 
 class PreviewError(CrackleError):
@@ -54,8 +59,7 @@ def settings_problems(settings: PreviewSettings) -> list[str]:
     """Why ``settings`` cannot be honoured, each naming its option (empty when they can)."""
     problems = []
     if not (math.isfinite(settings.exposure) and abs(settings.exposure) <= MAX_EXPOSURE):
-        problems.append(f"--exposure {settings.exposure:g}: give a number of stops from -{MAX_EXPOSURE:g} to "
-                        f"{MAX_EXPOSURE:g}")
+        problems.append(f"--exposure {settings.exposure:g}: give a number of stops from -{MAX_EXPOSURE:g} to {MAX_EXPOSURE:g}")
     if settings.fps is not None and not (math.isfinite(settings.fps) and MIN_FPS <= settings.fps <= MAX_FPS):
         problems.append(f"--fps {settings.fps:g}: give a frame rate from {MIN_FPS:g} to {MAX_FPS:g}")
     if settings.columns is not None and not 1 <= settings.columns <= MAX_COLUMNS:
@@ -92,12 +96,13 @@ def to_8bit(values: np.ndarray) -> np.ndarray:
 
 def view_rgb(rgb: np.ndarray, exposure: float = 0.0, view: str = "srgb") -> np.ndarray:
     """Linear RGB ``(h, w, 3)`` as an 8-bit display picture through the view transform."""
-    scaled = np.nan_to_num(np.asarray(rgb, dtype=np.float64), nan=0.0, posinf=1e6, neginf=0.0) * 2.0 ** exposure
+    scaled = np.nan_to_num(np.asarray(rgb, dtype=np.float64), nan=0.0, posinf=1e6, neginf=0.0) * 2.0**exposure
     return to_8bit(srgb_encode(filmic(scaled) if view == "filmic" else scaled))
 
 
-def layer_picture(channels: dict[str, np.ndarray], settings: PreviewSettings, depth_range: tuple[float, float] | None,
-                  path: Path) -> np.ndarray:
+def layer_picture(
+    channels: dict[str, np.ndarray], settings: PreviewSettings, depth_range: tuple[float, float] | None, path: Path
+) -> np.ndarray:
     """One frame's layer (see the module docstring) as an 8-bit ``(h, w, 3)`` picture.
 
     Raises:
@@ -105,8 +110,11 @@ def layer_picture(channels: dict[str, np.ndarray], settings: PreviewSettings, de
     """
     names = LAYER_CHANNELS[settings.layer]
     if not all(name in channels for name in names):
-        hint = ("it was not denoised: the raw render is the beauty" if settings.layer == "noisy" else
-                f"render with render.aovs including {settings.layer!r}")
+        hint = (
+            "it was not denoised: the raw render is the beauty"
+            if settings.layer == "noisy"
+            else f"render with render.aovs including {settings.layer!r}"
+        )
         raise PreviewError(f"{path}: has no {settings.layer} layer ({', '.join(names)}); {hint}")
     values = np.stack([np.asarray(channels[name], dtype=np.float64) for name in names], axis=-1)
     if settings.layer in ("beauty", "noisy"):
@@ -139,11 +147,11 @@ def frames_of(source: Path) -> list[tuple[int | None, Path]]:
     Raises:
         PreviewError: no such file or folder, or a folder without ``.exr`` frames.
     """
-    from pipeline.check.diff import frame_files
+    from pipeline.render.exr import frame_files
 
     source = Path(source)
     if source.is_file():
-        from pipeline.check.diff import FRAME_NUMBER
+        from pipeline.render.exr import FRAME_NUMBER
 
         match = FRAME_NUMBER.search(source.name)
         return [(int(match.group(1)) if match else None, source)]
@@ -152,8 +160,10 @@ def frames_of(source: Path) -> list[tuple[int | None, Path]]:
     files = frame_files(source)
     if not files:
         raise PreviewError(f"{source}: holds no .exr frames; render some with: crackle render SCENE --out {source}")
-    return [(key if isinstance(key, int) else None, path)
-            for key, path in sorted(files.items(), key=lambda item: (isinstance(item[0], str), item[0]))]
+    return [
+        (key if isinstance(key, int) else None, path)
+        for key, path in sorted(files.items(), key=lambda item: (isinstance(item[0], str), item[0]))
+    ]
 
 
 def _read(path: Path) -> tuple[dict[str, np.ndarray], dict]:
@@ -178,8 +188,7 @@ def labelled(picture: np.ndarray, label: str) -> np.ndarray:
     return np.asarray(canvas)
 
 
-def contact_sheet(pictures: Sequence[np.ndarray], labels: Sequence[str], columns: int | None = None,
-                  gap: int = 4) -> np.ndarray:
+def contact_sheet(pictures: Sequence[np.ndarray], labels: Sequence[str], columns: int | None = None, gap: int = 4) -> np.ndarray:
     """Labelled pictures (each ``(h, w, 3)``, any sizes) in a grid, ``columns`` wide (None: about square)."""
     tiles = [labelled(p, text) for p, text in zip(pictures, labels)]
     columns = columns or max(1, math.ceil(math.sqrt(len(tiles))))
@@ -189,7 +198,7 @@ def contact_sheet(pictures: Sequence[np.ndarray], labels: Sequence[str], columns
     for k, tile in enumerate(tiles):
         r, c = divmod(k, columns)
         y, x = gap + r * (tile_h + gap), gap + c * (tile_w + gap)
-        sheet[y:y + tile.shape[0], x:x + tile.shape[1]] = tile
+        sheet[y : y + tile.shape[0], x : x + tile.shape[1]] = tile
     return sheet
 
 
@@ -217,9 +226,17 @@ def write_movie(path: Path, pictures: Sequence[np.ndarray], fps: float) -> Path:
         if path.suffix.lower() == ".gif":
             imageio.imwrite(temporary, np.stack(pictures), extension=".gif", duration=1000.0 / fps, loop=0)
         else:
-            writer = imageio_v2.get_writer(str(temporary), format="FFMPEG", mode="I", fps=fps, codec="libx264",
-                                           pixelformat="yuv420p", macro_block_size=1, quality=8,
-                                           output_params=["-movflags", "+faststart"])
+            writer = imageio_v2.get_writer(
+                str(temporary),
+                format="FFMPEG",
+                mode="I",
+                fps=fps,
+                codec="libx264",
+                pixelformat="yuv420p",
+                macro_block_size=1,
+                quality=8,
+                output_params=["-movflags", "+faststart"],
+            )
             try:
                 for picture in pictures:
                     writer.append_data(_even(picture))
@@ -241,8 +258,10 @@ def header_fps(header: dict, path: Path) -> float:
     except (TypeError, ValueError):
         fps = math.nan
     if not (math.isfinite(fps) and MIN_FPS <= fps <= MAX_FPS):
-        raise PreviewError(f"{path}: its header's fps is {str(value)[:40]}, not a frame rate from {MIN_FPS:g} to "
-                           f"{MAX_FPS:g}; give the movie's rate with --fps")
+        raise PreviewError(
+            f"{path}: its header's fps is {str(value)[:40]}, not a frame rate from {MIN_FPS:g} to "
+            f"{MAX_FPS:g}; give the movie's rate with --fps"
+        )
     return fps
 
 
@@ -264,13 +283,20 @@ def check_movie(path: Path, frames: int, named: Path | None = None) -> None:
         except Exception:
             count = 0
     if count == 0:
-        raise PreviewError(f"-o {named or path}: the movie came out empty ({size} bytes, no readable frame of {frames}); "
-                           "nothing was kept. Try a .gif, or check the frames and --fps")
+        raise PreviewError(
+            f"-o {named or path}: the movie came out empty ({size} bytes, no readable frame of {frames}); "
+            "nothing was kept. Try a .gif, or check the frames and --fps"
+        )
 
 
-def preview(source: Path, out: Path, settings: PreviewSettings = PreviewSettings(), sheet: bool = False,
-            frames: tuple[int, int] | None = None,
-            progress: Callable[[int, int, str], None] | None = None) -> dict:
+def preview(
+    source: Path,
+    out: Path,
+    settings: PreviewSettings = PreviewSettings(),
+    sheet: bool = False,
+    frames: tuple[int, int] | None = None,
+    progress: Callable[[int, int, str], None] | None = None,
+) -> dict:
     """Write ``out`` (``.png``: a picture, or with ``sheet`` a contact sheet; ``.gif``/``.mp4``: a movie).
 
     Args:
@@ -300,8 +326,10 @@ def preview(source: Path, out: Path, settings: PreviewSettings = PreviewSettings
             raise PreviewError(f"{source}: no frame numbered {frames[0]}..{frames[1]}")
     kind = "movie" if out.suffix.lower() in (".gif", ".mp4") else ("sheet" if sheet else "picture")
     if kind == "picture" and len(listed) > 1:
-        raise PreviewError(f"{source}: holds {len(listed)} frames; give --sheet for a contact sheet of them, "
-                           f"a .gif or .mp4 for a movie, or one EXR file for one picture")
+        raise PreviewError(
+            f"{source}: holds {len(listed)} frames; give --sheet for a contact sheet of them, "
+            f"a .gif or .mp4 for a movie, or one EXR file for one picture"
+        )
     pictures, labels = [], []
     depth_range = None
     fps = settings.fps
@@ -324,5 +352,11 @@ def preview(source: Path, out: Path, settings: PreviewSettings = PreviewSettings
         image = contact_sheet(pictures, labels, settings.columns) if kind == "sheet" else pictures[0]
         write_png(out, image)
         size = image.shape[1::-1]
-    return {"command": "preview", "output": str(out), "kind": kind, "frames": len(pictures), "size": [int(s) for s in size],
-            "fps": fps if kind == "movie" else None}
+    return {
+        "command": "preview",
+        "output": str(out),
+        "kind": kind,
+        "frames": len(pictures),
+        "size": [int(s) for s in size],
+        "fps": fps if kind == "movie" else None,
+    }

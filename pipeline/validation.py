@@ -30,8 +30,10 @@ def frame_range_problem(first: int, last: int) -> str | None:
     if last > INT32_MAX:
         return f"frame numbers must be at most {INT32_MAX} (the EXR header stores them as 32-bit integers), got {last}"
     if last - first + 1 > MAX_FRAME_COUNT:
-        return (f"{last - first + 1:,} frames is more than one render takes ({MAX_FRAME_COUNT:,}); "
-                "render the sequence in ranges, or check the numbers")
+        return (
+            f"{last - first + 1:,} frames is more than one render takes ({MAX_FRAME_COUNT:,}); "
+            "render the sequence in ranges, or check the numbers"
+        )
     return None
 
 
@@ -138,8 +140,10 @@ def image_problem(path: Path) -> str | None:
         return "its header cannot be read as an image of its kind; is the file damaged?"
     width, height = size
     if width <= 0 or height <= 0 or width * height > MAX_IMAGE_PIXELS:
-        return (f"its header claims {width:,} x {height:,} pixels, more than crackle renders "
-                f"({MAX_IMAGE_PIXELS:,} pixels, e.g. 8192 x 8192); scale the image down")
+        return (
+            f"its header claims {width:,} x {height:,} pixels, more than crackle renders "
+            f"({MAX_IMAGE_PIXELS:,} pixels, e.g. 8192 x 8192); scale the image down"
+        )
     return None
 
 
@@ -159,8 +163,10 @@ def read_toml(path: Path, what: str) -> tuple[str, dict[str, Any]]:
         text = data.decode("utf-8")
     except UnicodeDecodeError as error:
         line = data[: error.start].count(b"\n") + 1
-        raise ValueError(f"{path}:{line}: the {what} is not UTF-8 text (byte 0x{data[error.start]:02x} at offset "
-                         f"{error.start}); save it as UTF-8") from None
+        raise ValueError(
+            f"{path}:{line}: the {what} is not UTF-8 text (byte 0x{data[error.start]:02x} at offset "
+            f"{error.start}); save it as UTF-8"
+        ) from None
     try:
         document = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
@@ -247,8 +253,10 @@ class Problems:
         known = tuple(known)
         for key in table:
             if key not in known:
-                self.add(f"{where}.{key}" if where else str(key),
-                         f"unknown field{did_you_mean(key, known)}; known fields: {', '.join(known)}")
+                self.add(
+                    f"{where}.{key}" if where else str(key),
+                    f"unknown field{did_you_mean(key, known)}; known fields: {', '.join(known)}",
+                )
 
     def raise_if_any(self, error: Callable[[list[str]], Exception]) -> None:
         if self.items:
@@ -282,8 +290,9 @@ def table_list(problems: Problems, where: str, value: Any, what: str) -> list[di
     return items
 
 
-def integer(problems: Problems, where: str, value: Any, minimum: int | None = None,
-            maximum: int | None = INT32_MAX) -> int | None:
+def integer(
+    problems: Problems, where: str, value: Any, minimum: int | None = None, maximum: int | None = INT32_MAX
+) -> int | None:
     """A whole number within ``[minimum, maximum]`` (bounds may be None)."""
     if is_int(value) and (minimum is None or value >= minimum) and (maximum is None or value <= maximum):
         return int(value)
@@ -300,8 +309,15 @@ MAX_MAGNITUDE = 1e9
 MIN_POSITIVE = 1e-9
 
 
-def number(problems: Problems, where: str, value: Any, minimum: float | None = None, maximum: float | None = None,
-           above: float | None = None, below: float | None = None) -> float | None:
+def number(
+    problems: Problems,
+    where: str,
+    value: Any,
+    minimum: float | None = None,
+    maximum: float | None = None,
+    above: float | None = None,
+    below: float | None = None,
+) -> float | None:
     """A finite number; ``minimum``/``maximum`` are inclusive bounds, ``above``/``below`` exclusive.
 
     Without an upper bound a number is at most :data:`MAX_MAGNITUDE` in magnitude; one that must
@@ -315,8 +331,9 @@ def number(problems: Problems, where: str, value: Any, minimum: float | None = N
             problems.add(where, f"must be a finite number of magnitude at most {MAX_MAGNITUDE:g}, got {shown(value)}")
             return None
         if above == 0 and (minimum is None or minimum < MIN_POSITIVE) and value < MIN_POSITIVE:
-            problems.add(where, f"must be at least {MIN_POSITIVE:g} (a smaller number cannot be computed with), "
-                                f"got {shown(value)}")
+            problems.add(
+                where, f"must be at least {MIN_POSITIVE:g} (a smaller number cannot be computed with), got {shown(value)}"
+            )
             return None
         return float(value)
     parts = []
@@ -349,8 +366,9 @@ def boolean(problems: Problems, where: str, value: Any) -> bool | None:
     return None
 
 
-def string(problems: Problems, where: str, value: Any, pattern: str | None = None, hint: str = "",
-           max_length: int = 255) -> str | None:
+def string(
+    problems: Problems, where: str, value: Any, pattern: str | None = None, hint: str = "", max_length: int = 255
+) -> str | None:
     """A string, optionally matching ``pattern`` (a regular expression) and at most ``max_length`` long."""
     if isinstance(value, str) and len(value) <= max_length and (pattern is None or re.fullmatch(pattern, value)):
         return value
@@ -383,6 +401,7 @@ def vector(problems: Problems, where: str, value: Any, size: int = 3, nonzero: b
 
 def colour(problems: Problems, where: str, value: Any, maximum: float | None = None) -> tuple[float, float, float] | None:
     """A colour: one number >= 0 (grey) or three ``[r, g, b]`` (at most ``maximum`` when given)."""
+
     def ok(v: Any) -> bool:
         return is_number(v) and v >= 0 and v <= (MAX_MAGNITUDE if maximum is None else maximum)
 
@@ -395,8 +414,15 @@ def colour(problems: Problems, where: str, value: Any, maximum: float | None = N
     return None
 
 
-def get(problems: Problems, base: str, document: Mapping[str, Any], key: str, reader: Callable[..., Any],
-        default: Any = None, **options: Any) -> Any:
+def get(
+    problems: Problems,
+    base: str,
+    document: Mapping[str, Any],
+    key: str,
+    reader: Callable[..., Any],
+    default: Any = None,
+    **options: Any,
+) -> Any:
     """``reader`` applied to ``document[key]`` when present (with the dotted path), else ``default``.
     A value that fails its check also gives ``default``, after the problem is recorded."""
     if key not in document:

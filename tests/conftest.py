@@ -66,3 +66,11 @@ def square_pattern() -> CrackPattern:
     quarter = np.pi / 2
     arcs = (Arc(0, 1, 1.0, 0.0), Arc(1, 2, 1.0, quarter), Arc(2, 3, 1.0, quarter), Arc(3, 0, 1.0, quarter, closing=True))
     return CrackPattern(4, arcs)
+
+
+@pytest.fixture(scope="session")
+def variant() -> str:
+    """The Mitsuba variant the render tests use: the best this machine runs (probed once per session)."""
+    from pipeline.render.variants import choose_variant
+
+    return choose_variant("auto")

@@ -124,8 +124,7 @@ def changed_scene(scene: Scene, case: str, atlas: Atlas, frame: int, resolution:
             view = np.array(key.target, dtype=float) - origin
             up = np.array(key.up, dtype=float) / np.linalg.norm(key.up)
             angle = math.radians(0.25)  # about the up axis (Rodrigues)
-            turned = (view * math.cos(angle) + np.cross(up, view) * math.sin(angle)
-                      + up * (up @ view) * (1 - math.cos(angle)))
+            turned = view * math.cos(angle) + np.cross(up, view) * math.sin(angle) + up * (up @ view) * (1 - math.cos(angle))
             keys.append(dataclasses.replace(key, target=tuple((origin + turned).tolist())))
         return dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, keys=tuple(keys)))
     if case == "light":

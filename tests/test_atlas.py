@@ -12,14 +12,7 @@ import pytest
 from conftest import ATLAS_ROOT, template_of
 
 from pipeline.atomic import write_atomically
-from pipeline.crack.atlas import (
-    Atlas,
-    build_atlas,
-    read_recipes,
-    read_template,
-    template_from_document,
-    template_to_toml,
-)
+from pipeline.crack.atlas import Atlas, build_atlas, read_recipes, read_template, template_from_document, template_to_toml
 from pipeline.crack.pattern import CrackPattern
 from pipeline.crack.profile import polygon_is_simple
 from pipeline.crack.synthesis import synthesize
@@ -62,7 +55,11 @@ def same_document(committed: Any, built: Any, where: str = "") -> str | None:
             return f"{where}: {len(committed)} items != {len(built)}"
         return next((d for k, (a, b) in enumerate(zip(committed, built)) if (d := same_document(a, b, f"{where}[{k}]"))), None)
     if isinstance(committed, float) and isinstance(built, float):
-        return None if abs(committed - built) <= 1e-9 * max(abs(committed), abs(built)) + 1e-15 else f"{where}: {committed} != {built}"
+        return (
+            None
+            if abs(committed - built) <= 1e-9 * max(abs(committed), abs(built)) + 1e-15
+            else f"{where}: {committed} != {built}"
+        )
     return None if type(committed) is type(built) and committed == built else f"{where}: {committed!r} != {built!r}"
 
 
@@ -90,7 +87,10 @@ def test_building_the_atlas_twice_gives_the_same_bytes(tmp_path: Path) -> None:
 def test_a_stale_template_is_told_apart_from_noise() -> None:
     built = {"nodes": [{"points": [[1.0, 2.0]]}], "name": "star"}
     assert same_document(built, {"nodes": [{"points": [[1.0 + 2e-16, 2.0]]}], "name": "star"}) is None
-    assert same_document(built, {"nodes": [{"points": [[1.0 + 1e-6, 2.0]]}], "name": "star"}) == ".nodes[0].points[0][0]: 1.0 != 1.000001"
+    assert (
+        same_document(built, {"nodes": [{"points": [[1.0 + 1e-6, 2.0]]}], "name": "star"})
+        == ".nodes[0].points[0][0]: 1.0 != 1.000001"
+    )
     assert same_document(built, {"nodes": [], "name": "star"}) == ".nodes: 1 items != 0"
     assert same_document(built, {"nodes": built["nodes"], "name": "wine"}) == ".name: 'star' != 'wine'"
 
@@ -105,8 +105,16 @@ def test_round_trip_save_then_load_is_equal(key: str, tmp_path: Path, shipped_te
 
 
 def test_round_trip_of_a_synthesized_template(tmp_path: Path) -> None:
-    template = synthesize({"name": "fresh", "material": "ice", "seed": 9, "generator": "radial_star",
-                           "parameters": {"radial_count": 5, "ring_count": 2}, "steps": [{"op": "smooth"}]})
+    template = synthesize(
+        {
+            "name": "fresh",
+            "material": "ice",
+            "seed": 9,
+            "generator": "radial_star",
+            "parameters": {"radial_count": 5, "ring_count": 2},
+            "steps": [{"op": "smooth"}],
+        }
+    )
     atlas = Atlas(tmp_path)
     atlas.save(template)
     assert atlas.load("ice/fresh") == template
@@ -158,7 +166,11 @@ VALIDATION_CASES = [
     (("nodes", 3, "profiles", 0), "v", r"nodes\[3\].profiles\[0\]: must be a table"),
     (("nodes", 3, "profiles", 0, "points"), [], r"nodes\[3\].profiles\[0\].points: needs at least 2 points"),
     (("nodes", 3, "profiles", 0, "points"), [[0, 0], [1, "x"]], r"nodes\[3\].profiles\[0\].points: must be a list of \[u, v\]"),
-    (("nodes", 3, "profiles", 0, "points"), [[0, 0], [0, 0], [1, 1]], r"nodes\[3\].profiles\[0\].points: points\[0\] and the point after it are equal"),
+    (
+        ("nodes", 3, "profiles", 0, "points"),
+        [[0, 0], [0, 0], [1, 1]],
+        r"nodes\[3\].profiles\[0\].points: points\[0\] and the point after it are equal",
+    ),
     (("nodes", 3, "profiles", 0, "way"), [1], r"nodes\[3\].profiles\[0\].way: must be two node indices"),
     (("nodes", 3, "profiles", 0, "closed"), "yes", r"nodes\[3\].profiles\[0\].closed: must be true or false"),
     (("nodes", 3, "profiles", 0, "corners"), "all", r"nodes\[3\].profiles\[0\].corners: must be a list"),

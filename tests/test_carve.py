@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import json
-from dataclasses import replace
 import os
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import manifold3d
@@ -14,39 +14,30 @@ import numpy as np
 import pytest
 import trimesh
 from conftest import ATLAS_ROOT, REPO
+from helpers.meshes import icosphere, solid_of, torus
+from helpers.templates import STRESS_TEMPLATES
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import pipeline.geometry.carving_volume as carving_volume_stage
 from pipeline.crack.atlas import Atlas, crack_template
 from pipeline.errors import MeshError
 from pipeline.geometry.carrier import carrier_surface, gaps_along_normals
 from pipeline.geometry.carve import CarveError, carve, cutter_solid, object_solid
-from pipeline.geometry.weld import WELD_TOLERANCE, weld_report
-from pipeline.geometry.mesh_files import (
-    boundary_loops,
-    cap_holes,
-    load_mesh,
-    ply_bytes,
-    stitch_seams,
-    write_mesh,
-)
-from pipeline.geometry.skeleton import SurfacePoint, anchor_at, map_pattern
-from pipeline.geometry.surface import SurfaceMesh, signed_volume
-import pipeline.geometry.carving_volume as carving_volume_stage
 from pipeline.geometry.carving_volume import CarvingVolume, _on_object, joined_volume, swept_chains
-from pipeline.geometry.volume import ROLL_CUT, Chain, chain_tube, segment_rolls, surface_clearance, tube_mesh
+from pipeline.geometry.mesh_files import boundary_loops, cap_holes, load_mesh, ply_bytes, stitch_seams, write_mesh
+from pipeline.geometry.skeleton import SurfacePoint, anchor_at, map_pattern
 from pipeline.geometry.solid_check import crossing_pairs, winding_numbers
-from pipeline.stages.cracking import (
-    DEFAULT_SCALE,
-    crack_mesh,
-    crack_object,
-    resolve_anchor,
-)
+from pipeline.geometry.surface import SurfaceMesh, signed_volume
+from pipeline.geometry.volume import ROLL_CUT, Chain, chain_tube, segment_rolls, surface_clearance, tube_mesh
+from pipeline.geometry.weld import WELD_TOLERANCE, weld_report
 from pipeline.scene.model import CrackSpec
+from pipeline.stages.cracking import DEFAULT_SCALE, crack_mesh, crack_object, resolve_anchor
 
 
 def load_template(atlas: Atlas, key: str, seed: int | None):
     return crack_template(atlas, key, None, seed)
+
 
 DATA = REPO / "tests" / "data"
 CLOSED_MESHES = ["cube", "eight", "knot1", "fandisk", "bunny00"]
@@ -62,8 +53,9 @@ def three_anchors(mesh: SurfaceMesh) -> list[np.ndarray]:
 def assert_valid_crack(mesh: SurfaceMesh, result) -> None:
     cracked = result.cracked
     assert cracked.is_watertight()
-    solid = manifold3d.Manifold(manifold3d.Mesh64(np.array(cracked.vertices, order="C"),
-                                                  np.array(cracked.faces, dtype=np.uint64, order="C")))
+    solid = manifold3d.Manifold(
+        manifold3d.Mesh64(np.array(cracked.vertices, order="C"), np.array(cracked.faces, dtype=np.uint64, order="C"))
+    )
     assert solid.status() == manifold3d.Error.NoError
     volume_in = signed_volume(mesh.vertices, mesh.faces)
     assert signed_volume(cracked.vertices, cracked.faces) == pytest.approx(cracked.volume, rel=1e-6)
@@ -124,8 +116,7 @@ def test_the_repaired_elephant_is_weld_safe_and_its_cracks_too(shipped_templates
     mesh = loaded.mesh
     assert loaded.stitched == 65
     assert weld_report(mesh.vertices, mesh.faces, WELD_TOLERANCE * mesh.scale).safe
-    result = crack_mesh(mesh, shipped_templates["stone/branching"], anchor_at(mesh, mesh.vertices[0]), np.array([1.0, 0, 0]),
-                        0.2)
+    result = crack_mesh(mesh, shipped_templates["stone/branching"], anchor_at(mesh, mesh.vertices[0]), np.array([1.0, 0, 0]), 0.2)
     assert_valid_crack(mesh, result)
     assert_weld_safe(mesh, result)
 
@@ -137,8 +128,7 @@ def figure_eight_box(split: bool) -> tuple[np.ndarray, np.ndarray, int]:
     vertices, faces = np.asarray(box.vertices, dtype=np.float64), np.asarray(box.faces, dtype=np.int64)
     corner = int(np.argmax(np.bincount(faces.ravel()) == 6))  # a vertex with six faces round it
     around = np.flatnonzero((faces == corner).any(axis=1))
-    shared = [(f, g) for f in around for g in around
-              if f < g and len(set(faces[f].tolist()) & set(faces[g].tolist())) == 1]
+    shared = [(f, g) for f in around for g in around if f < g and len(set(faces[f].tolist()) & set(faces[g].tolist())) == 1]
     first, second = shared[0]
     kept = np.delete(np.arange(len(faces)), [first, second])
     if split:
@@ -202,13 +192,18 @@ def test_an_inside_out_mesh_is_turned_and_reported(tmp_path: Path) -> None:
     write_mesh(path, np.asarray(box.vertices), np.asarray(box.faces)[:, ::-1])
     loaded = load_mesh(path)
     assert loaded.flipped and signed_volume(loaded.mesh.vertices, loaded.mesh.faces) > 0
-    result = crack_object(path, CrackSpec("stone/branching", None, at=(0.0, 0.0, 0.5), ray=None, toward=(1.0, 0, 0)),
-                          Atlas(ATLAS_ROOT))
+    result = crack_object(
+        path, CrackSpec("stone/branching", None, at=(0.0, 0.0, 0.5), ray=None, toward=(1.0, 0, 0)), Atlas(ATLAS_ROOT)
+    )
     assert any("inside out" in notice for notice in result.notices)
 
 
 def write_off(path: Path, vertices: list, faces: list) -> Path:
-    lines = ["OFF", f"{len(vertices)} {len(faces)} 0"] + [" ".join(map(str, v)) for v in vertices] + [f"3 {a} {b} {c}" for a, b, c in faces]
+    lines = (
+        ["OFF", f"{len(vertices)} {len(faces)} 0"]
+        + [" ".join(map(str, v)) for v in vertices]
+        + [f"3 {a} {b} {c}" for a, b, c in faces]
+    )
     path.write_text("\n".join(lines) + "\n")
     return path
 
@@ -223,8 +218,11 @@ TETRA_FACES = [[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]]
         ([[0, 0, 0], [1, 0, 0], [2, 0, 0], [0, 0, 1]], TETRA_FACES, "degenerate face"),
         ([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], TETRA_FACES[:3], "not watertight: 3 boundary edges"),
         # issue 10: one face wound the wrong way; a closed mesh that encloses nothing
-        ([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], TETRA_FACES[:3] + [[0, 2, 3]],
-         r"1 face\(s\) are wound against their neighbours \(first: face 3"),
+        (
+            [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]],
+            TETRA_FACES[:3] + [[0, 2, 3]],
+            r"1 face\(s\) are wound against their neighbours \(first: face 3",
+        ),
         ([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2], [0, 2, 1]], "the mesh encloses no volume"),
     ],
 )
@@ -268,7 +266,9 @@ def test_an_empty_pattern_is_an_error(meshes: dict[str, SurfaceMesh], shipped_te
     from pipeline.crack.template import CrackTemplate, NodeProfiles
 
     lonely = CrackPattern(1, ())
-    template = CrackTemplate("lonely", "stone", lonely, (NodeProfiles(lonely.ways(0), (shipped_templates["stone/branching"].profiles[0].curves[0],)),))
+    template = CrackTemplate(
+        "lonely", "stone", lonely, (NodeProfiles(lonely.ways(0), (shipped_templates["stone/branching"].profiles[0].curves[0],)),)
+    )
     mesh = meshes["cube"]
     with pytest.raises(MeshError, match="has no arcs"):
         crack_mesh(mesh, template, anchor_at(mesh, [0, 0, 1.0]), np.array([1.0, 0, 0]), 1.0)
@@ -290,22 +290,15 @@ def test_invalid_cutters_are_refused(meshes: dict[str, SurfaceMesh]) -> None:
         carve(mesh, CarvingVolume(open_tube[0], open_tube[1], np.zeros(1, dtype=np.int64), (), 0))
     closed = trimesh.creation.box(extents=(0.1, 0.1, 0.1))
     with pytest.raises(CarveError, match="the object mesh is not a valid solid"):
-        carve(SurfaceMesh(*open_tube), CarvingVolume(np.asarray(closed.vertices), np.asarray(closed.faces), np.zeros(12, dtype=np.int64), (), 0))
+        carve(
+            SurfaceMesh(*open_tube),
+            CarvingVolume(np.asarray(closed.vertices), np.asarray(closed.faces), np.zeros(12, dtype=np.int64), (), 0),
+        )
     # A solid of two meshes: its faces carry two run ids, and neither is the object's surface alone.
     cutter = CarvingVolume(np.asarray(closed.vertices), np.asarray(closed.faces), np.zeros(12, dtype=np.int64), (), 0)
     joined = object_solid(mesh) + cutter_solid(replace(cutter, vertices=cutter.vertices + 2.0))
     with pytest.raises(CarveError, match="has 2 runs of faces.*object_solid"):
         carve(mesh, cutter, solid=joined)
-
-
-def torus() -> SurfaceMesh:
-    shape = trimesh.creation.torus(major_radius=1.0, minor_radius=0.4, major_sections=48, minor_sections=24)
-    return SurfaceMesh(shape.vertices, shape.faces)
-
-
-def icosphere() -> SurfaceMesh:
-    ball = trimesh.creation.icosphere(subdivisions=3)
-    return SurfaceMesh(ball.vertices, ball.faces)
 
 
 SURFACES = {"sphere": icosphere(), "torus": torus()}
@@ -333,17 +326,13 @@ def test_random_cracks_on_a_sphere_and_a_torus_are_manifold(surface: str, key: s
     assert_valid_crack(mesh, result)
 
 
-def solid_of(vertices: np.ndarray, faces: np.ndarray) -> manifold3d.Manifold:
-    return manifold3d.Manifold(manifold3d.Mesh64(np.array(vertices, order="C"), np.array(faces, dtype=np.uint64, order="C")))
-
-
 def weld_slack(mesh: SurfaceMesh, cutter_vertices: np.ndarray, cutter_faces: np.ndarray) -> float:
     """How far the carved volume may be from object ∩ cutter once the output is made weld-safe:
     every point moves less than the weld distance, so the volume changes by less than that
     distance times the moved surface, which lies on the cutter's (measured: at most 0.12 of it)."""
     corners = np.asarray(cutter_vertices)[np.asarray(cutter_faces)]
     area = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1).sum()
-    return WELD_TOLERANCE * mesh.scale * float(area) + 1e-12 * mesh.scale ** 3
+    return WELD_TOLERANCE * mesh.scale * float(area) + 1e-12 * mesh.scale**3
 
 
 def assert_carves_exactly(mesh: SurfaceMesh, result, samples: int = 600, seed: int = 0) -> None:
@@ -359,8 +348,9 @@ def assert_carves_exactly(mesh: SurfaceMesh, result, samples: int = 600, seed: i
     rng = np.random.default_rng(seed)
     low, high = volume.vertices.min(axis=0), volume.vertices.max(axis=0)
     points = rng.uniform(low, high, size=(samples, 3))
-    inside = (winding_numbers(volume.vertices, volume.faces, points) > 0.5) & \
-             (winding_numbers(mesh.vertices, mesh.faces, points) > 0.5)
+    inside = (winding_numbers(volume.vertices, volume.faces, points) > 0.5) & (
+        winding_numbers(mesh.vertices, mesh.faces, points) > 0.5
+    )
     box = float(np.prod(high - low))
     share = inside.mean()
     error = box * max(np.sqrt(share * (1 - share) / samples), 1.0 / samples)
@@ -389,9 +379,9 @@ CREASED_CASES = [("cube", "glass/star"), ("knot1", "glass/star")]
 #: union of the eight: a sliver that missed a face by 2.9e-9 in exact arithmetic, see
 #: test_solid_check.py's near-miss case.)
 #: glass/pan (the pan glass's 6,670-node star, ~30 s a carve) is measured by its scene, not sampled here.
-STRESS_TEMPLATES = {"glass/pan"}
-PROPERTY_CASES = sorted((name, key) for name in PROPERTY_MESHES for key in Atlas(ATLAS_ROOT).keys()
-                        if key not in STRESS_TEMPLATES)
+PROPERTY_CASES = sorted(
+    (name, key) for name in PROPERTY_MESHES for key in Atlas(ATLAS_ROOT).keys() if key not in STRESS_TEMPLATES
+)
 
 
 # Derandomized: the same examples on every run, so CI is repeatable (random exploration happens
@@ -405,7 +395,8 @@ PROPERTY_CASES = sorted((name, key) for name in PROPERTY_MESHES for key in Atlas
     scale=st.floats(0.1, 0.2),
 )
 def test_carving_volumes_are_valid_and_remove_exactly_object_and_cutter(
-        case: tuple[str, str], vertex: int, heading: float, seed: int | None, scale: float) -> None:
+    case: tuple[str, str], vertex: int, heading: float, seed: int | None, scale: float
+) -> None:
     name, key = case
     mesh = property_mesh(name)
     template = load_template(Atlas(ATLAS_ROOT), key, seed)
@@ -437,10 +428,16 @@ def assert_weld_safe(mesh: SurfaceMesh, result) -> None:
 #: fandisk with glass/star 2,070 and 1,321, 97 edges pinched by a weld); the last four are the
 #: cases the first version of the pass left one to four faces or points in; the camel's (the mesh of
 #: the issue) kept one face of area 0.17 that no flip or collapse could take (see weld._lift).
-WELD_CASES = [("fandisk", "glass/star", "top", 0.25), ("eight", "glass/star", "top", 0.25),
-              ("knot1", "clay/network", "top", 0.25), ("fandisk", "glass/star", 2, DEFAULT_SCALE),
-              ("fandisk", "clay/mud", 0, DEFAULT_SCALE), ("fandisk", "metal/fatigue", 1, DEFAULT_SCALE),
-              ("cube", "glass/star", "thin", 0.8 / np.sqrt(12)), ("camel", "glass/star", 0, DEFAULT_SCALE)]
+WELD_CASES = [
+    ("fandisk", "glass/star", "top", 0.25),
+    ("eight", "glass/star", "top", 0.25),
+    ("knot1", "clay/network", "top", 0.25),
+    ("fandisk", "glass/star", 2, DEFAULT_SCALE),
+    ("fandisk", "clay/mud", 0, DEFAULT_SCALE),
+    ("fandisk", "metal/fatigue", 1, DEFAULT_SCALE),
+    ("cube", "glass/star", "thin", 0.8 / np.sqrt(12)),
+    ("camel", "glass/star", 0, DEFAULT_SCALE),
+]
 
 
 @pytest.mark.parametrize("case", WELD_CASES, ids=lambda c: f"{c[0]}-{c[1]}-{c[2]}")
@@ -467,8 +464,9 @@ def test_a_node_on_a_tip_gives_no_coincident_sheets(meshes: dict[str, SurfaceMes
     (61 edges)."""
     mesh = meshes["bunny00"]
     point = three_anchors(mesh)[1]
-    result = crack_mesh(mesh, shipped_templates["wood/cap"], anchor_at(mesh, point), np.array([0.3, 1.0, 0.0]),
-                        DEFAULT_SCALE * mesh.scale)
+    result = crack_mesh(
+        mesh, shipped_templates["wood/cap"], anchor_at(mesh, point), np.array([0.3, 1.0, 0.0]), DEFAULT_SCALE * mesh.scale
+    )
     for chain in result.volume.chains:
         tube = tube_mesh(chain)
         assert len(crossing_pairs(tube.vertices, tube.faces).pairs) == 0
@@ -476,8 +474,9 @@ def test_a_node_on_a_tip_gives_no_coincident_sheets(meshes: dict[str, SurfaceMes
     assert_weld_safe(mesh, result)
 
 
-def test_no_frame_is_set_back_through_a_strip(meshes: dict[str, SurfaceMesh], shipped_templates: dict,
-                                              monkeypatch: pytest.MonkeyPatch) -> None:
+def test_no_frame_is_set_back_through_a_strip(
+    meshes: dict[str, SurfaceMesh], shipped_templates: dict, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """glass/star at the bunny's lowest vertex (its tail): steady_frames sets thin blades' frames
     back onto the normal in one step, 90 degrees and more, and the strips over those steps crossed
     themselves. Swept now, no segment of any chain rolls more than ROLL_CUT, and the pieces that
@@ -504,13 +503,14 @@ def test_no_frame_is_set_back_through_a_strip(meshes: dict[str, SurfaceMesh], sh
     ends = np.concatenate([chain.points[[0, -1]] for chain in chains])
     near = np.linalg.norm(sites[:, None] - ends[None], axis=2) < 1e-12 * mesh.scale
     assert near.any(axis=1).all()
-    met = [chain for k, chain in enumerate(chains) if near[:, 2 * k:2 * k + 2].any()]
+    met = [chain for k, chain in enumerate(chains) if near[:, 2 * k : 2 * k + 2].any()]
     for chain in met:
         assert len(crossing_pairs(*chain_tube(chain)).pairs) == 0
 
 
-def test_a_tube_that_folds_at_the_bunnys_tail_is_swept_as_hulls(meshes: dict[str, SurfaceMesh], shipped_templates: dict,
-                                                               monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_tube_that_folds_at_the_bunnys_tail_is_swept_as_hulls(
+    meshes: dict[str, SurfaceMesh], shipped_templates: dict, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """glass/star at the bunny's tail: one chain's tube folded (5 crossing triangle pairs in the
     carving volume, the last of the tail's). Swept as the union of its steps' hulls, the carving
     volume has no crossing at all; built as its tube, it crosses itself there."""
@@ -532,13 +532,19 @@ def test_a_cracked_glass_cube_cracks_again(shipped_templates: dict) -> None:
     """Before the output was made weld-safe, the glass/star cube had 2,209 zero-area faces and 1,255
     groups of points closer than 1e-7 of its size: crackle refused its own output as input."""
     cube = load_mesh(DATA / "cube.off").mesh
-    first = crack_mesh(cube, shipped_templates["glass/star"], anchor_at(cube, [0.3, 0.2, 1.0]), np.array([1.0, 0.2, 0.0]),
-                       0.25 * cube.scale)
+    first = crack_mesh(
+        cube, shipped_templates["glass/star"], anchor_at(cube, [0.3, 0.2, 1.0]), np.array([1.0, 0.2, 0.0]), 0.25 * cube.scale
+    )
     assert_valid_crack(cube, first)
     assert_weld_safe(cube, first)
     cracked = SurfaceMesh(first.cracked.vertices, first.cracked.faces)
-    second = crack_mesh(cracked, shipped_templates["stone/branching"], anchor_at(cracked, [0.2, -1.0, -0.3]),
-                        np.array([0.0, 0.0, 1.0]), 0.25 * cube.scale)
+    second = crack_mesh(
+        cracked,
+        shipped_templates["stone/branching"],
+        anchor_at(cracked, [0.2, -1.0, -0.3]),
+        np.array([0.0, 0.0, 1.0]),
+        0.25 * cube.scale,
+    )
     assert_valid_crack(cracked, second)
     assert second.cracked.volume < first.cracked.volume
 
@@ -556,8 +562,9 @@ def test_a_crack_wound_round_a_leg_does_not_cross_itself(shipped_templates: dict
     volume). Cut where it returns, the passes are united like any two tubes that come close."""
     mesh = load_mesh(DATA / "camel.off").mesh
     point = three_anchors(mesh)[1]
-    result = crack_mesh(mesh, shipped_templates["clay/network"], anchor_at(mesh, point), np.array([0.3, 1.0, 0.0]),
-                        DEFAULT_SCALE * mesh.scale)
+    result = crack_mesh(
+        mesh, shipped_templates["clay/network"], anchor_at(mesh, point), np.array([0.3, 1.0, 0.0]), DEFAULT_SCALE * mesh.scale
+    )
     volume = result.volume
     report = crossing_pairs(volume.vertices, volume.faces, volume.parts)
     assert report.valid, report.summary()
@@ -587,15 +594,15 @@ def opened_share(result) -> float:
 def test_cracks_open_the_bunny_along_their_length(meshes: dict[str, SurfaceMesh], shipped_templates: dict, key: str) -> None:
     mesh = meshes["bunny00"]
     top = mesh.vertices[np.argmax(mesh.vertices[:, 2])]
-    result = crack_mesh(mesh, shipped_templates[key], anchor_at(mesh, top), np.array([1.0, 0.2, 0.1]),
-                        DEFAULT_SCALE * mesh.scale)
+    result = crack_mesh(mesh, shipped_templates[key], anchor_at(mesh, top), np.array([1.0, 0.2, 0.1]), DEFAULT_SCALE * mesh.scale)
     # The rim measure: on a flat slab the same templates give 0.93-1.00 (junction corners and
     # tips are not rim), on the bunny 0.93-1.00 since lids are raised for resampled segments.
     assert opened_share(result) > 0.9
     assert result.opened_share() == 1.0  # open along every tube
     assert crossing_pairs(result.volume.vertices, result.volume.faces, result.volume.parts).valid
-    carried = crack_mesh(mesh, shipped_templates[key], anchor_at(mesh, top), np.array([1.0, 0.2, 0.1]),
-                         DEFAULT_SCALE * mesh.scale, carrier=True)
+    carried = crack_mesh(
+        mesh, shipped_templates[key], anchor_at(mesh, top), np.array([1.0, 0.2, 0.1]), DEFAULT_SCALE * mesh.scale, carrier=True
+    )
     # Mapped on the carrier, the crack still breaks the object's surface: before the gaps were
     # measured down each final normal, metal/fatigue opened 0.965 of its length and wood/grain 0.953.
     assert carried.opened_share() >= 0.99
@@ -624,10 +631,16 @@ OPENED_TEMPLATES = sorted(set(Atlas(ATLAS_ROOT).keys()) - {"glass/pan", "ice/sha
 
 
 @settings(max_examples=6, deadline=None)
-@given(name=st.sampled_from(sorted(OPENED_MESHES)), key=st.sampled_from(OPENED_TEMPLATES), carrier=st.booleans(),
-       vertex=st.integers(0, 100_000), heading=st.floats(0.0, 6.28))
-def test_cracks_break_the_surface_along_their_whole_length(name: str, key: str, carrier: bool, vertex: int,
-                                                           heading: float) -> None:
+@given(
+    name=st.sampled_from(sorted(OPENED_MESHES)),
+    key=st.sampled_from(OPENED_TEMPLATES),
+    carrier=st.booleans(),
+    vertex=st.integers(0, 100_000),
+    heading=st.floats(0.0, 6.28),
+)
+def test_cracks_break_the_surface_along_their_whole_length(
+    name: str, key: str, carrier: bool, vertex: int, heading: float
+) -> None:
     mesh = opened_mesh(name)
     template = load_template(Atlas(ATLAS_ROOT), key, None)
     point = mesh.vertices[vertex % len(mesh.vertices)]
@@ -647,15 +660,21 @@ def test_the_carrier_is_smooth_and_embeds_the_object() -> None:
     mesh = bumpy_sphere()
     carrier = carrier_surface(mesh)
     assert np.array_equal(carrier.faces, mesh.faces)
+
     def solid(m: SurfaceMesh) -> manifold3d.Manifold:
-        return manifold3d.Manifold(manifold3d.Mesh64(np.array(m.vertices, order="C"), np.array(m.faces, dtype=np.uint64, order="C")))
+        return manifold3d.Manifold(
+            manifold3d.Mesh64(np.array(m.vertices, order="C"), np.array(m.faces, dtype=np.uint64, order="C"))
+        )
+
     outer, inner = solid(carrier), solid(mesh)
     # Embedding: nothing of the object sticks out of the carrier.
     assert (inner - outer).volume() < 1e-9 * inner.volume()
+
     # Smoother: neighbouring normals agree better than on the bumpy mesh.
     def roughness(m: SurfaceMesh) -> float:
         n = m.face_normals
         return float(np.mean(1.0 - np.einsum("ij,ij->i", n[:, None, :].repeat(3, 1).reshape(-1, 3), n[m.neighbours.ravel()])))
+
     assert roughness(carrier) < 0.5 * roughness(mesh)
 
 
@@ -691,8 +710,15 @@ def test_a_carrier_crack_follows_the_object_down_into_a_groove() -> None:
     mesh = SurfaceMesh(np.asarray(solid.vert_properties)[:, :3], np.asarray(solid.tri_verts))
     x, z = np.array([1.0, 0, 0]), np.array([0, 0, 1.0])
     section = np.array([[-0.002, -0.01], [0.002, -0.01], [0.002, 0.014], [-0.002, 0.014]])  # the object: v = 0.01
-    chain = Chain(np.array([[-0.3, 0.0, 0.01], [0.3, 0.0, 0.01]]), np.tile(z, (2, 1)), np.tile(x, (2, 1)),
-                  np.tile(section, (2, 1, 1)), start=0, end=1, levels=np.full(2, 0.01))
+    chain = Chain(
+        np.array([[-0.3, 0.0, 0.01], [0.3, 0.0, 0.01]]),
+        np.tile(z, (2, 1)),
+        np.tile(x, (2, 1)),
+        np.tile(section, (2, 1, 1)),
+        start=0,
+        end=1,
+        levels=np.full(2, 0.01),
+    )
     followed = _on_object(chain, mesh)
     assert np.allclose(followed.levels[[0, -1]], 0.01)
     deepest = int(np.argmax(followed.levels))
@@ -727,10 +753,10 @@ def read_ply_crack(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     data = path.read_bytes()
     header, body = data.split(b"end_header\n", 1)
     lines = header.decode().splitlines()
-    n_vertices = int(next(l for l in lines if l.startswith("element vertex")).split()[-1])
-    n_faces = int(next(l for l in lines if l.startswith("element face")).split()[-1])
+    n_vertices = int(next(text for text in lines if text.startswith("element vertex")).split()[-1])
+    n_faces = int(next(text for text in lines if text.startswith("element face")).split()[-1])
     vertices = np.frombuffer(body[: 24 * n_vertices], dtype="<f8").reshape(-1, 3)
-    records = np.frombuffer(body[24 * n_vertices:], dtype=np.dtype([("n", "u1"), ("v", "<i4", (3,)), ("crack", "u1")]))
+    records = np.frombuffer(body[24 * n_vertices :], dtype=np.dtype([("n", "u1"), ("v", "<i4", (3,)), ("crack", "u1")]))
     assert len(records) == n_faces
     return vertices, records["v"].astype(np.int64), records["crack"].astype(bool)
 
@@ -739,14 +765,44 @@ def read_ply_crack(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def test_cli_carve_writes_the_mesh_and_one_json_line(tmp_path: Path, suffix: str) -> None:
     output = tmp_path / f"cube{suffix}"
     result = subprocess.run(
-        [sys.executable, "-m", "pipeline.cli", "carve", str(DATA / "cube.off"), "--template", "stone/branching",
-         "--at", "0,0,1", "--toward", "-1,0.2,0", "-o", str(output), "--volume-out", str(tmp_path / "v.ply"),
-         "--skeleton-out", str(tmp_path / "s.obj")],
-        capture_output=True, text=True, env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)}, check=False)
+        [
+            sys.executable,
+            "-m",
+            "pipeline.cli",
+            "carve",
+            str(DATA / "cube.off"),
+            "--template",
+            "stone/branching",
+            "--at",
+            "0,0,1",
+            "--toward",
+            "-1,0.2,0",
+            "-o",
+            str(output),
+            "--volume-out",
+            str(tmp_path / "v.ply"),
+            "--skeleton-out",
+            str(tmp_path / "s.obj"),
+        ],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)},
+        check=False,
+    )
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout.strip().splitlines()[-1])
-    assert set(summary) == {"command", "output", "triangles_in", "triangles_out", "volume_in", "volume_out", "watertight",
-                            "skeleton_vertices", "chains_swept_as_hulls", "seconds"}
+    assert set(summary) == {
+        "command",
+        "output",
+        "triangles_in",
+        "triangles_out",
+        "volume_in",
+        "volume_out",
+        "watertight",
+        "skeleton_vertices",
+        "chains_swept_as_hulls",
+        "seconds",
+    }
     assert summary["chains_swept_as_hulls"] == 0
     assert set(summary["seconds"]) == {"map", "sweep", "boolean", "weld", "total"}
     assert summary["watertight"] and summary["volume_out"] < summary["volume_in"] and summary["triangles_in"] == 12
@@ -765,28 +821,62 @@ def test_cli_carve_writes_the_mesh_and_one_json_line(tmp_path: Path, suffix: str
         (["MESH_OPEN", "--template", "wood/grain", "--at", "0,0,0", "--toward", "1,0,0"], "not watertight"),
         (["MESH", "--template", "stone/brnching", "--at", "0,0,1", "--toward", "1,0,0"], "did you mean 'branching'"),
         (["MESH", "--template", "stone/branching", "--at", "0,0,3", "--toward", "1,0,0"], "from the surface"),
-        (["MESH", "--template", "stone/branching", "--ray", "5,5,5,1,0,0", "--toward", "1,0,0"], "misses the object (it points away from the object); the object's nearest point to it is [1.0, 1.0, 1.0], 6.93 from the ray; this ray hits it: --ray=5.0,5.0,5.0,-0.86,-1.0,-1.0"),
+        (
+            ["MESH", "--template", "stone/branching", "--ray", "5,5,5,1,0,0", "--toward", "1,0,0"],
+            "misses the object (it points away from the object); the object's nearest point to it is [1.0, 1.0, "
+            "1.0], 6.93 from the ray; this ray hits it: --ray=5.0,5.0,5.0,-0.86,-1.0,-1.0",
+        ),
         (["MESH", "--template", "stone/branching", "--at", "0,0,1", "--toward", "0,0,1"], "along the surface normal"),
-        (["MESH", "--template", "stone/branching", "--at", "0,0,1", "--toward", "1,0,0", "--scale", "-1"], "argument --scale: expected a number > 0"),
+        (
+            ["MESH", "--template", "stone/branching", "--at", "0,0,1", "--toward", "1,0,0", "--scale", "-1"],
+            "argument --scale: expected a number > 0",
+        ),
         (["MESH", "--template", "stone/branching", "--at", "0,0,1", "--toward", "1,0,0", "--format"], "unrecognized arguments"),
         (["MESH", "--template", "stone/branching", "--at", "0,0", "--toward", "1,0,0"], "expected 3 comma-separated"),
         (["MISSING", "--template", "stone/branching", "--at", "0,0,1", "--toward", "1,0,0"], "no such file"),
     ],
 )
 def test_cli_carve_bad_input_exits_2_without_output(tmp_path: Path, args: list[str], message: str) -> None:
-    replace = {"MESH": str(DATA / "cube.off"), "MESH_OPEN": str(DATA / "elephant-with-holes.off"), "MISSING": str(tmp_path / "none.off")}
+    replace = {
+        "MESH": str(DATA / "cube.off"),
+        "MESH_OPEN": str(DATA / "elephant-with-holes.off"),
+        "MISSING": str(tmp_path / "none.off"),
+    }
     output = tmp_path / "out.ply"
-    result = subprocess.run([sys.executable, "-m", "pipeline.cli", "carve", *[replace.get(a, a) for a in args], "-o", str(output)],
-                            capture_output=True, text=True, env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)}, check=False)
+    result = subprocess.run(
+        [sys.executable, "-m", "pipeline.cli", "carve", *[replace.get(a, a) for a in args], "-o", str(output)],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)},
+        check=False,
+    )
     assert result.returncode == 2
     assert message in result.stderr and "Traceback" not in result.stderr
     assert not output.exists()
 
 
 def test_cli_carve_refuses_an_unknown_output_format(tmp_path: Path) -> None:
-    result = subprocess.run([sys.executable, "-m", "pipeline.cli", "carve", str(DATA / "cube.off"), "--template", "stone/branching",
-                             "--at", "0,0,1", "--toward", "1,0,0", "-o", str(tmp_path / "out.stl")],
-                            capture_output=True, text=True, env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)}, check=False)
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pipeline.cli",
+            "carve",
+            str(DATA / "cube.off"),
+            "--template",
+            "stone/branching",
+            "--at",
+            "0,0,1",
+            "--toward",
+            "1,0,0",
+            "-o",
+            str(tmp_path / "out.stl"),
+        ],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)},
+        check=False,
+    )
     assert result.returncode == 2 and "cannot write '.stl'" in result.stderr
     assert list(tmp_path.iterdir()) == []
 
@@ -800,9 +890,29 @@ def test_ply_without_provenance() -> None:
 def test_cli_carve_checks_the_volume(tmp_path: Path, key: str) -> None:
     output = tmp_path / "cube.ply"
     result = subprocess.run(
-        [sys.executable, "-m", "pipeline.cli", "carve", str(DATA / "cube.off"), "--template", key,
-         "--at", "0,0,1", "--toward", "1,0.3,0", "-o", str(output), "--check-volume", "--volume-out", str(tmp_path / "v.ply")],
-        capture_output=True, text=True, env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)}, check=False)
+        [
+            sys.executable,
+            "-m",
+            "pipeline.cli",
+            "carve",
+            str(DATA / "cube.off"),
+            "--template",
+            key,
+            "--at",
+            "0,0,1",
+            "--toward",
+            "1,0.3,0",
+            "-o",
+            str(output),
+            "--check-volume",
+            "--volume-out",
+            str(tmp_path / "v.ply"),
+        ],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)},
+        check=False,
+    )
     summary = json.loads(result.stdout.strip().splitlines()[-1])
     check = summary["volume_check"]
     cube = load_mesh(DATA / "cube.off").mesh
@@ -835,12 +945,15 @@ def test_the_fast_off_reader_reads_what_trimesh_reads(name: str) -> None:
     assert np.array_equal(fast[0], reference.vertices) and np.array_equal(fast[1], reference.faces)
 
 
-@pytest.mark.parametrize("text", [
-    "OFF\n4 1 0\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n4 0 1 2 3\n",            # a quad
-    "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2 255 0 0\n",              # a face colour
-    "OFF\n# made by hand\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n",      # a comment
-    "COFF\n3 1 0\n0 0 0 1 1 1 1\n1 0 0 1 1 1 1\n0 1 0 1 1 1 1\n3 0 1 2\n",
-])
+@pytest.mark.parametrize(
+    "text",
+    [
+        "OFF\n4 1 0\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n4 0 1 2 3\n",  # a quad
+        "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2 255 0 0\n",  # a face colour
+        "OFF\n# made by hand\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n",  # a comment
+        "COFF\n3 1 0\n0 0 0 1 1 1 1\n1 0 0 1 1 1 1\n0 1 0 1 1 1 1\n3 0 1 2\n",
+    ],
+)
 def test_other_off_files_go_to_the_general_reader(tmp_path: Path, text: str) -> None:
     from pipeline.geometry.mesh_files import read_triangle_off
 
@@ -899,16 +1012,30 @@ def test_a_crack_width_makes_the_widest_section_that_wide(width: float) -> None:
     assert (wide.volume() > plain.volume()) == (widest(wide) > widest(plain))
 
 
-def test_cli_carve_says_when_the_crack_is_buried(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
-                                                 capsys: pytest.CaptureFixture[str]) -> None:
+def test_cli_carve_says_when_the_crack_is_buried(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
     """The notice is the measure's: forced low here (no shipped template is buried any more)."""
     from pipeline.cli import main
     from pipeline.stages.cracking import CrackResult
 
     monkeypatch.setenv("CRACKLE_ATLAS", str(ATLAS_ROOT))
     monkeypatch.setattr(CrackResult, "opened_share", lambda self, spacing=None: 0.61)
-    status = main(["carve", str(DATA / "cube.off"), "--template", "stone/branching", "--at", "0,0,1", "--toward", "1,0.3,0",
-                   "-o", str(tmp_path / "cube.ply"), "--check-volume"])
+    status = main(
+        [
+            "carve",
+            str(DATA / "cube.off"),
+            "--template",
+            "stone/branching",
+            "--at",
+            "0,0,1",
+            "--toward",
+            "1,0.3,0",
+            "-o",
+            str(tmp_path / "cube.ply"),
+            "--check-volume",
+        ]
+    )
     captured = capsys.readouterr()
     assert status == 0  # a quality notice, not an invalid result
     assert json.loads(captured.out.strip().splitlines()[-1])["opened_share"] == 0.61
@@ -926,9 +1053,11 @@ def test_lids_clear_the_surface_over_vertices_under_it() -> None:
     angles = np.linspace(0.2, 0.8, 7)
     radial = np.column_stack([np.cos(angles), np.sin(angles), np.zeros(7)])
     blade = np.array([[-2e-4, -1e-4], [2e-4, -1e-4], [2e-4, 0.005], [-2e-4, 0.005]])  # v down, the lid 1e-4 high
+
     def chain_at(points: np.ndarray, normals: np.ndarray) -> Chain:
         headings = np.cross(normals, [0.0, 0.0, 1.0])
         return Chain(points, normals, headings, np.tile(blade, (7, 1, 1)), start=0, end=1)
+
     inside = chain_at((0.5 - np.linspace(0.001, 0.004, 7))[:, None] * radial, radial)
     above = chain_at(0.502 * radial, radial)
     facing = chain_at(0.51 * radial, -radial)
@@ -955,8 +1084,16 @@ def test_lids_clear_a_ridge_between_two_vertices() -> None:
     solid = (block + ridge.rotate([90.0, 0.0, 0.0]).translate([0.0, 2.0, 0.0])).to_mesh()
     mesh = SurfaceMesh(np.asarray(solid.vert_properties)[:, :3], np.asarray(solid.tri_verts))
     blade = np.array([[-2e-4, -1e-4], [2e-4, -1e-4], [2e-4, 0.005], [-2e-4, 0.005]])
-    chain = Chain(np.array([[-0.05, 0.0, 0.0], [0.05, 0.0, 0.0]]), np.tile([0.0, 0, 1], (2, 1)), np.tile([1.0, 0, 0], (2, 1)),
-                  np.tile(blade, (2, 1, 1)), start=0, end=1)
+    chain = Chain(
+        np.array([[-0.05, 0.0, 0.0], [0.05, 0.0, 0.0]]),
+        np.tile([0.0, 0, 1], (2, 1)),
+        np.tile([1.0, 0, 0], (2, 1)),
+        np.tile(blade, (2, 1, 1)),
+        start=0,
+        end=1,
+    )
     (lifted,) = carving_volume_stage.clear_of_object([chain], mesh)
     assert np.allclose(-lifted.sections[..., 1].min(axis=1), 0.003)
-    assert np.array_equal(lifted.sections[..., 1][chain.sections[..., 1] >= 0], chain.sections[..., 1][chain.sections[..., 1] >= 0])
+    assert np.array_equal(
+        lifted.sections[..., 1][chain.sections[..., 1] >= 0], chain.sections[..., 1][chain.sections[..., 1] >= 0]
+    )

@@ -8,34 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import REPO
+from helpers.frames import frame, write
 
 from pipeline.check.diff import DiffError, Thresholds, diff, frame_files
 from pipeline.cli import main as crackle
 from pipeline.render.exr import write_exr
 
 H, W = 24, 32
-
-
-def frame(seed: int = 0, brightness: float = 1.0, crack_shift: int = 0, depth_scale: float = 1.0,
-          layers: tuple[str, ...] = ("albedo", "N", "depth", "crack"), size: tuple[int, int] = (H, W),
-          noise: float = 0.0) -> dict[str, np.ndarray]:
-    """A frame of smooth gradients with a crack band; ``seed`` adds small render-like noise."""
-    h, w = size
-    y, x = np.mgrid[0:h, 0:w] / max(h, w)
-    rng = np.random.default_rng(seed)
-    rgb = np.stack([0.2 + 0.5 * x, 0.3 + 0.3 * y, 0.4 + 0.1 * x * y], -1) * brightness
-    rgb = rgb + noise * rng.standard_normal(rgb.shape)
-    crack = np.zeros((h, w, 1))
-    crack[h // 2 - 1:h // 2 + 2, 4 + crack_shift:w - 4 + crack_shift] = 1.0
-    out = {"beauty": np.concatenate([rgb, np.ones((h, w, 1))], -1).astype(np.float32)}
-    values = {"albedo": np.stack([x, y, 0.5 + 0 * x], -1), "N": np.stack([0 * x, 0 * x, 1 + 0 * x], -1),
-              "depth": (2.0 + x)[..., None] * depth_scale, "crack": crack}
-    out.update({name: values[name].astype(np.float32) for name in layers})
-    return out
-
-
-def write(folder: Path, number: int, layers: dict[str, np.ndarray]) -> Path:
-    return write_exr(folder / f"shot.{number:04d}.exr", layers, {})
 
 
 @pytest.fixture
@@ -45,13 +24,16 @@ def reference(tmp_path: Path) -> Path:
     return tmp_path / "ref"
 
 
-@pytest.mark.parametrize("change,failing", [
-    ({}, None),
-    ({"noise": 0.003, "seed": 3}, None),  # noise of the kind two seeds give passes
-    ({"brightness": 1.3}, "beauty"),
-    ({"crack_shift": 6}, "crack.iou"),
-    ({"depth_scale": 1.05}, "depth.share_off"),
-])
+@pytest.mark.parametrize(
+    "change,failing",
+    [
+        ({}, None),
+        ({"noise": 0.003, "seed": 3}, None),  # noise of the kind two seeds give passes
+        ({"brightness": 1.3}, "beauty"),
+        ({"crack_shift": 6}, "crack.iou"),
+        ({"depth_scale": 1.05}, "depth.share_off"),
+    ],
+)
 def test_verdicts(tmp_path: Path, reference: Path, change: dict, failing: str | None) -> None:
     for number in range(3):
         write(tmp_path / "test", number, frame(**change) if number == 1 else frame())
@@ -90,26 +72,42 @@ def test_two_files_and_an_override(tmp_path: Path, reference: Path, capsys: pyte
     brighter = write(tmp_path, 1, frame(brightness=1.3))
     assert crackle(["diff", str(reference / "shot.0001.exr"), str(brighter)]) == 1
     capsys.readouterr()
-    assert crackle(["diff", str(reference / "shot.0001.exr"), str(brighter), "--threshold", "beauty.flip=0.5",
-                    "--threshold", "beauty.rel_mse=1"]) == 0
+    assert (
+        crackle(
+            [
+                "diff",
+                str(reference / "shot.0001.exr"),
+                str(brighter),
+                "--threshold",
+                "beauty.flip=0.5",
+                "--threshold",
+                "beauty.rel_mse=1",
+            ]
+        )
+        == 0
+    )
     assert "0 of 1 frame(s) differ" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("case,message", [
-    ("unreadable", "cannot read it as an EXR frame"),
-    ("size", "is 16 x 8 pixels but its reference"),
-    ("no_depth", "has no depth layer"),
-    ("no_crack", "has no crack layer"),
-    ("no_beauty", "has no beauty layer"),
-    ("file_and_folder", "compare two files or two folders"),
-    ("missing", "no such file or folder"),
-    ("empty", "neither folder holds an .exr frame"),
-    ("threshold_name", "unknown threshold 'beauty.flop'"),
-    ("threshold_value", "the value must be a number >= 0"),
-    ("threshold_alpha", "and < 1, e.g. noise.alpha=0.0001"),
-])
-def test_bad_input_is_a_clear_error_and_exit_2(tmp_path: Path, reference: Path, capsys: pytest.CaptureFixture,
-                                               case: str, message: str) -> None:
+@pytest.mark.parametrize(
+    "case,message",
+    [
+        ("unreadable", "cannot read it as an EXR frame"),
+        ("size", "is 16 x 8 pixels but its reference"),
+        ("no_depth", "has no depth layer"),
+        ("no_crack", "has no crack layer"),
+        ("no_beauty", "has no beauty layer"),
+        ("file_and_folder", "compare two files or two folders"),
+        ("missing", "no such file or folder"),
+        ("empty", "neither folder holds an .exr frame"),
+        ("threshold_name", "unknown threshold 'beauty.flop'"),
+        ("threshold_value", "the value must be a number >= 0"),
+        ("threshold_alpha", "and < 1, e.g. noise.alpha=0.0001"),
+    ],
+)
+def test_bad_input_is_a_clear_error_and_exit_2(
+    tmp_path: Path, reference: Path, capsys: pytest.CaptureFixture, case: str, message: str
+) -> None:
     ref_file = reference / "shot.0000.exr"
     test = tmp_path / "shot.0000.exr"
     extra: list[str] = []
@@ -124,8 +122,9 @@ def test_bad_input_is_a_clear_error_and_exit_2(tmp_path: Path, reference: Path, 
     elif case == "no_beauty":
         import OpenEXR
 
-        OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage},
-                     {"Y": np.zeros((H, W), np.float32)}).write(str(test))
+        OpenEXR.File(
+            {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}, {"Y": np.zeros((H, W), np.float32)}
+        ).write(str(test))
     elif case == "file_and_folder":
         test = tmp_path
     elif case == "missing":
@@ -136,7 +135,10 @@ def test_bad_input_is_a_clear_error_and_exit_2(tmp_path: Path, reference: Path, 
         ref_file, test = tmp_path / "a", tmp_path / "b"
     else:
         write(tmp_path, 0, frame())
-        extra = ["--threshold", {"threshold_name": "beauty.flop=1", "threshold_alpha": "noise.alpha=1"}.get(case, "beauty.flip=-1")]
+        extra = [
+            "--threshold",
+            {"threshold_name": "beauty.flop=1", "threshold_alpha": "noise.alpha=1"}.get(case, "beauty.flip=-1"),
+        ]
     status = crackle(["diff", str(ref_file), str(test), "-o", str(tmp_path / "pictures"), *extra])
     error = capsys.readouterr().err
     assert status == 2 and message in error, error

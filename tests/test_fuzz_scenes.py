@@ -27,21 +27,64 @@ BASE = REPO / "tests" / "data" / "scenes" / "tiny_ice.toml"
 DOCUMENT = tomllib.loads(BASE.read_text())
 
 REPLACEMENTS = [
-    "", "x" * 300, "ice/impact", True, False, 0, -1, 1, 2**31, 2**63 - 1, -(2**63), 0.0, -0.0, 1e-300, 1e308, -1e308,
-    math.inf, -math.inf, [], [0.0], [1.0, 2.0], [0.0, 0.0, 0.0], [1e308, 1e308, 1e308], [[1, 2], [3]], {}, {"x": 1},
-    5e-324, -5e-324, 1e-320, math.nan, [5e-324, 5e-324, 5e-324], [1e308, 0.0, 0.0], [1e-200, 1e-200, 1e-200],
-    [math.nan, 0.0, 1.0], "/dev/zero",
+    "",
+    "x" * 300,
+    "ice/impact",
+    True,
+    False,
+    0,
+    -1,
+    1,
+    2**31,
+    2**63 - 1,
+    -(2**63),
+    0.0,
+    -0.0,
+    1e-300,
+    1e308,
+    -1e308,
+    math.inf,
+    -math.inf,
+    [],
+    [0.0],
+    [1.0, 2.0],
+    [0.0, 0.0, 0.0],
+    [1e308, 1e308, 1e308],
+    [[1, 2], [3]],
+    {},
+    {"x": 1},
+    5e-324,
+    -5e-324,
+    1e-320,
+    math.nan,
+    [5e-324, 5e-324, 5e-324],
+    [1e308, 0.0, 0.0],
+    [1e-200, 1e-200, 1e-200],
+    [math.nan, 0.0, 1.0],
+    "/dev/zero",
 ]
 
 #: What a file field may name that is no file to read: devices, a pipe, a folder, a name too long.
 PIPES = Path(tempfile.mkdtemp(prefix="crackle-fuzz-"))
 os.mkfifo(PIPES / "pipe.off")
 os.mkfifo(PIPES / "pipe.png")
-FILE_VALUES = ["/dev/zero", "/dev/urandom", str(PIPES / "pipe.off"), str(PIPES / "pipe.png"), str(PIPES),
-               "m" * 300 + ".off", "/dev/null", "missing.toml"]
+FILE_VALUES = [
+    "/dev/zero",
+    "/dev/urandom",
+    str(PIPES / "pipe.off"),
+    str(PIPES / "pipe.png"),
+    str(PIPES),
+    "m" * 300 + ".off",
+    "/dev/null",
+    "missing.toml",
+]
 #: Where a scene names a file: (path of the table, key, what replaces it there).
-FILE_FIELDS = [(("objects", 1), "mesh", "primitive"), (("objects", 1, "cracks", 0), "template_file", "template"),
-               (("objects", 0, "material"), "texture", None), (("environment",), "file", None)]
+FILE_FIELDS = [
+    (("objects", 1), "mesh", "primitive"),
+    (("objects", 1, "cracks", 0), "template_file", "template"),
+    (("objects", 0, "material"), "texture", None),
+    (("environment",), "file", None),
+]
 
 
 def paths(value: object, prefix: tuple = ()) -> list[tuple]:
@@ -90,11 +133,16 @@ def with_file(document: dict, field: tuple, value: str) -> dict:
 
 
 @settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(path=st.sampled_from(PATHS), replacement=st.sampled_from(REPLACEMENTS), drop=st.booleans(),
-       second=st.one_of(st.none(), st.tuples(st.sampled_from(PATHS), st.sampled_from(REPLACEMENTS))),
-       file=st.one_of(st.none(), st.tuples(st.sampled_from(FILE_FIELDS), st.sampled_from(FILE_VALUES))))
-def test_mutated_scenes_are_valid_or_a_clear_error(tmp_path: Path, path: tuple, replacement: object, drop: bool,
-                                                   second: tuple | None, file: tuple | None) -> None:
+@given(
+    path=st.sampled_from(PATHS),
+    replacement=st.sampled_from(REPLACEMENTS),
+    drop=st.booleans(),
+    second=st.one_of(st.none(), st.tuples(st.sampled_from(PATHS), st.sampled_from(REPLACEMENTS))),
+    file=st.one_of(st.none(), st.tuples(st.sampled_from(FILE_FIELDS), st.sampled_from(FILE_VALUES))),
+)
+def test_mutated_scenes_are_valid_or_a_clear_error(
+    tmp_path: Path, path: tuple, replacement: object, drop: bool, second: tuple | None, file: tuple | None
+) -> None:
     document = mutated(path, replacement, drop)
     if file is not None:
         try:

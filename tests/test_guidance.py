@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import ATLAS_ROOT, REPO
+from helpers.frames import frame, write
 
 from pipeline.cli import Progress
 from pipeline.cli import main as crackle
@@ -22,6 +23,7 @@ from pipeline.scene import loader
 from pipeline.scene.model import SceneError
 from pipeline.stages.cache import StageCache
 from pipeline.stages.graph import SceneGraph, checked_scene, schedule_report
+from pipeline.stages.request import RenderRequest
 
 DATA = REPO / "tests" / "data"
 
@@ -56,12 +58,20 @@ toward = {toward}
 TOP = [1.0, 0.5, 0.5]
 
 
-def scene_file(tmp_path: Path, name: str = "guide.toml", anchor: str = "at = [1.0, 0.5, 0.5]",
-               toward: str = "[1.0, 0.0, 0.0]", timing: str = "", environment: str = "", extra: str = "",
-               repair: str = "") -> Path:
+def scene_file(
+    tmp_path: Path,
+    name: str = "guide.toml",
+    anchor: str = "at = [1.0, 0.5, 0.5]",
+    toward: str = "[1.0, 0.0, 0.0]",
+    timing: str = "",
+    environment: str = "",
+    extra: str = "",
+    repair: str = "",
+) -> Path:
     path = tmp_path / name
-    path.write_text(SCENE.format(anchor=anchor, toward=toward, timing=timing, environment=environment, extra=extra,
-                                 repair=repair))
+    path.write_text(
+        SCENE.format(anchor=anchor, toward=toward, timing=timing, environment=environment, extra=extra, repair=repair)
+    )
     return path
 
 
@@ -80,8 +90,7 @@ def hint(text: str, field: str) -> str:
 # --- 1. placing a crack ------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("values,decimals", [([0.0, -4.0, 2.5], 1), ([1, 2, 3], 0), ([1e-3], 3), ([0.125, 2.0], 3),
-                                             ([1 / 3], 6)])
+@pytest.mark.parametrize("values,decimals", [([0.0, -4.0, 2.5], 1), ([1, 2, 3], 0), ([1e-3], 3), ([0.125, 2.0], 3), ([1 / 3], 6)])
 def test_typed_decimals(values: list[float], decimals: int) -> None:
     assert typed_decimals(values) == decimals
 
@@ -90,9 +99,14 @@ def test_shown_writes_toml_floats() -> None:
     assert shown([0.0, -4.0, 2.54321, -0.0001], 2) == "[0.0, -4.0, 2.54, 0.0]"
 
 
-@pytest.mark.parametrize("ray", ["[1.0, -6.0, 3.0, 0.0, 1.0, 0.0]",      # passes over the block
-                                 "[1.0, -6.0, 0.5, 0.0, -1.0, 0.0]",     # points away from it
-                                 "[5.0, 5.0, 5.0, 1.0, 0.0, 0.0]"])      # far off to the side
+@pytest.mark.parametrize(
+    "ray",
+    [
+        "[1.0, -6.0, 3.0, 0.0, 1.0, 0.0]",  # passes over the block
+        "[1.0, -6.0, 0.5, 0.0, -1.0, 0.0]",  # points away from it
+        "[5.0, 5.0, 5.0, 1.0, 0.0, 0.0]",
+    ],
+)  # far off to the side
 def test_a_missed_ray_names_its_line_and_a_ray_that_hits(tmp_path: Path, ray: str) -> None:
     path = scene_file(tmp_path, anchor=f"ray = {ray}")
     [problem] = problems_of(path)
@@ -118,8 +132,9 @@ def test_an_anchor_off_the_surface_gives_the_nearest_surface_point(tmp_path: Pat
 def test_toward_along_the_normal_is_told_in_world_space_with_a_direction_that_works(tmp_path: Path) -> None:
     path = scene_file(tmp_path, toward="[0.0, 0.0, 2.0]")
     [problem] = problems_of(path)
-    assert "toward [0.0, 0.0, 2.0] is zero or along the surface normal at the anchor ([0.0, 0.0, 1.0], world space)" \
-        in problem, problem
+    assert "toward [0.0, 0.0, 2.0] is zero or along the surface normal at the anchor ([0.0, 0.0, 1.0], world space)" in problem, (
+        problem
+    )
     fixed = scene_file(tmp_path, "fixed.toml", toward=hint(problem, "toward"))
     checked_scene(fixed, Atlas(ATLAS_ROOT), StageCache(None), geometry=True)
 
@@ -153,15 +168,19 @@ def test_duration_and_speed_together_are_refused(tmp_path: Path) -> None:
     assert any("objects[0].cracks[0].duration: give speed or duration, not both" in p for p in problems), problems
 
 
-@pytest.mark.parametrize("timing,said,warned", [
-    ("", "complete at every frame", None),
-    ("start_time = 0.5\nduration = 1.0", "starts at 0.500 s (frame 3), complete at 1.750 s (frame 11)", None),
-    ("start_time = 0.5\nduration = 2.0", "complete at 2.750 s (frame 17)", "is not complete by the last frame (11, 1.833 s)"),
-    ("start_time = -3.0", "complete at -1.750 s", "before the first frame"),
-    ("duration = 0.5", "starts at 0.000 s (frame 0), complete at 0.750 s (frame 5)", None),
-])
-def test_validate_reports_each_cracks_timing(tmp_path: Path, capsys: pytest.CaptureFixture, timing: str, said: str,
-                                             warned: str | None) -> None:
+@pytest.mark.parametrize(
+    "timing,said,warned",
+    [
+        ("", "complete at every frame", None),
+        ("start_time = 0.5\nduration = 1.0", "starts at 0.500 s (frame 3), complete at 1.750 s (frame 11)", None),
+        ("start_time = 0.5\nduration = 2.0", "complete at 2.750 s (frame 17)", "is not complete by the last frame (11, 1.833 s)"),
+        ("start_time = -3.0", "complete at -1.750 s", "before the first frame"),
+        ("duration = 0.5", "starts at 0.000 s (frame 0), complete at 0.750 s (frame 5)", None),
+    ],
+)
+def test_validate_reports_each_cracks_timing(
+    tmp_path: Path, capsys: pytest.CaptureFixture, timing: str, said: str, warned: str | None
+) -> None:
     path = scene_file(tmp_path, timing=timing)
     assert crackle(["validate", str(path), "--no-cache"]) == 0
     out, err = capsys.readouterr()
@@ -251,32 +270,47 @@ def test_validate_reports_file_and_geometry_problems_in_one_pass(tmp_path: Path)
     assert lines == sorted(lines) == [10, 16, 20]
 
 
-@pytest.mark.parametrize("command", [
-    ["validate"], ["render", "--out", "{tmp}/out"], ["wedge", "--set", "render.spp=1,2", "--out", "{tmp}/wedge"],
-    ["reference", "bless", "--reference", "{tmp}/ref"], ["reference", "check", "--reference", "{tmp}/ref"],
-    ["carve", "--object", "cube", "-o", "{tmp}/cube.ply"],
-])
-def test_every_command_reports_the_same_problems_in_the_same_words(tmp_path: Path, capsys: pytest.CaptureFixture,
-                                                                  command: list[str]) -> None:
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["validate"],
+        ["render", "--out", "{tmp}/out"],
+        ["wedge", "--set", "render.spp=1,2", "--out", "{tmp}/wedge"],
+        ["reference", "bless", "--reference", "{tmp}/ref"],
+        ["reference", "check", "--reference", "{tmp}/ref"],
+        ["carve", "--object", "cube", "-o", "{tmp}/cube.ply"],
+    ],
+)
+def test_every_command_reports_the_same_problems_in_the_same_words(
+    tmp_path: Path, capsys: pytest.CaptureFixture, command: list[str]
+) -> None:
     path = many_problems(tmp_path)
     assert crackle(["validate", str(path), "--no-cache"]) == 2
     expected = capsys.readouterr().err
     arguments = [part.format(tmp=tmp_path) for part in command]
-    status = crackle(arguments[:2] + [str(path)] + arguments[2:] if command[0] == "reference" else
-                     arguments[:1] + [str(path)] + arguments[1:])
+    status = crackle(
+        arguments[:2] + [str(path)] + arguments[2:] if command[0] == "reference" else arguments[:1] + [str(path)] + arguments[1:]
+    )
     assert status == 2
     assert capsys.readouterr().err == expected
     assert not any((tmp_path / name).exists() for name in ("out", "wedge", "ref", "cube.ply"))
 
 
-@pytest.mark.parametrize("content,said", [
-    (b"OFF\n2000000000 1000000000 0\n0 0 0\n", "its header claims 2,000,000,000 vertices"),
-    (b"ply\nformat ascii 1.0\nelement vertex 3000000000\nproperty float x\nproperty float y\nproperty float z\n"
-     b"end_header\n0 0 0\n", "its header claims 3,000,000,000 of element 'vertex'"),
-    (bytes(range(256)) * 12, "cannot read the mesh as OFF"),  # garbage, not UTF-8
-])
-def test_bad_mesh_files_are_clear_errors_on_every_command(tmp_path: Path, capsys: pytest.CaptureFixture, content: bytes,
-                                                         said: str) -> None:
+@pytest.mark.parametrize(
+    "content,said",
+    [
+        (b"OFF\n2000000000 1000000000 0\n0 0 0\n", "its header claims 2,000,000,000 vertices"),
+        (
+            b"ply\nformat ascii 1.0\nelement vertex 3000000000\nproperty float x\nproperty float y\nproperty float z\n"
+            b"end_header\n0 0 0\n",
+            "its header claims 3,000,000,000 of element 'vertex'",
+        ),
+        (bytes(range(256)) * 12, "cannot read the mesh as OFF"),  # garbage, not UTF-8
+    ],
+)
+def test_bad_mesh_files_are_clear_errors_on_every_command(
+    tmp_path: Path, capsys: pytest.CaptureFixture, content: bytes, said: str
+) -> None:
     mesh = tmp_path / ("bad.ply" if content.startswith(b"ply") else "bad.off")
     mesh.write_bytes(content)
     path = tmp_path / "bad.toml"
@@ -300,8 +334,16 @@ def test_a_mesh_name_longer_than_the_file_system_allows(tmp_path: Path, capsys: 
 # --- 3. exact sample counts ----------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("spp,kind,passes", [(32, "multijitter", (30, 2)), (35, "multijitter", (35,)), (71, "multijitter", (64, 6, 1)),
-                                             (17, "stratified", (16, 1)), (7, "independent", (7,))])
+@pytest.mark.parametrize(
+    "spp,kind,passes",
+    [
+        (32, "multijitter", (30, 2)),
+        (35, "multijitter", (35,)),
+        (71, "multijitter", (64, 6, 1)),
+        (17, "stratified", (16, 1)),
+        (7, "independent", (7,)),
+    ],
+)
 def test_sample_passes_add_up_to_the_count(spp: int, kind: str, passes: tuple[int, ...]) -> None:
     from pipeline.render.mitsuba_backend import mi, sample_passes
 
@@ -322,7 +364,9 @@ def test_the_spp_given_is_the_spp_used(tmp_path: Path) -> None:
     scene = loader.load_scene(DATA / "scenes" / "tiny_ice.toml", Atlas(ATLAS_ROOT))
     means = {}
     for spp in (32, 36):
-        summary = render_sequence(scene, (0, 0), tmp_path / str(spp), "scalar_rgb", (24, 16), spp, Atlas(ATLAS_ROOT))
+        summary = render_sequence(
+            scene, RenderRequest((0, 0), tmp_path / str(spp), "scalar_rgb", (24, 16), spp), Atlas(ATLAS_ROOT)
+        )
         channels, header = read_exr(summary.paths[0])
         assert int(header["spp"]) == spp
         means[spp] = float(np.mean([channels[c].mean() for c in "RGB"]))
@@ -347,18 +391,28 @@ def test_linked_fields_take_each_value_together() -> None:
 def test_labels_print_toml_and_fit_a_contact_sheet() -> None:
     from pipeline.scene.wedge import Variation
 
-    variation = Variation(0, ((("objects.bear.material.ior", "objects.bear.crack_material.ior"), 1.5),
-                              (("render.denoise",), True), (("objects.bear.cracks.0.template",), "glass/star")), None)
+    variation = Variation(
+        0,
+        (
+            (("objects.bear.material.ior", "objects.bear.crack_material.ior"), 1.5),
+            (("render.denoise",), True),
+            (("objects.bear.cracks.0.template",), "glass/star"),
+        ),
+        None,
+    )
     assert variation.label == 'material.ior+crack_material.ior=1.5 denoise=true template="glass/star"'
     assert variation.short_label == 'ior=1.5 denoise=true template="glass/star"'
-    assert variation.folder_name == '00_material.ior+crack_material.ior=1.5_denoise=true_template=_glass_star_'
+    assert variation.folder_name == "00_material.ior+crack_material.ior=1.5_denoise=true_template=_glass_star_"
 
 
-@pytest.mark.parametrize("text,message", [
-    ("objects.a.material.ior=1.3", "link two or more fields"),
-    ("objects.a.material.ior,objects.a.material.ior=1.3", "a field is named twice"),
-    ("objects.a.material.ior,=1.3", "write FIELD,FIELD=V1,V2"),
-])
+@pytest.mark.parametrize(
+    "text,message",
+    [
+        ("objects.a.material.ior=1.3", "link two or more fields"),
+        ("objects.a.material.ior,objects.a.material.ior=1.3", "a field is named twice"),
+        ("objects.a.material.ior,=1.3", "write FIELD,FIELD=V1,V2"),
+    ],
+)
 def test_bad_links_are_clear_errors(text: str, message: str) -> None:
     from pipeline.scene.wedge import WedgeError, parse_set
 
@@ -366,17 +420,36 @@ def test_bad_links_are_clear_errors(text: str, message: str) -> None:
         parse_set(text, "--link")
 
 
-def test_a_linked_wedge_labels_in_toml_and_says_when_it_skipped_everything(tmp_path: Path,
-                                                                          capsys: pytest.CaptureFixture) -> None:
+def test_a_linked_wedge_labels_in_toml_and_says_when_it_skipped_everything(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     scene = DATA / "scenes" / "tiny_ice.toml"
-    arguments = ["wedge", str(scene), "--link", "objects.ice.material.ior,objects.ice.crack_material.ior=1.2,1.31",
-                 "--set", "render.denoise=false", "--frames", "3-3", "--resolution", "16x12", "--spp", "1",
-                 "--out", str(tmp_path / "wedge"), "--atlas", str(ATLAS_ROOT), "--cache", str(tmp_path / "cache"), "-q"]
+    arguments = [
+        "wedge",
+        str(scene),
+        "--link",
+        "objects.ice.material.ior,objects.ice.crack_material.ior=1.2,1.31",
+        "--set",
+        "render.denoise=false",
+        "--frames",
+        "3-3",
+        "--resolution",
+        "16x12",
+        "--spp",
+        "1",
+        "--out",
+        str(tmp_path / "wedge"),
+        "--atlas",
+        str(ATLAS_ROOT),
+        "--cache",
+        str(tmp_path / "cache"),
+        "-q",
+    ]
     assert crackle(arguments) == 0
     first = capsys.readouterr().out
     folders = sorted(p.name for p in (tmp_path / "wedge").iterdir() if p.is_dir())
-    assert folders == ["00_denoise=false_material.ior+crack_material.ior=1.2",
-                       "01_denoise=false_material.ior+crack_material.ior=1.31"]
+    assert folders == [
+        "00_denoise=false_material.ior+crack_material.ior=1.2",
+        "01_denoise=false_material.ior+crack_material.ior=1.31",
+    ]
     assert "2 frame(s) rendered, 0 up to date" in first
     assert crackle(arguments) == 0
     assert "every one of the 2 frame(s) was up to date and skipped" in capsys.readouterr().out
@@ -386,7 +459,6 @@ def test_a_linked_wedge_labels_in_toml_and_says_when_it_skipped_everything(tmp_p
 
 
 def test_diff_says_what_changed_in_words_crack_first(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    from test_diff import frame, write
 
     write(tmp_path / "ref", 0, frame())
     write(tmp_path / "bright", 0, frame(brightness=1.01))
@@ -397,8 +469,12 @@ def test_diff_says_what_changed_in_words_crack_first(tmp_path: Path, capsys: pyt
     assert crackle(["diff", str(tmp_path / "ref"), str(tmp_path / "moved")]) == 1
     table = capsys.readouterr().out
     assert "the crack mask moved: IoU 0.64, its centre by 5.0 pixels" in table, table
-    assert table.index("the crack mask moved") < table.index("depth differs") < table.index("crack.iou") \
+    assert (
+        table.index("the crack mask moved")
+        < table.index("depth differs")
+        < table.index("crack.iou")
         < table.index("depth.share_off")
+    )
 
 
 # --- 3. progress, output paths, documented fields -------------------------------------------------------------------
@@ -422,10 +498,22 @@ def test_progress_is_a_bar_on_a_terminal_a_line_per_step_in_a_log_and_nothing_wh
 
 
 def test_render_summary_gives_the_absolute_folder_and_says_when_nothing_was_rendered(
-        tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch) -> None:
+    tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
     monkeypatch.chdir(tmp_path)
-    arguments = ["render", str(DATA / "scenes" / "tiny_ice.toml"), "--frames", "0-0", "--resolution", "8x6", "--spp", "1",
-                 "--atlas", str(ATLAS_ROOT), "-q"]
+    arguments = [
+        "render",
+        str(DATA / "scenes" / "tiny_ice.toml"),
+        "--frames",
+        "0-0",
+        "--resolution",
+        "8x6",
+        "--spp",
+        "1",
+        "--atlas",
+        str(ATLAS_ROOT),
+        "-q",
+    ]
     assert crackle(arguments) == 0
     assert f"to {tmp_path / 'renders' / 'tiny_ice'}/" in capsys.readouterr().out
     assert crackle(arguments) == 0
@@ -443,12 +531,17 @@ def documented_fields() -> dict[str, set[str]]:
 
 
 FIELD_SECTIONS = [
-    ("Top level", loader.TOP_KEYS), ("`[render]`", loader.RENDER_KEYS), ("`[camera]`", loader.CAMERA_KEYS),
+    ("Top level", loader.TOP_KEYS),
+    ("`[render]`", loader.RENDER_KEYS),
+    ("`[camera]`", loader.CAMERA_KEYS),
     ("`[camera]`", loader.CAMERA_KEY_KEYS),
     ("`[environment]`", tuple(k for keys in loader.ENVIRONMENT_KEYS.values() for k in keys)),
     ("`[[lights]]`", tuple(k for keys in loader.LIGHT_KEYS.values() for k in keys)),
-    ("`[[objects]]`", loader.OBJECT_KEYS), ("Materials", loader.MATERIAL_KEYS), ("Materials", loader.TEXTURE_KEYS),
-    ("`[[objects.cracks]]`", loader.CRACK_KEYS), ("`[[objects.cracks]]`", loader.EDIT_KEYS),
+    ("`[[objects]]`", loader.OBJECT_KEYS),
+    ("Materials", loader.MATERIAL_KEYS),
+    ("Materials", loader.TEXTURE_KEYS),
+    ("`[[objects.cracks]]`", loader.CRACK_KEYS),
+    ("`[[objects.cracks]]`", loader.EDIT_KEYS),
 ]
 
 
@@ -463,6 +556,7 @@ def test_every_field_a_shipped_scene_uses_is_one_the_loader_accepts() -> None:
 
     accepted = {k for _, keys in FIELD_SECTIONS for k in keys} | {"type", "radiance"}
     for path in (REPO / "scenes").glob("*.toml"):
+
         def keys_of(value) -> set[str]:
             if isinstance(value, dict):
                 return set(value) | {k for item in value.values() for k in keys_of(item)}
@@ -476,8 +570,9 @@ def test_every_field_a_shipped_scene_uses_is_one_the_loader_accepts() -> None:
 # --- 4. the rendered mesh, exported ----------------------------------------------------------------------------------
 
 
-def test_carve_scene_frame_writes_the_mesh_the_renderer_received(tmp_path: Path, capsys: pytest.CaptureFixture,
-                                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+def test_carve_scene_frame_writes_the_mesh_the_renderer_received(
+    tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
     import trimesh
 
     from pipeline.stages.sequence import render_sequence
@@ -486,15 +581,21 @@ def test_carve_scene_frame_writes_the_mesh_the_renderer_received(tmp_path: Path,
     path = scene_file(tmp_path, timing="start_time = 0.2\nduration = 1.0")
     scene = loader.load_scene(path, Atlas(ATLAS_ROOT))
     cache = StageCache(tmp_path / "cache")
-    render_sequence(scene, (4, 4), tmp_path / "out", "none", atlas=Atlas(ATLAS_ROOT), backend="fake_backend:RecordingRenderer",
-                    cache=cache)
+    render_sequence(
+        scene, RenderRequest((4, 4), tmp_path / "out", "none", backend="fake_backend:RecordingRenderer"), Atlas(ATLAS_ROOT), cache
+    )
     received = np.load(tmp_path / "record" / "4.npz")
     surface_v, crack_v = received["block.surface.vertices"], received["block.crack.vertices"]
     assert len(received["block.crack.faces"])  # the crack has started
     for space in ("world", "object"):
         out = tmp_path / f"{space}.ply"
-        assert crackle(["carve", str(path), "--object", "block", "--frame", "4", "-o", str(out), "--cache",
-                        str(tmp_path / "cache")] + (["--object-space"] if space == "object" else [])) == 0
+        assert (
+            crackle(
+                ["carve", str(path), "--object", "block", "--frame", "4", "-o", str(out), "--cache", str(tmp_path / "cache")]
+                + (["--object-space"] if space == "object" else [])
+            )
+            == 0
+        )
         summary = json.loads(capsys.readouterr().out)
         assert summary["from_cache"] and summary["space"] == space
         written = trimesh.load(out, process=False)
@@ -516,32 +617,83 @@ def test_carve_takes_the_scenes_crack_fields(tmp_path: Path, capsys: pytest.Capt
 
     mesh = DATA / "cube.off"
     scene = tmp_path / "cube.toml"
-    scene.write_text(OPEN.replace('name = "elephant"', 'name = "cube"').format(mesh=mesh, repair="") +
-                     '[[objects.cracks]]\ntemplate = "metal/fatigue"\nat = [0.0, 0.0, 1.0]\ntoward = [1.0, 0.0, 0.0]\n'
-                     'depth = 0.05\nwidth = 0.02\nstart_time = 0.2\nduration = 0.5\n')
+    scene.write_text(
+        OPEN.replace('name = "elephant"', 'name = "cube"').format(mesh=mesh, repair="")
+        + '[[objects.cracks]]\ntemplate = "metal/fatigue"\nat = [0.0, 0.0, 1.0]\ntoward = [1.0, 0.0, 0.0]\n'
+        "depth = 0.05\nwidth = 0.02\nstart_time = 0.2\nduration = 0.5\n"
+    )
     assert crackle(["carve", str(scene), "--object", "cube", "--frame", "0", "-o", str(tmp_path / "a.ply"), "--no-cache"]) == 0
-    assert crackle(["carve", str(mesh), "--template", "metal/fatigue", "--at", "0,0,1", "--toward", "1,0,0", "--depth",
-                    "0.05", "--width", "0.02", "--start-time", "0.2", "--duration", "0.5", "--time", "0.0",
-                    "-o", str(tmp_path / "b.ply")]) == 0
+    assert (
+        crackle(
+            [
+                "carve",
+                str(mesh),
+                "--template",
+                "metal/fatigue",
+                "--at",
+                "0,0,1",
+                "--toward",
+                "1,0,0",
+                "--depth",
+                "0.05",
+                "--width",
+                "0.02",
+                "--start-time",
+                "0.2",
+                "--duration",
+                "0.5",
+                "--time",
+                "0.0",
+                "-o",
+                str(tmp_path / "b.ply"),
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
     a, b = (trimesh.load(tmp_path / name, process=False) for name in ("a.ply", "b.ply"))
     # Frame 0 (t = 0) is before the crack starts: both are the cube as it was.
     assert len(a.faces) == len(b.faces) == 12
     # Frame 24 (t = 1 s): complete (0.2 s + 0.5 s, and 0.25 s for the sections to open).
     assert crackle(["carve", str(scene), "--object", "cube", "--frame", "24", "-o", str(tmp_path / "c.ply"), "--no-cache"]) == 0
-    assert crackle(["carve", str(mesh), "--template", "metal/fatigue", "--at", "0,0,1", "--toward", "1,0,0", "--depth",
-                    "0.05", "--width", "0.02", "--start-time", "0.2", "--duration", "0.5",
-                    "-o", str(tmp_path / "d.ply")]) == 0
+    assert (
+        crackle(
+            [
+                "carve",
+                str(mesh),
+                "--template",
+                "metal/fatigue",
+                "--at",
+                "0,0,1",
+                "--toward",
+                "1,0,0",
+                "--depth",
+                "0.05",
+                "--width",
+                "0.02",
+                "--start-time",
+                "0.2",
+                "--duration",
+                "0.5",
+                "-o",
+                str(tmp_path / "d.ply"),
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
     c, d = (trimesh.load(tmp_path / name, process=False) for name in ("c.ply", "d.ply"))
     assert len(c.faces) == len(d.faces) > 12 and c.volume == pytest.approx(d.volume, rel=1e-12)
 
 
-@pytest.mark.parametrize("arguments,message", [
-    (["--object", "cube", "--template", "glass/star"], "--template: a scene's carve takes its cracks from the scene"),
-    (["--object", "cub"], "--object 'cub': no such object (did you mean 'cube'?)"),
-    ([], "give --object NAME, one of cube"),
-])
+@pytest.mark.parametrize(
+    "arguments,message",
+    [
+        (["--object", "cube", "--template", "glass/star"], "--template: a scene's carve takes its cracks from the scene"),
+        (["--object", "cub"], "--object 'cub': no such object (did you mean 'cube'?)"),
+        ([], "give --object NAME, one of cube"),
+    ],
+)
 def test_carve_scene_errors(tmp_path: Path, capsys: pytest.CaptureFixture, arguments: list[str], message: str) -> None:
     scene = tmp_path / "cube.toml"
     scene.write_text(OPEN.replace('name = "elephant"', 'name = "cube"').format(mesh=DATA / "cube.off", repair=""))
@@ -549,13 +701,19 @@ def test_carve_scene_errors(tmp_path: Path, capsys: pytest.CaptureFixture, argum
     assert message in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("arguments,message", [
-    (["--template", "metal/fatigue", "--ray=0,0,3,0,0,0", "--toward", "1,0,0"], "--ray: the ray's direction [0.0, 0.0, 0.0] is zero"),
-    (["--template", "metal/fatigue", "--ray=0,0,3,0,0,1", "--toward", "1,0,0"], "this ray hits it: --ray=0.0,0.0,3.0,"),
-    (["--object", "a", "--template", "x/y"], "--object and --frame take a scene file"),
-    (["--object-space"], "--object-space takes a scene file"),
-    (["--template", "metal/fatigue"], "carving a mesh needs --toward, --at or --ray"),
-])
+@pytest.mark.parametrize(
+    "arguments,message",
+    [
+        (
+            ["--template", "metal/fatigue", "--ray=0,0,3,0,0,0", "--toward", "1,0,0"],
+            "--ray: the ray's direction [0.0, 0.0, 0.0] is zero",
+        ),
+        (["--template", "metal/fatigue", "--ray=0,0,3,0,0,1", "--toward", "1,0,0"], "this ray hits it: --ray=0.0,0.0,3.0,"),
+        (["--object", "a", "--template", "x/y"], "--object and --frame take a scene file"),
+        (["--object-space"], "--object-space takes a scene file"),
+        (["--template", "metal/fatigue"], "carving a mesh needs --toward, --at or --ray"),
+    ],
+)
 def test_carve_mesh_errors(tmp_path: Path, capsys: pytest.CaptureFixture, arguments: list[str], message: str) -> None:
     assert crackle(["carve", str(DATA / "cube.off"), "-o", str(tmp_path / "x.ply")] + arguments) == 2
     assert message in capsys.readouterr().err

@@ -22,29 +22,41 @@ CUBE = REPO / "tests" / "data" / "cube.off"
 
 
 def crackle(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "pipeline.cli", *args], capture_output=True, text=True, check=False,
-                          env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)}, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "pipeline.cli", *args],
+        capture_output=True,
+        text=True,
+        check=False,
+        env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)},
+        timeout=300,
+    )
 
 
 CARVE = ["carve", str(CUBE), "--template", "stone/branching", "--at", "0,0,1", "--toward", "1,0,0"]
 
 
-@pytest.mark.parametrize("extra,message", [
-    (["--time", "nan"], "argument --time: expected a finite number, got 'nan'"),
-    (["--scale", "-1"], "argument --scale: expected a number > 0, got '-1'"),
-    (["--scale", "inf"], "argument --scale: expected a number > 0, got 'inf'"),
-])
+@pytest.mark.parametrize(
+    "extra,message",
+    [
+        (["--time", "nan"], "argument --time: expected a finite number, got 'nan'"),
+        (["--scale", "-1"], "argument --scale: expected a number > 0, got '-1'"),
+        (["--scale", "inf"], "argument --scale: expected a number > 0, got 'inf'"),
+    ],
+)
 def test_numbers_the_carve_cannot_take(tmp_path: Path, extra: list[str], message: str) -> None:
     result = crackle(*CARVE, "-o", str(tmp_path / "out.ply"), *extra)
     assert result.returncode == 2 and message in result.stderr
     assert "Traceback" not in result.stderr and not list(tmp_path.iterdir())
 
 
-@pytest.mark.parametrize("target,message", [
-    ("{tmp}", "is a folder; give a file name such as"),
-    ("{tmp}/a_file/out.ply", "{tmp}/a_file is a file, not a folder"),
-    ("/proc/out.ply", "cannot create files in /proc"),
-])
+@pytest.mark.parametrize(
+    "target,message",
+    [
+        ("{tmp}", "is a folder; give a file name such as"),
+        ("{tmp}/a_file/out.ply", "{tmp}/a_file is a file, not a folder"),
+        ("/proc/out.ply", "cannot create files in /proc"),
+    ],
+)
 def test_outputs_are_checked_before_any_work(tmp_path: Path, target: str, message: str) -> None:
     target = target.format(tmp=tmp_path)
     if target == str(tmp_path):
@@ -65,15 +77,32 @@ def test_carve_makes_the_output_folder(tmp_path: Path) -> None:
 def test_render_and_grow_outputs_are_checked_first(tmp_path: Path) -> None:
     result = crackle("render", str(REPO / "scenes" / "vase.toml"), "--out", "/proc/vase")
     assert result.returncode == 2 and "--out /proc/vase: cannot create files in /proc" in result.stderr
-    result = crackle("grow", str(CUBE), "--template", "stone/branching", "--at", "0,0,1", "--toward", "1,0,0",
-                     "--frames", "0-2", "--fps", "24", "-o", "/proc/frames")
+    result = crackle(
+        "grow",
+        str(CUBE),
+        "--template",
+        "stone/branching",
+        "--at",
+        "0,0,1",
+        "--toward",
+        "1,0,0",
+        "--frames",
+        "0-2",
+        "--fps",
+        "24",
+        "-o",
+        "/proc/frames",
+    )
     assert result.returncode == 2 and "-o /proc/frames: cannot create files in /proc" in result.stderr
 
 
-@pytest.mark.parametrize("first,last,message", [
-    (0, 10**12, "frame numbers must be at most 2147483647"),
-    (0, MAX_FRAME_COUNT, "1,000,001 frames is more than one render takes"),
-])
+@pytest.mark.parametrize(
+    "first,last,message",
+    [
+        (0, 10**12, "frame numbers must be at most 2147483647"),
+        (0, MAX_FRAME_COUNT, "1,000,001 frames is more than one render takes"),
+    ],
+)
 def test_frame_ranges_beyond_what_a_render_takes(first: int, last: int, message: str) -> None:
     assert message in frame_range_problem(first, last)
     assert frame_range_problem(0, MAX_FRAME_COUNT - 1) is None and frame_range_problem(INT32_MAX, INT32_MAX) is None
@@ -92,9 +121,12 @@ def test_films_beyond_what_the_renderer_allocates(tmp_path: Path) -> None:
     result = crackle("render", str(REPO / "scenes" / "vase.toml"), "--resolution", "16384x16384", "--out", str(tmp_path))
     assert result.returncode == 2 and "--resolution: 16384 x 16384 pixels with 13 channels" in result.stderr
     scene = tmp_path / "huge.toml"
-    scene.write_text((REPO / "tests" / "data" / "bad_scenes" / "anchor_off_mesh.toml").read_text()
-                     .replace("resolution = [16, 12]", "resolution = [16384, 16384]")
-                     .replace("mesh = \"../cube.off\"", f"mesh = \"{CUBE}\""))
+    scene.write_text(
+        (REPO / "tests" / "data" / "bad_scenes" / "anchor_off_mesh.toml")
+        .read_text()
+        .replace("resolution = [16, 12]", "resolution = [16384, 16384]")
+        .replace('mesh = "../cube.off"', f'mesh = "{CUBE}"')
+    )
     result = crackle("validate", str(scene))
     assert result.returncode == 2 and "render.resolution: 16384 x 16384 pixels" in result.stderr
 

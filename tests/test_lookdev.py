@@ -19,12 +19,14 @@ from pipeline.crack.atlas import Atlas
 from pipeline.materials import ATLAS_MATERIALS, KINDS
 from pipeline.render.exr import read_exr, write_image
 from pipeline.render.mitsuba_backend import MitsubaRenderer, bsdf_dict
-from pipeline.render.variants import choose_variant
 from pipeline.scene import procedural
 from pipeline.scene.loader import load_scene
 from pipeline.scene.model import Material
 from pipeline.stages.frames import frame_geometry, prepare
+from pipeline.stages.request import RenderRequest
 from pipeline.stages.sequence import render_sequence
+
+pytestmark = pytest.mark.render
 
 HEADER = """version = 1
 name = "look"
@@ -48,13 +50,16 @@ material = {floor}
 """
 
 
-@pytest.fixture(scope="module")
-def variant() -> str:
-    return choose_variant("auto")
-
-
-def render(tmp_path: Path, body: str, variant: str, width: int = 32, height: int = 24, spp: int = 32,
-           layers: tuple[str, ...] = ("albedo", "N", "depth", "crack"), name: str = "look.toml") -> dict[str, np.ndarray]:
+def render(
+    tmp_path: Path,
+    body: str,
+    variant: str,
+    width: int = 32,
+    height: int = 24,
+    spp: int = 32,
+    layers: tuple[str, ...] = ("albedo", "N", "depth", "crack"),
+    name: str = "look.toml",
+) -> dict[str, np.ndarray]:
     path = tmp_path / name
     path.write_text(HEADER.format(width=width, height=height, spp=spp) + body)
     scene = load_scene(path, Atlas(ATLAS_ROOT))
@@ -81,15 +86,18 @@ def test_the_registry_is_one_table() -> None:
         assert bsdf["type"] in ("dielectric", "diffuse", "roughconductor", "roughplastic", "plastic", "conductor"), name
 
 
-@pytest.mark.parametrize("material,expected", [
-    (Material("glass", (1, 1, 1), ior=1.5), {"type": "dielectric", "int_ior": 1.5}),
-    (Material("ice", (1, 1, 1), ior=1.31), {"type": "dielectric", "int_ior": 1.31}),
-    (Material("ice", (1, 1, 1), roughness=0.3, ior=1.31), {"type": "roughdielectric", "alpha": 0.3}),
-    (Material("stone", (0.5, 0.5, 0.5)), {"type": "diffuse"}),
-    (Material("stone", (0.5, 0.5, 0.5), two_sided=True), {"type": "twosided"}),
-    (Material("marble", (0.8, 0.8, 0.8), 0.08, 1.49), {"type": "roughplastic", "alpha": 0.08}),
-    (Material("metal", (0.9, 0.9, 0.9), 0.2), {"type": "roughconductor", "material": "Al"}),
-])
+@pytest.mark.parametrize(
+    "material,expected",
+    [
+        (Material("glass", (1, 1, 1), ior=1.5), {"type": "dielectric", "int_ior": 1.5}),
+        (Material("ice", (1, 1, 1), ior=1.31), {"type": "dielectric", "int_ior": 1.31}),
+        (Material("ice", (1, 1, 1), roughness=0.3, ior=1.31), {"type": "roughdielectric", "alpha": 0.3}),
+        (Material("stone", (0.5, 0.5, 0.5)), {"type": "diffuse"}),
+        (Material("stone", (0.5, 0.5, 0.5), two_sided=True), {"type": "twosided"}),
+        (Material("marble", (0.8, 0.8, 0.8), 0.08, 1.49), {"type": "roughplastic", "alpha": 0.08}),
+        (Material("metal", (0.9, 0.9, 0.9), 0.2), {"type": "roughconductor", "material": "Al"}),
+    ],
+)
 def test_bsdfs(material: Material, expected: dict) -> None:
     bsdf = bsdf_dict(material)
     assert all(bsdf[k] == v for k, v in expected.items())
@@ -97,8 +105,11 @@ def test_bsdfs(material: Material, expected: dict) -> None:
 
 def test_scene_materials_get_their_defaults(tmp_path: Path) -> None:
     path = tmp_path / "defaults.toml"
-    path.write_text(HEADER.format(width=8, height=8, spp=1) + FLOOR.format(floor='"marble"')
-                    + '\n[[objects]]\nname = "pane"\nprimitive = "pane"\nmaterial = { type = "glass", frosted = true }\n')
+    path.write_text(
+        HEADER.format(width=8, height=8, spp=1)
+        + FLOOR.format(floor='"marble"')
+        + '\n[[objects]]\nname = "pane"\nprimitive = "pane"\nmaterial = { type = "glass", frosted = true }\n'
+    )
     scene = load_scene(path, Atlas(ATLAS_ROOT))
     floor, pane = scene.objects
     assert floor.material.texture is not None and floor.material.texture.kind == "marble"
@@ -108,7 +119,9 @@ def test_scene_materials_get_their_defaults(tmp_path: Path) -> None:
 
 def test_absorption_colours_by_thickness(tmp_path: Path, variant: str) -> None:
     """A thick blue-tinted slab is bluer than a thin one; both are clear in red only where thin."""
-    body = FLOOR.format(floor='{ type = "diffuse", color = 0.8 }') + """
+    body = (
+        FLOOR.format(floor='{ type = "diffuse", color = 0.8 }')
+        + """
 [environment]
 radiance = 1.0
 [[objects]]
@@ -124,6 +137,7 @@ size = [0.9, 1.8, 0.4]
 translate = [0.5, 0.0, 0.2]
 material = { type = "glass", tint = [0.3, 0.6, 0.95], tint_distance = 0.1 }
 """
+    )
     image = render(tmp_path, body, variant, width=48, height=32, spp=64)["beauty"]
     thin, thick = image[12:20, 14:19, :3].mean(axis=(0, 1)), image[12:20, 29:34, :3].mean(axis=(0, 1))
     assert thick[0] < 0.5 * thin[0]  # red is absorbed along the path: much more through 0.4 than 0.02
@@ -131,10 +145,19 @@ material = { type = "glass", tint = [0.3, 0.6, 0.95], tint_distance = 0.1 }
 
 
 def test_textures_vary_and_follow_the_object(tmp_path: Path, variant: str) -> None:
-    plain = render(tmp_path, FLOOR.format(floor='{ type = "wood", color = [0.6, 0.4, 0.2] }') + "\n[environment]\nradiance = 1.0\n",
-                   variant, layers=("albedo",))
-    wood = render(tmp_path, FLOOR.format(floor='{ type = "wood", color = [0.6, 0.4, 0.2], texture = { type = "wood", scale = 4.0 } }')
-                  + "\n[environment]\nradiance = 1.0\n", variant, layers=("albedo",))
+    plain = render(
+        tmp_path,
+        FLOOR.format(floor='{ type = "wood", color = [0.6, 0.4, 0.2] }') + "\n[environment]\nradiance = 1.0\n",
+        variant,
+        layers=("albedo",),
+    )
+    wood = render(
+        tmp_path,
+        FLOOR.format(floor='{ type = "wood", color = [0.6, 0.4, 0.2], texture = { type = "wood", scale = 4.0 } }')
+        + "\n[environment]\nradiance = 1.0\n",
+        variant,
+        layers=("albedo",),
+    )
     spread = lambda image: image[4:20, 4:28].std(axis=(0, 1)).max()  # noqa: E731  per channel, over pixels
     assert spread(plain["albedo"]) < 0.01 < spread(wood["albedo"])
 
@@ -145,8 +168,13 @@ def test_a_texture_from_a_file(tmp_path: Path, variant: str) -> None:
     stripes = np.zeros((16, 16, 3), np.uint8)
     stripes[:, :8] = 255
     iio.imwrite(tmp_path / "stripes.png", stripes)
-    image = render(tmp_path, FLOOR.format(floor='{ type = "stone", texture = { file = "stripes.png", scale = 1.0 } }')
-                   + "\n[environment]\nradiance = 1.0\n", variant, layers=("albedo",))
+    image = render(
+        tmp_path,
+        FLOOR.format(floor='{ type = "stone", texture = { file = "stripes.png", scale = 1.0 } }')
+        + "\n[environment]\nradiance = 1.0\n",
+        variant,
+        layers=("albedo",),
+    )
     albedo = image["albedo"][..., 0]
     assert albedo.max() > 0.9 and albedo.min() < 0.1
 
@@ -154,7 +182,9 @@ def test_a_texture_from_a_file(tmp_path: Path, variant: str) -> None:
 # --- auxiliary layers ------------------------------------------------------------------------------
 
 
-GLASS_OVER_FLOOR = FLOOR.format(floor='{ type = "diffuse", color = [0.2, 0.6, 0.3] }') + """
+GLASS_OVER_FLOOR = (
+    FLOOR.format(floor='{ type = "diffuse", color = [0.2, 0.6, 0.3] }')
+    + """
 [environment]
 radiance = 1.0
 [[objects]]
@@ -164,6 +194,7 @@ size = [6.0, 6.0, 0.1]
 translate = [0.0, 0.0, 0.2]
 material = "glass"
 """
+)
 
 
 def test_albedo_under_glass_is_what_lies_under_it(tmp_path: Path, variant: str) -> None:
@@ -183,9 +214,12 @@ def test_the_crack_mask_sees_through_glass(variant: str, tmp_path: Path) -> None
     vase = REPO / "scenes" / "vase.toml"
     scene = load_scene(vase, Atlas(ATLAS_ROOT))
     scene = dataclasses.replace(scene, render=dataclasses.replace(scene.render, denoise=False))
-    opaque_objects = tuple(dataclasses.replace(o, material=Material("stone", (0.5, 0.5, 0.5)),
-                                               crack_material=Material("stone", (0.5, 0.5, 0.5)))
-                           if o.name == "vase" else o for o in scene.objects)
+    opaque_objects = tuple(
+        dataclasses.replace(o, material=Material("stone", (0.5, 0.5, 0.5)), crack_material=Material("stone", (0.5, 0.5, 0.5)))
+        if o.name == "vase"
+        else o
+        for o in scene.objects
+    )
     masks = {}
     for label, candidate in (("glass", scene), ("opaque", dataclasses.replace(scene, objects=opaque_objects))):
         objects = frame_geometry(prepare(candidate, Atlas(ATLAS_ROOT)), 0.0)
@@ -200,15 +234,21 @@ def test_the_crack_mask_sees_through_glass(variant: str, tmp_path: Path) -> None
 # --- lights, environments, camera -------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("light", [
-    'type = "rectangle"\nposition = [1.0, 0.0, 1.0]\ntarget = [1.0, 0.0, 0.0]\nsize = [0.6, 0.6]\nradiance = 20.0',
-    'type = "disk"\nposition = [1.0, 0.0, 1.0]\ntarget = [1.0, 0.0, 0.0]\nradius = 0.4\nradiance = 20.0',
-    'type = "sphere"\nposition = [1.0, 0.0, 0.6]\nradius = 0.2\nradiance = 20.0',
-    'type = "spot"\nposition = [1.0, 0.0, 2.0]\ntarget = [1.0, 0.0, 0.0]\nintensity = 20.0\ncutoff_angle = 15.0\nbeam_width = 10.0',
-    'type = "point"\nposition = [1.0, 0.0, 0.5]\nintensity = 3.0',
-])
+@pytest.mark.parametrize(
+    "light",
+    [
+        'type = "rectangle"\nposition = [1.0, 0.0, 1.0]\ntarget = [1.0, 0.0, 0.0]\nsize = [0.6, 0.6]\nradiance = 20.0',
+        'type = "disk"\nposition = [1.0, 0.0, 1.0]\ntarget = [1.0, 0.0, 0.0]\nradius = 0.4\nradiance = 20.0',
+        'type = "sphere"\nposition = [1.0, 0.0, 0.6]\nradius = 0.2\nradiance = 20.0',
+        'type = "spot"\nposition = [1.0, 0.0, 2.0]\ntarget = [1.0, 0.0, 0.0]\nintensity = 20.0\n'
+        "cutoff_angle = 15.0\nbeam_width = 10.0",
+        'type = "point"\nposition = [1.0, 0.0, 0.5]\nintensity = 3.0',
+    ],
+)
 def test_lights_light_where_they_are(tmp_path: Path, variant: str, light: str) -> None:
-    body = FLOOR.format(floor='{ type = "diffuse", color = 0.8 }') + "\n[environment]\nradiance = 0.0\n[[lights]]\n" + light + "\n"
+    body = (
+        FLOOR.format(floor='{ type = "diffuse", color = 0.8 }') + "\n[environment]\nradiance = 0.0\n[[lights]]\n" + light + "\n"
+    )
     image = luminance(render(tmp_path, body, variant, layers=())["beauty"])
     right, left = image[:, 20:].mean(), image[:, :12].mean()
     assert right > 3 * left and right > 0.02
@@ -218,7 +258,10 @@ def test_an_area_light_lights_under_glass(tmp_path: Path, variant: str) -> None:
     """Delta lights cannot reach a floor under smooth glass in a path tracer; an area light can."""
     glass = GLASS_OVER_FLOOR.replace("radiance = 1.0", "radiance = 0.0")
     sun = glass + '\n[[lights]]\ntype = "directional"\ndirection = [0.0, 0.0, -1.0]\nirradiance = 3.0\n'
-    box = glass + '\n[[lights]]\ntype = "rectangle"\nposition = [2.5, 0.0, 1.5]\ntarget = [0.0, 0.0, 0.0]\nsize = [1.5, 1.5]\nradiance = 6.0\n'
+    box = (
+        glass + '\n[[lights]]\ntype = "rectangle"\nposition = [2.5, 0.0, 1.5]\ntarget = [0.0, 0.0, 0.0]\n'
+        "size = [1.5, 1.5]\nradiance = 6.0\n"
+    )
     # (beside the view, so that the light's back does not hide the floor from the camera)
     under_sun = luminance(render(tmp_path, sun, variant, layers=())["beauty"])[6:18, 8:24].mean()
     under_box = luminance(render(tmp_path, box, variant, layers=())["beauty"])[6:18, 8:24].mean()
@@ -243,14 +286,19 @@ def test_environment_maps_have_z_up_and_rotate(tmp_path: Path, variant: str) -> 
     facing = np.zeros((32, 64, 3), np.float32)
     facing[10:22, 28:36] = 20.0  # the centre column, at the horizon: faces -y
     write_image(tmp_path / "front.exr", facing)
-    camera = "\n".join(line if not line.startswith("keys") else
-                       "keys = [{{ time = 0.0, origin = [0.0, 0.0, 0.0], target = [0.0, -1.0, 0.0], up = [0.0, 0.0, 1.0] }}]"
-                       for line in HEADER.splitlines())
+    camera = "\n".join(
+        line
+        if not line.startswith("keys")
+        else "keys = [{{ time = 0.0, origin = [0.0, 0.0, 0.0], target = [0.0, -1.0, 0.0], up = [0.0, 0.0, 1.0] }}]"
+        for line in HEADER.splitlines()
+    )
     for rotation, expected in ((0.0, True), (180.0, False)):
         path = tmp_path / f"front{int(rotation)}.toml"
-        path.write_text(camera.format(width=16, height=12, spp=4)
-                        + f'\n[environment]\ntype = "envmap"\nfile = "front.exr"\nrotation = {rotation}\n'
-                        + '[[objects]]\nname = "dot"\nprimitive = "sphere"\nsize = [0.01]\ntranslate = [0.0, 0.0, -5.0]\n')
+        path.write_text(
+            camera.format(width=16, height=12, spp=4)
+            + f'\n[environment]\ntype = "envmap"\nfile = "front.exr"\nrotation = {rotation}\n'
+            + '[[objects]]\nname = "dot"\nprimitive = "sphere"\nsize = [0.01]\ntranslate = [0.0, 0.0, -5.0]\n'
+        )
         scene = load_scene(path, Atlas(ATLAS_ROOT))
         renderer = MitsubaRenderer(scene, (), variant)
         seen = luminance(renderer.render(frame_geometry(prepare(scene, Atlas(ATLAS_ROOT)), 0.0), 0.0, 1).beauty).mean()
@@ -258,7 +306,9 @@ def test_environment_maps_have_z_up_and_rotate(tmp_path: Path, variant: str) -> 
 
 
 def test_the_sun_and_sky(tmp_path: Path, variant: str) -> None:
-    body = FLOOR.format(floor='{ type = "diffuse", color = 0.8 }') + """
+    body = (
+        FLOOR.format(floor='{ type = "diffuse", color = 0.8 }')
+        + """
 [environment]
 type = "sunsky"
 sun_direction = [0.3, 0.2, 0.9]
@@ -269,6 +319,7 @@ size = [0.3, 0.3, 1.5]
 translate = [0.0, 0.0, 0.75]
 material = "stone"
 """
+    )
     image = luminance(render(tmp_path, body, variant, layers=())["beauty"])
     assert image.mean() > 0.05
     # The post's shadow falls away from the sun (towards -x, -y): darker there than opposite.
@@ -277,7 +328,9 @@ material = "stone"
 
 def test_depth_of_field(tmp_path: Path, variant: str) -> None:
     """With a wide aperture focused on the floor, a raised object is blurred; a pinhole keeps it sharp."""
-    body = FLOOR.format(floor='{ type = "diffuse", color = 0.1 }') + """
+    body = (
+        FLOOR.format(floor='{ type = "diffuse", color = 0.1 }')
+        + """
 [environment]
 radiance = 1.0
 [[objects]]
@@ -287,6 +340,7 @@ size = [0.6, 0.6, 0.05]
 translate = [0.0, 0.0, 2.5]
 material = { type = "diffuse", color = 0.9 }
 """
+    )
     sharp = luminance(render(tmp_path, body, variant, layers=(), width=48, height=36, spp=64)["beauty"])
     lens = body.replace("[environment]", "[environment]") + ""
     path_text = HEADER.replace("fov = 40.0", "fov = 40.0\naperture_radius = 0.15\nfocus_point = [0.0, 0.0, 0.0]")
@@ -303,8 +357,11 @@ material = { type = "diffuse", color = 0.9 }
 def test_f_numbers_and_keyed_focus(tmp_path: Path) -> None:
     text = HEADER.replace("fov = 40.0", "fov = 40.0\nf_number = 2.0").replace(
         "keys = [{{ time = 0.0, origin = [0.0, -0.01, 4.0], target = [0.0, 0.0, 0.0], up = [0.0, 1.0, 0.0] }}]",
-        "keys = [{{ time = 0.0, origin = [0.0, -0.01, 4.0], target = [0.0, 0.0, 0.0], up = [0.0, 1.0, 0.0], focus_distance = 2.0 }},\n"
-        "        {{ time = 1.0, origin = [0.0, -0.01, 4.0], target = [0.0, 0.0, 0.0], up = [0.0, 1.0, 0.0], focus_distance = 4.0 }}]")
+        "keys = [{{ time = 0.0, origin = [0.0, -0.01, 4.0], target = [0.0, 0.0, 0.0], up = [0.0, 1.0, 0.0], "
+        "focus_distance = 2.0 }},\n"
+        "        {{ time = 1.0, origin = [0.0, -0.01, 4.0], target = [0.0, 0.0, 0.0], up = [0.0, 1.0, 0.0], "
+        "focus_distance = 4.0 }}]",
+    )
     path = tmp_path / "pull.toml"
     path.write_text(text.format(width=8, height=8, spp=1) + FLOOR.format(floor='"stone"'))
     camera = load_scene(path, Atlas(ATLAS_ROOT)).camera
@@ -328,7 +385,7 @@ def test_the_studio_environment_is_made_by_crackle(tmp_path: Path) -> None:
 def test_the_shipped_scenes_denoise_and_keep_their_cracks(tmp_path: Path, variant: str, name: str) -> None:
     scene = load_scene(REPO / "scenes" / name, Atlas(ATLAS_ROOT))
     last = scene.render.frames[1]
-    summary = render_sequence(scene, (last, last), tmp_path, variant, resolution=(96, 64), atlas=Atlas(ATLAS_ROOT))
+    summary = render_sequence(scene, RenderRequest((last, last), tmp_path, variant, resolution=(96, 64)), Atlas(ATLAS_ROOT))
     channels, header = read_exr(summary.paths[0])
     assert header["denoiser"].startswith("oidn") and "noisy.R" in channels
     crack = channels["crack.Y"] > 0.5

@@ -20,13 +20,16 @@ from hypothesis import strategies as st
 from noise_cases import CASES, anchor_point, changed_scene, screen_x
 
 from pipeline.check.diff import Thresholds, noise_tests, pixel_statistics
-from pipeline.check.reference import check, read_provenance, settings_of
+from pipeline.check.reference import check_set, read_provenance, settings_of
 from pipeline.crack.atlas import Atlas
 from pipeline.render.backend import RenderError, open_renderer
 from pipeline.render.variants import choose_variant
 from pipeline.scene.loader import load_scene
 from pipeline.stages.cache import StageCache
+from pipeline.stages.request import RenderRequest
 from pipeline.stages.sequence import render_sequence
+
+pytestmark = pytest.mark.render
 
 SCENES = ("icefield", "vase")
 #: The vase's crack is finished long before its frame: one frame later is the same crack.
@@ -44,8 +47,14 @@ TABLE_FRAMES = {"icefield": (12, 12), "vase": None}
 
 
 def _check(name: str, scene, stage_cache: StageCache):
-    report, _ = check(scene, REPO / "scenes" / "references" / name, choose_variant("auto"), Atlas(ATLAS_ROOT), stage_cache,
-                      frames=TABLE_FRAMES[name])
+    report, _ = check_set(
+        scene,
+        REPO / "scenes" / "references" / name,
+        choose_variant("auto"),
+        Atlas(ATLAS_ROOT),
+        stage_cache,
+        frames=TABLE_FRAMES[name],
+    )
     return report
 
 
@@ -92,6 +101,7 @@ def test_the_anchor_moves_two_pixels_on_screen(name: str) -> None:
 
 
 # --- the statistics on synthetic frames ---------------------------------------------------------
+
 
 def _noisy(rng: np.random.Generator, mean: np.ndarray, sigma: float, spp: int) -> tuple[np.ndarray, np.ndarray]:
     """A pixel mean of ``spp`` normal samples per pixel, and its estimated variance."""
@@ -150,8 +160,12 @@ def test_the_variance_estimate_matches_the_spread_of_seeds(tmp_path: Path) -> No
     means, estimates = [], []
     for seed in range(6):
         out = tmp_path / str(seed)
-        render_sequence(dataclasses.replace(scene, seed=seed), (3, 3), out, choose_variant("auto"), spp=8, atlas=atlas,
-                        cache=cache, variance=True)
+        render_sequence(
+            dataclasses.replace(scene, seed=seed),
+            RenderRequest((3, 3), out, choose_variant("auto"), spp=8, variance=True),
+            atlas,
+            cache,
+        )
         channels, header = read_exr(out / "tiny_ice.0003.exr")
         means.append(np.stack([channels[c] for c in "RGB"], -1).astype(np.float64))
         estimates.append(np.stack([channels[f"variance.{c}"] for c in "RGB"], -1).astype(np.float64))

@@ -59,9 +59,9 @@ def test_kinds_of_nodes(y_pattern: CrackPattern) -> None:
 
 
 def test_ways_through_nodes(y_pattern: CrackPattern, square_pattern: CrackPattern) -> None:
-    assert y_pattern.ways(0) == ((1, -1), (-1, 1))           # leaf: C_ij and C_ji
+    assert y_pattern.ways(0) == ((1, -1), (-1, 1))  # leaf: C_ij and C_ji
     assert y_pattern.ways(2) == ((1, -1), (-1, 1))
-    three = y_pattern.ways(1)                                  # n-ary: one way per corner
+    three = y_pattern.ways(1)  # n-ary: one way per corner
     assert len(three) == 3
     assert sorted(a for a, _ in three) == [0, 2, 3] and sorted(b for _, b in three) == [0, 2, 3]
     # Counter-clockwise around node 1: towards 3 (-45), towards 2 (+45), towards 0 (180).

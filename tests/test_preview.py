@@ -27,8 +27,13 @@ def test_the_view_transforms() -> None:
 
 
 def test_the_data_layers_are_shown_as_documented() -> None:
-    channels = {"N.X": np.array([[0.0, 1.0]]), "N.Y": np.array([[0.0, 0.0]]), "N.Z": np.array([[0.0, 0.0]]),
-                "depth.Z": np.array([[0.0, 2.0]]), "crack.Y": np.array([[0.0, 1.0]])}
+    channels = {
+        "N.X": np.array([[0.0, 1.0]]),
+        "N.Y": np.array([[0.0, 0.0]]),
+        "N.Z": np.array([[0.0, 0.0]]),
+        "depth.Z": np.array([[0.0, 2.0]]),
+        "crack.Y": np.array([[0.0, 1.0]]),
+    }
     normal = layer_picture(channels, PreviewSettings(layer="N"), None, Path("f.exr"))
     assert normal[0, 0].tolist() == [0, 0, 0] and normal[0, 1].tolist() == [255, 128, 128]
     depth = layer_picture(channels, PreviewSettings(layer="depth"), (1.0, 3.0), Path("f.exr"))
@@ -36,15 +41,19 @@ def test_the_data_layers_are_shown_as_documented() -> None:
     assert layer_picture(channels, PreviewSettings(layer="crack"), None, Path("f.exr"))[0, 1].tolist() == [255] * 3
 
 
-@pytest.mark.parametrize("args,kind,frames", [
-    ([str(TINY), "-o", "{out}/one.png"], "picture", 1),
-    ([str(ICEFIELD), "-o", "{out}/sheet.png", "--sheet", "--columns", "1"], "sheet", 2),
-    ([str(ICEFIELD), "-o", "{out}/move.gif", "--layer", "depth"], "movie", 2),
-    ([str(ICEFIELD), "-o", "{out}/move.mp4", "--view", "filmic", "--exposure", "1"], "movie", 2),
-    ([str(ICEFIELD), "-o", "{out}/one.png", "--frames", "12-12", "--layer", "noisy"], "picture", 1),
-])
-def test_pictures_sheets_and_movies(tmp_path: Path, capsys: pytest.CaptureFixture, args: list[str], kind: str,
-                                    frames: int) -> None:
+@pytest.mark.parametrize(
+    "args,kind,frames",
+    [
+        ([str(TINY), "-o", "{out}/one.png"], "picture", 1),
+        ([str(ICEFIELD), "-o", "{out}/sheet.png", "--sheet", "--columns", "1"], "sheet", 2),
+        ([str(ICEFIELD), "-o", "{out}/move.gif", "--layer", "depth"], "movie", 2),
+        ([str(ICEFIELD), "-o", "{out}/move.mp4", "--view", "filmic", "--exposure", "1"], "movie", 2),
+        ([str(ICEFIELD), "-o", "{out}/one.png", "--frames", "12-12", "--layer", "noisy"], "picture", 1),
+    ],
+)
+def test_pictures_sheets_and_movies(
+    tmp_path: Path, capsys: pytest.CaptureFixture, args: list[str], kind: str, frames: int
+) -> None:
     import imageio.v3 as imageio
 
     status = crackle(["preview", *[a.format(out=tmp_path) for a in args], "--json"])
@@ -64,15 +73,18 @@ def test_pictures_sheets_and_movies(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert not list(tmp_path.glob(".*"))  # no temporaries left
 
 
-@pytest.mark.parametrize("case,message", [
-    ("empty", "holds no .exr frames"),
-    ("many", "holds 2 frames; give --sheet"),
-    ("suffix", "write a .png"),
-    ("layer", "has no noisy layer"),
-    ("missing", "no such file or folder"),
-    ("folder", "is a folder"),
-    ("frames", "no frame numbered 40..41"),
-])
+@pytest.mark.parametrize(
+    "case,message",
+    [
+        ("empty", "holds no .exr frames"),
+        ("many", "holds 2 frames; give --sheet"),
+        ("suffix", "write a .png"),
+        ("layer", "has no noisy layer"),
+        ("missing", "no such file or folder"),
+        ("folder", "is a folder"),
+        ("frames", "no frame numbered 40..41"),
+    ],
+)
 def test_bad_input_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture, case: str, message: str) -> None:
     source, out, extra = ICEFIELD, tmp_path / "out.png", []
     if case == "empty":

@@ -9,13 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipeline.crack.profile import (
-    ProfileCurve,
-    interpolate,
-    matched_samples,
-    polygon_is_simple,
-    resample_polyline,
-)
+from pipeline.crack.profile import ProfileCurve, interpolate, matched_samples, polygon_is_simple, resample_polyline
 from pipeline.crack.synthesis import MATERIAL_STYLES, NAMED_PROFILES
 from pipeline.errors import ProfileError
 
@@ -120,8 +114,11 @@ def test_polygon_is_simple_detects_a_bow_tie() -> None:
 def test_resampling_keeps_every_corner_of_a_thin_rectangle(width: float, height: float, count: int) -> None:
     # Evenly spaced samples miss a thin rectangle's short sides: its ring then ends in 1-degree
     # slivers that a twisting sweep folds over. Corners are samples, so the ends stay square.
-    rectangle = ProfileCurve(np.array([[-width, -0.1 * height], [width, -0.1 * height], [width, height], [-width, height]]),
-                             closed=True, corners=(0, 1, 2, 3))
+    rectangle = ProfileCurve(
+        np.array([[-width, -0.1 * height], [width, -0.1 * height], [width, height], [-width, height]]),
+        closed=True,
+        corners=(0, 1, 2, 3),
+    )
     samples = rectangle.resample(count)
     for corner in rectangle.points:
         assert np.min(np.linalg.norm(samples - corner, axis=1)) <= 1e-12 * height
@@ -137,8 +134,9 @@ def test_resampling_with_kept_vertices_spreads_the_rest_evenly() -> None:
     # More stretches than steps: the kept vertices are given up for even spacing.
     np.testing.assert_allclose(resample_polyline(polyline, 2, closed=False, keep=(1,)), [[0, 0], [1, 3]])
     # Without kept vertices the samples are the even ones, bit for bit.
-    np.testing.assert_array_equal(resample_polyline(polyline, 7, closed=True, keep=()),
-                                  resample_polyline(polyline, 7, closed=True))
+    np.testing.assert_array_equal(
+        resample_polyline(polyline, 7, closed=True, keep=()), resample_polyline(polyline, 7, closed=True)
+    )
 
 
 def test_resample_polyline_of_a_point_repeats_it() -> None:

@@ -10,21 +10,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import ATLAS_ROOT, REPO, V_PROFILE, template_of
+from helpers.meshes import icosphere, solid_of, sphere, torus
+from helpers.templates import STRESS_TEMPLATES
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
-from test_carve import STRESS_TEMPLATES, icosphere, solid_of, torus
-from test_skeleton import sphere
 
 from pipeline.crack.atlas import Atlas
 from pipeline.crack.pattern import CrackPattern
 from pipeline.geometry.mesh_files import load_mesh
-from pipeline.geometry.propagation import (
-    TimedTemplate,
-    TimingError,
-    instance,
-    instance_skeleton,
-    timed,
-)
+from pipeline.geometry.propagation import TimedTemplate, TimingError, instance, instance_skeleton, timed
 from pipeline.geometry.skeleton import anchor_at, map_pattern
 from pipeline.geometry.surface import signed_volume
 from pipeline.geometry.weld import WELD_TOLERANCE
@@ -82,7 +76,7 @@ def test_instances_by_hand(y_pattern: CrackPattern) -> None:
     assert early.template.pattern.node_count == 2
     assert early.template.pattern.arcs[0].length == pytest.approx(0.5)
     assert early.template.profiles[0].curves[0] == V_PROFILE
-    assert early.template.profiles[1].curves[0].is_point       # the crack tip
+    assert early.template.profiles[1].curves[0].is_point  # the crack tip
     # t0 = 0.6: node 1 reached at 0.5, growing until 0.7 (scale 0.5); both branches cut at 0.4.
     middle = instance(timing, 0.6)
     pattern = middle.template.pattern
@@ -110,8 +104,13 @@ KEYS = ["glass/star", "clay/network", "stone/branching", "wood/grain", "ice/impa
 # The example is the case a random draw found in CI (a closing arc that arrived before its head
 # node started was left out, so the crack shrank from t = 4.5 to 4.75 s).
 @settings(max_examples=25, deadline=None)
-@given(key=st.sampled_from(KEYS), speed=st.floats(0.2, 5.0), tau=st.floats(0.01, 1.0),
-       t1=st.floats(-0.5, 8.0), dt=st.floats(0.0, 2.0))
+@given(
+    key=st.sampled_from(KEYS),
+    speed=st.floats(0.2, 5.0),
+    tau=st.floats(0.01, 1.0),
+    t1=st.floats(-0.5, 8.0),
+    dt=st.floats(0.0, 2.0),
+)
 @example(key="clay/network", speed=0.203125, tau=1.0, t1=4.5, dt=0.25)
 def test_growth_is_monotonic_ends_at_f_and_starts_empty(key: str, speed: float, tau: float, t1: float, dt: float) -> None:
     template = Atlas(ATLAS_ROOT).load(key)
@@ -154,12 +153,15 @@ def test_a_closing_arc_that_arrives_before_its_head_node_ends_at_a_leaf_of_its_o
 def test_results_are_continuous_in_time(key: str, t: float) -> None:
     template = Atlas(ATLAS_ROOT).load(key)
     timing = timed(template, 1.0, 0.3)
+
     def total_length(t0: float) -> float:
         frame = instance(timing, t0)
         return sum(a.length for a in frame.template.pattern.arcs) if frame.template else 0.0
+
     def total_width(t0: float) -> float:
         frame = instance(timing, t0)
         return sum(c.width for p in frame.template.profiles for c in p.curves) if frame.template else 0.0
+
     eps = 1e-6
     active = template.pattern.arc_count
     assert abs(total_length(t + eps) - total_length(t)) <= 1.0 * eps * active + 1e-12
@@ -226,18 +228,42 @@ def test_the_carved_volume_never_shrinks() -> None:
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "pipeline.cli", *args], capture_output=True, text=True,
-                          env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)}, check=False)
+    return subprocess.run(
+        [sys.executable, "-m", "pipeline.cli", *args],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)},
+        check=False,
+    )
 
 
-TOPS = {"cube": "-1,-1,1", "eight": "0.037186,-0.014824,0.499314", "knot1": "-0.0773191,-0.274627,0.232322",
-        "fandisk": "-0.045,-0.1683,0.5", "bunny00": "0.0881171,-0.227776,0.386086"}
+TOPS = {
+    "cube": "-1,-1,1",
+    "eight": "0.037186,-0.014824,0.499314",
+    "knot1": "-0.0773191,-0.274627,0.232322",
+    "fandisk": "-0.045,-0.1683,0.5",
+    "bunny00": "0.0881171,-0.227776,0.386086",
+}
 
 
 @pytest.mark.parametrize("name", sorted(TOPS))
 def test_grow_writes_one_mesh_per_frame_on_every_closed_mesh(tmp_path: Path, name: str) -> None:
-    result = run_cli("grow", str(DATA / f"{name}.off"), "--template", "stone/branching", "--at", TOPS[name],
-                     "--toward", "1,0.2,0", "--frames", "0-3", "--fps", "3", "-o", str(tmp_path / "frames"))
+    result = run_cli(
+        "grow",
+        str(DATA / f"{name}.off"),
+        "--template",
+        "stone/branching",
+        "--at",
+        TOPS[name],
+        "--toward",
+        "1,0.2,0",
+        "--frames",
+        "0-3",
+        "--fps",
+        "3",
+        "-o",
+        str(tmp_path / "frames"),
+    )
     assert result.returncode == 0, result.stderr
     files = sorted((tmp_path / "frames").iterdir())
     assert [f.name for f in files] == [f"{name}.{k:04d}.ply" for k in range(4)]
@@ -246,12 +272,40 @@ def test_grow_writes_one_mesh_per_frame_on_every_closed_mesh(tmp_path: Path, nam
 
 
 def test_carve_at_a_time(tmp_path: Path) -> None:
-    before = run_cli("carve", str(DATA / "cube.off"), "--template", "stone/branching", "--at", "0,0,1", "--toward", "1,0,0",
-                     "--time", "-1", "-o", str(tmp_path / "before.ply"))
+    before = run_cli(
+        "carve",
+        str(DATA / "cube.off"),
+        "--template",
+        "stone/branching",
+        "--at",
+        "0,0,1",
+        "--toward",
+        "1,0,0",
+        "--time",
+        "-1",
+        "-o",
+        str(tmp_path / "before.ply"),
+    )
     assert before.returncode == 0 and "has not started" in before.stderr
     assert '"triangles_out": 12' in before.stdout
-    during = run_cli("carve", str(DATA / "cube.off"), "--template", "stone/branching", "--at", "0,0,1", "--toward", "1,0,0",
-                     "--time", "0.3", "--speed", "0.5", "--growth-time", "0.1", "-o", str(tmp_path / "during.ply"))
+    during = run_cli(
+        "carve",
+        str(DATA / "cube.off"),
+        "--template",
+        "stone/branching",
+        "--at",
+        "0,0,1",
+        "--toward",
+        "1,0,0",
+        "--time",
+        "0.3",
+        "--speed",
+        "0.5",
+        "--growth-time",
+        "0.1",
+        "-o",
+        str(tmp_path / "during.ply"),
+    )
     assert during.returncode == 0, during.stderr
 
 
@@ -266,8 +320,19 @@ def test_carve_at_a_time(tmp_path: Path) -> None:
     ],
 )
 def test_grow_bad_arguments_exit_2(tmp_path: Path, extra: list[str], message: str) -> None:
-    result = run_cli("grow", str(DATA / "cube.off"), "--template", "stone/branching", "--at", "0,0,1", "--toward", "1,0,0",
-                     *extra, "-o", str(tmp_path / "frames"))
+    result = run_cli(
+        "grow",
+        str(DATA / "cube.off"),
+        "--template",
+        "stone/branching",
+        "--at",
+        "0,0,1",
+        "--toward",
+        "1,0,0",
+        *extra,
+        "-o",
+        str(tmp_path / "frames"),
+    )
     assert result.returncode == 2 and message in result.stderr and "Traceback" not in result.stderr
     assert not (tmp_path / "frames").exists()
 
@@ -275,8 +340,22 @@ def test_grow_bad_arguments_exit_2(tmp_path: Path, extra: list[str], message: st
 def test_grow_refuses_a_file_as_output_folder(tmp_path: Path) -> None:
     target = tmp_path / "taken"
     target.write_text("x")
-    result = run_cli("grow", str(DATA / "cube.off"), "--template", "stone/branching", "--at", "0,0,1", "--toward", "1,0,0",
-                     "--frames", "0-1", "--fps", "24", "-o", str(target))
+    result = run_cli(
+        "grow",
+        str(DATA / "cube.off"),
+        "--template",
+        "stone/branching",
+        "--at",
+        "0,0,1",
+        "--toward",
+        "1,0,0",
+        "--frames",
+        "0-1",
+        "--fps",
+        "24",
+        "-o",
+        str(target),
+    )
     assert result.returncode == 2 and "is not a folder" in result.stderr
 
 
@@ -299,8 +378,7 @@ GROWTH_MESHES = {"sphere": None, "torus": None, "eight": None}
 
 def growth_mesh(name: str):
     if GROWTH_MESHES[name] is None:
-        GROWTH_MESHES[name] = {"sphere": icosphere, "torus": torus,
-                               "eight": lambda: load_mesh(DATA / "eight.off").mesh}[name]()
+        GROWTH_MESHES[name] = {"sphere": icosphere, "torus": torus, "eight": lambda: load_mesh(DATA / "eight.off").mesh}[name]()
     return GROWTH_MESHES[name]
 
 
@@ -318,7 +396,7 @@ def weld_slack(mesh, cracked) -> float:
     moves points of the crack's walls (and its rim) less than the weld distance."""
     corners = cracked.vertices[cracked.faces[cracked.crack]]
     area = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1).sum()
-    return WELD_TOLERANCE * mesh.scale * float(area) + 1e-12 * mesh.scale ** 3
+    return WELD_TOLERANCE * mesh.scale * float(area) + 1e-12 * mesh.scale**3
 
 
 def put_back(earlier, later) -> float:
@@ -327,8 +405,7 @@ def put_back(earlier, later) -> float:
 
 
 #: Every mesh with every template but glass/pan.
-GROWTH_CASES = sorted((name, key) for name in GROWTH_MESHES for key in Atlas(ATLAS_ROOT).keys()
-                      if key not in STRESS_TEMPLATES)
+GROWTH_CASES = sorted((name, key) for name in GROWTH_MESHES for key in Atlas(ATLAS_ROOT).keys() if key not in STRESS_TEMPLATES)
 
 
 @settings(max_examples=4, deadline=None)
@@ -339,8 +416,9 @@ GROWTH_CASES = sorted((name, key) for name in GROWTH_MESHES for key in Atlas(ATL
     shares=st.lists(st.floats(0.0, 1.0), min_size=3, max_size=3),
     carrier=st.booleans(),
 )
-def test_a_growing_crack_never_puts_material_back(case: tuple[str, str], vertex: int, heading: float,
-                                                  shares: list[float], carrier: bool) -> None:
+def test_a_growing_crack_never_puts_material_back(
+    case: tuple[str, str], vertex: int, heading: float, shares: list[float], carrier: bool
+) -> None:
     from pipeline.stages.cracking import default_timing
 
     name, key = case
@@ -360,8 +438,10 @@ def test_a_growing_crack_never_puts_material_back(case: tuple[str, str], vertex:
     whole = signed_volume(mesh.vertices, mesh.faces)
     for earlier, later in zip(frames, frames[1:]):
         carved = whole - earlier.cracked.volume
-        assert put_back(earlier.cracked, later.cracked) <= PUT_BACK_SHARE * carved + weld_slack(mesh, later.cracked), \
-            (earlier.time, later.time)
+        assert put_back(earlier.cracked, later.cracked) <= PUT_BACK_SHARE * carved + weld_slack(mesh, later.cracked), (
+            earlier.time,
+            later.time,
+        )
     assert all(f.cracked.is_watertight() for f in frames)
 
 
@@ -401,8 +481,22 @@ def test_the_last_frame_is_the_whole_crack() -> None:
 
 def test_grow_says_what_repair_did(tmp_path: Path) -> None:
     vertex = [line for line in (DATA / "elephant-with-holes.off").read_text().splitlines()[2:] if line.strip()][0].split()
-    result = run_cli("grow", str(DATA / "elephant-with-holes.off"), "--repair", "--template", "stone/branching",
-                     "--at", ",".join(vertex), "--toward", "1,0,0", "--frames", "0-1", "--fps", "2",
-                     "-o", str(tmp_path / "frames"))
+    result = run_cli(
+        "grow",
+        str(DATA / "elephant-with-holes.off"),
+        "--repair",
+        "--template",
+        "stone/branching",
+        "--at",
+        ",".join(vertex),
+        "--toward",
+        "1,0,0",
+        "--frames",
+        "0-1",
+        "--fps",
+        "2",
+        "-o",
+        str(tmp_path / "frames"),
+    )
     assert result.returncode == 0, result.stderr
     assert "repair capped 171 hole(s) with flat fans, after joining 65 rim point(s)" in result.stderr

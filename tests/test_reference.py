@@ -11,6 +11,8 @@ from conftest import ATLAS_ROOT, REPO
 from pipeline.cli import main as crackle
 from pipeline.crack.atlas import Atlas
 
+pytestmark = pytest.mark.render
+
 TINY = REPO / "tests" / "data" / "scenes" / "tiny_ice.toml"
 
 
@@ -35,7 +37,7 @@ def test_the_shipped_scenes_match_their_references(scene: str, capsys: pytest.Ca
 
 
 def test_the_pytest_helper_passes_a_match_and_explains_a_difference(tmp_path: Path) -> None:
-    from pipeline.check.reference import ReferenceError, assert_matches_reference
+    from pipeline.check.reference import ReferenceSetError, assert_matches_reference
 
     atlas = Atlas(ATLAS_ROOT)
     tiny_set = REPO / "tests" / "data" / "references" / "tiny_ice"
@@ -44,11 +46,14 @@ def test_the_pytest_helper_passes_a_match_and_explains_a_difference(tmp_path: Pa
     brighter = tmp_path / "brighter"  # the tiny ice field with its light 10 % brighter, against its set
     brighter.mkdir()
     (brighter / "tiny_ice.toml").write_text(TINY.read_text().replace("irradiance = 2.5", "irradiance = 2.75"))
-    with pytest.raises(AssertionError, match=r"(?s)tiny_ice differs from its reference.*beyond noise.*report: .*index.html"
-                                             r".*crackle reference bless"):
+    with pytest.raises(
+        AssertionError,
+        match=r"(?s)tiny_ice differs from its reference.*beyond noise.*report: .*index.html"
+        r".*crackle reference bless",
+    ):
         assert_matches_reference(brighter / "tiny_ice.toml", tiny_set, tmp_path / "why", atlas=atlas)
     assert (tmp_path / "why" / "tiny_ice.0003.side.png").exists() and (tmp_path / "why" / "index.html").exists()
-    with pytest.raises(ReferenceError, match="make one with: crackle reference bless"):
+    with pytest.raises(ReferenceSetError, match="make one with: crackle reference bless"):
         assert_matches_reference(TINY, tmp_path / "none", atlas=atlas)
 
 
@@ -65,12 +70,17 @@ def tiny_copy(folder: Path, crack_seed: int | None = None) -> Path:
 def test_bless_then_check_and_another_crack_fails(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     scene = tiny_copy(tmp_path / "scene")
     atlas = ["--atlas", str(ATLAS_ROOT)]
-    assert crackle(["reference", "bless", str(scene), "--frames", "2-3", "--resolution", "40x24", "--spp", "16",
-                    *atlas]) == 0
+    assert crackle(["reference", "bless", str(scene), "--frames", "2-3", "--resolution", "40x24", "--spp", "16", *atlas]) == 0
     folder = tmp_path / "scene" / "references" / "tiny_ice"
     provenance = json.loads((folder / "provenance.json").read_text())
-    assert provenance["settings"] == {"frames": [2, 3], "resolution": [40, 24], "spp": 16, "denoise": False,
-                                      "variant": provenance["recorded"]["variant"], "seed": 5}
+    assert provenance["settings"] == {
+        "frames": [2, 3],
+        "resolution": [40, 24],
+        "spp": 16,
+        "denoise": False,
+        "variant": provenance["recorded"]["variant"],
+        "seed": 5,
+    }
     assert provenance["recorded"]["spp"] == 16 and provenance["software"]["mitsuba"] == "3.9.1"
     assert sorted(p.name for p in folder.glob("*.exr")) == ["tiny_ice.0002.exr", "tiny_ice.0003.exr"]
     from pipeline.render.exr import read_exr
@@ -90,11 +100,15 @@ def test_bless_then_check_and_another_crack_fails(tmp_path: Path, capsys: pytest
     assert (tmp_path / "pictures" / "tiny_ice.0003.side.png").exists()
 
 
-@pytest.mark.parametrize("case,message", [("missing", "no reference set for tiny_ice (no provenance.json); make one with: "
-                                                      "crackle reference bless"),
-                                          ("unreadable", "unreadable reference provenance"),
-                                          ("file", "exists and is not a folder"),
-                                          ("frames", "--frames 2-3: the set in")])
+@pytest.mark.parametrize(
+    "case,message",
+    [
+        ("missing", "no reference set for tiny_ice (no provenance.json); make one with: crackle reference bless"),
+        ("unreadable", "unreadable reference provenance"),
+        ("file", "exists and is not a folder"),
+        ("frames", "--frames 2-3: the set in"),
+    ],
+)
 def test_reference_problems_are_clear_errors(tmp_path: Path, capsys: pytest.CaptureFixture, case: str, message: str) -> None:
     scene = tiny_copy(tmp_path / "scene")
     folder = tmp_path / "set"

@@ -28,23 +28,21 @@ from pipeline.render.backend import RenderError, open_renderer
 from pipeline.render.exr import read_exr
 from pipeline.render.variants import choose_variant, probe_variant
 from pipeline.scene.loader import load_scene
+from pipeline.stages.request import RenderRequest
 from pipeline.stages.sequence import render_sequence
 
 TINY = REPO / "tests" / "data" / "scenes" / "tiny_ice.toml"
 REFERENCES = REPO / "tests" / "data" / "references"
+pytestmark = pytest.mark.render
+
 BEAUTY = ("R", "G", "B", "A")
-
-
-@pytest.fixture(scope="module")
-def variant() -> str:
-    return choose_variant("auto")
 
 
 @pytest.fixture(scope="module")
 def rendered(tmp_path_factory: pytest.TempPathFactory, variant: str) -> tuple[Path, object]:
     out = tmp_path_factory.mktemp("tiny")
     scene = load_scene(TINY, Atlas(ATLAS_ROOT))
-    summary = render_sequence(scene, (0, 3), out, variant, atlas=Atlas(ATLAS_ROOT))
+    summary = render_sequence(scene, RenderRequest((0, 3), out, variant), Atlas(ATLAS_ROOT))
     return out, summary
 
 
@@ -86,7 +84,7 @@ def test_the_crack_mask_grows_from_nothing(rendered: tuple[Path, object]) -> Non
 def test_a_re_render_is_bit_identical(rendered: tuple[Path, object], variant: str, tmp_path: Path) -> None:
     out, _ = rendered
     scene = load_scene(TINY, Atlas(ATLAS_ROOT))
-    render_sequence(scene, (2, 3), tmp_path, variant, atlas=Atlas(ATLAS_ROOT))
+    render_sequence(scene, RenderRequest((2, 3), tmp_path, variant), Atlas(ATLAS_ROOT))
     for k in (2, 3):
         first, _ = read_exr(out / f"tiny_ice.{k:04d}.exr")
         second, _ = read_exr(tmp_path / f"tiny_ice.{k:04d}.exr")
@@ -99,8 +97,8 @@ def test_every_frame_of_a_sequence_is_rendered_at_its_samples(variant: str, tmp_
     """Frame N of a sequence is bit-identical to frame N rendered alone, and its header's spp is
     the count used (the crack-mask pass once reset every later frame to 16 samples)."""
     scene = load_scene(TINY, Atlas(ATLAS_ROOT))
-    render_sequence(scene, (1, 3), tmp_path / "sequence", variant, spp=spp, atlas=Atlas(ATLAS_ROOT))
-    render_sequence(scene, (3, 3), tmp_path / "alone", variant, spp=spp, atlas=Atlas(ATLAS_ROOT))
+    render_sequence(scene, RenderRequest((1, 3), tmp_path / "sequence", variant, spp=spp), Atlas(ATLAS_ROOT))
+    render_sequence(scene, RenderRequest((3, 3), tmp_path / "alone", variant, spp=spp), Atlas(ATLAS_ROOT))
     together, header = read_exr(tmp_path / "sequence" / "tiny_ice.0003.exr")
     alone, alone_header = read_exr(tmp_path / "alone" / "tiny_ice.0003.exr")
     assert header["spp"] == alone_header["spp"] == spp  # the count asked for, exactly
@@ -114,15 +112,15 @@ def test_every_frame_of_a_sequence_is_rendered_at_its_samples(variant: str, tmp_
         else:
             assert np.array_equal(together[name], alone[name]), name
     # And the samples really were taken: fewer samples are measurably noisier than these.
-    render_sequence(scene, (3, 3), tmp_path / "few", variant, spp=4, atlas=Atlas(ATLAS_ROOT))
+    render_sequence(scene, RenderRequest((3, 3), tmp_path / "few", variant, spp=4), Atlas(ATLAS_ROOT))
     few, _ = read_exr(tmp_path / "few" / "tiny_ice.0003.exr")
     assert not np.array_equal(few["R"], alone["R"])
 
 
 def test_denoised_frames_keep_the_raw_render(variant: str, tmp_path: Path) -> None:
     scene = load_scene(TINY, Atlas(ATLAS_ROOT))
-    render_sequence(scene, (3, 3), tmp_path / "raw", variant, atlas=Atlas(ATLAS_ROOT))
-    render_sequence(scene, (3, 3), tmp_path / "clean", variant, atlas=Atlas(ATLAS_ROOT), denoise_frames=True)
+    render_sequence(scene, RenderRequest((3, 3), tmp_path / "raw", variant), Atlas(ATLAS_ROOT))
+    render_sequence(scene, RenderRequest((3, 3), tmp_path / "clean", variant, denoise=True), Atlas(ATLAS_ROOT))
     raw, _ = read_exr(tmp_path / "raw" / "tiny_ice.0003.exr")
     clean, header = read_exr(tmp_path / "clean" / "tiny_ice.0003.exr")
     assert {f"noisy.{c}" for c in BEAUTY} <= set(clean)
@@ -165,7 +163,7 @@ def test_the_render_matches_its_reference_set(tmp_path: Path, variant: str) -> N
 def test_the_sequence_loop_takes_any_backend(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(backend.BACKENDS, "fake", "fake_backend:FakeRenderer")
     scene = load_scene(TINY, Atlas(ATLAS_ROOT))
-    summary = render_sequence(scene, (0, 3), tmp_path, "none", atlas=Atlas(ATLAS_ROOT), backend="fake")
+    summary = render_sequence(scene, RenderRequest((0, 3), tmp_path, "none", backend="fake"), Atlas(ATLAS_ROOT))
     channels, header = read_exr(summary.paths[-1])
     assert header["renderer"] == "fake 1.0" and header["spp"] == 1 and header["denoiser"] == "none"
     assert set(channels) >= {"R", "albedo.R", "crack.Y"}
@@ -176,13 +174,20 @@ def test_the_sequence_loop_takes_any_backend(tmp_path: Path, monkeypatch: pytest
 
 
 def run(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "pipeline.cli", *args], capture_output=True, text=True,
-                          env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)}, check=False, timeout=900)
+    return subprocess.run(
+        [sys.executable, "-m", "pipeline.cli", *args],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)},
+        check=False,
+        timeout=900,
+    )
 
 
 def test_cli_render_overrides_and_summary(tmp_path: Path) -> None:
-    result = run("render", str(TINY), "--frames", "2-3", "--spp", "2", "--resolution", "24x16", "--out", str(tmp_path),
-                 "--denoise")
+    result = run(
+        "render", str(TINY), "--frames", "2-3", "--spp", "2", "--resolution", "24x16", "--out", str(tmp_path), "--denoise"
+    )
     assert result.returncode == 0, result.stderr
     assert "wrote 2 frame(s)" in result.stdout and "per frame" in result.stdout and "denoise" in result.stdout
     assert "2/2" in result.stderr
@@ -190,8 +195,10 @@ def test_cli_render_overrides_and_summary(tmp_path: Path) -> None:
     assert channels["R"].shape == (16, 24) and header["spp"] == 2 and "noisy.R" in channels
 
 
-@pytest.mark.parametrize("args,message", [(["--resolution", "big"], "WIDTHxHEIGHT"), (["--spp", "0"], "whole number > 0"),
-                                          (["--frames", "3-1"], "frame range")])
+@pytest.mark.parametrize(
+    "args,message",
+    [(["--resolution", "big"], "WIDTHxHEIGHT"), (["--spp", "0"], "whole number > 0"), (["--frames", "3-1"], "frame range")],
+)
 def test_cli_render_bad_options(tmp_path: Path, args: list[str], message: str) -> None:
     result = run("render", str(TINY), *args, "--out", str(tmp_path / "x"))
     assert result.returncode == 2 and message in result.stderr
@@ -200,7 +207,7 @@ def test_cli_render_bad_options(tmp_path: Path, args: list[str], message: str) -
 
 def test_the_scalar_fallback_rebuilds_the_scene_per_frame(tmp_path: Path) -> None:
     scene = load_scene(TINY, Atlas(ATLAS_ROOT))
-    summary = render_sequence(scene, (0, 2), tmp_path, "scalar_rgb", resolution=(16, 12), spp=2, atlas=Atlas(ATLAS_ROOT))
+    summary = render_sequence(scene, RenderRequest((0, 2), tmp_path, "scalar_rgb", resolution=(16, 12), spp=2), Atlas(ATLAS_ROOT))
     assert len(summary.paths) == 3
     first, header = read_exr(tmp_path / "tiny_ice.0000.exr")
     last, _ = read_exr(tmp_path / "tiny_ice.0002.exr")

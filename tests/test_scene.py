@@ -28,7 +28,7 @@ BAD_SCENES = {
     "missing_mesh.toml": "objects[0].mesh: no mesh file at",
     "negative_spp.toml": "render.spp: must be a whole number in 1..2147483647, got -4",
     "bad_frames.toml": "render.frames: must be [first, last]",
-    "misspelt_template.toml": "objects[0].cracks[0].template: template 'ice/impakt': not in the atlas (did you mean 'impact'?)",
+    "misspelt_template.toml": ("objects[0].cracks[0].template: template 'ice/impakt': not in the atlas (did you mean 'impact'?)"),
     "anchor_off_mesh.toml": "objects[0].cracks[0].at: anchor [0.0, 0.0, 5.0] is 4 from the surface",
     "bad_version.toml": "version: must be 1",
     "unknown_field.toml": "objects[0].colour: unknown field",
@@ -37,7 +37,11 @@ BAD_SCENES = {
     "camera_looks_nowhere.toml": "camera.keys[0].target: must differ from origin",
     "two_anchors.toml": "objects[0].cracks[0]: give exactly one anchor",
     "bad_aov.toml": "render.aovs: unknown AOV 'normals'",
-    "ray_misses.toml": "objects[0].cracks[0].ray: the ray from [5.0, 5.0, 5.0] along [1.0, 0.0, 0.0] misses the object (it points away from the object); the object's nearest point to it is [1.0, 1.0, 1.0], 6.93 from the ray; this ray hits it: ray = [5.0, 5.0, 5.0, -0.86, -1.0, -1.0]",
+    "ray_misses.toml": (
+        "objects[0].cracks[0].ray: the ray from [5.0, 5.0, 5.0] along [1.0, 0.0, 0.0] misses the "
+        "object (it points away from the object); the object's nearest point to it is [1.0, 1.0, 1.0], 6.93 "
+        "from the ray; this ray hits it: ray = [5.0, 5.0, 5.0, -0.86, -1.0, -1.0]"
+    ),
     "bad_resolution.toml": "render.resolution: must be [width, height]",
     "duplicate_names.toml": "objects[1].name: 'block' is used by an earlier object",
     "bad_edit_node.toml": "objects[0].cracks[0].edits[0].node: must be a node of the template (0..195)",
@@ -72,8 +76,8 @@ BAD_SCENES = {
     # issue 10: bounded work, every bad input a clear error naming its field
     "huge_crack_scale.toml": "objects[0].cracks[0].scale: the crack is far larger than its object",
     "negative_crack_width.toml": "objects[0].cracks[0].width: must be a finite number > 0",
-    "toward_along_normal.toml": "objects[0].cracks[0].toward: toward [0.0, 0.0, 1.0] is zero or along the surface normal",
-    "edits_not_a_list.toml": "objects[0].cracks[0].edits: must be a list of { node, delay, growth_scale } tables, got 5",
+    "toward_along_normal.toml": ("objects[0].cracks[0].toward: toward [0.0, 0.0, 1.0] is zero or along the surface normal"),
+    "edits_not_a_list.toml": ("objects[0].cracks[0].edits: must be a list of { node, delay, growth_scale } tables, got 5"),
     "version_true.toml": "version: must be 1 (the only scene version this crackle reads), got True",
     "not_utf8.toml": ":2: the scene is not UTF-8 text (byte 0xe9 at offset 23); save it as UTF-8",
     "deeply_nested.toml": "not valid TOML for crackle: arrays or tables nested too deeply to read",
@@ -84,7 +88,7 @@ BAD_SCENES = {
     "zero_duration.toml": "objects[0].cracks[0].duration: must be a finite number > 0, got 0.0",
     "repair_on_primitive.toml": "objects[0].repair: only a mesh file can be repaired",
     "ray_without_direction.toml": "objects[0].cracks[0].ray: its direction [0.0, 0.0, 0.0] is zero",
-    "file_and_geometry_problems.toml": "objects[0].cracks[0].ray: the ray from [5.0, 5.0, 5.0] along [1.0, 0.0, 0.0] misses",
+    "file_and_geometry_problems.toml": ("objects[0].cracks[0].ray: the ray from [5.0, 5.0, 5.0] along [1.0, 0.0, 0.0] misses"),
 }
 
 
@@ -94,8 +98,14 @@ def test_the_corpus_is_complete() -> None:
 
 
 def run(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "pipeline.cli", *args], capture_output=True, text=True,
-                          env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)}, check=False, timeout=600)
+    return subprocess.run(
+        [sys.executable, "-m", "pipeline.cli", *args],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)},
+        check=False,
+        timeout=600,
+    )
 
 
 @pytest.mark.parametrize("name", sorted(BAD_SCENES))
@@ -139,8 +149,11 @@ CARVED_HERE = [name for name in SHIPPED if name != "panglass.toml"]
 
 
 def test_every_figure_has_its_scene() -> None:
-    figures = {re.search(r"Fig\. (\d+)", (REPO / "scenes" / name).read_text()).group(1) for name in SHIPPED
-               if re.search(r"Fig\. (\d+)", (REPO / "scenes" / name).read_text())}
+    figures = {
+        re.search(r"Fig\. (\d+)", (REPO / "scenes" / name).read_text()).group(1)
+        for name in SHIPPED
+        if re.search(r"Fig\. (\d+)", (REPO / "scenes" / name).read_text())
+    }
     assert {"1", "8", "11", "12", "13", "14", "15", "16", "17", "19", "20"} <= figures
     for name in SHIPPED:
         load_scene(REPO / "scenes" / name, Atlas(ATLAS_ROOT))
@@ -169,8 +182,19 @@ def test_camera_keys_interpolate(tmp_path: Path) -> None:
     assert scene.camera.at(-1.0) == first and scene.camera.at(99.0) == last
 
 
-@pytest.mark.parametrize("kind,size", [("box", ()), ("pane", (2.0, 1.0, 0.1)), ("sphere", (0.5,)), ("vase", ()),
-                                       ("wineglass", ()), ("egg", ()), ("mushroom", ()), ("wineglass", (0.3, 0.8, 0.01))])
+@pytest.mark.parametrize(
+    "kind,size",
+    [
+        ("box", ()),
+        ("pane", (2.0, 1.0, 0.1)),
+        ("sphere", (0.5,)),
+        ("vase", ()),
+        ("wineglass", ()),
+        ("egg", ()),
+        ("mushroom", ()),
+        ("wineglass", (0.3, 0.8, 0.01)),
+    ],
+)
 def test_primitives_are_closed_solids(kind: str, size: tuple) -> None:
     from pipeline.geometry.solid_check import crossing_pairs
     from pipeline.geometry.surface import signed_volume
@@ -182,8 +206,11 @@ def test_primitives_are_closed_solids(kind: str, size: tuple) -> None:
 
 
 def test_object_transforms(tmp_path: Path) -> None:
-    text = (REPO / "scenes" / "icefield.toml").read_text().replace('translate = [0.0, 0.0, -0.15]',
-                                                                   'translate = [1.0, 0.0, -0.15]\nrotate = [0.0, 0.0, 90.0]\nscale = 2.0')
+    text = (
+        (REPO / "scenes" / "icefield.toml")
+        .read_text()
+        .replace("translate = [0.0, 0.0, -0.15]", "translate = [1.0, 0.0, -0.15]\nrotate = [0.0, 0.0, 90.0]\nscale = 2.0")
+    )
     path = tmp_path / "moved.toml"
     path.write_text(text)
     scene = load_scene(path, Atlas(ATLAS_ROOT))
@@ -208,9 +235,28 @@ def test_a_huge_crack_fails_fast_on_the_command_line(tmp_path: Path) -> None:
     import time
 
     started = time.perf_counter()
-    result = subprocess.run([sys.executable, "-m", "pipeline.cli", "carve", str(REPO / "tests" / "data" / "cube.off"),
-                             "--template", "stone/branching", "--at", "0,0,1", "--toward", "1,0,0", "--scale", "1e9",
-                             "-o", str(tmp_path / "out.ply")], capture_output=True, text=True, check=False)
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pipeline.cli",
+            "carve",
+            str(REPO / "tests" / "data" / "cube.off"),
+            "--template",
+            "stone/branching",
+            "--at",
+            "0,0,1",
+            "--toward",
+            "1,0,0",
+            "--scale",
+            "1e9",
+            "-o",
+            str(tmp_path / "out.ply"),
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert result.returncode == 2 and "the crack is far larger than its object" in result.stderr
     assert "use a scale of at most" in result.stderr and not (tmp_path / "out.ply").exists()
     assert time.perf_counter() - started < 60  # it used to run without end (a bound, not a benchmark)

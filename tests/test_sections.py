@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from conftest import V_PROFILE
-from test_skeleton import grid, sphere
+from helpers.meshes import grid, sphere
 
 from pipeline.crack.pattern import Arc, CrackPattern
 from pipeline.crack.profile import matched_samples

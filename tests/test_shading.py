@@ -76,15 +76,18 @@ def test_posed_crack_walls_stay_flat_and_surfaces_smooth() -> None:
     assert np.isclose(np.linalg.norm(frame.surface.vertices, axis=1).max(), 2.0)
 
 
-@pytest.mark.parametrize("kind,size,message", [
-    ("sphere", (1.0, 2.0, 3.0), "a sphere takes size = [radius] (1 number(s)), got 3"),
-    ("box", (1.0,), "a box takes size = [x, y, z] extents"),
-    ("vase", (0.5, 1.2, 0.3), "wall (0.3) must be thinner than half its radius"),
-    ("vase", (0.5, 0.1, 0.06), "wall (0.06) must be thinner than half its height"),
-    ("wineglass", (0.4, 1.0, 0.3), "wall (0.3) must be thinner than half its radius"),
-    ("mushroom", (0.5, 0.8, 0.45), "stem (0.45) must be thinner than 0.8 of its cap radius"),
-    ("egg", (0.35, -1.0), "sizes must be > 0"),
-])
+@pytest.mark.parametrize(
+    "kind,size,message",
+    [
+        ("sphere", (1.0, 2.0, 3.0), "a sphere takes size = [radius] (1 number(s)), got 3"),
+        ("box", (1.0,), "a box takes size = [x, y, z] extents"),
+        ("vase", (0.5, 1.2, 0.3), "wall (0.3) must be thinner than half its radius"),
+        ("vase", (0.5, 0.1, 0.06), "wall (0.06) must be thinner than half its height"),
+        ("wineglass", (0.4, 1.0, 0.3), "wall (0.3) must be thinner than half its radius"),
+        ("mushroom", (0.5, 0.8, 0.45), "stem (0.45) must be thinner than 0.8 of its cap radius"),
+        ("egg", (0.35, -1.0), "sizes must be > 0"),
+    ],
+)
 def test_primitive_sizes_that_make_no_solid(kind: str, size: tuple, message: str) -> None:
     assert message in primitive_size_problem(kind, size)
     with pytest.raises(MeshError, match="must|takes"):

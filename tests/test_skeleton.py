@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 from conftest import REPO
+from helpers.meshes import cube, grid, sphere
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -13,27 +14,6 @@ from pipeline.crack.pattern import Arc, CrackPattern
 from pipeline.errors import MeshError
 from pipeline.geometry.skeleton import anchor_at, anchor_by_ray, map_pattern, walk
 from pipeline.geometry.surface import SurfaceMesh
-
-
-def grid(n: int = 20, size: float = 4.0) -> SurfaceMesh:
-    """A flat square in z = 0 centred on the origin, normal +z, ``2 n^2`` triangles."""
-    x = np.linspace(-size / 2, size / 2, n + 1)
-    xx, yy = np.meshgrid(x, x, indexing="ij")
-    vertices = np.column_stack([xx.ravel(), yy.ravel(), np.zeros(xx.size)])
-    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
-    v = (i * (n + 1) + j).ravel()
-    faces = np.concatenate([np.column_stack([v, v + n + 1, v + n + 2]), np.column_stack([v, v + n + 2, v + 1])])
-    return SurfaceMesh(vertices, faces)
-
-
-def cube() -> SurfaceMesh:
-    box = trimesh.creation.box(extents=(2.0, 2.0, 2.0))
-    return SurfaceMesh(box.vertices, box.faces)
-
-
-def sphere(subdivisions: int = 4) -> SurfaceMesh:
-    ball = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
-    return SurfaceMesh(ball.vertices, ball.faces)
 
 
 def test_on_a_plane_the_skeleton_is_the_plane_layout(y_pattern: CrackPattern) -> None:
@@ -88,9 +68,7 @@ def test_a_walk_wraps_around_a_closed_surface() -> None:
 
 
 @settings(max_examples=40, deadline=None)
-@given(
-    theta=st.floats(0.2, 2.9), phi=st.floats(0.0, 6.28), heading=st.floats(0.0, 6.28), length=st.floats(0.05, 3.0),
-)
+@given(theta=st.floats(0.2, 2.9), phi=st.floats(0.0, 6.28), heading=st.floats(0.0, 6.28), length=st.floats(0.05, 3.0))
 def test_walks_on_a_sphere_stay_on_it_and_keep_their_length(theta: float, phi: float, heading: float, length: float) -> None:
     mesh = sphere(3)
     target = np.array([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)])
@@ -166,13 +144,18 @@ BUNNY_FOR_CLOSEST: list[SurfaceMesh] = []
 
 
 @settings(max_examples=60, deadline=None)
-@given(shape=st.sampled_from(["sphere", "cube", "bunny"]), share=st.tuples(*[st.floats(-0.3, 1.3)] * 3),
-       on_vertex=st.booleans(), index=st.integers(0, 10**6))
+@given(
+    shape=st.sampled_from(["sphere", "cube", "bunny"]),
+    share=st.tuples(*[st.floats(-0.3, 1.3)] * 3),
+    on_vertex=st.booleans(),
+    index=st.integers(0, 10**6),
+)
 def test_the_closest_point_is_the_nearest_of_every_face(shape: str, share: tuple, on_vertex: bool, index: int) -> None:
     """SurfaceMesh.closest_point tests only faces whose boxes lie within the nearest vertex's
     distance; it must give exactly what testing every face gives (points inside, outside, on vertices)."""
     from pipeline.geometry.mesh_files import load_mesh
     from pipeline.geometry.surface import barycentric, closest_points_on_triangles
+
     if shape == "bunny":
         if not BUNNY_FOR_CLOSEST:
             BUNNY_FOR_CLOSEST.append(load_mesh(REPO / "tests" / "data" / "bunny00.off").mesh)
@@ -194,8 +177,13 @@ def test_each_edge_enters_the_same_edge_of_the_face_across_it(shape: str) -> Non
     edge k of a face is edge entry[k] of the face across it, run the other way; -1 exactly on a
     boundary (the grid's rim)."""
     from pipeline.geometry.mesh_files import load_mesh
-    mesh = {"grid": grid, "sphere": sphere, "cube": cube,
-            "bunny": lambda: load_mesh(REPO / "tests" / "data" / "bunny00.off").mesh}[shape]()
+
+    mesh = {
+        "grid": grid,
+        "sphere": sphere,
+        "cube": cube,
+        "bunny": lambda: load_mesh(REPO / "tests" / "data" / "bunny00.off").mesh,
+    }[shape]()
     faces, across, entry = mesh.faces, mesh.neighbours, mesh.entry_edges
     assert np.array_equal(across < 0, entry < 0)
     assert (shape == "grid") == bool((across < 0).any())

@@ -10,13 +10,19 @@ import manifold3d
 import numpy as np
 import pytest
 import trimesh
+from helpers.templates import sharp_turn
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipeline.geometry import solid_check
-from pipeline.geometry.solid_check import (candidate_pairs, crossing_pairs, free_heights, opened_fraction, triangles_cross,
-                                          winding_numbers)
-from pipeline.geometry import surface
+from pipeline.geometry import solid_check, surface
+from pipeline.geometry.solid_check import (
+    candidate_pairs,
+    crossing_pairs,
+    free_heights,
+    opened_fraction,
+    triangles_cross,
+    winding_numbers,
+)
 from pipeline.geometry.surface import _ray_triangle, ray_hits
 
 FLAT = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
@@ -47,24 +53,44 @@ def test_triangle_pairs_with_a_known_answer(name: str) -> None:
 #: corner at that point is 6e-11 off the face's plane, at the end of an edge that meets the plane
 #: 3e-9 from it; snapped onto the plane (the tolerance is 5.8e-10 for a mesh of that size) it
 #: stretched the sliver's interval past the face's, and the check found a crossing.
-NEAR_MISS = (np.array([[-0.0021709920399978237, -0.16775078181871753, 0.4379076391091538],
-                       [-0.002107486903135882, -0.17856857019554445, 0.44072254083728984],
-                       [-0.0015614443661448906, -0.16775078181871753, 0.43790763910915387]]),
-             np.array([[-0.0021085923606100196, -0.17874637460509052, 0.44077274396756594],
-                       [-0.0021074869125297722, -0.17856856860209733, 0.440722540360083],
-                       [-0.0021074865355475893, -0.17857021344420138, 0.4407164827648602]]))
+NEAR_MISS = (
+    np.array(
+        [
+            [-0.0021709920399978237, -0.16775078181871753, 0.4379076391091538],
+            [-0.002107486903135882, -0.17856857019554445, 0.44072254083728984],
+            [-0.0015614443661448906, -0.16775078181871753, 0.43790763910915387],
+        ]
+    ),
+    np.array(
+        [
+            [-0.0021085923606100196, -0.17874637460509052, 0.44077274396756594],
+            [-0.0021074869125297722, -0.17856856860209733, 0.440722540360083],
+            [-0.0021074865355475893, -0.17857021344420138, 0.4407164827648602],
+        ]
+    ),
+)
 
 
 #: Drawn by the property below's construction (1 in 3,000 draws): the second triangle's first
 #: corner 7e-10 off the first's plane, its edge to the second corner 2.8e-9 off on the other side:
 #: that edge meets the plane a fifth of the way along it. The exact segments miss by 0.15; with
 #: the corner snapped onto the plane (tolerance 1e-9) the check found them crossing.
-GRAZING = (np.array([[-0.8634066129091817, -0.01519778234497604, 0.1268377027735912],
-                     [0.1458401701745129, -0.9330092400530188, -0.8351070512098726],
-                     [-0.9302277380549056, -0.04116237499005382, 0.027865717338756202]]),
-           np.array([[-0.5492647266913955, -0.32978979853495766, -0.22680121068277473],
-                     [0.008388901455939322, -0.29283199377447955, 0.26209390802024796],
-                     [-0.4943774205583776, 0.4835469359046883, -0.9147773802990853]]))
+GRAZING = (
+    np.array(
+        [
+            [-0.8634066129091817, -0.01519778234497604, 0.1268377027735912],
+            [0.1458401701745129, -0.9330092400530188, -0.8351070512098726],
+            [-0.9302277380549056, -0.04116237499005382, 0.027865717338756202],
+        ]
+    ),
+    np.array(
+        [
+            [-0.5492647266913955, -0.32978979853495766, -0.22680121068277473],
+            [0.008388901455939322, -0.29283199377447955, 0.26209390802024796],
+            [-0.4943774205583776, 0.4835469359046883, -0.9147773802990853],
+        ]
+    ),
+)
 
 
 @pytest.mark.parametrize("tolerance", [0.0, 4.5e-11, 5.8e-10, 1e-9, 1e-8])
@@ -92,9 +118,16 @@ def exact_overlap(first: np.ndarray, second: np.ndarray) -> Fraction | None:
     direction, unnormalized) by which the segments where each triangle meets the other's plane
     overlap; negative where they miss, None where a triangle lies wholly on one side of the other's
     plane or both are coplanar (no segments)."""
-    def sub(a, b): return [x - y for x, y in zip(a, b)]
-    def cross(a, b): return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    def dot(a, b): return sum(x * y for x, y in zip(a, b))
+
+    def sub(a, b):
+        return [x - y for x, y in zip(a, b)]
+
+    def cross(a, b):
+        return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+    def dot(a, b):
+        return sum(x * y for x, y in zip(a, b))
+
     a = [[Fraction(float(x)) for x in p] for p in first]
     b = [[Fraction(float(x)) for x in p] for p in second]
     na, nb = cross(sub(a[1], a[0]), sub(a[2], a[0])), cross(sub(b[1], b[0]), sub(b[2], b[0]))
@@ -102,6 +135,7 @@ def exact_overlap(first: np.ndarray, second: np.ndarray) -> Fraction | None:
     if min(da) >= 0 or max(da) <= 0 or min(db) >= 0 or max(db) <= 0:
         return None
     line = cross(na, nb)
+
     def segment(t: list, d: list) -> tuple:
         ends = [dot(t[i], line) for i in range(3) if d[i] == 0]
         for i in range(3):
@@ -110,16 +144,23 @@ def exact_overlap(first: np.ndarray, second: np.ndarray) -> Fraction | None:
                 w = d[i] / (d[i] - d[j])
                 ends.append(dot([t[i][k] + w * (t[j][k] - t[i][k]) for k in range(3)], line))
         return min(ends), max(ends)
+
     (a0, a1), (b0, b1) = segment(a, da), segment(b, db)
     return (min(a1, b1) - max(a0, b0)) / Fraction(float(np.sqrt(float(dot(line, line)))))
 
 
 @settings(max_examples=300, deadline=None)
-@given(corners=st.lists(st.floats(-1.0, 1.0), min_size=12, max_size=12), offset=st.floats(-14.0, -6.0),
-       graze=st.floats(-9.0, -3.0), side=st.sampled_from([-1.0, 1.0]), at_corner=st.booleans(),
-       tolerance=st.sampled_from([0.0, 1e-12, 1e-10, 1e-9]))
-def test_the_crossing_check_agrees_with_exact_arithmetic(corners: list, offset: float, graze: float, side: float,
-                                                         at_corner: bool, tolerance: float) -> None:
+@given(
+    corners=st.lists(st.floats(-1.0, 1.0), min_size=12, max_size=12),
+    offset=st.floats(-14.0, -6.0),
+    graze=st.floats(-9.0, -3.0),
+    side=st.sampled_from([-1.0, 1.0]),
+    at_corner=st.booleans(),
+    tolerance=st.sampled_from([0.0, 1e-12, 1e-10, 1e-9]),
+)
+def test_the_crossing_check_agrees_with_exact_arithmetic(
+    corners: list, offset: float, graze: float, side: float, at_corner: bool, tolerance: float
+) -> None:
     """Pairs built like the near misses a Boolean leaves: a corner of the second triangle a hair
     (1e-14 to 1e-6) off the first's plane, at one of the first's corners or inside it, with an
     edge from it nearly in that plane (its other end 1e-9 to 1e-3 off on the other side). Where
@@ -133,12 +174,12 @@ def test_the_crossing_check_agrees_with_exact_arithmetic(corners: list, offset: 
         return  # a degenerate first triangle: no plane to be near
     normal /= np.linalg.norm(normal)
     base = first[0] if at_corner else first.mean(axis=0)
-    near = base + side * 10.0 ** offset * normal
+    near = base + side * 10.0**offset * normal
     step = np.array(corners[9:12])
     along = step - (step @ normal) * normal  # in the first's plane
     if np.linalg.norm(along) < 1e-3:
         return
-    grazing = near + along - side * 10.0 ** graze * normal
+    grazing = near + along - side * 10.0**graze * normal
     far = base - 0.5 * along + side * normal
     second = np.array([near, grazing, far])
     overlap = exact_overlap(first, second)
@@ -147,8 +188,9 @@ def test_the_crossing_check_agrees_with_exact_arithmetic(corners: list, offset: 
     found = bool(triangles_cross(first[None], second[None], tolerance)[0])
     if overlap < -1e-12:
         assert not found
-    distances = np.concatenate([(first - second[0]) @ np.cross(second[1] - second[0], second[2] - second[0]),
-                                (second - first[0]) @ normal])
+    distances = np.concatenate(
+        [(first - second[0]) @ np.cross(second[1] - second[0], second[2] - second[0]), (second - first[0]) @ normal]
+    )
     if overlap > tolerance + 1e-12 and np.abs(distances).min() > 10 * tolerance + 1e-15:
         assert found
 
@@ -162,8 +204,12 @@ def rotation(angles: tuple[float, float, float]) -> np.ndarray:
 
 
 @settings(max_examples=60, deadline=None)
-@given(angles=st.tuples(*[st.floats(-np.pi, np.pi)] * 3), shift=st.tuples(*[st.floats(-100, 100)] * 3),
-       scale=st.floats(1e-3, 1e3), name=st.sampled_from(sorted(PAIRS)))
+@given(
+    angles=st.tuples(*[st.floats(-np.pi, np.pi)] * 3),
+    shift=st.tuples(*[st.floats(-100, 100)] * 3),
+    scale=st.floats(1e-3, 1e3),
+    name=st.sampled_from(sorted(PAIRS)),
+)
 def test_crossing_does_not_depend_on_placement(angles: tuple, shift: tuple, scale: float, name: str) -> None:
     second, expected = PAIRS[name]
     r = rotation(angles)
@@ -234,7 +280,6 @@ def test_crossings_found_a_few_pairs_at_a_time_are_the_same() -> None:
 
 def test_a_folded_sweep_is_found() -> None:
     """The paper's Fig. 7 case swept without resampling folds; with resampling it does not."""
-    from test_volume import sharp_turn
 
     from pipeline.geometry.carving_volume import carving_volume
     from pipeline.geometry.volume import chain_tube
@@ -280,8 +325,9 @@ def test_rays_meet_the_first_face_within_their_reach() -> None:
     assert (faces[[1, 2, 4]] == -1).all() and np.isinf(distances[[1, 2, 4]]).all()
 
 
-def every_ray_against_every_face(corners: np.ndarray, origins: np.ndarray, directions: np.ndarray,
-                                 reach: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def every_ray_against_every_face(
+    corners: np.ndarray, origins: np.ndarray, directions: np.ndarray, reach: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """The reference for :func:`ray_hits`: no grouping, no boxes; the nearest hit, the lowest face on a tie."""
     a = corners[:, 0]
     u, v, t, usable = _ray_triangle(origins[:, None], directions[:, None], a, corners[:, 1] - a, corners[:, 2] - a)
@@ -294,8 +340,7 @@ def every_ray_against_every_face(corners: np.ndarray, origins: np.ndarray, direc
 
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 2**31), count=st.integers(20, 400), reach=st.floats(0.3, 3.0), spread=st.floats(0.0, 1.5))
-def test_grouped_rays_meet_what_every_ray_against_every_face_meets(seed: int, count: int, reach: float,
-                                                                     spread: float) -> None:
+def test_grouped_rays_meet_what_every_ray_against_every_face_meets(seed: int, count: int, reach: float, spread: float) -> None:
     """Grouping rays by cells and looking a short reach first changes nothing: each ray meets the
     face, at the distance, that testing it against every face gives (a bumpy sphere, rays from
     near its surface in and out, of mixed reaches, some along its faces' edges)."""
@@ -328,13 +373,16 @@ def test_a_slot_is_open_along_its_line_and_shut_beside_it() -> None:
     buried = manifold3d.Manifold.cube([3.0, 0.02, 0.3], center=True).translate([0.0, 1.0, 0.2])
     cut = block - slot - buried
     mesh = cut.to_mesh()
-    vertices, faces = np.asarray(mesh.vert_properties)[:, :3].astype(np.float64), np.asarray(mesh.tri_verts).astype(np.int64)
+    vertices, faces = (np.asarray(mesh.vert_properties)[:, :3].astype(np.float64), np.asarray(mesh.tri_verts).astype(np.int64))
     normals = np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]], vertices[faces[:, 2]] - vertices[faces[:, 0]])
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
     centres = vertices[faces].mean(axis=1)
     # Crack walls: every face that is not on the box's own outside.
-    crack = ~((np.abs(normals).max(axis=1) > 0.999) & (np.abs(centres).max(axis=1) >= 0.5 - 1e-9)
-              & ((np.abs(centres[:, 2]) > 0.5 - 1e-9) | (np.abs(centres[:, :2]).max(axis=1) > 2.0 - 1e-9)))
+    crack = ~(
+        (np.abs(normals).max(axis=1) > 0.999)
+        & (np.abs(centres).max(axis=1) >= 0.5 - 1e-9)
+        & ((np.abs(centres[:, 2]) > 0.5 - 1e-9) | (np.abs(centres[:, :2]).max(axis=1) > 2.0 - 1e-9))
+    )
     along = np.linspace(-1.4, 1.4, 29)
     up = np.tile([0, 0, 1.0], (29, 1))
     line = np.column_stack([along, np.zeros(29), np.full(29, 0.5)])
@@ -356,16 +404,21 @@ def test_a_slot_under_an_overhang_is_measured_from_the_air_between(under: bool) 
     plate = manifold3d.Manifold.cube([4.0, 4.0, 0.05]).translate([-2.0, -2.0, 0.504])
     whole = (block + plate) if under else block
     carved = whole - slot - buried
+
     def arrays(solid: manifold3d.Manifold) -> tuple[np.ndarray, np.ndarray]:
         mesh = solid.to_mesh()
         return np.asarray(mesh.vert_properties)[:, :3].astype(np.float64), np.asarray(mesh.tri_verts).astype(np.int64)
+
     vertices, faces = arrays(carved)
     normals = np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]], vertices[faces[:, 2]] - vertices[faces[:, 0]])
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
     centres = vertices[faces].mean(axis=1)
     # Crack walls: every face that is not on the box's or the plate's outside.
-    crack = ~((np.abs(normals).max(axis=1) > 0.999) & (np.abs(centres).max(axis=1) >= 0.5 - 1e-9)
-              & ((np.abs(centres[:, 2]) > 0.5 - 1e-9) | (np.abs(centres[:, :2]).max(axis=1) > 2.0 - 1e-9)))
+    crack = ~(
+        (np.abs(normals).max(axis=1) > 0.999)
+        & (np.abs(centres).max(axis=1) >= 0.5 - 1e-9)
+        & ((np.abs(centres[:, 2]) > 0.5 - 1e-9) | (np.abs(centres[:, :2]).max(axis=1) > 2.0 - 1e-9))
+    )
     original = arrays(whole)
     corners = original[0][original[1]]
     along = np.linspace(-1.4, 1.4, 29)
@@ -393,9 +446,11 @@ def test_a_cut_through_a_thin_part_is_open() -> None:
     through = manifold3d.Manifold.cube([3.0, 0.02, 0.2], center=True).translate([0.0, 0.0, 0.025])
     buried = manifold3d.Manifold.cube([3.0, 0.02, 0.02], center=True).translate([0.0, 1.0, 0.02])
     whole = plate + floor
+
     def arrays(solid: manifold3d.Manifold) -> tuple[np.ndarray, np.ndarray]:
         mesh = solid.to_mesh()
         return np.asarray(mesh.vert_properties)[:, :3].astype(np.float64), np.asarray(mesh.tri_verts).astype(np.int64)
+
     vertices, faces = arrays(whole - through - buried)
     centres = vertices[faces].mean(axis=1)
     # Crack walls: the faces on the slots' boxes.

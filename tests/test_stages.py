@@ -22,8 +22,9 @@ from pipeline.crack.atlas import Atlas
 from pipeline.scene.loader import load_scene
 from pipeline.scene.model import SceneError
 from pipeline.stages.cache import CacheError, StageCache, default_cache_root, parse_size
-from pipeline.stages.farm import chunks_of, render_on_cluster
+from pipeline.stages.farm import Farm, chunks_of, render_on_cluster
 from pipeline.stages.graph import SceneGraph
+from pipeline.stages.request import RenderRequest
 from pipeline.stages.sequence import render_sequence
 
 TINY = REPO / "tests" / "data" / "scenes" / "tiny_ice.toml"
@@ -254,7 +255,9 @@ def test_edits_are_checked_against_the_reseeded_template(tmp_path: Path) -> None
     stored = Atlas(ATLAS_ROOT).load("ice/impact").pattern.node_count
     reseeded = crack_template(Atlas(ATLAS_ROOT), "ice/impact", None, 7).pattern.node_count
     assert reseeded < stored  # the case of the issue: 183 against 196
-    with pytest.raises(SceneError, match=rf"cracks\[0\]\.edits\[0\]\.node: must be a node of the template \(0\.\.{reseeded - 1}\)"):
+    with pytest.raises(
+        SceneError, match=rf"cracks\[0\]\.edits\[0\]\.node: must be a node of the template \(0\.\.{reseeded - 1}\)"
+    ):
         load_scene(seeded_edit_scene(tmp_path, stored - 1), Atlas(ATLAS_ROOT))
     scene = load_scene(seeded_edit_scene(tmp_path, reseeded - 1), Atlas(ATLAS_ROOT))
     graph = SceneGraph(scene, Atlas(ATLAS_ROOT), StageCache(None))
@@ -262,10 +265,12 @@ def test_edits_are_checked_against_the_reseeded_template(tmp_path: Path) -> None
     assert graph.objects_at(3)[1].crack.faces.size > 0
 
 
-@pytest.mark.parametrize("option,value,field", [("--toward", "0,0,1", "--toward"), ("--seed", "3", "--seed"),
-                                                ("--scale", "100", "--scale")])
-def test_carve_reports_a_crack_problem_under_its_option(tmp_path: Path, capsys: pytest.CaptureFixture, option: str,
-                                                        value: str, field: str) -> None:
+@pytest.mark.parametrize(
+    "option,value,field", [("--toward", "0,0,1", "--toward"), ("--seed", "3", "--seed"), ("--scale", "100", "--scale")]
+)
+def test_carve_reports_a_crack_problem_under_its_option(
+    tmp_path: Path, capsys: pytest.CaptureFixture, option: str, value: str, field: str
+) -> None:
     arguments = {"--toward": "1,0,0", "--scale": "0.5"}
     arguments[option] = value
     template = "stone/branching" if option != "--seed" else "glass/star"
@@ -273,8 +278,20 @@ def test_carve_reports_a_crack_problem_under_its_option(tmp_path: Path, capsys: 
         _strip_recipe(tmp_path / "atlas", template)
     atlas = ["--atlas", str(tmp_path / "atlas")] if option == "--seed" else []
     flat = [item for pair in arguments.items() for item in pair]
-    status = crackle(["carve", str(REPO / "tests" / "data" / "cube.off"), "--template", template, "--at", "0,0,1",
-                      *flat, "-o", str(tmp_path / "out.ply"), *atlas])
+    status = crackle(
+        [
+            "carve",
+            str(REPO / "tests" / "data" / "cube.off"),
+            "--template",
+            template,
+            "--at",
+            "0,0,1",
+            *flat,
+            "-o",
+            str(tmp_path / "out.ply"),
+            *atlas,
+        ]
+    )
     error = capsys.readouterr().err
     assert status == 2 and f"cube.off: {field}: " in error, error
     assert not (tmp_path / "out.ply").exists()
@@ -294,18 +311,26 @@ def _strip_recipe(root: Path, key: str) -> None:
 def test_a_rerun_skips_every_frame_and_force_renders_them(tmp_path: Path) -> None:
     scene = load_scene(TINY, Atlas(ATLAS_ROOT))
     cache = StageCache(tmp_path / "cache")
-    cold = render_sequence(scene, (0, 3), tmp_path / "out", "none", atlas=Atlas(ATLAS_ROOT), backend=FAKE, cache=cache)
+    cold = render_sequence(scene, RenderRequest((0, 3), tmp_path / "out", "none", backend=FAKE), Atlas(ATLAS_ROOT), cache)
     assert cold.rendered == (0, 1, 2, 3) and not cold.skipped
     warm_cache = StageCache(tmp_path / "cache")
-    warm = render_sequence(scene, (0, 3), tmp_path / "out", "none", atlas=Atlas(ATLAS_ROOT), backend=FAKE, cache=warm_cache)
+    warm = render_sequence(scene, RenderRequest((0, 3), tmp_path / "out", "none", backend=FAKE), Atlas(ATLAS_ROOT), warm_cache)
     assert warm.skipped == (0, 1, 2, 3) and not warm.rendered
     assert all(numbers["misses"] == 0 for numbers in warm.cache.values())  # nothing computed, only keys read
-    forced = render_sequence(scene, (0, 3), tmp_path / "out", "none", atlas=Atlas(ATLAS_ROOT), backend=FAKE,
-                             cache=StageCache(tmp_path / "cache"), force=True)
+    forced = render_sequence(
+        scene,
+        RenderRequest((0, 3), tmp_path / "out", "none", backend=FAKE, force=True),
+        Atlas(ATLAS_ROOT),
+        StageCache(tmp_path / "cache"),
+    )
     assert forced.rendered == (0, 1, 2, 3) and forced.cache["frame_geometry"]["misses"] == 0
     changed = load_scene(TINY, Atlas(ATLAS_ROOT))
-    more = render_sequence(changed, (0, 3), tmp_path / "out", "none", resolution=(20, 10), atlas=Atlas(ATLAS_ROOT),
-                           backend=FAKE, cache=StageCache(tmp_path / "cache"))
+    more = render_sequence(
+        changed,
+        RenderRequest((0, 3), tmp_path / "out", "none", resolution=(20, 10), backend=FAKE),
+        Atlas(ATLAS_ROOT),
+        StageCache(tmp_path / "cache"),
+    )
     assert more.rendered == (0, 1, 2, 3)  # another resolution is another render key
 
 
@@ -313,21 +338,31 @@ def test_a_frame_that_fails_is_reported_and_the_rest_rendered(tmp_path: Path, mo
     monkeypatch.setenv("CRACKLE_TEST_FAIL", "2")
     monkeypatch.setenv("CRACKLE_TEST_FAIL_DIR", str(tmp_path / "attempts"))
     scene = load_scene(TINY, Atlas(ATLAS_ROOT))
-    summary = render_sequence(scene, (0, 3), tmp_path / "out", "none", atlas=Atlas(ATLAS_ROOT),
-                              backend="fake_backend:FailingRenderer", keep_going=True)
+    summary = render_sequence(
+        scene,
+        RenderRequest((0, 3), tmp_path / "out", "none", backend="fake_backend:FailingRenderer", keep_going=True),
+        Atlas(ATLAS_ROOT),
+    )
     assert summary.rendered == (0, 1, 3) and [f for f, _ in summary.failed] == [2]
     assert "injected failure of frame 2" in summary.failed[0][1]
     assert not (tmp_path / "out" / "tiny_ice.0002.exr").exists()
     with pytest.raises(RuntimeError, match="injected"):
-        render_sequence(scene, (2, 2), tmp_path / "out", "none", atlas=Atlas(ATLAS_ROOT),
-                        backend="fake_backend:FailingRenderer")
+        render_sequence(
+            scene, RenderRequest((2, 2), tmp_path / "out", "none", backend="fake_backend:FailingRenderer"), Atlas(ATLAS_ROOT)
+        )
 
 
 def cli(*args: str, env: dict | None = None, **options) -> subprocess.CompletedProcess[str]:
-    environment = {**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT), "PYTHONPATH": f"{REPO}{os.pathsep}{TESTS}",
-                   **(env or {})}
-    return subprocess.run([sys.executable, "-m", "pipeline.cli", *args], capture_output=True, text=True, env=environment,
-                          check=False, timeout=900, **options)
+    environment = {**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT), "PYTHONPATH": f"{REPO}{os.pathsep}{TESTS}", **(env or {})}
+    return subprocess.run(
+        [sys.executable, "-m", "pipeline.cli", *args],
+        capture_output=True,
+        text=True,
+        env=environment,
+        check=False,
+        timeout=900,
+        **options,
+    )
 
 
 def frame_bytes(folder: Path) -> dict[str, bytes]:
@@ -347,8 +382,12 @@ def serial_frames(tmp_path_factory: pytest.TempPathFactory) -> dict[str, bytes]:
 def test_a_killed_render_resumes_to_the_same_bytes(tmp_path: Path, serial_frames: dict[str, bytes]) -> None:
     out, cache = tmp_path / "out", tmp_path / "cache"
     environment = {**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT), "PYTHONPATH": str(REPO)}
-    process = subprocess.Popen([sys.executable, "-m", "pipeline.cli", "render", str(TINY), "--out", str(out),
-                                "--cache", str(cache)], env=environment, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    process = subprocess.Popen(
+        [sys.executable, "-m", "pipeline.cli", "render", str(TINY), "--out", str(out), "--cache", str(cache)],
+        env=environment,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     deadline = time.time() + 600
     while time.time() < deadline and not (out / "tiny_ice.0001.exr").exists():
         time.sleep(0.05)
@@ -367,10 +406,23 @@ def test_a_killed_render_resumes_to_the_same_bytes(tmp_path: Path, serial_frames
 @pytest.mark.slow
 def test_two_renders_side_by_side_share_one_cache_and_one_folder(tmp_path: Path, serial_frames: dict[str, bytes]) -> None:
     environment = {**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT), "PYTHONPATH": str(REPO)}
-    command = [sys.executable, "-m", "pipeline.cli", "render", str(TINY), "--out", str(tmp_path / "out"),
-               "--cache", str(tmp_path / "cache")]
-    chunks = [subprocess.Popen(command + ["--frames", frames], env=environment, stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE, text=True) for frames in ("0-3", "1-3")]
+    command = [
+        sys.executable,
+        "-m",
+        "pipeline.cli",
+        "render",
+        str(TINY),
+        "--out",
+        str(tmp_path / "out"),
+        "--cache",
+        str(tmp_path / "cache"),
+    ]
+    chunks = [
+        subprocess.Popen(
+            command + ["--frames", frames], env=environment, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
+        for frames in ("0-3", "1-3")
+    ]
     for process in chunks:
         _, error = process.communicate(timeout=900)
         assert process.returncode == 0, error
@@ -381,16 +433,19 @@ def test_two_renders_side_by_side_share_one_cache_and_one_folder(tmp_path: Path,
 # --- the farm -------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("first,last,count,expected", [(0, 9, 3, [(0, 3), (4, 7), (8, 9)]), (5, 5, 4, [(5, 5)]),
-                                                       (0, 3, 8, [(0, 0), (1, 1), (2, 2), (3, 3)])])
+@pytest.mark.parametrize(
+    "first,last,count,expected",
+    [(0, 9, 3, [(0, 3), (4, 7), (8, 9)]), (5, 5, 4, [(5, 5)]), (0, 3, 8, [(0, 0), (1, 1), (2, 2), (3, 3)])],
+)
 def test_chunks_are_runs_of_consecutive_frames(first: int, last: int, count: int, expected: list) -> None:
     assert chunks_of(first, last, count) == expected
 
 
 @pytest.mark.slow
 def test_two_workers_render_the_serial_bytes(tmp_path: Path, serial_frames: dict[str, bytes]) -> None:
-    result = cli("render", str(TINY), "--out", str(tmp_path / "out"), "--cache", str(tmp_path / "cache"), "--workers", "2",
-                 "--json")
+    result = cli(
+        "render", str(TINY), "--out", str(tmp_path / "out"), "--cache", str(tmp_path / "cache"), "--workers", "2", "--json"
+    )
     assert result.returncode == 0, result.stderr
     report = json.loads(result.stdout.strip().splitlines()[-1])
     assert report["frames"] == {"rendered": 4, "skipped": 0, "failed": 0}
@@ -400,14 +455,20 @@ def test_two_workers_render_the_serial_bytes(tmp_path: Path, serial_frames: dict
 
 @pytest.mark.slow
 @pytest.mark.parametrize("fail_times,failed", [(1, []), (1000, [2])])
-def test_a_failing_frame_is_retried_on_the_farm_then_reported(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
-                                                              fail_times: int, failed: list[int]) -> None:
+def test_a_failing_frame_is_retried_on_the_farm_then_reported(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fail_times: int, failed: list[int]
+) -> None:
     monkeypatch.setenv("CRACKLE_TEST_FAIL", "2")
     monkeypatch.setenv("CRACKLE_TEST_FAIL_TIMES", str(fail_times))
     monkeypatch.setenv("CRACKLE_TEST_FAIL_DIR", str(tmp_path / "attempts"))
     monkeypatch.setenv("PYTHONPATH", f"{REPO}{os.pathsep}{TESTS}")
-    summary = render_on_cluster(TINY, (0, 3), tmp_path / "out", "none", None, None, None, tmp_path / "cache", ATLAS_ROOT,
-                                workers=2, backend="fake_backend:FailingRenderer")
+    summary = render_on_cluster(
+        TINY,
+        RenderRequest((0, 3), tmp_path / "out", "none", backend="fake_backend:FailingRenderer"),
+        tmp_path / "cache",
+        ATLAS_ROOT,
+        Farm(workers=2),
+    )
     attempts = (tmp_path / "attempts" / "frame-2").read_text().split()
     assert [f for f, _ in summary.failed] == failed
     assert len(attempts) == (2 if fail_times == 1 else 3)  # the first try, then one or two retries
@@ -460,8 +521,13 @@ def test_an_unreachable_scheduler_is_a_clear_error(tmp_path: Path) -> None:
     from pipeline.stages.farm import FarmError
 
     with pytest.raises(FarmError, match="cannot use the scheduler at tcp://127.0.0.1:9"):
-        render_on_cluster(TINY, (0, 1), tmp_path / "out", "none", None, None, None, None, ATLAS_ROOT,
-                          scheduler="tcp://127.0.0.1:9", backend=FAKE, connect_timeout="2s")
+        render_on_cluster(
+            TINY,
+            RenderRequest((0, 1), tmp_path / "out", "none", backend=FAKE),
+            None,
+            ATLAS_ROOT,
+            Farm(scheduler="tcp://127.0.0.1:9", connect_timeout="2s"),
+        )
 
 
 def test_a_cluster_without_workers_is_a_clear_error(tmp_path: Path) -> None:
@@ -471,8 +537,13 @@ def test_a_cluster_without_workers_is_a_clear_error(tmp_path: Path) -> None:
 
     with LocalCluster(n_workers=0, processes=False, dashboard_address=None) as cluster:
         with pytest.raises(FarmError, match="has no workers: start some with `dask worker"):
-            render_on_cluster(TINY, (0, 1), tmp_path / "out", "none", None, None, None, None, ATLAS_ROOT,
-                              scheduler=cluster.scheduler_address, backend=FAKE)
+            render_on_cluster(
+                TINY,
+                RenderRequest((0, 1), tmp_path / "out", "none", backend=FAKE),
+                None,
+                ATLAS_ROOT,
+                Farm(scheduler=cluster.scheduler_address),
+            )
 
 
 def test_cache_entries_are_readable_by_the_farm(tmp_path: Path) -> None:

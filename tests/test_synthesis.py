@@ -25,7 +25,10 @@ from pipeline.crack.synthesis import (
 from pipeline.errors import SynthesisError
 
 RECIPE = {
-    "name": "t", "material": "glass", "seed": 5, "generator": "radial_star",
+    "name": "t",
+    "material": "glass",
+    "seed": 5,
+    "generator": "radial_star",
     "parameters": {"radial_count": 6, "ring_count": 2},
     "steps": [{"op": "perturb", "subdivisions": 1}, {"op": "smooth", "iterations": 1}],
 }
@@ -131,11 +134,13 @@ def test_smooth_keeps_sharp_corners_and_branch_points() -> None:
     smoothed = smooth(layout, iterations=2, sharp_angle=60.0)
     kept = smoothed.positions[: len(np.unique(smoothed.edges))]
     assert np.min(np.linalg.norm(smoothed.positions - [3, 0.1], axis=1)) < 1e-12  # sharp corner kept
-    assert np.min(np.linalg.norm(smoothed.positions - [1, 0.1], axis=1)) > 1e-3   # gentle corner rounded
+    assert np.min(np.linalg.norm(smoothed.positions - [1, 0.1], axis=1)) > 1e-3  # gentle corner rounded
     assert len(smoothed.positions) > len(points) and kept is not None
     pattern = CrackPattern.from_layout(smoothed)
     # Smoothing reduces the largest turn at the gentle corners.
-    assert max(abs(a.angle) for a in pattern.arcs[:6]) < max(abs(a.angle) for a in CrackPattern.from_layout(layout).arcs[:3]) + 1e-9
+    assert (
+        max(abs(a.angle) for a in pattern.arcs[:6]) < max(abs(a.angle) for a in CrackPattern.from_layout(layout).arcs[:3]) + 1e-9
+    )
     assert smooth(layout, iterations=0) is layout
 
 
@@ -158,9 +163,14 @@ def test_assign_profiles_tapers_away_from_the_root() -> None:
 
 def test_a_seven_thousand_node_pattern_synthesizes() -> None:
     # Size check only; the time is measured by tests/bench/bench_synthesis.py, never asserted.
-    recipe = {"name": "pane", "material": "glass", "seed": 1, "generator": "radial_star",
-              "parameters": {"radial_count": 16, "ring_count": 5, "ring_spacing": 0.17, "segment_length": 0.08, "jaggedness": 0.2},
-              "steps": [{"op": "perturb", "segment_length": 0.06, "jaggedness": 0.1}, {"op": "smooth", "iterations": 4}]}
+    recipe = {
+        "name": "pane",
+        "material": "glass",
+        "seed": 1,
+        "generator": "radial_star",
+        "parameters": {"radial_count": 16, "ring_count": 5, "ring_spacing": 0.17, "segment_length": 0.08, "jaggedness": 0.2},
+        "steps": [{"op": "perturb", "segment_length": 0.06, "jaggedness": 0.1}, {"op": "smooth", "iterations": 4}],
+    }
     template = synthesize(recipe)
     assert 6000 < template.pattern.node_count < 8000
 

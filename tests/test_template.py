@@ -19,9 +19,9 @@ def test_arc_profiles_follow_the_ways(y_pattern: CrackPattern) -> None:
     wide = V_PROFILE.scaled(2.0)
     node1 = NodeProfiles(((3, 2), (2, 0), (0, 3)), (V_PROFILE, wide, V_PROFILE.scaled(0.5)))
     template = CrackTemplate("y", "stone", y_pattern, (template.profiles[0], node1) + template.profiles[2:])
-    start, end = template.arc_profiles(0)          # arc 0 -> 1 arrives at node 1 by the way (0, 3)
+    start, end = template.arc_profiles(0)  # arc 0 -> 1 arrives at node 1 by the way (0, 3)
     assert start == V_PROFILE and end == V_PROFILE.scaled(0.5)
-    start, end = template.arc_profiles(1)          # arc 1 -> 2 leaves node 1 by the way (3, 2)
+    start, end = template.arc_profiles(1)  # arc 1 -> 2 leaves node 1 by the way (3, 2)
     assert start == V_PROFILE
     assert template.key == "stone/y"
     assert template.max_radius() == pytest.approx(wide.radius)

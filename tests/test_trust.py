@@ -20,14 +20,16 @@ from conftest import ATLAS_ROOT, REPO
 
 from pipeline.render.exr import read_exr, write_exr
 from pipeline.stages.cache import MARKER, CacheError, StageCache, parse_size
+from pipeline.stages.request import RenderRequest
 
 TINY = REPO / "tests" / "data" / "scenes" / "tiny_ice.toml"
 CUBE = REPO / "tests" / "data" / "cube.off"
 BUNNY = REPO / "tests" / "data" / "bunny00.off"
 
 
-def crackle(*args: str, timeout: float = 300, limit_bytes: int | None = None,
-            env: dict | None = None) -> subprocess.CompletedProcess[str]:
+def crackle(
+    *args: str, timeout: float = 300, limit_bytes: int | None = None, env: dict | None = None
+) -> subprocess.CompletedProcess[str]:
     """The command line in a subprocess (``limit_bytes``: no file it writes may grow beyond that,
     as on a full disk: writes fail with EFBIG)."""
 
@@ -35,9 +37,15 @@ def crackle(*args: str, timeout: float = 300, limit_bytes: int | None = None,
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, limit_bytes))
 
-    return subprocess.run([sys.executable, "-m", "pipeline.cli", *args], capture_output=True, text=True, check=False,
-                          env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT), **(env or {})}, timeout=timeout,
-                          preexec_fn=limited if limit_bytes else None)
+    return subprocess.run(
+        [sys.executable, "-m", "pipeline.cli", *args],
+        capture_output=True,
+        text=True,
+        check=False,
+        env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT), **(env or {})},
+        timeout=timeout,
+        preexec_fn=limited if limit_bytes else None,
+    )
 
 
 def tree(folder: Path) -> dict[str, bytes]:
@@ -73,7 +81,9 @@ def test_clear_and_prune_remove_only_crackles_entries_and_say_what(tmp_path: Pat
     result = crackle("cache", "prune", "--max-size", "2500", "--cache", str(root))
     assert result.returncode == 0 and "removed 2 entries" in result.stdout, result.stdout + result.stderr
     result = crackle("cache", "clear", "--cache", str(root))
-    assert result.returncode == 0 and "removed 2 entries (2.1 KiB)" in result.stdout, result.stdout  # 1000 bytes and a header each
+    assert result.returncode == 0 and "removed 2 entries (2.1 KiB)" in result.stdout, (
+        result.stdout
+    )  # 1000 bytes and a header each
     assert sorted(p.name for p in root.iterdir()) == [MARKER, "notes.txt"]
 
 
@@ -144,8 +154,9 @@ def blessed(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     return scene, scene.parent / "references" / "tiny_ice"
 
 
-def test_a_bless_that_fails_leaves_the_old_set_byte_for_byte(blessed: tuple[Path, Path], tmp_path: Path,
-                                                             monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_bless_that_fails_leaves_the_old_set_byte_for_byte(
+    blessed: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     from pipeline.check import reference
     from pipeline.check.reference import ReferenceSettings, bless
     from pipeline.crack.atlas import Atlas
@@ -159,8 +170,8 @@ def test_a_bless_that_fails_leaves_the_old_set_byte_for_byte(blessed: tuple[Path
     before = tree(copy)
     real = reference.render_sequence
 
-    def dies_after_one_frame(scene, frames, out, *args, **kwargs):
-        real(scene, (frames[0], frames[0]), out, *args, **kwargs)
+    def dies_after_one_frame(scene, request, *args, **kwargs):
+        real(scene, request.chunk(request.frames[0], request.frames[0]), *args, **kwargs)
         raise KeyboardInterrupt  # killed half-way, after a frame was written
 
     monkeypatch.setattr(reference, "render_sequence", dies_after_one_frame)
@@ -180,8 +191,10 @@ def test_check_refuses_a_set_whose_frames_disagree_with_its_provenance(blessed: 
     shutil.copytree(folder, mixed)
     # A frame of other settings put into the set by hand (another size's render: another key and bytes).
     other = tmp_path / "other"
-    assert crackle("render", str(scene), "--frames", "3-3", "--resolution", "24x16", "--spp", "4", "--out",
-                   str(other)).returncode == 0
+    assert (
+        crackle("render", str(scene), "--frames", "3-3", "--resolution", "24x16", "--spp", "4", "--out", str(other)).returncode
+        == 0
+    )
     shutil.copy(other / "tiny_ice.0003.exr", mixed / "tiny_ice.0003.exr")
     result = crackle("reference", "check", str(scene), "--reference", str(mixed))
     assert result.returncode == 2 and "tiny_ice.0003.exr: frame 3 is not the frame provenance.json records" in result.stderr
@@ -191,8 +204,7 @@ def test_check_refuses_a_set_whose_frames_disagree_with_its_provenance(blessed: 
     assert result.returncode == 2 and "frame 7 is not one of the set's frames 2-3" in result.stderr
 
 
-def test_the_printed_bless_command_and_a_plain_bless_keep_the_sets_settings(blessed: tuple[Path, Path],
-                                                                            tmp_path: Path) -> None:
+def test_the_printed_bless_command_and_a_plain_bless_keep_the_sets_settings(blessed: tuple[Path, Path], tmp_path: Path) -> None:
     scene, folder = blessed
     changed = tmp_path / "changed"
     changed.mkdir()
@@ -313,8 +325,7 @@ def test_a_rerun_renders_a_damaged_frame_again(tmp_path: Path, damage: str) -> N
 
 
 @pytest.mark.parametrize("workers", [[], ["--workers", "2"]])
-def test_a_full_disk_stops_the_render_names_the_file_and_says_what_was_written(tmp_path: Path,
-                                                                              workers: list[str]) -> None:
+def test_a_full_disk_stops_the_render_names_the_file_and_says_what_was_written(tmp_path: Path, workers: list[str]) -> None:
     size_of = tmp_path / "one"
     options = ["render", str(TINY), "--resolution", "40x24", "--spp", "1", "--no-cache"]
     assert crackle(*options, "--frames", "0-0", "--out", str(size_of)).returncode == 0
@@ -378,9 +389,14 @@ def test_a_frame_rate_in_a_header_that_is_no_rate_is_a_clear_error(tmp_path: Pat
     assert not (tmp_path / "shot.gif").exists()
 
 
-@pytest.mark.parametrize("option,message", [(["--exposure", "2000"], "--exposure 2000: give a number of stops"),
-                                            (["--columns", "5000000", "--sheet"], "--columns 5000000: give 1 to 256"),
-                                            (["--fps", "1e-7"], "--fps")])
+@pytest.mark.parametrize(
+    "option,message",
+    [
+        (["--exposure", "2000"], "--exposure 2000: give a number of stops"),
+        (["--columns", "5000000", "--sheet"], "--columns 5000000: give 1 to 256"),
+        (["--fps", "1e-7"], "--fps"),
+    ],
+)
 def test_preview_numbers_beyond_what_it_can_honour(tmp_path: Path, option: list[str], message: str) -> None:
     frame_file(tmp_path / "shot.0001.exr", np.full((8, 8, 3), 0.3))
     out = "sheet.png" if "--sheet" in option else "shot.gif"
@@ -404,8 +420,9 @@ def linked(tmp_path: Path, target: str, name: str) -> Path:
     return link
 
 
-@pytest.mark.parametrize("what", ["scene_fifo", "scene_zero", "template_fifo", "recipes_urandom", "mesh_zero",
-                                  "diff_fifo", "carve_mesh_fifo"])
+@pytest.mark.parametrize(
+    "what", ["scene_fifo", "scene_zero", "template_fifo", "recipes_urandom", "mesh_zero", "diff_fifo", "carve_mesh_fifo"]
+)
 def test_devices_and_pipes_are_refused_not_read(tmp_path: Path, fifo: Path, what: str) -> None:
     if what == "scene_fifo":
         args = ["validate", str(fifo)]
@@ -416,12 +433,21 @@ def test_devices_and_pipes_are_refused_not_read(tmp_path: Path, fifo: Path, what
         scene.write_text(scene.read_text().replace('template = "ice/impact"', f'template_file = "{fifo}"'))
         args = ["validate", str(scene)]
     elif what == "recipes_urandom":
-        args = ["atlas", "--atlas", str(tmp_path / "atlas"), "build", "--recipes",
-                str(linked(tmp_path, "/dev/urandom", "recipes.toml"))]
+        args = [
+            "atlas",
+            "--atlas",
+            str(tmp_path / "atlas"),
+            "build",
+            "--recipes",
+            str(linked(tmp_path, "/dev/urandom", "recipes.toml")),
+        ]
     elif what == "mesh_zero":
         scene = tmp_path / "scene.toml"
-        scene.write_text(TINY.read_text().replace('primitive = "pane"\nsize = [4.0, 4.0, 0.3]',
-                                                  f'mesh = "{linked(tmp_path, "/dev/zero", "zero.off")}"'))
+        scene.write_text(
+            TINY.read_text().replace(
+                'primitive = "pane"\nsize = [4.0, 4.0, 0.3]', f'mesh = "{linked(tmp_path, "/dev/zero", "zero.off")}"'
+            )
+        )
         args = ["validate", str(scene)]
     elif what == "diff_fifo":
         pipe = tmp_path / "frame.exr"
@@ -431,8 +457,18 @@ def test_devices_and_pipes_are_refused_not_read(tmp_path: Path, fifo: Path, what
     else:
         pipe = tmp_path / "mesh.off"
         os.mkfifo(pipe)
-        args = ["carve", str(pipe), "--template", "stone/branching", "--at", "0,0,1", "--toward", "1,0,0",
-                "-o", str(tmp_path / "out.ply")]
+        args = [
+            "carve",
+            str(pipe),
+            "--template",
+            "stone/branching",
+            "--at",
+            "0,0,1",
+            "--toward",
+            "1,0,0",
+            "-o",
+            str(tmp_path / "out.ply"),
+        ]
     result = crackle(*args, timeout=60)
     assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr
     assert "not a regular file" in result.stderr, result.stderr
@@ -459,29 +495,49 @@ def png_header(width: int, height: int) -> bytes:
 def test_a_texture_whose_header_claims_too_much_is_refused(tmp_path: Path) -> None:
     (tmp_path / "huge.png").write_bytes(png_header(40000, 40000))
     scene = tiny_scene(tmp_path)
-    scene.write_text(scene.read_text().replace('material = { type = "stone", color = [0.03, 0.05, 0.08] }',
-                                               'material = { type = "stone", texture = "huge.png" }'))
+    scene.write_text(
+        scene.read_text().replace(
+            'material = { type = "stone", color = [0.03, 0.05, 0.08] }', 'material = { type = "stone", texture = "huge.png" }'
+        )
+    )
     result = crackle("validate", str(scene))
     assert result.returncode == 2 and "claims 40,000 x 40,000 pixels" in result.stderr, result.stderr
     assert "objects[0].material.texture.file" in result.stderr
 
 
-@pytest.mark.parametrize("name,content,message", [
-    ("claims.off", b"OFF\n2000000000 10 0\n0 0 0\n", "claims 2,000,000,000 vertices"),
-    ("claims.ply", b"ply\nformat binary_little_endian 1.0\nelement vertex 2000000000\nproperty float x\nproperty float y\n"
-                   b"property float z\nend_header\n" + bytes(64), "claims 2,000,000,000 of element 'vertex'"),
-    ("sparse.ply", None, "12.0 GiB, more than crackle reads"),
-])
-def test_mesh_headers_that_claim_more_than_the_file_holds(tmp_path: Path, name: str, content: bytes | None,
-                                                         message: str) -> None:
+@pytest.mark.parametrize(
+    "name,content,message",
+    [
+        ("claims.off", b"OFF\n2000000000 10 0\n0 0 0\n", "claims 2,000,000,000 vertices"),
+        (
+            "claims.ply",
+            b"ply\nformat binary_little_endian 1.0\nelement vertex 2000000000\nproperty float x\nproperty float y\n"
+            b"property float z\nend_header\n" + bytes(64),
+            "claims 2,000,000,000 of element 'vertex'",
+        ),
+        ("sparse.ply", None, "12.0 GiB, more than crackle reads"),
+    ],
+)
+def test_mesh_headers_that_claim_more_than_the_file_holds(tmp_path: Path, name: str, content: bytes | None, message: str) -> None:
     path = tmp_path / name
     if content is None:
         with path.open("wb") as stream:
             stream.truncate(12 * 2**30)  # sparse: no disk used
     else:
         path.write_bytes(content)
-    result = crackle("carve", str(path), "--template", "stone/branching", "--at", "0,0,1", "--toward", "1,0,0",
-                     "-o", str(tmp_path / "out.ply"), timeout=60)
+    result = crackle(
+        "carve",
+        str(path),
+        "--template",
+        "stone/branching",
+        "--at",
+        "0,0,1",
+        "--toward",
+        "1,0,0",
+        "-o",
+        str(tmp_path / "out.ply"),
+        timeout=60,
+    )
     assert result.returncode == 2 and message in result.stderr and "Traceback" not in result.stderr, result.stderr
 
 
@@ -504,18 +560,21 @@ def test_a_film_larger_than_memory_is_refused_before_rendering() -> None:
 # --- 5. numbers at the edges -------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("old,new,field", [
-    ("translate = [0.0, 0.0, -0.15]", "translate = [1e308, 0.0, -0.15]", "objects[1].translate"),
-    ("translate = [0.0, 0.0, -0.15]", "translate = [5e-324, 0.0, -0.15]", None),
-    ("fov = 45.0", "fov = 5e-324", "camera.fov"),
-    ("scale = 1.4", "scale = 5e-324", "scale"),
-    ("scale = 1.4", "scale = 1e308", "scale"),
-    ("growth_time = 0.3", "growth_time = 0.3\ndepth = 5e-324", "depth"),
-    ("growth_time = 0.3", "growth_time = 0.3\nwidth = 1e308", "width"),
-    ("growth_time = 0.3", "growth_time = 0.3\ndepth = 600.0", "depth"),
-    ("scale = 1.4", "scale = 1e-8", "scale"),
-    ("direction = [0.3, 0.5, -1.0]", "direction = [1e-200, 1e-200, 1e-200]", "lights[0].direction"),
-])
+@pytest.mark.parametrize(
+    "old,new,field",
+    [
+        ("translate = [0.0, 0.0, -0.15]", "translate = [1e308, 0.0, -0.15]", "objects[1].translate"),
+        ("translate = [0.0, 0.0, -0.15]", "translate = [5e-324, 0.0, -0.15]", None),
+        ("fov = 45.0", "fov = 5e-324", "camera.fov"),
+        ("scale = 1.4", "scale = 5e-324", "scale"),
+        ("scale = 1.4", "scale = 1e308", "scale"),
+        ("growth_time = 0.3", "growth_time = 0.3\ndepth = 5e-324", "depth"),
+        ("growth_time = 0.3", "growth_time = 0.3\nwidth = 1e308", "width"),
+        ("growth_time = 0.3", "growth_time = 0.3\ndepth = 600.0", "depth"),
+        ("scale = 1.4", "scale = 1e-8", "scale"),
+        ("direction = [0.3, 0.5, -1.0]", "direction = [1e-200, 1e-200, 1e-200]", "lights[0].direction"),
+    ],
+)
 def test_numbers_at_the_edges_of_a_scene(tmp_path: Path, old: str, new: str, field: str | None) -> None:
     scene = tiny_scene(tmp_path)
     scene.write_text(scene.read_text().replace(old, new))
@@ -527,11 +586,14 @@ def test_numbers_at_the_edges_of_a_scene(tmp_path: Path, old: str, new: str, fie
         assert result.returncode == 2 and field in result.stderr, result.stderr
 
 
-@pytest.mark.parametrize("extra,message", [
-    (["--at", "1e308,0,1"], "magnitude at most 1e+09"),
-    (["--scale", "5e-324"], "expected a number from 1e-09"),
-    (["--scale", "1e-8"], "the crack is too small to carve"),
-])
+@pytest.mark.parametrize(
+    "extra,message",
+    [
+        (["--at", "1e308,0,1"], "magnitude at most 1e+09"),
+        (["--scale", "5e-324"], "expected a number from 1e-09"),
+        (["--scale", "1e-8"], "the crack is too small to carve"),
+    ],
+)
 def test_numbers_at_the_edges_of_a_carve(tmp_path: Path, extra: list[str], message: str) -> None:
     args = ["carve", str(CUBE), "--template", "stone/branching", "--toward", "1,0,0", "-o", str(tmp_path / "out.ply")]
     if "--at" not in extra:
@@ -553,7 +615,7 @@ def test_a_scene_crack_that_removes_much_of_its_object_is_told(tmp_path: Path, m
     assert list(shares) == [1] and 0 < shares[1] < 0.05  # the ice pane's cracks, not the ground
     assert graph.removed_shares(graph.objects_at(0))[1] == pytest.approx(0.0, abs=1e-12)  # not started yet
     monkeypatch.setattr(sequence, "REMOVED_NOTICE_FRACTION", shares[1] / 2)  # as a crack of half the object would
-    summary = sequence.render_sequence(scene, (2, 3), tmp_path, "none", backend="fake_backend:FakeRenderer")
+    summary = sequence.render_sequence(scene, RenderRequest((2, 3), tmp_path, "none", backend="fake_backend:FakeRenderer"))
     assert len(summary.notices) == 1 and "objects[1] (ice): at frame 3 its cracks remove" in summary.notices[0]
 
 
@@ -581,13 +643,16 @@ def test_an_obj_with_a_latin1_comment_loads(tmp_path: Path) -> None:
     assert len(load_mesh(tmp_path / "box.obj").mesh.faces) == 12
 
 
-@pytest.mark.parametrize("layout,message", [
-    ("overlapping", "cross each other"),
-    ("nested", "lies inside another shell wound the same way"),
-    ("inside_out", "is wound inside out, and lies inside no shell"),
-    ("hollow", None),
-    ("apart", None),
-])
+@pytest.mark.parametrize(
+    "layout,message",
+    [
+        ("overlapping", "cross each other"),
+        ("nested", "lies inside another shell wound the same way"),
+        ("inside_out", "is wound inside out, and lies inside no shell"),
+        ("hollow", None),
+        ("apart", None),
+    ],
+)
 def test_a_mesh_of_several_shells_must_be_one_solid(tmp_path: Path, layout: str, message: str | None) -> None:
     import trimesh
 
@@ -595,11 +660,13 @@ def test_a_mesh_of_several_shells_must_be_one_solid(tmp_path: Path, layout: str,
     from pipeline.geometry.mesh_files import load_mesh
 
     outer = trimesh.creation.box()
-    other = {"overlapping": trimesh.creation.box().apply_translation([0.5, 0.3, 0.2]),
-             "nested": trimesh.creation.box(extents=[0.5] * 3),
-             "hollow": trimesh.creation.box(extents=[0.5] * 3),
-             "apart": trimesh.creation.box().apply_translation([3.0, 0.0, 0.0]),
-             "inside_out": trimesh.creation.box(extents=[0.5] * 3).apply_translation([3.0, 0.0, 0.0])}[layout]
+    other = {
+        "overlapping": trimesh.creation.box().apply_translation([0.5, 0.3, 0.2]),
+        "nested": trimesh.creation.box(extents=[0.5] * 3),
+        "hollow": trimesh.creation.box(extents=[0.5] * 3),
+        "apart": trimesh.creation.box().apply_translation([3.0, 0.0, 0.0]),
+        "inside_out": trimesh.creation.box(extents=[0.5] * 3).apply_translation([3.0, 0.0, 0.0]),
+    }[layout]
     if layout in ("hollow", "inside_out"):
         other.invert()  # a cavity: wound inward
     trimesh.util.concatenate([outer, other]).export(tmp_path / "shells.off")

@@ -8,16 +8,29 @@ import manifold3d
 import numpy as np
 import pytest
 from conftest import V_PROFILE
-from test_skeleton import grid, sphere
+from helpers.meshes import grid, sphere
+from helpers.templates import sharp_turn, uniform_template
 
+import pipeline.geometry.carving_volume as carving_volume_module
 from pipeline.crack.pattern import Arc, CrackPattern
 from pipeline.crack.profile import ProfileCurve
 from pipeline.crack.template import CrackTemplate, NodeProfiles
+from pipeline.geometry.carving_volume import (
+    DEGENERATE_SHARE,
+    TURN_CHECK,
+    CarvingVolume,
+    SweepCache,
+    _End,
+    _trim_distance,
+    _unclosed_parts,
+    carving_volume,
+    contracted,
+    folding_chains,
+    hull_tube,
+    joined_volume,
+    split_where_it_returns,
+)
 from pipeline.geometry.skeleton import anchor_at, map_pattern
-from pipeline.geometry.carving_volume import (DEGENERATE_SHARE, TURN_CHECK, CarvingVolume, SweepCache, _End, _trim_distance,
-                                              _unclosed_parts, carving_volume, contracted, folding_chains, hull_tube,
-                                              joined_volume, split_where_it_returns)
-import pipeline.geometry.carving_volume as carving_volume_module
 from pipeline.geometry.solid_check import crossing_pairs, winding_numbers
 from pipeline.geometry.surface import signed_volume
 from pipeline.geometry.volume import (
@@ -26,11 +39,11 @@ from pipeline.geometry.volume import (
     Chain,
     build_chains,
     chain_tube,
+    convex_pieces,
     ends_on_own_side,
     folded_segments,
     releveled,
     resample_chain,
-    convex_pieces,
     segment_rolls,
     split_at_rolls,
     tube_mesh,
@@ -39,10 +52,6 @@ from pipeline.geometry.volume import (
 
 def solid(vertices: np.ndarray, faces: np.ndarray) -> manifold3d.Manifold:
     return manifold3d.Manifold(manifold3d.Mesh64(np.array(vertices, order="C"), np.array(faces, dtype=np.uint64, order="C")))
-
-
-def uniform_template(pattern: CrackPattern, profile: ProfileCurve, material: str = "stone") -> CrackTemplate:
-    return CrackTemplate("t", material, pattern, tuple(NodeProfiles.uniform(pattern.ways(n), profile) for n in range(pattern.node_count)))
 
 
 @pytest.mark.parametrize("key", ["glass/star", "ice/impact", "stone/eggshell", "wood/grain", "clay/network", "metal/branching"])
@@ -68,12 +77,16 @@ def test_chains_break_at_n_ary_nodes_and_sharp_turns(y_pattern: CrackPattern, sq
     mesh = grid()
     anchor = anchor_at(mesh, [0.0, 0.0, 0.0])
     # A Y: three chains meet at its n-ary node (joined there by a junction solid).
-    chains = build_chains(map_pattern(mesh, y_pattern, anchor, np.array([1.0, 0, 0]), 1.0), uniform_template(y_pattern, V_PROFILE), 1.0)
+    chains = build_chains(
+        map_pattern(mesh, y_pattern, anchor, np.array([1.0, 0, 0]), 1.0), uniform_template(y_pattern, V_PROFILE), 1.0
+    )
     assert len(chains) == 3
     assert sum(1 in (c.start, c.end) for c in chains) == 3
     # Gentle turns at binary nodes: one chain.
     straight = CrackPattern(4, (Arc(0, 1, 0.5, 0.0), Arc(1, 2, 0.5, 0.2), Arc(2, 3, 0.5, -0.2)))
-    chains = build_chains(map_pattern(mesh, straight, anchor, np.array([1.0, 0, 0]), 1.0), uniform_template(straight, V_PROFILE), 1.0)
+    chains = build_chains(
+        map_pattern(mesh, straight, anchor, np.array([1.0, 0, 0]), 1.0), uniform_template(straight, V_PROFILE), 1.0
+    )
     assert len(chains) == 1 and not chains[0].loop
     # A right-angle turn at a binary node: two chains, joined like an n-ary node.
     corner = CrackPattern(3, (Arc(0, 1, 0.5, 0.0), Arc(1, 2, 0.5, np.pi / 2)))
@@ -106,22 +119,13 @@ def test_open_profiles_get_a_lid_above_the_surface(y_pattern: CrackPattern) -> N
 def test_a_crack_that_shrinks_to_a_point_ends_in_an_apex() -> None:
     pattern = CrackPattern(2, (Arc(0, 1, 1.0, 0.0),))
     point = ProfileCurve.point()
-    template = CrackTemplate("t", "stone", pattern, (NodeProfiles.uniform(pattern.ways(0), V_PROFILE),
-                                                     NodeProfiles.uniform(pattern.ways(1), point)))
+    template = CrackTemplate(
+        "t", "stone", pattern, (NodeProfiles.uniform(pattern.ways(0), V_PROFILE), NodeProfiles.uniform(pattern.ways(1), point))
+    )
     mesh = grid()
     volume = carving_volume(map_pattern(mesh, pattern, anchor_at(mesh, [0, 0, 0]), np.array([1.0, 0, 0]), 1.0), template, 1.0)
     tube = solid(*volume.tubes[0])
     assert tube.status() == manifold3d.Error.NoError and tube.volume() > 0
-
-
-def sharp_turn() -> tuple:
-    """A hairpin with a big profile on a small sphere: the paper's Fig. 7 case."""
-    pattern = CrackPattern(3, (Arc(0, 1, 0.6, 0.0), Arc(1, 2, 0.6, np.radians(150))))
-    wide = V_PROFILE.scaled(8.0)
-    template = uniform_template(pattern, wide)
-    mesh = sphere(4)
-    skeleton = map_pattern(mesh, pattern, anchor_at(mesh, [0, 0, 1.0], tolerance=0.01), np.array([1.0, 0, 0]), 1.0)
-    return skeleton, template
 
 
 def test_resampling_removes_the_self_intersection_of_a_sharp_turn() -> None:
@@ -136,7 +140,7 @@ def test_resampling_removes_the_self_intersection_of_a_sharp_turn() -> None:
         gaps = np.linalg.norm(np.diff(chain.points, axis=0), axis=1)
         reach = chain.radii[:-1] + chain.radii[1:]
         assert np.all(gaps[1:-1] >= reach[1:-1] - 1e-12)  # merged where sections could meet
-        assert np.all(gaps <= 2 * reach + 1e-12)           # split where too long
+        assert np.all(gaps <= 2 * reach + 1e-12)  # split where too long
     for vertices, faces in resampled.tubes:
         assert solid(vertices, faces).status() == manifold3d.Error.NoError
 
@@ -145,12 +149,13 @@ def test_resampling_splits_long_segments_and_keeps_the_ends() -> None:
     pattern = CrackPattern(2, (Arc(0, 1, 2.0, 0.0),))
     template = uniform_template(pattern, V_PROFILE)
     mesh = grid(n=2)
-    chain = build_chains(map_pattern(mesh, pattern, anchor_at(mesh, [-1.0, 0.1, 0]), np.array([1.0, 0, 0]), 1.0), template, 1.0)[0]
+    chain = build_chains(map_pattern(mesh, pattern, anchor_at(mesh, [-1.0, 0.1, 0]), np.array([1.0, 0, 0]), 1.0), template, 1.0)[
+        0
+    ]
     resampled = resample_chain(chain)
     assert len(resampled.points) > len(chain.points)
     np.testing.assert_allclose(resampled.points[0], chain.points[0])
     np.testing.assert_allclose(resampled.points[-1], chain.points[-1])
-
 
 
 def test_the_sweep_cache_reuses_unchanged_chains_and_forgets_old_ones(shipped_templates: dict) -> None:
@@ -171,14 +176,29 @@ def test_the_sweep_cache_reuses_unchanged_chains_and_forgets_old_ones(shipped_te
     assert len(cache) == 0
 
 
-def straight_chain(start: int, end: int, heading: np.ndarray, length: float, normal: np.ndarray, width: float = 2e-3,
-                   depth: float = 0.3, rings: int = 11, origin: np.ndarray | None = None) -> Chain:
+def straight_chain(
+    start: int,
+    end: int,
+    heading: np.ndarray,
+    length: float,
+    normal: np.ndarray,
+    width: float = 2e-3,
+    depth: float = 0.3,
+    rings: int = 11,
+    origin: np.ndarray | None = None,
+) -> Chain:
     """A straight chain of a thin blade (``width`` x ``depth``) from ``origin`` along ``heading``."""
     origin = np.zeros(3) if origin is None else origin
     s = np.linspace(0.0, length, rings)[:, None]
     blade = np.array([[-width / 2, -0.01], [width / 2, -0.01], [width / 2, depth], [-width / 2, depth]])
-    return Chain(origin + s * heading, np.tile(normal, (rings, 1)), np.tile(heading, (rings, 1)),
-                 np.tile(blade, (rings, 1, 1)), start=start, end=end)
+    return Chain(
+        origin + s * heading,
+        np.tile(normal, (rings, 1)),
+        np.tile(heading, (rings, 1)),
+        np.tile(blade, (rings, 1, 1)),
+        start=start,
+        end=end,
+    )
 
 
 def test_chains_of_no_length_are_dropped_and_their_nodes_joined() -> None:
@@ -207,8 +227,9 @@ def test_tubes_that_lean_into_each_other_are_trimmed_where_their_depths_part() -
     assert _trim_distance([_End(0, True), _End(1, True)], [upright_too, upright]) < 0.5
 
 
-@pytest.mark.parametrize("turned, at_start, at_end", [(110.0, True, False), (110.0, False, True), (110.0, True, True),
-                                                      (50.0, True, True)])
+@pytest.mark.parametrize(
+    "turned, at_start, at_end", [(110.0, True, False), (110.0, False, True), (110.0, True, True), (50.0, True, True)]
+)
 def test_an_end_normal_far_off_its_neighbours_takes_its_neighbours(turned: float, at_start: bool, at_end: bool) -> None:
     """A node on a tip: every chain there starts from one vertex normal, which can be 110 degrees
     off a chain's next normal once resampling has merged its first vertices (the bunny's lowest
@@ -281,8 +302,16 @@ def test_the_surface_trace_runs_inside_the_tube_at_the_surface(loop: bool) -> No
     points = np.column_stack([np.cos(angles), np.sin(angles), np.zeros(len(angles))])
     headings = np.column_stack([-np.sin(angles), np.cos(angles), np.zeros(len(angles))])
     blade = np.array([[0.01, 0.0], [0.03, 0.0], [0.03, 0.3], [0.01, 0.3]])  # off-centre: u from 0.01 to 0.03
-    chain = Chain(points, np.tile(z, (len(points), 1)), headings, np.tile(blade, (len(points), 1, 1)), loop=loop,
-                  start=0, end=0 if loop else 1, levels=np.full(len(points), 0.002))
+    chain = Chain(
+        points,
+        np.tile(z, (len(points), 1)),
+        headings,
+        np.tile(blade, (len(points), 1, 1)),
+        loop=loop,
+        start=0,
+        end=0 if loop else 1,
+        levels=np.full(len(points), 0.002),
+    )
     trace, normals = chain.surface_trace(0.01)
     steps = np.linalg.norm(np.diff(trace, axis=0), axis=1)
     assert steps.max() <= 0.0101 and np.allclose(normals, z)
@@ -299,8 +328,9 @@ def walled_section(width: float, top: float, depth: float, per_wall: int) -> np.
     """``(2 per_wall, 2)`` a box section ``width`` wide from ``v = top`` to ``depth``, counter-clockwise:
     down its right wall, up its left."""
     down = np.linspace(top, depth, per_wall)
-    return np.concatenate([np.column_stack([np.full(per_wall, width / 2), down]),
-                           np.column_stack([np.full(per_wall, -width / 2), down[::-1]])])
+    return np.concatenate(
+        [np.column_stack([np.full(per_wall, width / 2), down]), np.column_stack([np.full(per_wall, -width / 2), down[::-1]])]
+    )
 
 
 def rolled_blade(roll_degrees: float, width: float, depth: float = 0.3, rings: int = 4, per_wall: int = 8) -> Chain:
@@ -337,7 +367,7 @@ def set_back_blade(rolls: dict[int, float], rings: int = 8, aspect: float = 370.
     blade = walled_section(depth / aspect, -0.01, depth, 8)
     steps = np.zeros(rings)
     for segment, degrees in rolls.items():
-        steps[segment + 1:] += np.radians(degrees)
+        steps[segment + 1 :] += np.radians(degrees)
     if loop:
         around = np.linspace(0.0, 2 * np.pi, rings, endpoint=False)
         points = 0.5 * np.column_stack([np.cos(around), np.sin(around), np.zeros(rings)])
@@ -381,8 +411,11 @@ def assert_united(pieces: list[Chain]) -> CarvingVolume:
     cutter = solid(volume.vertices, volume.faces)
     assert cutter.status() == manifold3d.Error.NoError
     tubes = [tube_mesh(piece) for piece in pieces]
-    assert max(signed_volume(t.vertices, t.faces) for t in tubes) < cutter.volume() < sum(
-        signed_volume(t.vertices, t.faces) for t in tubes)
+    assert (
+        max(signed_volume(t.vertices, t.faces) for t in tubes)
+        < cutter.volume()
+        < sum(signed_volume(t.vertices, t.faces) for t in tubes)
+    )
     return volume
 
 
@@ -416,8 +449,9 @@ def test_a_loop_set_back_in_one_step_is_opened_and_cut() -> None:
     assert crossing_pairs(volume.vertices, volume.faces, volume.parts).valid
 
 
-def wound_chain(turns: float, rise: float, rings: int = 90, radius: float = 0.05, width: float = 0.006,
-                depth: float = 0.004) -> Chain:
+def wound_chain(
+    turns: float, rise: float, rings: int = 90, radius: float = 0.05, width: float = 0.006, depth: float = 0.004
+) -> Chain:
     """A chain winding ``turns`` times round the z axis on a cylinder of ``radius``, rising
     ``rise`` a turn: a crack round a leg. Sections are boxes ``width`` wide, ``depth`` deep."""
     box = walled_section(width, -0.001, depth, 6)
@@ -466,8 +500,7 @@ def test_a_loop_that_returns_is_opened_and_cut() -> None:
     assert crossing_pairs(volume.vertices, volume.faces, volume.parts).valid
 
 
-def pitched_blade(pitch_degrees: float, rings: int = 8, step: float = 0.01, depth: float = 0.3,
-                  width: float = 0.02) -> Chain:
+def pitched_blade(pitch_degrees: float, rings: int = 8, step: float = 0.01, depth: float = 0.3, width: float = 0.02) -> Chain:
     """A blade ``depth`` deep swept along a path that pitches ``pitch_degrees`` a ring about the
     binormal (y): where ``depth * sin(pitch)`` exceeds ``step`` its deep points go backwards and
     the tube folds (the camel's glass/star clusters: rings 6e-7 apart pitching 1-2 degrees each)."""
@@ -526,8 +559,14 @@ def test_a_chain_turning_sharply_is_checked(turn: float, suspect: bool, monkeypa
     angles = np.radians([0.0, 0.0, turn])
     directions = np.column_stack([np.cos(angles), np.sin(angles), np.zeros(3)])
     points = np.array([[0.0, 0, 0], [0.1, 0, 0], [0.2, 0, 0]])
-    chain = Chain(points, np.tile([0.0, 0, 1], (3, 1)), directions, np.tile(walled_section(0.01, -0.002, 0.02, 4), (3, 1, 1)),
-                  start=0, end=1)
+    chain = Chain(
+        points,
+        np.tile([0.0, 0, 1], (3, 1)),
+        directions,
+        np.tile(walled_section(0.01, -0.002, 0.02, 4), (3, 1, 1)),
+        start=0,
+        end=1,
+    )
     checked = []
     real = carving_volume_module.crossing_pairs
     monkeypatch.setattr(carving_volume_module, "crossing_pairs", lambda *a: checked.append(1) or real(*a))
@@ -547,7 +586,9 @@ def test_a_fold_verdict_is_kept_in_the_sweep_cache(monkeypatch: pytest.MonkeyPat
 def test_a_union_that_is_not_a_valid_solid_is_refused() -> None:
     """Every union of the carving volume (junctions, hulls, the whole-tube fallback) goes through
     one check: an invalid result names what was united."""
-    from pipeline.geometry.carving_volume import VolumeError, _united
+    from pipeline.errors import VolumeError
+    from pipeline.geometry.carving_volume import _united
+
     open_triangle = manifold3d.Manifold(manifold3d.Mesh64(np.eye(3), np.array([[0, 1, 2]], dtype=np.uint64)))
     assert open_triangle.status() != manifold3d.Error.NoError
     with pytest.raises(VolumeError, match="the junction of 1 tube pieces is not a valid solid"):
@@ -559,8 +600,8 @@ def hollow_section(points_per_wall: int = 8, width: float = 0.02, depth: float =
     profiles: their hulls are 7-16 % larger than they are), counter-clockwise from the lid's left end."""
     v = np.linspace(0.0, depth, points_per_wall + 1)[:-1]
     u = 0.5 * width * (1.0 - v / depth) ** 2
-    left = np.column_stack([-u, v])            # down the left wall (v grows downwards)
-    right = np.column_stack([u, v])[::-1]      # up the right wall
+    left = np.column_stack([-u, v])  # down the left wall (v grows downwards)
+    right = np.column_stack([u, v])[::-1]  # up the right wall
     section = np.concatenate([left, [[0.0, depth]], right])
     # Counter-clockwise in (u, v) as the chains store them.
     return section if polygon_area(section) > 0 else section[::-1]
@@ -571,11 +612,15 @@ def polygon_area(polygon: np.ndarray) -> float:
     return 0.5 * float(np.sum(polygon[:, 0] * np.roll(polygon[:, 1], -1) - np.roll(polygon[:, 0], -1) * polygon[:, 1]))
 
 
-@pytest.mark.parametrize("section", [
-    hollow_section(),
-    hollow_section(3),
-    np.array([[0.0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2]]),  # an L
-], ids=["cusp", "coarse-cusp", "L"])
+@pytest.mark.parametrize(
+    "section",
+    [
+        hollow_section(),
+        hollow_section(3),
+        np.array([[0.0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2]]),  # an L
+    ],
+    ids=["cusp", "coarse-cusp", "L"],
+)
 def test_a_hollow_section_is_split_into_convex_pieces_that_tile_it(section: np.ndarray) -> None:
     pieces = convex_pieces(section)
     assert len(pieces) > 1
@@ -598,8 +643,14 @@ def test_the_hulls_of_a_straight_sweep_of_a_hollow_section_are_its_tube() -> Non
     section = hollow_section()
     rings = 6
     heading = np.array([1.0, 0.0, 0.0])
-    chain = Chain(np.outer(np.linspace(0.0, 0.1, rings), heading), np.tile([0.0, 0, 1], (rings, 1)),
-                  np.tile(heading, (rings, 1)), np.tile(section, (rings, 1, 1)), start=0, end=1)
+    chain = Chain(
+        np.outer(np.linspace(0.0, 0.1, rings), heading),
+        np.tile([0.0, 0, 1], (rings, 1)),
+        np.tile(heading, (rings, 1)),
+        np.tile(section, (rings, 1, 1)),
+        start=0,
+        end=1,
+    )
     tube = tube_mesh(chain, "flat", "flat")
     hulls = hull_tube(chain, "flat", "flat")
     assert abs(signed_volume(hulls.vertices, hulls.faces) / signed_volume(tube.vertices, tube.faces) - 1) < 1e-9

@@ -46,7 +46,7 @@ def test_the_weld_report_sees_a_pinch() -> None:
     assert (report.close_groups, report.non_manifold_edges, report.zero_area_faces, report.collapsed_faces) == (2, 1, 0, 0)
     assert not report.safe and report.open_edges == 0
     apart = vertices.copy()
-    apart[len(vertices) // 2:] += 1e-3
+    apart[len(vertices) // 2 :] += 1e-3
     assert weld_report(apart, faces, 3e-7).safe
 
 
@@ -79,7 +79,8 @@ def sphere_with_a_short_edge(tolerance: float) -> tuple[np.ndarray, np.ndarray, 
     vertices, faces = np.array(ball.vertices), np.array(ball.faces)
     first, second = faces[0, 0], faces[0, 1]
     vertices[second] = vertices[first] + 0.5 * tolerance * (vertices[second] - vertices[first]) / np.linalg.norm(
-        vertices[second] - vertices[first])
+        vertices[second] - vertices[first]
+    )
     return vertices, faces, first
 
 

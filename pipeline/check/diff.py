@@ -28,7 +28,6 @@ between two seeds of the vase at 16 spp, denoised), while the changes that matte
 from __future__ import annotations
 
 import dataclasses
-import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,9 +36,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.errors import CrackleError
-from pipeline.render.exr import read_exr
-
-FRAME_NUMBER = re.compile(r"(\d+)\.exr$", re.IGNORECASE)
+from pipeline.render.exr import FRAME_NUMBER, frame_files, read_exr
 
 
 class DiffError(CrackleError):
@@ -78,10 +75,19 @@ class Thresholds:
     noise_floor: float = 1e-4
 
     #: ``layer.metric`` (as printed) -> field.
-    NAMES = {"beauty.flip": "beauty_flip", "beauty.rel_mse": "beauty_rel_mse", "albedo.tolerance": "albedo_tolerance",
-             "N.tolerance": "normal_tolerance", "depth.tolerance": "depth_tolerance", "data.share": "data_share",
-             "crack.iou": "crack_iou", "crack.mad": "crack_mad", "noise.alpha": "noise_alpha",
-             "noise.tolerance": "noise_tolerance", "noise.floor": "noise_floor"}
+    NAMES = {
+        "beauty.flip": "beauty_flip",
+        "beauty.rel_mse": "beauty_rel_mse",
+        "albedo.tolerance": "albedo_tolerance",
+        "N.tolerance": "normal_tolerance",
+        "depth.tolerance": "depth_tolerance",
+        "data.share": "data_share",
+        "crack.iou": "crack_iou",
+        "crack.mad": "crack_mad",
+        "noise.alpha": "noise_alpha",
+        "noise.tolerance": "noise_tolerance",
+        "noise.floor": "noise_floor",
+    }
 
     def with_overrides(self, overrides: list[str]) -> Thresholds:
         """``["beauty.flip=0.08", ...]`` applied.
@@ -99,8 +105,10 @@ class Thresholds:
             except ValueError:
                 number = float("nan")
             if not (np.isfinite(number) and number >= 0) or (name == "noise.alpha" and not 0 < number < 1):
-                raise DiffError(f"--threshold {text!r}: the value must be a number >= 0"
-                                + (" and < 1, e.g. noise.alpha=0.0001" if name == "noise.alpha" else f", e.g. {name}=0.05"))
+                raise DiffError(
+                    f"--threshold {text!r}: the value must be a number >= 0"
+                    + (" and < 1, e.g. noise.alpha=0.0001" if name == "noise.alpha" else f", e.g. {name}=0.05")
+                )
             if name == "noise.floor" and number < 1e-12:
                 # A pixel without noise is judged by its difference over the floor: 0 would divide by 0.
                 raise DiffError(f"--threshold {text!r}: noise.floor must be > 0 (at least 1e-12), e.g. noise.floor=1e-5")
@@ -127,8 +135,16 @@ class FrameDiff:
         return not self.failures and self.missing is None
 
     def as_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "frame": self.frame, "passed": self.passed, "missing": self.missing, "mode": self.mode,
-                "summary": list(self.words), "failures": list(self.failures), "metrics": self.metrics}
+        return {
+            "name": self.name,
+            "frame": self.frame,
+            "passed": self.passed,
+            "missing": self.missing,
+            "mode": self.mode,
+            "summary": list(self.words),
+            "failures": list(self.failures),
+            "metrics": self.metrics,
+        }
 
 
 @dataclass(frozen=True)
@@ -145,9 +161,16 @@ class DiffReport:
         """The report as plain JSON types: every non-finite number is None (``json.dumps`` of it never
         writes the NaN literal that JSON lacks)."""
         compared = [f for f in self.frames if f.missing is None]
-        return json_safe({"passed": self.passed, "frames": len(self.frames), "failed": sum(not f.passed for f in self.frames),
+        return json_safe(
+            {
+                "passed": self.passed,
+                "frames": len(self.frames),
+                "failed": sum(not f.passed for f in self.frames),
                 "frames_per_second": round(len(compared) / self.seconds, 3) if self.seconds > 0 else None,
-                "thresholds": dataclasses.asdict(self.thresholds), "results": [f.as_dict() for f in self.frames]})
+                "thresholds": dataclasses.asdict(self.thresholds),
+                "results": [f.as_dict() for f in self.frames],
+            }
+        )
 
 
 def json_safe(value: Any) -> Any:
@@ -172,8 +195,9 @@ def _channels(path: Path) -> tuple[dict[str, np.ndarray], dict]:
         raise DiffError(f"{path}: cannot read it as an EXR frame ({error}); give crackle render output") from None
 
 
-def finite_channels(reference: dict[str, np.ndarray], test: dict[str, np.ndarray],
-                    ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], dict[str, dict[str, int]]]:
+def finite_channels(
+    reference: dict[str, np.ndarray], test: dict[str, np.ndarray]
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], dict[str, dict[str, int]]]:
     """Both frames' channels with every NaN or infinite value as 0 (and every negative variance
     as 0), and what was found, by channel.
 
@@ -218,11 +242,15 @@ def invalid_failures(invalid: dict[str, dict[str, int]], reference_path: Path, t
         if name.startswith("variance."):
             for side, path in (("reference", reference_path), ("test", test_path)):
                 if counts.get(side):
-                    failures.append(f"{name}: {counts[side]} value(s) of {path.name} are negative, NaN or infinite: its "
-                                    "noise estimate is damaged (render or bless it again)")
+                    failures.append(
+                        f"{name}: {counts[side]} value(s) of {path.name} are negative, NaN or infinite: its "
+                        "noise estimate is damaged (render or bless it again)"
+                    )
         elif counts.get("mismatched"):
-            failures.append(f"{name}: {counts['mismatched']} pixel(s) are NaN or infinite on one side and not on the other "
-                            f"(test {counts.get('test', 0)}, reference {counts.get('reference', 0)} non-finite)")
+            failures.append(
+                f"{name}: {counts['mismatched']} pixel(s) are NaN or infinite on one side and not on the other "
+                f"(test {counts.get('test', 0)}, reference {counts.get('reference', 0)} non-finite)"
+            )
     return failures
 
 
@@ -241,26 +269,33 @@ def flip_map(reference: np.ndarray, test: np.ndarray) -> tuple[float, np.ndarray
     """Mean LDR-FLIP and the ``(h, w)`` error map of two linear RGB images ``(h, w, 3)``."""
     import flip_evaluator
 
-    error_map, mean, _ = flip_evaluator.evaluate(ldr_view(reference), ldr_view(test), "LDR", inputsRGB=False,
-                                                 applyMagma=False)
+    error_map, mean, _ = flip_evaluator.evaluate(ldr_view(reference), ldr_view(test), "LDR", inputsRGB=False, applyMagma=False)
     return float(mean), np.asarray(error_map, dtype=np.float32).reshape(reference.shape[:2])
 
 
-DATA_LAYERS = {"albedo": (("albedo.R", "albedo.G", "albedo.B"), "albedo_tolerance"),
-               "N": (("N.X", "N.Y", "N.Z"), "normal_tolerance"),
-               "depth": (("depth.Z",), "depth_tolerance")}
+DATA_LAYERS = {
+    "albedo": (("albedo.R", "albedo.G", "albedo.B"), "albedo_tolerance"),
+    "N": (("N.X", "N.Y", "N.Z"), "normal_tolerance"),
+    "depth": (("depth.Z",), "depth_tolerance"),
+}
 
 #: Layer -> its channels, in the order the noise test reports them.
-NOISE_TESTED = {"beauty": ("R", "G", "B"), "albedo": ("R", "G", "B"), "N": ("X", "Y", "Z"), "depth": ("Z",),
-                "crack": ("Y",)}
+NOISE_TESTED = {"beauty": ("R", "G", "B"), "albedo": ("R", "G", "B"), "N": ("X", "Y", "Z"), "depth": ("Z",), "crack": ("Y",)}
 #: The noise test's statistics, each over blocks of a size (pixels; 0: the whole frame):
 #: ``mean``: Stouffer's sum of the pixels' t, a shift (a crack moved by a pixel or two shows in 4 x 4
 #: blocks); ``sign``: more pixels up than down, beyond chance (robust to fireflies: it catches a
 #: light 10 % brighter, whose shift is below a frame's noise but has one sign everywhere);
 #: ``spread``: the t's spread beyond noise, one-sided (a sub-pixel camera turn moves every edge and
 #: texture detail a little, in no one direction).
-NOISE_STATISTICS: tuple[tuple[str, int], ...] = (("mean", 4), ("mean", 16), ("mean", 0), ("sign", 16), ("sign", 0),
-                                                  ("spread", 16), ("spread", 0))
+NOISE_STATISTICS: tuple[tuple[str, int], ...] = (
+    ("mean", 4),
+    ("mean", 16),
+    ("mean", 0),
+    ("sign", 16),
+    ("sign", 0),
+    ("spread", 16),
+    ("spread", 0),
+)
 
 
 @dataclass(frozen=True)
@@ -290,8 +325,17 @@ class NoiseTest:
     significance: np.ndarray = field(repr=False, compare=False)
 
     def as_dict(self) -> dict[str, Any]:
-        return {"score": round(self.score, 4), "statistic": self.statistic, "channel": self.channel, "block": self.block,
-                "x": self.x, "y": self.y, "z": round(self.z, 3), "limit": round(self.limit, 3), "tests": self.tests}
+        return {
+            "score": round(self.score, 4),
+            "statistic": self.statistic,
+            "channel": self.channel,
+            "block": self.block,
+            "x": self.x,
+            "y": self.y,
+            "z": round(self.z, 3),
+            "limit": round(self.limit, 3),
+            "tests": self.tests,
+        }
 
 
 def _block_sums(values: np.ndarray, block: int) -> np.ndarray:
@@ -306,9 +350,15 @@ def _block_sums(values: np.ndarray, block: int) -> np.ndarray:
     return padded.reshape(rows, block, cols, block, -1).sum(axis=(1, 3))
 
 
-def pixel_statistics(reference: np.ndarray, test: np.ndarray, reference_variance: np.ndarray,
-                     test_variance: np.ndarray | None, reference_dof: float, test_dof: float,
-                     thresholds: Thresholds) -> tuple[np.ndarray, np.ndarray]:
+def pixel_statistics(
+    reference: np.ndarray,
+    test: np.ndarray,
+    reference_variance: np.ndarray,
+    test_variance: np.ndarray | None,
+    reference_dof: float,
+    test_dof: float,
+    thresholds: Thresholds,
+) -> tuple[np.ndarray, np.ndarray]:
     """Each pixel's Welch t of ``test - reference``, and its variance under noise alone.
 
     The difference first loses the tolerance (``noise.tolerance * |value| + noise.floor``, a dead
@@ -335,17 +385,18 @@ def pixel_statistics(reference: np.ndarray, test: np.ndarray, reference_variance
     tolerance = thresholds.noise_tolerance * np.maximum(np.abs(reference), np.abs(test)) + thresholds.noise_floor
     excess = np.sign(difference) * np.maximum(np.abs(difference) - tolerance, 0.0)
     noise = reference_variance + test_variance
-    t = excess / np.sqrt(noise + tolerance ** 2)
+    t = excess / np.sqrt(noise + tolerance**2)
     with np.errstate(divide="ignore", invalid="ignore"):
-        spread = reference_variance ** 2 / max(reference_dof, 1.0) + test_variance ** 2 / max(test_dof, 1.0)
-        dof = np.where(spread > 0, noise ** 2 / spread, np.inf)
+        spread = reference_variance**2 / max(reference_dof, 1.0) + test_variance**2 / max(test_dof, 1.0)
+        dof = np.where(spread > 0, noise**2 / spread, np.inf)
         student = np.where(dof > 2.5, dof / (dof - 2.0), 5.0)  # nu <= 2.5 (one noisy side, few samples): capped
-        var_t = np.where(noise > 0, student * noise / (noise + tolerance ** 2), 0.0)
+        var_t = np.where(noise > 0, student * noise / (noise + tolerance**2), 0.0)
     return t, var_t
 
 
-def noise_tests(t: np.ndarray, var_t: np.ndarray, alpha: float, count: int,
-                ) -> list[tuple[str, int, np.ndarray, np.ndarray, float]]:
+def noise_tests(
+    t: np.ndarray, var_t: np.ndarray, alpha: float, count: int
+) -> list[tuple[str, int, np.ndarray, np.ndarray, float]]:
     """The blocks' statistics of :data:`NOISE_STATISTICS`: ``(statistic, block, score, Z, limit)``.
 
     Each Z is about standard normal under noise alone (conservative: the variance estimates err
@@ -374,7 +425,7 @@ def noise_tests(t: np.ndarray, var_t: np.ndarray, alpha: float, count: int,
             z = _block_sums(signs, block) / np.sqrt(_block_sums(np.abs(signs), block) + 1.0)
             results.append((statistic, block, np.abs(z) / two_sided, z, two_sided))
         else:
-            z = (_block_sums(t ** 2, block) - _block_sums(var_t, block)) / np.sqrt(2.0 * _block_sums(var_t ** 2, block) + 1.0)
+            z = (_block_sums(t**2, block) - _block_sums(var_t, block)) / np.sqrt(2.0 * _block_sums(var_t**2, block) + 1.0)
             results.append((statistic, block, np.maximum(z, 0.0) / one_sided, z, one_sided))
     return results
 
@@ -390,8 +441,18 @@ def _noise_test(t: np.ndarray, var_t: np.ndarray, alpha: float, count: int, chan
         y, x, c = np.unravel_index(int(np.argmax(score)), score.shape)
         if worst is None or score[y, x, c] > worst.score:
             size = block or max(h, w)
-            worst = NoiseTest(float(score[y, x, c]), statistic, channels[c], block, int(x * size), int(y * size),
-                              float(z[y, x, c]), limit, 0, significance)
+            worst = NoiseTest(
+                float(score[y, x, c]),
+                statistic,
+                channels[c],
+                block,
+                int(x * size),
+                int(y * size),
+                float(z[y, x, c]),
+                limit,
+                0,
+                significance,
+            )
         if (statistic, block) == NOISE_STATISTICS[0]:
             tiles = score.max(axis=-1).repeat(block, axis=0).repeat(block, axis=1)
             significance[:] = tiles[:h, :w]
@@ -411,8 +472,9 @@ def _variance(channels: dict[str, np.ndarray], layer: str, names: tuple[str, ...
     return _layer(channels, tuple(f"{prefix}.{name}" for name in names))
 
 
-def compare_frames(reference_path: Path, test_path: Path, thresholds: Thresholds = Thresholds(),
-                   frame: int | None = None) -> tuple[FrameDiff, dict[str, np.ndarray]]:
+def compare_frames(
+    reference_path: Path, test_path: Path, thresholds: Thresholds = Thresholds(), frame: int | None = None
+) -> tuple[FrameDiff, dict[str, np.ndarray]]:
     """Compare one test frame with its reference.
 
     Two modes, by what the files carry:
@@ -440,10 +502,14 @@ def compare_frames(reference_path: Path, test_path: Path, thresholds: Thresholds
         if rgb is None:
             raise DiffError(f"{path}: has no beauty layer (channels R, G, B)")
     if ref_rgb.shape != test_rgb.shape:
-        raise DiffError(f"{test_path}: is {test_rgb.shape[1]} x {test_rgb.shape[0]} pixels but its reference "
-                        f"{reference_path} is {ref_rgb.shape[1]} x {ref_rgb.shape[0]}: render at the reference's resolution")
-    noise_mode = _variance(reference, "beauty", NOISE_TESTED["beauty"]) is not None or \
-        _variance(test, "beauty", NOISE_TESTED["beauty"]) is not None
+        raise DiffError(
+            f"{test_path}: is {test_rgb.shape[1]} x {test_rgb.shape[0]} pixels but its reference "
+            f"{reference_path} is {ref_rgb.shape[1]} x {ref_rgb.shape[0]}: render at the reference's resolution"
+        )
+    noise_mode = (
+        _variance(reference, "beauty", NOISE_TESTED["beauty"]) is not None
+        or _variance(test, "beauty", NOISE_TESTED["beauty"]) is not None
+    )
     metrics: dict[str, dict[str, float]] = {}
     failures: list[str] = []
     judged: list[str] = []  # absolute-mode failures, judged only in that mode
@@ -452,7 +518,7 @@ def compare_frames(reference_path: Path, test_path: Path, thresholds: Thresholds
         failures += invalid_failures(invalid, reference_path, test_path)
 
     flip, error_map = flip_map(ref_rgb, test_rgb)
-    rel_mse = float(np.mean((test_rgb - ref_rgb) ** 2 / (ref_rgb ** 2 + 0.01)))
+    rel_mse = float(np.mean((test_rgb - ref_rgb) ** 2 / (ref_rgb**2 + 0.01)))
     metrics["beauty"] = {"flip": round(flip, 5), "rel_mse": round(rel_mse, 6)}
     if flip > thresholds.beauty_flip:
         judged.append(f"beauty.flip {flip:.4f} > {thresholds.beauty_flip}")
@@ -477,14 +543,19 @@ def compare_frames(reference_path: Path, test_path: Path, thresholds: Thresholds
         if ref_layer is None:
             continue
         if test_layer is None:
-            raise DiffError(f"{test_path}: has no {layer} layer ({', '.join(names)}) but its reference {reference_path} "
-                            "has: render with the reference's render.aovs")
+            raise DiffError(
+                f"{test_path}: has no {layer} layer ({', '.join(names)}) but its reference {reference_path} "
+                "has: render with the reference's render.aovs"
+            )
         error = np.abs(test_layer - ref_layer).max(axis=-1)
         tolerance = getattr(thresholds, tolerance_field)
         limit = tolerance * np.maximum(np.abs(ref_layer[..., 0]), 1e-6) if layer == "depth" else tolerance
         share = float(np.mean(error > limit))
-        metrics[layer] = {"mean_abs": round(float(error.mean()), 6), "max_abs": round(float(error.max()), 6),
-                          "share_off": round(share, 6)}
+        metrics[layer] = {
+            "mean_abs": round(float(error.mean()), 6),
+            "max_abs": round(float(error.max()), 6),
+            "share_off": round(share, 6),
+        }
         if share > thresholds.data_share:
             judged.append(f"{layer}.share_off {share:.4f} > {thresholds.data_share} (pixels off by more than {tolerance})")
     pictures = {"reference": ref_rgb, "test": test_rgb, "error": error_map}
@@ -506,8 +577,7 @@ def compare_frames(reference_path: Path, test_path: Path, thresholds: Thresholds
         ref_dof, test_dof = dofs
         if ref_variance is None:  # only the test knows its noise: the reference is taken to have the same
             ref_variance, test_variance, ref_dof = test_variance, None, test_dof
-        tested[layer] = pixel_statistics(ref_values, test_values, ref_variance, test_variance, ref_dof, test_dof,
-                                         thresholds)
+        tested[layer] = pixel_statistics(ref_values, test_values, ref_variance, test_variance, ref_dof, test_dof, thresholds)
     count = sum(noise_test_count(ref_rgb.shape[:2], len(NOISE_TESTED[layer])) for layer in tested)
     significance = np.zeros(ref_rgb.shape[:2], dtype=np.float32)
     worst: tuple[float, str] = (0.0, "")
@@ -520,13 +590,22 @@ def compare_frames(reference_path: Path, test_path: Path, thresholds: Thresholds
             worst = (result.score, layer)
         if result.score > 1.0:
             scale = f"{result.block} x {result.block} block at pixel ({result.x}, {result.y})" if result.block else "whole frame"
-            failures.append(f"{layer}.{result.channel} differs beyond noise ({result.statistic}) over the {scale}: "
-                            f"|Z| {abs(result.z):.1f} > {result.limit:.1f} (score {result.score:.2f})")
+            failures.append(
+                f"{layer}.{result.channel} differs beyond noise ({result.statistic}) over the {scale}: "
+                f"|Z| {abs(result.z):.1f} > {result.limit:.1f} (score {result.score:.2f})"
+            )
     metrics.setdefault("noise", {})["score"] = round(worst[0], 4)
     pictures["significance"] = significance
     # Between two renders only what lies beyond the noise is a change: the FLIP map shows noise too.
-    words = change_in_words(ref_rgb, test_rgb, significance > 1.0, ref_crack, test_crack, metrics,
-                            within_noise=metrics.get("beauty", {}).get("noise_score", 0.0) <= 1.0)
+    words = change_in_words(
+        ref_rgb,
+        test_rgb,
+        significance > 1.0,
+        ref_crack,
+        test_crack,
+        metrics,
+        within_noise=metrics.get("beauty", {}).get("noise_score", 0.0) <= 1.0,
+    )
     return FrameDiff(test_path.name, frame, metrics, tuple(failures), mode="noise", words=tuple(words)), pictures
 
 
@@ -536,9 +615,15 @@ VISIBLE_FLIP = 0.2
 MIN_CRACK_CHANGE = 4
 
 
-def change_in_words(reference: np.ndarray, test: np.ndarray, changed: np.ndarray, ref_crack: np.ndarray | None,
-                    test_crack: np.ndarray | None, metrics: dict[str, dict[str, float]],
-                    within_noise: bool | None = None) -> list[str]:
+def change_in_words(
+    reference: np.ndarray,
+    test: np.ndarray,
+    changed: np.ndarray,
+    ref_crack: np.ndarray | None,
+    test_crack: np.ndarray | None,
+    metrics: dict[str, dict[str, float]],
+    within_noise: bool | None = None,
+) -> list[str]:
     """What changed between two frames, in sentences a person reads before the statistics:
     brightness over the whole frame, where the picture changed, the crack mask, the data layers.
 
@@ -555,13 +640,18 @@ def change_in_words(reference: np.ndarray, test: np.ndarray, changed: np.ndarray
     if before > 0:
         change = after / before - 1.0
         noise = " (within the noise)" if within_noise else ""
-        words.append(f"about {100 * abs(change):.1f} % {'brighter' if change > 0 else 'darker'} over the whole frame{noise}"
-                     if abs(change) >= 5e-4 else "the same brightness over the whole frame (within 0.05 %)")
+        words.append(
+            f"about {100 * abs(change):.1f} % {'brighter' if change > 0 else 'darker'} over the whole frame{noise}"
+            if abs(change) >= 5e-4
+            else "the same brightness over the whole frame (within 0.05 %)"
+        )
     share = float(np.mean(changed))
     if share > 0:
         rows, columns = np.nonzero(changed)
-        words.append(f"changed over {_percent(share)} % of the frame, within x {columns.min()}-{columns.max()}, "
-                     f"y {rows.min()}-{rows.max()}")
+        words.append(
+            f"changed over {_percent(share)} % of the frame, within x {columns.min()}-{columns.max()}, "
+            f"y {rows.min()}-{rows.max()}"
+        )
     else:
         words.append("no pixel changed" + (" beyond the noise" if within_noise is not None else " visibly"))
     if ref_crack is not None and test_crack is not None:
@@ -578,8 +668,9 @@ def change_in_words(reference: np.ndarray, test: np.ndarray, changed: np.ndarray
             grown = count_b / count_a - 1.0
             shift = float(np.linalg.norm(np.argwhere(b).mean(axis=0) - np.argwhere(a).mean(axis=0)))
             if abs(grown) > 0.05 and shift < 2.0:
-                words.append(f"the crack {'grew' if grown > 0 else 'shrank'} by {100 * abs(grown):.0f} % of its pixels "
-                             f"(IoU {iou:.2f})")
+                words.append(
+                    f"the crack {'grew' if grown > 0 else 'shrank'} by {100 * abs(grown):.0f} % of its pixels (IoU {iou:.2f})"
+                )
             else:
                 words.append(f"the crack mask moved: IoU {iou:.2f}, its centre by {shift:.1f} pixels")
     for layer in DATA_LAYERS:
@@ -595,27 +686,16 @@ def _percent(share: float) -> str:
     return f"{value:.0f}" if value >= 10 else f"{value:.2g}"
 
 
-def frame_files(folder: Path) -> dict[int | str, Path]:
-    """The EXR files of a folder by frame number (by name when a file has no number).
-
-    Raises:
-        DiffError: two files carry one frame number (``shot.1.exr`` and ``shot.0001.exr``): which
-            one is the frame is not for crackle to guess.
-    """
-    files: dict[int | str, Path] = {}
-    for path in sorted(Path(folder).glob("*.exr")):
-        match = FRAME_NUMBER.search(path.name)
-        key: int | str = int(match.group(1)) if match else path.name
-        if key in files:
-            raise DiffError(f"{folder}: {files[key].name} and {path.name} are both frame {key}; keep one of them "
-                            "(move the other out of the folder)")
-        files[key] = path
-    return files
-
-
-def diff(reference: Path, test: Path, thresholds: Thresholds = Thresholds(), pictures_to: Path | None = None,
-         only: range | None = None, report_to: Path | None = None, report_context: dict[str, Any] | None = None,
-         report_title: str | None = None) -> DiffReport:
+def diff(
+    reference: Path,
+    test: Path,
+    thresholds: Thresholds = Thresholds(),
+    pictures_to: Path | None = None,
+    only: range | None = None,
+    report_to: Path | None = None,
+    report_context: dict[str, Any] | None = None,
+    report_title: str | None = None,
+) -> DiffReport:
     """Compare two frames or two folders of frames (see the module docstring).
 
     Args:
@@ -671,8 +751,7 @@ def diff(reference: Path, test: Path, thresholds: Thresholds = Thresholds(), pic
     if report_to is not None:
         from pipeline.check.report import write_report
 
-        write_report(Path(report_to), report, images, report_title or f"crackle diff: {test} against {reference}",
-                     report_context)
+        write_report(Path(report_to), report, images, report_title or f"crackle diff: {test} against {reference}", report_context)
     return report
 
 
@@ -718,12 +797,20 @@ def report_table(report: DiffReport) -> str:
         beauty = result.metrics.get("beauty", {})
         crack = result.metrics.get("crack", {})
         why = result.missing or "; ".join(result.words[:3] if result.passed else list(result.words) + list(result.failures))
-        rows.append((result.name, "ok" if result.passed else "DIFFERS", f"{beauty['flip']:.4f}" if beauty else "-",
-                     f"{beauty['rel_mse']:.5f}" if beauty else "-", f"{crack['iou']:.3f}" if crack else "-", why))
+        rows.append(
+            (
+                result.name,
+                "ok" if result.passed else "DIFFERS",
+                f"{beauty['flip']:.4f}" if beauty else "-",
+                f"{beauty['rel_mse']:.5f}" if beauty else "-",
+                f"{crack['iou']:.3f}" if crack else "-",
+                why,
+            )
+        )
     widths = [max(len(row[k]) for row in rows) for k in range(5)]
-    lines = ["  ".join(cell.ljust(width) for cell, width in zip(row[:5], widths)) + ("  " + row[5] if row[5] else "")
-             for row in rows]
+    lines = [
+        "  ".join(cell.ljust(width) for cell, width in zip(row[:5], widths)) + ("  " + row[5] if row[5] else "") for row in rows
+    ]
     summary = report.as_dict()
-    lines.append(f"{summary['failed']} of {summary['frames']} frame(s) differ; "
-                 f"{summary['frames_per_second']} frames per second")
+    lines.append(f"{summary['failed']} of {summary['frames']} frame(s) differ; {summary['frames_per_second']} frames per second")
     return "\n".join(line.rstrip() for line in lines)

@@ -41,13 +41,14 @@ from pipeline.render.exr import read_exr
 from pipeline.scene.model import Scene
 from pipeline.stages.cache import StageCache
 from pipeline.stages.graph import GEOMETRY_LIBRARIES, RENDER_LIBRARIES, SceneGraph, library_versions
+from pipeline.stages.request import RenderRequest
 from pipeline.stages.sequence import output_path, render_key_settings, render_sequence
 
 PROVENANCE = "provenance.json"
 FORMAT = "crackle.reference"
 
 
-class ReferenceError(CrackleError):
+class ReferenceSetError(CrackleError):
     """A reference set is missing or unreadable."""
 
 
@@ -64,16 +65,31 @@ class ReferenceSettings:
 
     def resolved(self, scene: Scene) -> ReferenceSettings:
         """Every setting as a value: the scene's where this one has None (the variant stays as given)."""
-        return dataclasses.replace(self, resolution=tuple(self.resolution or scene.render.resolution),
-                                   spp=int(self.spp or scene.render.spp),
-                                   denoise=scene.render.denoise if self.denoise is None else bool(self.denoise),
-                                   seed=scene.seed if self.seed is None else int(self.seed))
+        return dataclasses.replace(
+            self,
+            resolution=tuple(self.resolution or scene.render.resolution),
+            spp=int(self.spp or scene.render.spp),
+            denoise=scene.render.denoise if self.denoise is None else bool(self.denoise),
+            seed=scene.seed if self.seed is None else int(self.seed),
+        )
+
+    def request(self, out_dir: Path, variant: str) -> RenderRequest:
+        """The render of these settings' frames into ``out_dir``: every frame, with its noise
+        (``variance``), so that a comparison can tell noise from change."""
+        return RenderRequest(
+            tuple(self.frames), Path(out_dir), variant, self.resolution, self.spp, self.denoise, force=True, variance=True
+        )
 
     def or_else(self, other: ReferenceSettings) -> ReferenceSettings:
         """These settings, with ``other``'s where these have none (None, or no frames)."""
-        return ReferenceSettings(self.frames or other.frames, self.resolution or other.resolution, self.spp or other.spp,
-                                 other.denoise if self.denoise is None else self.denoise,
-                                 self.variant or other.variant, other.seed if self.seed is None else self.seed)
+        return ReferenceSettings(
+            self.frames or other.frames,
+            self.resolution or other.resolution,
+            self.spp or other.spp,
+            other.denoise if self.denoise is None else self.denoise,
+            self.variant or other.variant,
+            other.seed if self.seed is None else self.seed,
+        )
 
 
 def default_reference_folder(scene: Scene) -> Path:
@@ -105,8 +121,9 @@ def _file_digest(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def bless(scene: Scene, folder: Path, settings: ReferenceSettings, variant: str, atlas: Atlas,
-          cache: StageCache | None = None) -> dict[str, Any]:
+def bless(
+    scene: Scene, folder: Path, settings: ReferenceSettings, variant: str, atlas: Atlas, cache: StageCache | None = None
+) -> dict[str, Any]:
     """Render ``settings.frames`` of ``scene`` into a new set and swap it in for ``folder``'s
     whole (files of the old set that are not frames, a README, are carried over); returns its
     provenance. A failure or a kill leaves the old set as it was.
@@ -118,8 +135,7 @@ def bless(scene: Scene, folder: Path, settings: ReferenceSettings, variant: str,
     settings = dataclasses.replace(settings.resolved(scene), variant=variant)
     rendered_scene = dataclasses.replace(scene, seed=settings.seed)
     with replacing_folder(folder) as staging:
-        summary = render_sequence(rendered_scene, settings.frames, staging, variant, settings.resolution, settings.spp,
-                                  atlas, denoise_frames=settings.denoise, cache=cache, force=True, variance=True)
+        summary = render_sequence(rendered_scene, settings.request(staging, variant), atlas, cache)
         if folder.is_dir():
             for kept in folder.iterdir():
                 if kept.name == PROVENANCE or kept.suffix.lower() == ".exr" or kept.name.startswith(PREFIX):
@@ -130,20 +146,34 @@ def bless(scene: Scene, folder: Path, settings: ReferenceSettings, variant: str,
                     shutil.copy2(kept, staging / kept.name, follow_symlinks=False)
         graph = SceneGraph(rendered_scene, atlas, StageCache(None))
         key_settings = render_key_settings(variant, settings.resolution, settings.spp, settings.denoise, variance=True)
-        inputs = {f"objects[{index}]": {"mesh": graph.mesh_key(index),
-                                        "cracks": [graph.mapping_key(index, k) for k in range(len(spec.cracks))]}
-                  for index, spec in enumerate(scene.objects)}
+        inputs = {
+            f"objects[{index}]": {
+                "mesh": graph.mesh_key(index),
+                "cracks": [graph.mapping_key(index, k) for k in range(len(spec.cracks))],
+            }
+            for index, spec in enumerate(scene.objects)
+        }
         _, header = read_exr(summary.paths[0])
         numbers = range(settings.frames[0], settings.frames[1] + 1)
         provenance = {
-            "format": FORMAT, "version": 2, "scene": scene.name,
+            "format": FORMAT,
+            "version": 2,
+            "scene": scene.name,
             "scene_file_sha256": hashlib.sha256(Path(scene.path).read_bytes()).hexdigest(),
-            "inputs": inputs, "render_keys": {str(n): graph.render_key(n, key_settings) for n in numbers},
+            "inputs": inputs,
+            "render_keys": {str(n): graph.render_key(n, key_settings) for n in numbers},
             "frames_sha256": {str(n): _file_digest(output_path(rendered_scene, staging, n)) for n in numbers},
-            "settings": {"frames": list(settings.frames), "resolution": list(settings.resolution), "spp": settings.spp,
-                         "denoise": settings.denoise, "variant": variant, "seed": settings.seed},
-            "recorded": {key: header.get(key) for key in ("variant", "sampler", "spp", "renderer", "denoiser",
-                                                           "integrator", "variance")},
+            "settings": {
+                "frames": list(settings.frames),
+                "resolution": list(settings.resolution),
+                "spp": settings.spp,
+                "denoise": settings.denoise,
+                "variant": variant,
+                "seed": settings.seed,
+            },
+            "recorded": {
+                key: header.get(key) for key in ("variant", "sampler", "spp", "renderer", "denoiser", "integrator", "variance")
+            },
             "software": {"crackle": __version__, **library_versions(GEOMETRY_LIBRARIES + RENDER_LIBRARIES)},
             "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         }
@@ -156,9 +186,9 @@ def verify_set(scene: Scene, folder: Path, provenance: dict[str, Any], frames: t
     with its recorded render key and (sets of version 2) its SHA-256, and no frame besides.
 
     Raises:
-        ReferenceError: naming the first frame that disagrees, with the bless command.
+        ReferenceSetError: naming the first frame that disagrees, with the bless command.
     """
-    from pipeline.check.diff import frame_files
+    from pipeline.render.exr import frame_files
 
     again = bless_command(scene, Path(folder), settings_of(provenance))
     keys, digests = provenance.get("render_keys", {}), provenance.get("frames_sha256", {})
@@ -166,39 +196,46 @@ def verify_set(scene: Scene, folder: Path, provenance: dict[str, Any], frames: t
     try:
         files = frame_files(Path(folder))
     except CrackleError as error:
-        raise ReferenceError([f"{p}; bless the set again with: {again}" for p in error.problems]) from None
+        raise ReferenceSetError([f"{p}; bless the set again with: {again}" for p in error.problems]) from None
     for number, path in files.items():
         if not (isinstance(number, int) and first <= number <= last):
-            raise ReferenceError(f"{path}: frame {number} is not one of the set's frames {first}-{last} "
-                                 f"({PROVENANCE}); remove it, or bless the set again with: {again}")
+            raise ReferenceSetError(
+                f"{path}: frame {number} is not one of the set's frames {first}-{last} "
+                f"({PROVENANCE}); remove it, or bless the set again with: {again}"
+            )
     for number in range(frames[0], frames[1] + 1):
         path = files.get(number)
         if path is None:
-            raise ReferenceError(f"{folder}: frame {number} of the set is missing; bless the set again with: {again}")
+            raise ReferenceSetError(f"{folder}: frame {number} of the set is missing; bless the set again with: {again}")
         digest = digests.get(str(number))
         if digest is not None and _file_digest(path) != digest:
-            raise ReferenceError(f"{path}: frame {number} is not the frame {PROVENANCE} records (its SHA-256 differs: "
-                                 f"damaged, or copied from another set); bless the set again with: {again}")
+            raise ReferenceSetError(
+                f"{path}: frame {number} is not the frame {PROVENANCE} records (its SHA-256 differs: "
+                f"damaged, or copied from another set); bless the set again with: {again}"
+            )
         try:
             with OpenEXR.File(str(path), header_only=True) as image:
                 recorded = image.header().get("renderKey")
         except Exception:
             recorded = None
         if keys.get(str(number)) is not None and recorded != keys[str(number)]:
-            raise ReferenceError(f"{path}: frame {number} was rendered with other settings than {PROVENANCE} records "
-                                 f"(its render key differs): the set mixes blessings; bless it again with: {again}")
+            raise ReferenceSetError(
+                f"{path}: frame {number} was rendered with other settings than {PROVENANCE} records "
+                f"(its render key differs): the set mixes blessings; bless it again with: {again}"
+            )
 
 
 def read_provenance(scene: Scene, folder: Path) -> dict[str, Any]:
     """The provenance of the set in ``folder``.
 
     Raises:
-        ReferenceError: no set there (the message gives the bless command), or an unreadable one.
+        ReferenceSetError: no set there (the message gives the bless command), or an unreadable one.
     """
     path = Path(folder) / PROVENANCE
     if not path.is_file():
-        raise ReferenceError(f"{folder}: no reference set for {scene.name} (no {PROVENANCE}); make one with: "
-                             f"{bless_command(scene, Path(folder))}")
+        raise ReferenceSetError(
+            f"{folder}: no reference set for {scene.name} (no {PROVENANCE}); make one with: {bless_command(scene, Path(folder))}"
+        )
     try:
         provenance = json.loads(path.read_text())
         settings = provenance["settings"]
@@ -206,23 +243,37 @@ def read_provenance(scene: Scene, folder: Path) -> dict[str, Any]:
         if provenance.get("format") != FORMAT or len(frames) != 2:
             raise ValueError("not a crackle reference")
     except (OSError, ValueError, KeyError, TypeError) as error:
-        raise ReferenceError(f"{path}: unreadable reference provenance ({error}); bless it again with: "
-                             f"{bless_command(scene, Path(folder))}") from None
+        raise ReferenceSetError(
+            f"{path}: unreadable reference provenance ({error}); bless it again with: {bless_command(scene, Path(folder))}"
+        ) from None
     return provenance
 
 
 def settings_of(provenance: dict[str, Any]) -> ReferenceSettings:
     """The settings a set was blessed with (a set of version 1 records no variant or seed)."""
     settings = provenance["settings"]
-    return ReferenceSettings(tuple(settings["frames"]), tuple(settings["resolution"]) if settings["resolution"] else None,
-                             settings["spp"], settings["denoise"],
-                             settings.get("variant") or provenance.get("recorded", {}).get("variant"), settings.get("seed"))
+    return ReferenceSettings(
+        tuple(settings["frames"]),
+        tuple(settings["resolution"]) if settings["resolution"] else None,
+        settings["spp"],
+        settings["denoise"],
+        settings.get("variant") or provenance.get("recorded", {}).get("variant"),
+        settings.get("seed"),
+    )
 
 
-def check(scene: Scene, folder: Path, variant: str, atlas: Atlas, cache: StageCache | None = None,
-          thresholds: Thresholds = Thresholds(), pictures_to: Path | None = None,
-          render_to: Path | None = None, report_to: Path | None = None, frames: tuple[int, int] | None = None,
-          ) -> tuple[DiffReport, dict[str, Any]]:
+def check_set(
+    scene: Scene,
+    folder: Path,
+    variant: str,
+    atlas: Atlas,
+    cache: StageCache | None = None,
+    thresholds: Thresholds = Thresholds(),
+    pictures_to: Path | None = None,
+    render_to: Path | None = None,
+    report_to: Path | None = None,
+    frames: tuple[int, int] | None = None,
+) -> tuple[DiffReport, dict[str, Any]]:
     """Render the set's frames at its settings and compare them with it.
 
     Args:
@@ -236,38 +287,53 @@ def check(scene: Scene, folder: Path, variant: str, atlas: Atlas, cache: StageCa
     re-renders the same picture with other noise, which must pass.
 
     Raises:
-        ReferenceError: no set in ``folder``.
+        ReferenceSetError: no set in ``folder``.
     """
     provenance = read_provenance(scene, folder)
     settings = settings_of(provenance)
     if frames is not None:
         first, last = settings.frames
         if not (first <= frames[0] <= frames[1] <= last):
-            raise ReferenceError(f"--frames {frames[0]}-{frames[1]}: the set in {folder} holds frames {first}-{last} only")
+            raise ReferenceSetError(f"--frames {frames[0]}-{frames[1]}: the set in {folder} holds frames {first}-{last} only")
         settings = dataclasses.replace(settings, frames=tuple(frames))
     verify_set(scene, folder, provenance, settings.frames)
     with tempfile.TemporaryDirectory(prefix="crackle-check-") as scratch:
         out = Path(render_to) if render_to else Path(scratch)
-        render_sequence(scene, settings.frames, out, variant, settings.resolution, settings.spp, atlas,
-                        denoise_frames=settings.denoise, cache=cache, force=True, variance=True)
-        context = {"scene": str(scene.path), "reference": f"{folder} (blessed {provenance.get('date')} with "
-                   f"{provenance['recorded'].get('variant')}, {provenance['recorded'].get('spp')} spp)",
-                   "this render": f"{variant}, seed {scene.seed}",
-                   "if the change is intended, bless it again": bless_command(scene, Path(folder), settings_of(provenance))}
-        report = diff(Path(folder), out, thresholds, pictures_to, only=range(settings.frames[0], settings.frames[1] + 1),
-                      report_to=report_to, report_context=context,
-                      report_title=f"crackle reference check: {scene.name} against {folder}")
+        render_sequence(scene, settings.request(out, variant), atlas, cache)
+        context = {
+            "scene": str(scene.path),
+            "reference": f"{folder} (blessed {provenance.get('date')} with "
+            f"{provenance['recorded'].get('variant')}, {provenance['recorded'].get('spp')} spp)",
+            "this render": f"{variant}, seed {scene.seed}",
+            "if the change is intended, bless it again": bless_command(scene, Path(folder), settings_of(provenance)),
+        }
+        report = diff(
+            Path(folder),
+            out,
+            thresholds,
+            pictures_to,
+            only=range(settings.frames[0], settings.frames[1] + 1),
+            report_to=report_to,
+            report_context=context,
+            report_title=f"crackle reference check: {scene.name} against {folder}",
+        )
     return report, provenance
 
 
-def assert_matches_reference(scene_path: Path | str, folder: Path | str | None = None, report_to: Path | str | None = None,
-                             thresholds: Thresholds = Thresholds(), atlas: Atlas | None = None) -> DiffReport:
+def assert_matches_reference(
+    scene_path: Path | str,
+    folder: Path | str | None = None,
+    report_to: Path | str | None = None,
+    thresholds: Thresholds = Thresholds(),
+    atlas: Atlas | None = None,
+) -> DiffReport:
     """For users' own tests: render a scene's reference frames and fail unless they match.
 
     ``assert_matches_reference("scenes/icefield.toml")`` renders the frames of
     ``scenes/references/icefield/`` at their settings; on a difference it raises AssertionError
     with the table, where the pictures are (``report_to``, default a temporary folder that is
-    kept only when the check fails) and the bless command. A missing set raises :class:`ReferenceError` with the bless command.
+    kept only when the check fails) and the bless command. A missing set raises :class:`ReferenceSetError` with the
+    bless command.
     """
     from pipeline.check.diff import report_table
     from pipeline.render.variants import choose_variant
@@ -278,12 +344,15 @@ def assert_matches_reference(scene_path: Path | str, folder: Path | str | None =
     folder = Path(folder) if folder else default_reference_folder(scene)
     read_provenance(scene, folder)  # a missing set fails before any render
     pictures = Path(report_to) if report_to else Path(tempfile.mkdtemp(prefix=f"crackle-{scene.name}-check-"))
-    report, _ = check(scene, folder, choose_variant(scene.render.variant), atlas, StageCache(None), thresholds, pictures,
-                      report_to=pictures)
+    report, _ = check_set(
+        scene, folder, choose_variant(scene.render.variant), atlas, StageCache(None), thresholds, pictures, report_to=pictures
+    )
     if report.passed and report_to is None:
         shutil.rmtree(pictures, ignore_errors=True)
     if not report.passed:
-        raise AssertionError(f"{scene.name} differs from its reference in {folder}/:\n{report_table(report)}\n"
-                             f"report: {pictures / 'index.html'} (pictures: reference | test | error in {pictures}/)\n"
-                             f"if the change is intended: {bless_command(scene, folder, settings_of(read_provenance(scene, folder)))}")
+        raise AssertionError(
+            f"{scene.name} differs from its reference in {folder}/:\n{report_table(report)}\n"
+            f"report: {pictures / 'index.html'} (pictures: reference | test | error in {pictures}/)\n"
+            f"if the change is intended: {bless_command(scene, folder, settings_of(read_provenance(scene, folder)))}"
+        )
     return report

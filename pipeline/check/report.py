@@ -21,8 +21,12 @@ from pipeline.atomic import write_atomically
 from pipeline.check.diff import DiffReport, FrameDiff, display, heat
 
 #: The pictures of a frame, in the order shown, with their captions.
-PANELS = (("reference", "reference"), ("test", "test"), ("error", "FLIP error (black 0, white 1)"),
-          ("significance", "beyond noise (noise score of 4 x 4 blocks: red 1/3, yellow 2/3, white >= 1)"))
+PANELS = (
+    ("reference", "reference"),
+    ("test", "test"),
+    ("error", "FLIP error (black 0, white 1)"),
+    ("significance", "beyond noise (noise score of 4 x 4 blocks: red 1/3, yellow 2/3, white >= 1)"),
+)
 
 
 def png_bytes(image: np.ndarray) -> bytes:
@@ -34,8 +38,11 @@ def png_bytes(image: np.ndarray) -> bytes:
 
 def frame_pictures(pictures: dict[str, np.ndarray]) -> dict[str, bytes]:
     """A frame's pictures (from :func:`pipeline.check.diff.compare_frames`) as PNGs for the report."""
-    encoded = {"reference": png_bytes(display(pictures["reference"])), "test": png_bytes(display(pictures["test"])),
-               "error": png_bytes(heat(pictures["error"]))}
+    encoded = {
+        "reference": png_bytes(display(pictures["reference"])),
+        "test": png_bytes(display(pictures["test"])),
+        "error": png_bytes(heat(pictures["error"])),
+    }
     if "significance" in pictures:
         encoded["significance"] = png_bytes(heat(pictures["significance"]))
     return encoded
@@ -53,17 +60,20 @@ def _metrics_rows(result: FrameDiff) -> str:
         if layer == "score":
             continue
         where = f"{test['block']} x {test['block']} at ({test['x']}, {test['y']})" if test["block"] else "whole frame"
-        rows.append(f"<tr><th>noise: {html.escape(layer)}</th><td>score {test['score']:.3f} ({test['statistic']}, "
-                    f"{test['channel']}, {where}; Z {test['z']:.2f}, limit {test['limit']:.2f})</td></tr>")
+        rows.append(
+            f"<tr><th>noise: {html.escape(layer)}</th><td>score {test['score']:.3f} ({test['statistic']}, "
+            f"{test['channel']}, {where}; Z {test['z']:.2f}, limit {test['limit']:.2f})</td></tr>"
+        )
     return "\n".join(rows)
 
 
 def _frame_section(result: FrameDiff, images: dict[str, bytes] | None) -> str:
     verdict = "passes" if result.passed else "DIFFERS"
     anchor = html.escape(result.name)
-    parts = [f'<section class="frame {"pass" if result.passed else "fail"}" id="{anchor}">',
-             f"<h2>{anchor}: {verdict}" + (f" <small>({result.mode} thresholds)</small>" if result.missing is None else "")
-             + "</h2>"]
+    parts = [
+        f'<section class="frame {"pass" if result.passed else "fail"}" id="{anchor}">',
+        f"<h2>{anchor}: {verdict}" + (f" <small>({result.mode} thresholds)</small>" if result.missing is None else "") + "</h2>",
+    ]
     if result.missing:
         parts.append(f"<p class=why>{html.escape(result.missing)}</p>")
     if result.words:
@@ -75,8 +85,10 @@ def _frame_section(result: FrameDiff, images: dict[str, bytes] | None) -> str:
         for key, caption in PANELS:
             if key in images:
                 data = base64.b64encode(images[key]).decode("ascii")
-                figures.append(f'<figure><img alt="{key} of {anchor}" src="data:image/png;base64,{data}">'
-                               f"<figcaption>{html.escape(caption)}</figcaption></figure>")
+                figures.append(
+                    f'<figure><img alt="{key} of {anchor}" src="data:image/png;base64,{data}">'
+                    f"<figcaption>{html.escape(caption)}</figcaption></figure>"
+                )
         parts.append('<div class="panels">' + "".join(figures) + "</div>")
     if result.metrics:
         parts.append(f"<table>{_metrics_rows(result)}</table>")
@@ -88,7 +100,8 @@ STYLE = """
 body { font: 14px/1.4 sans-serif; margin: 1.5em; background: #fafafa; color: #222; }
 h1 { margin-bottom: 0.2em; } .summary { padding: 0.6em 1em; border-radius: 6px; margin-bottom: 1em; }
 .summary.pass { background: #e3f4e1; } .summary.fail { background: #fbe3e1; }
-section.frame { background: white; border: 1px solid #ddd; border-left: 6px solid #4a4; padding: 0.5em 1em; margin: 1em 0; }
+section.frame { background: white; border: 1px solid #ddd; border-left: 6px solid #4a4; padding: 0.5em 1em; margin:
+1em 0; }
 section.frame.fail { border-left-color: #c33; } .why { color: #a11; }
 .panels { display: flex; flex-wrap: wrap; gap: 8px; }
 figure { margin: 0; } figcaption { font-size: 12px; color: #555; max-width: 288px; }
@@ -106,8 +119,9 @@ window.addEventListener('load', function () {
 """
 
 
-def write_report(folder: Path, report: DiffReport, images: dict[str, dict[str, bytes]], title: str,
-                 context: dict[str, Any] | None = None) -> Path:
+def write_report(
+    folder: Path, report: DiffReport, images: dict[str, dict[str, bytes]], title: str, context: dict[str, Any] | None = None
+) -> Path:
     """Write ``folder/index.html``; returns its path.
 
     Args:
@@ -119,8 +133,10 @@ def write_report(folder: Path, report: DiffReport, images: dict[str, dict[str, b
     summary = report.as_dict()
     order = sorted(report.frames, key=lambda f: (f.passed, f.frame if f.frame is not None else -1, f.name))
     status = "pass" if report.passed else "fail"
-    lines = [f"<p><b>{summary['failed']} of {summary['frames']} frame(s) differ</b>; "
-             f"{summary['frames_per_second']} frames per second compared.</p>"]
+    lines = [
+        f"<p><b>{summary['failed']} of {summary['frames']} frame(s) differ</b>; "
+        f"{summary['frames_per_second']} frames per second compared.</p>"
+    ]
     failing = [f'<a href="#{html.escape(f.name)}">{html.escape(f.name)}</a>' for f in order if not f.passed]
     if failing:
         lines.append("<p>Differ: " + ", ".join(failing) + "</p>")
@@ -129,9 +145,13 @@ def write_report(folder: Path, report: DiffReport, images: dict[str, dict[str, b
         lines.append(f"<p>{html.escape(name)}: <code>{html.escape(text)}</code></p>")
     thresholds = ", ".join(f"{k} {v:g}" for k, v in summary["thresholds"].items())
     lines.append(f"<p><small>thresholds: {html.escape(thresholds)}</small></p>")
-    page = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
-            f"<title>{html.escape(title)}</title><style>{STYLE}</style><script>{SCRIPT}</script></head><body>",
-            f"<h1>{html.escape(title)}</h1>", f'<div class="summary {status}">' + "\n".join(lines) + "</div>"]
+    page = [
+        "<!DOCTYPE html>",
+        '<html lang="en"><head><meta charset="utf-8">',
+        f"<title>{html.escape(title)}</title><style>{STYLE}</style><script>{SCRIPT}</script></head><body>",
+        f"<h1>{html.escape(title)}</h1>",
+        f'<div class="summary {status}">' + "\n".join(lines) + "</div>",
+    ]
     page += [_frame_section(result, images.get(result.name)) for result in order]
     page.append("</body></html>")
     path = Path(folder) / "index.html"

@@ -59,8 +59,9 @@ def default_atlas_root() -> Path:
 # --- reading ------------------------------------------------------------------------------
 
 
-def template_from_document(document: Mapping[str, Any], source: str, expected_key: str | None = None,
-                           text: str | None = None) -> CrackTemplate:
+def template_from_document(
+    document: Mapping[str, Any], source: str, expected_key: str | None = None, text: str | None = None
+) -> CrackTemplate:
     """Validate a parsed template file and build the template.
 
     Args:
@@ -90,7 +91,9 @@ def template_from_document(document: Mapping[str, Any], source: str, expected_ke
         problems.add("material", f"unknown material {material!r}{hint}; known: {', '.join(MATERIALS)}")
     if expected_key is not None and isinstance(name, str) and isinstance(material, str):
         if f"{material}/{name}" != expected_key:
-            problems.add("name", f"the file says {material}/{name} but its place in the atlas says {expected_key}; make them agree")
+            problems.add(
+                "name", f"the file says {material}/{name} but its place in the atlas says {expected_key}; make them agree"
+            )
     description = document.get("description", "")
     if not isinstance(description, str):
         problems.add("description", "must be a string")
@@ -246,7 +249,9 @@ def template_to_toml(template: CrackTemplate) -> str:
         for (a, b), curve in zip(node_profiles.ways, node_profiles.curves):
             points = ", ".join(f"[{_number(u)}, {_number(v)}]" for u, v in curve.points)
             corners = f", corners = [{', '.join(str(c) for c in curve.corners)}]" if curve.corners else ""
-            entries.append(f"{{ way = [{a}, {b}], closed = {'true' if curve.closed else 'false'}{corners}, points = [{points}] }}")
+            entries.append(
+                f"{{ way = [{a}, {b}], closed = {'true' if curve.closed else 'false'}{corners}, points = [{points}] }}"
+            )
         lines.append(f"  {{ profiles = [{', '.join(entries)}] }},")
     lines.append("]")
     lines.append("arcs = [")
@@ -254,7 +259,9 @@ def template_to_toml(template: CrackTemplate) -> str:
         if arc.closing:
             lines.append(f"  {{ tail = {arc.tail}, head = {arc.head}, closes = true }},")
         else:
-            lines.append(f"  {{ tail = {arc.tail}, head = {arc.head}, length = {_number(arc.length)}, angle = {_number(arc.angle)} }},")
+            lines.append(
+                f"  {{ tail = {arc.tail}, head = {arc.head}, length = {_number(arc.length)}, angle = {_number(arc.angle)} }},"
+            )
     lines.append("]")
     text = "\n".join(lines) + "\n"
     if template.synthesis:
@@ -333,8 +340,16 @@ class Atlas:
         rows = []
         for key in self.keys():
             template = self.load(key)
-            rows.append(AtlasEntry(template.material, template.name, self.path_of(template.material, template.name),
-                                   template.pattern.node_count, template.pattern.arc_count, template.description))
+            rows.append(
+                AtlasEntry(
+                    template.material,
+                    template.name,
+                    self.path_of(template.material, template.name),
+                    template.pattern.node_count,
+                    template.pattern.arc_count,
+                    template.description,
+                )
+            )
         return rows
 
     def save(self, template: CrackTemplate) -> Path:

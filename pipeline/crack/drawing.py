@@ -43,14 +43,15 @@ def draw_template(template: CrackTemplate, path: Path) -> Path:
     closing = [(positions[a.tail], positions[a.head]) for a in pattern.arcs if a.closing]
     ax_pattern.add_collection(LineCollection(tree, colors="#1f3b57", linewidths=1.1, label=f"tree arcs ({len(tree)})"))
     if closing:
-        ax_pattern.add_collection(LineCollection(closing, colors="#e07b00", linewidths=1.6, label=f"closing arcs ({len(closing)})"))
+        ax_pattern.add_collection(
+            LineCollection(closing, colors="#e07b00", linewidths=1.6, label=f"closing arcs ({len(closing)})")
+        )
     degrees = pattern.degrees
-    for kind, mask, colour, size in (
-        ("leaf", degrees == 1, "#2a9d8f", 10),
-        ("n-ary", degrees > 2, "#c1121f", 18),
-    ):
+    for kind, mask, colour, size in (("leaf", degrees == 1, "#2a9d8f", 10), ("n-ary", degrees > 2, "#c1121f", 18)):
         if mask.any():
-            ax_pattern.scatter(positions[mask, 0], positions[mask, 1], s=size, c=colour, zorder=3, label=f"{kind} nodes ({int(mask.sum())})")
+            ax_pattern.scatter(
+                positions[mask, 0], positions[mask, 1], s=size, c=colour, zorder=3, label=f"{kind} nodes ({int(mask.sum())})"
+            )
     ax_pattern.scatter([0], [0], marker="*", s=220, c="gold", edgecolors="black", zorder=4, label="root")
     ax_pattern.annotate("", xy=(0.25, 0), xytext=(0, 0), arrowprops={"arrowstyle": "->", "color": "gray"})
     ax_pattern.set_aspect("equal")
@@ -71,8 +72,12 @@ def draw_template(template: CrackTemplate, path: Path) -> Path:
         line = curve.polyline()
         if curve.closed:
             line = np.vstack([line, line[:1]])
-        (drawn,) = ax_profile.plot(line[:, 0], line[:, 1], lw=1.4,
-                                   label=f"{label}: width {curve.width:.3g}, depth {curve.depth:.3g}, r {curve.radius:.3g}")
+        (drawn,) = ax_profile.plot(
+            line[:, 0],
+            line[:, 1],
+            lw=1.4,
+            label=f"{label}: width {curve.width:.3g}, depth {curve.depth:.3g}, r {curve.radius:.3g}",
+        )
         ax_profile.scatter(curve.points[:, 0], curve.points[:, 1], s=14, color=drawn.get_color(), zorder=3)
     ax_profile.axhline(0.0, color="gray", lw=0.8, ls="--")
     ax_profile.text(0.01, 0.01, "surface (v = 0)", transform=ax_profile.transAxes, fontsize=8, color="gray")

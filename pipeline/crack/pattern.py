@@ -137,9 +137,7 @@ class CrackPattern:
                 )
             if arc.closing:
                 if not reached[arc.head]:
-                    problems.append(
-                        f"{where}.head: a closing arc must end on a node reached earlier, node {arc.head} is not"
-                    )
+                    problems.append(f"{where}.head: a closing arc must end on a node reached earlier, node {arc.head} is not")
             elif reached[arc.head]:
                 problems.append(
                     f"{where}.head: node {arc.head} is already reached; mark this arc `closes = true` to make a cycle"

@@ -8,9 +8,9 @@ origin. Units are those of the pattern (relative to the template's scale).
 A profile is a piecewise cubic spline through its control points: a centripetal Catmull-Rom
 spline, which interpolates every control point and has neither cusps nor self-intersections
 inside a segment. Control points listed in ``corners`` get a zero tangent, which makes a sharp
-corner (the glass templates' very thin rectangles need four). An *open* profile is a curve whose ends lie on (or above) the surface line
-``v = 0``; a *closed* one is a loop. A profile with a single point is the degenerate profile
-that leaves of animated patterns carry (paper, Section 4.2).
+corner (the glass templates' very thin rectangles need four). An *open* profile is a curve whose
+ends lie on (or above) the surface line ``v = 0``; a *closed* one is a loop. A profile with a
+single point is the degenerate profile that leaves of animated patterns carry (paper, Section 4.2).
 """
 
 from __future__ import annotations
@@ -56,9 +56,7 @@ class ProfileCurve:
             steps = np.diff(points if not self.closed else np.vstack([points, points[:1]]), axis=0)
             repeated = np.flatnonzero(np.all(steps == 0.0, axis=1))
             if len(repeated):
-                raise ProfileError(
-                    f"points[{repeated[0]}] and the point after it are equal; remove the duplicate"
-                )
+                raise ProfileError(f"points[{repeated[0]}] and the point after it are equal; remove the duplicate")
         outside = [c for c in corners if not 0 <= c < len(points)]
         if outside:
             raise ProfileError(f"corners: index {outside[0]} is not a point index (0..{len(points) - 1})")
@@ -88,8 +86,7 @@ class ProfileCurve:
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, ProfileCurve):
             return NotImplemented
-        return (self.closed == other.closed and self.corners == other.corners
-                and np.array_equal(self.points, other.points))
+        return self.closed == other.closed and self.corners == other.corners and np.array_equal(self.points, other.points)
 
     def __hash__(self) -> int:
         return hash((self.closed, self.corners, self.points.tobytes()))
@@ -196,8 +193,9 @@ def _unit_resample(normalized_points: bytes, closed: bool, corners: tuple[int, .
 
 @functools.lru_cache(maxsize=4096)
 def _unit_area(normalized_points: bytes, corners: tuple[int, ...]) -> float:
-    return polygon_area(catmull_rom(np.frombuffer(normalized_points, dtype=np.float64).reshape(-1, 2), True,
-                                    DENSE_SAMPLES_PER_SEGMENT, corners))
+    return polygon_area(
+        catmull_rom(np.frombuffer(normalized_points, dtype=np.float64).reshape(-1, 2), True, DENSE_SAMPLES_PER_SEGMENT, corners)
+    )
 
 
 def polygon_area(ring: np.ndarray) -> np.ndarray | float:
@@ -346,8 +344,12 @@ def polygon_is_simple(polygon: np.ndarray, closed: bool) -> bool:
 
     def on_segment(p: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
         # r lies in the bounding box of segment pq (used where p, q, r are collinear).
-        return ((np.minimum(p[..., 0], q[..., 0]) <= r[..., 0]) & (r[..., 0] <= np.maximum(p[..., 0], q[..., 0]))
-                & (np.minimum(p[..., 1], q[..., 1]) <= r[..., 1]) & (r[..., 1] <= np.maximum(p[..., 1], q[..., 1])))
+        return (
+            (np.minimum(p[..., 0], q[..., 0]) <= r[..., 0])
+            & (r[..., 0] <= np.maximum(p[..., 0], q[..., 0]))
+            & (np.minimum(p[..., 1], q[..., 1]) <= r[..., 1])
+            & (r[..., 1] <= np.maximum(p[..., 1], q[..., 1]))
+        )
 
     # Touching counts too: an end point of one edge lying exactly on a non-adjacent edge.
     crossing |= (o1 == 0) & on_segment(ai, bi, aj)

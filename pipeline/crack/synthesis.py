@@ -30,8 +30,8 @@ import scipy.spatial
 from pipeline.crack.pattern import CrackPattern, LayoutGraph
 from pipeline.crack.profile import ProfileCurve
 from pipeline.crack.template import MATERIALS, CrackTemplate, NodeProfiles
-from pipeline.validation import is_int, is_number
 from pipeline.errors import CrackleError, SynthesisError
+from pipeline.validation import is_int, is_number
 
 # --- per-material defaults --------------------------------------------------------------------
 
@@ -59,30 +59,49 @@ def _glass_profile() -> ProfileCurve:
     # A very thin rectangle (paper: "width less than 10 microns"): 4e-5 of the pattern size,
     # reaching a little above the surface so that the Boolean cuts through it cleanly.
     half_width, above, depth = 2e-5, 2e-3, 1.5e-2
-    return ProfileCurve(np.array([[-half_width, -above], [half_width, -above], [half_width, depth], [-half_width, depth]]), closed=True, corners=(0, 1, 2, 3))
+    return ProfileCurve(
+        np.array([[-half_width, -above], [half_width, -above], [half_width, depth], [-half_width, depth]]),
+        closed=True,
+        corners=(0, 1, 2, 3),
+    )
 
 
 MATERIAL_STYLES: dict[str, MaterialStyle] = {
     "glass": MaterialStyle(_glass_profile(), taper=0.6, jaggedness=0.05, smooth_iterations=2, sharp_angle=35.0),
     "ice": MaterialStyle(
         ProfileCurve(np.array([[-2e-3, -4e-3], [2e-3, -4e-3], [6e-4, 4e-2], [-6e-4, 4e-2]]), closed=True, corners=(0, 1)),
-        taper=0.35, jaggedness=0.12, smooth_iterations=1, sharp_angle=30.0,
+        taper=0.35,
+        jaggedness=0.12,
+        smooth_iterations=1,
+        sharp_angle=30.0,
     ),
     "stone": MaterialStyle(
         ProfileCurve(np.array([[-1.2e-2, 0.0], [-4e-3, 1.2e-2], [2e-3, 2.5e-2], [6e-3, 1e-2], [1.1e-2, 0.0]])),
-        taper=0.25, jaggedness=0.35, smooth_iterations=1, sharp_angle=25.0,
+        taper=0.25,
+        jaggedness=0.35,
+        smooth_iterations=1,
+        sharp_angle=25.0,
     ),
     "wood": MaterialStyle(
         ProfileCurve(np.array([[-8e-3, 0.0], [-3e-3, 2e-2], [0.0, 4.5e-2], [3e-3, 2e-2], [8e-3, 0.0]])),
-        taper=0.15, jaggedness=0.08, smooth_iterations=2, sharp_angle=40.0,
+        taper=0.15,
+        jaggedness=0.08,
+        smooth_iterations=2,
+        sharp_angle=40.0,
     ),
     "clay": MaterialStyle(
         ProfileCurve(np.array([[-6e-3, 0.0], [-5e-3, 8e-3], [0.0, 1.2e-2], [5e-3, 8e-3], [6e-3, 0.0]])),
-        taper=0.7, jaggedness=0.2, smooth_iterations=1, sharp_angle=30.0,
+        taper=0.7,
+        jaggedness=0.2,
+        smooth_iterations=1,
+        sharp_angle=30.0,
     ),
     "metal": MaterialStyle(
         ProfileCurve(np.array([[-1.5e-3, 0.0], [0.0, 4e-3], [1.5e-3, 0.0]])),
-        taper=0.2, jaggedness=0.1, smooth_iterations=1, sharp_angle=30.0,
+        taper=0.2,
+        jaggedness=0.1,
+        smooth_iterations=1,
+        sharp_angle=30.0,
     ),
 }
 
@@ -116,8 +135,11 @@ def _fraction(value: float, parameter: str) -> float:
 
 
 def _count(value: int, parameter: str, minimum: int = 1, maximum: int = 100_000) -> int:
-    _check(is_int(value) and minimum <= value <= maximum,
-           parameter, f"must be a whole number in [{minimum}, {maximum}], got {value!r}")
+    _check(
+        is_int(value) and minimum <= value <= maximum,
+        parameter,
+        f"must be a whole number in [{minimum}, {maximum}], got {value!r}",
+    )
     return int(value)
 
 
@@ -176,7 +198,11 @@ def coarse(points: Sequence[Sequence[float]], edges: Sequence[Sequence[int]], se
     _check(bool(np.all(np.isfinite(positions))), "points", "must be finite numbers")
     edge_array = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
     _check(len(edge_array) >= 1, "edges", "needs at least one [i, j] pair")
-    _check(bool(edge_array.min() >= 0 and edge_array.max() < len(positions)), "edges", f"node indices must lie in 0..{len(positions) - 1}")
+    _check(
+        bool(edge_array.min() >= 0 and edge_array.max() < len(positions)),
+        "edges",
+        f"node indices must lie in 0..{len(positions) - 1}",
+    )
     return LayoutGraph(positions - positions[0], edge_array)
 
 
@@ -289,7 +315,11 @@ def fibre_cracks(
         steps = max(2, math.ceil(abs(x1 - x0) / segment_length))
         x = np.linspace(x0, x1, steps + 1)[1:]
         phase = rng.uniform(0, 2 * np.pi)
-        y = offset + waviness * np.sin(phase + 2 * np.pi * x / (0.5 * length)) - waviness * np.sin(phase + 2 * np.pi * x0 / (0.5 * length))
+        y = (
+            offset
+            + waviness * np.sin(phase + 2 * np.pi * x / (0.5 * length))
+            - waviness * np.sin(phase + 2 * np.pi * x0 / (0.5 * length))
+        )
         y += rng.normal(0.0, jaggedness * segment_length, len(x))
         return x[:, None] * along + y[:, None] * across
 
@@ -390,16 +420,14 @@ def branching(
         for f in forks[forks < steps - 1]:
             side = 1.0 if rng.random() < 0.5 else -1.0
             fork_heading = headings[f] + side * math.radians(branch_angle) * rng.uniform(0.7, 1.3)
-            pending.append((int(ids[f]), points[f], float(fork_heading), crack_length * length_decay * rng.uniform(0.7, 1.0), generation + 1))
+            pending.append(
+                (int(ids[f]), points[f], float(fork_heading), crack_length * length_decay * rng.uniform(0.7, 1.0), generation + 1)
+            )
     return builder.layout()
 
 
 def network(
-    cell_count: int = 30,
-    radius: float = 1.0,
-    jaggedness: float = 0.15,
-    segment_length: float = 0.05,
-    seed: int = 0,
+    cell_count: int = 30, radius: float = 1.0, jaggedness: float = 0.15, segment_length: float = 0.05, seed: int = 0
 ) -> LayoutGraph:
     """A polygonal network (dried clay, mud): the Voronoi cells of ``cell_count`` random sites in
     a disc of ``radius``, edges subdivided every ``segment_length`` and displaced by

@@ -73,8 +73,7 @@ def way_problems(pattern: CrackPattern, node: int, ways: tuple[Way, ...]) -> lis
         departures = sorted(b for _, b in ways)
         if arrivals != around or departures != around:
             problems.append(
-                f"ways must pair the node's neighbours {around}: each once as arrival and once as departure, "
-                f"got {list(ways)}"
+                f"ways must pair the node's neighbours {around}: each once as arrival and once as departure, got {list(ways)}"
             )
     else:
         wanted = set(pattern.ways(node))
@@ -110,13 +109,26 @@ class CrackTemplate:
             raise TemplateError(problems)
 
     @classmethod
-    def _trusted(cls, name: str, material: str, pattern: CrackPattern, profiles: tuple[NodeProfiles, ...],
-                 description: str = "", synthesis: Mapping[str, Any] | None = None) -> CrackTemplate:
+    def _trusted(
+        cls,
+        name: str,
+        material: str,
+        pattern: CrackPattern,
+        profiles: tuple[NodeProfiles, ...],
+        description: str = "",
+        synthesis: Mapping[str, Any] | None = None,
+    ) -> CrackTemplate:
         """A template built by code that guarantees its consistency (an instance F(t0) of a valid
         template): skips the per-node checks, which would dominate a frame's cost."""
         template = object.__new__(cls)
-        for key, value in (("name", name), ("material", material), ("pattern", pattern), ("profiles", tuple(profiles)),
-                           ("description", description), ("synthesis", synthesis or {})):
+        for key, value in (
+            ("name", name),
+            ("material", material),
+            ("pattern", pattern),
+            ("profiles", tuple(profiles)),
+            ("description", description),
+            ("synthesis", synthesis or {}),
+        ):
             object.__setattr__(template, key, value)
         return template
 
@@ -126,9 +138,7 @@ class CrackTemplate:
         if self.material not in MATERIALS:
             problems.append(f"material: unknown material {self.material!r}; known: {', '.join(MATERIALS)}")
         if len(self.profiles) != self.pattern.node_count:
-            return problems + [
-                f"nodes: {self.pattern.node_count} nodes but profiles for {len(self.profiles)}"
-            ]
+            return problems + [f"nodes: {self.pattern.node_count} nodes but profiles for {len(self.profiles)}"]
         closedness: set[bool] = set()
         for node, node_profiles in enumerate(self.profiles):
             for problem in way_problems(self.pattern, node, node_profiles.ways):
@@ -152,9 +162,14 @@ class CrackTemplate:
         """The template with every profile's width (``u``) multiplied by ``across`` > 0 and its
         depth (``v``) by ``down`` > 0."""
         scaled = tuple(
-            NodeProfiles(p.ways, tuple(c if c.is_point else ProfileCurve._trusted(c.points * [across, down], c.closed, c.corners)
-                                       for c in p.curves))
-            for p in self.profiles)
+            NodeProfiles(
+                p.ways,
+                tuple(
+                    c if c.is_point else ProfileCurve._trusted(c.points * [across, down], c.closed, c.corners) for c in p.curves
+                ),
+            )
+            for p in self.profiles
+        )
         return CrackTemplate(self.name, self.material, self.pattern, scaled, self.description, self.synthesis)
 
     def max_radius(self) -> float:

@@ -79,8 +79,9 @@ def surface_gaps(carrier: SurfaceMesh, mesh: SurfaceMesh, skeleton: Skeleton) ->
     return gaps
 
 
-def gaps_along_normals(mesh: SurfaceMesh, points: np.ndarray, normals: np.ndarray, guess: np.ndarray,
-                       reach: np.ndarray) -> np.ndarray:
+def gaps_along_normals(
+    mesh: SurfaceMesh, points: np.ndarray, normals: np.ndarray, guess: np.ndarray, reach: np.ndarray
+) -> np.ndarray:
     """How far the object's surface lies below points on its carrier, down the given normals.
 
     :func:`surface_gaps` measures the gap down the skeleton's normals; resampling, steadying

@@ -18,8 +18,8 @@ import manifold3d
 import numpy as np
 
 from pipeline.errors import CrackleError
-from pipeline.geometry.surface import SurfaceMesh, distinct, signed_volume
 from pipeline.geometry.carving_volume import CarvingVolume
+from pipeline.geometry.surface import SurfaceMesh, distinct, signed_volume
 from pipeline.geometry.weld import WELD_TOLERANCE, weld_safe
 
 
@@ -79,8 +79,9 @@ class CrackedMesh:
 
 def _manifold(vertices: np.ndarray, faces: np.ndarray, what: str) -> manifold3d.Manifold:
     # Copies: manifold's bindings refuse read-only arrays.
-    solid = manifold3d.Manifold(manifold3d.Mesh64(np.array(vertices, dtype=np.float64, order="C"),
-                                                  np.array(faces, dtype=np.uint64, order="C")))
+    solid = manifold3d.Manifold(
+        manifold3d.Mesh64(np.array(vertices, dtype=np.float64, order="C"), np.array(faces, dtype=np.uint64, order="C"))
+    )
     status = solid.status()
     if status != manifold3d.Error.NoError:
         raise CarveError(f"{what} is not a valid solid for the Boolean ({status.name})")
@@ -94,8 +95,10 @@ def _run_id(solid: manifold3d.Manifold) -> int:
     """The run id the faces of a solid built by :func:`_manifold` carry through a Boolean."""
     ids = np.asarray(solid.to_mesh64().run_original_id, dtype=np.int64)
     if len(ids) != 1:
-        raise CarveError(f"the object's solid has {len(ids)} runs of faces, so its surface can not be told from the "
-                         "crack's walls; build it from the object's mesh alone with object_solid(mesh)")
+        raise CarveError(
+            f"the object's solid has {len(ids)} runs of faces, so its surface can not be told from the "
+            "crack's walls; build it from the object's mesh alone with object_solid(mesh)"
+        )
     return int(ids[0])
 
 
@@ -109,8 +112,12 @@ def cutter_solid(volume: CarvingVolume) -> manifold3d.Manifold:
     return _manifold(volume.vertices, volume.faces, "the carving volume")
 
 
-def carve(mesh: SurfaceMesh, volumes: CarvingVolume | Sequence[CarvingVolume], solid: manifold3d.Manifold | None = None,
-          cutters: Sequence[manifold3d.Manifold] | None = None) -> CrackedMesh:
+def carve(
+    mesh: SurfaceMesh,
+    volumes: CarvingVolume | Sequence[CarvingVolume],
+    solid: manifold3d.Manifold | None = None,
+    cutters: Sequence[manifold3d.Manifold] | None = None,
+) -> CrackedMesh:
     """``mesh`` minus the carving volumes: one Boolean difference, made weld-safe.
 
     Args:
@@ -123,8 +130,11 @@ def carve(mesh: SurfaceMesh, volumes: CarvingVolume | Sequence[CarvingVolume], s
     return weld_safe_result(subtract(base, volumes, cutters), base, mesh)
 
 
-def subtract(solid: manifold3d.Manifold, volumes: CarvingVolume | Sequence[CarvingVolume],
-             cutters: Sequence[manifold3d.Manifold] | None = None) -> manifold3d.Manifold | None:
+def subtract(
+    solid: manifold3d.Manifold,
+    volumes: CarvingVolume | Sequence[CarvingVolume],
+    cutters: Sequence[manifold3d.Manifold] | None = None,
+) -> manifold3d.Manifold | None:
     """The object's solid minus the carving volumes (None where no volume has a face).
 
     Args:
@@ -142,8 +152,11 @@ def subtract(solid: manifold3d.Manifold, volumes: CarvingVolume | Sequence[Carvi
     if cutters is None:
         cutters = [cutter_solid(v) for v in volumes_with_faces]
     # Several cracks on one object may cross: the batch unites their cutters, then subtracts once.
-    result = solid - cutters[0] if len(cutters) == 1 else manifold3d.Manifold.batch_boolean(
-        [solid, *cutters], manifold3d.OpType.Subtract)
+    result = (
+        solid - cutters[0]
+        if len(cutters) == 1
+        else manifold3d.Manifold.batch_boolean([solid, *cutters], manifold3d.OpType.Subtract)
+    )
     status = result.status()
     if status != manifold3d.Error.NoError:
         raise CarveError(f"the Boolean difference failed ({status.name})")

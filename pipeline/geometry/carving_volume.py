@@ -39,15 +39,37 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from pipeline.crack.template import CrackTemplate
-from pipeline.errors import CrackleError
-from pipeline.geometry.skeleton import Skeleton
+from pipeline.errors import VolumeError
 from pipeline.geometry.carrier import gaps_along_normals
+from pipeline.geometry.skeleton import Skeleton
 from pipeline.geometry.solid_check import crossing_pairs
 from pipeline.geometry.surface import SurfaceMesh, distinct, ray_hits, signed_volume
-from pipeline.geometry.volume import (SECTION_POINTS, VIRTUAL_NODES, Chain, TubeMesh, _chain_of, chain_runs, end_kind,
-                                      ends_on_own_side, folded_segments, resample_chain, settle_tilts, split_at_creases,
-                                      _cut_chain, _raised, interpolated, releveled, segment_steps, split_at_rolls, split_at_sharp_turns,
-                                      steady_frames, surface_clearance, swept_hulls, tube_mesh, unfold_chain)
+from pipeline.geometry.volume import (
+    SECTION_POINTS,
+    VIRTUAL_NODES,
+    Chain,
+    TubeMesh,
+    _chain_of,
+    _cut_chain,
+    _raised,
+    chain_runs,
+    end_kind,
+    ends_on_own_side,
+    folded_segments,
+    interpolated,
+    releveled,
+    resample_chain,
+    segment_steps,
+    settle_tilts,
+    split_at_creases,
+    split_at_rolls,
+    split_at_sharp_turns,
+    steady_frames,
+    surface_clearance,
+    swept_hulls,
+    tube_mesh,
+    unfold_chain,
+)
 
 #: Under a carrier, how far the object may dip below the straight sweep between two vertices, as
 #: a share of the section's depth below the surface there, before a vertex is added; at most
@@ -73,10 +95,6 @@ RETURN_ALONG = 2.0
 TURN_CHECK = 30.0
 #: Face id given to the caps of stubs (manifold keeps face ids as 32-bit ints), above every real one.
 CAP_ID = 2**31 - 2
-
-
-class VolumeError(CrackleError):
-    """A carving volume cannot be built (a piece is not a valid solid)."""
 
 
 @dataclass(frozen=True)
@@ -157,9 +175,16 @@ class SweepCache:
 # --- chains ----------------------------------------------------------------------------------------
 
 
-def swept_chains(skeleton: Skeleton, template: CrackTemplate, scale: float, resample: bool = True,
-                 count: int = SECTION_POINTS, gaps: dict[int, np.ndarray] | None = None,
-                 cache: SweepCache | None = None, beneath: SurfaceMesh | None = None) -> tuple[list[Chain], int, int]:
+def swept_chains(
+    skeleton: Skeleton,
+    template: CrackTemplate,
+    scale: float,
+    resample: bool = True,
+    count: int = SECTION_POINTS,
+    gaps: dict[int, np.ndarray] | None = None,
+    cache: SweepCache | None = None,
+    beneath: SurfaceMesh | None = None,
+) -> tuple[list[Chain], int, int]:
     """The chains of a skeleton with their sections, resampled and unfolded.
 
     ``gaps`` and ``beneath`` (the object) are given for a skeleton mapped on a carrier: the gaps
@@ -178,9 +203,11 @@ def swept_chains(skeleton: Skeleton, template: CrackTemplate, scale: float, resa
         if cache is not None:
             # A chain is the same when its arcs' polylines and end profiles are.
             key = ("chain", resample, count, scale, run.loop, run.start, run.end) + tuple(
-                (skeleton.arcs[i].points.tobytes(), forward) + template.arc_profiles(skeleton.arcs[i].arc)
+                (skeleton.arcs[i].points.tobytes(), forward)
+                + template.arc_profiles(skeleton.arcs[i].arc)
                 + ((gaps[i].tobytes(),) if gaps is not None else ())
-                for i, forward in run.steps)
+                for i, forward in run.steps
+            )
             key = key + (virtual,)
             hit = cache.get(key)
             if hit is not None:
@@ -220,8 +247,13 @@ def swept_chains(skeleton: Skeleton, template: CrackTemplate, scale: float, resa
         if beneath is not None and gaps is not None:
             pieces = [_on_object(piece, beneath) for piece in pieces]
         # A piece of no length (a walk that arrived where it started) carves nothing.
-        pieces = [piece for piece in pieces if piece.loop or len(piece.points) > 1
-                  and float(np.linalg.norm(np.diff(piece.points, axis=0), axis=1).sum()) > 1e-12 * max(1.0, scale)]
+        pieces = [
+            piece
+            for piece in pieces
+            if piece.loop
+            or len(piece.points) > 1
+            and float(np.linalg.norm(np.diff(piece.points, axis=0), axis=1).sum()) > 1e-12 * max(1.0, scale)
+        ]
         chains.extend(pieces)
         raw_folds, folds = raw_folds + chain_raw, folds + chain_folds
         if cache is not None:
@@ -289,8 +321,7 @@ def _return_cut(chain: Chain) -> int | None:
         gap = along[j] - along[i]
         return np.minimum(gap, length - gap) if chain.loop else gap
 
-    i, j = _close_spine_pairs(top, bottom, half,
-                              lambda i, j: along_gap(i, j) > RETURN_ALONG * (reach[i] + reach[j]))
+    i, j = _close_spine_pairs(top, bottom, half, lambda i, j: along_gap(i, j) > RETURN_ALONG * (reach[i] + reach[j]))
     if len(i) == 0:
         return None
     closest = int(np.lexsort((j, i, along_gap(i, j)))[0])  # the tightest return (ties: the first along)
@@ -312,8 +343,7 @@ def _on_object(chain: Chain, beneath: SurfaceMesh) -> Chain:
     the object: metal/fatigue on the bunny, a 3e-4-deep section over a 1e-3 dip)."""
     if len(chain.points) == 0:
         return chain
-    chain = releveled(chain, gaps_along_normals(beneath, chain.points, chain.normals, chain.levels,
-                                                _gap_reach(chain)))
+    chain = releveled(chain, gaps_along_normals(beneath, chain.points, chain.normals, chain.levels, _gap_reach(chain)))
     for _ in range(DIP_PASSES):
         deeper = _with_dips(chain, beneath)
         if deeper is chain:
@@ -352,7 +382,7 @@ def clear_of_object(chains: list[Chain], mesh: SurfaceMesh) -> list[Chain]:
     counts = [len(chain.points) for chain in chains] + [len(probe.points) for probe in probes]
     sinks = np.split(np.where(leaving, distances, 0.0), np.cumsum(counts)[:-1])
     lifted = []
-    for chain, sink, probe_sink, (a, b, which, _, _) in zip(chains, sinks[:len(chains)], sinks[len(chains):], sampled):
+    for chain, sink, probe_sink, (a, b, which, _, _) in zip(chains, sinks[: len(chains)], sinks[len(chains) :], sampled):
         if not (sink > 0).any() and not (probe_sink > 0).any():
             lifted.append(chain)
             continue
@@ -430,8 +460,13 @@ def contracted(chains: list[Chain]) -> list[Chain]:
     chains that met them there meet at the node that is left (the smaller key: a pattern node
     before a cut's), so they still join in one junction.
     """
-    short = {i for i, chain in enumerate(chains) if not chain.loop and len(chain.points) > 0 and
-             float(np.linalg.norm(np.diff(chain.points, axis=0), axis=1).sum()) < DEGENERATE_SHARE * float(chain.radii.max())}
+    short = {
+        i
+        for i, chain in enumerate(chains)
+        if not chain.loop
+        and len(chain.points) > 0
+        and float(np.linalg.norm(np.diff(chain.points, axis=0), axis=1).sum()) < DEGENERATE_SHARE * float(chain.radii.max())
+    }
     if not short:
         return chains
     parent: dict[int, int] = {}
@@ -447,9 +482,15 @@ def contracted(chains: list[Chain]) -> list[Chain]:
             ra, rb = find(a), find(b)
             if ra != rb:
                 parent[max(ra, rb)] = min(ra, rb)
-    return [replace(chain, start=find(chain.start) if chain.start >= 0 else chain.start,
-                    end=find(chain.end) if chain.end >= 0 else chain.end)
-            for i, chain in enumerate(chains) if i not in short]
+    return [
+        replace(
+            chain,
+            start=find(chain.start) if chain.start >= 0 else chain.start,
+            end=find(chain.end) if chain.end >= 0 else chain.end,
+        )
+        for i, chain in enumerate(chains)
+        if i not in short
+    ]
 
 
 # --- junctions -------------------------------------------------------------------------------------
@@ -538,8 +579,11 @@ class _Groups:
 def _solid(tube: TubeMesh, part: int, what: str) -> manifold3d.Manifold:
     ids = np.arange(len(tube.faces), dtype=np.uint64)
     ids[tube.caps] = np.uint64(CAP_ID)
-    solid = manifold3d.Manifold(manifold3d.Mesh64(np.array(tube.vertices, dtype=np.float64, order="C"),
-                                                  np.array(tube.faces, dtype=np.uint64, order="C"), face_id=ids))
+    solid = manifold3d.Manifold(
+        manifold3d.Mesh64(
+            np.array(tube.vertices, dtype=np.float64, order="C"), np.array(tube.faces, dtype=np.uint64, order="C"), face_id=ids
+        )
+    )
     if solid.status() != manifold3d.Error.NoError:
         raise VolumeError(f"{what} is not a valid solid ({solid.status().name})")
     return solid
@@ -554,9 +598,16 @@ def _closed_edges(faces: np.ndarray, vertex_count: int) -> bool:
     return len(distinct(key)) == len(key) and bool(np.isin(key, twin).all())
 
 
-def carving_volume(skeleton: Skeleton, template: CrackTemplate, scale: float, resample: bool = True,
-                   count: int = SECTION_POINTS, cache: SweepCache | None = None,
-                   gaps: dict[int, np.ndarray] | None = None, beneath: SurfaceMesh | None = None) -> CarvingVolume:
+def carving_volume(
+    skeleton: Skeleton,
+    template: CrackTemplate,
+    scale: float,
+    resample: bool = True,
+    count: int = SECTION_POINTS,
+    cache: SweepCache | None = None,
+    gaps: dict[int, np.ndarray] | None = None,
+    beneath: SurfaceMesh | None = None,
+) -> CarvingVolume:
     """Sweep the template's profiles along ``skeleton`` and join them into one cutter.
 
     Args:
@@ -576,8 +627,7 @@ def carving_volume(skeleton: Skeleton, template: CrackTemplate, scale: float, re
     return joined_volume(chains, cache, folds, raw_folds)
 
 
-def joined_volume(chains: list[Chain], cache: SweepCache | None = None, folds: int = 0, raw_folds: int = 0
-                  ) -> CarvingVolume:
+def joined_volume(chains: list[Chain], cache: SweepCache | None = None, folds: int = 0, raw_folds: int = 0) -> CarvingVolume:
     """The chains' tubes joined into one cutter: junction solids where chain ends meet (see the
     module docstring).
 
@@ -615,8 +665,9 @@ def joined_volume(chains: list[Chain], cache: SweepCache | None = None, folds: i
             # Its tube crosses itself: the chain is swept whole as hulls (see hull_tube), united
             # with the junctions at its ends, where it is not cut.
             nodes = frozenset(n for n in (chain.start, chain.end) if n in at_junctions and not chain.loop)
-            pieces.append(_Piece(chain, None, None, nodes, min(nodes) if nodes else None, f"chain {index}'s hulls",
-                                 index, hulls=True))
+            pieces.append(
+                _Piece(chain, None, None, nodes, min(nodes) if nodes else None, f"chain {index}'s hulls", index, hulls=True)
+            )
             continue
         first_cut, last_cut = cut.get((index, True)), cut.get((index, False))
         start_at = first_cut if first_cut is not None else 0
@@ -630,14 +681,27 @@ def joined_volume(chains: list[Chain], cache: SweepCache | None = None, folds: i
             pieces.append(_Piece(chain, None, None, nodes, min(nodes), f"chain {index}", index))
             continue
         body = chain.piece(start_at, end_at)
-        pieces.append(_Piece(body, "open" if first_cut is not None else None, "open" if last_cut is not None else None,
-                             nodes, None, f"chain {index} body", index))
+        pieces.append(
+            _Piece(
+                body,
+                "open" if first_cut is not None else None,
+                "open" if last_cut is not None else None,
+                nodes,
+                None,
+                f"chain {index} body",
+                index,
+            )
+        )
         if first_cut is not None:
             stub = chain.piece(0, start_at)
-            pieces.append(_Piece(stub, end_kind(stub, True), "cap", frozenset([chain.start]), chain.start, f"chain {index} start", index))
+            pieces.append(
+                _Piece(stub, end_kind(stub, True), "cap", frozenset([chain.start]), chain.start, f"chain {index} start", index)
+            )
         if last_cut is not None:
             stub = chain.piece(end_at, last)
-            pieces.append(_Piece(stub, "cap", end_kind(stub, False), frozenset([chain.end]), chain.end, f"chain {index} end", index))
+            pieces.append(
+                _Piece(stub, "cap", end_kind(stub, False), frozenset([chain.end]), chain.end, f"chain {index} end", index)
+            )
 
     # Groups: each junction node with the pieces anchored to it; whole chains join their nodes'
     # groups; pieces whose tubes come close to each other (not by design at a shared junction) too.
@@ -675,8 +739,9 @@ def joined_volume(chains: list[Chain], cache: SweepCache | None = None, folds: i
             united.append(group)
             united_members.append(ks)
         junction_meshes = _junction_solids(united, cache)
-        volume, bad_parts = _assemble(chains, bodies, junction_meshes, folds, raw_folds, len(junction_nodes),
-                                      len(conflicts), retries, len(folding))
+        volume, bad_parts = _assemble(
+            chains, bodies, junction_meshes, folds, raw_folds, len(junction_nodes), len(conflicts), retries, len(folding)
+        )
         if not bad_parts:
             return volume
         # Where a union cut into a ring it should have kept (another piece reached the cap), the
@@ -696,8 +761,9 @@ def joined_volume(chains: list[Chain], cache: SweepCache | None = None, folds: i
             for key in keys[1:]:
                 groups.join(keys[0], key)
     vertices, faces, parts = _union_of_whole_tubes(chains, folding)
-    return CarvingVolume(vertices, faces, parts, tuple(chains), folds, raw_folds, len(junction_nodes), 1, (),
-                         len(conflicts), retries, len(folding))
+    return CarvingVolume(
+        vertices, faces, parts, tuple(chains), folds, raw_folds, len(junction_nodes), 1, (), len(conflicts), retries, len(folding)
+    )
 
 
 @dataclass(frozen=True)
@@ -775,8 +841,9 @@ def _spine_reach(top: np.ndarray, bottom: np.ndarray, half: np.ndarray) -> np.nd
     return 0.5 * np.linalg.norm(top - bottom, axis=1) + SEPARATION * half
 
 
-def _close_spine_pairs(top: np.ndarray, bottom: np.ndarray, half: np.ndarray,
-                       wanted: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+def _close_spine_pairs(
+    top: np.ndarray, bottom: np.ndarray, half: np.ndarray, wanted: Callable[[np.ndarray, np.ndarray], np.ndarray]
+) -> tuple[np.ndarray, np.ndarray]:
     """The pairs ``i < j`` of spines (:func:`_spines`: tops, bottoms, half widths ``(s, ...)``)
     whose tubes come within :data:`SEPARATION` times the sum of their half widths of each other,
     among those ``wanted(i, j)`` (a ``(k,)`` mask) keeps; the mask is applied before the exact
@@ -807,7 +874,7 @@ def _conflicts(pieces: list[_Piece]) -> list[tuple[int, int]]:
         bottoms.append(bottom)
         halves.append(half)
         owners.append(np.full(len(top), k))
-    top, bottom, half, owner = np.concatenate(tops), np.concatenate(bottoms), np.concatenate(halves), np.concatenate(owners)
+    top, bottom, half, owner = (np.concatenate(tops), np.concatenate(bottoms), np.concatenate(halves), np.concatenate(owners))
     i, j = _close_spine_pairs(top, bottom, half, lambda i, j: owner[i] != owner[j])
     found = set()
     for a, b in zip(owner[i].tolist(), owner[j].tolist()):
@@ -821,14 +888,20 @@ def _conflicts(pieces: list[_Piece]) -> list[tuple[int, int]]:
     return sorted(found)
 
 
-def _cached_tube(cache: SweepCache | None, chain: Chain, start: str | None, end: str | None,
-                 hulls: bool = False) -> TubeMesh:
+def _cached_tube(cache: SweepCache | None, chain: Chain, start: str | None, end: str | None, hulls: bool = False) -> TubeMesh:
     """:func:`tube_mesh` (or :func:`hull_tube` with ``hulls``) of a chain, from ``cache`` when it was built before."""
     build = hull_tube if hulls else tube_mesh
     if cache is None:
         return build(chain, start, end)
-    key = ("hulls" if hulls else "tube", chain.points.tobytes(), chain.sections.tobytes(), chain.normals.tobytes(),
-           chain.loop, start, end)
+    key = (
+        "hulls" if hulls else "tube",
+        chain.points.tobytes(),
+        chain.sections.tobytes(),
+        chain.normals.tobytes(),
+        chain.loop,
+        start,
+        end,
+    )
     hit = cache.get(key)
     if hit is None:
         hit = build(chain, start, end)
@@ -923,15 +996,18 @@ def _sharp_turns(chains: list[Chain]) -> set[int]:
 def hull_tube(chain: Chain, start: str | None = None, end: str | None = None) -> TubeMesh:
     """A chain's tube as the union of the convex hulls of its sweep's steps (:func:`swept_hulls`):
     a valid solid however the sweep folds."""
-    hulls = [manifold3d.Manifold.hull_points(np.ascontiguousarray(points, dtype=np.float64))
-             for points in swept_hulls(chain, start, end)]
+    hulls = [
+        manifold3d.Manifold.hull_points(np.ascontiguousarray(points, dtype=np.float64))
+        for points in swept_hulls(chain, start, end)
+    ]
     vertices, faces, _ = _united(hulls, "the union of a tube's hulls")
     none = np.zeros(0, dtype=np.int64)
     return TubeMesh(vertices, faces, np.zeros(len(faces), dtype=bool), (none, none))
 
 
-def _junction_solids(groups: list[list[tuple[TubeMesh, str]]], cache: SweepCache | None
-                     ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+def _junction_solids(
+    groups: list[list[tuple[TubeMesh, str]]], cache: SweepCache | None
+) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """The union of each group's pieces: ``(vertices, faces, is_cap)`` each."""
     results = []
     for members in groups:
@@ -951,10 +1027,17 @@ def _junction_solids(groups: list[list[tuple[TubeMesh, str]]], cache: SweepCache
     return results
 
 
-def _assemble(chains: list[Chain], bodies: list[tuple[TubeMesh, int]],
-              junctions: list[tuple[np.ndarray, np.ndarray, np.ndarray]], folds: int, raw_folds: int,
-              junction_count: int, conflicts: int = 0, retries: int = 0, hulled: int = 0
-              ) -> tuple[CarvingVolume, list[int]]:
+def _assemble(
+    chains: list[Chain],
+    bodies: list[tuple[TubeMesh, int]],
+    junctions: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
+    folds: int,
+    raw_folds: int,
+    junction_count: int,
+    conflicts: int = 0,
+    retries: int = 0,
+    hulled: int = 0,
+) -> tuple[CarvingVolume, list[int]]:
     """Glue bodies and junction solids at their shared rings into one mesh (exact vertex match).
 
     Returns:
@@ -983,8 +1066,20 @@ def _assemble(chains: list[Chain], bodies: list[tuple[TubeMesh, int]],
     all_parts = np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
     welded_vertices, welded_faces = _weld_boundaries(all_vertices, all_faces)
     bad = _unclosed_parts(welded_faces, len(welded_vertices), all_parts)
-    volume = CarvingVolume(welded_vertices, welded_faces, all_parts, tuple(chains), folds, raw_folds, junction_count,
-                           0, tuple(tubes), conflicts, retries, hulled)
+    volume = CarvingVolume(
+        welded_vertices,
+        welded_faces,
+        all_parts,
+        tuple(chains),
+        folds,
+        raw_folds,
+        junction_count,
+        0,
+        tuple(tubes),
+        conflicts,
+        retries,
+        hulled,
+    )
     return volume, bad
 
 
@@ -1039,8 +1134,9 @@ def _weld_boundaries(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarra
 
 def _union_of_whole_tubes(chains: list[Chain], folding: set[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The fallback: every chain as a whole closed tube (hulls where it folds), united by manifold3d."""
-    solids = [_solid(hull_tube(chain) if k in folding else tube_mesh(chain), k, f"chain {k}'s tube")
-              for k, chain in enumerate(chains)]
+    solids = [
+        _solid(hull_tube(chain) if k in folding else tube_mesh(chain), k, f"chain {k}'s tube") for k, chain in enumerate(chains)
+    ]
     vertices, faces, _ = _united(solids, "the union of the crack's tubes")
     return vertices, faces, np.zeros(len(faces), dtype=np.int64)
 
@@ -1055,5 +1151,8 @@ def _united(solids: list[manifold3d.Manifold], what: str) -> tuple[np.ndarray, n
     if union.status() != manifold3d.Error.NoError:
         raise VolumeError(f"{what} is not a valid solid ({union.status().name})")
     out = union.to_mesh64()
-    return (np.asarray(out.vert_properties, dtype=np.float64)[:, :3], np.asarray(out.tri_verts, dtype=np.int64),
-            np.asarray(out.face_id, dtype=np.uint64))
+    return (
+        np.asarray(out.vert_properties, dtype=np.float64)[:, :3],
+        np.asarray(out.tri_verts, dtype=np.int64),
+        np.asarray(out.face_id, dtype=np.uint64),
+    )

@@ -20,9 +20,9 @@ import numpy as np
 
 from pipeline.atomic import writable_problem, write_atomically
 from pipeline.errors import MeshError
-from pipeline.validation import read_input
 from pipeline.geometry.surface import SurfaceMesh, signed_volume
 from pipeline.geometry.weld import WELD_TOLERANCE, collapsed_faces, weld_labels
+from pipeline.validation import read_input
 
 READ_SUFFIXES = (".off", ".ply", ".obj", ".stl", ".glb", ".gltf")
 WRITE_SUFFIXES = (".ply", ".obj", ".glb")
@@ -89,9 +89,9 @@ def boundary_loops(faces: np.ndarray) -> list[np.ndarray]:
                     # Closed a cycle: it is a loop; the walk goes on from where it closed.
                     cut = where[node]
                     loops.append(np.array(path[cut:], dtype=np.int64))
-                    for vertex in path[cut + 1:]:
+                    for vertex in path[cut + 1 :]:
                         del where[vertex]
-                    path = path[:cut + 1]
+                    path = path[: cut + 1]
                     if node == start and len(path) == 1:
                         break
                 else:
@@ -175,7 +175,7 @@ def cap_holes(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.n
         count += 1
     all_faces = np.concatenate(new_faces)
     capped = np.zeros(len(all_faces), dtype=bool)
-    capped[len(faces):] = True
+    capped[len(faces) :] = True
     return np.concatenate(new_vertices), all_faces, capped, len(loops)
 
 
@@ -244,15 +244,33 @@ def claimed_size_problem(data: bytes, suffix: str) -> str | None:
             if vertices < 0 or faces < 0:
                 return f"its header claims {vertices} vertices and {faces} faces; counts cannot be negative"
             if vertices * OFF_VERTEX_BYTES + faces * OFF_FACE_BYTES > len(data):
-                return (f"its header claims {vertices:,} vertices and {faces:,} faces, more than its {len(data):,} bytes "
-                        "can hold: the file is truncated or its header is wrong")
+                return (
+                    f"its header claims {vertices:,} vertices and {faces:,} faces, more than its {len(data):,} bytes "
+                    "can hold: the file is truncated or its header is wrong"
+                )
         return None
     if suffix == ".ply" and data.startswith(b"ply"):
         end = data.find(b"end_header", 0, 1 << 20)
         if end < 0:
             return None
-        sizes = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2, "int16": 2, "uint16": 2,
-                 "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4, "double": 8, "float64": 8}
+        sizes = {
+            "char": 1,
+            "uchar": 1,
+            "int8": 1,
+            "uint8": 1,
+            "short": 2,
+            "ushort": 2,
+            "int16": 2,
+            "uint16": 2,
+            "int": 4,
+            "uint": 4,
+            "int32": 4,
+            "uint32": 4,
+            "float": 4,
+            "float32": 4,
+            "double": 8,
+            "float64": 8,
+        }
         binary, elements = True, []
         for line in data[:end].decode("latin-1").splitlines():
             words = line.split()
@@ -267,8 +285,10 @@ def claimed_size_problem(data: bytes, suffix: str) -> str | None:
         least = sum(count * max(row, 1) for _, count, row in elements)
         if least > len(data) - end:
             claims = ", ".join(f"{count:,} of element {name!r}" for name, count, _ in elements)
-            return (f"its header claims {claims}, more than its {len(data):,} bytes can hold: the file is truncated or "
-                    "its header is wrong")
+            return (
+                f"its header claims {claims}, more than its {len(data):,} bytes can hold: the file is truncated or "
+                "its header is wrong"
+            )
     return None
 
 
@@ -335,9 +355,11 @@ def shell_problems(mesh: SurfaceMesh) -> list[str]:
     problems = []
     report = crossing_pairs(mesh.vertices, faces, face_shell)
     for a, b in report.overlapping_parts()[:5]:
-        problems.append(f"shells {a} and {b} (of {shells}; {sizes[a]:,} and {sizes[b]:,} faces) cross each other: the mesh "
-                        "is not one solid, and a carve of it would be wrong; unite them (a Boolean union in your modeller) "
-                        "or keep one")
+        problems.append(
+            f"shells {a} and {b} (of {shells}; {sizes[a]:,} and {sizes[b]:,} faces) cross each other: the mesh "
+            "is not one solid, and a carve of it would be wrong; unite them (a Boolean union in your modeller) "
+            "or keep one"
+        )
     # Each shell's largest face: a probe just off it on either side.
     corners = mesh.vertices[faces]
     normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
@@ -351,12 +373,16 @@ def shell_problems(mesh: SurfaceMesh) -> list[str]:
     for shell, (outside, inside) in enumerate(winding):
         # Across a face against its normal the winding number rises by one, so only the levels say what is wrong.
         if min(outside, inside) < 0:
-            problems.append(f"shell {shell} (of {shells}; {sizes[shell]:,} faces) is wound inside out, and lies inside no "
-                            "shell that would make it a cavity; turn its faces the right way")
+            problems.append(
+                f"shell {shell} (of {shells}; {sizes[shell]:,} faces) is wound inside out, and lies inside no "
+                "shell that would make it a cavity; turn its faces the right way"
+            )
         elif max(outside, inside) > 1:
-            problems.append(f"shell {shell} (of {shells}; {sizes[shell]:,} faces) lies inside another shell wound the same "
-                            "way, so the space inside it counts twice: wind it inward to make it a cavity (a hollow "
-                            "object), or remove it")
+            problems.append(
+                f"shell {shell} (of {shells}; {sizes[shell]:,} faces) lies inside another shell wound the same "
+                "way, so the space inside it counts twice: wind it inward to make it a cavity (a hollow "
+                "object), or remove it"
+            )
     return problems
 
 
@@ -433,8 +459,9 @@ def load_mesh(path: Path, repair: bool = False, repair_hint: str = "pass --repai
 
         source = io.StringIO(decoded_text(data)) if suffix in TEXT_SUFFIXES else io.BytesIO(data)
         try:
-            loaded = trimesh.load(source, file_type=suffix[1:], resolver=_bounded_resolver(path.parent), process=False,
-                                  force="mesh")
+            loaded = trimesh.load(
+                source, file_type=suffix[1:], resolver=_bounded_resolver(path.parent), process=False, force="mesh"
+            )
         except MeshError as error:
             raise MeshError([f"{path}: {problem}" for problem in error.problems]) from None
         except Exception as error:  # trimesh raises many types for broken files
@@ -445,8 +472,11 @@ def load_mesh(path: Path, repair: bool = False, repair_hint: str = "pass --repai
             size = float(np.linalg.norm(np.ptp(vertices, axis=0)))
             vertices, faces = weld_soup(vertices, faces, WELD_TOLERANCE * size)
     if len(faces) and (faces.min() < 0 or faces.max() >= len(vertices)):
-        raise MeshError(f"{path}: a face refers to vertex {int(faces.max()) if faces.max() >= len(vertices) else int(faces.min())}, "
-                        f"but the file has {len(vertices)} vertices; fix the face list")
+        raise MeshError(
+            f"{path}: a face refers to vertex "
+            f"{int(faces.max()) if faces.max() >= len(vertices) else int(faces.min())}, "
+            f"but the file has {len(vertices)} vertices; fix the face list"
+        )
     try:
         if len(faces) == 0:
             raise MeshError("the mesh has no faces")
@@ -469,13 +499,17 @@ def load_mesh(path: Path, repair: bool = False, repair_hint: str = "pass --repai
                 raise MeshError(f"repair could not close every hole ({mesh.boundary_edge_count} boundary edges remain)")
         wrong = mis_wound_faces(mesh.faces)
         if len(wrong):
-            raise MeshError(f"{len(wrong)} face(s) are wound against their neighbours (first: face {int(wrong[0])}, "
-                            "vertices " + " ".join(str(int(i)) for i in mesh.faces[wrong[0]]) + "); orient the faces "
-                            "consistently (every edge used once in each direction), e.g. with your modeller's 'recalculate normals'")
+            raise MeshError(
+                f"{len(wrong)} face(s) are wound against their neighbours (first: face {int(wrong[0])}, "
+                "vertices " + " ".join(str(int(i)) for i in mesh.faces[wrong[0]]) + "); orient the faces "
+                "consistently (every edge used once in each direction), e.g. with your modeller's 'recalculate normals'"
+            )
         enclosed = signed_volume(mesh.vertices, mesh.faces)
-        if not abs(enclosed) > 1e-9 * mesh.scale ** 3:
-            raise MeshError(f"the mesh encloses no volume ({abs(enclosed):.3g} for a size of {mesh.scale:.3g}): it is flat or "
-                            "folded onto itself; a crack needs a solid")
+        if not abs(enclosed) > 1e-9 * mesh.scale**3:
+            raise MeshError(
+                f"the mesh encloses no volume ({abs(enclosed):.3g} for a size of {mesh.scale:.3g}): it is flat or "
+                "folded onto itself; a crack needs a solid"
+            )
         flipped = False
         if enclosed < 0:
             mesh = SurfaceMesh(mesh.vertices, mesh.faces[:, ::-1])
@@ -504,9 +538,15 @@ def check_output_path(path: Path) -> Path:
 def ply_bytes(vertices: np.ndarray, faces: np.ndarray, crack: np.ndarray | None = None) -> bytes:
     """Binary little-endian PLY: double vertices, int faces, optional per-face ``uchar crack``."""
     header = [
-        "ply", "format binary_little_endian 1.0", "comment written by crackle",
-        f"element vertex {len(vertices)}", "property double x", "property double y", "property double z",
-        f"element face {len(faces)}", "property list uchar int vertex_indices",
+        "ply",
+        "format binary_little_endian 1.0",
+        "comment written by crackle",
+        f"element vertex {len(vertices)}",
+        "property double x",
+        "property double y",
+        "property double z",
+        f"element face {len(faces)}",
+        "property list uchar int vertex_indices",
     ]
     if crack is not None:
         header.append("property uchar crack")

@@ -30,8 +30,15 @@ def apply_transform(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
     return points @ matrix[:3, :3].T + matrix[:3, 3]
 
 
-def posed(name: str, cracked: CrackedMesh, to_world: np.ndarray, smooth: bool = False, crease_angle: float = 40.0,
-          surface_uv_scale: float | None = None, crack_uv_scale: float | None = None) -> ObjectFrame:
+def posed(
+    name: str,
+    cracked: CrackedMesh,
+    to_world: np.ndarray,
+    smooth: bool = False,
+    crease_angle: float = 40.0,
+    surface_uv_scale: float | None = None,
+    crack_uv_scale: float | None = None,
+) -> ObjectFrame:
     """The cracked mesh in world space, split into surface and crack walls, with shading attributes.
 
     Args:

@@ -103,8 +103,9 @@ def ray_miss_message(mesh: SurfaceMesh, to_world: np.ndarray, origin: Sequence[f
     return message + "; aim the ray at that point"
 
 
-def off_surface_message(mesh: SurfaceMesh, to_world: np.ndarray, point: Sequence[float], distance: float,
-                        tolerance: float) -> str:
+def off_surface_message(
+    mesh: SurfaceMesh, to_world: np.ndarray, point: Sequence[float], distance: float, tolerance: float
+) -> str:
     """Why a world-space anchor point is not on the object, and the surface point nearest to it.
 
     Args:
@@ -116,9 +117,11 @@ def off_surface_message(mesh: SurfaceMesh, to_world: np.ndarray, point: Sequence
     to_object = np.linalg.inv(to_world)
     face, weights, _ = mesh.closest_point(apply_transform(to_object, np.asarray(point, dtype=np.float64)))
     nearest = apply_transform(to_world, weights @ mesh.vertices[mesh.faces[face]])
-    return (f"anchor {shown(point, decimals)} is {distance * scale:.4g} from the surface (tolerance {tolerance * scale:.4g}, "
-            f"world units); the nearest surface point is at = {shown(nearest, max(decimals, 3))}, or give a ray to cast "
-            "onto the object")
+    return (
+        f"anchor {shown(point, decimals)} is {distance * scale:.4g} from the surface "
+        f"(tolerance {tolerance * scale:.4g}, world units); the nearest surface point is "
+        f"at = {shown(nearest, max(decimals, 3))}, or give a ray to cast onto the object"
+    )
 
 
 def world_normal(to_world: np.ndarray, normal: np.ndarray) -> np.ndarray:
@@ -135,5 +138,7 @@ def toward_message(toward: Sequence[float], normal: np.ndarray) -> str:
     axis = axes[int(np.argmin(np.abs(axes @ normal)))]
     along = axis - (axis @ normal) * normal
     along = along / np.abs(along).max()
-    return (f"toward {shown(toward, decimals)} is zero or along the surface normal at the anchor "
-            f"({shown(normal, 3)}, world space): give a direction along the surface, e.g. toward = {shown(along, decimals)}")
+    return (
+        f"toward {shown(toward, decimals)} is zero or along the surface normal at the anchor "
+        f"({shown(normal, 3)}, world space): give a direction along the surface, e.g. toward = {shown(along, decimals)}"
+    )

@@ -64,7 +64,7 @@ def turned(outline: np.ndarray, corners: tuple[int, ...] = (), sections: int = 1
     pieces = []
     lengths = np.linalg.norm(np.diff(outline, axis=0), axis=1)
     for k in range(len(outline) - 1):
-        segment = dense[32 * k: 32 * (k + 1) + 1]
+        segment = dense[32 * k : 32 * (k + 1) + 1]
         count = max(2, int(round(samples * lengths[k] / lengths.sum())) + 1)
         pieces.append(resample_polyline(segment, count, closed=False)[:-1])
     line = np.vstack(pieces + [outline[-1:]])
@@ -76,27 +76,42 @@ def turned(outline: np.ndarray, corners: tuple[int, ...] = (), sections: int = 1
 
 def vase_outline(radius: float, height: float, wall: float) -> tuple[np.ndarray, tuple[int, ...]]:
     """The vase's outline (a cup with a flat foot, a belly and a narrower rim) and its sharp corners."""
-    outline = np.array([
-        [0.0, 0.0], [0.55 * radius, 0.0],                                  # the foot
-        [0.8 * radius, 0.25 * height], [radius, 0.7 * height], [0.9 * radius, height],  # outer wall up
-        [0.9 * radius - wall, height],                                      # the rim
-        [radius - wall, 0.7 * height], [0.8 * radius - wall, 0.25 * height],  # inner wall down
-        [0.55 * radius - wall, wall], [0.0, wall],                          # the inside bottom
-    ])
+    outline = np.array(
+        [
+            [0.0, 0.0],
+            [0.55 * radius, 0.0],  # the foot
+            [0.8 * radius, 0.25 * height],
+            [radius, 0.7 * height],
+            [0.9 * radius, height],  # outer wall up
+            [0.9 * radius - wall, height],  # the rim
+            [radius - wall, 0.7 * height],
+            [0.8 * radius - wall, 0.25 * height],  # inner wall down
+            [0.55 * radius - wall, wall],
+            [0.0, wall],  # the inside bottom
+        ]
+    )
     return outline, (0, 1, 4, 5, 9)
 
 
 def wineglass_outline(radius: float, height: float, wall: float) -> tuple[np.ndarray, tuple[int, ...]]:
     """A wine glass (paper, Fig. 12): a round foot, a thin stem, a tulip bowl open at the top."""
     stem = max(0.06 * radius, 2.5 * wall)
-    outline = np.array([
-        [0.0, 0.0], [0.75 * radius, 0.0], [0.75 * radius, 0.02 * height],      # the foot
-        [stem, 0.06 * height], [stem, 0.36 * height],                           # the stem
-        [0.75 * radius, 0.46 * height], [radius, 0.68 * height], [0.85 * radius, height],  # bowl, outside up
-        [0.85 * radius - wall, height],                                          # the rim
-        [radius - wall, 0.68 * height], [0.75 * radius - wall, 0.47 * height + wall],  # bowl, inside down
-        [0.0, 0.40 * height],                                                    # the bowl's bottom
-    ])
+    outline = np.array(
+        [
+            [0.0, 0.0],
+            [0.75 * radius, 0.0],
+            [0.75 * radius, 0.02 * height],  # the foot
+            [stem, 0.06 * height],
+            [stem, 0.36 * height],  # the stem
+            [0.75 * radius, 0.46 * height],
+            [radius, 0.68 * height],
+            [0.85 * radius, height],  # bowl, outside up
+            [0.85 * radius - wall, height],  # the rim
+            [radius - wall, 0.68 * height],
+            [0.75 * radius - wall, 0.47 * height + wall],  # bowl, inside down
+            [0.0, 0.40 * height],  # the bowl's bottom
+        ]
+    )
     return outline, (0, 1, 2, 7, 8, 11)
 
 
@@ -110,11 +125,20 @@ def egg_outline(radius: float, height: float) -> tuple[np.ndarray, tuple[int, ..
 
 def mushroom_outline(cap: float, height: float, stem: float) -> tuple[np.ndarray, tuple[int, ...]]:
     """A mushroom (paper, Fig. 14): a stem flaring at its foot, a domed cap with a rim beneath."""
-    outline = np.array([
-        [0.0, 0.0], [1.3 * stem, 0.0], [stem, 0.1 * height], [0.9 * stem, 0.55 * height],  # the stem
-        [0.95 * stem, 0.62 * height], [0.8 * cap, 0.6 * height], [cap, 0.66 * height],       # under the cap
-        [0.95 * cap, 0.78 * height], [0.6 * cap, 0.95 * height], [0.0, height],            # the cap's dome
-    ])
+    outline = np.array(
+        [
+            [0.0, 0.0],
+            [1.3 * stem, 0.0],
+            [stem, 0.1 * height],
+            [0.9 * stem, 0.55 * height],  # the stem
+            [0.95 * stem, 0.62 * height],
+            [0.8 * cap, 0.6 * height],
+            [cap, 0.66 * height],  # under the cap
+            [0.95 * cap, 0.78 * height],
+            [0.6 * cap, 0.95 * height],
+            [0.0, height],  # the cap's dome
+        ]
+    )
     return outline, (0, 1, 4, 6, 9)
 
 
@@ -143,7 +167,11 @@ def primitive_mesh(kind: str, size: tuple[float, ...]) -> SurfaceMesh:
     elif kind == "sphere":
         mesh = trimesh.creation.icosphere(subdivisions=4, radius=size[0])
     else:
-        outline, corners = {"vase": vase_outline, "wineglass": wineglass_outline, "egg": egg_outline,
-                             "mushroom": mushroom_outline}[kind](*size)
+        outline, corners = {
+            "vase": vase_outline,
+            "wineglass": wineglass_outline,
+            "egg": egg_outline,
+            "mushroom": mushroom_outline,
+        }[kind](*size)
         mesh = turned(outline, corners, samples=160 if kind == "wineglass" else 96)
     return SurfaceMesh(np.asarray(mesh.vertices), np.asarray(mesh.faces))

@@ -126,8 +126,11 @@ class TimedTemplate:
     def arc_ends(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(m,)`` each arc's tail, head, and arrival time (:meth:`arrival`), as arrays."""
         arcs = self.template.pattern.arcs
-        return (np.array([a.tail for a in arcs], dtype=np.int64), np.array([a.head for a in arcs], dtype=np.int64),
-                np.array([self.arrival(k) for k in range(len(arcs))]))
+        return (
+            np.array([a.tail for a in arcs], dtype=np.int64),
+            np.array([a.head for a in arcs], dtype=np.int64),
+            np.array([self.arrival(k) for k in range(len(arcs))]),
+        )
 
     def arrival(self, arc_index: int) -> float:
         """When the crack reaches the head of arc ``arc_index``."""
@@ -277,7 +280,9 @@ def instance(timing: TimedTemplate, t0: float) -> Instance:
         curves = []
         for arrive, leave in ways:
             if arrive >= 0:
-                curve = source.arriving_from(node_of[arrive]) if node_of[arrive] in pattern.neighbours[original] else source.curves[0]
+                curve = (
+                    source.arriving_from(node_of[arrive]) if node_of[arrive] in pattern.neighbours[original] else source.curves[0]
+                )
             elif leave >= 0:
                 curve = source.leaving_to(node_of[leave]) if node_of[leave] in pattern.neighbours[original] else source.curves[0]
             else:
@@ -285,7 +290,9 @@ def instance(timing: TimedTemplate, t0: float) -> Instance:
             curves.append(curve if growth >= 1.0 else curve.scaled(growth))
         profiles.append(NodeProfiles(ways, tuple(curves)))
     # Consistent by construction (ways from the cut pattern, profiles from F): no re-validation.
-    frame = CrackTemplate._trusted(template.name, template.material, cut, tuple(profiles), template.description, template.synthesis)
+    frame = CrackTemplate._trusted(
+        template.name, template.material, cut, tuple(profiles), template.description, template.synthesis
+    )
     return Instance(frame, float(t0), np.array(node_of, dtype=np.int64), np.array(arc_of, dtype=np.int64), np.array(fraction))
 
 
@@ -401,8 +408,10 @@ def growth_centres(sections: np.ndarray, levels: np.ndarray) -> np.ndarray:
     k = len(sections)
     depth = np.maximum(sections[..., 1].max(axis=1) - levels, 0.0)
     edges = np.roll(sections, -1, axis=1) - sections
-    area = 0.5 * np.sum(sections[..., 0] * np.roll(sections[..., 1], -1, axis=1)
-                        - np.roll(sections[..., 0], -1, axis=1) * sections[..., 1], axis=1)
+    area = 0.5 * np.sum(
+        sections[..., 0] * np.roll(sections[..., 1], -1, axis=1) - np.roll(sections[..., 0], -1, axis=1) * sections[..., 1],
+        axis=1,
+    )
     orientation = np.where(area < 0, -1.0, 1.0)[:, None]
     tolerance = 1e-12 * np.maximum(np.abs(sections).max(axis=(1, 2)), 1e-300)[:, None] ** 2
     best = levels.copy()
@@ -481,8 +490,9 @@ def grown_chain(chain: Chain, timing: TimedTemplate, t0: float, loop_key: int) -
             f[0] = 0.0
         if last < count - 1:
             f[-1] = 0.0
-        grown = replace(_grown(run, f), start=chain.start if first == 0 else -1,
-                        end=chain.end if last == count - 1 else -1, loop=False)
+        grown = replace(
+            _grown(run, f), start=chain.start if first == 0 else -1, end=chain.end if last == count - 1 else -1, loop=False
+        )
         length = float(np.linalg.norm(np.diff(grown.points, axis=0), axis=1).sum()) if len(grown.points) > 1 else 0.0
         if length > 0 and f.max() > 0:
             pieces.append(grown)
@@ -499,8 +509,9 @@ def _tip(chain: Chain, tau: np.ndarray, t0: float, inside: int, outside: int) ->
 def _grown(chain: Chain, f: np.ndarray) -> Chain:
     """The chain with its sections scaled by growth factors ``f`` ``(k,)``, unfolded again where
     unevenly scaled neighbours would fold."""
-    grown = replace(chain, sections=_scaled_sections(chain.sections, chain.levels, f,
-                                                     growth_centres(chain.sections, chain.levels)))
+    grown = replace(
+        chain, sections=_scaled_sections(chain.sections, chain.levels, f, growth_centres(chain.sections, chain.levels))
+    )
     if (f < 1.0).any():
         grown, _ = unfold_chain(grown)
     return grown

@@ -115,8 +115,9 @@ def box_uvs(vertices: np.ndarray, faces: np.ndarray, scale: float) -> tuple[np.n
     return np.stack([u, v], axis=-1) / scale, labels
 
 
-def split_corners(vertices: np.ndarray, faces: np.ndarray, labels: np.ndarray, *corner_attributes: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+def split_corners(
+    vertices: np.ndarray, faces: np.ndarray, labels: np.ndarray, *corner_attributes: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
     """Vertices split so that each carries one value of every per-corner attribute.
 
     Args:
@@ -136,8 +137,14 @@ def split_corners(vertices: np.ndarray, faces: np.ndarray, labels: np.ndarray, *
     return vertices[corner_vertex[first]], inverse.reshape(-1, 3), flat
 
 
-def shaded(vertices: np.ndarray, faces: np.ndarray, smooth: bool, crease_angle: float = 40.0,
-           uv_scale: float | None = None, uv_vertices: np.ndarray | None = None) -> ShadedMesh:
+def shaded(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    smooth: bool,
+    crease_angle: float = 40.0,
+    uv_scale: float | None = None,
+    uv_vertices: np.ndarray | None = None,
+) -> ShadedMesh:
     """A mesh with the shading attributes asked for.
 
     Args:

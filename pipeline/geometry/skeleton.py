@@ -292,7 +292,7 @@ def steer(mesh: SurfaceMesh, start: SurfacePoint, direction: np.ndarray, target:
             heading = blend if np.linalg.norm(blend) > 1e-9 else toward / size
         last = walk(mesh, here, heading, min(step, distance))
         if not points:
-            points, normals, directions, faces = list(last.points), list(last.normals), list(last.directions), list(last.faces)
+            points, normals, directions, faces = (list(last.points), list(last.normals), list(last.directions), list(last.faces))
         else:
             points += last.points[1:]
             normals += last.normals[1:]
@@ -305,7 +305,7 @@ def steer(mesh: SurfaceMesh, start: SurfacePoint, direction: np.ndarray, target:
             break
     if last is None:  # already within a step of the target
         last = walk(mesh, start, direction, 0.0)
-        points, normals, directions, faces = list(last.points), list(last.normals), list(last.directions), list(last.faces)
+        points, normals, directions, faces = (list(last.points), list(last.normals), list(last.directions), list(last.faces))
     return _Walk(points, normals, directions, faces, here, np.asarray(heading), truncated)
 
 
@@ -333,23 +333,21 @@ def crack_span_problem(pattern: CrackPattern, scale: float, mesh: SurfaceMesh) -
     limit = MAX_CRACK_SPAN * mesh.scale
     if not reach >= MIN_CRACK_SPAN * mesh.scale:
         smallest = MIN_CRACK_SPAN * mesh.scale / max(reach / scale, 1e-300)
-        return (f"the crack is too small to carve: at scale {scale:g} it reaches {reach:.3g} object units, less than "
-                f"{MIN_CRACK_SPAN:g} of the object's size ({mesh.scale:.3g}); use a scale of at least {smallest:.3g}")
+        return (
+            f"the crack is too small to carve: at scale {scale:g} it reaches {reach:.3g} object units, less than "
+            f"{MIN_CRACK_SPAN:g} of the object's size ({mesh.scale:.3g}); use a scale of at least {smallest:.3g}"
+        )
     if max(reach, longest) > limit:
         largest = limit / max(reach / scale, longest / scale)
-        return (f"the crack is far larger than its object: at scale {scale:g} it reaches {max(reach, longest):.3g} "
-                f"object units along its arcs, more than {MAX_CRACK_SPAN:g} times the object's size ({mesh.scale:.3g}); "
-                f"use a scale of at most {largest:.3g}")
+        return (
+            f"the crack is far larger than its object: at scale {scale:g} it reaches {max(reach, longest):.3g} "
+            f"object units along its arcs, more than {MAX_CRACK_SPAN:g} times the object's size ({mesh.scale:.3g}); "
+            f"use a scale of at most {largest:.3g}"
+        )
     return None
 
 
-def map_pattern(
-    mesh: SurfaceMesh,
-    pattern: CrackPattern,
-    anchor: SurfacePoint,
-    direction: np.ndarray,
-    scale: float,
-) -> Skeleton:
+def map_pattern(mesh: SurfaceMesh, pattern: CrackPattern, anchor: SurfacePoint, direction: np.ndarray, scale: float) -> Skeleton:
     """March ``pattern`` over ``mesh`` from ``anchor`` with reference direction ``direction``.
 
     Args:
@@ -409,8 +407,17 @@ def map_pattern(
                 arrival[arc.head] = result.end_direction
                 nodes[arc.head] = result.points[-1]
                 node_normals[arc.head] = mesh.face_normals[result.end.face]
-        arcs.append(SkeletonArc(index, np.array(result.points), np.array(result.normals),
-                                np.array(result.directions), np.array(result.faces), result.truncated, arc.closing))
+        arcs.append(
+            SkeletonArc(
+                index,
+                np.array(result.points),
+                np.array(result.normals),
+                np.array(result.directions),
+                np.array(result.faces),
+                result.truncated,
+                arc.closing,
+            )
+        )
     return Skeleton(nodes, node_normals, reached, tuple(arcs))
 
 

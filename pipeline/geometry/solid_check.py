@@ -75,9 +75,13 @@ class IntersectionReport:
         overlapping = self.overlapping_parts()
         parts = int(part_count if part_count is not None else (self.parts.max() + 1 if len(self.parts) else 0))
         return {
-            "valid": self.valid, "parts": parts, "crossing_triangle_pairs": int(len(self.pairs)),
-            "self_intersecting_parts": int(len(folded)), "self_intersecting_pairs": int(len(self.self_intersections)),
-            "overlapping_part_pairs": int(len(overlapping)), "overlapping_pairs": int(len(self.overlaps)),
+            "valid": self.valid,
+            "parts": parts,
+            "crossing_triangle_pairs": int(len(self.pairs)),
+            "self_intersecting_parts": int(len(folded)),
+            "self_intersecting_pairs": int(len(self.self_intersections)),
+            "overlapping_part_pairs": int(len(overlapping)),
+            "overlapping_pairs": int(len(self.overlaps)),
         }
 
 
@@ -212,11 +216,11 @@ def triangles_cross(first: np.ndarray, second: np.ndarray, tolerance: float) -> 
     n1 = n1 / np.where(l1 > 0, l1, 1.0)[:, None]
     n2 = n2 / np.where(l2 > 0, l2, 1.0)[:, None]
     # Signed distances of each triangle's corners to the other's plane.
-    raw1 = np.einsum("kij,kj->ki", first - second[:, :1], n2)   # first's corners vs second's plane
+    raw1 = np.einsum("kij,kj->ki", first - second[:, :1], n2)  # first's corners vs second's plane
     raw2 = np.einsum("kij,kj->ki", second - first[:, :1], n1)
     d1 = np.where(np.abs(raw1) < tolerance, 0.0, raw1)
     d2 = np.where(np.abs(raw2) < tolerance, 0.0, raw2)
-    separated = (np.all(d1 > 0, axis=1) | np.all(d1 < 0, axis=1) | np.all(d2 > 0, axis=1) | np.all(d2 < 0, axis=1))
+    separated = np.all(d1 > 0, axis=1) | np.all(d1 < 0, axis=1) | np.all(d2 > 0, axis=1) | np.all(d2 < 0, axis=1)
     coplanar = np.all(d1 == 0, axis=1) | np.all(d2 == 0, axis=1)
     # Interiors cross only where each triangle has corners strictly on both sides of the other's
     # plane; otherwise they touch (along an edge, at a corner), as two sheets of one solid may.
@@ -253,7 +257,7 @@ def _interval(triangle: np.ndarray, distance: np.ndarray, direction: np.ndarray)
     values = np.full((k, 6), np.nan)
     for slot, (i, j) in enumerate(((0, 1), (1, 2), (2, 0))):
         di, dj = distance[:, i], distance[:, j]
-        crossing = (di * dj < 0)
+        crossing = di * dj < 0
         t = np.where(crossing, di / np.where(crossing, di - dj, 1.0), 0.0)
         values[:, slot] = np.where(crossing, projection[:, i] + t * (projection[:, j] - projection[:, i]), np.nan)
         values[:, 3 + slot] = np.where(di == 0, projection[:, i], np.nan)  # corners on the plane
@@ -278,18 +282,19 @@ def _coplanar_overlap(first: np.ndarray, second: np.ndarray, normal: np.ndarray,
         for j in range(3):
             r, s = b[:, j], b[:, (j + 1) % 3]
             o1, o2, o3, o4 = orient(p, q, r), orient(p, q, s), orient(r, s, p), orient(r, s, q)
-            result |= (o1 * o2 < -scale ** 2) & (o3 * o4 < -scale ** 2)
+            result |= (o1 * o2 < -(scale**2)) & (o3 * o4 < -(scale**2))
 
     def inside(point: np.ndarray, triangle: np.ndarray) -> np.ndarray:
         w = [orient(triangle[:, i], triangle[:, (i + 1) % 3], point) for i in range(3)]
-        return (np.all(np.stack(w) > scale ** 2, axis=0) | np.all(np.stack(w) < -scale ** 2, axis=0))
+        return np.all(np.stack(w) > scale**2, axis=0) | np.all(np.stack(w) < -(scale**2), axis=0)
 
     result |= inside(a.mean(axis=1), b) | inside(b.mean(axis=1), a)
     return result
 
 
-def crossing_pairs(vertices: np.ndarray, faces: np.ndarray, parts: np.ndarray | None = None,
-                   tolerance: float | None = None) -> IntersectionReport:
+def crossing_pairs(
+    vertices: np.ndarray, faces: np.ndarray, parts: np.ndarray | None = None, tolerance: float | None = None
+) -> IntersectionReport:
     """Every pair of faces of a mesh that cross each other.
 
     Args:
@@ -321,15 +326,17 @@ def crossing_pairs(vertices: np.ndarray, faces: np.ndarray, parts: np.ndarray | 
     pairs = pairs[solid_faces[pairs[:, 0]] & solid_faces[pairs[:, 1]]]
     # Tested a bounded number at a time (glass/pan's cutter on the camel: 47 million pairs, 17 GB
     # at once).
-    found = [pairs[:0]] + [_crossing_among(corners, faces, pairs[start:start + PAIR_CHUNK], tolerance)
-                           for start in range(0, len(pairs), PAIR_CHUNK)]
+    found = [pairs[:0]] + [
+        _crossing_among(corners, faces, pairs[start : start + PAIR_CHUNK], tolerance)
+        for start in range(0, len(pairs), PAIR_CHUNK)
+    ]
     return IntersectionReport(np.concatenate(found), parts)
 
 
 def _crossing_among(corners: np.ndarray, faces: np.ndarray, pairs: np.ndarray, tolerance: float) -> np.ndarray:
     """The pairs ``(k, 2)`` of faces that cross, of those given (see :func:`crossing_pairs`)."""
     fa, fb = faces[pairs[:, 0]], faces[pairs[:, 1]]
-    shared = (fa[:, :, None] == fb[:, None, :])
+    shared = fa[:, :, None] == fb[:, None, :]
     shared_count = shared.any(axis=2).sum(axis=1)
     crossing = np.zeros(len(pairs), dtype=bool)
     disjoint = shared_count == 0
@@ -403,20 +410,25 @@ def winding_numbers(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray,
     result = np.zeros(len(points))
     step = max(1, chunk // max(len(corners), 1))
     for start in range(0, len(points), step):
-        p = points[start:start + step]
+        p = points[start : start + step]
         a = corners[None, :, 0] - p[:, None]
         b = corners[None, :, 1] - p[:, None]
         c = corners[None, :, 2] - p[:, None]
         la, lb, lc = np.linalg.norm(a, axis=2), np.linalg.norm(b, axis=2), np.linalg.norm(c, axis=2)
         numerator = np.einsum("pfi,pfi->pf", a, np.cross(b, c))
-        denominator = (la * lb * lc + np.einsum("pfi,pfi->pf", a, b) * lc + np.einsum("pfi,pfi->pf", b, c) * la
-                       + np.einsum("pfi,pfi->pf", c, a) * lb)
-        result[start:start + step] = 2.0 * np.arctan2(numerator, denominator).sum(axis=1) / (4.0 * np.pi)
+        denominator = (
+            la * lb * lc
+            + np.einsum("pfi,pfi->pf", a, b) * lc
+            + np.einsum("pfi,pfi->pf", b, c) * la
+            + np.einsum("pfi,pfi->pf", c, a) * lb
+        )
+        result[start : start + step] = 2.0 * np.arctan2(numerator, denominator).sum(axis=1) / (4.0 * np.pi)
     return result
 
 
-def free_heights(corners: np.ndarray, points: np.ndarray, normals: np.ndarray, most: float,
-                 bounds: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+def free_heights(
+    corners: np.ndarray, points: np.ndarray, normals: np.ndarray, most: float, bounds: tuple[np.ndarray, np.ndarray] | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """How high above each point a ray for :func:`opened_fraction` may start, and how deep under
     the object's surface the point lies (0 where it is not inside): ``(k,)`` each, object units.
 
@@ -458,15 +470,22 @@ def free_heights(corners: np.ndarray, points: np.ndarray, normals: np.ndarray, m
     return heights, exits
 
 
-def opened_fraction(vertices: np.ndarray, faces: np.ndarray, crack: np.ndarray, points: np.ndarray,
-                    normals: np.ndarray, above: float | np.ndarray, reach: float,
-                    depths: np.ndarray | None = None) -> np.ndarray:
+def opened_fraction(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    crack: np.ndarray,
+    points: np.ndarray,
+    normals: np.ndarray,
+    above: float | np.ndarray,
+    reach: float,
+    depths: np.ndarray | None = None,
+) -> np.ndarray:
     """Whether a carved mesh is open at each point of a crack's path: ``(k,)`` bool.
 
     A ray from ``above`` over each point (:func:`free_heights` tells how high it may start), down
-    its normal, meets a crack wall first where the crack breaks the surface there, and the object's own surface first where the crack is buried
-    under it (or never cut it). A ray that meets nothing within ``reach`` went into a cut through
-    the object: open.
+    its normal, meets a crack wall first where the crack breaks the surface there, and the object's
+    own surface first where the crack is buried under it (or never cut it). A ray that meets
+    nothing within ``reach`` went into a cut through the object: open.
 
     Args:
         vertices, faces: the carved mesh, ``(n, 3)`` and ``(m, 3)``.

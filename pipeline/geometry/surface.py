@@ -220,8 +220,9 @@ def closest_points_on_triangles(point: np.ndarray, triangles: np.ndarray) -> np.
     return result
 
 
-def _ray_triangle(origin: np.ndarray, direction: np.ndarray, a: np.ndarray, e1: np.ndarray, e2: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _ray_triangle(
+    origin: np.ndarray, direction: np.ndarray, a: np.ndarray, e1: np.ndarray, e2: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Möller and Trumbore's ray-triangle test, broadcast over rays and faces.
 
     Args:
@@ -258,8 +259,13 @@ GROUP_RAYS = 16
 RAY_FACE_BATCH = 2_000_000
 
 
-def ray_hits(corners: np.ndarray, origins: np.ndarray, directions: np.ndarray, reach: float | np.ndarray,
-             bounds: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+def ray_hits(
+    corners: np.ndarray,
+    origins: np.ndarray,
+    directions: np.ndarray,
+    reach: float | np.ndarray,
+    bounds: tuple[np.ndarray, np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """The first face each ray meets within ``reach``, and how far along the ray.
 
     Args:
@@ -309,8 +315,9 @@ def ray_hits(corners: np.ndarray, origins: np.ndarray, directions: np.ndarray, r
     return faces_hit, distances
 
 
-def _faces_near(face_low: np.ndarray, face_high: np.ndarray, origins: np.ndarray, directions: np.ndarray,
-                reach: np.ndarray) -> tuple[np.ndarray, float]:
+def _faces_near(
+    face_low: np.ndarray, face_high: np.ndarray, origins: np.ndarray, directions: np.ndarray, reach: np.ndarray
+) -> tuple[np.ndarray, float]:
     """The faces (ascending) whose boxes meet the box of all the rays' segments, a hair wider so
     that a hit on its edge survives rounding; and that pad (object units)."""
     ends = origins + reach[:, None] * directions
@@ -319,9 +326,19 @@ def _faces_near(face_low: np.ndarray, face_high: np.ndarray, origins: np.ndarray
     return np.flatnonzero(((face_high >= low - pad) & (face_low <= high + pad)).all(axis=1)), pad
 
 
-def _grouped_hits(corners: np.ndarray, face_low: np.ndarray, face_high: np.ndarray, pool: np.ndarray, pad: float,
-                  origins: np.ndarray, directions: np.ndarray, reach: np.ndarray, rays: np.ndarray,
-                  faces_hit: np.ndarray, distances: np.ndarray) -> None:
+def _grouped_hits(
+    corners: np.ndarray,
+    face_low: np.ndarray,
+    face_high: np.ndarray,
+    pool: np.ndarray,
+    pad: float,
+    origins: np.ndarray,
+    directions: np.ndarray,
+    reach: np.ndarray,
+    rays: np.ndarray,
+    faces_hit: np.ndarray,
+    distances: np.ndarray,
+) -> None:
     """:func:`ray_hits` for the rays ``rays`` over ``reach`` ``(k,)``, grouped by grid cells as
     long as the longest of their reaches, each against the faces of ``pool`` (sorted by their
     boxes' lowest x) its segments' box meets; writes ``faces_hit`` and ``distances`` in place."""
@@ -351,8 +368,16 @@ def _grouped_hits(corners: np.ndarray, face_low: np.ndarray, face_high: np.ndarr
         _test(corners, np.sort(pool[first:last][inside]), origins, directions, reach, rays[members], faces_hit, distances)
 
 
-def _test(corners: np.ndarray, near: np.ndarray, origins: np.ndarray, directions: np.ndarray, reach: np.ndarray,
-          rays: np.ndarray, faces_hit: np.ndarray, distances: np.ndarray) -> None:
+def _test(
+    corners: np.ndarray,
+    near: np.ndarray,
+    origins: np.ndarray,
+    directions: np.ndarray,
+    reach: np.ndarray,
+    rays: np.ndarray,
+    faces_hit: np.ndarray,
+    distances: np.ndarray,
+) -> None:
     """Each ray of ``rays`` against each face of ``near`` (ascending indices): its nearest hit
     within ``reach``, written into ``faces_hit`` and ``distances`` (-1 and inf where none)."""
     if len(near) == 0:
@@ -362,7 +387,7 @@ def _test(corners: np.ndarray, near: np.ndarray, origins: np.ndarray, directions
     e1, e2 = corners[near, 1] - a, corners[near, 2] - a
     step = max(1, RAY_FACE_BATCH // len(near))
     for begin in range(0, len(rays), step):
-        batch = rays[begin:begin + step]
+        batch = rays[begin : begin + step]
         u, v, t, usable = _ray_triangle(origins[batch, None], directions[batch, None], a, e1, e2)
         hit = usable & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t <= reach[batch, None])
         t = np.where(hit, t, np.inf)

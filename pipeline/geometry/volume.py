@@ -50,14 +50,8 @@ from dataclasses import dataclass, replace
 import manifold3d
 import numpy as np
 
-from pipeline.crack.profile import (
-    ProfileCurve,
-    best_cyclic_shift,
-    matched_samples,
-    polygon_area,
-)
+from pipeline.crack.profile import ProfileCurve, best_cyclic_shift, matched_samples, polygon_area
 from pipeline.crack.template import CrackTemplate
-from pipeline.errors import CrackleError
 from pipeline.geometry.skeleton import Skeleton, SkeletonArc, cross3, dot3, unit3
 
 #: Points sampled along each profile curve (open profiles get two lid points more).
@@ -79,10 +73,6 @@ VIRTUAL_NODES = 2**40
 #: Factor sections are shrunk by per round of unfolding, and the most rounds.
 UNFOLD_SHRINK = 0.8
 UNFOLD_ROUNDS = 20
-
-
-class VolumeError(CrackleError):
-    """A carving volume cannot be built (a tube is not a valid solid)."""
 
 
 @dataclass(frozen=True)
@@ -137,14 +127,21 @@ class Chain:
     def __post_init__(self) -> None:
         if self.along is None:
             steps = np.linalg.norm(np.diff(self.points, axis=0), axis=1) if len(self.points) else np.zeros(0)
-            object.__setattr__(self, "along", np.concatenate([[0.0], np.cumsum(steps)])[:len(self.points)])
+            object.__setattr__(self, "along", np.concatenate([[0.0], np.cumsum(steps)])[: len(self.points)])
         if self.levels is None:
             object.__setattr__(self, "levels", np.zeros(len(self.points)))
 
     def taken(self, index: np.ndarray | slice) -> Chain:
         """The vertices ``index`` (in that order) as a chain with the same ends and kind."""
-        return replace(self, points=self.points[index], normals=self.normals[index], directions=self.directions[index],
-                       sections=self.sections[index], along=self.along[index], levels=self.levels[index])
+        return replace(
+            self,
+            points=self.points[index],
+            normals=self.normals[index],
+            directions=self.directions[index],
+            sections=self.sections[index],
+            along=self.along[index],
+            levels=self.levels[index],
+        )
 
     def opened_at(self, index: int, key: int) -> Chain:
         """A loop opened at vertex ``index``: an open chain from it round to it again, both ends
@@ -161,15 +158,15 @@ class Chain:
     def piece(self, first: int, last: int) -> Chain:
         """Vertices ``first..last`` (inclusive) as a chain (not a loop)."""
         at_start, at_end = first == 0, last == len(self.points) - 1
-        return replace(self.taken(slice(first, last + 1)), loop=False,
-                       start=self.start if at_start else -1, end=self.end if at_end else -1)
+        return replace(
+            self.taken(slice(first, last + 1)), loop=False, start=self.start if at_start else -1, end=self.end if at_end else -1
+        )
 
     def reversed(self) -> Chain:
         """The chain walked the other way: its sections mirrored so the tube is the same solid."""
         sections = self.sections[::-1] * np.array([-1.0, 1.0])
         flipped = self.taken(slice(None, None, -1))
-        return replace(flipped, directions=-flipped.directions, sections=sections[:, ::-1],
-                       start=self.end, end=self.start)
+        return replace(flipped, directions=-flipped.directions, sections=sections[:, ::-1], start=self.end, end=self.start)
 
     @property
     def radii(self) -> np.ndarray:
@@ -250,18 +247,26 @@ def interpolated(chain: Chain, a: np.ndarray, b: np.ndarray, lam: np.ndarray) ->
     levels = (1 - lam) * chain.levels[a] + lam * chain.levels[b]
     exact = lam == 0
     points[exact], normals[exact], directions[exact], sections[exact] = (
-        chain.points[a[exact]], chain.normals[a[exact]], chain.directions[a[exact]], chain.sections[a[exact]])
+        chain.points[a[exact]],
+        chain.normals[a[exact]],
+        chain.directions[a[exact]],
+        chain.sections[a[exact]],
+    )
     along[exact], levels[exact] = chain.along[a[exact]], chain.levels[a[exact]]
-    return replace(chain, points=points, normals=normals, directions=directions, sections=sections, along=along,
-                   levels=levels)
+    return replace(chain, points=points, normals=normals, directions=directions, sections=sections, along=along, levels=levels)
 
 
 def joined(parts: list[Chain]) -> Chain:
     """Chains concatenated vertex by vertex: a chain with the ends and kind of the first."""
-    return replace(parts[0], points=np.vstack([c.points for c in parts]), normals=np.vstack([c.normals for c in parts]),
-                   directions=np.vstack([c.directions for c in parts]),
-                   sections=np.concatenate([c.sections for c in parts]),
-                   along=np.concatenate([c.along for c in parts]), levels=np.concatenate([c.levels for c in parts]))
+    return replace(
+        parts[0],
+        points=np.vstack([c.points for c in parts]),
+        normals=np.vstack([c.normals for c in parts]),
+        directions=np.vstack([c.directions for c in parts]),
+        sections=np.concatenate([c.sections for c in parts]),
+        along=np.concatenate([c.along for c in parts]),
+        levels=np.concatenate([c.levels for c in parts]),
+    )
 
 
 def segment_steps(counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -389,8 +394,13 @@ class Run:
     end: int
 
 
-def build_chains(skeleton: Skeleton, template: CrackTemplate, scale: float, count: int = SECTION_POINTS,
-                 gaps: dict[int, np.ndarray] | None = None) -> list[Chain]:
+def build_chains(
+    skeleton: Skeleton,
+    template: CrackTemplate,
+    scale: float,
+    count: int = SECTION_POINTS,
+    gaps: dict[int, np.ndarray] | None = None,
+) -> list[Chain]:
     """Join the skeleton's arcs into chains through binary nodes and compute their sections.
 
     Args:
@@ -480,7 +490,7 @@ def _split_sharp_runs(runs: list[Run], skeleton: Skeleton) -> list[Run]:
             continue
         if run.loop:
             # Open the loop at its first sharp node.
-            steps = steps[sharp[0]:] + steps[:sharp[0]]
+            steps = steps[sharp[0] :] + steps[: sharp[0]]
             sharp = [k - sharp[0] for k in sharp[1:]] + [0]
             start = end = key
             key += 1
@@ -496,8 +506,9 @@ def _split_sharp_runs(runs: list[Run], skeleton: Skeleton) -> list[Run]:
     return result
 
 
-def _chain_of(run: Run, skeleton: Skeleton, template: CrackTemplate, scale: float, count: int,
-              gaps: dict[int, np.ndarray] | None = None) -> Chain:
+def _chain_of(
+    run: Run, skeleton: Skeleton, template: CrackTemplate, scale: float, count: int, gaps: dict[int, np.ndarray] | None = None
+) -> Chain:
     """Concatenate a run's arcs into a chain and compute every vertex's section at once.
 
     Each arc gives its end profiles' matched samples (scaled to object units) and the arc-length
@@ -533,13 +544,20 @@ def _chain_of(run: Run, skeleton: Skeleton, template: CrackTemplate, scale: floa
     directions = np.concatenate([arc.directions[t] for arc, t in zip(oriented, take)])
     lam = np.concatenate([fraction[t] for fraction, t in zip(lams, take)])
     fractions = np.concatenate([fraction[t] for fraction, t in zip(tail_fractions, take)])
-    pattern_arcs = np.concatenate([np.full(len(f[t]), skeleton.arcs[index].arc)
-                                   for f, t, (index, _) in zip(tail_fractions, take, run.steps)])
+    pattern_arcs = np.concatenate(
+        [np.full(len(f[t]), skeleton.arcs[index].arc) for f, t, (index, _) in zip(tail_fractions, take, run.steps)]
+    )
     which = np.concatenate([np.full(len(fraction[t]), k) for k, (fraction, t) in enumerate(zip(lams, take))])
     offsets = np.concatenate([[0], np.cumsum([len(fraction[t]) for fraction, t in zip(lams, take)])[:-1]])
     for k in range(1, len(oriented)):
         normals[offsets[k]], directions[offsets[k]] = _frame_blend(
-            oriented[k - 1].normals[-1], oriented[k].normals[0], oriented[k - 1].directions[-1], oriented[k].directions[0], 0.5, 0.5)
+            oriented[k - 1].normals[-1],
+            oriented[k].normals[0],
+            oriented[k - 1].directions[-1],
+            oriented[k].directions[0],
+            0.5,
+            0.5,
+        )
     a_all, b_all = np.stack(starts)[which], np.stack(ends)[which]
     sections = (1.0 - lam)[:, None, None] * a_all + lam[:, None, None] * b_all
     gap = None
@@ -568,8 +586,9 @@ def _chain_of(run: Run, skeleton: Skeleton, template: CrackTemplate, scale: floa
     schedule = ChainSchedule(along, pattern_arcs, fractions)
     if run.loop and len(points) > 2:
         # The loop's last vertex is its first again: the schedule keeps it (at the full length).
-        return Chain(points[:-1], normals[:-1], directions[:-1], sections[:-1], True, run.start, run.end,
-                     along[:-1], levels[:-1], schedule)
+        return Chain(
+            points[:-1], normals[:-1], directions[:-1], sections[:-1], True, run.start, run.end, along[:-1], levels[:-1], schedule
+        )
     return Chain(points, normals, directions, sections, False, run.start, run.end, along, levels, schedule)
 
 
@@ -606,8 +625,9 @@ def surface_clearance(points: np.ndarray, normals: np.ndarray, sections: np.ndar
 # --- adaptive resampling (Section 3.4) ------------------------------------------------------------
 
 
-def _frame_blend(normal_a: np.ndarray, normal_b: np.ndarray, direction_a: np.ndarray, direction_b: np.ndarray,
-                 weight_a: float, weight_b: float) -> tuple[np.ndarray, np.ndarray]:
+def _frame_blend(
+    normal_a: np.ndarray, normal_b: np.ndarray, direction_a: np.ndarray, direction_b: np.ndarray, weight_a: float, weight_b: float
+) -> tuple[np.ndarray, np.ndarray]:
     """The weighted mean of two frames, re-orthonormalized (plain floats: called per vertex)."""
     na, nb, da, db = normal_a.tolist(), normal_b.tolist(), direction_a.tolist(), direction_b.tolist()
     n = [weight_a * a + weight_b * b for a, b in zip(na, nb)]
@@ -620,8 +640,9 @@ def _frame_blend(normal_a: np.ndarray, normal_b: np.ndarray, direction_a: np.nda
     return np.array(n), (np.array([x / length for x in d]) if length > 1e-12 else direction_a)
 
 
-def _merge_pass(p: np.ndarray, n: np.ndarray, d: np.ndarray, x: np.ndarray, r: np.ndarray, c: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:
+def _merge_pass(
+    p: np.ndarray, n: np.ndarray, d: np.ndarray, x: np.ndarray, r: np.ndarray, c: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:
     """One pass of pairwise merging: every pair of neighbours closer than ``r_i + r_j`` that
     shares no vertex with a pair merged before it (from the start) becomes one vertex. The end
     vertices stay where they are: an end absorbs its neighbour. ``c`` ``(k, m)`` are values carried
@@ -642,7 +663,7 @@ def _merge_pass(p: np.ndarray, n: np.ndarray, d: np.ndarray, x: np.ndarray, r: n
     i, j = pair, pair + 1
     at_start = i == 0
     at_end = j == count - 1
-    keep[j[at_start]] = False          # the start absorbs its neighbour
+    keep[j[at_start]] = False  # the start absorbs its neighbour
     keep[i[at_end & ~at_start]] = False  # so does the end
     middle = ~at_start & ~at_end
     a, b = i[middle], j[middle]
@@ -722,8 +743,11 @@ def steady_frames(chain: Chain) -> Chain:
     if chain.loop:
         tangent = np.roll(points, -1, axis=0) - np.roll(points, 1, axis=0)
     else:
-        tangent = np.vstack([points[1] - points[0], points[2:] - points[:-2], points[-1] - points[-2]]) if count > 2 \
+        tangent = (
+            np.vstack([points[1] - points[0], points[2:] - points[:-2], points[-1] - points[-2]])
+            if count > 2
             else np.vstack([points[1] - points[0]] * 2)
+        )
     normals = chain.normals.copy()
     tangent = tangent - np.einsum("ij,ij->i", tangent, normals)[:, None] * normals
     size = np.linalg.norm(tangent, axis=1, keepdims=True)
@@ -779,8 +803,10 @@ def _tilt_excess(chain: Chain) -> np.ndarray:
     across = np.cross(chain.normals, chain.directions)
     width = np.ptp(chain.sections[..., 0], axis=1)
     reach = np.abs(chain.sections[..., 1]).max(axis=1)
-    lean = np.maximum(np.abs(np.einsum("ij,ij->i", chain.normals[1:], across[:-1])),
-                      np.abs(np.einsum("ij,ij->i", chain.normals[:-1], across[1:])))
+    lean = np.maximum(
+        np.abs(np.einsum("ij,ij->i", chain.normals[1:], across[:-1])),
+        np.abs(np.einsum("ij,ij->i", chain.normals[:-1], across[1:])),
+    )
     return lean * np.maximum(reach[:-1], reach[1:]) / np.maximum(0.5 * np.minimum(width[:-1], width[1:]), 1e-300)
 
 
@@ -935,8 +961,11 @@ def _carried(normals: np.ndarray, before: np.ndarray, after: np.ndarray) -> np.n
     carried over a segment without rolling, as :func:`steady_frames` carries it."""
     cosine = np.einsum("ij,ij->i", before, after)
     both = before + after
-    turned = (normals - (np.einsum("ij,ij->i", both, normals) / np.maximum(1.0 + cosine, 1e-12))[:, None] * both
-              + 2.0 * np.einsum("ij,ij->i", before, normals)[:, None] * after)
+    turned = (
+        normals
+        - (np.einsum("ij,ij->i", both, normals) / np.maximum(1.0 + cosine, 1e-12))[:, None] * both
+        + 2.0 * np.einsum("ij,ij->i", before, normals)[:, None] * after
+    )
     turned = np.where((cosine > -0.999999)[:, None], turned, normals)
     turned -= np.einsum("ij,ij->i", turned, after)[:, None] * after
     return turned / np.maximum(np.linalg.norm(turned, axis=1, keepdims=True), 1e-300)
@@ -1002,7 +1031,7 @@ def _cut_at_rolls(chain: Chain, ends: list[int], first_key: int) -> list[Chain]:
     pieces = []
     for piece, first, _ in _pieces_between(replace(chain, normals=normals), cuts, keys):
         if first in keys:  # from a cut on, the chain's own frame
-            piece = replace(piece, normals=np.vstack([chain.normals[first:first + 1], piece.normals[1:]]))
+            piece = replace(piece, normals=np.vstack([chain.normals[first : first + 1], piece.normals[1:]]))
         pieces.append(piece)
     return pieces
 
@@ -1037,8 +1066,10 @@ def _cut_chain(chain: Chain, cuts: list[int], keys: dict[int, int]) -> list[Chai
         # or backwards at a hairpin, which mirrors the ring there and twists the last strip. Each
         # piece's end frame follows its own last segment instead.
         directions = piece.directions.copy()
-        for end, chord, is_cut in ((0, piece.points[1] - piece.points[0], first in keys),
-                                   (-1, piece.points[-1] - piece.points[-2], last in keys)):
+        for end, chord, is_cut in (
+            (0, piece.points[1] - piece.points[0], first in keys),
+            (-1, piece.points[-1] - piece.points[-2], last in keys),
+        ):
             if not is_cut:
                 continue
             chord = chord - (chord @ piece.normals[end]) * piece.normals[end]
@@ -1119,8 +1150,7 @@ class TubeMesh:
     rings: tuple[np.ndarray, np.ndarray]
 
 
-def _dome(point: np.ndarray, normal: np.ndarray, direction: np.ndarray, section: np.ndarray,
-          forward: float) -> list[np.ndarray]:
+def _dome(point: np.ndarray, normal: np.ndarray, direction: np.ndarray, section: np.ndarray, forward: float) -> list[np.ndarray]:
     """Rings of the end volume beyond a chain end, ordered away from the chain: ``(p, 3)`` each.
 
     The section keeps the end ring's frame (``normal``, ``direction``) and is swept ``forward``
@@ -1132,8 +1162,7 @@ def _dome(point: np.ndarray, normal: np.ndarray, direction: np.ndarray, section:
     rings = []
     for j in range(1, DOME_RINGS + 1):
         phi = np.radians(DOME_ANGLE) * j / DOME_RINGS
-        rings.append(point + np.outer(u * np.cos(phi), across) - np.outer(v, normal)
-                     + np.outer(reach * np.sin(phi), sweep))
+        rings.append(point + np.outer(u * np.cos(phi), across) - np.outer(v, normal) + np.outer(reach * np.sin(phi), sweep))
     return rings
 
 
@@ -1211,8 +1240,13 @@ class _TubeLayout:
 
     def sections(self, chain: Chain) -> np.ndarray:
         """``(c, p, 2)`` the section each ring was placed from (an end volume's: its end's)."""
-        return np.concatenate([np.repeat(chain.sections[:1], self.start_rings, axis=0), chain.sections[self.body_span],
-                               np.repeat(chain.sections[-1:], self.end_rings, axis=0)])
+        return np.concatenate(
+            [
+                np.repeat(chain.sections[:1], self.start_rings, axis=0),
+                chain.sections[self.body_span],
+                np.repeat(chain.sections[-1:], self.end_rings, axis=0),
+            ]
+        )
 
 
 def _tube_layout(chain: Chain, start: str | None, end: str | None) -> _TubeLayout:
@@ -1222,8 +1256,9 @@ def _tube_layout(chain: Chain, start: str | None, end: str | None) -> _TubeLayou
     if not chain.loop and (start == "dome" or end == "dome"):
         # A piece shorter than its end volumes reach would fold them into each other: flat ends.
         length = float(np.linalg.norm(np.diff(chain.points, axis=0), axis=1).sum())
-        reach = math.sin(math.radians(DOME_ANGLE)) * (np.abs(chain.sections[0, :, 0]).max()
-                                                      + np.abs(chain.sections[-1, :, 0]).max())
+        reach = math.sin(math.radians(DOME_ANGLE)) * (
+            np.abs(chain.sections[0, :, 0]).max() + np.abs(chain.sections[-1, :, 0]).max()
+        )
         if length < 1.5 * reach:
             start, end = ("flat" if start == "dome" else start), ("flat" if end == "dome" else end)
     # An open end is built as a cap (so the piece is closed and its orientation can be decided by
@@ -1242,8 +1277,10 @@ def _tube_layout(chain: Chain, start: str | None, end: str | None) -> _TubeLayou
     apex_end = not chain.loop and end == "apex"
     body_span = slice(1 if apex_start else 0, len(rings) - (1 if apex_end else 0))
     all_rings = start_rings + rings[body_span] + end_rings
-    apexes = (chain.points[0] - chain.sections[0, 0, 1] * chain.normals[0] if apex_start else None,
-              chain.points[-1] - chain.sections[-1, 0, 1] * chain.normals[-1] if apex_end else None)
+    apexes = (
+        chain.points[0] - chain.sections[0, 0, 1] * chain.normals[0] if apex_start else None,
+        chain.points[-1] - chain.sections[-1, 0, 1] * chain.normals[-1] if apex_end else None,
+    )
     return _TubeLayout(start, end, dropped, np.stack(all_rings), len(start_rings), len(end_rings), body_span, apexes)
 
 
@@ -1258,7 +1295,7 @@ def tube_mesh(chain: Chain, start: str | None = None, end: str | None = None) ->
     start, end, dropped, body_span = layout.start, layout.end, layout.dropped, layout.body_span
     apex_start, apex_end = (apex is not None for apex in layout.apexes)
     all_rings = list(layout.rings)
-    start_rings, end_rings = all_rings[:layout.start_rings], all_rings[len(all_rings) - layout.end_rings:]
+    start_rings, end_rings = all_rings[: layout.start_rings], all_rings[len(all_rings) - layout.end_rings :]
     p = chain.sections.shape[1]
     vertices = [np.concatenate(all_rings)]
     faces = []
@@ -1267,8 +1304,7 @@ def tube_mesh(chain: Chain, start: str | None = None, end: str | None = None) ->
     j = (i + 1) % p
     # Each ring's depths: an end volume's rings keep the end section's (see _dome).
     v = chain.sections[..., 1]
-    depths = np.concatenate([np.repeat(v[:1], len(start_rings), axis=0), v[body_span],
-                             np.repeat(v[-1:], len(end_rings), axis=0)])
+    depths = np.concatenate([np.repeat(v[:1], len(start_rings), axis=0), v[body_span], np.repeat(v[-1:], len(end_rings), axis=0)])
     faces.append(_strip_faces(depths, chain.loop))
     caps = [np.zeros(sum(len(f) for f in faces), dtype=np.int8)]  # 0 wall, 1 cap, 2 cap to drop
     last = (count - 1) * p
@@ -1382,7 +1418,7 @@ def _merged_polygon(first: list[int], second: list[int]) -> list[int] | None:
                 continue
             # first runs a -> b; second runs b -> a: splice second's other vertices in between.
             rest = [second[(j + 1 + m) % len(second)] for m in range(1, len(second) - 1)]
-            merged = first[:k + 1] + rest + first[k + 1:]
+            merged = first[: k + 1] + rest + first[k + 1 :]
             return merged if len(set(merged)) == len(merged) else None
     return None
 

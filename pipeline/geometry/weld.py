@@ -6,7 +6,8 @@ shared by more than two faces; zero-area slivers left by the Boolean are refused
 in line (crackle's own loader among them). :func:`weld_safe` makes the carved mesh one a weld
 leaves unchanged, with every change about the weld distance or less: it welds the close points
 itself where that keeps the mesh manifold, pushes them apart where a weld would pinch it, and
-flips or collapses an edge of each zero-area face (or, last, lifts a corner of it). :func:`weld_report` is the independent count of what a
+flips or collapses an edge of each zero-area face (or, last, lifts a corner of it). :func:`weld_report` is the
+independent count of what a
 weld would do, used to check it.
 
 Pure numpy (and scipy's k-d tree); positions in object units.
@@ -68,8 +69,12 @@ class WeldReport:
         return self.close_groups == 0 and self.zero_area_faces == 0
 
     def summary(self) -> dict[str, int | bool]:
-        return {"weld_safe": self.safe, "close_vertex_groups": self.close_groups,
-                "zero_area_faces": self.zero_area_faces, "non_manifold_edges_after_weld": self.non_manifold_edges}
+        return {
+            "weld_safe": self.safe,
+            "close_vertex_groups": self.close_groups,
+            "zero_area_faces": self.zero_area_faces,
+            "non_manifold_edges_after_weld": self.non_manifold_edges,
+        }
 
 
 @dataclass(frozen=True)
@@ -114,12 +119,22 @@ def weld_report(vertices: np.ndarray, faces: np.ndarray, tolerance: float) -> We
     welded = labels[faces]
     collapsed = collapsed_faces(welded)
     counts = _edge_counts(welded[~collapsed], len(vertices))
-    return WeldReport(int(np.sum(group_sizes > 1)), int(np.sum(_areas(vertices, faces) <= tolerance**2)),
-                      int(collapsed.sum()), int(np.sum(counts > 2)), int(np.sum(counts == 1)))
+    return WeldReport(
+        int(np.sum(group_sizes > 1)),
+        int(np.sum(_areas(vertices, faces) <= tolerance**2)),
+        int(collapsed.sum()),
+        int(np.sum(counts > 2)),
+        int(np.sum(counts == 1)),
+    )
 
 
-def weld_safe(vertices: np.ndarray, faces: np.ndarray, flags: np.ndarray, tolerance: float,
-              region: tuple[np.ndarray, np.ndarray] | None = None) -> WeldSafeMesh:
+def weld_safe(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    flags: np.ndarray,
+    tolerance: float,
+    region: tuple[np.ndarray, np.ndarray] | None = None,
+) -> WeldSafeMesh:
     """The closed manifold mesh made safe for a weld at ``tolerance``: merged points sit at their
     group's mean, parted ones move about half the tolerance, a collapse keeps an edge's midpoint or
     one of its ends (measured: no output point is a tolerance from every input point), a lifted
@@ -187,8 +202,9 @@ def _compact(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.nd
     return vertices[used], remap[faces]
 
 
-def _weld_or_part(vertices: np.ndarray, faces: np.ndarray, flags: np.ndarray, labels: np.ndarray, pairs: np.ndarray,
-                  tolerance: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int]:
+def _weld_or_part(
+    vertices: np.ndarray, faces: np.ndarray, flags: np.ndarray, labels: np.ndarray, pairs: np.ndarray, tolerance: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int]:
     """One round: merge each group of close points (``labels`` of the close ``pairs``, see
     :func:`weld_labels`) whose
     merge keeps every edge shared by two faces running opposite ways; move the points of the other
@@ -227,12 +243,12 @@ def _weld_or_part(vertices: np.ndarray, faces: np.ndarray, flags: np.ndarray, la
     return means, new_faces[keep], flags[keep], merged_count, parted_count
 
 
-def _parted(vertices: np.ndarray, faces: np.ndarray, pairs: np.ndarray, pinching: np.ndarray,
-            tolerance: float) -> np.ndarray:
+def _parted(vertices: np.ndarray, faces: np.ndarray, pairs: np.ndarray, pinching: np.ndarray, tolerance: float) -> np.ndarray:
     """``vertices`` with each close pair of pinching points (``pinching``: ``(n,)`` bool) pushed
     apart along the line between them to ``PART_MARGIN * tolerance``, each point half the way
     (a point in several pairs takes the sum); points on one spot move into their own faces and
-    into the solid (:func:`_into_own_faces`), which parts two blade walls that touch. Pairwise, so a chain of pairs parts
+    into the solid (:func:`_into_own_faces`), which parts two blade walls that touch. Pairwise, so a chain of pairs
+    parts
     where one push from the chain's centre would leave its links close."""
     pairs = pairs[pinching[pairs[:, 0]] & pinching[pairs[:, 1]]]
     if len(pairs) == 0:
@@ -251,11 +267,13 @@ def _parted(vertices: np.ndarray, faces: np.ndarray, pairs: np.ndarray, pinching
     return vertices + moves
 
 
-def _mend_caps(vertices: np.ndarray, faces: np.ndarray, flags: np.ndarray, caps: np.ndarray,
-               tolerance: float, near: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+def _mend_caps(
+    vertices: np.ndarray, faces: np.ndarray, flags: np.ndarray, caps: np.ndarray, tolerance: float, near: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """Remove the faces of area at most ``tolerance**2``: a cap (a corner on the opposite edge) by
     flipping that edge, a small face whose edges are all longer than the weld distance by
-    collapsing its shortest edge that can go (then the next); neither where it would fold a face or pinch the mesh. Faces and
+    collapsing its shortest edge that can go (then the next); neither where it would fold a face or pinch the mesh.
+    Faces and
     points an operation touched wait for the next round (``(vertices, faces, flags, mended)``).
     ``near``: indices of faces holding every face that has a corner of a cap (None: all)."""
     if len(caps) == 0:
@@ -270,9 +288,11 @@ def _mend_caps(vertices: np.ndarray, faces: np.ndarray, flags: np.ndarray, caps:
             continue
         corners = vertices[faces[cap]]
         shortest_first = np.argsort(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)).tolist()
-        done = _flip(vertices, faces, flags, around, cap, tolerance, touched) or \
-            any(_collapse(vertices, faces, around, cap, edge, tolerance, touched, removed) for edge in shortest_first) or \
-            _lift(vertices, faces, around, cap, tolerance, touched)
+        done = (
+            _flip(vertices, faces, flags, around, cap, tolerance, touched)
+            or any(_collapse(vertices, faces, around, cap, edge, tolerance, touched, removed) for edge in shortest_first)
+            or _lift(vertices, faces, around, cap, tolerance, touched)
+        )
         mended += done
     return vertices, faces[~removed], flags[~removed], mended
 
@@ -295,8 +315,9 @@ class _Incidence:
         return self.faces[lo:hi]
 
 
-def _flip(vertices: np.ndarray, faces: np.ndarray, flags: np.ndarray, around: _Incidence, cap: int,
-          tolerance: float, touched: set[int]) -> bool:
+def _flip(
+    vertices: np.ndarray, faces: np.ndarray, flags: np.ndarray, around: _Incidence, cap: int, tolerance: float, touched: set[int]
+) -> bool:
     """Flip the longest edge of ``cap`` (in place); False where the flip is not safe."""
     corners = vertices[faces[cap]]
     k = int(np.argmax(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)))
@@ -321,8 +342,16 @@ def _flip(vertices: np.ndarray, faces: np.ndarray, flags: np.ndarray, around: _I
     return True
 
 
-def _collapse(vertices: np.ndarray, faces: np.ndarray, around: _Incidence, cap: int, edge: int, tolerance: float,
-              touched: set[int], removed: np.ndarray) -> bool:
+def _collapse(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    around: _Incidence,
+    cap: int,
+    edge: int,
+    tolerance: float,
+    touched: set[int],
+    removed: np.ndarray,
+) -> bool:
     """Collapse edge ``edge`` (0-2) of ``cap`` to its midpoint or to one of its ends (in place, the
     two faces on it marked ``removed``); False where that would pinch the mesh, fold a face or
     leave a degenerate one."""
@@ -348,8 +377,11 @@ def _collapse(vertices: np.ndarray, faces: np.ndarray, around: _Incidence, cap: 
     for target in (0.5 * (vertices[u] + vertices[v]), vertices[v].copy(), vertices[u].copy()):
         new_corners = vertices[new_faces]
         new_corners[new_faces == u] = target
-        if all(_area(new) > tolerance**2 and float(_normal(new) @ old) > 0
-               for new, old, check in zip(new_corners, old_normals, checked) if check):
+        if all(
+            _area(new) > tolerance**2 and float(_normal(new) @ old) > 0
+            for new, old, check in zip(new_corners, old_normals, checked)
+            if check
+        ):
             break
     else:
         return False
@@ -361,8 +393,7 @@ def _collapse(vertices: np.ndarray, faces: np.ndarray, around: _Incidence, cap: 
     return True
 
 
-def _lift(vertices: np.ndarray, faces: np.ndarray, around: _Incidence, cap: int, tolerance: float,
-          touched: set[int]) -> bool:
+def _lift(vertices: np.ndarray, faces: np.ndarray, around: _Incidence, cap: int, tolerance: float, touched: set[int]) -> bool:
     """Move the corner of ``cap`` opposite its longest edge away from that edge, across it in the
     surface round it, until the face's area is ``LIFT_AREA`` times ``tolerance**2`` (in place):
     the last resort where neither a flip nor a collapse can go (a crumpled patch a few weld
@@ -379,7 +410,9 @@ def _lift(vertices: np.ndarray, faces: np.ndarray, around: _Incidence, cap: int,
     normal = np.zeros(3)
     for face in ring.tolist():
         if face != cap:
-            normal += np.cross(vertices[faces[face, 1]] - vertices[faces[face, 0]], vertices[faces[face, 2]] - vertices[faces[face, 0]])
+            normal += np.cross(
+                vertices[faces[face, 1]] - vertices[faces[face, 0]], vertices[faces[face, 2]] - vertices[faces[face, 0]]
+            )
     edge = vertices[b] - vertices[a]
     length = float(np.linalg.norm(edge))
     across = np.cross(normal, edge)

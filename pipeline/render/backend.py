@@ -88,8 +88,9 @@ def available_memory() -> int:
     return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
 
 
-def film_memory_problem(width: int, height: int, layers: Sequence[str], variance: bool = False,
-                        available: int | None = None) -> str | None:
+def film_memory_problem(
+    width: int, height: int, layers: Sequence[str], variance: bool = False, available: int | None = None
+) -> str | None:
     """Why a ``width x height`` render with ``layers`` does not fit in this machine's memory (None
     when it does): a 9000 x 9000 film crashed the renderer under 8 GB; this says so first."""
     from pipeline.layers import LAYERS
@@ -101,18 +102,27 @@ def film_memory_problem(width: int, height: int, layers: Sequence[str], variance
         return None
     per_pixel = (needed - RENDER_BASE_BYTES) / max(width * height, 1)
     side = int(max(MEMORY_SHARE * available - RENDER_BASE_BYTES, 0) / per_pixel) ** 0.5 if per_pixel else 0
-    return (f"{width} x {height} pixels with {channels} film channels needs about {needed / 2**30:.1f} GiB of memory; "
-            f"{available / 2**30:.1f} GiB is available here: render at most about {int(side)} x {int(side)} (or the "
-            "same number of pixels), with fewer render.aovs, or on a larger machine")
+    return (
+        f"{width} x {height} pixels with {channels} film channels needs about {needed / 2**30:.1f} GiB of memory; "
+        f"{available / 2**30:.1f} GiB is available here: render at most about {int(side)} x {int(side)} (or the "
+        "same number of pixels), with fewer render.aovs, or on a larger machine"
+    )
 
 
 #: Backend name -> ``module:Class`` implementing :class:`Renderer`.
 BACKENDS: dict[str, str] = {"mitsuba": "pipeline.render.mitsuba_backend:MitsubaRenderer"}
 
 
-def open_renderer(scene: Scene, layers: Sequence[str], variant: str, resolution: tuple[int, int] | None = None,
-                  spp: int | None = None, backend: str = "mitsuba", threads: int | None = None,
-                  moments: bool = False) -> Renderer:
+def open_renderer(
+    scene: Scene,
+    layers: Sequence[str],
+    variant: str,
+    resolution: tuple[int, int] | None = None,
+    spp: int | None = None,
+    backend: str = "mitsuba",
+    threads: int | None = None,
+    moments: bool = False,
+) -> Renderer:
     """A renderer for ``scene``.
 
     Args:
@@ -140,6 +150,8 @@ def open_renderer(scene: Scene, layers: Sequence[str], variant: str, resolution:
     if not moments:
         return renderer_class(scene, tuple(layers), variant, resolution, spp)
     if "moments" not in inspect.signature(renderer_class).parameters:
-        raise RenderError(f"renderer backend {backend!r} cannot render second moments (no moments argument): "
-                          "reference sets need them to tell noise from change")
+        raise RenderError(
+            f"renderer backend {backend!r} cannot render second moments (no moments argument): "
+            "reference sets need them to tell noise from change"
+        )
     return renderer_class(scene, tuple(layers), variant, resolution, spp, moments=True)

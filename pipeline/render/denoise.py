@@ -47,7 +47,8 @@ def denoise(color: np.ndarray, albedo: np.ndarray, normal: np.ndarray, quality: 
     guide_albedo = np.ascontiguousarray(np.clip(np.nan_to_num(albedo), 0.0, 1.0), dtype=np.float32)
     guide_normal = np.ascontiguousarray(np.clip(np.nan_to_num(normal), -1.0, 1.0), dtype=np.float32)
     try:
-        return np.asarray(pyoidn.denoise(colour, guide_albedo, guide_normal, hdr=True, clean_aux=True, quality=quality),
-                          dtype=np.float32)
+        return np.asarray(
+            pyoidn.denoise(colour, guide_albedo, guide_normal, hdr=True, clean_aux=True, quality=quality), dtype=np.float32
+        )
     except (RuntimeError, ValueError, TypeError) as error:
         raise RenderError(f"the denoiser failed: {error}") from None

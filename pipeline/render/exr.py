@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -33,7 +34,32 @@ MAX_FRAME_PIXELS = 16384 * 16384
 
 
 class ImageFileError(CrackleError):
-    """An image file cannot be read: missing, not a regular file, too large, or not an EXR."""
+    """An image file cannot be read (missing, not a regular file, too large, or not an EXR), or a
+    folder of frames is ambiguous (two files of one frame number)."""
+
+
+#: A frame file's number: the digits before ``.exr`` (``shot.0012.exr`` -> 12).
+FRAME_NUMBER = re.compile(r"(\d+)\.exr$", re.IGNORECASE)
+
+
+def frame_files(folder: Path) -> dict[int | str, Path]:
+    """The EXR files of a folder by frame number (by name when a file has no number).
+
+    Raises:
+        ImageFileError: two files carry one frame number (``shot.1.exr`` and ``shot.0001.exr``): which
+            one is the frame is not for crackle to guess.
+    """
+    files: dict[int | str, Path] = {}
+    for path in sorted(Path(folder).glob("*.exr")):
+        match = FRAME_NUMBER.search(path.name)
+        key: int | str = int(match.group(1)) if match else path.name
+        if key in files:
+            raise ImageFileError(
+                f"{folder}: {files[key].name} and {path.name} are both frame {key}; keep one of them "
+                "(move the other out of the folder)"
+            )
+        files[key] = path
+    return files
 
 
 def pixel_digest(channels: dict[str, np.ndarray]) -> str:
@@ -77,8 +103,12 @@ def write_exr(path: Path, layers: dict[str, np.ndarray], attributes: dict[str, i
     if "beauty" not in layers:
         raise ValueError("a frame needs its beauty layer")
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-    header.update({key: (value if isinstance(value, str) else float(value) if isinstance(value, float) else int(value))
-                   for key, value in attributes.items()})
+    header.update(
+        {
+            key: (value if isinstance(value, str) else float(value) if isinstance(value, float) else int(value))
+            for key, value in attributes.items()
+        }
+    )
     channels = exr_channels(layers)
     header[CHECKSUM] = pixel_digest(channels)
     path = Path(path)
@@ -104,8 +134,10 @@ def read_exr(path: Path) -> tuple[dict[str, np.ndarray], dict]:
         raise ImageFileError(f"{path}: {problem}")
     size = image_size(Path(path))  # None: not an EXR header; OpenEXR's own read below says why
     if size is not None and not 0 < size[0] * size[1] <= MAX_FRAME_PIXELS:  # a header may claim what no memory holds
-        raise ImageFileError(f"{path}: its header claims {size[0]:,} x {size[1]:,} pixels, more than crackle reads "
-                             f"({MAX_FRAME_PIXELS:,}: 16384 x 16384)")
+        raise ImageFileError(
+            f"{path}: its header claims {size[0]:,} x {size[1]:,} pixels, more than crackle reads "
+            f"({MAX_FRAME_PIXELS:,}: 16384 x 16384)"
+        )
     with OpenEXR.File(str(path), separate_channels=True) as image:
         channels = {name: np.array(channel.pixels) for name, channel in image.channels().items()}
         return channels, dict(image.header())

@@ -131,16 +131,28 @@ def light_dicts(mi, light, index: int) -> dict[str, dict]:
     if isinstance(light, PointLight):
         return {name: {"type": "point", "position": list(light.position), "intensity": _rgb(light.intensity)}}
     if isinstance(light, SpotLight):
-        return {name: {"type": "spot", "to_world": _look_at(mi, light.position, light.target), "intensity": _rgb(light.intensity),
-                       "cutoff_angle": light.cutoff_angle, "beam_width": light.beam_width}}
+        return {
+            name: {
+                "type": "spot",
+                "to_world": _look_at(mi, light.position, light.target),
+                "intensity": _rgb(light.intensity),
+                "cutoff_angle": light.cutoff_angle,
+                "beam_width": light.beam_width,
+            }
+        }
     assert isinstance(light, AreaLight)
     emitter = {"type": "area", "radiance": _rgb(light.radiance)}
     black = {"type": "diffuse", "reflectance": _rgb((0.0, 0.0, 0.0))}  # a light is not lit itself
     if light.shape == "sphere":
-        return {name: {"type": "sphere", "center": list(light.position), "radius": light.size[0], "emitter": emitter, "bsdf": black}}
+        return {
+            name: {"type": "sphere", "center": list(light.position), "radius": light.size[0], "emitter": emitter, "bsdf": black}
+        }
     frame = _look_at(mi, light.position, light.target)
     if light.shape == "rectangle":
-        shape = {"type": "rectangle", "to_world": frame @ mi.ScalarTransform4f().scale([0.5 * light.size[0], 0.5 * light.size[1], 1.0])}
+        shape = {
+            "type": "rectangle",
+            "to_world": frame @ mi.ScalarTransform4f().scale([0.5 * light.size[0], 0.5 * light.size[1], 1.0]),
+        }
     else:
         shape = {"type": "disk", "to_world": frame @ mi.ScalarTransform4f().scale([light.size[0], light.size[0], 1.0])}
     entries = {name: {**shape, "emitter": emitter, "bsdf": black}}
@@ -155,8 +167,14 @@ def environment_dict(mi, environment: Environment) -> dict:
         to_world = mi.ScalarTransform4f().rotate([0, 0, 1], environment.rotation) @ mi.ScalarTransform4f().rotate([1, 0, 0], 90.0)
         return {"type": "envmap", "filename": str(environment.file), "scale": environment.strength, "to_world": to_world}
     if environment.type == "sunsky":
-        return {"type": "sunsky", "sun_direction": list(environment.sun_direction), "turbidity": environment.turbidity,
-                "sun_scale": environment.sun_scale, "sky_scale": environment.sky_scale, "albedo": environment.albedo}
+        return {
+            "type": "sunsky",
+            "sun_direction": list(environment.sun_direction),
+            "turbidity": environment.turbidity,
+            "sun_scale": environment.sun_scale,
+            "sky_scale": environment.sky_scale,
+            "albedo": environment.albedo,
+        }
     return {"type": "constant", "radiance": _rgb(environment.radiance)}
 
 
@@ -179,8 +197,17 @@ def _auxiliary_integrator_class():
                 estimates each pixel's noise.
         """
 
-        def __init__(self, inner, layers: tuple[str, ...], crack_shapes: list, absorbers: list, normal_mode: str,
-                     scalar: bool, clamp: float = 0.0, moments: bool = False) -> None:
+        def __init__(
+            self,
+            inner,
+            layers: tuple[str, ...],
+            crack_shapes: list,
+            absorbers: list,
+            normal_mode: str,
+            scalar: bool,
+            clamp: float = 0.0,
+            moments: bool = False,
+        ) -> None:
             super().__init__(mi.Properties())
             self.inner = inner
             self.moments = moments
@@ -286,8 +313,12 @@ def _auxiliary_integrator_class():
                     alive = mi.Bool(False)
             if self.normal_mode == "first":
                 normal = first_normal
-            return {"albedo": [albedo[0], albedo[1], albedo[2]], "N": [normal[0], normal[1], normal[2]],
-                    "depth": [depth], "crack": [dr.select(crack, 1.0, 0.0)]}
+            return {
+                "albedo": [albedo[0], albedo[1], albedo[2]],
+                "N": [normal[0], normal[1], normal[2]],
+                "depth": [depth],
+                "crack": [dr.select(crack, 1.0, 0.0)],
+            }
 
     return AuxiliaryIntegrator
 
@@ -303,8 +334,16 @@ class MitsubaRenderer:
         normal_mode: which normal the N layer holds (see :data:`NORMAL_MODES`).
     """
 
-    def __init__(self, scene: Scene, layers: tuple[str, ...], variant: str, resolution: tuple[int, int] | None = None,
-                 spp: int | None = None, normal_mode: str = "chain", moments: bool = False) -> None:
+    def __init__(
+        self,
+        scene: Scene,
+        layers: tuple[str, ...],
+        variant: str,
+        resolution: tuple[int, int] | None = None,
+        spp: int | None = None,
+        normal_mode: str = "chain",
+        moments: bool = False,
+    ) -> None:
         self.mi, self.dr = mi, dr
         self.moments = moments
         mi.set_variant(variant)
@@ -320,8 +359,9 @@ class MitsubaRenderer:
         mi.set_log_level(mi.LogLevel.Error)
         try:
             self.spp = int(spp or settings.spp)
-            self.passes = sample_passes(self.spp, lambda n: int(mi.load_dict({"type": settings.sampler,
-                                                                              "sample_count": n}).sample_count()))
+            self.passes = sample_passes(
+                self.spp, lambda n: int(mi.load_dict({"type": settings.sampler, "sample_count": n}).sample_count())
+            )
         finally:
             mi.set_log_level(level)
         self.absorbing = any(o.material.absorbing or o.crack_material.absorbing for o in scene.objects)
@@ -333,10 +373,17 @@ class MitsubaRenderer:
         self._integrator = None
 
     def settings(self) -> dict[str, str | int | float]:
-        return {"renderer": f"mitsuba {self.mi.__version__}", "variant": self.variant, "sampler": self.scene.render.sampler,
-                "spp": self.spp, "sampling": sampling_text(self.scene.render.sampler, self.passes),
-                "integrator": self.integrator_name, "maxDepth": int(self.scene.render.max_depth),
-                "auxNormal": self.normal_mode, "clamp": float(self.scene.render.clamp)}
+        return {
+            "renderer": f"mitsuba {self.mi.__version__}",
+            "variant": self.variant,
+            "sampler": self.scene.render.sampler,
+            "spp": self.spp,
+            "sampling": sampling_text(self.scene.render.sampler, self.passes),
+            "integrator": self.integrator_name,
+            "maxDepth": int(self.scene.render.max_depth),
+            "auxNormal": self.normal_mode,
+            "clamp": float(self.scene.render.clamp),
+        }
 
     # --- the scene description --------------------------------------------------------------------
 
@@ -364,10 +411,18 @@ class MitsubaRenderer:
         camera = self.scene.camera
         key = camera.at(time)
         sensor = {
-            "type": "thinlens" if camera.thin_lens else "perspective", "fov": camera.fov, "fov_axis": "x",
+            "type": "thinlens" if camera.thin_lens else "perspective",
+            "fov": camera.fov,
+            "fov_axis": "x",
             "to_world": self.mi.ScalarTransform4f().look_at(origin=list(key.origin), target=list(key.target), up=list(key.up)),
-            "film": {"type": "hdrfilm", "width": width, "height": height, "rfilter": {"type": "box"},
-                     "component_format": "float32", "pixel_format": "rgba"},
+            "film": {
+                "type": "hdrfilm",
+                "width": width,
+                "height": height,
+                "rfilter": {"type": "box"},
+                "component_format": "float32",
+                "pixel_format": "rgba",
+            },
             "sampler": {"type": self.scene.render.sampler, "sample_count": self.passes[0]},
         }
         if camera.thin_lens:
@@ -384,10 +439,12 @@ class MitsubaRenderer:
             spec = specs[item.name]
             interior_spec = medium_dict(spec.material)
             interior = mi.load_dict(interior_spec) if interior_spec else None
-            scene[f"{item.name}_surface"] = self._mesh(f"{item.name}_surface", item.surface, spec.material, interior,
-                                                       spec.smooth, spec.material.texture is not None)
-            scene[f"{item.name}_crack"] = self._mesh(f"{item.name}_crack", item.crack, spec.crack_material, interior, False,
-                                                     spec.crack_material.texture is not None)
+            scene[f"{item.name}_surface"] = self._mesh(
+                f"{item.name}_surface", item.surface, spec.material, interior, spec.smooth, spec.material.texture is not None
+            )
+            scene[f"{item.name}_crack"] = self._mesh(
+                f"{item.name}_crack", item.crack, spec.crack_material, interior, False, spec.crack_material.texture is not None
+            )
         return scene
 
     def _make_integrator(self):
@@ -404,8 +461,16 @@ class MitsubaRenderer:
                     if f"{name}_{part}" in shapes:
                         absorbers.append((shapes[f"{name}_{part}"], list(spec.material.absorption())))
         integrator_class = _auxiliary_integrator_class()
-        return integrator_class(self._inner, self.layers, crack_shapes, absorbers, self.normal_mode,
-                                self.variant.startswith("scalar"), clamp, self.moments)
+        return integrator_class(
+            self._inner,
+            self.layers,
+            crack_shapes,
+            absorbers,
+            self.normal_mode,
+            self.variant.startswith("scalar"),
+            clamp,
+            self.moments,
+        )
 
     # --- frames -----------------------------------------------------------------------------------
 
@@ -421,12 +486,14 @@ class MitsubaRenderer:
         for item in objects:
             spec = specs[item.name]
             for part, shaded, smooth, textured in (
-                    ("surface", item.surface, spec.smooth, spec.material.texture is not None),
-                    ("crack", item.crack, False, spec.crack_material.texture is not None)):
+                ("surface", item.surface, spec.smooth, spec.material.texture is not None),
+                ("crack", item.crack, False, spec.crack_material.texture is not None),
+            ):
                 _assign(params, f"{item.name}_{part}.", *_arrays(shaded, smooth, textured))
         key = self.scene.camera.at(time)
-        params["sensor.to_world"] = mi.Transform4f(mi.ScalarTransform4f().look_at(
-            origin=list(key.origin), target=list(key.target), up=list(key.up)))
+        params["sensor.to_world"] = mi.Transform4f(
+            mi.ScalarTransform4f().look_at(origin=list(key.origin), target=list(key.target), up=list(key.up))
+        )
         if self.scene.camera.thin_lens:
             params["sensor.aperture_radius"] = max(key.aperture_radius, 1e-9)
             params["sensor.focus_distance"] = key.focus_distance
@@ -458,8 +525,9 @@ class MitsubaRenderer:
         for layer in self.layers:
             values = parts[layer]
             layers[layer] = values.reshape(height, width, -1)
-        moments = {name: parts[f"{MOMENT_PREFIX}{name}"].reshape(height, width, -1)
-                   for name in ("beauty",) + self.layers if self.moments}
+        moments = {
+            name: parts[f"{MOMENT_PREFIX}{name}"].reshape(height, width, -1) for name in ("beauty",) + self.layers if self.moments
+        }
         seconds = clock.perf_counter() - started
         # Meshes change size every frame: Dr.Jit's allocation cache would keep every size it saw.
         self.dr.flush_malloc_cache()
@@ -519,10 +587,12 @@ def _arrays(shaded: ShadedMesh, smooth: bool, textured: bool):
     return vertices, faces, normals, uvs
 
 
-def _assign(params, prefix: str, vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | None,
-            uvs: np.ndarray | None) -> None:
+def _assign(
+    params, prefix: str, vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | None, uvs: np.ndarray | None
+) -> None:
     """Set a mesh's positions, faces, normals and UVs together, in the array types of the current
     variant (Dr.Jit arrays on llvm/cuda, dynamic scalar arrays on scalar variants)."""
+
     def put(key: str, values: np.ndarray, dtype) -> None:
         full = prefix + key
         params[full] = type(params[full])(np.ascontiguousarray(values, dtype=dtype).ravel())
@@ -533,4 +603,3 @@ def _assign(params, prefix: str, vertices: np.ndarray, faces: np.ndarray, normal
         put(NORMALS_KEY, normals, np.float32)
     if uvs is not None:
         put(UVS_KEY, uvs, np.float32)
-

@@ -39,8 +39,14 @@ PROBE = (
 def probe_variant(variant: str, timeout: float = 120.0) -> bool:
     """Whether ``variant`` works here, tried in a subprocess (an LLVM abort kills only the probe)."""
     try:
-        result = subprocess.run([sys.executable, "-c", PROBE, variant], capture_output=True, text=True,
-                                env=llvm_environment(), timeout=timeout, check=False)
+        result = subprocess.run(
+            [sys.executable, "-c", PROBE, variant],
+            capture_output=True,
+            text=True,
+            env=llvm_environment(),
+            timeout=timeout,
+            check=False,
+        )
     except subprocess.TimeoutExpired:
         return False
     return result.returncode == 0 and result.stdout.strip().endswith("ok")
@@ -50,13 +56,18 @@ def choose_variant(requested: str = "auto") -> str:
     """The variant to render with: ``requested``, or the first of :data:`PREFERENCE` that works."""
     if requested != "auto":
         if not probe_variant(requested):
-            raise RenderError(f"the Mitsuba variant {requested!r} does not work on this machine; "
-                              "use --variant auto (or install libllvm19 for llvm_ad_rgb)")
+            raise RenderError(
+                f"the Mitsuba variant {requested!r} does not work on this machine; "
+                "use --variant auto (or install libllvm19 for llvm_ad_rgb)"
+            )
         return requested
     for variant in PREFERENCE:
         if probe_variant(variant):
             if variant == "scalar_rgb":
-                warnings.warn("neither cuda_ad_rgb nor llvm_ad_rgb works here; rendering with scalar_rgb, about 4x slower "
-                              "(install libllvm19 for llvm_ad_rgb)", stacklevel=2)
+                warnings.warn(
+                    "neither cuda_ad_rgb nor llvm_ad_rgb works here; rendering with scalar_rgb, about 4x slower "
+                    "(install libllvm19 for llvm_ad_rgb)",
+                    stacklevel=2,
+                )
             return variant
     raise RenderError("no Mitsuba variant works on this machine (tried " + ", ".join(PREFERENCE) + ")")

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from pipeline import validation as check
+from pipeline import validation
 from pipeline.crack.atlas import Atlas, crack_template
 from pipeline.errors import CrackSetupError
 from pipeline.geometry.mesh_files import MAX_MESH_BYTES
@@ -55,8 +55,19 @@ from pipeline.scene.model import (
 from pipeline.validation import Problems
 
 TOP_KEYS = ("version", "name", "seed", "render", "camera", "environment", "lights", "objects")
-RENDER_KEYS = ("resolution", "spp", "max_depth", "frames", "fps", "variant", "aovs", "sampler", "denoise", "denoise_quality",
-               "clamp")
+RENDER_KEYS = (
+    "resolution",
+    "spp",
+    "max_depth",
+    "frames",
+    "fps",
+    "variant",
+    "aovs",
+    "sampler",
+    "denoise",
+    "denoise_quality",
+    "clamp",
+)
 CAMERA_KEYS = ("fov", "keys", "aperture_radius", "f_number", "focus_distance", "focus_point", "sensor_width")
 CAMERA_KEY_KEYS = ("time", "origin", "target", "up", "aperture_radius", "f_number", "focus_distance", "focus_point")
 ENVIRONMENT_KEYS = {
@@ -72,12 +83,40 @@ LIGHT_KEYS = {
     "disk": ("type", "position", "target", "radius", "radiance", "two_sided"),
     "sphere": ("type", "position", "radius", "radiance"),
 }
-OBJECT_KEYS = ("name", "mesh", "primitive", "size", "translate", "rotate", "scale", "material", "crack_material", "cracks",
-               "smooth", "crease_angle", "repair")
+OBJECT_KEYS = (
+    "name",
+    "mesh",
+    "primitive",
+    "size",
+    "translate",
+    "rotate",
+    "scale",
+    "material",
+    "crack_material",
+    "cracks",
+    "smooth",
+    "crease_angle",
+    "repair",
+)
 MATERIAL_KEYS = ("type", "color", "roughness", "ior", "frosted", "tint", "tint_distance", "texture", "two_sided")
 TEXTURE_KEYS = ("type", "file", "scale", "seed", "resolution")
-CRACK_KEYS = ("template", "template_file", "at", "ray", "toward", "scale", "depth", "width", "seed", "speed", "duration",
-              "growth_time", "start_time", "carrier", "edits")
+CRACK_KEYS = (
+    "template",
+    "template_file",
+    "at",
+    "ray",
+    "toward",
+    "scale",
+    "depth",
+    "width",
+    "seed",
+    "speed",
+    "duration",
+    "growth_time",
+    "start_time",
+    "carrier",
+    "edits",
+)
 EDIT_KEYS = ("node", "delay", "growth_scale")
 #: Full-frame sensor width (mm) for converting f-numbers to aperture radii.
 SENSOR_WIDTH_MM = 36.0
@@ -110,7 +149,7 @@ def read_scene(path: Path, atlas: Atlas | None = None) -> SceneReading:
     """
     path = Path(path)
     try:
-        text, document = check.read_toml(path, "scene")
+        text, document = validation.read_toml(path, "scene")
     except ValueError as error:
         raise SceneError(str(error)) from None
     if not document:
@@ -163,11 +202,20 @@ def _scene(document: dict, path: Path, problems: Problems, atlas: Atlas) -> tupl
     prepare, and that part's objects' fields (see :class:`SceneReading`)."""
     problems.unknown("", document, TOP_KEYS)
     version = document.get("version")
-    if not check.is_int(version) or version != VERSION:
-        problems.add("version", f"must be {VERSION} (the only scene version this crackle reads), got {check.shown(version)}")
-    seed = check.get(problems, "", document, "seed", check.integer, 0, minimum=0)
-    name = check.get(problems, "", document, "name", check.string, path.stem, pattern=r"[A-Za-z0-9][A-Za-z0-9_-]*",
-                     hint="letters, digits, '-' or '_'", max_length=100)
+    if not validation.is_int(version) or version != VERSION:
+        problems.add("version", f"must be {VERSION} (the only scene version this crackle reads), got {validation.shown(version)}")
+    seed = validation.get(problems, "", document, "seed", validation.integer, 0, minimum=0)
+    name = validation.get(
+        problems,
+        "",
+        document,
+        "name",
+        validation.string,
+        path.stem,
+        pattern=r"[A-Za-z0-9][A-Za-z0-9_-]*",
+        hint="letters, digits, '-' or '_'",
+        max_length=100,
+    )
     render = _render(document.get("render", {}), problems)
     camera = _camera(document.get("camera"), problems)
     environment = _environment(document.get("environment", {}), path, problems)
@@ -176,8 +224,20 @@ def _scene(document: dict, path: Path, problems: Problems, atlas: Atlas) -> tupl
     objects = tuple(item for _, item, _ in placed) if placed is not None else None
     # What the geometry checks can prepare whatever else is wrong: the objects without problems.
     sound = [(k, item) for k, item, clean in placed or [] if clean]
-    checkable = Scene(path, name, seed, render or RenderSettings(), Camera(40.0, (CameraKey(0.0, (0.0, -1.0, 0.0), (0.0, 0.0, 0.0)),)),
-                      environment or Environment(), lights, tuple(item for _, item in sound)) if sound else None
+    checkable = (
+        Scene(
+            path,
+            name,
+            seed,
+            render or RenderSettings(),
+            Camera(40.0, (CameraKey(0.0, (0.0, -1.0, 0.0), (0.0, 0.0, 0.0)),)),
+            environment or Environment(),
+            lights,
+            tuple(item for _, item in sound),
+        )
+        if sound
+        else None
+    )
     fields = tuple(f"objects[{k}]" for k, _ in sound)
     if render is None or camera is None or objects is None or environment is None:
         return None, checkable, fields
@@ -219,8 +279,10 @@ def camera_path_problem(camera: Camera, frames: tuple[int, int], fps: float) -> 
     bad = np.flatnonzero(side <= 1e-6 * np.maximum(np.linalg.norm(ups, axis=1), 1e-300))
     if len(bad):
         frame = int(numbers[bad[0]])
-        return (f"at frame {frame} (t = {times[bad[0]]:.4g} s) the interpolated up vector is zero or along the view "
-                "(it flips sign between keys, or the view turns onto it); give keys whose up stays on one side")
+        return (
+            f"at frame {frame} (t = {times[bad[0]]:.4g} s) the interpolated up vector is zero or along the view "
+            "(it flips sign between keys, or the view turns onto it); give keys whose up stays on one side"
+        )
     return None
 
 
@@ -236,50 +298,84 @@ def film_problem(width: int, height: int, aovs: Any) -> str | None:
     values = width * height * channels
     if values > MAX_FILM_VALUES:
         largest = int((MAX_FILM_VALUES / channels) ** 0.5)
-        return (f"{width} x {height} pixels with {channels} channels is {values:,} film values, more than the renderer "
-                f"can allocate ({MAX_FILM_VALUES:,}); render at most about {largest} x {largest}, or fewer AOVs")
+        return (
+            f"{width} x {height} pixels with {channels} channels is {values:,} film values, more than the renderer "
+            f"can allocate ({MAX_FILM_VALUES:,}); render at most about {largest} x {largest}, or fewer AOVs"
+        )
     return None
 
 
 def _render(value: Any, problems: Problems) -> RenderSettings | None:
-    table = check.table(problems, "render", value)
+    table = validation.table(problems, "render", value)
     if table is None:
         return None
     problems.unknown("render", table, RENDER_KEYS)
     defaults = RenderSettings()
     resolution = table.get("resolution", list(defaults.resolution))
-    if not (isinstance(resolution, list) and len(resolution) == 2 and all(check.is_int(r) and 0 < r <= 16384 for r in resolution)):
-        problems.add("render.resolution", f"must be [width, height], whole numbers in 1..16384, got {check.shown(resolution)}")
+    if not (
+        isinstance(resolution, list) and len(resolution) == 2 and all(validation.is_int(r) and 0 < r <= 16384 for r in resolution)
+    ):
+        problems.add(
+            "render.resolution", f"must be [width, height], whole numbers in 1..16384, got {validation.shown(resolution)}"
+        )
         resolution = list(defaults.resolution)
-    spp = check.get(problems, "render", table, "spp", check.integer, defaults.spp, minimum=1)
-    depth = check.get(problems, "render", table, "max_depth", check.integer, defaults.max_depth, minimum=1)
+    spp = validation.get(problems, "render", table, "spp", validation.integer, defaults.spp, minimum=1)
+    depth = validation.get(problems, "render", table, "max_depth", validation.integer, defaults.max_depth, minimum=1)
     frames = table.get("frames", list(defaults.frames))
-    if not (isinstance(frames, list) and len(frames) == 2 and all(check.is_int(f) for f in frames) and 0 <= frames[0] <= frames[1]):
-        problems.add("render.frames", f"must be [first, last] with 0 <= first <= last, got {check.shown(frames)}")
+    if not (
+        isinstance(frames, list)
+        and len(frames) == 2
+        and all(validation.is_int(f) for f in frames)
+        and 0 <= frames[0] <= frames[1]
+    ):
+        problems.add("render.frames", f"must be [first, last] with 0 <= first <= last, got {validation.shown(frames)}")
         frames = list(defaults.frames)
-    problem = check.frame_range_problem(frames[0], frames[1])
+    problem = validation.frame_range_problem(frames[0], frames[1])
     if problem:
         problems.add("render.frames", problem)
         frames = list(defaults.frames)
-    fps = check.get(problems, "render", table, "fps", check.number, defaults.fps, above=0)
-    variant = check.get(problems, "render", table, "variant", check.choice, defaults.variant, choices=VARIANTS, what="variant")
+    fps = validation.get(problems, "render", table, "fps", validation.number, defaults.fps, above=0)
+    variant = validation.get(
+        problems, "render", table, "variant", validation.choice, defaults.variant, choices=VARIANTS, what="variant"
+    )
     aovs = table.get("aovs", list(defaults.aovs))
     if not isinstance(aovs, list) or not all(isinstance(a, str) for a in aovs):
         problems.add("render.aovs", f"must be a list of names from {', '.join(AOVS)}")
         aovs = list(defaults.aovs)
     for aov in aovs:
         if aov not in AOVS:
-            problems.add("render.aovs", f"unknown AOV {aov!r}{check.did_you_mean(aov, AOVS)}; known: {', '.join(AOVS)}")
-    sampler = check.get(problems, "render", table, "sampler", check.choice, defaults.sampler, choices=SAMPLERS, what="sampler")
-    denoise = check.get(problems, "render", table, "denoise", check.boolean, defaults.denoise)
-    quality = check.get(problems, "render", table, "denoise_quality", check.choice, defaults.denoise_quality,
-                        choices=DENOISE_QUALITIES, what="denoiser quality")
-    clamp = check.get(problems, "render", table, "clamp", check.number, 0.0, minimum=0)
+            problems.add("render.aovs", f"unknown AOV {aov!r}{validation.did_you_mean(aov, AOVS)}; known: {', '.join(AOVS)}")
+    sampler = validation.get(
+        problems, "render", table, "sampler", validation.choice, defaults.sampler, choices=SAMPLERS, what="sampler"
+    )
+    denoise = validation.get(problems, "render", table, "denoise", validation.boolean, defaults.denoise)
+    quality = validation.get(
+        problems,
+        "render",
+        table,
+        "denoise_quality",
+        validation.choice,
+        defaults.denoise_quality,
+        choices=DENOISE_QUALITIES,
+        what="denoiser quality",
+    )
+    clamp = validation.get(problems, "render", table, "clamp", validation.number, 0.0, minimum=0)
     problem = film_problem(resolution[0], resolution[1], aovs)
     if problem:
         problems.add("render.resolution", problem)
-    return RenderSettings((resolution[0], resolution[1]), spp, depth, (frames[0], frames[1]), float(fps), variant,
-                          tuple(a for a in AOVS if a in aovs), sampler, denoise, quality, clamp)
+    return RenderSettings(
+        (resolution[0], resolution[1]),
+        spp,
+        depth,
+        (frames[0], frames[1]),
+        float(fps),
+        variant,
+        tuple(a for a in AOVS if a in aovs),
+        sampler,
+        denoise,
+        quality,
+        clamp,
+    )
 
 
 def _camera(value: Any, problems: Problems) -> Camera | None:
@@ -287,8 +383,8 @@ def _camera(value: Any, problems: Problems) -> Camera | None:
         problems.add("camera", "needs a [camera] table with fov and keys = [{ time, origin, target, up }]")
         return None
     problems.unknown("camera", value, CAMERA_KEYS)
-    fov = check.get(problems, "camera", value, "fov", check.number, 40.0, minimum=0.01, below=180)
-    sensor = check.get(problems, "camera", value, "sensor_width", check.number, SENSOR_WIDTH_MM, above=0)
+    fov = validation.get(problems, "camera", value, "fov", validation.number, 40.0, minimum=0.01, below=180)
+    sensor = validation.get(problems, "camera", value, "sensor_width", validation.number, SENSOR_WIDTH_MM, above=0)
     keys = value.get("keys")
     if not isinstance(keys, list) or not keys:
         problems.add("camera.keys", "needs at least one key { time = 0.0, origin = [x, y, z], target = [x, y, z] }")
@@ -299,22 +395,30 @@ def _camera(value: Any, problems: Problems) -> Camera | None:
     for k, key in enumerate(keys):
         where = f"camera.keys[{k}]"
         if not isinstance(key, dict):
-            problems.add(where, f"must be a table {{ time, origin, target, up }}, got {check.shown(key)}")
+            problems.add(where, f"must be a table {{ time, origin, target, up }}, got {validation.shown(key)}")
             continue
         problems.unknown(where, key, CAMERA_KEY_KEYS)
-        time = check.get(problems, where, key, "time", check.number, 0.0)
-        origin = check.vector(problems, f"{where}.origin", key.get("origin"))
-        target = check.vector(problems, f"{where}.target", key.get("target"))
-        up = check.vector(problems, f"{where}.up", key.get("up", [0.0, 0.0, 1.0]), nonzero=True)
+        time = validation.get(problems, where, key, "time", validation.number, 0.0)
+        origin = validation.vector(problems, f"{where}.origin", key.get("origin"))
+        target = validation.vector(problems, f"{where}.target", key.get("target"))
+        up = validation.vector(problems, f"{where}.up", key.get("up", [0.0, 0.0, 1.0]), nonzero=True)
         if origin and target and np.allclose(origin, target):
             problems.add(f"{where}.target", "must differ from origin (the camera looks from origin towards target)")
             continue
-        if origin and target and up and np.linalg.norm(np.cross(np.subtract(target, origin), up)) < 1e-9 * np.linalg.norm(np.subtract(target, origin)):
+        if (
+            origin
+            and target
+            and up
+            and np.linalg.norm(np.cross(np.subtract(target, origin), up)) < 1e-9 * np.linalg.norm(np.subtract(target, origin))
+        ):
             problems.add(f"{where}.up", "must not be parallel to the viewing direction")
             continue
         if not (origin and target and up):
             continue
-        lens = {**lens_defaults, **{n: key[n] for n in ("aperture_radius", "f_number", "focus_distance", "focus_point") if n in key}}
+        lens = {
+            **lens_defaults,
+            **{n: key[n] for n in ("aperture_radius", "f_number", "focus_distance", "focus_point") if n in key},
+        }
         aperture, focus = _lens(problems, where if any(n in key for n in lens) else "camera", lens, origin, target, fov, sensor)
         parsed.append(CameraKey(float(time), origin, target, up, aperture, focus))
     times = [key.time for key in parsed]
@@ -323,7 +427,9 @@ def _camera(value: Any, problems: Problems) -> Camera | None:
     return Camera(float(fov), tuple(parsed)) if parsed else None
 
 
-def _lens(problems: Problems, where: str, lens: dict, origin: tuple, target: tuple, fov: float, sensor_mm: float) -> tuple[float, float]:
+def _lens(
+    problems: Problems, where: str, lens: dict, origin: tuple, target: tuple, fov: float, sensor_mm: float
+) -> tuple[float, float]:
     """Aperture radius and focus distance (world units) of one key from its lens settings."""
     view = np.subtract(target, origin)
     distance = float(np.linalg.norm(view))
@@ -331,9 +437,9 @@ def _lens(problems: Problems, where: str, lens: dict, origin: tuple, target: tup
         problems.add(f"{where}.f_number", "give aperture_radius or f_number, not both")
     aperture = 0.0
     if "aperture_radius" in lens:
-        aperture = check.number(problems, f"{where}.aperture_radius", lens["aperture_radius"], minimum=0) or 0.0
+        aperture = validation.number(problems, f"{where}.aperture_radius", lens["aperture_radius"], minimum=0) or 0.0
     elif "f_number" in lens:
-        f_number = check.number(problems, f"{where}.f_number", lens["f_number"], above=0)
+        f_number = validation.number(problems, f"{where}.f_number", lens["f_number"], above=0)
         if f_number:
             # Focal length of a sensor_width-wide sensor seeing fov degrees, in metres (world units).
             focal = 0.5 * sensor_mm / math.tan(math.radians(0.5 * fov)) / 1000.0
@@ -342,9 +448,9 @@ def _lens(problems: Problems, where: str, lens: dict, origin: tuple, target: tup
         problems.add(f"{where}.focus_point", "give focus_distance or focus_point, not both")
     focus = distance
     if "focus_distance" in lens:
-        focus = check.number(problems, f"{where}.focus_distance", lens["focus_distance"], above=0) or distance
+        focus = validation.number(problems, f"{where}.focus_distance", lens["focus_distance"], above=0) or distance
     elif "focus_point" in lens:
-        point = check.vector(problems, f"{where}.focus_point", lens["focus_point"])
+        point = validation.vector(problems, f"{where}.focus_point", lens["focus_point"])
         if point:
             # The plane in focus passes through the point: its distance along the viewing axis.
             along = float(np.dot(np.subtract(point, origin), view / distance))
@@ -356,28 +462,32 @@ def _lens(problems: Problems, where: str, lens: dict, origin: tuple, target: tup
 
 
 def _environment(value: Any, path: Path, problems: Problems) -> Environment | None:
-    table = check.table(problems, "environment", value, "{ type = \"constant\", radiance = 0.5 }")
+    table = validation.table(problems, "environment", value, '{ type = "constant", radiance = 0.5 }')
     if table is None:
         return None
-    kind = check.get(problems, "environment", table, "type", check.choice, "constant", choices=ENVIRONMENT_TYPES,
-                     what="environment type")
+    kind = validation.get(
+        problems, "environment", table, "type", validation.choice, "constant", choices=ENVIRONMENT_TYPES, what="environment type"
+    )
     problems.unknown("environment", table, ENVIRONMENT_KEYS[kind])
     defaults = Environment()
     if kind == "constant":
-        radiance = check.get(problems, "environment", table, "radiance", check.colour, defaults.radiance)
+        radiance = validation.get(problems, "environment", table, "radiance", validation.colour, defaults.radiance)
         return Environment("constant", radiance=radiance)
     if kind == "envmap":
         file = _file(problems, "environment.file", table.get("file"), path, (".exr", ".hdr"), "an HDR image (.exr or .hdr)")
-        rotation = check.get(problems, "environment", table, "rotation", check.number, 0.0)
-        strength = check.get(problems, "environment", table, "strength", check.number, 1.0, minimum=0)
+        rotation = validation.get(problems, "environment", table, "rotation", validation.number, 0.0)
+        strength = validation.get(problems, "environment", table, "strength", validation.number, 1.0, minimum=0)
         return Environment("envmap", file=file, rotation=rotation, strength=strength)
-    sun = check.get(problems, "environment", table, "sun_direction", check.vector, defaults.sun_direction, nonzero=True)
+    sun = validation.get(problems, "environment", table, "sun_direction", validation.vector, defaults.sun_direction, nonzero=True)
     return Environment(
-        "sunsky", sun_direction=tuple(float(c) for c in np.asarray(sun) / np.linalg.norm(sun)),
-        turbidity=check.get(problems, "environment", table, "turbidity", check.number, defaults.turbidity, minimum=1, maximum=10),
-        sun_scale=check.get(problems, "environment", table, "sun_scale", check.number, 1.0, minimum=0),
-        sky_scale=check.get(problems, "environment", table, "sky_scale", check.number, 1.0, minimum=0),
-        albedo=check.get(problems, "environment", table, "albedo", check.number, defaults.albedo, minimum=0, maximum=1),
+        "sunsky",
+        sun_direction=tuple(float(c) for c in np.asarray(sun) / np.linalg.norm(sun)),
+        turbidity=validation.get(
+            problems, "environment", table, "turbidity", validation.number, defaults.turbidity, minimum=1, maximum=10
+        ),
+        sun_scale=validation.get(problems, "environment", table, "sun_scale", validation.number, 1.0, minimum=0),
+        sky_scale=validation.get(problems, "environment", table, "sky_scale", validation.number, 1.0, minimum=0),
+        albedo=validation.get(problems, "environment", table, "albedo", validation.number, defaults.albedo, minimum=0, maximum=1),
     )
 
 
@@ -385,18 +495,18 @@ def _file(problems: Problems, where: str, value: Any, scene_path: Path, suffixes
     """An existing image file relative to the scene file, with one of ``suffixes``: a regular file
     whose header the renderer can honour (:func:`pipeline.validation.image_problem`)."""
     if not isinstance(value, str) or not value:
-        problems.add(where, f"must be the path of {what}, relative to the scene file; got {check.shown(value)}")
+        problems.add(where, f"must be the path of {what}, relative to the scene file; got {validation.shown(value)}")
         return None
     file = _scene_relative(scene_path, value)
     if file.suffix.lower() not in suffixes:
-        problems.add(where, f"{check.shown(value)} is not {what}; use a file ending in {', '.join(suffixes)}")
+        problems.add(where, f"{validation.shown(value)} is not {what}; use a file ending in {', '.join(suffixes)}")
         return None
     if not _exists(file):
-        problems.add(where, f"no file at {check.shown(str(file), 200)} (paths are relative to the scene file)")
+        problems.add(where, f"no file at {validation.shown(str(file), 200)} (paths are relative to the scene file)")
         return None
-    problem = check.image_problem(file)
+    problem = validation.image_problem(file)
     if problem:
-        problems.add(where, f"{check.shown(str(file), 200)}: {problem}")
+        problems.add(where, f"{validation.shown(str(file), 200)}: {problem}")
         return None
     return file
 
@@ -418,7 +528,7 @@ def _exists(path: Path) -> bool:
 
 
 def _lights(value: Any, problems: Problems) -> tuple[Light, ...]:
-    items = check.table_list(problems, "lights", value, "lights")
+    items = validation.table_list(problems, "lights", value, "lights")
     if items is None:
         return ()
     lights: list[Light] = []
@@ -426,7 +536,7 @@ def _lights(value: Any, problems: Problems) -> tuple[Light, ...]:
         if item is None:
             continue
         where = f"lights[{k}]"
-        kind = check.choice(problems, f"{where}.type", item.get("type"), LIGHT_TYPES, "light")
+        kind = validation.choice(problems, f"{where}.type", item.get("type"), LIGHT_TYPES, "light")
         if kind is None:
             continue
         problems.unknown(where, item, LIGHT_KEYS[kind])
@@ -444,41 +554,41 @@ def _light(problems: Problems, where: str, kind: str, item: dict) -> Light | Non
         return reader(problems, f"{where}.{key}", item[key], **options)
 
     if kind == "directional":
-        direction = need("direction", check.vector, nonzero=True)
-        power = check.get(problems, where, item, "irradiance", check.colour, (1.0, 1.0, 1.0))
+        direction = need("direction", validation.vector, nonzero=True)
+        power = validation.get(problems, where, item, "irradiance", validation.colour, (1.0, 1.0, 1.0))
         return DirectionalLight(direction, power) if direction else None
     if kind == "point":
-        position = need("position", check.vector)
-        power = check.get(problems, where, item, "intensity", check.colour, (1.0, 1.0, 1.0))
+        position = need("position", validation.vector)
+        power = validation.get(problems, where, item, "intensity", validation.colour, (1.0, 1.0, 1.0))
         return PointLight(position, power) if position else None
-    position = need("position", check.vector)
+    position = need("position", validation.vector)
     if kind == "spot":
-        target = need("target", check.vector)
-        power = check.get(problems, where, item, "intensity", check.colour, (1.0, 1.0, 1.0))
-        cutoff = check.get(problems, where, item, "cutoff_angle", check.number, 30.0, above=0, maximum=90)
-        beam = check.get(problems, where, item, "beam_width", check.number, min(20.0, cutoff), above=0, maximum=90)
+        target = need("target", validation.vector)
+        power = validation.get(problems, where, item, "intensity", validation.colour, (1.0, 1.0, 1.0))
+        cutoff = validation.get(problems, where, item, "cutoff_angle", validation.number, 30.0, above=0, maximum=90)
+        beam = validation.get(problems, where, item, "beam_width", validation.number, min(20.0, cutoff), above=0, maximum=90)
         if beam > cutoff:
             problems.add(f"{where}.beam_width", f"must not exceed cutoff_angle ({cutoff:g}), got {beam:g}")
         if position and target and np.allclose(position, target):
             problems.add(f"{where}.target", "must differ from position (the spot points from position at target)")
             return None
         return SpotLight(position, target, power, cutoff, beam) if position and target else None
-    radiance = check.get(problems, where, item, "radiance", check.colour, (1.0, 1.0, 1.0))
+    radiance = validation.get(problems, where, item, "radiance", validation.colour, (1.0, 1.0, 1.0))
     if kind == "sphere":
-        radius = need("radius", check.number, above=0)
+        radius = need("radius", validation.number, above=0)
         return AreaLight("sphere", position, position, (radius,), radiance) if position and radius else None
-    target = need("target", check.vector)
-    two_sided = check.get(problems, where, item, "two_sided", check.boolean, False)
+    target = need("target", validation.vector)
+    two_sided = validation.get(problems, where, item, "two_sided", validation.boolean, False)
     if position and target and np.allclose(position, target):
         problems.add(f"{where}.target", f"must differ from position (the {kind} faces from position towards target)")
         return None
     if kind == "rectangle":
-        size = need("size", check.vector, size=2)
+        size = need("size", validation.vector, size=2)
         if size and min(size) <= 0:
             problems.add(f"{where}.size", f"must be [width, height] > 0, got {list(size)}")
             size = None
     else:
-        radius = need("radius", check.number, above=0)
+        radius = need("radius", validation.number, above=0)
         size = (radius,) if radius else None
     if position and target and size:
         return AreaLight(kind, position, target, size, radiance, two_sided)
@@ -489,32 +599,32 @@ def _material(problems: Problems, where: str, value: Any, scene_path: Path) -> M
     if isinstance(value, str):
         value = {"type": value}
     if not isinstance(value, dict):
-        problems.add(where, f"must be a material name ({', '.join(KINDS)}) or a table, got {check.shown(value)}")
+        problems.add(where, f"must be a material name ({', '.join(KINDS)}) or a table, got {validation.shown(value)}")
         return None
     problems.unknown(where, value, MATERIAL_KEYS)
-    kind_name = check.choice(problems, f"{where}.type" if "type" in value else where, value.get("type"), KINDS, "material")
+    kind_name = validation.choice(problems, f"{where}.type" if "type" in value else where, value.get("type"), KINDS, "material")
     if kind_name is None:
         return None
     kind = KINDS[kind_name]
-    color = check.get(problems, where, value, "color", check.colour, kind.color, maximum=1.0)
-    roughness = check.get(problems, where, value, "roughness", check.number, None, above=0, maximum=1)
-    frosted = check.get(problems, where, value, "frosted", check.boolean, False)
+    color = validation.get(problems, where, value, "color", validation.colour, kind.color, maximum=1.0)
+    roughness = validation.get(problems, where, value, "roughness", validation.number, None, above=0, maximum=1)
+    frosted = validation.get(problems, where, value, "frosted", validation.boolean, False)
     dielectric = kind.family == "dielectric"
     if frosted and not dielectric:
         problems.add(f"{where}.frosted", f"only glass and ice can be frosted; {kind_name} cannot (use roughness)")
     if roughness is None:
         roughness = kind.frosted_roughness if (frosted and dielectric) else kind.roughness
-    ior = check.get(problems, where, value, "ior", check.number, kind.ior, minimum=1, maximum=4)
+    ior = validation.get(problems, where, value, "ior", validation.number, kind.ior, minimum=1, maximum=4)
     if "ior" in value and kind.ior is None:
         problems.add(f"{where}.ior", f"{kind_name} has no refractive index; remove ior")
-    tint = check.get(problems, where, value, "tint", check.colour, None, maximum=1.0)
+    tint = validation.get(problems, where, value, "tint", validation.colour, None, maximum=1.0)
     if tint is not None and not dielectric:
         problems.add(f"{where}.tint", f"only glass and ice absorb light inside; {kind_name} cannot be tinted (use color)")
         tint = None
     if tint is not None and min(tint) <= 0:
         problems.add(f"{where}.tint", f"every channel must be > 0 (0 would absorb all light), got {list(tint)}")
         tint = None
-    distance = check.get(problems, where, value, "tint_distance", check.number, 1.0, above=0)
+    distance = validation.get(problems, where, value, "tint_distance", validation.number, 1.0, above=0)
     texture = None
     if "texture" in value and dielectric:
         problems.add(f"{where}.texture", f"{kind_name} is clear and takes no colour texture; remove texture (tint colours it)")
@@ -522,7 +632,7 @@ def _material(problems: Problems, where: str, value: Any, scene_path: Path) -> M
         texture = _texture(problems, f"{where}.texture", value["texture"], scene_path)
     elif kind.texture:
         texture = Texture(kind.texture)
-    two_sided = check.get(problems, where, value, "two_sided", check.boolean, False)
+    two_sided = validation.get(problems, where, value, "two_sided", validation.boolean, False)
     if two_sided and dielectric:
         problems.add(f"{where}.two_sided", f"{kind_name} lets light through both sides already; remove two_sided")
         two_sided = False
@@ -532,24 +642,34 @@ def _material(problems: Problems, where: str, value: Any, scene_path: Path) -> M
 def _texture(problems: Problems, where: str, value: Any, scene_path: Path) -> Texture | None:
     if isinstance(value, str):
         value = {"type": value} if value in TEXTURE_KINDS else {"type": "file", "file": value}
-    table = check.table(problems, where, value, '"marble", "wood", "chessboard", a file name, or { type, file, scale, seed }')
+    table = validation.table(
+        problems, where, value, '"marble", "wood", "chessboard", a file name, or { type, file, scale, seed }'
+    )
     if table is None:
         return None
     problems.unknown(where, table, TEXTURE_KEYS)
-    kind = check.choice(problems, f"{where}.type", table.get("type", "file" if "file" in table else None), TEXTURE_KINDS, "texture")
+    kind = validation.choice(
+        problems, f"{where}.type", table.get("type", "file" if "file" in table else None), TEXTURE_KINDS, "texture"
+    )
     if kind is None:
         return None
     file = None
     if kind == "file":
-        file = _file(problems, f"{where}.file", table.get("file"), scene_path, (".png", ".jpg", ".jpeg", ".exr"),
-                     "an image (.png, .jpg or .exr)")
+        file = _file(
+            problems,
+            f"{where}.file",
+            table.get("file"),
+            scene_path,
+            (".png", ".jpg", ".jpeg", ".exr"),
+            "an image (.png, .jpg or .exr)",
+        )
         if file is None:
             return None
     elif "file" in table:
-        problems.add(f"{where}.file", f"a {kind} texture is made by crackle; remove file (or use type = \"file\")")
-    scale = check.get(problems, where, table, "scale", check.number, 1.0, above=0)
-    seed = check.get(problems, where, table, "seed", check.integer, 0, minimum=0)
-    resolution = check.get(problems, where, table, "resolution", check.integer, 512, minimum=16, maximum=4096)
+        problems.add(f"{where}.file", f'a {kind} texture is made by crackle; remove file (or use type = "file")')
+    scale = validation.get(problems, where, table, "scale", validation.number, 1.0, above=0)
+    seed = validation.get(problems, where, table, "seed", validation.integer, 0, minimum=0)
+    resolution = validation.get(problems, where, table, "resolution", validation.integer, 512, minimum=16, maximum=4096)
     return Texture(kind, file, scale, seed, resolution)
 
 
@@ -565,37 +685,48 @@ def _objects(value: Any, path: Path, problems: Problems, atlas: Atlas) -> list[t
         where = f"objects[{k}]"
         before = len(problems.items)
         if not isinstance(item, dict):
-            problems.add(where, f"must be a table, got {check.shown(item)}")
+            problems.add(where, f"must be a table, got {validation.shown(item)}")
             continue
         problems.unknown(where, item, OBJECT_KEYS)
-        name = check.get(problems, where, item, "name", check.string, f"object{k}", pattern=r"[A-Za-z][A-Za-z0-9_]*",
-                         hint="a name starting with a letter, of letters, digits or '_'", max_length=64)
+        name = validation.get(
+            problems,
+            where,
+            item,
+            "name",
+            validation.string,
+            f"object{k}",
+            pattern=r"[A-Za-z][A-Za-z0-9_]*",
+            hint="a name starting with a letter, of letters, digits or '_'",
+            max_length=64,
+        )
         if name in names:
             problems.add(f"{where}.name", f"{name!r} is used by an earlier object; names must be unique")
         names.add(name)
         mesh, primitive = item.get("mesh"), item.get("primitive")
         mesh_path = None
         if (mesh is None) == (primitive is None):
-            problems.add(where, "give exactly one of mesh = \"file\" or primitive = \"" + "|".join(PRIMITIVES) + "\"")
+            problems.add(where, 'give exactly one of mesh = "file" or primitive = "' + "|".join(PRIMITIVES) + '"')
         elif mesh is not None:
             if not isinstance(mesh, str):
-                problems.add(f"{where}.mesh", f"must be a file path (relative to the scene file), got {check.shown(mesh)}")
+                problems.add(f"{where}.mesh", f"must be a file path (relative to the scene file), got {validation.shown(mesh)}")
             else:
                 mesh_path = _scene_relative(path, mesh)
                 if not _exists(mesh_path):
-                    problems.add(f"{where}.mesh", f"no mesh file at {check.shown(str(mesh_path), 200)} (paths are "
-                                                  "relative to the scene file)")
+                    problems.add(
+                        f"{where}.mesh",
+                        f"no mesh file at {validation.shown(str(mesh_path), 200)} (paths are relative to the scene file)",
+                    )
                     mesh_path = None
                 else:
-                    problem = check.input_problem(mesh_path, MAX_MESH_BYTES, "mesh")
+                    problem = validation.input_problem(mesh_path, MAX_MESH_BYTES, "mesh")
                     if problem:
-                        problems.add(f"{where}.mesh", f"{check.shown(str(mesh_path), 200)}: {problem}")
+                        problems.add(f"{where}.mesh", f"{validation.shown(str(mesh_path), 200)}: {problem}")
                         mesh_path = None
         else:
-            primitive = check.choice(problems, f"{where}.primitive", primitive, PRIMITIVES, "primitive")
+            primitive = validation.choice(problems, f"{where}.primitive", primitive, PRIMITIVES, "primitive")
         size = item.get("size", [])
-        if not (isinstance(size, list) and all(check.is_number(s) and s > 0 for s in size)):
-            problems.add(f"{where}.size", f"must be a list of numbers > 0, got {check.shown(size)}")
+        if not (isinstance(size, list) and all(validation.is_number(s) and s > 0 for s in size)):
+            problems.add(f"{where}.size", f"must be a list of numbers > 0, got {validation.shown(size)}")
             size = []
         elif primitive in PRIMITIVE_SIZES:
             problem = primitive_size_problem(primitive, tuple(float(s) for s in size))
@@ -603,39 +734,57 @@ def _objects(value: Any, path: Path, problems: Problems, atlas: Atlas) -> list[t
                 problems.add(f"{where}.size", problem)
         elif mesh is not None and size:
             problems.add(f"{where}.size", "only primitives take a size; scale a mesh with scale")
-        translate = check.get(problems, where, item, "translate", check.vector, (0.0, 0.0, 0.0))
-        rotate = check.get(problems, where, item, "rotate", check.vector, (0.0, 0.0, 0.0))
-        scale = check.get(problems, where, item, "scale", check.number, 1.0, above=0)
+        translate = validation.get(problems, where, item, "translate", validation.vector, (0.0, 0.0, 0.0))
+        rotate = validation.get(problems, where, item, "rotate", validation.vector, (0.0, 0.0, 0.0))
+        scale = validation.get(problems, where, item, "scale", validation.number, 1.0, above=0)
         material = _material(problems, f"{where}.material", item.get("material", "diffuse"), path)
         crack_material = material
         if "crack_material" in item:
             crack_material = _material(problems, f"{where}.crack_material", item["crack_material"], path)
-        smooth = check.get(problems, where, item, "smooth", check.boolean, True)
-        crease = check.get(problems, where, item, "crease_angle", check.number, 40.0, minimum=0, maximum=180)
-        repair = check.get(problems, where, item, "repair", check.boolean, False)
+        smooth = validation.get(problems, where, item, "smooth", validation.boolean, True)
+        crease = validation.get(problems, where, item, "crease_angle", validation.number, 40.0, minimum=0, maximum=180)
+        repair = validation.get(problems, where, item, "repair", validation.boolean, False)
         if repair and mesh is None:
             problems.add(f"{where}.repair", "only a mesh file can be repaired; a primitive is closed already (remove repair)")
         cracks = _cracks(item.get("cracks", []), f"{where}.cracks", path, problems, atlas)
         if material and crack_material:
-            objects.append((k, SceneObject(name, mesh_path, primitive if mesh is None else None, tuple(float(s) for s in size),
-                                           translate, rotate, float(scale), material, crack_material, cracks, smooth, crease,
-                                           bool(repair)), len(problems.items) == before))
+            objects.append(
+                (
+                    k,
+                    SceneObject(
+                        name,
+                        mesh_path,
+                        primitive if mesh is None else None,
+                        tuple(float(s) for s in size),
+                        translate,
+                        rotate,
+                        float(scale),
+                        material,
+                        crack_material,
+                        cracks,
+                        smooth,
+                        crease,
+                        bool(repair),
+                    ),
+                    len(problems.items) == before,
+                )
+            )
     return objects
 
 
 def _cracks(items: Any, where: str, path: Path, problems: Problems, atlas: Atlas) -> tuple[CrackSpec, ...]:
     if not isinstance(items, list):
-        problems.add(where, f"must be a list of [[objects.cracks]] tables, got {check.shown(items)}")
+        problems.add(where, f"must be a list of [[objects.cracks]] tables, got {validation.shown(items)}")
         return ()
     cracks = []
     for k, item in enumerate(items):
         at_where = f"{where}[{k}]"
         if not isinstance(item, dict):
-            problems.add(at_where, f"must be a table, got {check.shown(item)}")
+            problems.add(at_where, f"must be a table, got {validation.shown(item)}")
             continue
         problems.unknown(at_where, item, CRACK_KEYS)
         template, template_file = item.get("template"), item.get("template_file")
-        seed = check.get(problems, at_where, item, "seed", check.integer, None, minimum=0)
+        seed = validation.get(problems, at_where, item, "seed", validation.integer, None, minimum=0)
         node_count = None
         file_path = None
         if (template is None) == (template_file is None):
@@ -652,25 +801,33 @@ def _cracks(items: Any, where: str, path: Path, problems: Problems, atlas: Atlas
         at, ray = item.get("at"), item.get("ray")
         if (at is None) == (ray is None):
             problems.add(at_where, "give exactly one anchor: at = [x, y, z] on the surface or ray = [ox, oy, oz, dx, dy, dz]")
-        at = check.vector(problems, f"{at_where}.at", at) if at is not None else None
-        ray = check.vector(problems, f"{at_where}.ray", ray, 6) if ray is not None else None
+        at = validation.vector(problems, f"{at_where}.at", at) if at is not None else None
+        ray = validation.vector(problems, f"{at_where}.ray", ray, 6) if ray is not None else None
         if ray and not any(ray[3:]):
-            problems.add(f"{at_where}.ray", f"its direction {list(ray[3:])} is zero: give [ox, oy, oz, dx, dy, dz] with "
-                                            "a direction towards the object")
+            problems.add(
+                f"{at_where}.ray",
+                f"its direction {list(ray[3:])} is zero: give [ox, oy, oz, dx, dy, dz] with a direction towards the object",
+            )
             ray = None
-        toward = check.vector(problems, f"{at_where}.toward", item.get("toward"), nonzero=True)
+        toward = validation.vector(problems, f"{at_where}.toward", item.get("toward"), nonzero=True)
         values: dict[str, Any] = {}
         for key in ("scale", "depth", "width", "speed", "duration", "growth_time"):
-            values[key] = check.get(problems, at_where, item, key, check.number, None, above=0)
+            values[key] = validation.get(problems, at_where, item, key, validation.number, None, above=0)
         if values["speed"] is not None and values["duration"] is not None:
-            problems.add(f"{at_where}.duration", "give speed or duration, not both (duration sets the speed: the farthest "
-                                                 "node is reached duration seconds after start_time)")
-        start_time = check.get(problems, at_where, item, "start_time", check.number, None)
-        carrier = check.get(problems, at_where, item, "carrier", check.boolean, False)
+            problems.add(
+                f"{at_where}.duration",
+                "give speed or duration, not both (duration sets the speed: the farthest "
+                "node is reached duration seconds after start_time)",
+            )
+        start_time = validation.get(problems, at_where, item, "start_time", validation.number, None)
+        carrier = validation.get(problems, at_where, item, "carrier", validation.boolean, False)
         edits = []
         edit_items = item.get("edits", [])
         if not isinstance(edit_items, list):
-            problems.add(f"{at_where}.edits", f"must be a list of {{ node, delay, growth_scale }} tables, got {check.shown(edit_items)}")
+            problems.add(
+                f"{at_where}.edits",
+                f"must be a list of {{ node, delay, growth_scale }} tables, got {validation.shown(edit_items)}",
+            )
             edit_items = []
         for e, edit in enumerate(edit_items):
             edit_where = f"{at_where}.edits[{e}]"
@@ -679,16 +836,31 @@ def _cracks(items: Any, where: str, path: Path, problems: Problems, atlas: Atlas
                 continue
             problems.unknown(edit_where, edit, EDIT_KEYS)
             node = edit.get("node")
-            if not (check.is_int(node) and node >= 0 and (node_count is None or node < node_count)):
+            if not (validation.is_int(node) and node >= 0 and (node_count is None or node < node_count)):
                 limit = f"0..{node_count - 1}" if node_count else "a node index"
-                problems.add(f"{edit_where}.node", f"must be a node of the template ({limit}), got {check.shown(node)}")
+                problems.add(f"{edit_where}.node", f"must be a node of the template ({limit}), got {validation.shown(node)}")
                 continue
-            delay = check.get(problems, edit_where, edit, "delay", check.number, None)
-            growth = check.get(problems, edit_where, edit, "growth_scale", check.number, None, above=0)
+            delay = validation.get(problems, edit_where, edit, "delay", validation.number, None)
+            growth = validation.get(problems, edit_where, edit, "growth_scale", validation.number, None, above=0)
             edits.append(TimingEdit(node, 0.0 if delay is None else delay, 1.0 if growth is None else growth))
         if toward and (at or ray) and (template or template_file):
-            cracks.append(CrackSpec(template, file_path, at, ray, toward, values["scale"], seed, values["speed"],
-                                    values["growth_time"], None if start_time is None else float(start_time), carrier, tuple(edits), values["depth"],
-                                    values["width"], duration=values["duration"]))
+            cracks.append(
+                CrackSpec(
+                    template,
+                    file_path,
+                    at,
+                    ray,
+                    toward,
+                    values["scale"],
+                    seed,
+                    values["speed"],
+                    values["growth_time"],
+                    None if start_time is None else float(start_time),
+                    carrier,
+                    tuple(edits),
+                    values["depth"],
+                    values["width"],
+                    duration=values["duration"],
+                )
+            )
     return tuple(cracks)
-

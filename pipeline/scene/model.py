@@ -111,9 +111,14 @@ class Camera:
         def mix(p: tuple[float, ...], q: tuple[float, ...]) -> tuple[float, ...]:
             return tuple(float(x + s * (y - x)) for x, y in zip(p, q))
 
-        return CameraKey(time, mix(a.origin, b.origin), mix(a.target, b.target), mix(a.up, b.up),
-                         float(a.aperture_radius + s * (b.aperture_radius - a.aperture_radius)),
-                         float(a.focus_distance + s * (b.focus_distance - a.focus_distance)))
+        return CameraKey(
+            time,
+            mix(a.origin, b.origin),
+            mix(a.target, b.target),
+            mix(a.up, b.up),
+            float(a.aperture_radius + s * (b.aperture_radius - a.aperture_radius)),
+            float(a.focus_distance + s * (b.focus_distance - a.focus_distance)),
+        )
 
 
 # --- lights and environments ----------------------------------------------------------------------

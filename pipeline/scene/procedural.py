@@ -94,8 +94,14 @@ def studio_environment(width: int = 512, height: int = 256) -> np.ndarray:
     base = np.where(elevation >= 0, wall, floor)
     image[:] = base[..., None] * np.array([1.0, 1.0, 1.02])
 
-    def soft_box(centre_azimuth: float, centre_elevation: float, half_width: float, half_height: float,
-                 radiance: tuple[float, float, float], softness: float = 0.35) -> np.ndarray:
+    def soft_box(
+        centre_azimuth: float,
+        centre_elevation: float,
+        half_width: float,
+        half_height: float,
+        radiance: tuple[float, float, float],
+        softness: float = 0.35,
+    ) -> np.ndarray:
         da = (azimuth - np.radians(centre_azimuth) + np.pi) % (2 * np.pi) - np.pi
         de = elevation - np.radians(centre_elevation)
         # A rounded rectangle in angle, with a smooth falloff of ``softness`` of its size.
@@ -106,8 +112,8 @@ def studio_environment(width: int = 512, height: int = 256) -> np.ndarray:
         mask = mask * mask * (3 - 2 * mask)
         return mask[..., None] * np.array(radiance)
 
-    image += soft_box(-40.0, 35.0, 22.0, 16.0, (9.0, 8.8, 8.4))      # key, front-left, warm
-    image += soft_box(60.0, 20.0, 18.0, 14.0, (2.4, 2.5, 2.7))       # fill, right, cool
-    image += soft_box(180.0, 15.0, 40.0, 4.0, (5.0, 5.0, 5.2))       # strip behind: rim light
-    image += soft_box(0.0, 85.0, 180.0, 8.0, (1.6, 1.6, 1.6), 0.8)   # soft top light
+    image += soft_box(-40.0, 35.0, 22.0, 16.0, (9.0, 8.8, 8.4))  # key, front-left, warm
+    image += soft_box(60.0, 20.0, 18.0, 14.0, (2.4, 2.5, 2.7))  # fill, right, cool
+    image += soft_box(180.0, 15.0, 40.0, 4.0, (5.0, 5.0, 5.2))  # strip behind: rim light
+    image += soft_box(0.0, 85.0, 180.0, 8.0, (1.6, 1.6, 1.6), 0.8)  # soft top light
     return image.astype(np.float32)

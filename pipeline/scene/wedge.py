@@ -121,10 +121,15 @@ def parse_set(text: str, option: str = "--set") -> FieldValues:
     names = [name.strip() for name in field.split(",")] if option == "--link" else [field.strip()]
     paths = tuple(tuple(name.split(".")) for name in names)
     if not sep or not field.strip() or any(not part for path in paths for part in path):
-        example = ("objects.bear.material.ior,objects.bear.crack_material.ior=1.33,1.5" if option == "--link"
-                   else "objects.vase.material.ior=1.4,1.5,1.6")
-        raise WedgeError(f"{option} {text!r}: write {'FIELD,FIELD' if option == '--link' else 'FIELD'}=V1,V2,... with "
-                         f"dotted scene paths, e.g. {example}")
+        example = (
+            "objects.bear.material.ior,objects.bear.crack_material.ior=1.33,1.5"
+            if option == "--link"
+            else "objects.vase.material.ior=1.4,1.5,1.6"
+        )
+        raise WedgeError(
+            f"{option} {text!r}: write {'FIELD,FIELD' if option == '--link' else 'FIELD'}=V1,V2,... with "
+            f"dotted scene paths, e.g. {example}"
+        )
     if option == "--link" and len(paths) < 2:
         raise WedgeError(f"{option} {text!r}: link two or more fields (FIELD,FIELD=V1,V2,...); one field is --set")
     if len(set(paths)) < len(paths):
@@ -176,8 +181,10 @@ def _set_path(edited: dict, field: FieldValues, path: tuple[str, ...], value: An
                 node[part] = value
             else:
                 if part not in node:
-                    raise WedgeError(f"{field.option} {field.text!r}: {here}: not in the scene "
-                                     f"({where or 'the scene'} has {', '.join(map(str, node)) or 'nothing'})")
+                    raise WedgeError(
+                        f"{field.option} {field.text!r}: {here}: not in the scene "
+                        f"({where or 'the scene'} has {', '.join(map(str, node)) or 'nothing'})"
+                    )
                 if isinstance(node[part], str) and part in ("material", "crack_material"):
                     node[part] = {"type": node[part]}  # a material by name takes keys as its table
                 node = node[part]
@@ -204,13 +211,13 @@ def variations(scene_path: Path, fields: Sequence[FieldValues], atlas=None) -> l
         SceneError: every problem of every variation at once (each line names the variation).
         WedgeError: a path that is not in the scene.
     """
-    from pipeline import validation as check
+    from pipeline import validation
     from pipeline.scene.loader import scene_from_document
 
     if not fields:
         raise WedgeError("give at least one --set FIELD=V1,V2,... or --link FIELD,FIELD=V1,V2,...")
     try:
-        _, document = check.read_toml(Path(scene_path), "scene")
+        _, document = validation.read_toml(Path(scene_path), "scene")
     except ValueError as error:
         raise SceneError(str(error)) from None
     made: list[Variation] = []

@@ -46,10 +46,12 @@ MAGIC = b"crackle-cache 2\n"
 #: Entries of crackle before the checksum covered the key: read as misses, replaced when written.
 OLD_MAGICS = (b"crackle-cache 1\n",)
 MARKER = "CACHEDIR.TAG"
-MARKER_TEXT = ("Signature: 8a477f597d28d172789f06886806bc55\n"
-               "# This file is a cache directory tag created by crackle (its stage cache).\n"
-               "# crackle cache clear and prune remove only crackle's entries in this folder.\n"
-               "# For information about cache directory tags see https://bford.info/cachedir/\n")
+MARKER_TEXT = (
+    "Signature: 8a477f597d28d172789f06886806bc55\n"
+    "# This file is a cache directory tag created by crackle (its stage cache).\n"
+    "# crackle cache clear and prune remove only crackle's entries in this folder.\n"
+    "# For information about cache directory tags see https://bford.info/cachedir/\n"
+)
 #: What crackle's own files in a cache folder are named: ``<stage>/<key[:2]>/<key>.entry``.
 STAGE_NAME = re.compile(r"[a-z][a-z0-9_]*")
 ENTRY_NAME = re.compile(r"[0-9a-f]{16,128}\.entry")
@@ -57,8 +59,18 @@ ENTRY_NAME = re.compile(r"[0-9a-f]{16,128}\.entry")
 MAX_SIZE = 2**60
 SUFFIX = ".entry"
 LAST_RUN = "last-run.json"
-SIZE_UNITS = {"": 1, "b": 1, "k": 1024, "kb": 1024, "m": 1024**2, "mb": 1024**2, "g": 1024**3, "gb": 1024**3,
-              "t": 1024**4, "tb": 1024**4}
+SIZE_UNITS = {
+    "": 1,
+    "b": 1,
+    "k": 1024,
+    "kb": 1024,
+    "m": 1024**2,
+    "mb": 1024**2,
+    "g": 1024**3,
+    "gb": 1024**3,
+    "t": 1024**4,
+    "tb": 1024**4,
+}
 
 T = TypeVar("T")
 
@@ -164,8 +176,14 @@ class CacheStats:
 
     def as_dict(self) -> dict[str, Any]:
         stages = sorted(set(self.hits) | set(self.misses) | set(self.seconds))
-        return {stage: {"hits": self.hits.get(stage, 0), "misses": self.misses.get(stage, 0),
-                        "seconds": round(self.seconds.get(stage, 0.0), 4)} for stage in stages}
+        return {
+            stage: {
+                "hits": self.hits.get(stage, 0),
+                "misses": self.misses.get(stage, 0),
+                "seconds": round(self.seconds.get(stage, 0.0), 4),
+            }
+            for stage in stages
+        }
 
     def merge(self, other: Mapping[str, Mapping[str, float]]) -> None:
         """Add another process's :meth:`as_dict` (a farm worker's) to these."""
@@ -222,10 +240,11 @@ class StageCache:
         if blob.startswith(OLD_MAGICS):  # an older crackle's entry: a miss, replaced when stored
             path.unlink(missing_ok=True)
             return _MISSING
-        payload = blob[len(MAGIC) + 32:]
-        if not blob.startswith(MAGIC) or _checksum(stage, key, payload) != blob[len(MAGIC):len(MAGIC) + 32]:
-            self._drop_corrupt(path, "its checksum does not match its key and bytes (truncated, damaged, or "
-                                     "another entry copied over it)")
+        payload = blob[len(MAGIC) + 32 :]
+        if not blob.startswith(MAGIC) or _checksum(stage, key, payload) != blob[len(MAGIC) : len(MAGIC) + 32]:
+            self._drop_corrupt(
+                path, "its checksum does not match its key and bytes (truncated, damaged, or another entry copied over it)"
+            )
             return _MISSING
         try:
             value = pickle.loads(payload)
@@ -254,8 +273,10 @@ class StageCache:
             return None
         kind = folder_kind(self.root)
         if kind == "foreign":
-            return (f"{self.root} holds files that are not crackle's and no {MARKER}: it is not a crackle cache; "
-                    "give --cache a new or empty folder")
+            return (
+                f"{self.root} holds files that are not crackle's and no {MARKER}: it is not a crackle cache; "
+                "give --cache a new or empty folder"
+            )
         if kind == "file":
             return f"{self.root} is a file, not a folder"
         if kind != "cache":
@@ -292,8 +313,10 @@ class StageCache:
             except FileExistsError:
                 pass  # another process stored the same result first
         except OSError as error:
-            self.warn(f"cannot write the cache entry {path}: {error.strerror or error}; "
-                      "going on without storing it (use --cache DIR or --no-cache)")
+            self.warn(
+                f"cannot write the cache entry {path}: {error.strerror or error}; "
+                "going on without storing it (use --cache DIR or --no-cache)"
+            )
             self.root = None
         finally:
             if temporary is not None:
@@ -308,8 +331,9 @@ class StageCache:
             return []
         found = []
         try:
-            stage_folders = sorted(p for p in self.root.iterdir()
-                                   if STAGE_NAME.fullmatch(p.name) and p.is_dir() and not p.is_symlink())
+            stage_folders = sorted(
+                p for p in self.root.iterdir() if STAGE_NAME.fullmatch(p.name) and p.is_dir() and not p.is_symlink()
+            )
         except OSError:
             return []
         for stage_folder in stage_folders:
@@ -342,8 +366,7 @@ class StageCache:
                 last_run = json.loads((self.root / LAST_RUN).read_text())
             except (OSError, ValueError):
                 last_run = None
-        return {"root": str(self.root), "stages": stages, "bytes": sum(r["bytes"] for r in stages.values()),
-                "last_run": last_run}
+        return {"root": str(self.root), "stages": stages, "bytes": sum(r["bytes"] for r in stages.values()), "last_run": last_run}
 
     def _require_cache(self, action: str) -> bool:
         """True when the root is a crackle cache (marked, or an unmarked one of an older crackle),
@@ -357,9 +380,11 @@ class StageCache:
         if kind == "file":
             raise CacheError(f"--cache {self.root}: is a file, not a cache folder; crackle will not {action} it")
         if kind == "foreign":
-            raise CacheError(f"--cache {self.root}: is not a crackle cache (no {MARKER} written by crackle, and it holds "
-                             f"files that are not cache entries); crackle will not {action} it. Check the folder "
-                             "(--cache or $CRACKLE_CACHE), or remove it yourself")
+            raise CacheError(
+                f"--cache {self.root}: is not a crackle cache (no {MARKER} written by crackle, and it holds "
+                f"files that are not cache entries); crackle will not {action} it. Check the folder "
+                "(--cache or $CRACKLE_CACHE), or remove it yourself"
+            )
         return True
 
     def _remove(self, chosen: list[tuple[str, Path, int, float]]) -> Removal:
@@ -434,8 +459,11 @@ class StageCache:
         process's."""
         if self.root is None or self._claim():
             return
-        record = {"command": command, "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
-                  "stages": dict(stages) if stages is not None else self.stats.as_dict()}
+        record = {
+            "command": command,
+            "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
+            "stages": dict(stages) if stages is not None else self.stats.as_dict(),
+        }
         try:
             write_atomically(self.root / LAST_RUN, json.dumps(record, indent=1) + "\n")
         except CrackleError:

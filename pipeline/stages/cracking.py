@@ -22,28 +22,14 @@ from pipeline.crack.template import CrackTemplate
 from pipeline.errors import CrackleError, CrackSetupError, MeshError
 from pipeline.geometry.carrier import carrier_surface, surface_gaps
 from pipeline.geometry.carve import CarveError, CrackedMesh, carve, object_solid, subtract, weld_safe_result
+from pipeline.geometry.carving_volume import CarvingVolume, SweepCache, carving_volume, joined_volume, swept_chains
 from pipeline.geometry.mesh_files import load_mesh
 from pipeline.geometry.object_frame import apply_transform
-from pipeline.geometry.propagation import (
-    TimedTemplate,
-    TimingError,
-    grown_chains,
-    instance,
-    instance_skeleton,
-    timed,
-)
-from pipeline.geometry.skeleton import (
-    Skeleton,
-    SurfacePoint,
-    anchor_at,
-    anchor_by_ray,
-    crack_span_problem,
-    map_pattern,
-)
 from pipeline.geometry.placement import off_surface_message, ray_miss_message, toward_message, world_normal
+from pipeline.geometry.propagation import TimedTemplate, TimingError, grown_chains, instance, instance_skeleton, timed
+from pipeline.geometry.skeleton import Skeleton, SurfacePoint, anchor_at, anchor_by_ray, crack_span_problem, map_pattern
 from pipeline.geometry.solid_check import free_heights, opened_fraction
 from pipeline.geometry.surface import SurfaceMesh, signed_volume
-from pipeline.geometry.carving_volume import CarvingVolume, SweepCache, carving_volume, joined_volume, swept_chains
 from pipeline.geometry.volume import Chain
 from pipeline.scene.model import CrackSpec
 
@@ -110,8 +96,9 @@ class CrackResult:
             return 0.0
         cracked = self.cracked
         above, depths = free_heights(self.mesh.corners, points, normals, OPENED_ABOVE * self.mesh.scale, self.mesh.face_bounds)
-        opened = opened_fraction(cracked.vertices, cracked.faces, cracked.crack, points, normals, above,
-                                 OPENED_REACH * self.mesh.scale, depths)
+        opened = opened_fraction(
+            cracked.vertices, cracked.faces, cracked.crack, points, normals, above, OPENED_REACH * self.mesh.scale, depths
+        )
         return float(opened.mean())
 
     def volume_mesh(self) -> tuple[np.ndarray, np.ndarray]:
@@ -142,8 +129,15 @@ def resolve_anchor(mesh: SurfaceMesh, at: np.ndarray | None, ray: np.ndarray | N
     return anchor_at(mesh, at)
 
 
-def crack_mesh(mesh: SurfaceMesh, template: CrackTemplate, anchor: SurfacePoint, toward: np.ndarray, scale: float,
-               carrier: bool = False, resample: bool = True) -> CrackResult:
+def crack_mesh(
+    mesh: SurfaceMesh,
+    template: CrackTemplate,
+    anchor: SurfacePoint,
+    toward: np.ndarray,
+    scale: float,
+    carrier: bool = False,
+    resample: bool = True,
+) -> CrackResult:
     """Map, sweep and carve one crack (pure: no files).
 
     Args:
@@ -173,13 +167,19 @@ def crack_mesh(mesh: SurfaceMesh, template: CrackTemplate, anchor: SurfacePoint,
     cracked = weld_safe_result(result, solid, mesh)
     finished = time.perf_counter()
     notices = crack_notices(mesh, skeleton, volume, cracked, carrier, resample)
-    seconds = {"map": mapped - started, "sweep": swept - mapped, "boolean": subtracted - swept,
-               "weld": finished - subtracted, "total": finished - started}
+    seconds = {
+        "map": mapped - started,
+        "sweep": swept - mapped,
+        "boolean": subtracted - swept,
+        "weld": finished - subtracted,
+        "total": finished - started,
+    }
     return CrackResult(mesh, skeleton, volume, cracked, seconds, tuple(notices))
 
 
-def crack_notices(mesh: SurfaceMesh, skeleton: Skeleton, volume: CarvingVolume, cracked: CrackedMesh, carrier: bool,
-                  resample: bool) -> list[str]:
+def crack_notices(
+    mesh: SurfaceMesh, skeleton: Skeleton, volume: CarvingVolume, cracked: CrackedMesh, carrier: bool, resample: bool
+) -> list[str]:
     """What a user should hear about a carve (a rough surface, a crack that breaks the object).
 
     Raises:
@@ -190,16 +190,22 @@ def crack_notices(mesh: SurfaceMesh, skeleton: Skeleton, volume: CarvingVolume, 
     if not carrier and volume.raw_folds > FOLD_NOTICE_FRACTION * segments:
         notices.append(
             f"the mapped skeleton folds at {volume.raw_folds} of {segments} segments: the surface is rough at the "
-            "crack's scale" + ("; resampling removed the folds, --carrier would give a smoother crack"
-                               if resample else "; resampling or --carrier would help")
+            "crack's scale"
+            + (
+                "; resampling removed the folds, --carrier would give a smoother crack"
+                if resample
+                else "; resampling or --carrier would help"
+            )
         )
     volume_in = signed_volume(mesh.vertices, mesh.faces)
     if cracked.triangle_count == 0 or cracked.volume <= 1e-9 * volume_in:
         raise CarveError("the crack removes the whole object: lower the scale (or the depth) so that something is left")
     removed = 1.0 - cracked.volume / volume_in
     if removed > REMOVED_NOTICE_FRACTION:
-        notices.append(f"the crack removes {100 * removed:.1f} % of the object's volume: a crack this large breaks it "
-                       "apart rather than cracking it; a smaller scale or depth keeps it whole")
+        notices.append(
+            f"the crack removes {100 * removed:.1f} % of the object's volume: a crack this large breaks it "
+            "apart rather than cracking it; a smaller scale or depth keeps it whole"
+        )
     if any(arc.truncated for arc in skeleton.arcs):
         notices.append("the crack reached an open boundary and stops there")
     return notices
@@ -261,8 +267,15 @@ class GrowingCrack:
         return joined_volume(self.chains_at(t), cache, self.folds, self.raw_folds)
 
 
-def growing_crack(mesh: SurfaceMesh, timing: TimedTemplate, anchor: SurfacePoint, toward: np.ndarray, scale: float,
-                  carrier: bool = False, resample: bool = True) -> GrowingCrack:
+def growing_crack(
+    mesh: SurfaceMesh,
+    timing: TimedTemplate,
+    anchor: SurfacePoint,
+    toward: np.ndarray,
+    scale: float,
+    carrier: bool = False,
+    resample: bool = True,
+) -> GrowingCrack:
     """Map the whole pattern once and sweep it (the per-sequence work of a growing crack).
 
     Args:
@@ -281,8 +294,15 @@ def growing_crack(mesh: SurfaceMesh, timing: TimedTemplate, anchor: SurfacePoint
     return swept_crack(mesh, surface, start, timing, toward, scale, resample)
 
 
-def swept_crack(mesh: SurfaceMesh, surface: SurfaceMesh, start: SurfacePoint, timing: TimedTemplate, toward: np.ndarray,
-                scale: float, resample: bool = True) -> GrowingCrack:
+def swept_crack(
+    mesh: SurfaceMesh,
+    surface: SurfaceMesh,
+    start: SurfacePoint,
+    timing: TimedTemplate,
+    toward: np.ndarray,
+    scale: float,
+    resample: bool = True,
+) -> GrowingCrack:
     """:func:`growing_crack` on a surface already chosen: ``mesh`` itself, or its carrier
     (``surface is not mesh``) with ``start`` on it."""
     skeleton = map_pattern(surface, timing.template.pattern, start, toward, scale)
@@ -291,8 +311,16 @@ def swept_crack(mesh: SurfaceMesh, surface: SurfaceMesh, start: SurfacePoint, ti
     return GrowingCrack(timing, surface, skeleton, tuple(chains), folds, raw_folds, scale)
 
 
-def grow(mesh: SurfaceMesh, timing: TimedTemplate, anchor: SurfacePoint, toward: np.ndarray, scale: float,
-         times: list[float], carrier: bool = False, resample: bool = True) -> Iterator[GrowthFrame]:
+def grow(
+    mesh: SurfaceMesh,
+    timing: TimedTemplate,
+    anchor: SurfacePoint,
+    toward: np.ndarray,
+    scale: float,
+    times: list[float],
+    carrier: bool = False,
+    resample: bool = True,
+) -> Iterator[GrowthFrame]:
     """Frames of a growing crack. The whole pattern is mapped and swept once; each frame cuts the
     sweep to ``F(t)`` with its sections grown as then (paper, Section 4), and carves it. Every
     frame's cracked object is contained in the previous frame's.
@@ -322,16 +350,27 @@ def grown_frames(mesh: SurfaceMesh, crack: GrowingCrack, times: list[float]) -> 
         swept = time.perf_counter()
         cracked = carve(mesh, volume, solid) if len(volume.faces) else untouched
         done = time.perf_counter()
-        yield GrowthFrame(t, cracked, volume, sum(len(chain.points) for chain in chains),
-                          {"instance": cut - began, "sweep": swept - cut, "boolean": done - swept, "total": done - began})
+        yield GrowthFrame(
+            t,
+            cracked,
+            volume,
+            sum(len(chain.points) for chain in chains),
+            {"instance": cut - began, "sweep": swept - cut, "boolean": done - swept, "total": done - began},
+        )
 
 
 def _untouched(mesh: SurfaceMesh, seconds: float, notices: tuple[str, ...]) -> CrackResult:
     """The result of a crack that has not started: the object as it was."""
     cracked = CrackedMesh.untouched(mesh)
     skeleton = Skeleton(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=bool), ())
-    return CrackResult(mesh, skeleton, CarvingVolume.empty(), cracked,
-                       {"map": 0.0, "sweep": 0.0, "boolean": 0.0, "weld": 0.0, "total": seconds}, notices)
+    return CrackResult(
+        mesh,
+        skeleton,
+        CarvingVolume.empty(),
+        cracked,
+        {"map": 0.0, "sweep": 0.0, "boolean": 0.0, "weld": 0.0, "total": seconds},
+        notices,
+    )
 
 
 def crack_timing(template: CrackTemplate, spec: CrackSpec, scale: float, object_scale: float = 1.0) -> TimedTemplate:
@@ -374,8 +413,9 @@ def crack_timing(template: CrackTemplate, spec: CrackSpec, scale: float, object_
         raise CrackSetupError(field, error.problems) from None
 
 
-def prepare_crack(mesh: SurfaceMesh, spec: CrackSpec, atlas: Atlas, to_object: np.ndarray | None = None,
-                  object_scale: float = 1.0) -> GrowingCrack:
+def prepare_crack(
+    mesh: SurfaceMesh, spec: CrackSpec, atlas: Atlas, to_object: np.ndarray | None = None, object_scale: float = 1.0
+) -> GrowingCrack:
     """Map and sweep one crack on its object: the per-sequence work, and what validation checks.
 
     Args:
@@ -393,8 +433,10 @@ def prepare_crack(mesh: SurfaceMesh, spec: CrackSpec, atlas: Atlas, to_object: n
     linear = to_object[:3, :3]
     template = crack_template(atlas, spec.template, spec.template_file, spec.seed)
     if not template.pattern.arcs:
-        raise CrackSetupError("template_file" if spec.template_file else "template",
-                              f"template {template.key} has no arcs: there is nothing to carve")
+        raise CrackSetupError(
+            "template_file" if spec.template_file else "template",
+            f"template {template.key} has no arcs: there is nothing to carve",
+        )
     anchor_field = "at" if spec.at is not None else "ray"
     field = anchor_field
     try:
@@ -416,9 +458,11 @@ def prepare_crack(mesh: SurfaceMesh, spec: CrackSpec, atlas: Atlas, to_object: n
             template = template.with_profiles_scaled(across, down)
         deepest = max(c.depth for c in template.profiles[0].curves) * scale
         if not deepest <= MAX_DEPTH_SHARE * mesh.scale:
-            raise MeshError(f"the crack is {deepest * object_scale:.3g} deep (world units), {deepest / mesh.scale:.3g} times "
-                            f"the object's size: it would cut through the whole object and leave nothing to render; "
-                            f"give a depth of at most {MAX_DEPTH_SHARE * mesh.scale * object_scale:.3g}")
+            raise MeshError(
+                f"the crack is {deepest * object_scale:.3g} deep (world units), {deepest / mesh.scale:.3g} times "
+                f"the object's size: it would cut through the whole object and leave nothing to render; "
+                f"give a depth of at most {MAX_DEPTH_SHARE * mesh.scale * object_scale:.3g}"
+            )
         timing = crack_timing(template, spec, scale, object_scale)
         field = "carrier"
         surface, start = mesh, anchor
@@ -485,9 +529,75 @@ def crack_object(path: Path, spec: CrackSpec, atlas: Atlas, repair: bool = False
     subtracted = time.perf_counter()
     cracked = weld_safe_result(result, solid, loaded.mesh)
     carved = time.perf_counter()
-    skeleton = crack.skeleton if time_s is None else \
-        instance_skeleton(crack.surface, crack.skeleton, instance(crack.timing, time_s), crack.scale)
+    skeleton = (
+        crack.skeleton
+        if time_s is None
+        else instance_skeleton(crack.surface, crack.skeleton, instance(crack.timing, time_s), crack.scale)
+    )
     notices += crack_notices(loaded.mesh, crack.skeleton, volume, cracked, spec.carrier, spec.resample)
-    seconds = {"map": mapped - started, "sweep": swept - mapped, "boolean": subtracted - swept, "weld": carved - subtracted,
-               "total": time.perf_counter() - started}
+    seconds = {
+        "map": mapped - started,
+        "sweep": swept - mapped,
+        "boolean": subtracted - swept,
+        "weld": carved - subtracted,
+        "total": time.perf_counter() - started,
+    }
     return CrackResult(loaded.mesh, skeleton, volume, cracked, seconds, tuple(notices))
+
+
+#: Below this share of its length opened, :func:`check_carve` says the crack is buried.
+OPENED_NOTICE = 0.95
+
+
+@dataclass(frozen=True)
+class CarveCheck:
+    """What ``crackle carve --check-volume`` measures of a carve, independently of the code that made it.
+
+    Attributes:
+        summary: ``volume_check`` (crossing triangle pairs of the carving volume, exact tests),
+            ``opened_share`` (share of the crack's length that breaks the surface) and
+            ``output_weld`` (what an importer's weld at 1e-7 of the size would do), for the JSON line.
+        notices: what a user should hear (a crack mostly buried).
+        problems: what makes the output unsafe (a volume that crosses itself, an output unsafe to weld).
+    """
+
+    summary: dict
+    notices: list[str]
+    problems: list[str]
+
+
+def check_carve(result: CrackResult) -> CarveCheck:
+    """Check a carve's volume and output (issues 9 and 10): see :class:`CarveCheck`."""
+    from pipeline.geometry.solid_check import crossing_pairs
+    from pipeline.geometry.weld import WELD_TOLERANCE, weld_report
+
+    started = time.perf_counter()
+    volume = result.volume
+    report = crossing_pairs(volume.vertices, volume.faces, volume.parts)
+    volume_check = report.summary(int(volume.parts.max()) + 1 if len(volume.parts) else 0)
+    volume_check["seconds"] = round(time.perf_counter() - started, 4)
+    summary: dict = {"volume_check": volume_check}
+    notices, problems = [], []
+    # Where the crack breaks the surface, by rays down its tubes onto the output (issue 9).
+    opened = result.opened_share()
+    summary["opened_share"] = round(opened, 4)
+    if opened < OPENED_NOTICE:
+        notices.append(f"the crack breaks the surface along {opened:.1%} of its length only; the rest is buried under it")
+    # What an importer's weld (points closer than 1e-7 of the object's size) would do to the
+    # output, counted independently of the carve that made it weld-safe (issue 10, section 5).
+    cracked = result.cracked
+    weld = weld_report(cracked.vertices, cracked.faces, WELD_TOLERANCE * result.mesh.scale)
+    summary["output_weld"] = weld.summary()
+    if not weld.safe:
+        problems.append(
+            f"the output is not safe to weld at 1e-7 of the object's size: {weld.close_groups} groups of "
+            f"points closer than that, {weld.zero_area_faces} zero-area faces"
+        )
+    if not report.valid:
+        problems.append(
+            f"the carving volume is not a valid solid: {volume_check['self_intersecting_parts']} of its "
+            f"{volume_check['parts']} parts cross themselves, {volume_check['overlapping_part_pairs']} pairs "
+            f"of parts overlap ({volume_check['crossing_triangle_pairs']} crossing triangle pairs); the carved "
+            "volume may be wrong there"
+        )
+    return CarveCheck(summary, notices, problems)

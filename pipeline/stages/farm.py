@@ -13,10 +13,12 @@ Frames that still fail are returned in ``failed``. Output is the serial render's
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +27,7 @@ from pipeline.errors import CrackleError
 from pipeline.scene.loader import load_scene
 from pipeline.stages.cache import CacheStats, StageCache
 from pipeline.stages.graph import SceneGraph
+from pipeline.stages.request import RenderRequest
 from pipeline.stages.sequence import SequenceSummary, SequenceWriteError, output_path, render_sequence
 
 #: Attempts per chunk: the first and two retries.
@@ -49,9 +52,9 @@ def chunks_of(first: int, last: int, count: int) -> list[tuple[int, int]]:
     return [(a, min(a + size - 1, last)) for a in range(first, last + 1, size)]
 
 
-def render_chunk(scene_path: str, first: int, last: int, out_dir: str, variant: str, resolution: tuple[int, int] | None,
-                 spp: int | None, denoise: bool | None, cache_root: str | None, atlas_root: str, force: bool,
-                 backend: str, threads: int | None) -> dict[str, Any]:
+def render_chunk(
+    scene_path: str, first: int, last: int, request: RenderRequest, cache_root: str | None, atlas_root: str
+) -> dict[str, Any]:
     """Render frames ``first..last`` on this worker (a Dask task; plain arguments, plain result)."""
     try:
         from distributed import get_worker
@@ -69,44 +72,69 @@ def render_chunk(scene_path: str, first: int, last: int, out_dir: str, variant: 
     cache = StageCache(Path(cache_root) if cache_root else None)
     output_error = None
     try:
-        summary = render_sequence(scene, (first, last), Path(out_dir), variant, resolution, spp, atlas, progress, denoise,
-                                  backend, cache=cache, force=force, keep_going=True, threads=threads)
+        summary = render_sequence(scene, dataclasses.replace(request.chunk(first, last), keep_going=True), atlas, cache, progress)
     except SequenceWriteError as error:  # a full disk: what was written, and why it stopped
         summary, output_error = error.summary, str(error)
-    return {"worker": worker.address if worker is not None else "local", "rendered": list(summary.rendered),
-            "skipped": list(summary.skipped), "failed": [list(f) for f in summary.failed], "cache": summary.cache,
-            "seconds": summary.as_json()["seconds"], "output_error": output_error}
+    return {
+        "worker": worker.address if worker is not None else "local",
+        "rendered": list(summary.rendered),
+        "skipped": list(summary.skipped),
+        "failed": [list(f) for f in summary.failed],
+        "cache": summary.cache,
+        "seconds": summary.as_json()["seconds"],
+        "output_error": output_error,
+    }
 
 
-def render_on_cluster(scene_path: Path, frames: tuple[int, int], out_dir: Path, variant: str,
-                      resolution: tuple[int, int] | None, spp: int | None, denoise: bool | None, cache_root: Path | None,
-                      atlas_root: Path, force: bool = False, workers: int | None = None, scheduler: str | None = None,
-                      progress: Callable[[int, int, str], None] | None = None, chunks: int | None = None,
-                      backend: str = "mitsuba", threads: int | None = None, connect_timeout: str = "20s",
-                      no_worker_timeout: float = NO_WORKER_TIMEOUT) -> SequenceSummary:
-    """Render a sequence on a local cluster of ``workers`` processes, or on the one at ``scheduler``.
+@dataclass(frozen=True)
+class Farm:
+    """Where a sequence renders: a local cluster of ``workers`` processes, or the running one at
+    ``scheduler``.
+
+    Attributes:
+        workers: size of a local cluster (one thread each: each process renders with one core).
+        scheduler: address of a running scheduler (workers started with ``dask worker``).
+        chunks: number of chunks (default: two per worker).
+        connect_timeout: how long to wait for the scheduler at ``scheduler``.
+        no_worker_timeout: seconds without any worker, chunks waiting, before giving up.
+    """
+
+    workers: int | None = None
+    scheduler: str | None = None
+    chunks: int | None = None
+    connect_timeout: str = "20s"
+    no_worker_timeout: float = NO_WORKER_TIMEOUT
+
+
+def render_on_cluster(
+    scene_path: Path,
+    request: RenderRequest,
+    cache_root: Path | None,
+    atlas_root: Path,
+    farm: Farm,
+    progress: Callable[[int, int, str], None] | None = None,
+) -> SequenceSummary:
+    """Render a sequence on a farm (see :class:`Farm`).
 
     Args:
-        scene_path, frames, out_dir, variant, resolution, spp, denoise: as for ``crackle render``.
+        scene_path: the scene file (every worker loads it).
+        request: as for :func:`render_sequence` (``threads`` defaults to 1 on a local cluster).
         cache_root: the stage cache every worker reads and fills (None: none; each worker then
             prepares the geometry itself).
         atlas_root: the atlas folder (workers must see the same files).
-        force: re-render frames that are up to date.
-        workers: size of a local cluster (one thread each: each process renders with one core).
-        scheduler: address of a running scheduler (workers started with ``dask worker``).
+        farm: the cluster.
         progress: called with (frames done, frames, message) as frames finish, on any worker.
-        chunks: number of chunks (default: two per worker).
-        backend, threads: as for :func:`render_sequence` (``threads`` defaults to 1 on a local cluster).
-        connect_timeout: how long to wait for the scheduler at ``scheduler``.
-        no_worker_timeout: seconds without any worker, chunks waiting, before giving up.
 
     Raises:
         FarmError: the cluster cannot be started or reached, or has had no worker for
-            ``no_worker_timeout`` seconds (the message says what was rendered).
+            ``farm.no_worker_timeout`` seconds (the message says what was rendered).
         SequenceWriteError: a frame could not be written (a full disk); every chunk was stopped,
             and its ``summary`` says what was written.
         SceneError: the scene's geometry cannot be prepared (found here, before any chunk is sent).
     """
+    frames, out_dir, variant, threads = request.frames, request.out_dir, request.variant, request.threads
+    workers, scheduler, chunks = farm.workers, farm.scheduler, farm.chunks
+    connect_timeout, no_worker_timeout = farm.connect_timeout, farm.no_worker_timeout
     started = time.perf_counter()
     atlas = Atlas(atlas_root)
     scene = load_scene(scene_path, atlas)
@@ -140,9 +168,8 @@ def render_on_cluster(scene_path: Path, frames: tuple[int, int], out_dir: Path, 
                 progress(done[0], total, message)
 
         client.subscribe_topic(PROGRESS_TOPIC, on_progress)
-        arguments = (str(Path(out_dir).absolute()), variant, resolution, spp, denoise,
-                     str(Path(cache_root).absolute()) if cache_root else None, str(Path(atlas_root).absolute()), force,
-                     backend, threads)
+        chunk_request = dataclasses.replace(request, out_dir=Path(out_dir).absolute(), threads=threads)
+        arguments = (chunk_request, str(Path(cache_root).absolute()) if cache_root else None, str(Path(atlas_root).absolute()))
         pending = {}
         for chunk in chunks_of(first, last, chunks or 2 * len(addresses)):
             future = client.submit(render_chunk, str(Path(scene_path).absolute()), *chunk, *arguments, pure=False)
@@ -150,11 +177,21 @@ def render_on_cluster(scene_path: Path, frames: tuple[int, int], out_dir: Path, 
         try:
             results, output_error = _collect(client, pending, addresses, scene_path, arguments, no_worker_timeout)
         except FarmStalled as stalled:
-            summary = _summary(scene, frames, out_dir, variant, stalled.results, preparation.stats, prepare_seconds,
-                               time.perf_counter() - started)
-            raise FarmError(f"{stalled}; {len(summary.rendered)} frame(s) were rendered to {out_dir}/ before "
-                            f"({', '.join(map(str, summary.rendered)) or 'none'}); start workers and render again "
-                            "(frames on disk are kept)") from None
+            summary = _summary(
+                scene,
+                frames,
+                out_dir,
+                variant,
+                stalled.results,
+                preparation.stats,
+                prepare_seconds,
+                time.perf_counter() - started,
+            )
+            raise FarmError(
+                f"{stalled}; {len(summary.rendered)} frame(s) were rendered to {out_dir}/ before "
+                f"({', '.join(map(str, summary.rendered)) or 'none'}); start workers and render again "
+                "(frames on disk are kept)"
+            ) from None
         client.unsubscribe_topic(PROGRESS_TOPIC)
         if progress and done[0] < total:  # events still in flight when the last chunk returned
             progress(total, total, "all chunks done")
@@ -162,8 +199,9 @@ def render_on_cluster(scene_path: Path, frames: tuple[int, int], out_dir: Path, 
         client.close()
         if cluster is not None:
             cluster.close()
-    summary = _summary(scene, frames, out_dir, variant, results, preparation.stats, prepare_seconds,
-                       time.perf_counter() - started)
+    summary = _summary(
+        scene, frames, out_dir, variant, results, preparation.stats, prepare_seconds, time.perf_counter() - started
+    )
     if output_error:
         raise SequenceWriteError(f"{output_error} (on the farm: every chunk was stopped)", summary)
     return summary
@@ -182,8 +220,10 @@ def scheduler_address_problem(address: str) -> str | None:
     (``scheme://host:port``), and a port from 1 to 65535."""
     from distributed.comm import parse_address, parse_host_port
 
-    hint = ("give one such as tcp://farm-head:8786 (a scheme: tcp, tls, ws, wss or ucx; a host; a port from 1 to "
-            "65535), as `dask scheduler` prints it")
+    hint = (
+        "give one such as tcp://farm-head:8786 (a scheme: tcp, tls, ws, wss or ucx; a host; a port from 1 to "
+        "65535), as `dask scheduler` prints it"
+    )
     try:
         scheme, location = parse_address(str(address), strict=True)
         if scheme != "inproc":
@@ -206,16 +246,23 @@ def _client(workers: int | None, scheduler: str | None, connect_timeout: str):
         if scheduler:
             return Client(scheduler, timeout=connect_timeout), None
         # One thread per worker: each process renders with one core (set with `threads`).
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                               silence_logs=logging.ERROR, env={"OMP_NUM_THREADS": "1"})
+        cluster = LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+            env={"OMP_NUM_THREADS": "1"},
+        )
         return Client(cluster), cluster
     except (OSError, TimeoutError, ValueError) as error:
         where = f"the scheduler at {scheduler}" if scheduler else f"a local cluster of {workers} workers"
         raise FarmError(f"cannot use {where}: {error}") from None
 
 
-def _collect(client, pending: dict, addresses: list[str], scene_path: Path, arguments: tuple,
-             no_worker_timeout: float = NO_WORKER_TIMEOUT) -> tuple[list[dict], str | None]:
+def _collect(
+    client, pending: dict, addresses: list[str], scene_path: Path, arguments: tuple, no_worker_timeout: float = NO_WORKER_TIMEOUT
+) -> tuple[list[dict], str | None]:
     """Wait for every chunk; send a chunk with failed frames again, to another worker. Stops at
     the first chunk whose write failed (cancelling the rest: a full disk fails every chunk).
 
@@ -242,17 +289,27 @@ def _collect(client, pending: dict, addresses: list[str], scene_path: Path, argu
             elif time.monotonic() - alone_since > no_worker_timeout:
                 for future in pending:
                     future.cancel()
-                raise FarmStalled(f"the Dask cluster has had no worker for {no_worker_timeout:g} s with "
-                                  f"{len(pending)} chunk(s) still to render", results)
+                raise FarmStalled(
+                    f"the Dask cluster has had no worker for {no_worker_timeout:g} s with "
+                    f"{len(pending)} chunk(s) still to render",
+                    results,
+                )
             continue
         for future in done:
             chunk, attempt, _ = pending.pop(future)
             try:
                 result = future.result()
             except Exception as error:  # the task itself died (a killed worker, an import error)
-                result = {"worker": None, "rendered": [], "skipped": [], "cache": {}, "seconds": {},
-                          "failed": [[frame, f"{type(error).__name__}: {error}".splitlines()[0]]
-                                     for frame in range(chunk[0], chunk[1] + 1)]}
+                result = {
+                    "worker": None,
+                    "rendered": [],
+                    "skipped": [],
+                    "cache": {},
+                    "seconds": {},
+                    "failed": [
+                        [frame, f"{type(error).__name__}: {error}".splitlines()[0]] for frame in range(chunk[0], chunk[1] + 1)
+                    ],
+                }
             if result.get("output_error"):
                 results.append(result)
                 for other in pending:
@@ -264,16 +321,31 @@ def _collect(client, pending: dict, addresses: list[str], scene_path: Path, argu
                 # Another worker as a preference, not a pin: a pinned retry would wait forever if that
                 # worker were lost, so Dask may still run it where it failed (work stealing, when the
                 # failed worker is idle first and the other busy).
-                retry = client.submit(render_chunk, str(Path(scene_path).absolute()), *chunk, *arguments, pure=False,
-                                      workers=others, allow_other_workers=True)
+                retry = client.submit(
+                    render_chunk,
+                    str(Path(scene_path).absolute()),
+                    *chunk,
+                    *arguments,
+                    pure=False,
+                    workers=others,
+                    allow_other_workers=True,
+                )
                 pending[retry] = (chunk, attempt + 1, result["worker"])
                 result = {**result, "failed": []}  # the retry reports what is still failing
             results.append(result)
     return results, None
 
 
-def _summary(scene, frames: tuple[int, int], out_dir: Path, variant: str, results: list[dict], preparation: CacheStats,
-             prepare_seconds: float, total_seconds: float) -> SequenceSummary:
+def _summary(
+    scene,
+    frames: tuple[int, int],
+    out_dir: Path,
+    variant: str,
+    results: list[dict],
+    preparation: CacheStats,
+    prepare_seconds: float,
+    total_seconds: float,
+) -> SequenceSummary:
     stats = CacheStats()
     stats.merge(preparation.as_dict())
     rendered: set[int] = set()
@@ -291,8 +363,18 @@ def _summary(scene, frames: tuple[int, int], out_dir: Path, variant: str, result
     skipped -= rendered  # a retried chunk skips the frames its first attempt rendered
     numbers = range(frames[0], frames[1] + 1)
     paths = tuple(output_path(scene, out_dir, n) for n in numbers if n not in failed)
-    return SequenceSummary(paths, variant, prepare_seconds + seconds.get("prepare", 0.0), seconds.get("geometry", 0.0),
-                           seconds.get("render", 0.0), seconds.get("denoise", 0.0), seconds.get("write", 0.0),
-                           total_seconds, tuple(sorted(rendered)), tuple(sorted(skipped)),
-                           tuple(sorted(failed.items())), stats.as_dict(), Path(out_dir))
-
+    return SequenceSummary(
+        paths,
+        variant,
+        prepare_seconds + seconds.get("prepare", 0.0),
+        seconds.get("geometry", 0.0),
+        seconds.get("render", 0.0),
+        seconds.get("denoise", 0.0),
+        seconds.get("write", 0.0),
+        total_seconds,
+        tuple(sorted(rendered)),
+        tuple(sorted(skipped)),
+        tuple(sorted(failed.items())),
+        stats.as_dict(),
+        Path(out_dir),
+    )

@@ -16,9 +16,9 @@ import numpy as np
 
 from pipeline.crack.atlas import Atlas
 from pipeline.geometry.carve import CrackedMesh, carve, cutter_solid, object_solid
+from pipeline.geometry.carving_volume import SweepCache
 from pipeline.geometry.object_frame import ObjectFrame, posed
 from pipeline.geometry.surface import SurfaceMesh
-from pipeline.geometry.carving_volume import SweepCache
 from pipeline.scene.model import Material, Scene, SceneObject
 from pipeline.stages.cracking import GrowingCrack
 
@@ -68,10 +68,18 @@ def object_at(item: PreparedObject, time: float) -> ObjectFrame:
     identity = tuple(hashlib.blake2b(v.vertices.tobytes() + v.faces.tobytes(), digest_size=16).digest() for v in volumes)
     if item.last.get("identity") == identity and "posed" in item.last:
         return item.last["posed"]  # nothing changed since the last frame
-    cracked = carve(item.mesh, volumes, item.solid, [cutter_solid(v) for v in volumes]) if volumes \
-        else CrackedMesh.untouched(item.mesh)
-    pose = posed(item.spec.name, cracked, item.to_world, item.spec.smooth, item.spec.crease_angle,
-                 uv_scale(item.spec.material, item.spec.scale), uv_scale(item.spec.crack_material, item.spec.scale))
+    cracked = (
+        carve(item.mesh, volumes, item.solid, [cutter_solid(v) for v in volumes]) if volumes else CrackedMesh.untouched(item.mesh)
+    )
+    pose = posed(
+        item.spec.name,
+        cracked,
+        item.to_world,
+        item.spec.smooth,
+        item.spec.crease_angle,
+        uv_scale(item.spec.material, item.spec.scale),
+        uv_scale(item.spec.crack_material, item.spec.scale),
+    )
     item.last.update(identity=identity, posed=pose)
     return pose
 

@@ -61,8 +61,8 @@ from pipeline.scene.loader import read_scene
 from pipeline.scene.model import CrackSpec, Scene, SceneError, SceneObject
 from pipeline.stages.cache import StageCache
 from pipeline.stages.cracking import DEFAULT_SCALE, GrowingCrack, crack_timing, prepare_crack
-from pipeline.validation import Problems
 from pipeline.stages.frames import PreparedObject, object_at, prepared_object, uv_scale
+from pipeline.validation import Problems
 
 
 @dataclass(frozen=True)
@@ -80,8 +80,12 @@ MESH = Stage("mesh", 1, "the mesh file's bytes, or the primitive and its size", 
 TEMPLATE = Stage("template", 1, "the template file's bytes and the seed", "CrackTemplate")
 MAPPING = Stage("mapping", 4, "mesh, template, the crack's fields, the object's transform", "GrowingCrack")
 FRAME_GEOMETRY = Stage("frame_geometry", 11, "mappings, transform, shading, the cracks' state at the frame", "ObjectFrame")
-RENDER = Stage("render", 1, "frame geometry keys, scene (camera, lights, materials, settings), frame, variant",
-               "the frame's EXR (renderKey in its header)")
+RENDER = Stage(
+    "render",
+    1,
+    "frame geometry keys, scene (camera, lights, materials, settings), frame, variant",
+    "the frame's EXR (renderKey in its header)",
+)
 #: In data-flow order.
 STAGES: tuple[Stage, ...] = (MESH, TEMPLATE, MAPPING, FRAME_GEOMETRY, RENDER)
 
@@ -123,8 +127,10 @@ def canonical(value: Any, digest: FileDigests) -> Any:
     """``value`` as plain JSON values that are equal exactly when the values are: dataclasses as
     their fields (by name), files by the hash of their bytes, floats exactly, arrays by bytes."""
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return {"__type__": type(value).__name__,
-                **{f.name: canonical(getattr(value, f.name), digest) for f in dataclasses.fields(value)}}
+        return {
+            "__type__": type(value).__name__,
+            **{f.name: canonical(getattr(value, f.name), digest) for f in dataclasses.fields(value)},
+        }
     if isinstance(value, Path):
         return {"file": digest(value)}
     if isinstance(value, bool) or value is None or isinstance(value, (int, str)):
@@ -132,8 +138,11 @@ def canonical(value: Any, digest: FileDigests) -> Any:
     if isinstance(value, float):
         return value.hex() if math.isfinite(value) else repr(value)
     if isinstance(value, np.ndarray):
-        return {"array": hashlib.sha256(np.ascontiguousarray(value).tobytes()).hexdigest(), "dtype": str(value.dtype),
-                "shape": list(value.shape)}
+        return {
+            "array": hashlib.sha256(np.ascontiguousarray(value).tobytes()).hexdigest(),
+            "dtype": str(value.dtype),
+            "shape": list(value.shape),
+        }
     if isinstance(value, np.generic):
         return canonical(value.item(), digest)
     if isinstance(value, (list, tuple)):
@@ -146,8 +155,7 @@ def canonical(value: Any, digest: FileDigests) -> Any:
 def content_key(stage: Stage, parts: Any, libraries: dict[str, str]) -> str:
     """The cache key of ``stage`` for inputs ``parts`` (already canonical) made with ``libraries``
     (name -> version, see :func:`library_versions`)."""
-    document = {"stage": stage.name, "version": stage.version, "crackle": __version__, "libraries": libraries,
-                "inputs": parts}
+    document = {"stage": stage.name, "version": stage.version, "crackle": __version__, "libraries": libraries, "inputs": parts}
     return hashlib.sha256(json.dumps(document, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
@@ -181,15 +189,21 @@ def schedule_report(windows: list[CrackWindow], frames: tuple[int, int], fps: fl
         if not window.grows:
             lines.append(f"{head}: complete at every frame (no timing fields: it does not grow)")
             continue
-        lines.append(f"{head}: starts at {window.start:.3f} s (frame {frame_of(window.start)}), complete at "
-                     f"{window.end:.3f} s (frame {frame_of(window.end)})")
+        lines.append(
+            f"{head}: starts at {window.start:.3f} s (frame {frame_of(window.start)}), complete at "
+            f"{window.end:.3f} s (frame {frame_of(window.end)})"
+        )
         if window.end > last / fps:
-            warnings.append(f"{head} is not complete by the last frame ({last}, {last / fps:.3f} s): it is complete at "
-                            f"{window.end:.3f} s (frame {frame_of(window.end)}); render more frames, or give a shorter "
-                            "duration or an earlier start_time")
+            warnings.append(
+                f"{head} is not complete by the last frame ({last}, {last / fps:.3f} s): it is complete at "
+                f"{window.end:.3f} s (frame {frame_of(window.end)}); render more frames, or give a shorter "
+                "duration or an earlier start_time"
+            )
         elif window.end <= first / fps:
-            warnings.append(f"{head} is complete at {window.end:.3f} s, before the first frame ({first}, {first / fps:.3f} s): "
-                            "every frame shows it whole; give a later start_time or render earlier frames to see it grow")
+            warnings.append(
+                f"{head} is complete at {window.end:.3f} s, before the first frame ({first}, {first / fps:.3f} s): "
+                "every frame shows it whole; give a later start_time or render earlier frames to see it grow"
+            )
     return lines, warnings
 
 
@@ -223,15 +237,17 @@ class SceneGraph:
 
     def mesh_key(self, index: int) -> str:
         spec = self.scene.objects[index]
-        source = {"file": self.digest(spec.mesh)} if spec.mesh is not None else \
-            {"primitive": spec.primitive, "size": canonical(spec.size, self.digest)}
+        source = (
+            {"file": self.digest(spec.mesh)}
+            if spec.mesh is not None
+            else {"primitive": spec.primitive, "size": canonical(spec.size, self.digest)}
+        )
         if spec.repair:
             source["repair"] = True
         return content_key(MESH, source, self.geometry_libraries)
 
     def template_key(self, crack: CrackSpec) -> str:
-        source = self.digest(crack.template_file) if crack.template_file is not None else \
-            self._atlas_file_digest(crack.template)
+        source = self.digest(crack.template_file) if crack.template_file is not None else self._atlas_file_digest(crack.template)
         return content_key(TEMPLATE, {"template": source, "seed": crack.seed}, self.geometry_libraries)
 
     def _atlas_file_digest(self, key: str | None) -> str:
@@ -244,19 +260,31 @@ class SceneGraph:
         spec = self.scene.objects[index]
         crack = spec.cracks[k]
         fields = canonical(dataclasses.replace(crack, template=None, template_file=None), self.digest)
-        return content_key(MAPPING, {"mesh": self.mesh_key(index), "template": self.template_key(crack), "crack": fields,
-                                     "object_scale": canonical(spec.scale, self.digest),
-                                     "to_world": canonical(spec.to_world(), self.digest)}, self.geometry_libraries)
+        return content_key(
+            MAPPING,
+            {
+                "mesh": self.mesh_key(index),
+                "template": self.template_key(crack),
+                "crack": fields,
+                "object_scale": canonical(spec.scale, self.digest),
+                "to_world": canonical(spec.to_world(), self.digest),
+            },
+            self.geometry_libraries,
+        )
 
     def frame_key(self, index: int, time: float) -> str:
         spec = self.scene.objects[index]
         state = [self._crack_state(index, k, time) for k in range(len(spec.cracks))]
-        shading = {"to_world": canonical(spec.to_world(), self.digest), "smooth": spec.smooth,
-                   "crease_angle": canonical(spec.crease_angle, self.digest),
-                   "uv": canonical([uv_scale(spec.material, spec.scale), uv_scale(spec.crack_material, spec.scale)],
-                                   self.digest), "name": spec.name}
-        return content_key(FRAME_GEOMETRY, {"mesh": self.mesh_key(index), "cracks": state, "shading": shading},
-                           self.geometry_libraries)
+        shading = {
+            "to_world": canonical(spec.to_world(), self.digest),
+            "smooth": spec.smooth,
+            "crease_angle": canonical(spec.crease_angle, self.digest),
+            "uv": canonical([uv_scale(spec.material, spec.scale), uv_scale(spec.crack_material, spec.scale)], self.digest),
+            "name": spec.name,
+        }
+        return content_key(
+            FRAME_GEOMETRY, {"mesh": self.mesh_key(index), "cracks": state, "shading": shading}, self.geometry_libraries
+        )
 
     def _crack_state(self, index: int, k: int, time: float) -> list[str]:
         start, end = self._window(index, k)
@@ -289,17 +317,24 @@ class SceneGraph:
             for k, crack in enumerate(spec.cracks):
                 start, end = self._window(index, k)
                 what = crack.template or (crack.template_file.name if crack.template_file else "?")
-                windows.append(CrackWindow(f"{self.fields[index]}.cracks[{k}]", f"{spec.name}, {what}", crack.grows,
-                                           start, end))
+                windows.append(CrackWindow(f"{self.fields[index]}.cracks[{k}]", f"{spec.name}, {what}", crack.grows, start, end))
         return windows
 
     def render_key(self, frame: int, settings: dict[str, Any]) -> str:
         """The key of frame ``frame`` rendered with ``settings`` (overrides, variant, backend)."""
         time = self.scene.frame_time(frame)
         geometry = [self.frame_key(index, time) for index in range(len(self.scene.objects))]
-        return content_key(RENDER, {"geometry": geometry, "scene": self._scene_without_cracks(), "frame": frame,
-                                    "seed": self.scene.frame_seed(frame), "settings": canonical(settings, self.digest)},
-                           self.render_libraries)
+        return content_key(
+            RENDER,
+            {
+                "geometry": geometry,
+                "scene": self._scene_without_cracks(),
+                "frame": frame,
+                "seed": self.scene.frame_seed(frame),
+                "settings": canonical(settings, self.digest),
+            },
+            self.render_libraries,
+        )
 
     def _scene_without_cracks(self) -> Any:
         """The scene, canonical, but for what frame keys carry (crack geometry), once per graph."""
@@ -338,14 +373,19 @@ class SceneGraph:
             raise self.scene_problems(f"{self.fields[index]}.mesh", error.problems) from None
 
     def template(self, crack: CrackSpec) -> CrackTemplate:
-        return self._cached(TEMPLATE, self.template_key(crack),
-                            lambda: crack_template(self.atlas, crack.template, crack.template_file, crack.seed))
+        return self._cached(
+            TEMPLATE,
+            self.template_key(crack),
+            lambda: crack_template(self.atlas, crack.template, crack.template_file, crack.seed),
+        )
 
     def mapping(self, index: int, k: int) -> GrowingCrack:
         spec = self.scene.objects[index]
-        return self._cached(MAPPING, self.mapping_key(index, k),
-                            lambda: prepare_crack(self.mesh(index), spec.cracks[k], self.atlas,
-                                                  np.linalg.inv(spec.to_world()), spec.scale))
+        return self._cached(
+            MAPPING,
+            self.mapping_key(index, k),
+            lambda: prepare_crack(self.mesh(index), spec.cracks[k], self.atlas, np.linalg.inv(spec.to_world()), spec.scale),
+        )
 
     def _cached(self, stage: Stage, key: str, compute: Any) -> Any:
         memo = (stage.name, key)

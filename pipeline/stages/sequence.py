@@ -28,6 +28,7 @@ from pipeline.scene.model import Scene, SceneError
 from pipeline.stages.cache import StageCache
 from pipeline.stages.cracking import REMOVED_NOTICE_FRACTION
 from pipeline.stages.graph import SceneGraph
+from pipeline.stages.request import RenderRequest
 
 
 @dataclass(frozen=True)
@@ -64,25 +65,39 @@ class SequenceSummary:
         where = Path(self.out_dir or (self.paths[0].parent if self.paths else ".")).absolute()
         names = f"{self.paths[0].name} .. {self.paths[-1].name}" if self.paths else "no frames"
         if not frames and self.skipped and not self.failed:
-            return (f"nothing to render: all {len(self.skipped)} frame(s) in {where}/ ({names}) were up to date and "
-                    f"skipped (--force renders them again), {self.total_seconds:.1f} s")
+            return (
+                f"nothing to render: all {len(self.skipped)} frame(s) in {where}/ ({names}) were up to date and "
+                f"skipped (--force renders them again), {self.total_seconds:.1f} s"
+            )
         denoised = f", denoise {self.denoise_seconds / max(frames, 1):.2f} s" if self.denoise_seconds else ""
         skipped = f"; {len(self.skipped)} frame(s) already up to date, skipped" if self.skipped else ""
         failed = f"; {len(self.failed)} frame(s) FAILED: {', '.join(str(f) for f, _ in self.failed)}" if self.failed else ""
-        return (f"wrote {frames} frame(s) to {where}/ ({names}) with {self.variant}: {per_frame:.2f} s per frame "
-                f"(render {self.render_seconds / max(frames, 1):.2f} s, geometry {self.geometry_seconds / max(frames, 1):.2f} s"
-                f"{denoised}), {self.total_seconds:.1f} s in all{skipped}{failed}")
+        return (
+            f"wrote {frames} frame(s) to {where}/ ({names}) with {self.variant}: {per_frame:.2f} s per frame "
+            f"(render {self.render_seconds / max(frames, 1):.2f} s, "
+            f"geometry {self.geometry_seconds / max(frames, 1):.2f} s"
+            f"{denoised}), {self.total_seconds:.1f} s in all{skipped}{failed}"
+        )
 
     def as_json(self) -> dict:
         """The ``--json`` line of ``crackle render``."""
-        return {"command": "render", "output": str(self.out_dir), "variant": self.variant,
-                "frames": {"rendered": len(self.rendered), "skipped": len(self.skipped), "failed": len(self.failed)},
-                "failed": [{"frame": frame, "error": message} for frame, message in self.failed],
-                "notices": list(self.notices),
-                "cache": self.cache,
-                "seconds": {"prepare": round(self.prepare_seconds, 4), "geometry": round(self.geometry_seconds, 4),
-                            "render": round(self.render_seconds, 4), "denoise": round(self.denoise_seconds, 4),
-                            "write": round(self.write_seconds, 4), "total": round(self.total_seconds, 4)}}
+        return {
+            "command": "render",
+            "output": str(self.out_dir),
+            "variant": self.variant,
+            "frames": {"rendered": len(self.rendered), "skipped": len(self.skipped), "failed": len(self.failed)},
+            "failed": [{"frame": frame, "error": message} for frame, message in self.failed],
+            "notices": list(self.notices),
+            "cache": self.cache,
+            "seconds": {
+                "prepare": round(self.prepare_seconds, 4),
+                "geometry": round(self.geometry_seconds, 4),
+                "render": round(self.render_seconds, 4),
+                "denoise": round(self.denoise_seconds, 4),
+                "write": round(self.write_seconds, 4),
+                "total": round(self.total_seconds, 4),
+            },
+        }
 
 
 def release_free_memory() -> None:
@@ -176,13 +191,23 @@ def moment_variances(rendered: RenderedFrame, spp: int) -> dict[str, np.ndarray]
     """
     count = max(int(spp), 2)
     means = {"beauty": rendered.beauty[..., :3], **rendered.layers}
-    return {VARIANCE_OF[name]: (np.maximum(second - means[name].astype(np.float64) ** 2, 0.0) / (count - 1)).astype(np.float32)
-            for name, second in rendered.moments.items() if name in VARIANCE_OF}
+    return {
+        VARIANCE_OF[name]: (np.maximum(second - means[name].astype(np.float64) ** 2, 0.0) / (count - 1)).astype(np.float32)
+        for name, second in rendered.moments.items()
+        if name in VARIANCE_OF
+    }
 
 
-def finish_frame(scene: Scene, renderer: Renderer, rendered, number: int, time_s: float, seed: int,
-                 denoised: bool, variances: dict[str, np.ndarray] | None = None,
-                 ) -> tuple[dict[str, np.ndarray], dict[str, int | float | str], float]:
+def finish_frame(
+    scene: Scene,
+    renderer: Renderer,
+    rendered,
+    number: int,
+    time_s: float,
+    seed: int,
+    denoised: bool,
+    variances: dict[str, np.ndarray] | None = None,
+) -> tuple[dict[str, np.ndarray], dict[str, int | float | str], float]:
     """The layers and header of one rendered frame (denoising it when asked), and the denoise seconds.
 
     Args:
@@ -204,21 +229,33 @@ def finish_frame(scene: Scene, renderer: Renderer, rendered, number: int, time_s
     else:
         layers["beauty"] = rendered.beauty
     attributes: dict[str, int | float | str] = {
-        "frame": number, "fps": float(scene.render.fps), "time": float(time_s), "software": f"crackle {__version__}",
-        "seed": seed, "scene": scene.name, "sceneHash": scene.digest,
+        "frame": number,
+        "fps": float(scene.render.fps),
+        "time": float(time_s),
+        "software": f"crackle {__version__}",
+        "seed": seed,
+        "scene": scene.name,
+        "sceneHash": scene.digest,
         "denoiser": denoiser_description(scene.render.denoise_quality) if denoised else "none",
         "layers": ("RGBA=denoised beauty; noisy.RGBA=raw render" if denoised else "RGBA=raw render")
-                  + "".join(f"; {name}" for name in written),
+        + "".join(f"; {name}" for name in written),
     }
     attributes.update(renderer.settings())
     if variances:
-        attributes["variance"] = "variance.* = variance of each pixel's mean from its samples' second moments, " \
-                                 "(E[x^2] - E[x]^2) / (spp - 1)"
+        attributes["variance"] = (
+            "variance.* = variance of each pixel's mean from its samples' second moments, (E[x^2] - E[x]^2) / (spp - 1)"
+        )
     return layers, attributes, seconds
 
 
-def render_key_settings(variant: str, resolution: tuple[int, int] | None, spp: int | None, denoised: bool,
-                        backend: str = "mitsuba", variance: bool = False) -> dict:
+def render_key_settings(
+    variant: str,
+    resolution: tuple[int, int] | None,
+    spp: int | None,
+    denoised: bool,
+    backend: str = "mitsuba",
+    variance: bool = False,
+) -> dict:
     """What a render adds to the scene in a frame's render key (see ``SceneGraph.render_key``)."""
     settings = {"variant": variant, "resolution": resolution, "spp": spp, "denoise": denoised, "backend": backend}
     if variance:  # only then: plain renders keep the keys they had
@@ -234,42 +271,47 @@ def recorded_render_key(path: Path) -> str | None:
     return value if isinstance(value, str) else None
 
 
-def render_sequence(scene: Scene, frames: tuple[int, int], out_dir: Path, variant: str,
-                    resolution: tuple[int, int] | None = None, spp: int | None = None, atlas: Atlas | None = None,
-                    progress: Callable[[int, int, str], None] | None = None, denoise_frames: bool | None = None,
-                    backend: str = "mitsuba", cache: StageCache | None = None, force: bool = False,
-                    keep_going: bool = False, threads: int | None = None, variance: bool = False) -> SequenceSummary:
-    """Render frames ``frames[0]..frames[1]`` (inclusive) of ``scene`` into ``out_dir``.
+def render_sequence(
+    scene: Scene,
+    request: RenderRequest,
+    atlas: Atlas | None = None,
+    cache: StageCache | None = None,
+    progress: Callable[[int, int, str], None] | None = None,
+) -> SequenceSummary:
+    """Render ``request``'s frames of ``scene`` into its folder.
 
     A frame whose EXR exists and records the same ``renderKey`` (see
-    :meth:`pipeline.stages.graph.SceneGraph.render_key`) is skipped unless ``force``; so a
+    :meth:`pipeline.stages.graph.SceneGraph.render_key`) is skipped unless ``request.force``; so a
     rerun after a crash renders only what is missing, and several processes may render chunks
     of one sequence into one folder (each file appears whole, by rename).
 
     Args:
         scene: the validated scene.
-        frames: first and last frame.
-        out_dir: where the EXRs go.
-        variant: a working backend variant (see :func:`pipeline.render.variants.choose_variant`).
-        resolution, spp: overrides of the scene's render settings.
+        request: frames, folder, variant, overrides and how to go about it (see :class:`RenderRequest`).
         atlas: where templates come from.
-        progress: called after each frame with (done, total, message).
-        denoise_frames: override of the scene's ``render.denoise``.
-        backend: the renderer backend (see :data:`pipeline.render.backend.BACKENDS`).
         cache: the stage cache (None: compute everything, keep nothing).
-        force: render every frame, up to date or not.
-        keep_going: a frame that fails is recorded in ``failed`` and the next one is rendered
-            (a farm retries it); otherwise the first failure is raised.
-        threads: render threads in this process (None: every core).
-        variance: render each frame's second moments too and write each layer's noise
-            (``variance.*``, see :func:`moment_variances`): what reference sets are rendered
-            with, so that a comparison can tell noise from change.
+        progress: called after each frame with (done, total, message).
 
     Raises:
         SceneError: the scene's geometry cannot be prepared (whatever ``keep_going`` says).
         SequenceWriteError: a frame could not be written (whatever ``keep_going`` says): the
             sequence stops there, and the error's ``summary`` says what was written before.
     """
+    frames, out_dir, variant, resolution, spp = (
+        request.frames,
+        request.out_dir,
+        request.variant,
+        request.resolution,
+        request.spp,
+    )
+    denoise_frames, backend, force, keep_going, threads, variance = (
+        request.denoise,
+        request.backend,
+        request.force,
+        request.keep_going,
+        request.threads,
+        request.variance,
+    )
     started = time.perf_counter()
     denoised = scene.render.denoise if denoise_frames is None else denoise_frames
     graph = SceneGraph(scene, atlas or Atlas.default(), cache or StageCache(None))
@@ -346,14 +388,33 @@ def render_sequence(scene: Scene, frames: tuple[int, int], out_dir: Path, varian
     rendered = sorted(writer.written)
     done_numbers = set(rendered) | set(skipped)
     paths = tuple(output_path(scene, out_dir, n) for n in numbers if n in done_numbers)
-    notices = tuple(f"{scene.path}: objects[{index}] ({scene.objects[index].name}): at frame {frame} its cracks remove "
-                    f"{100 * share:.1f} % of its volume: cracks this large break it apart rather than crack it; a "
-                    "smaller scale or depth keeps it whole" for index, (share, frame) in sorted(removed.items()))
-    summary = SequenceSummary(paths, variant, prepare_seconds, geometry_seconds, render_seconds, denoise_seconds,
-                              write_seconds, time.perf_counter() - started, tuple(rendered), tuple(skipped), tuple(failed),
-                              graph.cache.stats.as_dict(), Path(out_dir), notices)
+    notices = tuple(
+        f"{scene.path}: objects[{index}] ({scene.objects[index].name}): at frame {frame} its cracks remove "
+        f"{100 * share:.1f} % of its volume: cracks this large break it apart rather than crack it; a "
+        "smaller scale or depth keeps it whole"
+        for index, (share, frame) in sorted(removed.items())
+    )
+    summary = SequenceSummary(
+        paths,
+        variant,
+        prepare_seconds,
+        geometry_seconds,
+        render_seconds,
+        denoise_seconds,
+        write_seconds,
+        time.perf_counter() - started,
+        tuple(rendered),
+        tuple(skipped),
+        tuple(failed),
+        graph.cache.stats.as_dict(),
+        Path(out_dir),
+        notices,
+    )
     if write_error is not None:
-        raise SequenceWriteError(f"{write_error}; stopped there: {len(rendered)} frame(s) written to {out_dir}/ "
-                                 f"before it ({', '.join(map(str, rendered)) or 'none'}); free space or choose another "
-                                 "--out, then render again (frames on disk are kept)", summary)
+        raise SequenceWriteError(
+            f"{write_error}; stopped there: {len(rendered)} frame(s) written to {out_dir}/ "
+            f"before it ({', '.join(map(str, rendered)) or 'none'}); free space or choose another "
+            "--out, then render again (frames on disk are kept)",
+            summary,
+        )
     return summary

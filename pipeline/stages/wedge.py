@@ -3,6 +3,7 @@ cache for all, and a labelled contact sheet (rows: variations, columns: frames).
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -16,6 +17,7 @@ from pipeline.scene.model import SceneError
 from pipeline.scene.wedge import Variation
 from pipeline.stages.cache import StageCache
 from pipeline.stages.graph import SceneGraph
+from pipeline.stages.request import RenderRequest
 from pipeline.stages.sequence import render_sequence
 
 
@@ -35,15 +37,21 @@ def validate_variations(variations: Sequence[Variation], atlas: Atlas, cache: St
         raise SceneError(problems)
 
 
-def render_wedge(variations: Sequence[Variation], frames: tuple[int, int], out_dir: Path, variant: str,
-                 resolution: tuple[int, int] | None, spp: int | None, atlas: Atlas, cache: StageCache,
-                 progress: Callable[[int, int, str], None] | None = None, force: bool = False) -> dict:
-    """Render every variation's ``frames`` into ``out_dir/<NN>_<label>/`` and write ``out_dir/wedge.png``.
+def render_wedge(
+    variations: Sequence[Variation],
+    request: RenderRequest,
+    atlas: Atlas,
+    cache: StageCache,
+    progress: Callable[[int, int, str], None] | None = None,
+) -> dict:
+    """Render every variation's frames into ``request.out_dir/<NN>_<label>/`` and write
+    ``request.out_dir/wedge.png``.
 
     Returns:
         The summary: per variation its settings, folder and seconds; the sheet's path; the
         cache's hits and misses over the whole wedge.
     """
+    out_dir, frames = request.out_dir, request.frames
     out_dir = Path(out_dir)
     started = time.perf_counter()
     results = []
@@ -51,7 +59,7 @@ def render_wedge(variations: Sequence[Variation], frames: tuple[int, int], out_d
     for done, variation in enumerate(variations, start=1):
         folder = out_dir / variation.folder_name
         began = time.perf_counter()
-        summary = render_sequence(variation.scene, frames, folder, variant, resolution, spp, atlas, cache=cache, force=force)
+        summary = render_sequence(variation.scene, dataclasses.replace(request, out_dir=folder), atlas, cache)
         if summary.failed:
             raise SceneError([f"wedge {variation.label}: frame {frame} failed: {message}" for frame, message in summary.failed])
         for path in summary.paths:
@@ -59,13 +67,27 @@ def render_wedge(variations: Sequence[Variation], frames: tuple[int, int], out_d
             rgb = np.stack([channels[c] for c in ("R", "G", "B")], axis=-1)
             pictures.append(view_rgb(rgb))
             labels.append(variation.short_label + (f" | frame {header.get('frame')}" if frames[1] > frames[0] else ""))
-        results.append({"variation": variation.index, "settings": {k: v for k, v in variation.settings},
-                        "output": str(folder), "frames": len(summary.paths), "rendered": len(summary.rendered),
-                        "skipped": len(summary.skipped), "seconds": round(time.perf_counter() - began, 3)})
+        results.append(
+            {
+                "variation": variation.index,
+                "settings": {k: v for k, v in variation.settings},
+                "output": str(folder),
+                "frames": len(summary.paths),
+                "rendered": len(summary.rendered),
+                "skipped": len(summary.skipped),
+                "seconds": round(time.perf_counter() - began, 3),
+            }
+        )
         if progress:
             progress(done, len(variations), f"{variation.label}: {len(summary.paths)} frame(s)")
     columns = frames[1] - frames[0] + 1
     sheet = out_dir / "wedge.png"
     write_png(sheet, contact_sheet(pictures, labels, columns if columns > 1 else None))
-    return {"command": "wedge", "output": str(out_dir), "sheet": str(sheet), "variations": results,
-            "cache": cache.stats.as_dict(), "seconds": round(time.perf_counter() - started, 3)}
+    return {
+        "command": "wedge",
+        "output": str(out_dir),
+        "sheet": str(sheet),
+        "variations": results,
+        "cache": cache.stats.as_dict(),
+        "seconds": round(time.perf_counter() - started, 3),
+    }

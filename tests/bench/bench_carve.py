@@ -39,17 +39,23 @@ from pipeline.geometry.carve import object_solid  # noqa: E402
 from pipeline.geometry.mesh_files import load_mesh  # noqa: E402
 from pipeline.geometry.skeleton import anchor_at, anchor_by_ray, map_pattern  # noqa: E402
 from pipeline.geometry.surface import SurfaceMesh  # noqa: E402
-from pipeline.geometry.weld import WELD_TOLERANCE  # noqa: E402
 from pipeline.geometry.volume import Chain, build_chains, chain_tube  # noqa: E402
+from pipeline.geometry.weld import WELD_TOLERANCE  # noqa: E402
 from pipeline.stages.cracking import crack_mesh  # noqa: E402
 
 DATA = HERE.parent / "data"
 
 
 def stone_template(segment_length: float = 0.02, seed: int = 3) -> CrackTemplate:
-    return synthesize({"name": "bench", "material": "stone", "seed": seed, "generator": "branching",
-                       "parameters": {"branch_count": 4, "generations": 3, "branch_probability": 0.12,
-                                      "segment_length": segment_length}})
+    return synthesize(
+        {
+            "name": "bench",
+            "material": "stone",
+            "seed": seed,
+            "generator": "branching",
+            "parameters": {"branch_count": 4, "generations": 3, "branch_probability": 0.12, "segment_length": segment_length},
+        }
+    )
 
 
 def top_anchor(mesh: SurfaceMesh):
@@ -60,9 +66,13 @@ def densify(chain: Chain, count: int) -> Chain:
     """The chain resampled to ``count`` vertices by linear interpolation along its index."""
     old = np.arange(len(chain.points))
     new = np.linspace(0, len(chain.points) - 1, count)
+
     def along(values: np.ndarray) -> np.ndarray:
         flat = values.reshape(len(values), -1)
-        return np.stack([np.interp(new, old, flat[:, j]) for j in range(flat.shape[1])], axis=1).reshape((count,) + values.shape[1:])
+        return np.stack([np.interp(new, old, flat[:, j]) for j in range(flat.shape[1])], axis=1).reshape(
+            (count,) + values.shape[1:]
+        )
+
     normals = along(chain.normals)
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
     directions = along(chain.directions)
@@ -71,16 +81,18 @@ def densify(chain: Chain, count: int) -> Chain:
     return Chain(along(chain.points), normals, directions, along(chain.sections))
 
 
-def _subtract_one_tube(mesh: SurfaceMesh, pattern: CrackPattern, template: CrackTemplate, scale: float,
-                       triangles: int) -> tuple[float, int, float]:
+def _subtract_one_tube(
+    mesh: SurfaceMesh, pattern: CrackPattern, template: CrackTemplate, scale: float, triangles: int
+) -> tuple[float, int, float]:
     """Map a single-chain ``pattern`` with the template's root profile, sweep it into one tube of
     about ``triangles`` triangles, and time manifold3d subtracting it from ``mesh``.
 
     Returns: seconds, the tube's triangle count, the chain's length on the surface.
     """
     profile = template.profiles[0].curves[0]
-    single = CrackTemplate("reference", "stone", pattern,
-                           tuple(NodeProfiles.uniform(pattern.ways(n), profile) for n in range(pattern.node_count)))
+    single = CrackTemplate(
+        "reference", "stone", pattern, tuple(NodeProfiles.uniform(pattern.ways(n), profile) for n in range(pattern.node_count))
+    )
     skeleton = map_pattern(mesh, pattern, top_anchor(mesh), np.array([1.0, 0.0, 0.0]), scale)
     chain = build_chains(skeleton, single, scale)[0]
     ring = chain.sections.shape[1]
@@ -98,14 +110,16 @@ def single_tube_reference(mesh: SurfaceMesh, template: CrackTemplate, scale: flo
     return seconds, count
 
 
-def spiral_tube_reference(mesh: SurfaceMesh, template: CrackTemplate, scale: float, length: float, triangles: int) -> tuple[float, int, float]:
+def spiral_tube_reference(
+    mesh: SurfaceMesh, template: CrackTemplate, scale: float, length: float, triangles: int
+) -> tuple[float, int, float]:
     """One spiral tube as long as the whole crack (pattern units ``length``) and of about
     ``triangles`` triangles: the same amount of surface cut, by a single operand."""
     from pipeline.crack.pattern import LayoutGraph
 
-    spacing = 4.0 * template.max_radius()          # turns far enough apart not to touch
+    spacing = 4.0 * template.max_radius()  # turns far enough apart not to touch
     b = spacing / (2 * np.pi)
-    theta_end = np.sqrt(2 * length / b)            # arc length of r = b θ is about b θ² / 2
+    theta_end = np.sqrt(2 * length / b)  # arc length of r = b θ is about b θ² / 2
     theta = np.sqrt(np.linspace(0.0, theta_end**2, 4000))[1:] + 2 * np.pi
     points = np.column_stack([b * theta * np.cos(theta), b * theta * np.sin(theta)])
     layout = LayoutGraph(points - points[0], np.column_stack([np.arange(len(points) - 1), np.arange(1, len(points))]))
@@ -116,8 +130,10 @@ def stage_times(mesh: SurfaceMesh, template: CrackTemplate, scale: float, repeat
     """Median seconds per stage over ``repeats`` runs."""
     runs = [crack_mesh(mesh, template, top_anchor(mesh), np.array([1.0, 0.0, 0.0]), scale) for _ in range(repeats)]
     return {stage: float(np.median([r.seconds[stage] for r in runs])) for stage in runs[0].seconds} | {
-        "cutter_triangles": runs[0].volume.triangle_count, "triangles_out": runs[0].cracked.triangle_count,
-        "skeleton_vertices": runs[0].skeleton.vertex_count}
+        "cutter_triangles": runs[0].volume.triangle_count,
+        "triangles_out": runs[0].cracked.triangle_count,
+        "skeleton_vertices": runs[0].skeleton.vertex_count,
+    }
 
 
 def bench_bunny() -> dict:
@@ -127,14 +143,25 @@ def bench_bunny() -> dict:
     times = stage_times(mesh, template, scale)
     reference, reference_triangles = single_tube_reference(mesh, template, scale, times["cutter_triangles"])
     crack_length = sum(a.length for a in template.pattern.arcs)
-    spiral, spiral_triangles, spiral_length = spiral_tube_reference(mesh, template, scale, crack_length, times["cutter_triangles"])
+    spiral, spiral_triangles, spiral_length = spiral_tube_reference(
+        mesh, template, scale, crack_length, times["cutter_triangles"]
+    )
     ours = times["map"] + times["sweep"]
-    return {"benchmark": "bunny-stone", "triangles_in": len(mesh.faces), "pattern_nodes": template.pattern.node_count, **times,
-            "crack_length": crack_length * scale,
-            "single_tube_boolean": reference, "single_tube_triangles": reference_triangles,
-            "spiral_tube_boolean": spiral, "spiral_tube_triangles": spiral_triangles, "spiral_tube_length": spiral_length,
-            "ours_over_boolean": ours / times["boolean"], "boolean_over_single_tube": times["boolean"] / reference,
-            "boolean_over_spiral_tube": times["boolean"] / spiral}
+    return {
+        "benchmark": "bunny-stone",
+        "triangles_in": len(mesh.faces),
+        "pattern_nodes": template.pattern.node_count,
+        **times,
+        "crack_length": crack_length * scale,
+        "single_tube_boolean": reference,
+        "single_tube_triangles": reference_triangles,
+        "spiral_tube_boolean": spiral,
+        "spiral_tube_triangles": spiral_triangles,
+        "spiral_tube_length": spiral_length,
+        "ours_over_boolean": ours / times["boolean"],
+        "boolean_over_single_tube": times["boolean"] / reference,
+        "boolean_over_spiral_tube": times["boolean"] / spiral,
+    }
 
 
 def bench_pane() -> dict:
@@ -144,9 +171,15 @@ def bench_pane() -> dict:
     started = time.perf_counter()
     result = crack_mesh(mesh, template, anchor_at(mesh, [0.02, -0.01, 0.01]), np.array([1.0, 0.0, 0.0]), 0.45)
     total = time.perf_counter() - started
-    return {"benchmark": "pane-glass", "triangles_in": len(mesh.faces), "pattern_nodes": template.pattern.node_count,
-            "triangles_out": result.cracked.triangle_count, "watertight": result.cracked.is_watertight(),
-            "seconds": {k: round(v, 3) for k, v in result.seconds.items()}, "total_with_setup": round(total, 3)}
+    return {
+        "benchmark": "pane-glass",
+        "triangles_in": len(mesh.faces),
+        "pattern_nodes": template.pattern.node_count,
+        "triangles_out": result.cracked.triangle_count,
+        "watertight": result.cracked.is_watertight(),
+        "seconds": {k: round(v, 3) for k, v in result.seconds.items()},
+        "total_with_setup": round(total, 3),
+    }
 
 
 def bench_mesh_size() -> dict:
@@ -156,7 +189,9 @@ def bench_mesh_size() -> dict:
         ball = trimesh.creation.icosphere(subdivisions=subdivisions)
         mesh = SurfaceMesh(ball.vertices, ball.faces)
         times = stage_times(mesh, template, 0.5, repeats=1)
-        rows.append({"triangles_in": len(mesh.faces), **{k: round(v, 3) if isinstance(v, float) else v for k, v in times.items()}})
+        rows.append(
+            {"triangles_in": len(mesh.faces), **{k: round(v, 3) if isinstance(v, float) else v for k, v in times.items()}}
+        )
     return {"benchmark": "mesh-size", "pattern_nodes": template.pattern.node_count, "rows": rows}
 
 
@@ -164,16 +199,31 @@ def bench_pattern_size() -> dict:
     mesh = load_mesh(DATA / "bunny00.off").mesh
     rows = []
     for segment_length, smoothing in ((0.12, 0), (0.04, 0), (0.02, 1), (0.01, 1)):
-        recipe = {"name": "bench", "material": "stone", "seed": 3, "generator": "branching",
-                  "parameters": {"branch_count": 4, "generations": 3, "branch_probability": 0.12, "segment_length": segment_length},
-                  "steps": [{"op": "smooth", "iterations": smoothing}] if smoothing else []}
+        recipe = {
+            "name": "bench",
+            "material": "stone",
+            "seed": 3,
+            "generator": "branching",
+            "parameters": {"branch_count": 4, "generations": 3, "branch_probability": 0.12, "segment_length": segment_length},
+            "steps": [{"op": "smooth", "iterations": smoothing}] if smoothing else [],
+        }
         template = synthesize(recipe)
         times = stage_times(mesh, template, 0.25 * mesh.scale, repeats=1)
-        rows.append({"pattern_nodes": template.pattern.node_count, **{k: round(v, 3) if isinstance(v, float) else v for k, v in times.items()}})
+        rows.append(
+            {
+                "pattern_nodes": template.pattern.node_count,
+                **{k: round(v, 3) if isinstance(v, float) else v for k, v in times.items()},
+            }
+        )
     pane = synthesize(PANE_RECIPE)
     times = stage_times(mesh, pane, 0.25 * mesh.scale, repeats=1)
-    rows.append({"pattern_nodes": pane.pattern.node_count, "template": "glass pane star",
-                 **{k: round(v, 3) if isinstance(v, float) else v for k, v in times.items()}})
+    rows.append(
+        {
+            "pattern_nodes": pane.pattern.node_count,
+            "template": "glass pane star",
+            **{k: round(v, 3) if isinstance(v, float) else v for k, v in times.items()},
+        }
+    )
     return {"benchmark": "pattern-size", "triangles_in": len(mesh.faces), "rows": rows}
 
 
@@ -227,7 +277,9 @@ def blender_seconds(mesh: SurfaceMesh, vertices: np.ndarray, faces: np.ndarray) 
 
     python = os.environ.get("CRACKLE_BPY_PYTHON")
     if not python or not Path(python).exists():
-        return {"blender": "absent: set CRACKLE_BPY_PYTHON to a Python with bpy==5.0.1 (pip install bpy==5.0.1 in its own venv)"}
+        return {
+            "blender": ("absent: set CRACKLE_BPY_PYTHON to a Python with bpy==5.0.1 (pip install bpy==5.0.1 in its own venv)")
+        }
     results: dict[str, object] = {}
     with tempfile.TemporaryDirectory() as folder:
         np.savez(Path(folder) / "object.npz", vertices=mesh.vertices, faces=mesh.faces)
@@ -235,9 +287,13 @@ def blender_seconds(mesh: SurfaceMesh, vertices: np.ndarray, faces: np.ndarray) 
         script = Path(folder) / "carve.py"
         script.write_text(BLENDER_SCRIPT)
         for solver in ("MANIFOLD", "FLOAT", "EXACT"):
-            run = subprocess.run([python, str(script), str(Path(folder) / "object.npz"), str(Path(folder) / "cutter.npz"), solver],
-                                 capture_output=True, text=True, timeout=600)
-            line = next((l for l in run.stdout.splitlines() if l.startswith("BLENDER")), None)
+            run = subprocess.run(
+                [python, str(script), str(Path(folder) / "object.npz"), str(Path(folder) / "cutter.npz"), solver],
+                capture_output=True,
+                text=True,
+                timeout=600,
+            )
+            line = next((text for text in run.stdout.splitlines() if text.startswith("BLENDER")), None)
             results[f"blender_{solver.lower()}"] = float(line.split()[2]) if line else f"failed: {run.stderr[-300:]}"
     return results
 
@@ -263,15 +319,21 @@ def bench_issue9() -> dict:
             total = time.perf_counter() - started
             vertices, faces = result.volume_mesh()
             bare_start = time.perf_counter()
-            base = manifold3d.Manifold(manifold3d.Mesh64(np.array(mesh.vertices, order="C"), np.array(mesh.faces, dtype=np.uint64, order="C")))
-            cutter = manifold3d.Manifold(manifold3d.Mesh64(np.array(vertices, order="C"), np.array(faces, dtype=np.uint64, order="C")))
+            base = manifold3d.Manifold(
+                manifold3d.Mesh64(np.array(mesh.vertices, order="C"), np.array(mesh.faces, dtype=np.uint64, order="C"))
+            )
+            cutter = manifold3d.Manifold(
+                manifold3d.Mesh64(np.array(vertices, order="C"), np.array(faces, dtype=np.uint64, order="C"))
+            )
             built = time.perf_counter()
             (base - cutter).to_mesh64()
             bare = time.perf_counter() - bare_start
             # The subtraction alone, both solids freshly built before the clock starts: what the
             # one-tube floor times.
             base = object_solid(mesh)
-            cutter = manifold3d.Manifold(manifold3d.Mesh64(np.array(vertices, order="C"), np.array(faces, dtype=np.uint64, order="C")))
+            cutter = manifold3d.Manifold(
+                manifold3d.Mesh64(np.array(vertices, order="C"), np.array(faces, dtype=np.uint64, order="C"))
+            )
             alone_start = time.perf_counter()
             manifold3d.Manifold.batch_boolean([base, cutter], manifold3d.OpType.Subtract).to_mesh64()
             alone = time.perf_counter() - alone_start
@@ -281,20 +343,34 @@ def bench_issue9() -> dict:
             # sweep, weld) at no cost.
             floor_start = time.perf_counter()
             base = object_solid(mesh)
-            cutter = manifold3d.Manifold(manifold3d.Mesh64(np.array(vertices, order="C"), np.array(faces, dtype=np.uint64, order="C")))
+            cutter = manifold3d.Manifold(
+                manifold3d.Mesh64(np.array(vertices, order="C"), np.array(faces, dtype=np.uint64, order="C"))
+            )
             (base - cutter).simplify(WELD_TOLERANCE * mesh.scale).to_mesh64()
             engine_floor = time.perf_counter() - floor_start
-            run = {"load": loaded - started, **result.seconds, "whole_carve": total, "bare_subtraction": bare,
-                   "building_solids": built - bare_start, "subtraction_only": alone, "whole_object_floor": engine_floor}
+            run = {
+                "load": loaded - started,
+                **result.seconds,
+                "whole_carve": total,
+                "bare_subtraction": bare,
+                "building_solids": built - bare_start,
+                "subtraction_only": alone,
+                "whole_object_floor": engine_floor,
+            }
             best = run if not best or run["whole_carve"] < best["whole_carve"] else best
         floor, floor_triangles = single_tube_reference(mesh, template, 0.25 * mesh.scale, len(faces))
-        row = {"template": key, "cutter_triangles": len(faces), **{k: round(v, 4) for k, v in best.items()},
-               "one_tube_floor": round(floor, 4), "one_tube_triangles": floor_triangles,
-               "boolean_over_one_tube": round(best["boolean"] / floor, 3),
-               # Like with like: the floor's operands are built before its clock starts.
-               "subtraction_over_one_tube": round(best["subtraction_only"] / floor, 3),
-               "whole_over_bare": round(best["whole_carve"] / best["bare_subtraction"], 3),
-               "whole_object_floor_over_bare": round(best["whole_object_floor"] / best["bare_subtraction"], 3)}
+        row = {
+            "template": key,
+            "cutter_triangles": len(faces),
+            **{k: round(v, 4) for k, v in best.items()},
+            "one_tube_floor": round(floor, 4),
+            "one_tube_triangles": floor_triangles,
+            "boolean_over_one_tube": round(best["boolean"] / floor, 3),
+            # Like with like: the floor's operands are built before its clock starts.
+            "subtraction_over_one_tube": round(best["subtraction_only"] / floor, 3),
+            "whole_over_bare": round(best["whole_carve"] / best["bare_subtraction"], 3),
+            "whole_object_floor_over_bare": round(best["whole_object_floor"] / best["bare_subtraction"], 3),
+        }
         blender = blender_seconds(mesh, vertices, faces)
         row.update(blender)
         if isinstance(blender.get("blender_manifold"), float):
@@ -325,9 +401,15 @@ def bench_opened() -> dict:
             for carrier in (False,) if name == "flat" else (False, True):
                 result = crack_mesh(mesh, template, anchor_at(mesh, top), np.array([1.0, 0.2, 0.1]), scale, carrier=carrier)
                 length = sum(arc.length for arc in result.skeleton.arcs)
-                rows.append({"mesh": name, "template": key, "carrier": carrier,
-                             "opened": round(result.opened_share(sphere.scale / 2000 if name == "flat" else None), 4),
-                             "rim": round(result.cracked.rim_length() / (2 * length), 4)})
+                rows.append(
+                    {
+                        "mesh": name,
+                        "template": key,
+                        "carrier": carrier,
+                        "opened": round(result.opened_share(sphere.scale / 2000 if name == "flat" else None), 4),
+                        "rim": round(result.cracked.rim_length() / (2 * length), 4),
+                    }
+                )
                 print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
     lowest = {}
     for row in rows:
@@ -336,7 +418,14 @@ def bench_opened() -> dict:
     return {"benchmark": "opened", "rows": rows, "lowest_opened": lowest}
 
 
-BENCHMARKS = {"issue9": bench_issue9, "opened": bench_opened, "bunny": bench_bunny, "pane": bench_pane, "mesh-size": bench_mesh_size, "pattern-size": bench_pattern_size}
+BENCHMARKS = {
+    "issue9": bench_issue9,
+    "opened": bench_opened,
+    "bunny": bench_bunny,
+    "pane": bench_pane,
+    "mesh-size": bench_mesh_size,
+    "pattern-size": bench_pattern_size,
+}
 
 
 def main(names: list[str]) -> None:

@@ -42,16 +42,24 @@ def main() -> None:
     total = time.perf_counter() - started
     stages = {k: float(sum(f.seconds[k] for f in frames)) for k in ("instance", "sweep", "boolean", "total")}
     busy = [f for f in frames if f.seconds["boolean"] > 0]
-    print(json.dumps({
-        "benchmark": "grow-bunny-stone", "frames": FRAMES, "pattern_nodes": template.pattern.node_count,
-        "triangles_in": len(mesh.faces), "map_once_seconds": round(map_once, 3),
-        "sequence_seconds": round(total, 3), "per_frame_seconds": round(total / FRAMES, 4),
-        "stage_seconds": {k: round(v, 3) for k, v in stages.items()},
-        "geometry_over_boolean": round(stages["total"] / stages["boolean"], 3),
-        "per_frame_geometry_over_boolean_max": round(max(f.seconds["total"] / f.seconds["boolean"] for f in busy), 3),
-        "triangles_out_last": frames[-1].cracked.triangle_count,
-        "volume_monotonic": all(b.cracked.volume <= a.cracked.volume + 1e-12 for a, b in zip(frames, frames[1:])),
-    }))
+    print(
+        json.dumps(
+            {
+                "benchmark": "grow-bunny-stone",
+                "frames": FRAMES,
+                "pattern_nodes": template.pattern.node_count,
+                "triangles_in": len(mesh.faces),
+                "map_once_seconds": round(map_once, 3),
+                "sequence_seconds": round(total, 3),
+                "per_frame_seconds": round(total / FRAMES, 4),
+                "stage_seconds": {k: round(v, 3) for k, v in stages.items()},
+                "geometry_over_boolean": round(stages["total"] / stages["boolean"], 3),
+                "per_frame_geometry_over_boolean_max": round(max(f.seconds["total"] / f.seconds["boolean"] for f in busy), 3),
+                "triangles_out_last": frames[-1].cracked.triangle_count,
+                "volume_monotonic": all(b.cracked.volume <= a.cracked.volume + 1e-12 for a, b in zip(frames, frames[1:])),
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

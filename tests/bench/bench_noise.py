@@ -21,7 +21,7 @@ sys.path.insert(0, str(REPO / "tests"))
 
 from noise_cases import CASES, changed_scene  # noqa: E402
 
-from pipeline.check.reference import check, read_provenance, settings_of  # noqa: E402
+from pipeline.check.reference import check_set, read_provenance, settings_of  # noqa: E402
 from pipeline.crack.atlas import Atlas  # noqa: E402
 from pipeline.render.variants import choose_variant  # noqa: E402
 from pipeline.scene.loader import load_scene  # noqa: E402
@@ -48,7 +48,7 @@ def main(names: list[str]) -> None:
                     print(f"| {name} | {label} | - | not applicable (the crack has stopped growing) | | | | | |")
                     continue
                 began = time.perf_counter()
-                report, _ = check(case_scene, folder, variant, atlas, cache)
+                report, _ = check_set(case_scene, folder, variant, atlas, cache)
                 for frame in report.frames:
                     noise = frame.metrics["noise"]
                     layer = max((k for k in noise if k != "score"), key=lambda k: noise[k]["score"])
@@ -56,10 +56,14 @@ def main(names: list[str]) -> None:
                     score = noise["score"]
                     margin = (1 / score if score else float("inf")) if must_pass else score
                     ok = frame.passed == must_pass
-                    print(f"| {name} | {label} | {frame.frame} | {'passes' if frame.passed else 'fails'}{'' if ok else ' (WRONG)'} "
-                          f"| {layer}.{worst['channel']} {worst['statistic']} {worst['block'] or 'frame'} | {score:.3f} "
-                          f"| {margin:.2f}x | {frame.metrics['beauty']['flip']:.4f} | {frame.metrics.get('crack', {}).get('iou', '-')} |",
-                          flush=True)
+                    print(
+                        f"| {name} | {label} | {frame.frame} | {'passes' if frame.passed else 'fails'}"
+                        f"{'' if ok else ' (WRONG)'} "
+                        f"| {layer}.{worst['channel']} {worst['statistic']} {worst['block'] or 'frame'} | {score:.3f} "
+                        f"| {margin:.2f}x | {frame.metrics['beauty']['flip']:.4f} "
+                        f"| {frame.metrics.get('crack', {}).get('iou', '-')} |",
+                        flush=True,
+                    )
                 print(f"<!-- {name} {label}: {time.perf_counter() - began:.1f} s -->", file=sys.stderr)
 
 

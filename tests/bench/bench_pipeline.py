@@ -30,17 +30,34 @@ REPO = HERE.parent.parent
 
 
 def run(name: str, scene: Path, out: Path, cache: Path, frames: str | None, *extra: str) -> dict:
-    command = [sys.executable, "-m", "pipeline.cli", "render", str(scene), "--out", str(out), "--cache", str(cache),
-               "--json", *extra] + (["--frames", frames] if frames else [])
+    command = [
+        sys.executable,
+        "-m",
+        "pipeline.cli",
+        "render",
+        str(scene),
+        "--out",
+        str(out),
+        "--cache",
+        str(cache),
+        "--json",
+        *extra,
+    ] + (["--frames", frames] if frames else [])
     began = time.perf_counter()
-    result = subprocess.run(command, capture_output=True, text=True, cwd=REPO,
-                            env={**os.environ, "PYTHONPATH": str(REPO)}, check=False)
+    result = subprocess.run(
+        command, capture_output=True, text=True, cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, check=False
+    )
     wall = time.perf_counter() - began
     if result.returncode != 0:
         raise SystemExit(f"{name}: crackle render failed:\n{result.stderr}")
     report = json.loads(result.stdout.strip().splitlines()[-1])
-    row = {"run": name, "wall_seconds": round(wall, 3), "frames": report["frames"], "seconds": report["seconds"],
-           "cache": report["cache"]}
+    row = {
+        "run": name,
+        "wall_seconds": round(wall, 3),
+        "frames": report["frames"],
+        "seconds": report["seconds"],
+        "cache": report["cache"],
+    }
     print(json.dumps(row), flush=True)
     return row
 
@@ -85,5 +102,5 @@ if __name__ == "__main__":
     if "--frames" in arguments:
         k = arguments.index("--frames")
         chosen_frames = arguments[k + 1]
-        del arguments[k:k + 2]
+        del arguments[k : k + 2]
     main(Path(arguments[0]).resolve() if arguments else REPO / "scenes" / "icefield.toml", chosen_frames)

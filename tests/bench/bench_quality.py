@@ -52,9 +52,13 @@ def _scene_with(scene, **render):
 def flip_ldr(reference: np.ndarray, test: np.ndarray) -> tuple[float, np.ndarray]:
     import flip_evaluator
 
-    error_map, mean, _ = flip_evaluator.evaluate(np.clip(reference, 0, 1).astype(np.float32),
-                                                 np.clip(test, 0, 1).astype(np.float32), "LDR", inputsRGB=False,
-                                                 applyMagma=False)
+    error_map, mean, _ = flip_evaluator.evaluate(
+        np.clip(reference, 0, 1).astype(np.float32),
+        np.clip(test, 0, 1).astype(np.float32),
+        "LDR",
+        inputsRGB=False,
+        applyMagma=False,
+    )
     return float(mean), np.asarray(error_map).reshape(reference.shape[:2])
 
 
@@ -70,8 +74,16 @@ def crack_contrast(image: np.ndarray, mask: np.ndarray) -> float:
     return float(abs(luminance[region].mean() - luminance[ring].mean()))
 
 
-def render_frame(scene, frame: int, layers: tuple[str, ...], variant: str, seed: int, denoised: bool,
-                 normal_mode: str = "chain", timed: bool = True) -> tuple[np.ndarray, dict, float, int]:
+def render_frame(
+    scene,
+    frame: int,
+    layers: tuple[str, ...],
+    variant: str,
+    seed: int,
+    denoised: bool,
+    normal_mode: str = "chain",
+    timed: bool = True,
+) -> tuple[np.ndarray, dict, float, int]:
     """``(h, w, 3)`` image (denoised when asked), its layers, seconds (render + denoise) and the
     sample count the sampler really took (multijitter rounds 32 up to 35).
 
@@ -126,8 +138,11 @@ def reference(scene, frame: int, variant: str, spp: int) -> tuple[np.ndarray, np
     second, layers2, _, _ = render_frame(independent, frame, ("crack",), variant, 2, False, timed=False)
     image = 0.5 * (first + second)
     mask = 0.5 * (layers["crack"] + layers2["crack"])[..., 0]
-    write_exr(path, {"beauty": np.concatenate([image, np.ones(image.shape[:2] + (1,), np.float32)], -1),
-                     "crack": mask[..., None]}, {"referenceSpp": 2 * spp})
+    write_exr(
+        path,
+        {"beauty": np.concatenate([image, np.ones(image.shape[:2] + (1,), np.float32)], -1), "crack": mask[..., None]},
+        {"referenceSpp": 2 * spp},
+    )
     return image, mask
 
 
@@ -159,13 +174,24 @@ def main(targets: list[tuple[Path, int]], reference_spp: int, quick: bool, modes
         # (label, sampler, denoised, normal, quality, clamp, counts); the samplers without a
         # denoiser go on doubling past the last count until they reach the target (up to
         # EXTEND_LIMIT): "today's" time is then measured, not extrapolated.
-        modes_run = [("independent,no-clamp", "independent", False, "chain", "high", 0.0, counts),
-                     ("independent", "independent", False, "chain", "high", scene.render.clamp, counts),
-                     ("multijitter", "multijitter", False, "chain", "high", scene.render.clamp, counts)]
+        modes_run = [
+            ("independent,no-clamp", "independent", False, "chain", "high", 0.0, counts),
+            ("independent", "independent", False, "chain", "high", scene.render.clamp, counts),
+            ("multijitter", "multijitter", False, "chain", "high", scene.render.clamp, counts),
+        ]
         for quality in ("high", "fast"):
             for mode in ("chain", "first"):
-                modes_run.append((f"multijitter+oidn({mode},{quality})", "multijitter", True, mode, quality,
-                                  scene.render.clamp, denoised_counts))
+                modes_run.append(
+                    (
+                        f"multijitter+oidn({mode},{quality})",
+                        "multijitter",
+                        True,
+                        mode,
+                        quality,
+                        scene.render.clamp,
+                        denoised_counts,
+                    )
+                )
         if modes:
             modes_run = [setting for setting in modes_run if setting[0] in modes]
         rows = []
@@ -173,16 +199,22 @@ def main(targets: list[tuple[Path, int]], reference_spp: int, quick: bool, modes
             mode_counts = list(mode_counts)
             while mode_counts:
                 spp = mode_counts.pop(0)
-                test_scene = _scene_with(scene, sampler=sampler, spp=spp, denoise=denoised, denoise_quality=quality,
-                                         clamp=clamp)
+                test_scene = _scene_with(scene, sampler=sampler, spp=spp, denoise=denoised, denoise_quality=quality, clamp=clamp)
                 layers = ("albedo", "N") if denoised else ()
                 image, _, seconds, taken = render_frame(test_scene, frame, layers, variant, 7, denoised, normal_mode)
                 flip, error_map = flip_ldr(ref_image, image)
-                row = {"scene": scene.name, "frame": frame, "mode": label, "spp": taken, "seconds": round(seconds, 3),
-                       "flip": round(flip, 4), "rmse": round(float(np.sqrt(np.mean((image - ref_image) ** 2))), 5),
-                       "fireflies": int(np.sum(error_map > 0.5)),
-                       "crack_contrast_kept": round(crack_contrast(image, ref_mask) / ref_contrast, 3) if ref_contrast else None,
-                       "brightness_vs_reference": round(float(image.mean()) / ref_mean, 4)}
+                row = {
+                    "scene": scene.name,
+                    "frame": frame,
+                    "mode": label,
+                    "spp": taken,
+                    "seconds": round(seconds, 3),
+                    "flip": round(flip, 4),
+                    "rmse": round(float(np.sqrt(np.mean((image - ref_image) ** 2))), 5),
+                    "fireflies": int(np.sum(error_map > 0.5)),
+                    "crack_contrast_kept": round(crack_contrast(image, ref_mask) / ref_contrast, 3) if ref_contrast else None,
+                    "brightness_vs_reference": round(float(image.mean()) / ref_mean, 4),
+                }
                 rows.append(row)
                 print(json.dumps(row), flush=True)
                 if not mode_counts and not denoised and flip > TARGET_FLIP and 2 * spp <= EXTEND_LIMIT:
@@ -193,8 +225,10 @@ def main(targets: list[tuple[Path, int]], reference_spp: int, quick: bool, modes
         reach = {mode: time_to_target(mode_rows) for mode, mode_rows in by_mode.items()}
         old = reach.get("independent,no-clamp") or reach.get("independent")
         new = reach.get(f"multijitter+oidn({DEFAULT_NORMAL},{scene.render.denoise_quality})")
-        summary[scene.name] = {"seconds_to_flip_0.04": {k: (round(v, 3) if v else None) for k, v in reach.items()},
-                               "new_over_old": round(new / old, 4) if old and new else None}
+        summary[scene.name] = {
+            "seconds_to_flip_0.04": {k: (round(v, 3) if v else None) for k, v in reach.items()},
+            "new_over_old": round(new / old, 4) if old and new else None,
+        }
     print(json.dumps({"benchmark": "quality", "target_flip": TARGET_FLIP, "summary": summary}))
 
 
@@ -204,14 +238,14 @@ if __name__ == "__main__":
     if "--reference-spp" in arguments:
         k = arguments.index("--reference-spp")
         spp = int(arguments[k + 1])
-        del arguments[k:k + 2]
+        del arguments[k : k + 2]
     quick = "--quick" in arguments
     arguments = [a for a in arguments if a != "--quick"]
     modes = None
     if "--modes" in arguments:
         k = arguments.index("--modes")
         modes = set(arguments[k + 1].split(";"))
-        del arguments[k:k + 2]
+        del arguments[k : k + 2]
     chosen = []
     for text in arguments or [f"{REPO / 'scenes' / 'icefield.toml'}:12", f"{REPO / 'scenes' / 'vase.toml'}:0"]:
         path, _, number = text.rpartition(":")

@@ -57,8 +57,14 @@ def main(scene_path: Path, frames: int) -> None:
             writer.submit(output_path(scene, Path(out), number), {"beauty": frame.beauty, **frame.layers}, {"frame": number})
             release_free_memory()  # as render_sequence does after every frame
             total = time.perf_counter() - began
-            rows.append({"render": frame.seconds, "outside": total - frame.seconds, "geometry": geometry,
-                         "write": time.perf_counter() - wrote})
+            rows.append(
+                {
+                    "render": frame.seconds,
+                    "outside": total - frame.seconds,
+                    "geometry": geometry,
+                    "write": time.perf_counter() - wrote,
+                }
+            )
             if k + 1 in (5, 25, frames):
                 memory[k + 1] = resident_mib()
         writer.close()
@@ -66,20 +72,32 @@ def main(scene_path: Path, frames: int) -> None:
     steady = rows[1:]  # the first frame pays kernel compilation
     render = sum(r["render"] for r in steady)
     outside = sum(r["outside"] for r in steady)
-    print(json.dumps({
-        "benchmark": "render", "scene": scene.name, "variant": variant, "frames": frames,
-        "resolution": list(scene.render.resolution), "spp": scene.render.spp,
-        "render_seconds_per_frame": round(render / len(steady), 4),
-        "outside_render_seconds_per_frame": round(outside / len(steady), 4),
-        "geometry_seconds_per_frame": round(sum(r["geometry"] for r in steady) / len(steady), 4),
-        "outside_over_render": round(outside / render, 4),
-        "wall_seconds_per_frame_incl_writes": round(wall / frames, 4),
-        "first_frame_render_seconds": round(rows[0]["render"], 3),
-        "resident_mib_after_5": round(memory[5], 1), "resident_mib_after_25": round(memory.get(25, 0.0), 1),
-        f"resident_mib_after_{frames}": round(memory[frames], 1),
-        "memory_growth": round(memory[frames] / memory[5] - 1.0, 4),
-    }))
+    print(
+        json.dumps(
+            {
+                "benchmark": "render",
+                "scene": scene.name,
+                "variant": variant,
+                "frames": frames,
+                "resolution": list(scene.render.resolution),
+                "spp": scene.render.spp,
+                "render_seconds_per_frame": round(render / len(steady), 4),
+                "outside_render_seconds_per_frame": round(outside / len(steady), 4),
+                "geometry_seconds_per_frame": round(sum(r["geometry"] for r in steady) / len(steady), 4),
+                "outside_over_render": round(outside / render, 4),
+                "wall_seconds_per_frame_incl_writes": round(wall / frames, 4),
+                "first_frame_render_seconds": round(rows[0]["render"], 3),
+                "resident_mib_after_5": round(memory[5], 1),
+                "resident_mib_after_25": round(memory.get(25, 0.0), 1),
+                f"resident_mib_after_{frames}": round(memory[frames], 1),
+                "memory_growth": round(memory[frames] / memory[5] - 1.0, 4),
+            }
+        )
+    )
 
 
 if __name__ == "__main__":
-    main(Path(sys.argv[1]) if len(sys.argv) > 1 else REPO / "scenes" / "icefield.toml", int(sys.argv[2]) if len(sys.argv) > 2 else 50)
+    main(
+        Path(sys.argv[1]) if len(sys.argv) > 1 else REPO / "scenes" / "icefield.toml",
+        int(sys.argv[2]) if len(sys.argv) > 2 else 50,
+    )

@@ -31,16 +31,20 @@ def main() -> None:
         template = synthesize(PANE_RECIPE)
         runs.append(time.perf_counter() - started)
     assert template is not None
-    print(json.dumps({
-        "benchmark": "synthesis",
-        "nodes": template.pattern.node_count,
-        "arcs": template.pattern.arc_count,
-        "closing_arcs": sum(a.closing for a in template.pattern.arcs),
-        "seconds_median": round(statistics.median(runs), 4),
-        "seconds_min": round(min(runs), 4),
-        "seconds_max": round(max(runs), 4),
-        "runs": len(runs),
-    }))
+    print(
+        json.dumps(
+            {
+                "benchmark": "synthesis",
+                "nodes": template.pattern.node_count,
+                "arcs": template.pattern.arc_count,
+                "closing_arcs": sum(a.closing for a in template.pattern.arcs),
+                "seconds_median": round(statistics.median(runs), 4),
+                "seconds_min": round(min(runs), 4),
+                "seconds_max": round(max(runs), 4),
+                "runs": len(runs),
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -1,0 +1,1 @@
+"""Helpers the tests share: small meshes, templates and frames, one definition each."""
