@@ -19,17 +19,25 @@ from helpers.templates import STRESS_TEMPLATES
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import pipeline.geometry.carving_volume as carving_volume_stage
+import pipeline.geometry.cutter.volume as cutter_volume
+import pipeline.geometry.sweep.clearance as sweep_clearance
+import pipeline.geometry.sweep.swept as sweep_swept
 from pipeline.crack.atlas import Atlas, crack_template
 from pipeline.errors import MeshError
 from pipeline.geometry.carrier import carrier_surface, gaps_along_normals
 from pipeline.geometry.carve import CarveError, carve, cutter_solid, object_solid
-from pipeline.geometry.carving_volume import CarvingVolume, _on_object, joined_volume, swept_chains
+from pipeline.geometry.cutter.solid import CarvingVolume
+from pipeline.geometry.cutter.volume import joined_volume
 from pipeline.geometry.mesh_files import boundary_loops, cap_holes, load_mesh, ply_bytes, stitch_seams, write_mesh
 from pipeline.geometry.skeleton import SurfacePoint, anchor_at, map_pattern
 from pipeline.geometry.solid_check import crossing_pairs, winding_numbers
 from pipeline.geometry.surface import SurfaceMesh, signed_volume
-from pipeline.geometry.volume import ROLL_CUT, Chain, chain_tube, segment_rolls, surface_clearance, tube_mesh
+from pipeline.geometry.sweep.chain import Chain
+from pipeline.geometry.sweep.clearance import on_object
+from pipeline.geometry.sweep.cuts import ROLL_CUT, segment_rolls
+from pipeline.geometry.sweep.sections import surface_clearance
+from pipeline.geometry.sweep.swept import swept_chains
+from pipeline.geometry.sweep.tubes import chain_tube, tube_mesh
 from pipeline.geometry.weld import WELD_TOLERANCE, weld_report
 from pipeline.scene.model import CrackSpec
 from pipeline.stages.cracking import DEFAULT_SCALE, crack_mesh, crack_object, resolve_anchor
@@ -492,7 +500,7 @@ def test_no_frame_is_set_back_through_a_strip(
 
     chains, _, _ = swept_chains(skeleton, template, scale)
     assert all(len(rolled_ends(chain)) == 0 for chain in chains)
-    monkeypatch.setattr(carving_volume_stage, "split_at_rolls", lambda chain, first_key: [chain])
+    monkeypatch.setattr(sweep_swept, "split_at_rolls", lambda chain, first_key: [chain])
     uncut, _, _ = swept_chains(skeleton, template, scale)
     setbacks = [(chain, rolled_ends(chain)) for chain in uncut if len(rolled_ends(chain))]
     assert setbacks, "the tail's chains no longer set a frame back: pick a case that does"
@@ -519,11 +527,11 @@ def test_a_tube_that_folds_at_the_bunnys_tail_is_swept_as_hulls(
     scale = DEFAULT_SCALE * mesh.scale
     skeleton = map_pattern(mesh, template.pattern, anchor_at(mesh, three_anchors(mesh)[1]), np.array([0.3, 1.0, 0.0]), scale)
     chains, _, _ = swept_chains(skeleton, template, scale)
-    assert carving_volume_stage.folding_chains(chains), "no tube folds at the tail now: pick a case where one does"
+    assert cutter_volume.folding_chains(chains), "no tube folds at the tail now: pick a case where one does"
     volume = joined_volume(chains)
-    assert volume.hulled == len(carving_volume_stage.folding_chains(chains))
+    assert volume.hulled == len(cutter_volume.folding_chains(chains))
     assert crossing_pairs(volume.vertices, volume.faces, volume.parts).valid
-    monkeypatch.setattr(carving_volume_stage, "folding_chains", lambda chains, cache=None: set())
+    monkeypatch.setattr(cutter_volume, "folding_chains", lambda chains, cache=None: set())
     as_tubes = joined_volume(chains)
     assert not crossing_pairs(as_tubes.vertices, as_tubes.faces, as_tubes.parts).valid
 
@@ -661,12 +669,12 @@ def test_the_carrier_is_smooth_and_embeds_the_object() -> None:
     carrier = carrier_surface(mesh)
     assert np.array_equal(carrier.faces, mesh.faces)
 
-    def solid(m: SurfaceMesh) -> manifold3d.Manifold:
+    def tube_solid(m: SurfaceMesh) -> manifold3d.Manifold:
         return manifold3d.Manifold(
             manifold3d.Mesh64(np.array(m.vertices, order="C"), np.array(m.faces, dtype=np.uint64, order="C"))
         )
 
-    outer, inner = solid(carrier), solid(mesh)
+    outer, inner = tube_solid(carrier), tube_solid(mesh)
     # Embedding: nothing of the object sticks out of the carrier.
     assert (inner - outer).volume() < 1e-9 * inner.volume()
 
@@ -719,7 +727,7 @@ def test_a_carrier_crack_follows_the_object_down_into_a_groove() -> None:
         end=1,
         levels=np.full(2, 0.01),
     )
-    followed = _on_object(chain, mesh)
+    followed = on_object(chain, mesh)
     assert np.allclose(followed.levels[[0, -1]], 0.01)
     deepest = int(np.argmax(followed.levels))
     assert len(followed.points) > 2 and abs(followed.points[deepest, 0]) < 0.02
@@ -730,7 +738,7 @@ def test_a_carrier_crack_follows_the_object_down_into_a_groove() -> None:
     tube = tube_mesh(followed)
     assert crossing_pairs(tube.vertices, tube.faces).valid
     beside = replace(chain, points=np.array([[0.5, -0.3, 0.01], [0.5, 0.3, 0.01]]), directions=np.tile([0, 1.0, 0], (2, 1)))
-    flat = _on_object(beside, mesh)  # along the groove, away from it
+    flat = on_object(beside, mesh)  # along the groove, away from it
     assert len(flat.points) == 2 and np.allclose(flat.levels, 0.01)
 
 
@@ -1061,7 +1069,7 @@ def test_lids_clear_the_surface_over_vertices_under_it() -> None:
     inside = chain_at((0.5 - np.linspace(0.001, 0.004, 7))[:, None] * radial, radial)
     above = chain_at(0.502 * radial, radial)
     facing = chain_at(0.51 * radial, -radial)
-    lifted, same, also_same = carving_volume_stage.clear_of_object([inside, above, facing], mesh)
+    lifted, same, also_same = sweep_clearance.clear_of_object([inside, above, facing], mesh)
     assert same is above and also_same is facing
     tops = -lifted.sections[..., 1].min(axis=1)
     depths = 0.5 - np.linalg.norm(inside.points, axis=1)
@@ -1092,7 +1100,7 @@ def test_lids_clear_a_ridge_between_two_vertices() -> None:
         start=0,
         end=1,
     )
-    (lifted,) = carving_volume_stage.clear_of_object([chain], mesh)
+    (lifted,) = sweep_clearance.clear_of_object([chain], mesh)
     assert np.allclose(-lifted.sections[..., 1].min(axis=1), 0.003)
     assert np.array_equal(
         lifted.sections[..., 1][chain.sections[..., 1] >= 0], chain.sections[..., 1][chain.sections[..., 1] >= 0]

@@ -223,3 +223,29 @@ def test_a_render_request_pickles_and_how_it_runs_is_not_in_the_render_key(tmp_p
 
     assert key(chunk) == key(request)
     assert key(dataclasses.replace(request, spp=9)) != key(request)
+
+
+def test_cache_entries_pickled_before_the_sweep_was_split_still_load() -> None:
+    """A mapping entry pickled before issue 33 names ``pipeline.geometry.volume.Chain``."""
+    import pickle
+
+    from pipeline.geometry.sweep.chain import Chain, ChainSchedule
+
+    for cls in (Chain, ChainSchedule):
+        # Protocol 0 names a class as text, so the module can be swapped as an old entry had it.
+        old = pickle.dumps(cls, protocol=0).replace(b"pipeline.geometry.sweep.chain", b"pipeline.geometry.volume")
+        assert b"pipeline.geometry.volume" in old and pickle.loads(old) is cls
+
+
+def test_no_module_imports_another_modules_private_name() -> None:
+    """What modules share is public (promoted when the sweep and the cutter were split)."""
+    private = []
+    for path in SOURCES:
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("pipeline"):
+                private += [
+                    f"{module_name(path)}: {node.module}.{a.name}"
+                    for a in node.names
+                    if a.name.startswith("_") and not a.name.startswith("__")
+                ]
+    assert private == []

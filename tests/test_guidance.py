@@ -717,3 +717,24 @@ def test_carve_scene_errors(tmp_path: Path, capsys: pytest.CaptureFixture, argum
 def test_carve_mesh_errors(tmp_path: Path, capsys: pytest.CaptureFixture, arguments: list[str], message: str) -> None:
     assert crackle(["carve", str(DATA / "cube.off"), "-o", str(tmp_path / "x.ply")] + arguments) == 2
     assert message in capsys.readouterr().err
+
+
+def test_the_schema_tables_in_scenes_readme_are_generated_from_the_schema() -> None:
+    from pipeline.scene.schema import with_tables
+
+    text = (REPO / "scenes" / "README.md").read_text()
+    assert text.count("<!-- schema: ") == 8
+    assert with_tables(text) == text, "regenerate them: .venv/bin/python -m pipeline.scene.schema"
+
+
+def test_every_schema_row_names_each_key_it_accepts() -> None:
+    """The loader takes its keys from the schema; each must be printed in its row, in backticks."""
+    from pipeline.scene.schema import SECTIONS
+
+    unnamed = []
+    for name, section in SECTIONS.items():
+        for row in section.rows:
+            printed = {word for span in re.findall(r"`([^`]*)`", " ".join((row.title, row.kind, row.meaning)))
+                       for word in re.findall(r"\w+", span)}  # fmt: skip
+            unnamed += [f"{name}: {key}" for key in row.keys + row.inner if key not in printed and key != "type"]
+    assert unnamed == []

@@ -10,7 +10,7 @@ from pipeline.crack.pattern import Arc, CrackPattern
 from pipeline.crack.profile import matched_samples
 from pipeline.crack.template import CrackTemplate, NodeProfiles
 from pipeline.geometry.skeleton import anchor_at, map_pattern
-from pipeline.geometry.volume import build_chains
+from pipeline.geometry.sweep.building import build_chains
 
 
 def straight_template() -> CrackTemplate:

@@ -281,8 +281,8 @@ def test_crossings_found_a_few_pairs_at_a_time_are_the_same() -> None:
 def test_a_folded_sweep_is_found() -> None:
     """The paper's Fig. 7 case swept without resampling folds; with resampling it does not."""
 
-    from pipeline.geometry.carving_volume import carving_volume
-    from pipeline.geometry.volume import chain_tube
+    from pipeline.geometry.cutter.volume import carving_volume
+    from pipeline.geometry.sweep.tubes import chain_tube
 
     skeleton, template = sharp_turn()
     folded = carving_volume(skeleton, template, 1.0, resample=False)

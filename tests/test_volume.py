@@ -11,46 +11,28 @@ from conftest import V_PROFILE
 from helpers.meshes import grid, sphere
 from helpers.templates import sharp_turn, uniform_template
 
-import pipeline.geometry.carving_volume as carving_volume_module
+import pipeline.geometry.cutter.folding as cutter_folding
 from pipeline.crack.pattern import Arc, CrackPattern
 from pipeline.crack.profile import ProfileCurve
 from pipeline.crack.template import CrackTemplate, NodeProfiles
-from pipeline.geometry.carving_volume import (
-    DEGENERATE_SHARE,
-    TURN_CHECK,
-    CarvingVolume,
-    SweepCache,
-    _End,
-    _trim_distance,
-    _unclosed_parts,
-    carving_volume,
-    contracted,
-    folding_chains,
-    hull_tube,
-    joined_volume,
-    split_where_it_returns,
-)
+from pipeline.geometry.cutter.folding import TURN_CHECK, folding_chains, hull_tube
+from pipeline.geometry.cutter.junctions import End, trim_distance
+from pipeline.geometry.cutter.solid import CarvingVolume, unclosed_parts
+from pipeline.geometry.cutter.volume import carving_volume, joined_volume
 from pipeline.geometry.skeleton import anchor_at, map_pattern
 from pipeline.geometry.solid_check import crossing_pairs, winding_numbers
 from pipeline.geometry.surface import signed_volume
-from pipeline.geometry.volume import (
-    ROLL_CUT,
-    SHARP_TURN,
-    Chain,
-    build_chains,
-    chain_tube,
-    convex_pieces,
-    ends_on_own_side,
-    folded_segments,
-    releveled,
-    resample_chain,
-    segment_rolls,
-    split_at_rolls,
-    tube_mesh,
-)
+from pipeline.geometry.sweep.building import SHARP_TURN, build_chains
+from pipeline.geometry.sweep.cache import SweepCache
+from pipeline.geometry.sweep.chain import Chain, releveled
+from pipeline.geometry.sweep.cuts import ROLL_CUT, ends_on_own_side, segment_rolls, split_at_rolls
+from pipeline.geometry.sweep.folds import folded_segments
+from pipeline.geometry.sweep.resampling import resample_chain
+from pipeline.geometry.sweep.swept import DEGENERATE_SHARE, contracted, split_where_it_returns
+from pipeline.geometry.sweep.tubes import chain_tube, convex_pieces, tube_mesh
 
 
-def solid(vertices: np.ndarray, faces: np.ndarray) -> manifold3d.Manifold:
+def tube_solid(vertices: np.ndarray, faces: np.ndarray) -> manifold3d.Manifold:
     return manifold3d.Manifold(manifold3d.Mesh64(np.array(vertices, order="C"), np.array(faces, dtype=np.uint64, order="C")))
 
 
@@ -64,11 +46,11 @@ def test_the_carving_volume_is_one_valid_closed_solid(key: str, shipped_template
     skeleton = map_pattern(mesh, template.pattern, anchor_at(mesh, [0, 0, 1.0], tolerance=0.02), np.array([1.0, 0, 0]), 0.4)
     volume = carving_volume(skeleton, template, 0.4)
     assert volume.folds == 0 and volume.fallbacks == 0
-    cutter = solid(volume.vertices, volume.faces)
+    cutter = tube_solid(volume.vertices, volume.faces)
     assert cutter.status() == manifold3d.Error.NoError
     assert cutter.volume() == pytest.approx(volume.volume(), rel=1e-9) and volume.volume() > 0
     assert crossing_pairs(volume.vertices, volume.faces, volume.parts).valid
-    assert _unclosed_parts(volume.faces, len(volume.vertices), volume.parts) == []
+    assert unclosed_parts(volume.faces, len(volume.vertices), volume.parts) == []
     if any(template.pattern.degrees >= 3):
         assert volume.junctions > 0
 
@@ -95,7 +77,7 @@ def test_chains_break_at_n_ary_nodes_and_sharp_turns(y_pattern: CrackPattern, sq
     # A cycle with only binary nodes: its chains and their junctions close on themselves.
     skeleton = map_pattern(mesh, square_pattern, anchor, np.array([1.0, 0, 0]), 0.5)
     volume = carving_volume(skeleton, uniform_template(square_pattern, V_PROFILE), 0.5)
-    assert solid(volume.vertices, volume.faces).status() == manifold3d.Error.NoError
+    assert tube_solid(volume.vertices, volume.faces).status() == manifold3d.Error.NoError
     assert crossing_pairs(volume.vertices, volume.faces, volume.parts).valid
     # A loop chain (no ends) is a closed torus-like tube on its own.
     turn = 2 * np.pi / 8  # an octagon: 45-degree turns, below the sharp-turn limit
@@ -104,7 +86,7 @@ def test_chains_break_at_n_ary_nodes_and_sharp_turns(y_pattern: CrackPattern, sq
     assert len(chains) == 1 and chains[0].loop
     for chain in chains:
         vertices, faces = chain_tube(chain)
-        assert solid(vertices, faces).status() == manifold3d.Error.NoError
+        assert tube_solid(vertices, faces).status() == manifold3d.Error.NoError
 
 
 def test_open_profiles_get_a_lid_above_the_surface(y_pattern: CrackPattern) -> None:
@@ -124,7 +106,7 @@ def test_a_crack_that_shrinks_to_a_point_ends_in_an_apex() -> None:
     )
     mesh = grid()
     volume = carving_volume(map_pattern(mesh, pattern, anchor_at(mesh, [0, 0, 0]), np.array([1.0, 0, 0]), 1.0), template, 1.0)
-    tube = solid(*volume.tubes[0])
+    tube = tube_solid(*volume.tubes[0])
     assert tube.status() == manifold3d.Error.NoError and tube.volume() > 0
 
 
@@ -142,7 +124,7 @@ def test_resampling_removes_the_self_intersection_of_a_sharp_turn() -> None:
         assert np.all(gaps[1:-1] >= reach[1:-1] - 1e-12)  # merged where sections could meet
         assert np.all(gaps <= 2 * reach + 1e-12)  # split where too long
     for vertices, faces in resampled.tubes:
-        assert solid(vertices, faces).status() == manifold3d.Error.NoError
+        assert tube_solid(vertices, faces).status() == manifold3d.Error.NoError
 
 
 def test_resampling_splits_long_segments_and_keeps_the_ends() -> None:
@@ -159,7 +141,7 @@ def test_resampling_splits_long_segments_and_keeps_the_ends() -> None:
 
 
 def test_the_sweep_cache_reuses_unchanged_chains_and_forgets_old_ones(shipped_templates: dict) -> None:
-    from pipeline.geometry.carving_volume import SweepCache
+    from pipeline.geometry.sweep.cache import SweepCache
 
     template = shipped_templates["stone/branching"]
     mesh = sphere(3)
@@ -221,10 +203,10 @@ def test_tubes_that_lean_into_each_other_are_trimmed_where_their_depths_part() -
     beside = np.array([np.cos(np.radians(3.0)), np.sin(np.radians(3.0)), 0.0])
     leaning = straight_chain(0, 1, along, 1.0, np.array([0.0, -np.sin(lean), np.cos(lean)]))
     upright = straight_chain(0, 2, beside, 1.0, np.array([0.0, 0.0, 1.0]))
-    assert _trim_distance([_End(0, True), _End(1, True)], [leaning, upright]) > 0.9
+    assert trim_distance([End(0, True), End(1, True)], [leaning, upright]) > 0.9
     # Upright, the same two part where their widths (and the spines' spacing) let them.
     upright_too = straight_chain(0, 1, along, 1.0, np.array([0.0, 0.0, 1.0]))
-    assert _trim_distance([_End(0, True), _End(1, True)], [upright_too, upright]) < 0.5
+    assert trim_distance([End(0, True), End(1, True)], [upright_too, upright]) < 0.5
 
 
 @pytest.mark.parametrize(
@@ -355,7 +337,7 @@ def test_a_thin_blade_rolled_between_rings_does_not_cross_itself(roll: float, as
     tube = tube_mesh(chain)
     assert crossing_pairs(tube.vertices, tube.faces).valid
     # Still the tube of the chain: closed, outward, every ring's points used.
-    assert solid(tube.vertices, tube.faces).volume() > 0
+    assert tube_solid(tube.vertices, tube.faces).volume() > 0
     assert len(np.unique(tube.faces)) == len(tube.vertices)
 
 
@@ -408,7 +390,7 @@ def assert_united(pieces: list[Chain]) -> CarvingVolume:
     the largest."""
     volume = joined_volume(pieces)
     assert crossing_pairs(volume.vertices, volume.faces, volume.parts).valid
-    cutter = solid(volume.vertices, volume.faces)
+    cutter = tube_solid(volume.vertices, volume.faces)
     assert cutter.status() == manifold3d.Error.NoError
     tubes = [tube_mesh(piece) for piece in pieces]
     assert (
@@ -524,8 +506,8 @@ def test_a_sweep_that_folds_is_built_from_the_hulls_of_its_steps(pitch: float) -
     volume = joined_volume([chain])
     assert volume.hulled == 1
     report = crossing_pairs(volume.vertices, volume.faces, volume.parts)
-    assert report.valid and solid(volume.vertices, volume.faces).status() == manifold3d.Error.NoError
-    assert _unclosed_parts(volume.faces, len(volume.vertices), volume.parts) == []
+    assert report.valid and tube_solid(volume.vertices, volume.faces).status() == manifold3d.Error.NoError
+    assert unclosed_parts(volume.faces, len(volume.vertices), volume.parts) == []
     # Every section's middle (half way down, between the walls) is inside, once.
     middles = chain.points - 0.5 * 0.3 * chain.normals
     assert np.allclose(winding_numbers(volume.vertices, volume.faces, middles), 1.0, atol=1e-6)
@@ -568,8 +550,8 @@ def test_a_chain_turning_sharply_is_checked(turn: float, suspect: bool, monkeypa
         end=1,
     )
     checked = []
-    real = carving_volume_module.crossing_pairs
-    monkeypatch.setattr(carving_volume_module, "crossing_pairs", lambda *a: checked.append(1) or real(*a))
+    real = cutter_folding.crossing_pairs
+    monkeypatch.setattr(cutter_folding, "crossing_pairs", lambda *a: checked.append(1) or real(*a))
     assert folding_chains([chain]) == set()
     assert bool(checked) == suspect
 
@@ -579,7 +561,7 @@ def test_a_fold_verdict_is_kept_in_the_sweep_cache(monkeypatch: pytest.MonkeyPat
     cache = SweepCache()
     chain = pitched_blade(25.0)
     assert folding_chains([chain], cache) == {0}
-    monkeypatch.setattr(carving_volume_module, "crossing_pairs", lambda *a: pytest.fail("checked again"))
+    monkeypatch.setattr(cutter_folding, "crossing_pairs", lambda *a: pytest.fail("checked again"))
     assert folding_chains([chain], cache) == {0}
 
 
@@ -587,12 +569,12 @@ def test_a_union_that_is_not_a_valid_solid_is_refused() -> None:
     """Every union of the carving volume (junctions, hulls, the whole-tube fallback) goes through
     one check: an invalid result names what was united."""
     from pipeline.errors import VolumeError
-    from pipeline.geometry.carving_volume import _united
+    from pipeline.geometry.cutter.solid import union_mesh
 
     open_triangle = manifold3d.Manifold(manifold3d.Mesh64(np.eye(3), np.array([[0, 1, 2]], dtype=np.uint64)))
     assert open_triangle.status() != manifold3d.Error.NoError
     with pytest.raises(VolumeError, match="the junction of 1 tube pieces is not a valid solid"):
-        _united([open_triangle], "the junction of 1 tube pieces")
+        union_mesh([open_triangle], "the junction of 1 tube pieces")
 
 
 def hollow_section(points_per_wall: int = 8, width: float = 0.02, depth: float = 0.1) -> np.ndarray:

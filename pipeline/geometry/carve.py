@@ -18,7 +18,7 @@ import manifold3d
 import numpy as np
 
 from pipeline.errors import CrackleError
-from pipeline.geometry.carving_volume import CarvingVolume
+from pipeline.geometry.cutter.solid import CarvingVolume
 from pipeline.geometry.surface import SurfaceMesh, distinct, signed_volume
 from pipeline.geometry.weld import WELD_TOLERANCE, weld_safe
 

@@ -60,7 +60,8 @@ from pipeline.crack.template import CrackTemplate, NodeProfiles
 from pipeline.errors import CrackleError
 from pipeline.geometry.skeleton import Skeleton, SkeletonArc
 from pipeline.geometry.surface import SurfaceMesh
-from pipeline.geometry.volume import VIRTUAL_NODES, Chain, ChainSchedule, interpolated, joined, unfold_chain
+from pipeline.geometry.sweep.chain import VIRTUAL_NODES, Chain, ChainSchedule, interpolated, joined
+from pipeline.geometry.sweep.folds import unfold_chain
 
 #: Smallest growth factor given to a node that is not a leaf of ``G(t0)``: a zero-size cross
 #: section in the middle of a crack would pinch its carving volume into a non-manifold point.

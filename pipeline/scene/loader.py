@@ -52,72 +52,21 @@ from pipeline.scene.model import (
     Texture,
     TimingEdit,
 )
+from pipeline.scene.schema import SECTIONS
 from pipeline.validation import Problems
 
-TOP_KEYS = ("version", "name", "seed", "render", "camera", "environment", "lights", "objects")
-RENDER_KEYS = (
-    "resolution",
-    "spp",
-    "max_depth",
-    "frames",
-    "fps",
-    "variant",
-    "aovs",
-    "sampler",
-    "denoise",
-    "denoise_quality",
-    "clamp",
-)
-CAMERA_KEYS = ("fov", "keys", "aperture_radius", "f_number", "focus_distance", "focus_point", "sensor_width")
-CAMERA_KEY_KEYS = ("time", "origin", "target", "up", "aperture_radius", "f_number", "focus_distance", "focus_point")
-ENVIRONMENT_KEYS = {
-    "constant": ("type", "radiance"),
-    "envmap": ("type", "file", "rotation", "strength"),
-    "sunsky": ("type", "sun_direction", "turbidity", "sun_scale", "sky_scale", "albedo"),
-}
-LIGHT_KEYS = {
-    "directional": ("type", "direction", "irradiance"),
-    "point": ("type", "position", "intensity"),
-    "spot": ("type", "position", "target", "intensity", "cutoff_angle", "beam_width"),
-    "rectangle": ("type", "position", "target", "size", "radiance", "two_sided"),
-    "disk": ("type", "position", "target", "radius", "radiance", "two_sided"),
-    "sphere": ("type", "position", "radius", "radiance"),
-}
-OBJECT_KEYS = (
-    "name",
-    "mesh",
-    "primitive",
-    "size",
-    "translate",
-    "rotate",
-    "scale",
-    "material",
-    "crack_material",
-    "cracks",
-    "smooth",
-    "crease_angle",
-    "repair",
-)
-MATERIAL_KEYS = ("type", "color", "roughness", "ior", "frosted", "tint", "tint_distance", "texture", "two_sided")
-TEXTURE_KEYS = ("type", "file", "scale", "seed", "resolution")
-CRACK_KEYS = (
-    "template",
-    "template_file",
-    "at",
-    "ray",
-    "toward",
-    "scale",
-    "depth",
-    "width",
-    "seed",
-    "speed",
-    "duration",
-    "growth_time",
-    "start_time",
-    "carrier",
-    "edits",
-)
-EDIT_KEYS = ("node", "delay", "growth_scale")
+# The keys each table may hold come from the schema, which scenes/README.md's tables are written from.
+TOP_KEYS = SECTIONS["top"].keys()
+RENDER_KEYS = SECTIONS["render"].keys()
+CAMERA_KEYS = SECTIONS["camera"].keys()
+CAMERA_KEY_KEYS = SECTIONS["camera"].row("keys").inner
+ENVIRONMENT_KEYS = {row.name: row.keys for row in SECTIONS["environment"].rows}
+LIGHT_KEYS = {row.name: row.keys for row in SECTIONS["lights"].rows}
+OBJECT_KEYS = SECTIONS["objects"].keys()
+MATERIAL_KEYS = SECTIONS["material"].keys()
+TEXTURE_KEYS = SECTIONS["material"].row("texture").inner
+CRACK_KEYS = SECTIONS["crack"].keys()
+EDIT_KEYS = SECTIONS["crack"].row("edits").inner
 #: Full-frame sensor width (mm) for converting f-numbers to aperture radii.
 SENSOR_WIDTH_MM = 36.0
 

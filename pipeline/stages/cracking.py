@@ -22,7 +22,8 @@ from pipeline.crack.template import CrackTemplate
 from pipeline.errors import CrackleError, CrackSetupError, MeshError
 from pipeline.geometry.carrier import carrier_surface, surface_gaps
 from pipeline.geometry.carve import CarveError, CrackedMesh, carve, object_solid, subtract, weld_safe_result
-from pipeline.geometry.carving_volume import CarvingVolume, SweepCache, carving_volume, joined_volume, swept_chains
+from pipeline.geometry.cutter.solid import CarvingVolume
+from pipeline.geometry.cutter.volume import carving_volume, joined_volume
 from pipeline.geometry.mesh_files import load_mesh
 from pipeline.geometry.object_frame import apply_transform
 from pipeline.geometry.placement import off_surface_message, ray_miss_message, toward_message, world_normal
@@ -30,7 +31,9 @@ from pipeline.geometry.propagation import TimedTemplate, TimingError, grown_chai
 from pipeline.geometry.skeleton import Skeleton, SurfacePoint, anchor_at, anchor_by_ray, crack_span_problem, map_pattern
 from pipeline.geometry.solid_check import free_heights, opened_fraction
 from pipeline.geometry.surface import SurfaceMesh, signed_volume
-from pipeline.geometry.volume import Chain
+from pipeline.geometry.sweep.cache import SweepCache
+from pipeline.geometry.sweep.chain import Chain
+from pipeline.geometry.sweep.swept import swept_chains
 from pipeline.scene.model import CrackSpec
 
 #: How far from the surface an ``at`` anchor may lie, in sizes of the object (never a silent snap).

@@ -16,9 +16,9 @@ import numpy as np
 
 from pipeline.crack.atlas import Atlas
 from pipeline.geometry.carve import CrackedMesh, carve, cutter_solid, object_solid
-from pipeline.geometry.carving_volume import SweepCache
 from pipeline.geometry.object_frame import ObjectFrame, posed
 from pipeline.geometry.surface import SurfaceMesh
+from pipeline.geometry.sweep.cache import SweepCache
 from pipeline.scene.model import Material, Scene, SceneObject
 from pipeline.stages.cracking import GrowingCrack
 

@@ -39,7 +39,9 @@ from pipeline.geometry.carve import object_solid  # noqa: E402
 from pipeline.geometry.mesh_files import load_mesh  # noqa: E402
 from pipeline.geometry.skeleton import anchor_at, anchor_by_ray, map_pattern  # noqa: E402
 from pipeline.geometry.surface import SurfaceMesh  # noqa: E402
-from pipeline.geometry.volume import Chain, build_chains, chain_tube  # noqa: E402
+from pipeline.geometry.sweep.building import build_chains  # noqa: E402
+from pipeline.geometry.sweep.chain import Chain  # noqa: E402
+from pipeline.geometry.sweep.tubes import chain_tube  # noqa: E402
 from pipeline.geometry.weld import WELD_TOLERANCE  # noqa: E402
 from pipeline.stages.cracking import crack_mesh  # noqa: E402
 
