@@ -220,3 +220,37 @@ def test_scene_overrides_keep_the_model_frozen() -> None:
     scene = load_scene(TINY, Atlas(ATLAS_ROOT))
     with pytest.raises(dataclasses.FrozenInstanceError):
         scene.render.spp = 3  # type: ignore[misc]
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.uint32])
+@pytest.mark.parametrize("shift", [0, 1, 3, 7, 15])
+def test_buffers_handed_to_drjit_are_aligned(dtype, shift: int) -> None:
+    from pipeline.render.mitsuba_backend import ALIGNMENT, aligned
+
+    base = np.arange(1000, dtype=dtype)
+    values = base[shift : shift + 301]  # a view that starts wherever the shift puts it
+    out = aligned(values.reshape(-1, 1), dtype)
+    assert out.ctypes.data % ALIGNMENT == 0 and out.dtype == dtype and np.array_equal(out, values)
+
+
+@pytest.mark.slow
+def test_a_sequence_compiles_its_kernel_once(variant: str, tmp_path: Path) -> None:
+    """Issue 34: a misaligned mesh buffer made Dr.Jit compile the render kernel again at 3 of the
+    ice field's 12 frames; after the first frame, no frame compiles."""
+    import drjit as dr
+
+    scene = load_scene(REPO / "scenes" / "icefield.toml", Atlas(ATLAS_ROOT))
+    compiled = []
+
+    def progress(done: int, total: int, message: str) -> None:
+        history = dr.kernel_history()
+        jit = [k for k in history if str(k.get("type")).endswith("JIT")]  # not the reductions and copies
+        compiled.append(sum(1 for k in jit if not k.get("cache_hit") and not k.get("cache_disk")))
+
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    try:
+        dr.kernel_history()  # what earlier tests left
+        render_sequence(scene, RenderRequest((0, 7), tmp_path, variant, (64, 36), 1), Atlas(ATLAS_ROOT), progress=progress)
+    finally:
+        dr.set_flag(dr.JitFlag.KernelHistory, False)
+    assert len(compiled) == 8 and compiled[1:] == [0] * 7, compiled

@@ -587,6 +587,26 @@ def _arrays(shaded: ShadedMesh, smooth: bool, textured: bool):
     return vertices, faces, normals, uvs
 
 
+#: Bytes a buffer handed to Dr.Jit starts on a multiple of. A buffer that does not is fetched
+#: with scalar gathers instead of packet gathers: another kernel, compiled again (issue 34: the
+#: ice field compiled its 14,000-operation kernel at 3 of 12 frames, 3.4 s each, as numpy's
+#: allocations happened to fall).
+ALIGNMENT = 64
+
+
+def aligned(values: np.ndarray, dtype) -> np.ndarray:
+    """``values`` as a C-contiguous 1-D array of ``dtype`` whose data starts on an
+    :data:`ALIGNMENT`-byte boundary (a copy where it does not already)."""
+    flat = np.ascontiguousarray(values, dtype=dtype).ravel()
+    if flat.ctypes.data % ALIGNMENT == 0:
+        return flat
+    buffer = np.empty(flat.size + ALIGNMENT // flat.itemsize, dtype=flat.dtype)
+    start = (-buffer.ctypes.data % ALIGNMENT) // flat.itemsize
+    out = buffer[start : start + flat.size]
+    out[...] = flat
+    return out
+
+
 def _assign(
     params, prefix: str, vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | None, uvs: np.ndarray | None
 ) -> None:
@@ -595,7 +615,7 @@ def _assign(
 
     def put(key: str, values: np.ndarray, dtype) -> None:
         full = prefix + key
-        params[full] = type(params[full])(np.ascontiguousarray(values, dtype=dtype).ravel())
+        params[full] = type(params[full])(aligned(values, dtype))
 
     put(POSITIONS_KEY, vertices, np.float32)
     put(FACES_KEY, faces, np.uint32)
