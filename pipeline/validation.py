@@ -155,10 +155,19 @@ def read_toml(path: Path, what: str) -> tuple[str, dict[str, Any]]:
     long), too large, not UTF-8, not TOML, nested deeper than the parser can go.
     """
     path = Path(path)
+    return parse_toml(path, read_toml_bytes(path, what), what)
+
+
+def read_toml_bytes(path: Path, what: str) -> bytes:
+    """A TOML file's bytes, read within bounds (see :func:`read_toml`)."""
     try:
-        data = read_input(path, MAX_TOML_BYTES, what)
+        return read_input(Path(path), MAX_TOML_BYTES, what)
     except ValueError as error:
         raise ValueError(f"{path}: {error}") from None
+
+
+def parse_toml(path: Path, data: bytes, what: str) -> tuple[str, dict[str, Any]]:
+    """The text and document of ``data``, the bytes of the TOML file ``path`` (see :func:`read_toml`)."""
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as error:

@@ -275,3 +275,19 @@ def test_write_atomically_leaves_nothing_on_failure(tmp_path: Path) -> None:
     assert list(tmp_path.iterdir()) == []
     write_atomically(target, "ok")
     assert target.read_text() == "ok"
+
+
+def test_a_template_is_parsed_once_per_content_in_a_process(tmp_path: Path) -> None:
+    """Issue 34, part 2: validation, the cache key and preparation each ask for the template; the
+    file is parsed once (same content, same object), and again when its bytes change."""
+    import shutil
+
+    from pipeline.crack.atlas import read_template
+
+    path = tmp_path / "star.toml"
+    shutil.copy(ATLAS_ROOT / "glass" / "star.toml", path)
+    first = read_template(path)
+    assert read_template(path) is first
+    path.write_text(path.read_text() + "\n# touched\n")
+    again = read_template(path)
+    assert again is not first and again.pattern.node_count == first.pattern.node_count

@@ -23,6 +23,7 @@ Loading validates everything and reports every problem at once with its file and
 
 from __future__ import annotations
 
+import hashlib
 import os
 import re
 from collections.abc import Mapping
@@ -38,7 +39,7 @@ from pipeline.crack.profile import ProfileCurve
 from pipeline.crack.synthesis import synthesize
 from pipeline.crack.template import MATERIALS, CrackTemplate, NodeProfiles
 from pipeline.errors import AtlasError, CrackleError, CrackSetupError
-from pipeline.validation import Problems, did_you_mean, is_int, is_number, read_toml
+from pipeline.validation import Problems, did_you_mean, is_int, is_number, parse_toml, read_toml, read_toml_bytes
 
 FORMAT = "crackle.template"
 VERSION = 1
@@ -219,10 +220,29 @@ def read_template(path: Path, expected_key: str | None = None) -> CrackTemplate:
         AtlasError: unreadable file, invalid TOML, or any validation problem.
     """
     try:
-        text, document = read_toml(Path(path), "template")
+        data = read_toml_bytes(Path(path), "template")
     except ValueError as error:
         raise AtlasError(str(error)) from None
-    return template_from_document(document, str(path), expected_key, text)
+    # A render asks for a template three times (validation, its cache key, preparation), and the
+    # pan glass's 4.4 MB file takes 2-4 s to parse: parsed once per content in a process.
+    memo = (hashlib.sha256(data).digest(), str(path), expected_key)
+    if memo in _PARSED:
+        _PARSED[memo] = _PARSED.pop(memo)  # most recently used last
+        return _PARSED[memo]
+    try:
+        text, document = parse_toml(Path(path), data, "template")
+    except ValueError as error:
+        raise AtlasError(str(error)) from None
+    template = template_from_document(document, str(path), expected_key, text)
+    _PARSED[memo] = template
+    while len(_PARSED) > PARSED_TEMPLATES:
+        _PARSED.pop(next(iter(_PARSED)))
+    return template
+
+
+#: Templates kept parsed in a process (templates are immutable; least recently used dropped first).
+PARSED_TEMPLATES = 32
+_PARSED: dict[tuple[bytes, str, str | None], CrackTemplate] = {}
 
 
 # --- writing ------------------------------------------------------------------------------
