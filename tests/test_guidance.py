@@ -622,65 +622,18 @@ def test_carve_takes_the_scenes_crack_fields(tmp_path: Path, capsys: pytest.Capt
         + '[[objects.cracks]]\ntemplate = "metal/fatigue"\nat = [0.0, 0.0, 1.0]\ntoward = [1.0, 0.0, 0.0]\n'
         "depth = 0.05\nwidth = 0.02\nstart_time = 0.2\nduration = 0.5\n"
     )
+    # The same crack on the command line: the scene's fields as options.
+    carve_mesh = ["carve", str(mesh), "--template", "metal/fatigue", "--at", "0,0,1", "--toward", "1,0,0"]
+    carve_mesh += ["--depth", "0.05", "--width", "0.02", "--start-time", "0.2", "--duration", "0.5"]
     assert crackle(["carve", str(scene), "--object", "cube", "--frame", "0", "-o", str(tmp_path / "a.ply"), "--no-cache"]) == 0
-    assert (
-        crackle(
-            [
-                "carve",
-                str(mesh),
-                "--template",
-                "metal/fatigue",
-                "--at",
-                "0,0,1",
-                "--toward",
-                "1,0,0",
-                "--depth",
-                "0.05",
-                "--width",
-                "0.02",
-                "--start-time",
-                "0.2",
-                "--duration",
-                "0.5",
-                "--time",
-                "0.0",
-                "-o",
-                str(tmp_path / "b.ply"),
-            ]
-        )
-        == 0
-    )
+    assert crackle([*carve_mesh, "--time", "0.0", "-o", str(tmp_path / "b.ply")]) == 0
     capsys.readouterr()
     a, b = (trimesh.load(tmp_path / name, process=False) for name in ("a.ply", "b.ply"))
     # Frame 0 (t = 0) is before the crack starts: both are the cube as it was.
     assert len(a.faces) == len(b.faces) == 12
     # Frame 24 (t = 1 s): complete (0.2 s + 0.5 s, and 0.25 s for the sections to open).
     assert crackle(["carve", str(scene), "--object", "cube", "--frame", "24", "-o", str(tmp_path / "c.ply"), "--no-cache"]) == 0
-    assert (
-        crackle(
-            [
-                "carve",
-                str(mesh),
-                "--template",
-                "metal/fatigue",
-                "--at",
-                "0,0,1",
-                "--toward",
-                "1,0,0",
-                "--depth",
-                "0.05",
-                "--width",
-                "0.02",
-                "--start-time",
-                "0.2",
-                "--duration",
-                "0.5",
-                "-o",
-                str(tmp_path / "d.ply"),
-            ]
-        )
-        == 0
-    )
+    assert crackle([*carve_mesh, "-o", str(tmp_path / "d.ply")]) == 0
     capsys.readouterr()
     c, d = (trimesh.load(tmp_path / name, process=False) for name in ("c.ply", "d.ply"))
     assert len(c.faces) == len(d.faces) > 12 and c.volume == pytest.approx(d.volume, rel=1e-12)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import os
 import socket
 import stat
@@ -11,7 +12,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ATLAS_ROOT, REPO
+from conftest import REPO
+from helpers.cli import run_crackle
 
 from pipeline import atomic
 from pipeline.atomic import OutputError, remove_stale_temporaries, write_atomically
@@ -21,15 +23,7 @@ from pipeline.validation import INT32_MAX, MAX_FRAME_COUNT, frame_range_problem
 CUBE = REPO / "tests" / "data" / "cube.off"
 
 
-def crackle(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "pipeline.cli", *args],
-        capture_output=True,
-        text=True,
-        check=False,
-        env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)},
-        timeout=300,
-    )
+crackle = functools.partial(run_crackle, timeout=300)
 
 
 CARVE = ["carve", str(CUBE), "--template", "stone/branching", "--at", "0,0,1", "--toward", "1,0,0"]

@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 from conftest import ATLAS_ROOT, REPO, V_PROFILE, template_of
+from helpers.cli import run_crackle
 from helpers.meshes import icosphere, solid_of, sphere, torus
 from helpers.templates import STRESS_TEMPLATES
 from hypothesis import example, given, settings
@@ -227,14 +225,7 @@ def test_the_carved_volume_never_shrinks() -> None:
     assert all(f.cracked.is_watertight() for f in frames)
 
 
-def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "pipeline.cli", *args],
-        capture_output=True,
-        text=True,
-        env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)},
-        check=False,
-    )
+run_cli = run_crackle
 
 
 TOPS = {

@@ -11,15 +11,15 @@ makes it:
 from __future__ import annotations
 
 import dataclasses
-import os
+import functools
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 from conftest import ATLAS_ROOT, REPO
+from helpers.cli import run_crackle
 
 from pipeline.check.reference import assert_matches_reference
 from pipeline.crack.atlas import Atlas
@@ -173,15 +173,7 @@ def test_the_sequence_loop_takes_any_backend(tmp_path: Path, monkeypatch: pytest
         open_renderer(scene, (), "none", backend="nope")
 
 
-def run(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "pipeline.cli", *args],
-        capture_output=True,
-        text=True,
-        env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)},
-        check=False,
-        timeout=900,
-    )
+run = functools.partial(run_crackle, timeout=900)
 
 
 def test_cli_render_overrides_and_summary(tmp_path: Path) -> None:

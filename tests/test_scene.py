@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import os
+import functools
 import re
 import subprocess
 import sys
@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import ATLAS_ROOT, REPO
+from helpers.cli import run_crackle
 
 from pipeline.crack.atlas import Atlas
 from pipeline.errors import CrackleError
@@ -97,15 +98,7 @@ def test_the_corpus_is_complete() -> None:
     assert len(BAD_SCENES) >= 45
 
 
-def run(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "pipeline.cli", *args],
-        capture_output=True,
-        text=True,
-        env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)},
-        check=False,
-        timeout=600,
-    )
+run = functools.partial(run_crackle, timeout=600)
 
 
 @pytest.mark.parametrize("name", sorted(BAD_SCENES))

@@ -3,20 +3,18 @@ adversarial study found (every one of them failed on the main branch before this
 
 from __future__ import annotations
 
+import functools
 import json
 import os
-import resource
 import shutil
-import signal
 import struct
-import subprocess
-import sys
 import zlib
 from pathlib import Path
 
 import numpy as np
 import pytest
 from conftest import ATLAS_ROOT, REPO
+from helpers.cli import run_crackle
 
 from pipeline.render.exr import read_exr, write_exr
 from pipeline.stages.cache import MARKER, CacheError, StageCache, parse_size
@@ -27,25 +25,7 @@ CUBE = REPO / "tests" / "data" / "cube.off"
 BUNNY = REPO / "tests" / "data" / "bunny00.off"
 
 
-def crackle(
-    *args: str, timeout: float = 300, limit_bytes: int | None = None, env: dict | None = None
-) -> subprocess.CompletedProcess[str]:
-    """The command line in a subprocess (``limit_bytes``: no file it writes may grow beyond that,
-    as on a full disk: writes fail with EFBIG)."""
-
-    def limited() -> None:
-        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-        resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, limit_bytes))
-
-    return subprocess.run(
-        [sys.executable, "-m", "pipeline.cli", *args],
-        capture_output=True,
-        text=True,
-        check=False,
-        env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT), **(env or {})},
-        timeout=timeout,
-        preexec_fn=limited if limit_bytes else None,
-    )
+crackle = functools.partial(run_crackle, timeout=300)
 
 
 def tree(folder: Path) -> dict[str, bytes]:

@@ -421,11 +421,15 @@ def map_pattern(mesh: SurfaceMesh, pattern: CrackPattern, anchor: SurfacePoint, 
     return Skeleton(nodes, node_normals, reached, tuple(arcs))
 
 
+#: How far from the surface an anchor point may lie, in sizes (bounding-box diagonals) of the mesh.
+ANCHOR_TOLERANCE = 1e-3
+
+
 def anchor_at(mesh: SurfaceMesh, point: np.ndarray, tolerance: float | None = None) -> SurfacePoint:
     """The surface point at ``point``; an error if it is farther than ``tolerance`` from the surface
     (default: 1e-3 of the mesh's bounding-box diagonal), never a silent snap."""
     face, weights, distance = mesh.closest_point(np.asarray(point, dtype=np.float64))
-    limit = 1e-3 * mesh.scale if tolerance is None else tolerance
+    limit = ANCHOR_TOLERANCE * mesh.scale if tolerance is None else tolerance
     if distance > limit:
         raise MeshError(
             f"anchor {np.asarray(point).tolist()} is {distance:.4g} from the surface (tolerance {limit:.4g}); "

@@ -28,7 +28,15 @@ from pipeline.geometry.mesh_files import load_mesh
 from pipeline.geometry.object_frame import apply_transform
 from pipeline.geometry.placement import off_surface_message, ray_miss_message, toward_message, world_normal
 from pipeline.geometry.propagation import TimedTemplate, TimingError, grown_chains, instance, instance_skeleton, timed
-from pipeline.geometry.skeleton import Skeleton, SurfacePoint, anchor_at, anchor_by_ray, crack_span_problem, map_pattern
+from pipeline.geometry.skeleton import (
+    ANCHOR_TOLERANCE,
+    Skeleton,
+    SurfacePoint,
+    anchor_at,
+    anchor_by_ray,
+    crack_span_problem,
+    map_pattern,
+)
 from pipeline.geometry.solid_check import free_heights, opened_fraction
 from pipeline.geometry.surface import SurfaceMesh, signed_volume
 from pipeline.geometry.sweep.cache import SweepCache
@@ -36,8 +44,6 @@ from pipeline.geometry.sweep.chain import Chain
 from pipeline.geometry.sweep.swept import swept_chains
 from pipeline.scene.model import CrackSpec
 
-#: How far from the surface an ``at`` anchor may lie, in sizes of the object (never a silent snap).
-ANCHOR_TOLERANCE = 1e-3
 #: Default crack size: object units per pattern unit, relative to the bounding-box diagonal.
 DEFAULT_SCALE = 0.25
 #: Share of folded skeleton segments (before resampling) above which the carrier is suggested:
@@ -490,18 +496,17 @@ def _anchor(mesh: SurfaceMesh, spec: CrackSpec, to_object: np.ndarray) -> Surfac
     """Where ``spec``'s crack starts on ``mesh`` (object space), from its world-space ``at`` or
     ``ray``; a miss is told in world space, with a hint (:mod:`pipeline.geometry.placement`)."""
     to_world = np.linalg.inv(to_object)
-    if spec.ray is not None:
-        origin, direction = np.array(spec.ray[:3], dtype=float), np.array(spec.ray[3:], dtype=float)
-        hit = mesh.cast_ray(apply_transform(to_object, origin), to_object[:3, :3] @ direction)
-        if hit is None:
-            raise MeshError(ray_miss_message(mesh, to_world, spec.ray[:3], spec.ray[3:]))
-        return SurfacePoint(*hit)
-    point = apply_transform(to_object, np.array(spec.at, dtype=float))
-    face, weights, distance = mesh.closest_point(point)
-    tolerance = ANCHOR_TOLERANCE * mesh.scale
-    if distance > tolerance:
-        raise MeshError(off_surface_message(mesh, to_world, spec.at, distance, tolerance))
-    return SurfacePoint(face, weights)
+    try:
+        if spec.ray is not None:
+            origin, direction = np.array(spec.ray[:3], dtype=float), np.array(spec.ray[3:], dtype=float)
+            return anchor_by_ray(mesh, apply_transform(to_object, origin), to_object[:3, :3] @ direction)
+        return anchor_at(mesh, apply_transform(to_object, np.array(spec.at, dtype=float)))
+    except MeshError:
+        # anchor_by_ray and anchor_at word it in object space: the scene gave world space.
+        if spec.ray is not None:
+            raise MeshError(ray_miss_message(mesh, to_world, spec.ray[:3], spec.ray[3:])) from None
+        _, _, distance = mesh.closest_point(apply_transform(to_object, np.array(spec.at, dtype=float)))
+        raise MeshError(off_surface_message(mesh, to_world, spec.at, distance, ANCHOR_TOLERANCE * mesh.scale)) from None
 
 
 def crack_object(path: Path, spec: CrackSpec, atlas: Atlas, repair: bool = False, time_s: float | None = None) -> CrackResult:
