@@ -32,6 +32,9 @@ def private_stage_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
     the user's ~/.cache/crackle."""
     root = tmp_path_factory.mktemp("crackle-cache")
     os.environ["CRACKLE_CACHE"] = str(root)
+    # The variant probe's verdicts too (one probe per session, not one per CLI process), beside
+    # the stage cache as by default (in it, the cache would take the folder for a user's).
+    os.environ["CRACKLE_VARIANT_CACHE"] = str(tmp_path_factory.mktemp("crackle-variants") / "variants.json")
     return root
 
 

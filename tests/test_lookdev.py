@@ -223,7 +223,8 @@ def test_the_crack_mask_sees_through_glass(variant: str, tmp_path: Path) -> None
     masks = {}
     for label, candidate in (("glass", scene), ("opaque", dataclasses.replace(scene, objects=opaque_objects))):
         objects = frame_geometry(prepare(candidate, Atlas(ATLAS_ROOT)), 0.0)
-        renderer = MitsubaRenderer(candidate, ("crack",), variant, resolution=(120, 90), spp=16)
+        # Every sample for the mask (guide_spp): what is tested is the chain, not the coverage steps.
+        renderer = MitsubaRenderer(candidate, ("crack",), variant, resolution=(120, 90), spp=16, guide_spp=16)
         masks[label] = renderer.render(objects, 0.0, 3).layers["crack"][..., 0]
         renderer.close()
     assert masks["glass"].max() == 1.0

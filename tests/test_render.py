@@ -71,6 +71,36 @@ def test_the_header_says_what_was_done(rendered: tuple[Path, object], variant: s
     assert header["sampler"] == "multijitter" and header["integrator"] == "path" and header["maxDepth"] == 16
     assert header["denoiser"] == "none" and header["layers"].startswith("RGBA=raw render")
     assert header["renderer"].startswith("mitsuba 3.") and header["auxNormal"] in ("chain", "first")
+    assert header["guideSpp"] == 4 and header["guideSampling"] == "multijitter 4"  # tiny_ice: spp 4, all of them
+
+
+@pytest.mark.parametrize("spp,expected", [(1, 1), (3, 3), (4, 4), (16, 4), (17, 5), (64, 16), (1024, 256)])
+def test_the_guide_pass_takes_a_quarter_of_the_samples(spp: int, expected: int) -> None:
+    """Issue 34, part 3: a quarter of the beauty's samples, at least 4, never more than it has."""
+    from pipeline.render.mitsuba_backend import guide_sample_count
+
+    assert guide_sample_count(spp) == expected
+
+
+@pytest.mark.parametrize("guide_spp", [0, 2, 16])
+def test_the_guide_pass_renders_the_layers_at_its_count(variant: str, guide_spp: int) -> None:
+    """The layers come from their own pass at ``render.guide_spp`` (0: the default count): the
+    crack mask's coverage takes values in steps of one over that count; the beauty is unchanged."""
+    from pipeline.render.mitsuba_backend import MitsubaRenderer
+    from pipeline.stages.frames import frame_geometry, prepare
+
+    scene = load_scene(TINY, Atlas(ATLAS_ROOT))
+    scene = dataclasses.replace(scene, render=dataclasses.replace(scene.render, guide_spp=guide_spp))
+    objects = frame_geometry(prepare(scene), scene.frame_time(3))
+    renderer = MitsubaRenderer(scene, ("albedo", "N", "crack"), variant, (48, 32), 16)
+    frame = renderer.render(objects, scene.frame_time(3), scene.frame_seed(3))
+    renderer.close()
+    count = guide_spp or 4
+    assert renderer.settings()["guideSpp"] == count
+    coverage = frame.layers["crack"][..., 0] * count
+    assert 0 < coverage.max() and np.allclose(coverage, np.round(coverage), atol=1e-4)
+    plain = MitsubaRenderer(scene, (), variant, (48, 32), 16).render(objects, scene.frame_time(3), scene.frame_seed(3))
+    assert np.array_equal(plain.beauty, frame.beauty)  # the guides take nothing from the beauty's samples
 
 
 def test_the_crack_mask_grows_from_nothing(rendered: tuple[Path, object]) -> None:
@@ -228,21 +258,12 @@ def test_buffers_handed_to_drjit_are_aligned(dtype, shift: int) -> None:
 @pytest.mark.slow
 def test_a_sequence_compiles_its_kernel_once(variant: str, tmp_path: Path) -> None:
     """Issue 34: a misaligned mesh buffer made Dr.Jit compile the render kernel again at 3 of the
-    ice field's 12 frames; after the first frame, no frame compiles."""
-    import drjit as dr
-
+    ice field's 12 frames; after the first frame, no frame compiles (the summary's kernel counts
+    come from Dr.Jit's kernel history, drained by the renderer every frame)."""
     scene = load_scene(REPO / "scenes" / "icefield.toml", Atlas(ATLAS_ROOT))
-    compiled = []
-
-    def progress(done: int, total: int, message: str) -> None:
-        history = dr.kernel_history()
-        jit = [k for k in history if str(k.get("type")).endswith("JIT")]  # not the reductions and copies
-        compiled.append(sum(1 for k in jit if not k.get("cache_hit") and not k.get("cache_disk")))
-
-    dr.set_flag(dr.JitFlag.KernelHistory, True)
-    try:
-        dr.kernel_history()  # what earlier tests left
-        render_sequence(scene, RenderRequest((0, 7), tmp_path, variant, (64, 36), 1), Atlas(ATLAS_ROOT), progress=progress)
-    finally:
-        dr.set_flag(dr.JitFlag.KernelHistory, False)
-    assert len(compiled) == 8 and compiled[1:] == [0] * 7, compiled
+    request = RenderRequest((0, 7), tmp_path, variant, (64, 36), 1, denoise=True)
+    kernels = render_sequence(scene, request, Atlas(ATLAS_ROOT)).as_json()["kernels"]
+    if variant.startswith("scalar"):
+        pytest.fail("scalar variants compile no kernels; this test needs llvm_ad_rgb or cuda_ad_rgb")
+    assert kernels["launched"] >= 2 * 8, kernels  # the beauty's and the guides' kernel in every frame
+    assert set(kernels["compiled_at"]) <= {0}, kernels

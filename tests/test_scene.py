@@ -37,6 +37,7 @@ BAD_SCENES = {
     "no_camera.toml": "camera: needs a [camera] table",
     "camera_looks_nowhere.toml": "camera.keys[0].target: must differ from origin",
     "two_anchors.toml": "objects[0].cracks[0]: give exactly one anchor",
+    "guide_spp_over_spp.toml": "render.guide_spp: 32 is more than spp = 8",
     "bad_aov.toml": "render.aovs: unknown AOV 'normals'",
     "ray_misses.toml": (
         "objects[0].cracks[0].ray: the ray from [5.0, 5.0, 5.0] along [1.0, 0.0, 0.0] misses the "

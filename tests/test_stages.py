@@ -399,6 +399,10 @@ def test_a_killed_render_resumes_to_the_same_bytes(tmp_path: Path, serial_frames
     assert result.returncode == 0, result.stderr
     report = json.loads(result.stdout.strip().splitlines()[-1])
     assert report["frames"]["skipped"] == len(done_before) and report["frames"]["rendered"] == 4 - len(done_before)
+    # Issue 34: the first frame's scene build and the kernels' compile are reported too.
+    seconds, kernels = report["seconds"], report["kernels"]
+    assert seconds["scene_build"] > 0 and seconds["jit_compile"] >= 0 and seconds["mesh_update"] >= 0
+    assert kernels["launched"] >= report["frames"]["rendered"] and len(kernels["compiled_at"]) <= 1  # its first frame
     assert frame_bytes(out) == serial_frames
     assert sorted(p.name for p in out.iterdir()) == sorted(serial_frames)  # no temporary left behind
 
@@ -449,6 +453,7 @@ def test_two_workers_render_the_serial_bytes(tmp_path: Path, serial_frames: dict
     assert result.returncode == 0, result.stderr
     report = json.loads(result.stdout.strip().splitlines()[-1])
     assert report["frames"] == {"rendered": 4, "skipped": 0, "failed": 0}
+    assert report["seconds"]["scene_build"] > 0 and report["kernels"]["launched"] >= 4  # the workers' own, added up
     assert frame_bytes(tmp_path / "out") == serial_frames
     assert "4/4" in result.stderr  # one progress bar for the whole sequence
 
@@ -564,3 +569,31 @@ def test_a_negative_scale_given_in_code_is_reported_under_scale() -> None:
     with pytest.raises(CrackSetupError, match="must be a number > 0") as raised:
         prepare_crack(primitive_mesh("box", (1.0, 1.0, 1.0)), spec, Atlas(ATLAS_ROOT))
     assert raised.value.field == "scale"
+
+
+def test_a_template_is_parsed_once_then_read_from_the_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Issue 34, part 2: validation, the graph's template stage and the mapping share one lookup;
+    with a warm stage cache a new process parses no template file at all (the pan glass's took
+    3.9 s each time)."""
+    from pipeline.crack import atlas as atlas_module
+    from pipeline.stages.graph import checked_scene
+
+    parsed: list[Path] = []
+    real = atlas_module.read_template
+
+    def counting(path: Path, expected_key: str | None = None):
+        parsed.append(Path(path))
+        return real(path, expected_key)
+
+    monkeypatch.setattr(atlas_module, "read_template", counting)
+    atlas = Atlas(ATLAS_ROOT)
+    for run in ("cold", "warm"):
+        atlas_module._PARSED.clear()  # a new process: nothing parsed yet
+        parsed.clear()
+        cache = StageCache(tmp_path / "cache")
+        scene = checked_scene(TINY, atlas, cache, geometry=True)
+        graph = SceneGraph(scene, atlas, cache)
+        for index in range(len(scene.objects)):
+            graph.prepared(index)  # maps every crack (the mapping stage reads its template)
+        templates = {crack.template for spec in scene.objects for crack in spec.cracks}
+        assert len(parsed) == (len(templates) if run == "cold" else 0), (run, parsed)

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -76,14 +77,17 @@ class SkeletonArc:
         """``(k, 3)`` ``t_k = n_k × d_k``: across the crack, to the left of travel."""
         return np.cross(self.normals, self.directions)
 
-    @property
+    @cached_property
     def length(self) -> float:
         return float(np.sum(np.linalg.norm(np.diff(self.points, axis=0), axis=1)))
 
-    @property
+    @cached_property
     def arc_lengths(self) -> np.ndarray:
-        """``(k,)`` distance along the polyline from its first point."""
-        return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(self.points, axis=0), axis=1))])
+        """``(k,)`` distance along the polyline from its first point (computed once: the sweep
+        asks for it some 20,000 times on a 6,845-node pattern). Read-only."""
+        lengths = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(self.points, axis=0), axis=1))])
+        lengths.flags.writeable = False
+        return lengths
 
 
 @dataclass(frozen=True)

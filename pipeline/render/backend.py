@@ -27,6 +27,23 @@ class RenderError(CrackleError):
 
 
 @dataclass(frozen=True)
+class KernelStats:
+    """The kernels a frame's render launched (a JIT backend's; zeros elsewhere).
+
+    Attributes:
+        launched: kernels run (the render's and the small ones around it).
+        compiled: kernels compiled from scratch (not in memory, not in the on-disk kernel cache).
+        from_disk: kernels loaded from the on-disk kernel cache (``~/.drjit``).
+        compile_seconds: time spent making them: code generation plus the backend's compile or load.
+    """
+
+    launched: int = 0
+    compiled: int = 0
+    from_disk: int = 0
+    compile_seconds: float = 0.0
+
+
+@dataclass(frozen=True)
 class RenderedFrame:
     """One frame as arrays.
 
@@ -36,12 +53,17 @@ class RenderedFrame:
         seconds: wall time of the render itself.
         moments: asked for (``moments=True``): layer name (``beauty`` for the RGB) -> ``(h, w, c)``
             float32 mean of the squared sample values, the second moment beside each pixel's mean.
+        build_seconds: wall time of handing the frame to the renderer before it rendered (the
+            whole scene on the first frame, the meshes and camera that changed after it).
+        kernels: what the frame's render compiled (:class:`KernelStats`).
     """
 
     beauty: np.ndarray
     layers: dict[str, np.ndarray] = field(default_factory=dict)
     seconds: float = 0.0
     moments: dict[str, np.ndarray] = field(default_factory=dict)
+    build_seconds: float = 0.0
+    kernels: KernelStats = field(default_factory=KernelStats)
 
 
 class Renderer(Protocol):

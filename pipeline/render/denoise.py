@@ -27,7 +27,9 @@ def denoiser_description(quality: str) -> str:
     return f"oidn {oidn_version()} RT hdr albedo+normal quality={quality}"
 
 
-def denoise(color: np.ndarray, albedo: np.ndarray, normal: np.ndarray, quality: str = "high") -> np.ndarray:
+def denoise(
+    color: np.ndarray, albedo: np.ndarray, normal: np.ndarray, quality: str = "high", clean_guides: bool = True
+) -> np.ndarray:
     """The denoised colour.
 
     Args:
@@ -35,6 +37,8 @@ def denoise(color: np.ndarray, albedo: np.ndarray, normal: np.ndarray, quality: 
         albedo: ``(h, w, 3)`` in [0, 1].
         normal: ``(h, w, 3)`` world-space, [-1, 1] (0 where nothing was hit).
         quality: ``high``, ``balanced`` or ``fast``.
+        clean_guides: the guides carry no noise (OIDN's ``cleanAux``); False lets the denoiser
+            treat them as noisy.
 
     Returns:
         ``(h, w, 3)`` float32.
@@ -48,7 +52,8 @@ def denoise(color: np.ndarray, albedo: np.ndarray, normal: np.ndarray, quality: 
     guide_normal = np.ascontiguousarray(np.clip(np.nan_to_num(normal), -1.0, 1.0), dtype=np.float32)
     try:
         return np.asarray(
-            pyoidn.denoise(colour, guide_albedo, guide_normal, hdr=True, clean_aux=True, quality=quality), dtype=np.float32
+            pyoidn.denoise(colour, guide_albedo, guide_normal, hdr=True, clean_aux=clean_guides, quality=quality),
+            dtype=np.float32,
         )
     except (RuntimeError, ValueError, TypeError) as error:
         raise RenderError(f"the denoiser failed: {error}") from None

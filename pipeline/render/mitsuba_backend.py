@@ -13,8 +13,11 @@
 * Every ``mi.render`` call passes the sample count: ``mi.render(spp=...)`` changes the sensor's
   sampler for all later calls, so an explicit count on every call is what keeps frame N of a
   sequence identical to frame N rendered alone.
-* Auxiliary layers come from the same camera samples as the beauty (:class:`AuxiliaryIntegrator`,
-  which wraps Mitsuba's ``path`` or ``volpath``): the specular chain of each camera ray (smooth
+* Auxiliary layers come from a guide pass of their own (:class:`AuxiliaryIntegrator` without its
+  beauty), at fewer samples than the beauty (:func:`guide_sample_count`): they carry no noise
+  but their pixel coverage, so a fraction of the samples gives the denoiser what all of them did,
+  at a fraction of the cost (issue 34: the guides traced with every sample cost +28 to +42 % of
+  the vase's beauty). In the guide pass the specular chain of each camera ray (smooth
   dielectrics and conductors) is followed to its first non-specular hit, whose albedo (times the
   chain's tint: Fresnel transmittance and absorption) and normal are what a denoiser needs; the
   crack mask records whether that chain meets a crack wall. The chain takes the transmitted ray at
@@ -25,6 +28,7 @@
 
 from __future__ import annotations
 
+import functools
 import os
 import time as clock
 from collections.abc import Callable, Sequence
@@ -45,7 +49,7 @@ from pipeline.geometry.object_frame import ObjectFrame
 from pipeline.geometry.shading import ShadedMesh
 from pipeline.layers import LAYERS
 from pipeline.materials import KINDS
-from pipeline.render.backend import RenderedFrame, RenderError
+from pipeline.render.backend import KernelStats, RenderedFrame, RenderError
 from pipeline.scene import procedural
 from pipeline.scene.model import AreaLight, DirectionalLight, Environment, Material, PointLight, Scene, SpotLight
 
@@ -59,6 +63,18 @@ NORMAL_MODES = ("chain", "first")
 
 #: Prefix of the AOVs that carry second moments (``moments=True``).
 MOMENT_PREFIX = "moment2_"
+#: The guide pass's samples: one in this many of the beauty's, and at least GUIDE_MIN_SPP (never
+#: more than the beauty's). Measured on the vase and the ice field at 16 spp (issue 34; the
+#: numbers in docs/explanation/decisions.md): each guide sample costs about 1.9 % of the beauty,
+#: so 4 keep the pass under 10 %; 2 lost 9 % of the ice field's crack contrast.
+GUIDE_SHARE = 4
+GUIDE_MIN_SPP = 4
+
+
+def guide_sample_count(spp: int) -> int:
+    """Samples per pixel of the guide pass for a beauty of ``spp``: ``ceil(spp / GUIDE_SHARE)``,
+    at least :data:`GUIDE_MIN_SPP`, at most ``spp``."""
+    return max(1, min(int(spp), max(GUIDE_MIN_SPP, -(-int(spp) // GUIDE_SHARE))))
 
 
 def limit_threads(count: int) -> None:
@@ -178,8 +194,9 @@ def environment_dict(mi, environment: Environment) -> dict:
     return {"type": "constant", "radiance": _rgb(environment.radiance)}
 
 
-def _auxiliary_integrator_class():
-    """The integrator class, defined once Mitsuba's variant is set (its base class depends on it)."""
+@functools.cache
+def _auxiliary_integrator_class(variant: str):
+    """The integrator class of ``variant``, defined once it is set (its base class depends on it)."""
 
     class AuxiliaryIntegrator(mi.SamplingIntegrator):
         """Mitsuba's path tracer plus the auxiliary layers, from the same camera samples.
@@ -195,6 +212,8 @@ def _auxiliary_integrator_class():
             moments: also produce each value's square (``moment2_<layer>``, the beauty's too): the
                 film's mean of them is the samples' second moment, from which a reference render
                 estimates each pixel's noise.
+            beauty: trace the beauty (the beauty pass: then ``layers`` is empty); without it the
+                radiance is 0 and only the layers are traced (the guide pass).
         """
 
         def __init__(
@@ -207,9 +226,11 @@ def _auxiliary_integrator_class():
             scalar: bool,
             clamp: float = 0.0,
             moments: bool = False,
+            beauty: bool = True,
         ) -> None:
             super().__init__(mi.Properties())
             self.inner = inner
+            self.beauty = beauty
             self.moments = moments
             self.clamp = clamp
             self.layers = layers
@@ -220,8 +241,9 @@ def _auxiliary_integrator_class():
 
         def aov_names(self) -> list[str]:
             names = [name for layer in self.layers for name in LAYERS[layer].channel_names()]
-            if self.moments:
+            if self.moments and self.beauty:
                 names += [f"{MOMENT_PREFIX}beauty.{c}" for c in ("R", "G", "B")]
+            if self.moments:
                 names += [f"{MOMENT_PREFIX}{layer}.{c}" for layer in self.layers for c in LAYERS[layer].channels]
             return names
 
@@ -246,17 +268,19 @@ def _auxiliary_integrator_class():
             return sigma
 
         def sample(self, scene, sampler, ray, medium=None, active=True):
+            if not self.beauty:
+                values = self._auxiliary(scene, sampler, ray, active)
+                aovs = [value for layer in self.layers for value in values[layer]]
+                if self.moments:
+                    aovs += [value * value for value in aovs]
+                return mi.Spectrum(0.0), mi.Bool(active), aovs
             L, valid, _ = self.inner.sample(scene, sampler, ray, medium, active)
             if self.clamp > 0:
                 peak = dr.max(L)
                 L = L * dr.select(peak > self.clamp, self.clamp / peak, 1.0)
-            if not self.layers and not self.moments:
+            if not self.moments:
                 return L, valid, []
-            values = self._auxiliary(scene, sampler, ray, active) if self.layers else {}
-            aovs = [value for layer in self.layers for value in values[layer]]
-            if self.moments:
-                aovs += [L[0] * L[0], L[1] * L[1], L[2] * L[2]] + [value * value for value in aovs]
-            return L, valid, aovs
+            return L, valid, [L[0] * L[0], L[1] * L[1], L[2] * L[2]]
 
         @dr.syntax
         def _auxiliary(self, scene, sampler, ray, active):
@@ -282,7 +306,8 @@ def _auxiliary_integrator_class():
                     tint *= dr.exp(-self._absorption(si, ray.d) * si.t)
                     bsdf = si.bsdf(ray)
                     stop = mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth) | (bounce >= MAX_SPECULAR_CHAIN - 1)
-                    # At a delta surface u = 1 picks the transmitted ray (see below).
+                    # At a delta surface u = 1 picks the transmitted ray (see below): one BSDF
+                    # sample serves both branches (a second one per bounce cost the guide pass).
                     sample, weight = bsdf.sample(ctx, si, dr.select(stop, u1, 1.0), u2)
                     if stop:
                         reflectance = bsdf.eval_diffuse_reflectance(si)
@@ -297,7 +322,6 @@ def _auxiliary_integrator_class():
                         # A delta surface: follow the transmitted ray (the reflected one only where
                         # light is totally reflected), deterministically, so that the guides carry
                         # no noise of their own; the tint takes the Fresnel transmittance.
-                        sample, weight = bsdf.sample(ctx, si, 1.0, u2)
                         transmitted = mi.has_flag(sample.sampled_type, mi.BSDFFlags.Transmission)
                         cos_theta = mi.Frame3f.cos_theta(si.wi)
                         eta = dr.select(cos_theta > 0, sample.eta, dr.rcp(sample.eta))
@@ -332,6 +356,10 @@ class MitsubaRenderer:
         variant: a working variant (see :func:`choose_variant`).
         resolution, spp: overrides of the scene's settings.
         normal_mode: which normal the N layer holds (see :data:`NORMAL_MODES`).
+        moments: also render the samples' second moments (reference renders).
+        guide_spp: samples per pixel of the layers' own pass (the scene's ``render.guide_spp``,
+            else :func:`guide_sample_count`, when None or 0, and the beauty's count with
+            ``moments``; the beauty's count gives layers as fine as before issue 34).
     """
 
     def __init__(
@@ -343,6 +371,7 @@ class MitsubaRenderer:
         spp: int | None = None,
         normal_mode: str = "chain",
         moments: bool = False,
+        guide_spp: int | None = None,
     ) -> None:
         self.mi, self.dr = mi, dr
         self.moments = moments
@@ -359,9 +388,17 @@ class MitsubaRenderer:
         mi.set_log_level(mi.LogLevel.Error)
         try:
             self.spp = int(spp or settings.spp)
-            self.passes = sample_passes(
-                self.spp, lambda n: int(mi.load_dict({"type": settings.sampler, "sample_count": n}).sample_count())
-            )
+
+            def stratified(n: int) -> int:
+                return int(mi.load_dict({"type": settings.sampler, "sample_count": n}).sample_count())
+
+            self.passes = sample_passes(self.spp, stratified)
+            # A render asked for its noise (a reference set's) takes every sample for the layers:
+            # the check's crack-mask test is only as sharp as the mask (with a quarter of them, a
+            # different crack passed as noise on the tiny ice field).
+            chosen = int(guide_spp or settings.guide_spp or (self.spp if moments else guide_sample_count(self.spp)))
+            self.guide_spp = min(chosen, self.spp) if self.layers else 0
+            self.guide_passes = sample_passes(self.guide_spp, stratified) if self.layers else ()
         finally:
             mi.set_log_level(level)
         self.absorbing = any(o.material.absorbing or o.crack_material.absorbing for o in scene.objects)
@@ -371,6 +408,7 @@ class MitsubaRenderer:
         self._mi_scene = None
         self._params = None
         self._integrator = None
+        self._guide_integrator = None
 
     def settings(self) -> dict[str, str | int | float]:
         return {
@@ -379,6 +417,11 @@ class MitsubaRenderer:
             "sampler": self.scene.render.sampler,
             "spp": self.spp,
             "sampling": sampling_text(self.scene.render.sampler, self.passes),
+            **(
+                {"guideSpp": self.guide_spp, "guideSampling": sampling_text(self.scene.render.sampler, self.guide_passes)}
+                if self.layers
+                else {}
+            ),
             "integrator": self.integrator_name,
             "maxDepth": int(self.scene.render.max_depth),
             "auxNormal": self.normal_mode,
@@ -447,10 +490,15 @@ class MitsubaRenderer:
             )
         return scene
 
-    def _make_integrator(self):
+    def _make_integrators(self):
+        """The beauty pass's integrator, and the guide pass's (None without layers)."""
         clamp = self.scene.render.clamp
-        if not self.layers and not clamp and not self.moments:
-            return self._inner
+        guides = self._make_integrator(self.layers, beauty=False) if self.layers else None
+        if not clamp and not self.moments:
+            return self._inner, guides
+        return self._make_integrator((), beauty=True), guides
+
+    def _make_integrator(self, layers: tuple[str, ...], beauty: bool):
         shapes = {shape.id(): shape for shape in self._mi_scene.shapes()}
         specs = {spec.name: spec for spec in self.scene.objects}
         crack_shapes = [shape for key, shape in shapes.items() if key.endswith("_crack")]
@@ -460,16 +508,17 @@ class MitsubaRenderer:
                 for part in ("surface", "crack"):
                     if f"{name}_{part}" in shapes:
                         absorbers.append((shapes[f"{name}_{part}"], list(spec.material.absorption())))
-        integrator_class = _auxiliary_integrator_class()
+        integrator_class = _auxiliary_integrator_class(self.variant)
         return integrator_class(
             self._inner,
-            self.layers,
+            layers,
             crack_shapes,
             absorbers,
             self.normal_mode,
             self.variant.startswith("scalar"),
-            clamp,
+            self.scene.render.clamp,
             self.moments,
+            beauty,
         )
 
     # --- frames -----------------------------------------------------------------------------------
@@ -479,7 +528,7 @@ class MitsubaRenderer:
         if self._mi_scene is None or self.variant.startswith("scalar"):
             self._mi_scene = mi.load_dict(self._scene_dict(objects, time))
             self._params = mi.traverse(self._mi_scene)
-            self._integrator = self._make_integrator()
+            self._integrator, self._guide_integrator = self._make_integrators()
             return
         params = self._params
         specs = {spec.name: spec for spec in self.scene.objects}
@@ -501,24 +550,30 @@ class MitsubaRenderer:
 
     def render(self, objects: Sequence[ObjectFrame], time: float, seed: int) -> RenderedFrame:
         """Render one frame of ``objects`` at ``time`` with sampler seed ``seed``."""
+        recording = not self.variant.startswith("scalar")
+        if recording:
+            # The kernel history says what the frame compiled (issue 34): recorded for the frame only.
+            recorded_before = self.dr.flag(self.dr.JitFlag.KernelHistory)
+            self.dr.set_flag(self.dr.JitFlag.KernelHistory, True)
+            self.dr.kernel_history()
+        try:
+            return self._render(objects, time, seed)
+        finally:
+            if recording:
+                self.dr.set_flag(self.dr.JitFlag.KernelHistory, recorded_before)
+
+    def _render(self, objects: Sequence[ObjectFrame], time: float, seed: int) -> RenderedFrame:
+        began = clock.perf_counter()
         try:
             self._update(objects, time)
         except RuntimeError as error:
             raise RenderError(f"Mitsuba refused the scene at t = {time:.4g} s: {error}") from None
+        build_seconds = clock.perf_counter() - began
         started = clock.perf_counter()
-        parts: dict[str, np.ndarray] = {}
-        for number, count in enumerate(self.passes):
-            try:
-                self.mi.render(self._mi_scene, integrator=self._integrator, seed=pass_seed(seed, number), spp=count)
-                self.dr.sync_thread()
-            except RuntimeError as error:
-                raise RenderError(f"Mitsuba failed to render the frame at t = {time:.4g} s: {error}") from None
-            bitmap = self._mi_scene.sensors()[0].film().bitmap()
-            # Every layer is a per-pixel mean of its samples (box filter): passes mix by their counts.
-            share = count / self.spp
-            for name, layer in bitmap.split():
-                values = np.array(layer, dtype=np.float32)
-                parts[name] = values if len(self.passes) == 1 else parts.get(name, 0.0) + np.float32(share) * values
+        parts = self._render_passes(self._integrator, self.passes, seed, time)
+        if self._guide_integrator is not None:
+            guides = self._render_passes(self._guide_integrator, self.guide_passes, seed, time)
+            parts.update((name, values) for name, values in guides.items() if name != "<root>")
         beauty = parts.get("<root>")
         height, width = beauty.shape[:2]
         layers: dict[str, np.ndarray] = {}
@@ -531,10 +586,39 @@ class MitsubaRenderer:
         seconds = clock.perf_counter() - started
         # Meshes change size every frame: Dr.Jit's allocation cache would keep every size it saw.
         self.dr.flush_malloc_cache()
-        return RenderedFrame(beauty, layers, seconds, moments)
+        return RenderedFrame(beauty, layers, seconds, moments, build_seconds, self._kernel_stats())
+
+    def _kernel_stats(self) -> KernelStats:
+        if self.variant.startswith("scalar"):
+            return KernelStats()
+        jit = [entry for entry in self.dr.kernel_history() if str(entry.get("type")).endswith("JIT")]
+        compiled = [entry for entry in jit if not entry.get("cache_hit") and not entry.get("cache_disk")]
+        from_disk = [entry for entry in jit if entry.get("cache_disk")]
+        milliseconds = sum(entry.get("codegen_time", 0.0) for entry in compiled) + sum(
+            entry.get("backend_time", 0.0) for entry in compiled + from_disk
+        )
+        return KernelStats(len(jit), len(compiled), len(from_disk), milliseconds / 1000.0)
+
+    def _render_passes(self, integrator, passes: tuple[int, ...], seed: int, time: float) -> dict[str, np.ndarray]:
+        """The film's channels (``<root>`` and each AOV) of ``passes`` renders mixed into one."""
+        parts: dict[str, np.ndarray] = {}
+        total = sum(passes)
+        for number, count in enumerate(passes):
+            try:
+                self.mi.render(self._mi_scene, integrator=integrator, seed=pass_seed(seed, number), spp=count)
+                self.dr.sync_thread()
+            except RuntimeError as error:
+                raise RenderError(f"Mitsuba failed to render the frame at t = {time:.4g} s: {error}") from None
+            bitmap = self._mi_scene.sensors()[0].film().bitmap()
+            # Every layer is a per-pixel mean of its samples (box filter): passes mix by their counts.
+            share = count / total
+            for name, layer in bitmap.split():
+                values = np.array(layer, dtype=np.float32)
+                parts[name] = values if len(passes) == 1 else parts.get(name, 0.0) + np.float32(share) * values
+        return parts
 
     def close(self) -> None:
-        self._mi_scene = self._params = self._integrator = None
+        self._mi_scene = self._params = self._integrator = self._guide_integrator = None
         self._textures.clear()
 
 

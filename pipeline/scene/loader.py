@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import dataclasses
 import errno
+import functools
 import hashlib
 import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -21,6 +23,7 @@ import numpy as np
 
 from pipeline import validation
 from pipeline.crack.atlas import Atlas, crack_template
+from pipeline.crack.template import CrackTemplate
 from pipeline.errors import CrackSetupError
 from pipeline.geometry.mesh_files import MAX_MESH_BYTES
 from pipeline.geometry.primitives import PRIMITIVE_SIZES, primitive_size_problem
@@ -54,6 +57,10 @@ from pipeline.scene.model import (
 )
 from pipeline.scene.schema import SECTIONS
 from pipeline.validation import Problems
+
+#: ``(template key or None, template file or None, seed or None) -> CrackTemplate``: how the
+#: loader finds a crack's template (raising CrackSetupError as :func:`crack_template` does).
+TemplateLookup = Callable[[str | None, Path | None, int | None], CrackTemplate]
 
 # The keys each table may hold come from the schema, which scenes/README.md's tables are written from.
 TOP_KEYS = SECTIONS["top"].keys()
@@ -90,8 +97,12 @@ class SceneReading:
     fields: tuple[str, ...] = ()
 
 
-def read_scene(path: Path, atlas: Atlas | None = None) -> SceneReading:
+def read_scene(path: Path, atlas: Atlas | None = None, templates: TemplateLookup | None = None) -> SceneReading:
     """Read and validate a scene file, keeping what can still be checked when it has problems.
+
+    Args:
+        templates: how a crack's template is found (``crack_template(atlas, ...)`` when None;
+            :class:`pipeline.stages.graph.TemplateStage` reads it from the stage cache instead).
 
     Raises:
         SceneError: the file cannot be read as TOML at all, or is empty.
@@ -105,7 +116,8 @@ def read_scene(path: Path, atlas: Atlas | None = None) -> SceneReading:
         raise SceneError(f"{path}: the scene is empty; it needs at least `version = {VERSION}`, [camera] and [[objects]]")
     problems = Problems(str(path), text)
     digest = hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
-    scene, checkable, fields = _scene(document, path, problems, atlas or Atlas.default())
+    lookup = templates or functools.partial(crack_template, atlas or Atlas.default())
+    scene, checkable, fields = _scene(document, path, problems, lookup)
     if checkable is not None:
         checkable = dataclasses.replace(checkable, digest=digest, text=text)
     if problems or scene is None:
@@ -140,13 +152,15 @@ def scene_from_document(document: dict, path: Path, atlas: Atlas | None = None, 
     text = tomli_w.dumps(document)
     # No text for line numbers: the edited document's lines are not the file's.
     problems = Problems(f"{path} ({origin})" if origin else str(path))
-    scene, _, _ = _scene(document, path, problems, atlas or Atlas.default())
+    scene, _, _ = _scene(document, path, problems, functools.partial(crack_template, atlas or Atlas.default()))
     if problems or scene is None:
         raise SceneError(problems.items or [f"{path}: invalid scene"])
     return dataclasses.replace(scene, digest=hashlib.sha256(text.encode("utf-8")).hexdigest()[:16])
 
 
-def _scene(document: dict, path: Path, problems: Problems, atlas: Atlas) -> tuple[Scene | None, Scene | None, tuple[str, ...]]:
+def _scene(
+    document: dict, path: Path, problems: Problems, templates: TemplateLookup
+) -> tuple[Scene | None, Scene | None, tuple[str, ...]]:
     """The scene (None when it has problems), the part of it the geometry checks can still
     prepare, and that part's objects' fields (see :class:`SceneReading`)."""
     problems.unknown("", document, TOP_KEYS)
@@ -169,7 +183,7 @@ def _scene(document: dict, path: Path, problems: Problems, atlas: Atlas) -> tupl
     camera = _camera(document.get("camera"), problems)
     environment = _environment(document.get("environment", {}), path, problems)
     lights = _lights(document.get("lights", []), problems)
-    placed = _objects(document.get("objects"), path, problems, atlas)
+    placed = _objects(document.get("objects"), path, problems, templates)
     objects = tuple(item for _, item, _ in placed) if placed is not None else None
     # What the geometry checks can prepare whatever else is wrong: the objects without problems.
     sound = [(k, item) for k, item, clean in placed or [] if clean]
@@ -309,6 +323,14 @@ def _render(value: Any, problems: Problems) -> RenderSettings | None:
         what="denoiser quality",
     )
     clamp = validation.get(problems, "render", table, "clamp", validation.number, 0.0, minimum=0)
+    guide_spp = validation.get(problems, "render", table, "guide_spp", validation.integer, defaults.guide_spp, minimum=0)
+    if guide_spp > spp:
+        problems.add(
+            "render.guide_spp",
+            f"{guide_spp} is more than spp = {spp}: the auxiliary layers take at most the beauty's samples; "
+            "give at most spp, or 0 for the default (a quarter of spp, at least 4)",
+        )
+        guide_spp = defaults.guide_spp
     problem = film_problem(resolution[0], resolution[1], aovs)
     if problem:
         problems.add("render.resolution", problem)
@@ -324,6 +346,7 @@ def _render(value: Any, problems: Problems) -> RenderSettings | None:
         denoise,
         quality,
         clamp,
+        guide_spp,
     )
 
 
@@ -622,7 +645,7 @@ def _texture(problems: Problems, where: str, value: Any, scene_path: Path) -> Te
     return Texture(kind, file, scale, seed, resolution)
 
 
-def _objects(value: Any, path: Path, problems: Problems, atlas: Atlas) -> list[tuple[int, SceneObject, bool]] | None:
+def _objects(value: Any, path: Path, problems: Problems, templates: TemplateLookup) -> list[tuple[int, SceneObject, bool]] | None:
     """Each object that could be built: its index in the file, the object, and whether it had no
     problem of its own."""
     if not isinstance(value, list) or not value:
@@ -695,7 +718,7 @@ def _objects(value: Any, path: Path, problems: Problems, atlas: Atlas) -> list[t
         repair = validation.get(problems, where, item, "repair", validation.boolean, False)
         if repair and mesh is None:
             problems.add(f"{where}.repair", "only a mesh file can be repaired; a primitive is closed already (remove repair)")
-        cracks = _cracks(item.get("cracks", []), f"{where}.cracks", path, problems, atlas)
+        cracks = _cracks(item.get("cracks", []), f"{where}.cracks", path, problems, templates)
         if material and crack_material:
             objects.append(
                 (
@@ -721,7 +744,7 @@ def _objects(value: Any, path: Path, problems: Problems, atlas: Atlas) -> list[t
     return objects
 
 
-def _cracks(items: Any, where: str, path: Path, problems: Problems, atlas: Atlas) -> tuple[CrackSpec, ...]:
+def _cracks(items: Any, where: str, path: Path, problems: Problems, templates: TemplateLookup) -> tuple[CrackSpec, ...]:
     if not isinstance(items, list):
         problems.add(where, f"must be a list of [[objects.cracks]] tables, got {validation.shown(items)}")
         return ()
@@ -744,7 +767,7 @@ def _cracks(items: Any, where: str, path: Path, problems: Problems, atlas: Atlas
             try:
                 # The template as it will render (re-synthesized when seeded): edits are checked
                 # against its nodes, not the stored template's.
-                node_count = crack_template(atlas, template, file_path, seed).pattern.node_count
+                node_count = templates(template, file_path, seed).pattern.node_count
             except CrackSetupError as error:
                 problems.extend(f"{at_where}.{error.field}", error.problems)
         at, ray = item.get("at"), item.get("ray")

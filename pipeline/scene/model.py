@@ -49,6 +49,9 @@ class RenderSettings:
         denoise_quality: one of :data:`DENOISE_QUALITIES`.
         clamp: largest radiance one sample may carry (0: no clamp). Biased: it darkens caustics a
             little, and removes the fireflies glass and small bright lights cause.
+        guide_spp: samples per pixel of the auxiliary layers' own pass (albedo, N, depth,
+            crack); 0: a quarter of ``spp``, at least 4, at most ``spp`` (see
+            :func:`pipeline.render.mitsuba_backend.guide_sample_count`).
     """
 
     resolution: tuple[int, int] = (480, 270)
@@ -62,6 +65,7 @@ class RenderSettings:
     denoise: bool = False
     denoise_quality: str = "high"
     clamp: float = 0.0
+    guide_spp: int = 0
 
 
 @dataclass(frozen=True)

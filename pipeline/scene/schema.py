@@ -120,6 +120,12 @@ SECTIONS: dict[str, Section] = {
                 "largest radiance one sample may carry (0, the default: no clamp). Biased: it darkens caustics a little, and removes the fireflies that glass and small bright lights cause",
                 ("clamp",),
             ),
+            Row(
+                "`guide_spp`",
+                "int",
+                "samples per pixel of the auxiliary layers' own pass (albedo, N, depth, crack): 0, the default, takes a quarter of `spp`, at least 4 and at most `spp` (reference sets take all of `spp`); up to `spp` for a crack mask as finely antialiased as the beauty",
+                ("guide_spp",),
+            ),
         ),
     ),
     "camera": Section(

@@ -423,7 +423,12 @@ def crack_timing(template: CrackTemplate, spec: CrackSpec, scale: float, object_
 
 
 def prepare_crack(
-    mesh: SurfaceMesh, spec: CrackSpec, atlas: Atlas, to_object: np.ndarray | None = None, object_scale: float = 1.0
+    mesh: SurfaceMesh,
+    spec: CrackSpec,
+    atlas: Atlas,
+    to_object: np.ndarray | None = None,
+    object_scale: float = 1.0,
+    template: CrackTemplate | None = None,
 ) -> GrowingCrack:
     """Map and sweep one crack on its object: the per-sequence work, and what validation checks.
 
@@ -433,6 +438,8 @@ def prepare_crack(
         atlas: where ``spec.template`` comes from.
         to_object: ``(4, 4)`` world-to-object matrix (None: the identity, as on the command line).
         object_scale: the object's uniform scale (world units per object unit).
+        template: the crack's template when the caller has it (the graph's template stage), else
+            read through ``atlas``.
 
     Raises:
         CrackSetupError: with ``field`` the input that caused it (``template``, ``seed``, ``at``,
@@ -440,7 +447,8 @@ def prepare_crack(
     """
     to_object = np.eye(4) if to_object is None else np.asarray(to_object, dtype=float)
     linear = to_object[:3, :3]
-    template = crack_template(atlas, spec.template, spec.template_file, spec.seed)
+    if template is None:
+        template = crack_template(atlas, spec.template, spec.template_file, spec.seed)
     if not template.pattern.arcs:
         raise CrackSetupError(
             "template_file" if spec.template_file else "template",

@@ -82,6 +82,7 @@ def render_chunk(
         "failed": [list(f) for f in summary.failed],
         "cache": summary.cache,
         "seconds": summary.as_json()["seconds"],
+        "kernels": summary.as_json()["kernels"],
         "output_error": output_error,
     }
 
@@ -352,7 +353,10 @@ def _summary(
     skipped: set[int] = set()
     failed: dict[int, str] = {}
     seconds: dict[str, float] = {}
+    kernels: dict = {"launched": 0, "compiled": 0, "from_disk": 0, "compiled_at": []}
     for result in results:
+        for name in kernels:
+            kernels[name] += result.get("kernels", {}).get(name, [] if name == "compiled_at" else 0)
         stats.merge(result["cache"])
         rendered.update(result["rendered"])
         skipped.update(result["skipped"])
@@ -377,4 +381,8 @@ def _summary(
         tuple(sorted(failed.items())),
         stats.as_dict(),
         Path(out_dir),
+        build_seconds=seconds.get("scene_build", 0.0),  # each worker builds its own scene
+        update_seconds=seconds.get("mesh_update", 0.0),
+        jit_seconds=seconds.get("jit_compile", 0.0),
+        kernels={**kernels, "compiled_at": sorted(kernels["compiled_at"])},
     )

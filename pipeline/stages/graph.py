@@ -43,6 +43,7 @@ import hashlib
 import importlib.metadata
 import json
 import math
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -82,7 +83,7 @@ MAPPING = Stage("mapping", 4, "mesh, template, the crack's fields, the object's 
 FRAME_GEOMETRY = Stage("frame_geometry", 11, "mappings, transform, shading, the cracks' state at the frame", "ObjectFrame")
 RENDER = Stage(
     "render",
-    1,
+    2,  # 2: the auxiliary layers from a guide pass of their own (issue 34)
     "frame geometry keys, scene (camera, lights, materials, settings), frame, variant",
     "the frame's EXR (renderKey in its header)",
 )
@@ -117,6 +118,10 @@ class FileDigests:
             status = path.stat()
         except OSError:
             return f"missing:{path.name}"
+        if not stat.S_ISREG(status.st_mode):
+            # A FIFO or device is never read here (it could block or never end): the stage that
+            # reads the file refuses it with its own error.
+            return f"not a file:{path.name}"
         memo = (str(path.resolve()), status.st_size, status.st_mtime_ns)
         if memo not in self._known:
             self._known[memo] = hashlib.sha256(path.read_bytes()).hexdigest()
@@ -207,6 +212,48 @@ def schedule_report(windows: list[CrackWindow], frames: tuple[int, int], fps: fl
     return lines, warnings
 
 
+class TemplateStage:
+    """The template stage: a crack's template by its file's bytes and seed, from the stage cache
+    (a pickle: a rerun parses no TOML; the pan glass's 4.4 MB template took 3.9 s to parse) or
+    made and stored there. The loader's validation, the graph and the mapping all go through one,
+    so a process parses a template at most once and a warm cache not at all.
+
+    Args:
+        atlas, cache: where templates come from, and where they are kept.
+        digest: file hashes (shared with the graph that holds this).
+    """
+
+    def __init__(self, atlas: Atlas, cache: StageCache, digest: FileDigests | None = None) -> None:
+        self.atlas = atlas
+        self.cache = cache
+        self.digest = digest or FileDigests()
+        self.libraries = library_versions(GEOMETRY_LIBRARIES)
+        self._memo: dict[str, CrackTemplate] = {}
+
+    def key(self, template: str | None, template_file: Path | None, seed: int | None) -> str:
+        if template_file is not None:
+            source = self.digest(template_file)
+        else:
+            try:
+                source = self.digest(self.atlas.resolve(template))
+            except CrackleError:
+                source = f"unknown:{template}"
+        return content_key(TEMPLATE, {"template": source, "seed": seed}, self.libraries)
+
+    def __call__(self, template: str | None, template_file: Path | None, seed: int | None) -> CrackTemplate:
+        """The template (see :func:`pipeline.crack.atlas.crack_template`).
+
+        Raises:
+            CrackSetupError: as :func:`~pipeline.crack.atlas.crack_template` (nothing is stored).
+        """
+        key = self.key(template, template_file, seed)
+        if key not in self._memo:
+            self._memo[key] = self.cache.get_or_compute(
+                TEMPLATE.name, key, lambda: crack_template(self.atlas, template, template_file, seed)
+            )
+        return self._memo[key]
+
+
 class SceneGraph:
     """The stages of one scene, evaluated lazily through a cache.
 
@@ -219,7 +266,9 @@ class SceneGraph:
         cache: the stage cache (``StageCache(None)``: compute everything, keep nothing).
     """
 
-    def __init__(self, scene: Scene, atlas: Atlas, cache: StageCache, fields: tuple[str, ...] = ()) -> None:
+    def __init__(
+        self, scene: Scene, atlas: Atlas, cache: StageCache, fields: tuple[str, ...] = (), templates: TemplateStage | None = None
+    ) -> None:
         self.scene = scene
         #: Each object's field in the scene file (``objects[7]``), where ``scene`` holds only some
         #: of the file's objects (see :func:`checked_scene`).
@@ -232,6 +281,8 @@ class SceneGraph:
         # Looked up once: importlib.metadata reads package folders, milliseconds per call.
         self.geometry_libraries = library_versions(GEOMETRY_LIBRARIES)
         self.render_libraries = library_versions(GEOMETRY_LIBRARIES + RENDER_LIBRARIES)
+        shared = templates is not None and templates.cache is cache
+        self.templates = templates if shared else TemplateStage(atlas, cache, self.digest)
 
     # --- keys (cheap: files are hashed, nothing is computed but timing windows) ---------------------
 
@@ -247,14 +298,7 @@ class SceneGraph:
         return content_key(MESH, source, self.geometry_libraries)
 
     def template_key(self, crack: CrackSpec) -> str:
-        source = self.digest(crack.template_file) if crack.template_file is not None else self._atlas_file_digest(crack.template)
-        return content_key(TEMPLATE, {"template": source, "seed": crack.seed}, self.geometry_libraries)
-
-    def _atlas_file_digest(self, key: str | None) -> str:
-        try:
-            return self.digest(self.atlas.resolve(key))
-        except CrackleError:
-            return f"unknown:{key}"
+        return self.templates.key(crack.template, crack.template_file, crack.seed)
 
     def mapping_key(self, index: int, k: int) -> str:
         spec = self.scene.objects[index]
@@ -373,18 +417,17 @@ class SceneGraph:
             raise self.scene_problems(f"{self.fields[index]}.mesh", error.problems) from None
 
     def template(self, crack: CrackSpec) -> CrackTemplate:
-        return self._cached(
-            TEMPLATE,
-            self.template_key(crack),
-            lambda: crack_template(self.atlas, crack.template, crack.template_file, crack.seed),
-        )
+        return self.templates(crack.template, crack.template_file, crack.seed)
 
     def mapping(self, index: int, k: int) -> GrowingCrack:
         spec = self.scene.objects[index]
+        crack = spec.cracks[k]
         return self._cached(
             MAPPING,
             self.mapping_key(index, k),
-            lambda: prepare_crack(self.mesh(index), spec.cracks[k], self.atlas, np.linalg.inv(spec.to_world()), spec.scale),
+            lambda: prepare_crack(
+                self.mesh(index), crack, self.atlas, np.linalg.inv(spec.to_world()), spec.scale, self.template(crack)
+            ),
         )
 
     def _cached(self, stage: Stage, key: str, compute: Any) -> Any:
@@ -480,11 +523,12 @@ def checked_scene(path: Path, atlas: Atlas, cache: StageCache, geometry: bool = 
     Raises:
         SceneError: every problem, ordered by line.
     """
-    reading = read_scene(path, atlas)
+    templates = TemplateStage(atlas, cache)
+    reading = read_scene(path, atlas, templates)
     problems = list(reading.problems)
     if reading.checkable is not None and (problems or geometry):
         try:
-            SceneGraph(reading.checkable, atlas, cache, reading.fields).validate()
+            SceneGraph(reading.checkable, atlas, cache, reading.fields, templates).validate()
         except SceneError as error:
             problems += [p for p in error.problems if p not in problems]
     if problems:

@@ -41,6 +41,13 @@ class SequenceSummary:
         failed: ``(frame, message)`` of frames that could not be rendered (``keep_going``).
         cache: hits, misses and seconds per stage (:meth:`CacheStats.as_dict`).
         notices: what a user should hear (a crack that removes much of its object).
+        build_seconds: the renderer building its scene on the first frame rendered (per process).
+        update_seconds: handing the later frames' meshes and camera to it.
+        jit_seconds: compiling (or loading from the kernel cache) the render's kernels, a part of
+            ``render_seconds``.
+        kernels: ``launched``, ``compiled``, ``from_disk`` (kernel counts, see
+            :class:`pipeline.render.backend.KernelStats`) and ``compiled_at`` (the frames that
+            compiled a kernel from scratch).
     """
 
     paths: tuple[Path, ...]
@@ -57,6 +64,10 @@ class SequenceSummary:
     cache: dict = field(default_factory=dict)
     out_dir: Path | None = None
     notices: tuple[str, ...] = ()
+    build_seconds: float = 0.0
+    update_seconds: float = 0.0
+    jit_seconds: float = 0.0
+    kernels: dict = field(default_factory=dict)
 
     def line(self) -> str:
         frames = len(self.rendered)
@@ -96,7 +107,11 @@ class SequenceSummary:
                 "denoise": round(self.denoise_seconds, 4),
                 "write": round(self.write_seconds, 4),
                 "total": round(self.total_seconds, 4),
+                "scene_build": round(self.build_seconds, 4),
+                "mesh_update": round(self.update_seconds, 4),
+                "jit_compile": round(self.jit_seconds, 4),
             },
+            "kernels": {"launched": 0, "compiled": 0, "from_disk": 0, "compiled_at": [], **self.kernels},
         }
 
 
@@ -180,22 +195,32 @@ def frame_layers(scene: Scene, denoised: bool) -> tuple[tuple[str, ...], tuple[s
     return produced, written
 
 
-def moment_variances(rendered: RenderedFrame, spp: int) -> dict[str, np.ndarray]:
+def _sample_counts(renderer: Renderer) -> tuple[int, int | None]:
+    """The beauty's samples per pixel and the layers' (None: the beauty's) of a renderer."""
+    settings = renderer.settings()
+    return int(settings["spp"]), (int(settings["guideSpp"]) if "guideSpp" in settings else None)
+
+
+def moment_variances(rendered: RenderedFrame, spp: int, guide_spp: int | None = None) -> dict[str, np.ndarray]:
     """Each layer's noise from a render with second moments (``moments=True``).
+
+    Args:
+        spp: the beauty's samples per pixel; ``guide_spp`` the layers' (their own pass), ``spp``
+            when None.
 
     Returns:
         Layer name (see :data:`pipeline.layers.VARIANCE_OF`) -> ``(h, w, c)`` float32 variance of
-        each pixel's mean, ``(E[x^2] - E[x]^2) / (n - 1)`` over its ``n = spp`` samples (box filter:
+        each pixel's mean, ``(E[x^2] - E[x]^2) / (n - 1)`` over its ``n`` samples (box filter:
         the film's value is the samples' mean); ``n - 1`` degrees of freedom. Stratified samplers
         make it an overestimate, which a comparison can afford (it errs towards "noise").
     """
-    count = max(int(spp), 2)
     means = {"beauty": rendered.beauty[..., :3], **rendered.layers}
-    return {
-        VARIANCE_OF[name]: (np.maximum(second - means[name].astype(np.float64) ** 2, 0.0) / (count - 1)).astype(np.float32)
-        for name, second in rendered.moments.items()
-        if name in VARIANCE_OF
-    }
+
+    def variance(name: str, second: np.ndarray) -> np.ndarray:
+        count = max(int(spp if name == "beauty" or guide_spp is None else guide_spp), 2)
+        return (np.maximum(second - means[name].astype(np.float64) ** 2, 0.0) / (count - 1)).astype(np.float32)
+
+    return {VARIANCE_OF[name]: variance(name, second) for name, second in rendered.moments.items() if name in VARIANCE_OF}
 
 
 def finish_frame(
@@ -326,6 +351,8 @@ def render_sequence(
     writer = FrameWriter()
     renderer: Renderer | None = None
     prepare_seconds = geometry_seconds = render_seconds = denoise_seconds = write_seconds = 0.0
+    build_seconds = update_seconds = jit_seconds = 0.0
+    kernels: dict = {"launched": 0, "compiled": 0, "from_disk": 0, "compiled_at": []}
     skipped: list[int] = []
     failed: list[tuple[int, str]] = []
     write_error: OutputError | None = None
@@ -352,8 +379,19 @@ def render_sequence(
                     renderer = open_renderer(scene, produced, variant, resolution, spp, backend, threads, variance)
                     prepare_seconds += time.perf_counter() - began
                 seed = scene.frame_seed(number)
+                first_render = render_seconds == 0.0 and build_seconds == 0.0
                 frame = renderer.render(objects, t, seed)
-                variances = moment_variances(frame, int(renderer.settings()["spp"])) if variance else None
+                if first_render:
+                    build_seconds += frame.build_seconds
+                else:
+                    update_seconds += frame.build_seconds
+                jit_seconds += frame.kernels.compile_seconds
+                kernels["launched"] += frame.kernels.launched
+                kernels["compiled"] += frame.kernels.compiled
+                kernels["from_disk"] += frame.kernels.from_disk
+                if frame.kernels.compiled:
+                    kernels["compiled_at"].append(number)
+                variances = moment_variances(frame, *_sample_counts(renderer)) if variance else None
                 render_seconds += frame.seconds
                 layers, attributes, seconds = finish_frame(scene, renderer, frame, number, t, seed, denoised, variances)
                 attributes["renderKey"] = key
@@ -409,6 +447,10 @@ def render_sequence(
         graph.cache.stats.as_dict(),
         Path(out_dir),
         notices,
+        build_seconds,
+        update_seconds,
+        jit_seconds,
+        kernels,
     )
     if write_error is not None:
         raise SequenceWriteError(

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -16,10 +15,11 @@ REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
 
 from pipeline.crack.atlas import Atlas  # noqa: E402
+from pipeline.render.mitsuba_backend import MitsubaRenderer  # noqa: E402
 from pipeline.render.variants import choose_variant  # noqa: E402
 from pipeline.scene.loader import load_scene  # noqa: E402
-from pipeline.stages.request import RenderRequest  # noqa: E402
-from pipeline.stages.sequence import render_sequence  # noqa: E402
+from pipeline.stages.frames import frame_geometry, prepare  # noqa: E402
+from pipeline.stages.sequence import frame_layers  # noqa: E402
 
 
 def main() -> None:
@@ -27,37 +27,29 @@ def main() -> None:
     first, last = (int(x) for x in (sys.argv[2] if len(sys.argv) > 2 else "0-11").split("-"))
     width, height = (int(x) for x in (sys.argv[3] if len(sys.argv) > 3 else "160x90").split("x"))
     variant = choose_variant("auto")
-    import drjit as dr
-
-    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    scene = load_scene(scene_path, Atlas.default())
+    prepared = prepare(scene)
+    produced, _ = frame_layers(scene, denoised=True)
+    renderer = MitsubaRenderer(scene, produced, variant, (width, height), 4)
     rows = []
-    started = [time.perf_counter()]
-
-    def progress(done: int, total: int, message: str) -> None:
-        history = dr.kernel_history()
-        jit = [k for k in history if str(k.get("type")).endswith("JIT")]
-        compiled = [k for k in jit if not k.get("cache_hit") and not k.get("cache_disk")]
-        from_disk = [k for k in jit if k.get("cache_disk")]
-        now = time.perf_counter()
+    for number in range(first, last + 1):
+        began = time.perf_counter()
+        t = scene.frame_time(number)
+        frame = renderer.render(frame_geometry(prepared, t), t, scene.frame_seed(number))
         rows.append(
             {
-                "frame": first + done - 1,
-                "kernels": len(jit),
-                "compiled": len(compiled),
-                "from_disk": len(from_disk),
-                "codegen_s": round(sum(k.get("codegen_time", 0.0) for k in compiled) / 1000, 3),
-                "backend_s": round(sum(k.get("backend_time", 0.0) for k in compiled + from_disk) / 1000, 3),
-                "seconds": round(now - started[0], 3),
+                "frame": number,
+                "kernels": frame.kernels.launched,
+                "compiled": frame.kernels.compiled,
+                "from_disk": frame.kernels.from_disk,
+                "compile_s": round(frame.kernels.compile_seconds, 3),
+                "build_s": round(frame.build_seconds, 3),
+                "render_s": round(frame.seconds, 3),
+                "seconds": round(time.perf_counter() - began, 3),
             }
         )
-        started[0] = now
         print(json.dumps(rows[-1]), flush=True)
-
-    scene = load_scene(scene_path, Atlas.default())
-    with tempfile.TemporaryDirectory() as folder:
-        render_sequence(
-            scene, RenderRequest((first, last), Path(folder), variant, (width, height), 4), Atlas.default(), progress=progress
-        )
+    renderer.close()
     print(
         json.dumps(
             {

@@ -54,7 +54,9 @@ def main(scene_path: Path, frames: int) -> None:
             geometry = time.perf_counter() - began
             frame = renderer.render(objects, t, scene.frame_seed(number))
             wrote = time.perf_counter()
-            writer.submit(output_path(scene, Path(out), number), {"beauty": frame.beauty, **frame.layers}, {"frame": number})
+            writer.submit(
+                number, output_path(scene, Path(out), number), {"beauty": frame.beauty, **frame.layers}, {"frame": number}
+            )
             release_free_memory()  # as render_sequence does after every frame
             total = time.perf_counter() - began
             rows.append(

@@ -103,23 +103,26 @@ def _split_sharp_runs(runs: list[Run], skeleton: Skeleton) -> list[Run]:
     """Runs cut at the binary nodes where they turn more than :data:`SHARP_TURN` degrees."""
     limit = math.cos(math.radians(SHARP_TURN))
 
-    def heading(points: np.ndarray) -> np.ndarray:
-        """The direction from the first point to the one a quarter of the way along (the walk's
-        own directions at a node can be off: a closing arc's last join, a nudge past a vertex)."""
-        along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+    def heading(index: int, from_tail: bool) -> np.ndarray:
+        """The direction from the arc's first point (its tail's, or its head's) to the one a
+        quarter of the way along (the walk's own directions at a node can be off: a closing arc's
+        last join, a nudge past a vertex). The arc's cached lengths serve both ways (issue 34:
+        12,420 calls on a 6,845-node pattern each summed their arc again)."""
+        arc = skeleton.arcs[index]
+        points = arc.points if from_tail else arc.points[::-1]
+        lengths = arc.arc_lengths
+        along = lengths if from_tail else lengths[-1] - lengths[::-1]
         k = min(int(np.searchsorted(along, 0.25 * along[-1])), len(points) - 1)
         k = max(k, 1)
         chord = points[k] - points[0]
-        size = np.linalg.norm(chord)
+        size = math.sqrt(float(chord @ chord))
         return chord / size if size > 0 else chord
 
     def arriving(step: tuple[int, bool]) -> np.ndarray:
-        points = skeleton.arcs[step[0]].points
-        return -heading(points[::-1] if step[1] else points)
+        return -heading(step[0], not step[1])
 
     def leaving(step: tuple[int, bool]) -> np.ndarray:
-        points = skeleton.arcs[step[0]].points
-        return heading(points if step[1] else points[::-1])
+        return heading(step[0], step[1])
 
     result: list[Run] = []
     key = VIRTUAL_NODES

@@ -1,0 +1,199 @@
+"""Benchmark: what the denoiser's guides cost (issue 34, part 3). Prints JSON per resolution.
+
+    .venv/bin/python tests/bench/bench_guides.py [scene.toml] [WxH ...] [--repeat N] [--guide-spp A,B,...]
+    .venv/bin/python tests/bench/bench_guides.py --quality [scene.toml:frame ...] [--seeds N] [--reference-spp N]
+        [--guide-spp A,B,...] [--keep DIR]
+
+Per resolution, the scene's first frame rendered at the scene's sample count twice: the beauty
+alone, and the beauty with the denoiser's guides (albedo and N, and the scene's other layers, as
+a denoised render makes them), ``--repeat`` times each, interleaved, every one after an untimed
+render (the kernels compiled); the CPU seconds of the process (every render thread) are what
+count, since wall time here moves with the machine's load. ``guide_share`` is the median of the
+paired ratios' extra CPU time over the beauty's.
+
+``--quality``: the denoised frame at the scene's own settings, with guides from every sample (as
+before issue 34: ``guide_spp`` = the beauty's) and from the guide pass's fewer samples, over
+``--seeds`` seeds each, against one reference (two multijitter renders of ``--reference-spp``,
+kept in ``--keep DIR`` for the next run): mean LDR-FLIP, crack contrast kept (bench_quality's
+measures) and the crack mask's overlap (IoU of mask > 0.5) with the reference's, their spread
+over the seeds being the noise the settings are compared within. ``--guide-spp`` lists the guide
+counts to compare (default: the beauty's and the default guide pass's).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO))
+
+from pipeline.crack.atlas import Atlas  # noqa: E402
+from pipeline.render.mitsuba_backend import MitsubaRenderer  # noqa: E402
+from pipeline.render.variants import choose_variant  # noqa: E402
+from pipeline.scene.loader import load_scene  # noqa: E402
+from pipeline.stages.frames import frame_geometry, prepare  # noqa: E402
+from pipeline.stages.sequence import frame_layers  # noqa: E402
+
+
+def cpu_seconds(renderer: MitsubaRenderer, objects, t: float, seed: int, repeat: int) -> float:
+    """The shortest of ``repeat`` renders' CPU seconds, after one that compiles the kernels."""
+    renderer.render(objects, t, seed)
+    best = float("inf")
+    for _ in range(repeat):
+        began = time.process_time()
+        renderer.render(objects, t, seed)
+        best = min(best, time.process_time() - began)
+    return best
+
+
+def quality(argv: list[str]) -> None:
+    import dataclasses
+
+    import numpy as np
+    from bench_quality import crack_contrast, flip_ldr
+
+    from pipeline.render.denoise import denoise
+    from pipeline.render.mitsuba_backend import guide_sample_count
+
+    options = {"--seeds": "4", "--reference-spp": "256", "--guide-spp": "", "--keep": ""}
+    for flag in options:
+        if flag in argv:
+            at = argv.index(flag)
+            options[flag] = argv[at + 1]
+            argv = argv[:at] + argv[at + 2 :]
+    seeds, reference_spp = int(options["--seeds"]), int(options["--reference-spp"])
+    keep = Path(options["--keep"]) if options["--keep"] else None
+    noisy = "--noisy-guides" in argv
+    argv = [a for a in argv if a != "--noisy-guides"]
+    targets = argv or [f"{REPO / 'scenes' / 'icefield.toml'}:12", f"{REPO / 'scenes' / 'vase.toml'}:0"]
+    for target in targets:
+        path, _, number_text = target.rpartition(":")
+        scene = load_scene(Path(path), Atlas.default())
+        number = int(number_text)
+        variant = choose_variant(scene.render.variant)
+        t = scene.frame_time(number)
+        objects = frame_geometry(prepare(scene), t)
+        # The reference: multijitter without the denoiser, two seeds averaged (kept in --keep DIR).
+        kept_file = keep / f"reference-{scene.name}-{number}-{scene.digest}-{reference_spp}.npz" if keep else None
+        if kept_file is not None and kept_file.exists():
+            stored = np.load(kept_file)
+            ref_image, ref_mask = stored["image"], stored["mask"]
+        else:
+            plain = dataclasses.replace(scene, render=dataclasses.replace(scene.render, sampler="multijitter", denoise=False))
+            renderer = MitsubaRenderer(plain, ("crack",), variant, spp=reference_spp, guide_spp=reference_spp)
+            renders = [renderer.render(objects, t, seed) for seed in (1, 2)]
+            renderer.close()
+            ref_image = 0.5 * (renders[0].beauty[..., :3] + renders[1].beauty[..., :3])
+            ref_mask = 0.5 * (renders[0].layers["crack"] + renders[1].layers["crack"])[..., 0]
+            if kept_file is not None:
+                kept_file.parent.mkdir(parents=True, exist_ok=True)
+                np.savez(kept_file, image=ref_image, mask=ref_mask)
+        ref_contrast = crack_contrast(ref_image, ref_mask)
+        spp = scene.render.spp
+        counts = [int(c) for c in options["--guide-spp"].split(",") if c] or [spp, guide_sample_count(spp)]
+        for guide_spp in counts:
+            label = (
+                "every sample"
+                if guide_spp == spp
+                else ("guide pass (default)" if guide_spp == guide_sample_count(spp) else "guide pass")
+            )
+            renderer = MitsubaRenderer(scene, ("albedo", "N", "crack"), variant, guide_spp=guide_spp)
+            flips, kept, overlaps = [], [], []
+            for seed in range(seeds):
+                rendered = renderer.render(objects, t, 100 + seed)
+                image = denoise(
+                    rendered.beauty[..., :3],
+                    rendered.layers["albedo"],
+                    rendered.layers["N"],
+                    scene.render.denoise_quality,
+                    clean_guides=not noisy,
+                )
+                flips.append(flip_ldr(ref_image, image)[0])
+                kept.append(crack_contrast(image, ref_mask) / ref_contrast)
+                mine, theirs = rendered.layers["crack"][..., 0] > 0.5, ref_mask > 0.5
+                overlaps.append(float((mine & theirs).sum() / max((mine | theirs).sum(), 1)))
+            renderer.close()
+            print(
+                json.dumps(
+                    {
+                        "benchmark": "guide quality",
+                        "scene": scene.name,
+                        "frame": number,
+                        "guides": label,
+                        "spp": spp,
+                        "guide_spp": guide_spp,
+                        "clean_aux": not noisy,
+                        "flip_mean": round(float(np.mean(flips)), 4),
+                        "flip_spread": round(float(np.std(flips, ddof=1)), 4) if seeds > 1 else None,
+                        "flips": [round(f, 4) for f in flips],
+                        "crack_contrast_kept_mean": round(float(np.mean(kept)), 3),
+                        "crack_contrast_kept_min": round(float(np.min(kept)), 3),
+                        "crack_mask_iou_mean": round(float(np.mean(overlaps)), 3),
+                        "crack_mask_iou_min": round(float(np.min(overlaps)), 3),
+                    }
+                ),
+                flush=True,
+            )
+
+
+def main(argv: list[str]) -> None:
+    if "--quality" in argv:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        quality([a for a in argv if a != "--quality"])
+        return
+    options = {"--repeat": "3", "--guide-spp": ""}
+    for flag in options:
+        if flag in argv:
+            at = argv.index(flag)
+            options[flag] = argv[at + 1]
+            argv = argv[:at] + argv[at + 2 :]
+    repeat = int(options["--repeat"])
+    counts = [int(c) for c in options["--guide-spp"].split(",") if c] or [None]
+    scene_path = Path(argv[0]) if argv else REPO / "scenes" / "vase.toml"
+    sizes = [tuple(int(v) for v in text.split("x")) for text in argv[1:]] or [(320, 180), (640, 360)]
+    scene = load_scene(scene_path, Atlas.default())
+    variant = choose_variant(scene.render.variant)
+    number = scene.render.frames[0]
+    t = scene.frame_time(number)
+    objects = frame_geometry(prepare(scene), t)
+    produced, _ = frame_layers(scene, denoised=True)
+    seed = scene.frame_seed(number)
+    for size, guide_spp in [(size, count) for size in sizes for count in counts]:
+        plain_renderer = MitsubaRenderer(scene, (), variant, size)
+        guided_renderer = MitsubaRenderer(scene, produced, variant, size, guide_spp=guide_spp)
+        # Interleaved, so that both see the same machine: the median of the paired ratios.
+        pairs = [
+            (cpu_seconds(plain_renderer, objects, t, seed, 1), cpu_seconds(guided_renderer, objects, t, seed, 1))
+            for _ in range(repeat)
+        ]
+        beauty = float(np.median([plain for plain, _ in pairs]))
+        guided = float(np.median([with_guides for _, with_guides in pairs]))
+        share = float(np.median([with_guides / plain - 1.0 for plain, with_guides in pairs]))
+        settings = guided_renderer.settings()
+        print(
+            json.dumps(
+                {
+                    "benchmark": "guides",
+                    "scene": scene.name,
+                    "variant": variant,
+                    "resolution": list(size),
+                    "spp": settings["spp"],
+                    "guide_sampling": settings.get("guideSampling", settings["sampling"]),
+                    "layers": list(produced),
+                    "beauty_cpu_s": round(beauty, 3),
+                    "with_guides_cpu_s": round(guided, 3),
+                    "guide_share": round(share, 4),
+                    "guide_shares": [round(with_guides / plain - 1.0, 4) for plain, with_guides in pairs],
+                }
+            ),
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
