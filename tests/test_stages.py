@@ -4,6 +4,7 @@ render side by side, and frames on a Dask cluster."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -597,3 +598,19 @@ def test_a_template_is_parsed_once_then_read_from_the_cache(tmp_path: Path, monk
             graph.prepared(index)  # maps every crack (the mapping stage reads its template)
         templates = {crack.template for spec in scene.objects for crack in spec.cracks}
         assert len(parsed) == (len(templates) if run == "cold" else 0), (run, parsed)
+
+
+def test_the_frames_on_disk_are_those_of_this_render(tmp_path: Path) -> None:
+    """What a farm stopped by a full disk reports as written: frames whole on disk with this
+    render's key (a chunk cancelled for the disk may have written some and reported nothing)."""
+    from pipeline.stages.farm import frames_on_disk
+
+    atlas = Atlas(ATLAS_ROOT)
+    scene = load_scene(TINY, atlas)
+    request = RenderRequest((0, 3), tmp_path, "none", backend=FAKE)
+    render_sequence(scene, RenderRequest((1, 2), tmp_path, "none", backend=FAKE), atlas)
+    graph = SceneGraph(scene, atlas, StageCache(None))
+    assert frames_on_disk(graph, request) == {1, 2}
+    assert frames_on_disk(graph, dataclasses.replace(request, spp=7)) == set()  # another render's frames
+    (tmp_path / "tiny_ice.0002.exr").write_bytes((tmp_path / "tiny_ice.0002.exr").read_bytes()[:-100])  # truncated
+    assert frames_on_disk(graph, request) == {1}

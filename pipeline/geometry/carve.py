@@ -20,6 +20,7 @@ import numpy as np
 from pipeline.errors import CrackleError
 from pipeline.geometry.cutter.solid import CarvingVolume
 from pipeline.geometry.surface import SurfaceMesh, distinct, signed_volume
+from pipeline.geometry.vectors import lengths
 from pipeline.geometry.weld import WELD_TOLERANCE, weld_safe
 
 
@@ -66,7 +67,7 @@ class CrackedMesh:
         surface_reversed = b[~wall] * n + a[~wall]
         rim = np.isin(wall_edges, surface_reversed)
         edges = np.flatnonzero(wall)[rim]
-        return float(np.linalg.norm(self.vertices[a[edges]] - self.vertices[b[edges]], axis=1).sum())
+        return float(lengths(self.vertices[a[edges]] - self.vertices[b[edges]]).sum())
 
     def is_watertight(self) -> bool:
         """Every edge is shared by exactly two faces, running opposite ways."""

@@ -21,6 +21,7 @@ import numpy as np
 from pipeline.atomic import writable_problem, write_atomically
 from pipeline.errors import MeshError
 from pipeline.geometry.surface import SurfaceMesh, signed_volume
+from pipeline.geometry.vectors import cross, lengths
 from pipeline.geometry.weld import WELD_TOLERANCE, collapsed_faces, weld_labels
 from pipeline.validation import read_input
 
@@ -362,8 +363,8 @@ def shell_problems(mesh: SurfaceMesh) -> list[str]:
         )
     # Each shell's largest face: a probe just off it on either side.
     corners = mesh.vertices[faces]
-    normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
-    areas = np.linalg.norm(normals, axis=1)
+    normals = cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    areas = lengths(normals)
     order = np.lexsort((-areas, face_shell))
     largest = order[np.searchsorted(face_shell[order], np.arange(shells))]
     centres = corners[largest].mean(axis=1)

@@ -16,6 +16,7 @@ import numpy as np
 
 from pipeline.geometry.object_frame import apply_transform
 from pipeline.geometry.surface import SurfaceMesh
+from pipeline.geometry.vectors import lengths
 
 #: Most decimals a hint is printed with (the precision of any scene a person types).
 MAX_DECIMALS = 6
@@ -57,7 +58,7 @@ def _world_mesh(mesh: SurfaceMesh, to_world: np.ndarray) -> tuple[np.ndarray, np
 def _ray_distances(points: np.ndarray, origin: np.ndarray, direction: np.ndarray) -> np.ndarray:
     """``(n,)`` distance of each point from the ray (the half line ``t >= 0``)."""
     along = np.maximum((points - origin) @ direction, 0.0)
-    return np.linalg.norm(points - (origin + along[:, None] * direction), axis=1)
+    return lengths(points - (origin + along[:, None] * direction))
 
 
 def _hits(mesh: SurfaceMesh, to_object: np.ndarray, origin: np.ndarray, direction: np.ndarray) -> bool:

@@ -15,6 +15,7 @@ import numpy as np
 from pipeline.crack.profile import catmull_rom, resample_polyline
 from pipeline.errors import MeshError
 from pipeline.geometry.surface import SurfaceMesh
+from pipeline.geometry.vectors import segment_lengths
 
 if TYPE_CHECKING:  # trimesh takes a second to import: loaded when a primitive is built, not for a scene's sizes
     import trimesh
@@ -62,7 +63,7 @@ def turned(outline: np.ndarray, corners: tuple[int, ...] = (), sections: int = 1
     dense = catmull_rom(outline, closed=False, samples_per_segment=32, corners=corners)
     # Even spacing along the outline, with every control point kept so corners stay sharp.
     pieces = []
-    lengths = np.linalg.norm(np.diff(outline, axis=0), axis=1)
+    lengths = segment_lengths(outline)
     for k in range(len(outline) - 1):
         segment = dense[32 * k : 32 * (k + 1) + 1]
         count = max(2, int(round(samples * lengths[k] / lengths.sum())) + 1)

@@ -62,6 +62,7 @@ from pipeline.geometry.skeleton import Skeleton, SkeletonArc
 from pipeline.geometry.surface import SurfaceMesh
 from pipeline.geometry.sweep.chain import VIRTUAL_NODES, Chain, ChainSchedule, interpolated, joined
 from pipeline.geometry.sweep.folds import unfold_chain
+from pipeline.geometry.vectors import segment_lengths
 
 #: Smallest growth factor given to a node that is not a leaf of ``G(t0)``: a zero-size cross
 #: section in the middle of a crack would pinch its carving volume into a non-manifold point.
@@ -494,7 +495,7 @@ def grown_chain(chain: Chain, timing: TimedTemplate, t0: float, loop_key: int) -
         grown = replace(
             _grown(run, f), start=chain.start if first == 0 else -1, end=chain.end if last == count - 1 else -1, loop=False
         )
-        length = float(np.linalg.norm(np.diff(grown.points, axis=0), axis=1).sum()) if len(grown.points) > 1 else 0.0
+        length = float(segment_lengths(grown.points).sum()) if len(grown.points) > 1 else 0.0
         if length > 0 and f.max() > 0:
             pieces.append(grown)
     return pieces

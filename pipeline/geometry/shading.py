@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline.geometry.vectors import cross, lengths
+
 
 @dataclass(frozen=True)
 class ShadedMesh:
@@ -33,9 +35,9 @@ class ShadedMesh:
 def face_normals(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unit normals ``(m, 3)`` and areas ``(m,)`` of the faces (zero-area faces get a zero normal)."""
     corners = vertices[faces]
-    cross = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
-    length = np.linalg.norm(cross, axis=1)
-    unit = cross / np.where(length > 0, length, 1.0)[:, None]
+    product = cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    length = lengths(product)
+    unit = product / np.where(length > 0, length, 1.0)[:, None]
     return unit, 0.5 * length
 
 
@@ -63,7 +65,7 @@ def crease_normals(vertices: np.ndarray, faces: np.ndarray, crease_angle: float)
     summed = np.zeros_like(vertices)
     for axis in range(3):
         summed[:, axis] = np.bincount(corner_vertex, weights=weighted[corner_face, axis], minlength=len(vertices))
-    mean = summed / np.maximum(np.linalg.norm(summed, axis=1, keepdims=True), 1e-300)
+    mean = summed / np.maximum(lengths(summed, keepdims=True), 1e-300)
     half = np.cos(0.5 * np.radians(crease_angle)) - 1e-9
     spread = np.einsum("ij,ij->i", normals[corner_face], mean[corner_vertex]) < half
     crease_vertex = np.zeros(len(vertices), dtype=bool)
@@ -84,7 +86,7 @@ def crease_normals(vertices: np.ndarray, faces: np.ndarray, crease_angle: float)
         local = np.zeros((len(hard), 3))
         for axis in range(3):
             local[:, axis] = np.bincount(pair[keep], weights=weighted[pair_face[keep], axis], minlength=len(hard))
-        length = np.linalg.norm(local, axis=1, keepdims=True)
+        length = lengths(local, keepdims=True)
         result[hard] = np.where(length > 0, local / np.where(length > 0, length, 1.0), normals[corner_face[hard]])
         quantized = np.round(result[hard] * 1e9).astype(np.int64)
         _, inverse = np.unique(np.column_stack([corner_vertex[hard], quantized]), axis=0, return_inverse=True)
@@ -171,6 +173,6 @@ def shaded(
     new_vertices, new_faces, values = split_corners(vertices, faces, labels, *attributes)
     normals = values.pop(0) if smooth else None
     if normals is not None:
-        normals = normals / np.linalg.norm(normals, axis=1, keepdims=True)
+        normals = normals / lengths(normals, keepdims=True)
     uvs = values.pop(0) if uv_scale is not None else None
     return ShadedMesh(new_vertices, new_faces, normals, uvs)

@@ -34,6 +34,7 @@ import numpy as np
 from pipeline.crack.pattern import CrackPattern
 from pipeline.errors import MeshError
 from pipeline.geometry.surface import SurfaceMesh
+from pipeline.geometry.vectors import cross, segment_lengths
 
 #: A crossing closer than this (relative to the edge length) to a vertex is moved off it.
 VERTEX_NUDGE = 1e-7
@@ -75,17 +76,17 @@ class SkeletonArc:
     @property
     def binormals(self) -> np.ndarray:
         """``(k, 3)`` ``t_k = n_k × d_k``: across the crack, to the left of travel."""
-        return np.cross(self.normals, self.directions)
+        return cross(self.normals, self.directions)
 
     @cached_property
     def length(self) -> float:
-        return float(np.sum(np.linalg.norm(np.diff(self.points, axis=0), axis=1)))
+        return float(np.sum(segment_lengths(self.points)))
 
     @cached_property
     def arc_lengths(self) -> np.ndarray:
         """``(k,)`` distance along the polyline from its first point (computed once: the sweep
         asks for it some 20,000 times on a 6,845-node pattern). Read-only."""
-        lengths = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(self.points, axis=0), axis=1))])
+        lengths = np.concatenate([[0.0], np.cumsum(segment_lengths(self.points))])
         lengths.flags.writeable = False
         return lengths
 

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.geometry.surface import distinct, ray_hits
+from pipeline.geometry.vectors import cross, lengths
 
 #: Triangles whose height is below this share of the mesh's size count as slivers (segments).
 SLIVER = 1e-6
@@ -185,7 +186,7 @@ def _ranges(starts: np.ndarray, sizes: np.ndarray) -> np.ndarray:
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.cross(a, b)
+    return cross(a, b)
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -210,8 +211,8 @@ def triangles_cross(first: np.ndarray, second: np.ndarray, tolerance: float) -> 
         return result
     n1 = _cross(first[:, 1] - first[:, 0], first[:, 2] - first[:, 0])
     n2 = _cross(second[:, 1] - second[:, 0], second[:, 2] - second[:, 0])
-    l1 = np.linalg.norm(n1, axis=1)
-    l2 = np.linalg.norm(n2, axis=1)
+    l1 = lengths(n1)
+    l2 = lengths(n2)
     good = (l1 > 0) & (l2 > 0)
     n1 = n1 / np.where(l1 > 0, l1, 1.0)[:, None]
     n2 = n2 / np.where(l2 > 0, l2, 1.0)[:, None]
@@ -229,7 +230,7 @@ def triangles_cross(first: np.ndarray, second: np.ndarray, tolerance: float) -> 
     if general.any():
         index = np.flatnonzero(general)
         direction = _cross(n1[index], n2[index])
-        length = np.linalg.norm(direction, axis=1)
+        length = lengths(direction)
         direction = direction / np.where(length > 0, length, 1.0)[:, None]
         # The intervals from the distances as they are: the snapped ones decide which side a
         # corner is on, but a corner within the tolerance of the other plane may sit at the end of
@@ -319,8 +320,8 @@ def crossing_pairs(
     corners = vertices[faces]
     # A triangle thinner than the tolerance is a segment (Boolean engines leave such slivers):
     # it encloses nothing and cannot cross anything in a way that matters.
-    edges = np.linalg.norm(corners - np.roll(corners, -1, axis=1), axis=2).max(axis=1)
-    area2 = np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
+    edges = lengths(corners - np.roll(corners, -1, axis=1), axis=2).max(axis=1)
+    area2 = lengths(cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]))
     solid_faces = area2 > SLIVER * size * np.maximum(edges, 1e-300)
     pairs = candidate_pairs(corners)
     pairs = pairs[solid_faces[pairs[:, 0]] & solid_faces[pairs[:, 1]]]
@@ -373,7 +374,7 @@ def _segment_through_triangle(p: np.ndarray, q: np.ndarray, triangle: np.ndarray
     e1 = triangle[:, 1] - triangle[:, 0]
     e2 = triangle[:, 2] - triangle[:, 0]
     normal = _cross(e1, e2)
-    length = np.linalg.norm(normal, axis=1)
+    length = lengths(normal)
     normal = normal / np.where(length > 0, length, 1.0)[:, None]
     dp = _dot(p - triangle[:, 0], normal)
     dq = _dot(q - triangle[:, 0], normal)
@@ -414,8 +415,8 @@ def winding_numbers(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray,
         a = corners[None, :, 0] - p[:, None]
         b = corners[None, :, 1] - p[:, None]
         c = corners[None, :, 2] - p[:, None]
-        la, lb, lc = np.linalg.norm(a, axis=2), np.linalg.norm(b, axis=2), np.linalg.norm(c, axis=2)
-        numerator = np.einsum("pfi,pfi->pf", a, np.cross(b, c))
+        la, lb, lc = lengths(a, axis=2), lengths(b, axis=2), lengths(c, axis=2)
+        numerator = np.einsum("pfi,pfi->pf", a, cross(b, c))
         denominator = (
             la * lb * lc
             + np.einsum("pfi,pfi->pf", a, b) * lc
@@ -450,7 +451,7 @@ def free_heights(
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     normals = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
     corners = np.asarray(corners, dtype=np.float64)
-    face_normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    face_normals = cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
     reach = np.full(len(points), most)
     faces, distances = ray_hits(corners, points, normals, reach, bounds)
     facing = np.einsum("ij,ij->i", face_normals[np.maximum(faces, 0)], normals)

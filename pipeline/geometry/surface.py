@@ -11,6 +11,7 @@ from functools import cached_property
 import numpy as np
 
 from pipeline.errors import MeshError
+from pipeline.geometry.vectors import cross, lengths
 
 
 @dataclass(frozen=True)
@@ -56,7 +57,7 @@ class SurfaceMesh:
     @cached_property
     def mean_edge(self) -> float:
         """Mean edge length (object units)."""
-        return float(np.linalg.norm(self.corners - np.roll(self.corners, 1, axis=1), axis=2).mean())
+        return float(lengths(self.corners - np.roll(self.corners, 1, axis=1), axis=2).mean())
 
     @cached_property
     def corners(self) -> np.ndarray:
@@ -66,14 +67,14 @@ class SurfaceMesh:
     @cached_property
     def face_areas(self) -> np.ndarray:
         c = self.vertices[self.faces]
-        return 0.5 * np.linalg.norm(np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]), axis=1)
+        return 0.5 * lengths(cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]))
 
     @cached_property
     def face_normals(self) -> np.ndarray:
         """``(m, 3)`` unit normals (right-hand rule on the face's vertex order)."""
         c = self.corners
-        n = np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0])
-        return n / np.linalg.norm(n, axis=1, keepdims=True)
+        n = cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0])
+        return n / lengths(n, keepdims=True)
 
     @cached_property
     def vertex_normals(self) -> np.ndarray:
@@ -81,7 +82,7 @@ class SurfaceMesh:
         sums = np.zeros_like(self.vertices)
         for k in range(3):
             np.add.at(sums, self.faces[:, k], self.face_normals)
-        length = np.linalg.norm(sums, axis=1, keepdims=True)
+        length = lengths(sums, keepdims=True)
         return sums / np.where(length == 0, 1.0, length)
 
     @cached_property
@@ -144,7 +145,7 @@ class SurfaceMesh:
         if len(candidates) == 0:  # a point of nan or inf: the exact test decides (and fails) as before
             candidates = np.arange(len(self.faces))
         closest = closest_points_on_triangles(point, self.corners[candidates])
-        distance = np.linalg.norm(closest - point, axis=1)
+        distance = lengths(closest - point)
         nearest = int(np.argmin(distance))
         face = int(candidates[nearest])
         return face, barycentric(self.corners[face], closest[nearest]), float(distance[nearest])
@@ -168,7 +169,7 @@ class SurfaceMesh:
 def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
     """Volume enclosed by a closed mesh, positive when its faces point outward."""
     a, b, c = vertices[faces[:, 0]], vertices[faces[:, 1]], vertices[faces[:, 2]]
-    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+    return float(np.einsum("ij,ij->i", a, cross(b, c)).sum() / 6.0)
 
 
 def barycentric(triangle: np.ndarray, point: np.ndarray) -> np.ndarray:
@@ -234,13 +235,13 @@ def _ray_triangle(
         ``u``, ``v`` (barycentric coordinates of the second and third corner), ``t`` (distance
         along the ray) and whether the ray is not parallel to the face, each ``(...)``.
     """
-    p = np.cross(direction, e2)
+    p = cross(direction, e2)
     det = np.einsum("...i,...i->...", e1, p)
     ok = np.abs(det) > 1e-300
     inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
     s = origin - a
     u = np.einsum("...i,...i->...", s, p) * inv
-    q = np.cross(s, e1)
+    q = cross(s, e1)
     v = np.matmul(q, np.swapaxes(direction, -1, -2))[..., 0] * inv  # a matrix product, as cast_ray always had
     t = np.einsum("...i,...i->...", e2, q) * inv
     return u, v, t, ok

@@ -22,6 +22,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from pipeline.geometry.vectors import cross, lengths
+
 #: Share of the object's size (bounding-box diagonal) below which an importer may weld points; the
 #: area ``(WELD_TOLERANCE * size)**2`` is what :class:`SurfaceMesh` refuses as a degenerate face.
 WELD_TOLERANCE = 1e-7
@@ -255,7 +257,7 @@ def _parted(vertices: np.ndarray, faces: np.ndarray, pairs: np.ndarray, pinching
         return vertices
     first, second = vertices[pairs[:, 0]], vertices[pairs[:, 1]]
     apart = first - second
-    length = np.linalg.norm(apart, axis=1)
+    length = lengths(apart)
     push = 0.5 * np.maximum(PART_MARGIN * tolerance - length, 0.0)
     along = apart / np.maximum(length, 1e-300)[:, None] * push[:, None]
     inward = _into_own_faces(vertices, faces, pairs.ravel()).reshape(len(pairs), 2, 3)
@@ -287,7 +289,7 @@ def _mend_caps(
         if touched.intersection(faces[cap].tolist()):
             continue
         corners = vertices[faces[cap]]
-        shortest_first = np.argsort(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)).tolist()
+        shortest_first = np.argsort(lengths(corners - np.roll(corners, -1, axis=0))).tolist()
         done = (
             _flip(vertices, faces, flags, around, cap, tolerance, touched)
             or any(_collapse(vertices, faces, around, cap, edge, tolerance, touched, removed) for edge in shortest_first)
@@ -320,7 +322,7 @@ def _flip(
 ) -> bool:
     """Flip the longest edge of ``cap`` (in place); False where the flip is not safe."""
     corners = vertices[faces[cap]]
-    k = int(np.argmax(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)))
+    k = int(np.argmax(lengths(corners - np.roll(corners, -1, axis=0))))
     a, b, c = (int(faces[cap, (k + i) % 3]) for i in range(3))
     twins = [f for f in np.intersect1d(around.faces_of(a), around.faces_of(b)).tolist() if f != cap]
     if len(twins) != 1:
@@ -332,7 +334,7 @@ def _flip(
     first, second = np.array([a, d, c]), np.array([d, b, c])
     # The quad a-d-b-c's normal (the cross product of its diagonals): the twin may be a cap too,
     # whose own normal means nothing.
-    quad_normal = np.cross(vertices[b] - vertices[a], vertices[c] - vertices[d])
+    quad_normal = cross(vertices[b] - vertices[a], vertices[c] - vertices[d])
     for new in (first, second):
         if _area(vertices[new]) <= tolerance**2 or float(_normal(vertices[new]) @ quad_normal) <= 0:
             return False
@@ -402,7 +404,7 @@ def _lift(vertices: np.ndarray, faces: np.ndarray, around: _Incidence, cap: int,
     False where the move would fold a face round the corner or leave one of area
     ``tolerance**2`` or less."""
     corners = vertices[faces[cap]]
-    k = int(np.argmax(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)))
+    k = int(np.argmax(lengths(corners - np.roll(corners, -1, axis=0))))
     a, b, c = (int(faces[cap, (k + i) % 3]) for i in range(3))
     if touched.intersection((a, b, c)):
         return False
@@ -410,12 +412,12 @@ def _lift(vertices: np.ndarray, faces: np.ndarray, around: _Incidence, cap: int,
     normal = np.zeros(3)
     for face in ring.tolist():
         if face != cap:
-            normal += np.cross(
+            normal += cross(
                 vertices[faces[face, 1]] - vertices[faces[face, 0]], vertices[faces[face, 2]] - vertices[faces[face, 0]]
             )
     edge = vertices[b] - vertices[a]
     length = float(np.linalg.norm(edge))
-    across = np.cross(normal, edge)
+    across = cross(normal, edge)
     size = float(np.linalg.norm(across))
     if size == 0.0 or length == 0.0:
         return False
@@ -504,11 +506,11 @@ def _areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 
 
 def _area(triangle: np.ndarray) -> float:
-    return 0.5 * float(np.linalg.norm(np.cross(triangle[1] - triangle[0], triangle[2] - triangle[0])))
+    return 0.5 * float(np.linalg.norm(cross(triangle[1] - triangle[0], triangle[2] - triangle[0])))
 
 
 def _normal(triangle: np.ndarray) -> np.ndarray:
-    normal = np.cross(triangle[1] - triangle[0], triangle[2] - triangle[0])
+    normal = cross(triangle[1] - triangle[0], triangle[2] - triangle[0])
     return normal / max(float(np.linalg.norm(normal)), 1e-300)
 
 
@@ -524,9 +526,9 @@ def _into_own_faces(vertices: np.ndarray, faces: np.ndarray, which: np.ndarray) 
         np.add.at(sums, faces[near, k], centroids)
         np.add.at(counts, faces[near, k], 1.0)
     towards = sums[which] / np.maximum(counts[which], 1.0)[:, None] - vertices[which]
-    towards /= np.maximum(np.linalg.norm(towards, axis=1, keepdims=True), 1e-300)
+    towards /= np.maximum(lengths(towards, keepdims=True), 1e-300)
     direction = towards - _vertex_normals(vertices, faces, which)
-    length = np.linalg.norm(direction, axis=1, keepdims=True)
+    length = lengths(direction, keepdims=True)
     return direction / np.where(length == 0, 1.0, length)
 
 
@@ -535,10 +537,10 @@ def _vertex_normals(vertices: np.ndarray, faces: np.ndarray, which: np.ndarray) 
     faces cancel)."""
     near = np.isin(faces, which).any(axis=1)
     corners = vertices[faces[near]]
-    weighted = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    weighted = cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
     sums = np.zeros_like(vertices)
     for k in range(3):
         np.add.at(sums, faces[near, k], weighted)
     picked = sums[which]
-    length = np.linalg.norm(picked, axis=1, keepdims=True)
+    length = lengths(picked, keepdims=True)
     return picked / np.where(length == 0, 1.0, length)

@@ -28,7 +28,14 @@ from pipeline.scene.loader import load_scene
 from pipeline.stages.cache import CacheStats, StageCache
 from pipeline.stages.graph import SceneGraph
 from pipeline.stages.request import RenderRequest
-from pipeline.stages.sequence import SequenceSummary, SequenceWriteError, output_path, render_sequence
+from pipeline.stages.sequence import (
+    SequenceSummary,
+    SequenceWriteError,
+    output_path,
+    recorded_render_key,
+    render_key_settings,
+    render_sequence,
+)
 
 #: Attempts per chunk: the first and two retries.
 ATTEMPTS = 3
@@ -204,8 +211,27 @@ def render_on_cluster(
         scene, frames, out_dir, variant, results, preparation.stats, prepare_seconds, time.perf_counter() - started
     )
     if output_error:
+        # A chunk cancelled for the full disk may have written frames before it stopped, and
+        # reports nothing: what is on disk, whole and of this render, is what was written.
+        written = frames_on_disk(SceneGraph(scene, atlas, preparation), request) - set(summary.skipped)
+        rendered = tuple(sorted(set(summary.rendered) | written))
+        on_disk = tuple(output_path(scene, out_dir, n) for n in sorted(set(rendered) | set(summary.skipped)))
+        summary = dataclasses.replace(summary, rendered=rendered, paths=on_disk)
         raise SequenceWriteError(f"{output_error} (on the farm: every chunk was stopped)", summary)
     return summary
+
+
+def frames_on_disk(graph: SceneGraph, request: RenderRequest) -> set[int]:
+    """The frames of ``request`` whose EXR in its folder is whole and holds this render's key."""
+    scene = graph.scene
+    denoised = scene.render.denoise if request.denoise is None else request.denoise
+    settings = render_key_settings(request.variant, request.resolution, request.spp, denoised, request.backend, request.variance)
+    first, last = request.frames
+    return {
+        number
+        for number in range(first, last + 1)
+        if recorded_render_key(output_path(scene, request.out_dir, number)) == graph.render_key(number, settings)
+    }
 
 
 class FarmStalled(FarmError):

@@ -15,6 +15,7 @@ from pipeline.geometry.sweep.cache import SweepCache
 from pipeline.geometry.sweep.chain import Chain
 from pipeline.geometry.sweep.spines import close_spine_pairs, section_spines
 from pipeline.geometry.sweep.tubes import TubeMesh, swept_hulls, tube_mesh
+from pipeline.geometry.vectors import lengths
 
 #: Chains whose frames turn more than this between two vertices (degrees) have their tubes checked
 #: for crossing themselves (see :func:`folding_chains`).
@@ -145,7 +146,7 @@ def _rings_out_of_order(chains: list[Chain]) -> set[int]:
     if len(pairs) == 0:
         return set()
     a, b = pairs[:, 0], pairs[:, 1]
-    near = (owner[a] == owner[b]) & (np.linalg.norm(points[a] - points[b], axis=1) < radii[a] + radii[b])
+    near = (owner[a] == owner[b]) & (lengths(points[a] - points[b]) < radii[a] + radii[b])
     a, b = a[near], b[near]
     # a before b along the chain (round a loop, the shorter way).
     offset = index[b] - index[a]

@@ -14,6 +14,7 @@ from pipeline.geometry.sweep.cache import SweepCache
 from pipeline.geometry.sweep.chain import Chain
 from pipeline.geometry.sweep.spines import SEPARATION, section_spines, segment_distances, spine_reach
 from pipeline.geometry.sweep.tubes import TubeMesh, tube_mesh
+from pipeline.geometry.vectors import segment_lengths
 
 
 @dataclass(frozen=True)
@@ -31,7 +32,7 @@ def _end_samples(chain: Chain, at_start: bool) -> tuple[np.ndarray, np.ndarray, 
     surface normal, so how wide they are across (``|u|``), not how deep, decides where they part.
     """
     walked = chain if at_start else chain.reversed()
-    steps = np.linalg.norm(np.diff(walked.points, axis=0), axis=1)
+    steps = segment_lengths(walked.points)
     distance = np.concatenate([[0.0], np.cumsum(steps)])
     return walked.points, distance, np.abs(walked.sections[..., 0]).max(axis=1)
 

@@ -14,6 +14,7 @@ from pipeline.geometry.skeleton import Skeleton
 from pipeline.geometry.sweep.chain import VIRTUAL_NODES, Chain, ChainSchedule
 from pipeline.geometry.sweep.frames import frame_blend
 from pipeline.geometry.sweep.sections import SECTION_POINTS, closed_samples, orient, raised, surface_clearance, with_lid
+from pipeline.geometry.vectors import segment_lengths
 
 #: A chain turning more than this (degrees) at a vertex is split there into two tubes joined like
 #: the tubes of an n-ary node: a tube cannot turn that sharply within its width without folding.
@@ -179,7 +180,7 @@ def chain_of(
             a, b = np.roll(a, -shift, axis=0), np.roll(b, -shift, axis=0)
         starts.append(a)
         ends.append(b)
-        lengths = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(arc.points, axis=0), axis=1))])
+        lengths = np.concatenate([[0.0], np.cumsum(segment_lengths(arc.points))])
         lams.append(np.clip(lengths / arc.full_length, 0.0, 1.0) if arc.full_length > 0 else np.zeros(len(lengths)))
     last = len(oriented) - 1
     # Every arc but the last gives all its vertices except its end node, which the next arc starts at.
@@ -214,7 +215,7 @@ def chain_of(
     # Points repeated by the walk (a node reached exactly, a vertex passed) make zero-length
     # segments: drop the repeats, keeping the chain's ends.
     if len(points) > 2:
-        step = np.linalg.norm(np.diff(points, axis=0), axis=1)
+        step = segment_lengths(points)
         tiny = 1e-12 * max(1.0, float(np.abs(points).max()))
         keep = np.concatenate([[True], step > tiny])
         keep[-1] = True
@@ -226,7 +227,7 @@ def chain_of(
             gap = gap[keep] if gap is not None else None
     clearance = surface_clearance(points, normals, sections)
     sections = with_lid(sections, clearance) if not closed else raised(sections, clearance, gap)
-    along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+    along = np.concatenate([[0.0], np.cumsum(segment_lengths(points))])
     levels = gap if gap is not None else np.zeros(len(points))
     schedule = ChainSchedule(along, pattern_arcs, fractions)
     if run.loop and len(points) > 2:

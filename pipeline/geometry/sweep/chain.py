@@ -8,6 +8,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from pipeline.geometry.vectors import cross, lengths, segment_lengths
+
 #: Node keys from here on name the places where chains are cut at sharp turns (pattern nodes are
 #: below): the chain ends there are joined like those at an n-ary node.
 VIRTUAL_NODES = 2**40
@@ -64,7 +66,7 @@ class Chain:
 
     def __post_init__(self) -> None:
         if self.along is None:
-            steps = np.linalg.norm(np.diff(self.points, axis=0), axis=1) if len(self.points) else np.zeros(0)
+            steps = segment_lengths(self.points) if len(self.points) else np.zeros(0)
             object.__setattr__(self, "along", np.concatenate([[0.0], np.cumsum(steps)])[: len(self.points)])
         if self.levels is None:
             object.__setattr__(self, "levels", np.zeros(len(self.points)))
@@ -109,11 +111,11 @@ class Chain:
     @property
     def radii(self) -> np.ndarray:
         """``(k,)`` radius ``r_k`` of the circle around ``s_k`` enclosing each section."""
-        return np.linalg.norm(self.sections, axis=2).max(axis=1)
+        return lengths(self.sections, axis=2).max(axis=1)
 
     @property
     def binormals(self) -> np.ndarray:
-        return np.cross(self.normals, self.directions)
+        return cross(self.normals, self.directions)
 
     def surface_trace(self, spacing: float) -> tuple[np.ndarray, np.ndarray]:
         """Points where the middle of each section meets the object's surface, at most
@@ -132,12 +134,12 @@ class Chain:
             normals = self.normals
         if len(base) < 2:
             return np.zeros((0, 3)), np.zeros((0, 3))
-        steps = np.maximum(np.ceil(np.linalg.norm(np.diff(base, axis=0), axis=1) / spacing).astype(np.int64), 1)
+        steps = np.maximum(np.ceil(segment_lengths(base) / spacing).astype(np.int64), 1)
         segment, rank = segment_steps(steps)
         t = ((rank + 0.5) / steps[segment])[:, None]
         points = (1 - t) * base[segment] + t * base[segment + 1]
         blended = (1 - t) * normals[segment] + t * normals[segment + 1]
-        length = np.linalg.norm(blended, axis=1, keepdims=True)
+        length = lengths(blended, keepdims=True)
         return points, blended / np.where(length > 0, length, 1.0)
 
     def rings(self) -> np.ndarray:
@@ -175,11 +177,11 @@ def interpolated(chain: Chain, a: np.ndarray, b: np.ndarray, lam: np.ndarray) ->
     points = w0 * chain.points[a] + w1 * chain.points[b]
     sections = w0[:, :, None] * chain.sections[a] + w1[:, :, None] * chain.sections[b]
     normals = w0 * chain.normals[a] + w1 * chain.normals[b]
-    size = np.linalg.norm(normals, axis=1, keepdims=True)
+    size = lengths(normals, keepdims=True)
     normals = np.where(size > 1e-12, normals / np.where(size > 1e-12, size, 1.0), chain.normals[a])
     directions = w0 * chain.directions[a] + w1 * chain.directions[b]
     directions -= np.einsum("ij,ij->i", directions, normals)[:, None] * normals
-    size = np.linalg.norm(directions, axis=1, keepdims=True)
+    size = lengths(directions, keepdims=True)
     directions = np.where(size > 1e-12, directions / np.where(size > 1e-12, size, 1.0), chain.directions[a])
     along = (1 - lam) * chain.along[a] + lam * chain.along[b]
     levels = (1 - lam) * chain.levels[a] + lam * chain.levels[b]

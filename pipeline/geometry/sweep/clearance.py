@@ -11,6 +11,7 @@ from pipeline.geometry.carrier import gaps_along_normals
 from pipeline.geometry.surface import SurfaceMesh, ray_hits
 from pipeline.geometry.sweep.chain import Chain, interpolated, releveled, segment_steps
 from pipeline.geometry.sweep.sections import raised, surface_clearance
+from pipeline.geometry.vectors import lengths
 
 #: Under a carrier, how far the object may dip below the straight sweep between two vertices, as
 #: a share of the section's depth below the surface there, before a vertex is added; at most
@@ -111,7 +112,7 @@ def _segment_probes(chain: Chain, mesh: SurfaceMesh) -> tuple[np.ndarray, np.nda
     n = len(chain.points)
     a = np.arange(n if chain.loop and n > 2 else max(n - 1, 0))
     b = (a + 1) % max(n, 1)
-    steps = np.linalg.norm(chain.points[b] - chain.points[a], axis=1)
+    steps = lengths(chain.points[b] - chain.points[a])
     per = np.clip(np.ceil(steps / mesh.mean_edge), 1, DIP_SAMPLES).astype(np.int64)
     which, rank = segment_steps(per)
     lam = (rank + 1.0) / (per[which] + 1.0)

@@ -10,6 +10,7 @@ import numpy as np
 
 from pipeline.geometry.sweep.building import SHARP_TURN
 from pipeline.geometry.sweep.chain import Chain
+from pipeline.geometry.vectors import cross, lengths
 
 
 def split_at_creases(chain: Chain, first_key: int) -> list[Chain]:
@@ -89,8 +90,8 @@ def split_at_sharp_turns(chain: Chain, first_key: int) -> list[Chain]:
         before, after = points - np.roll(points, 1, axis=0), np.roll(points, -1, axis=0) - points
     else:
         before, after = points[1:-1] - points[:-2], points[2:] - points[1:-1]
-    lengths = np.linalg.norm(before, axis=1) * np.linalg.norm(after, axis=1)
-    cosine = np.einsum("ij,ij->i", before, after) / np.where(lengths > 0, lengths, 1.0)
+    product = lengths(before) * lengths(after)
+    cosine = np.einsum("ij,ij->i", before, after) / np.where(product > 0, product, 1.0)
     sharp = np.flatnonzero(cosine < np.cos(np.radians(SHARP_TURN)))
     if not chain.loop:
         sharp = sharp + 1  # interior vertices only
@@ -127,7 +128,7 @@ def _carried(normals: np.ndarray, before: np.ndarray, after: np.ndarray) -> np.n
     )
     turned = np.where((cosine > -0.999999)[:, None], turned, normals)
     turned -= np.einsum("ij,ij->i", turned, after)[:, None] * after
-    return turned / np.maximum(np.linalg.norm(turned, axis=1, keepdims=True), 1e-300)
+    return turned / np.maximum(lengths(turned, keepdims=True), 1e-300)
 
 
 def segment_rolls(chain: Chain) -> np.ndarray:
@@ -136,7 +137,7 @@ def segment_rolls(chain: Chain) -> np.ndarray:
     if len(chain.points) < 2:
         return np.zeros(0)
     carried = _carried(chain.normals[:-1], chain.directions[:-1], chain.directions[1:])
-    side = np.cross(chain.directions[1:], chain.normals[1:])
+    side = cross(chain.directions[1:], chain.normals[1:])
     return np.degrees(np.arctan2(np.einsum("ij,ij->i", carried, side), np.einsum("ij,ij->i", carried, chain.normals[1:])))
 
 

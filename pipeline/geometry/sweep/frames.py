@@ -10,6 +10,7 @@ import numpy as np
 
 from pipeline.geometry.skeleton import cross3, dot3, unit3
 from pipeline.geometry.sweep.chain import Chain, subdivided
+from pipeline.geometry.vectors import cross, lengths
 
 
 def frame_blend(
@@ -60,7 +61,7 @@ def steady_frames(chain: Chain) -> Chain:
         )
     normals = chain.normals.copy()
     tangent = tangent - np.einsum("ij,ij->i", tangent, normals)[:, None] * normals
-    size = np.linalg.norm(tangent, axis=1, keepdims=True)
+    size = lengths(tangent, keepdims=True)
     directions = np.where(size > 1e-300, tangent / np.where(size > 1e-300, size, 1.0), chain.directions)
     width = np.ptp(chain.sections[..., 0], axis=1)
     reach = np.maximum(np.abs(chain.sections[..., 1]).max(axis=1), 1e-300)
@@ -98,7 +99,7 @@ def steady_frames(chain: Chain) -> Chain:
         out.append(n)
     new_normals = np.array(out)
     new_directions = directions - np.einsum("ij,ij->i", directions, new_normals)[:, None] * new_normals
-    new_directions /= np.linalg.norm(new_directions, axis=1, keepdims=True)
+    new_directions /= lengths(new_directions, keepdims=True)
     return replace(chain, normals=new_normals, directions=new_directions)
 
 
@@ -110,7 +111,7 @@ def _tilt_excess(chain: Chain) -> np.ndarray:
     """``(k - 1,)`` per segment, how far its rings lean against each other across the section
     (see :func:`refine_tilts`) as a multiple of half the section's width: above 1 the walls of a
     thin section may cross between the rings."""
-    across = np.cross(chain.normals, chain.directions)
+    across = cross(chain.normals, chain.directions)
     width = np.ptp(chain.sections[..., 0], axis=1)
     reach = np.abs(chain.sections[..., 1]).max(axis=1)
     lean = np.maximum(

@@ -9,6 +9,7 @@ import numpy as np
 
 from pipeline.geometry.sweep.chain import Chain, subdivided
 from pipeline.geometry.sweep.sections import raised, surface_clearance
+from pipeline.geometry.vectors import lengths, segment_lengths
 
 
 def _merge_pass(
@@ -19,7 +20,7 @@ def _merge_pass(
     vertices stay where they are: an end absorbs its neighbour. ``c`` ``(k, m)`` are values carried
     along (coordinates, levels), blended with the same weights."""
     count = len(p)
-    gaps = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    gaps = segment_lengths(p)
     close = gaps < r[:-1] + r[1:]
     if not close.any():
         return p, n, d, x, r, c, False
@@ -46,10 +47,10 @@ def _merge_pass(
     c[a] = wa[:, None] * c[a] + wb[:, None] * c[b]
     x[a] = wa[:, None, None] * x[a] + wb[:, None, None] * x[b]
     blend_n = wa[:, None] * n[a] + wb[:, None] * n[b]
-    blend_n /= np.linalg.norm(blend_n, axis=1, keepdims=True)
+    blend_n /= lengths(blend_n, keepdims=True)
     blend_d = wa[:, None] * d[a] + wb[:, None] * d[b]
     blend_d -= np.einsum("ij,ij->i", blend_d, blend_n)[:, None] * blend_n
-    length = np.linalg.norm(blend_d, axis=1, keepdims=True)
+    length = lengths(blend_d, keepdims=True)
     d[a] = np.where(length > 1e-12, blend_d / np.where(length > 1e-12, length, 1.0), d[a])
     n[a] = blend_n
     keep[b] = False
@@ -79,7 +80,7 @@ def resample_chain(chain: Chain) -> Chain:
     x = raised(x, surface_clearance(p, n, x), c[:, 1])
     merged_chain = replace(chain, points=p, normals=n, directions=d, sections=x, along=c[:, 0], levels=c[:, 1])
     # Splitting, all segments at once: the fewest equal pieces no longer than 2 (r_i + r_j).
-    gaps = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    gaps = segment_lengths(p)
     reach = r[:-1] + r[1:]
     pieces = np.where((reach > 0) & (gaps > 2 * reach), np.ceil(gaps / np.where(reach > 0, 2 * reach, 1.0)), 1).astype(np.int64)
     if len(pieces) == 0 or pieces.max() == 1:

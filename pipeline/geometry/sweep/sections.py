@@ -10,6 +10,7 @@ import numpy as np
 from pipeline.crack.profile import ProfileCurve, matched_samples, polygon_area
 from pipeline.crack.template import CrackTemplate
 from pipeline.geometry.skeleton import SkeletonArc
+from pipeline.geometry.vectors import segment_lengths
 
 #: Points sampled along each profile curve (open profiles get two lid points more).
 SECTION_POINTS = 16
@@ -123,7 +124,7 @@ def surface_clearance(points: np.ndarray, normals: np.ndarray, sections: np.ndar
     k = len(points)
     if k < 2:
         return np.zeros(k)
-    step = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    step = segment_lengths(points)
     along = np.concatenate([[0.0], np.cumsum(step)])
     half_width = 0.5 * np.ptp(sections[..., 0], axis=1)
     window = np.maximum(half_width, 1e-300)

@@ -9,6 +9,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from pipeline.geometry.sweep.chain import Chain
+from pipeline.geometry.vectors import lengths, segment_lengths
 
 #: Tubes of one node count as apart when their centres are this many times their radii apart.
 SEPARATION = 1.25
@@ -33,7 +34,7 @@ def section_spines(chain: Chain, along: bool = False) -> tuple[np.ndarray, ...]:
     ends[1:-1] = 0.0
     if len(top) < 2:
         return (top, bottom, half + ends) + ((np.zeros(len(top)),) if along else ())
-    steps = np.linalg.norm(np.diff(chain.points, axis=0), axis=1)
+    steps = segment_lengths(chain.points)
     width = np.minimum(half[:-1], half[1:]) * 2.0
     count = np.clip(np.ceil(steps / np.maximum(width, 1e-300)), 1, SPINES_PER_SEGMENT).astype(np.int64)
     segment = np.repeat(np.arange(len(steps)), count)
@@ -60,13 +61,13 @@ def segment_distances(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.nda
     t_ = np.where(c > 1e-300, (b * s + e) / np.where(c > 1e-300, c, 1.0), 0.0)
     t_ = np.clip(t_, 0.0, 1.0)
     s = np.where(a > 1e-300, np.clip((b * t_ - d) / np.where(a > 1e-300, a, 1.0), 0.0, 1.0), 0.0)
-    return np.linalg.norm(p0 + s[:, None] * u - q0 - t_[:, None] * v, axis=1)
+    return lengths(p0 + s[:, None] * u - q0 - t_[:, None] * v)
 
 
 def spine_reach(top: np.ndarray, bottom: np.ndarray, half: np.ndarray) -> np.ndarray:
     """``(s,)`` how far from its middle each spine's tube may reach: half its length plus
     :data:`SEPARATION` times its half width."""
-    return 0.5 * np.linalg.norm(top - bottom, axis=1) + SEPARATION * half
+    return 0.5 * lengths(top - bottom) + SEPARATION * half
 
 
 def close_spine_pairs(
@@ -85,7 +86,7 @@ def close_spine_pairs(
     if len(pairs) == 0:
         return empty, empty
     i, j = pairs[:, 0], pairs[:, 1]
-    keep = wanted(i, j) & (np.linalg.norm(middle[i] - middle[j], axis=1) < reach[i] + reach[j])
+    keep = wanted(i, j) & (lengths(middle[i] - middle[j]) < reach[i] + reach[j])
     i, j = i[keep], j[keep]
     close = segment_distances(top[i], bottom[i], top[j], bottom[j]) < SEPARATION * (half[i] + half[j])
     return i[close], j[close]

@@ -21,6 +21,7 @@ from pipeline.geometry.sweep.frames import settle_tilts, steady_frames
 from pipeline.geometry.sweep.resampling import resample_chain
 from pipeline.geometry.sweep.sections import SECTION_POINTS
 from pipeline.geometry.sweep.spines import close_spine_pairs, section_spines, spine_reach
+from pipeline.geometry.vectors import segment_lengths
 
 #: A chain *returns* to itself where two of its spines (see :func:`section_spines`) come as close as two
 #: tubes' at a conflict but lie more than this many times their reaches apart along the chain.
@@ -101,9 +102,7 @@ def swept_chains(
         pieces = [
             piece
             for piece in pieces
-            if piece.loop
-            or len(piece.points) > 1
-            and float(np.linalg.norm(np.diff(piece.points, axis=0), axis=1).sum()) > 1e-12 * max(1.0, scale)
+            if piece.loop or len(piece.points) > 1 and float(segment_lengths(piece.points).sum()) > 1e-12 * max(1.0, scale)
         ]
         chains.extend(pieces)
         raw_folds, folds = raw_folds + chain_raw, folds + chain_folds
@@ -163,7 +162,7 @@ def _return_cut(chain: Chain) -> int | None:
         return None
     top, bottom, half, along = section_spines(chain, along=True)
     reach = spine_reach(top, bottom, half)
-    steps = np.linalg.norm(np.diff(chain.points, axis=0), axis=1)
+    steps = segment_lengths(chain.points)
     length = float(steps.sum()) + (float(np.linalg.norm(chain.points[0] - chain.points[-1])) if chain.loop else 0.0)
     if length <= RETURN_ALONG * 2.0 * float(reach.min()):
         return None  # too short to come back to itself
@@ -205,7 +204,7 @@ def contracted(chains: list[Chain]) -> list[Chain]:
         for i, chain in enumerate(chains)
         if not chain.loop
         and len(chain.points) > 0
-        and float(np.linalg.norm(np.diff(chain.points, axis=0), axis=1).sum()) < DEGENERATE_SHARE * float(chain.radii.max())
+        and float(segment_lengths(chain.points).sum()) < DEGENERATE_SHARE * float(chain.radii.max())
     }
     if not short:
         return chains

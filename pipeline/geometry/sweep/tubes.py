@@ -10,6 +10,7 @@ import manifold3d
 import numpy as np
 
 from pipeline.geometry.sweep.chain import Chain
+from pipeline.geometry.vectors import cross, segment_lengths
 
 #: Rings of each end dome.
 DOME_RINGS = 2
@@ -47,7 +48,7 @@ def _dome(point: np.ndarray, normal: np.ndarray, direction: np.ndarray, section:
 
     The section keeps the end ring's frame (``normal``, ``direction``) and is swept ``forward``
     (+1 beyond the end, -1 before the start) along ``direction``."""
-    across = np.cross(normal, direction)
+    across = cross(normal, direction)
     u, v = section[:, 0], section[:, 1]
     reach = np.abs(u)
     sweep = forward * direction
@@ -147,7 +148,7 @@ def _tube_layout(chain: Chain, start: str | None, end: str | None) -> _TubeLayou
     end = end or end_kind(chain, False)
     if not chain.loop and (start == "dome" or end == "dome"):
         # A piece shorter than its end volumes reach would fold them into each other: flat ends.
-        length = float(np.linalg.norm(np.diff(chain.points, axis=0), axis=1).sum())
+        length = float(segment_lengths(chain.points).sum())
         reach = math.sin(math.radians(DOME_ANGLE)) * (
             np.abs(chain.sections[0, :, 0]).max() + np.abs(chain.sections[-1, :, 0]).max()
         )
