@@ -13,9 +13,11 @@ import numpy as np
 
 
 def _inexact(values: np.ndarray) -> np.ndarray:
-    values = np.asarray(values)
-    # As numpy's norm: integers are measured as floats.
-    return values if np.issubdtype(values.dtype, np.inexact) else values.astype(float)
+    if type(values) is not np.ndarray:
+        values = np.asarray(values)
+    # As numpy's norm: integers are measured as floats (dtype kinds: np.issubdtype costs more
+    # than the arithmetic here).
+    return values if values.dtype.kind in "fc" else values.astype(float)
 
 
 def lengths(vectors: np.ndarray, axis: int = 1, keepdims: bool = False) -> np.ndarray:
