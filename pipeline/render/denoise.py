@@ -1,8 +1,10 @@
 """Denoising rendered frames with Intel Open Image Denoise (``pyoidn``, on the CPU).
 
-The ray-tracing filter is given the HDR colour and two guides from the same samples: the albedo
-and the normal at the first non-specular hit (see :mod:`pipeline.layers`); both are averages over
-the pixel's samples, noise-free except where glass splits paths, so they are passed as clean.
+The ray-tracing filter is given the HDR colour and two guides from the renderer's guide pass (a
+quarter of the samples by default, ``render.guide_spp``): the albedo and the normal at the first
+non-specular hit (see :mod:`pipeline.layers`); both are averages over the pixel's samples,
+noise-free but for their pixel coverage, so they are passed as clean (passing them as noisy
+measured worse: docs/explanation/decisions.md).
 Thin crack walls survive because they show in both guides.
 """
 

@@ -199,7 +199,8 @@ def _auxiliary_integrator_class(variant: str):
     """The integrator class of ``variant``, defined once it is set (its base class depends on it)."""
 
     class AuxiliaryIntegrator(mi.SamplingIntegrator):
-        """Mitsuba's path tracer plus the auxiliary layers, from the same camera samples.
+        """The beauty pass (Mitsuba's path tracer, with a clamp or second moments) or the guide
+        pass (the auxiliary layers, no radiance) of a frame.
 
         Args:
             inner: the beauty integrator (``path`` or ``volpath``).
