@@ -56,6 +56,7 @@ class RenderedFrame:
         build_seconds: wall time of handing the frame to the renderer before it rendered (the
             whole scene on the first frame, the meshes and camera that changed after it).
         kernels: what the frame's render compiled (:class:`KernelStats`).
+        guide_seconds: wall time of the auxiliary layers' own pass, a part of ``seconds``.
     """
 
     beauty: np.ndarray
@@ -64,6 +65,7 @@ class RenderedFrame:
     moments: dict[str, np.ndarray] = field(default_factory=dict)
     build_seconds: float = 0.0
     kernels: KernelStats = field(default_factory=KernelStats)
+    guide_seconds: float = 0.0
 
 
 class Renderer(Protocol):

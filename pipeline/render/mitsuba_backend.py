@@ -65,8 +65,8 @@ NORMAL_MODES = ("chain", "first")
 MOMENT_PREFIX = "moment2_"
 #: The guide pass's samples: one in this many of the beauty's, and at least GUIDE_MIN_SPP (never
 #: more than the beauty's). Measured on the vase and the ice field at 16 spp (issue 34; the
-#: numbers in docs/explanation/decisions.md): each guide sample costs about 1.9 % of the beauty,
-#: so 4 keep the pass under 10 %; 2 lost 9 % of the ice field's crack contrast.
+#: numbers in docs/explanation/decisions.md): the pass costs a fixed 1.9 % of the beauty and
+#: 2.2 % per sample, so 4 keep it under 10 %; 2 lost 9 % of the ice field's crack contrast.
 GUIDE_SHARE = 4
 GUIDE_MIN_SPP = 4
 
@@ -572,9 +572,12 @@ class MitsubaRenderer:
         build_seconds = clock.perf_counter() - began
         started = clock.perf_counter()
         parts = self._render_passes(self._integrator, self.passes, seed, time)
+        guide_seconds = 0.0
         if self._guide_integrator is not None:
+            guide_started = clock.perf_counter()
             guides = self._render_passes(self._guide_integrator, self.guide_passes, seed, time)
             parts.update((name, values) for name, values in guides.items() if name != "<root>")
+            guide_seconds = clock.perf_counter() - guide_started
         beauty = parts.get("<root>")
         height, width = beauty.shape[:2]
         layers: dict[str, np.ndarray] = {}
@@ -587,7 +590,7 @@ class MitsubaRenderer:
         seconds = clock.perf_counter() - started
         # Meshes change size every frame: Dr.Jit's allocation cache would keep every size it saw.
         self.dr.flush_malloc_cache()
-        return RenderedFrame(beauty, layers, seconds, moments, build_seconds, self._kernel_stats())
+        return RenderedFrame(beauty, layers, seconds, moments, build_seconds, self._kernel_stats(), guide_seconds)
 
     def _kernel_stats(self) -> KernelStats:
         if self.variant.startswith("scalar"):

@@ -4,12 +4,13 @@
     .venv/bin/python tests/bench/bench_guides.py --quality [scene.toml:frame ...] [--seeds N] [--reference-spp N]
         [--guide-spp A,B,...] [--keep DIR]
 
-Per resolution, the scene's first frame rendered at the scene's sample count twice: the beauty
-alone, and the beauty with the denoiser's guides (albedo and N, and the scene's other layers, as
-a denoised render makes them), ``--repeat`` times each, interleaved, every one after an untimed
-render (the kernels compiled); the CPU seconds of the process (every render thread) are what
-count, since wall time here moves with the machine's load. ``guide_share`` is the median of the
-paired ratios' extra CPU time over the beauty's.
+Per resolution and guide sample count, the scene's first frame rendered ``--repeat`` times (after
+one untimed render that compiles the kernels) with the layers a denoised render makes: the
+renderer times its beauty pass and its guide pass apart (``RenderedFrame.guide_seconds``), so the
+two are measured in the same frames. ``guide_share`` is the fastest guide pass over the fastest
+beauty pass (interference on a shared machine only adds time; whole-render CPU times here moved by
++-20 % between runs). Before issue 34 the layers were traced in the beauty's own kernel: then
+``tests/bench/bench_render.py``-style whole renders with and without them measured +40 % / +28 %.
 
 ``--quality``: the denoised frame at the scene's own settings, with guides from every sample (as
 before issue 34: ``guide_spp`` = the beauty's) and from the guide pass's fewer samples, over
@@ -24,7 +25,6 @@ from __future__ import annotations
 
 import json
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -38,17 +38,6 @@ from pipeline.render.variants import choose_variant  # noqa: E402
 from pipeline.scene.loader import load_scene  # noqa: E402
 from pipeline.stages.frames import frame_geometry, prepare  # noqa: E402
 from pipeline.stages.sequence import frame_layers  # noqa: E402
-
-
-def cpu_seconds(renderer: MitsubaRenderer, objects, t: float, seed: int, repeat: int) -> float:
-    """The shortest of ``repeat`` renders' CPU seconds, after one that compiles the kernels."""
-    renderer.render(objects, t, seed)
-    best = float("inf")
-    for _ in range(repeat):
-        began = time.process_time()
-        renderer.render(objects, t, seed)
-        best = min(best, time.process_time() - began)
-    return best
 
 
 def quality(argv: list[str]) -> None:
@@ -164,17 +153,13 @@ def main(argv: list[str]) -> None:
     produced, _ = frame_layers(scene, denoised=True)
     seed = scene.frame_seed(number)
     for size, guide_spp in [(size, count) for size in sizes for count in counts]:
-        plain_renderer = MitsubaRenderer(scene, (), variant, size)
-        guided_renderer = MitsubaRenderer(scene, produced, variant, size, guide_spp=guide_spp)
-        # Interleaved, so that both see the same machine: the median of the paired ratios.
-        pairs = [
-            (cpu_seconds(plain_renderer, objects, t, seed, 1), cpu_seconds(guided_renderer, objects, t, seed, 1))
-            for _ in range(repeat)
-        ]
-        beauty = float(np.median([plain for plain, _ in pairs]))
-        guided = float(np.median([with_guides for _, with_guides in pairs]))
-        share = float(np.median([with_guides / plain - 1.0 for plain, with_guides in pairs]))
-        settings = guided_renderer.settings()
+        renderer = MitsubaRenderer(scene, produced, variant, size, guide_spp=guide_spp)
+        renderer.render(objects, t, seed)  # compiles both passes' kernels
+        frames = [renderer.render(objects, t, seed) for _ in range(repeat)]
+        settings = renderer.settings()
+        renderer.close()
+        beauty = [frame.seconds - frame.guide_seconds for frame in frames]
+        guides = [frame.guide_seconds for frame in frames]
         print(
             json.dumps(
                 {
@@ -183,12 +168,14 @@ def main(argv: list[str]) -> None:
                     "variant": variant,
                     "resolution": list(size),
                     "spp": settings["spp"],
-                    "guide_sampling": settings.get("guideSampling", settings["sampling"]),
+                    "guide_sampling": settings["guideSampling"],
                     "layers": list(produced),
-                    "beauty_cpu_s": round(beauty, 3),
-                    "with_guides_cpu_s": round(guided, 3),
-                    "guide_share": round(share, 4),
-                    "guide_shares": [round(with_guides / plain - 1.0, 4) for plain, with_guides in pairs],
+                    "beauty_pass_s": round(min(beauty), 4),
+                    "guide_pass_s": round(min(guides), 4),
+                    # The fastest of each (interference only ever adds time), and the median of the
+                    # frames' own ratios.
+                    "guide_share": round(min(guides) / min(beauty), 4),
+                    "guide_share_median": round(float(np.median([g / b for g, b in zip(guides, beauty)])), 4),
                 }
             ),
             flush=True,
