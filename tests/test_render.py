@@ -101,6 +101,7 @@ def test_the_guide_pass_renders_the_layers_at_its_count(variant: str, guide_spp:
     assert 0 < coverage.max() and np.allclose(coverage, np.round(coverage), atol=1e-4)
     plain = MitsubaRenderer(scene, (), variant, (48, 32), 16).render(objects, scene.frame_time(3), scene.frame_seed(3))
     assert np.array_equal(plain.beauty, frame.beauty)  # the guides take nothing from the beauty's samples
+    assert 0.0 < frame.guide_seconds < frame.seconds and plain.guide_seconds == 0.0  # timed apart, within the render
 
 
 def test_the_crack_mask_grows_from_nothing(rendered: tuple[Path, object]) -> None:
