@@ -3,9 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -14,6 +11,7 @@ import numpy as np
 import pytest
 import trimesh
 from conftest import ATLAS_ROOT, REPO
+from helpers.cli import run_crackle
 from helpers.meshes import icosphere, solid_of, torus
 from helpers.templates import STRESS_TEMPLATES
 from hypothesis import given, settings
@@ -772,30 +770,21 @@ def read_ply_crack(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 @pytest.mark.parametrize("suffix", [".ply", ".obj", ".glb"])
 def test_cli_carve_writes_the_mesh_and_one_json_line(tmp_path: Path, suffix: str) -> None:
     output = tmp_path / f"cube{suffix}"
-    result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "pipeline.cli",
-            "carve",
-            str(DATA / "cube.off"),
-            "--template",
-            "stone/branching",
-            "--at",
-            "0,0,1",
-            "--toward",
-            "-1,0.2,0",
-            "-o",
-            str(output),
-            "--volume-out",
-            str(tmp_path / "v.ply"),
-            "--skeleton-out",
-            str(tmp_path / "s.obj"),
-        ],
-        capture_output=True,
-        text=True,
-        env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)},
-        check=False,
+    result = run_crackle(
+        "carve",
+        str(DATA / "cube.off"),
+        "--template",
+        "stone/branching",
+        "--at",
+        "0,0,1",
+        "--toward",
+        "-1,0.2,0",
+        "-o",
+        str(output),
+        "--volume-out",
+        str(tmp_path / "v.ply"),
+        "--skeleton-out",
+        str(tmp_path / "s.obj"),
     )
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout.strip().splitlines()[-1])
@@ -851,39 +840,24 @@ def test_cli_carve_bad_input_exits_2_without_output(tmp_path: Path, args: list[s
         "MISSING": str(tmp_path / "none.off"),
     }
     output = tmp_path / "out.ply"
-    result = subprocess.run(
-        [sys.executable, "-m", "pipeline.cli", "carve", *[replace.get(a, a) for a in args], "-o", str(output)],
-        capture_output=True,
-        text=True,
-        env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)},
-        check=False,
-    )
+    result = run_crackle("carve", *[replace.get(a, a) for a in args], "-o", str(output))
     assert result.returncode == 2
     assert message in result.stderr and "Traceback" not in result.stderr
     assert not output.exists()
 
 
 def test_cli_carve_refuses_an_unknown_output_format(tmp_path: Path) -> None:
-    result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "pipeline.cli",
-            "carve",
-            str(DATA / "cube.off"),
-            "--template",
-            "stone/branching",
-            "--at",
-            "0,0,1",
-            "--toward",
-            "1,0,0",
-            "-o",
-            str(tmp_path / "out.stl"),
-        ],
-        capture_output=True,
-        text=True,
-        env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)},
-        check=False,
+    result = run_crackle(
+        "carve",
+        str(DATA / "cube.off"),
+        "--template",
+        "stone/branching",
+        "--at",
+        "0,0,1",
+        "--toward",
+        "1,0,0",
+        "-o",
+        str(tmp_path / "out.stl"),
     )
     assert result.returncode == 2 and "cannot write '.stl'" in result.stderr
     assert list(tmp_path.iterdir()) == []
@@ -897,29 +871,20 @@ def test_ply_without_provenance() -> None:
 @pytest.mark.parametrize("key", ["stone/branching", "clay/network"])
 def test_cli_carve_checks_the_volume(tmp_path: Path, key: str) -> None:
     output = tmp_path / "cube.ply"
-    result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "pipeline.cli",
-            "carve",
-            str(DATA / "cube.off"),
-            "--template",
-            key,
-            "--at",
-            "0,0,1",
-            "--toward",
-            "1,0.3,0",
-            "-o",
-            str(output),
-            "--check-volume",
-            "--volume-out",
-            str(tmp_path / "v.ply"),
-        ],
-        capture_output=True,
-        text=True,
-        env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)},
-        check=False,
+    result = run_crackle(
+        "carve",
+        str(DATA / "cube.off"),
+        "--template",
+        key,
+        "--at",
+        "0,0,1",
+        "--toward",
+        "1,0.3,0",
+        "-o",
+        str(output),
+        "--check-volume",
+        "--volume-out",
+        str(tmp_path / "v.ply"),
     )
     summary = json.loads(result.stdout.strip().splitlines()[-1])
     check = summary["volume_check"]

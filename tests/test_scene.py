@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import functools
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -229,27 +227,19 @@ def test_a_huge_crack_fails_fast_on_the_command_line(tmp_path: Path) -> None:
     import time
 
     started = time.perf_counter()
-    result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "pipeline.cli",
-            "carve",
-            str(REPO / "tests" / "data" / "cube.off"),
-            "--template",
-            "stone/branching",
-            "--at",
-            "0,0,1",
-            "--toward",
-            "1,0,0",
-            "--scale",
-            "1e9",
-            "-o",
-            str(tmp_path / "out.ply"),
-        ],
-        capture_output=True,
-        text=True,
-        check=False,
+    result = run_crackle(
+        "carve",
+        str(REPO / "tests" / "data" / "cube.off"),
+        "--template",
+        "stone/branching",
+        "--at",
+        "0,0,1",
+        "--toward",
+        "1,0,0",
+        "--scale",
+        "1e9",
+        "-o",
+        str(tmp_path / "out.ply"),
     )
     assert result.returncode == 2 and "the crack is far larger than its object" in result.stderr
     assert "use a scale of at most" in result.stderr and not (tmp_path / "out.ply").exists()
