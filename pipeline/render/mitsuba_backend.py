@@ -575,8 +575,7 @@ class MitsubaRenderer:
         guide_seconds = 0.0
         if self._guide_integrator is not None:
             guide_started = clock.perf_counter()
-            guides = self._render_passes(self._guide_integrator, self.guide_passes, seed, time)
-            parts.update((name, values) for name, values in guides.items() if name != "<root>")
+            parts.update(self._render_passes(self._guide_integrator, self.guide_passes, seed, time, with_root=False))
             guide_seconds = clock.perf_counter() - guide_started
         beauty = parts.get("<root>")
         height, width = beauty.shape[:2]
@@ -603,8 +602,11 @@ class MitsubaRenderer:
         )
         return KernelStats(len(jit), len(compiled), len(from_disk), milliseconds / 1000.0)
 
-    def _render_passes(self, integrator, passes: tuple[int, ...], seed: int, time: float) -> dict[str, np.ndarray]:
-        """The film's channels (``<root>`` and each AOV) of ``passes`` renders mixed into one."""
+    def _render_passes(
+        self, integrator, passes: tuple[int, ...], seed: int, time: float, with_root: bool = True
+    ) -> dict[str, np.ndarray]:
+        """The film's channels (``<root>``, unless not ``with_root``, and each AOV) of ``passes``
+        renders mixed into one."""
         parts: dict[str, np.ndarray] = {}
         total = sum(passes)
         for number, count in enumerate(passes):
@@ -617,6 +619,8 @@ class MitsubaRenderer:
             # Every layer is a per-pixel mean of its samples (box filter): passes mix by their counts.
             share = count / total
             for name, layer in bitmap.split():
+                if name == "<root>" and not with_root:
+                    continue  # the guide pass's radiance is 0: not worth a copy per frame
                 values = np.array(layer, dtype=np.float32)
                 parts[name] = values if len(passes) == 1 else parts.get(name, 0.0) + np.float32(share) * values
         return parts

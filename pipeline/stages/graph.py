@@ -220,14 +220,17 @@ class TemplateStage:
 
     Args:
         atlas, cache: where templates come from, and where they are kept.
-        digest: file hashes (shared with the graph that holds this).
+        digest, libraries: file hashes and geometry library versions (a graph that holds this
+            shares its own; they are looked up otherwise).
     """
 
-    def __init__(self, atlas: Atlas, cache: StageCache, digest: FileDigests | None = None) -> None:
+    def __init__(
+        self, atlas: Atlas, cache: StageCache, digest: FileDigests | None = None, libraries: dict[str, str] | None = None
+    ) -> None:
         self.atlas = atlas
         self.cache = cache
         self.digest = digest or FileDigests()
-        self.libraries = library_versions(GEOMETRY_LIBRARIES)
+        self.libraries = libraries if libraries is not None else library_versions(GEOMETRY_LIBRARIES)
         self._memo: dict[str, CrackTemplate] = {}
 
     def key(self, template: str | None, template_file: Path | None, seed: int | None) -> str:
@@ -282,7 +285,7 @@ class SceneGraph:
         self.geometry_libraries = library_versions(GEOMETRY_LIBRARIES)
         self.render_libraries = library_versions(GEOMETRY_LIBRARIES + RENDER_LIBRARIES)
         shared = templates is not None and templates.cache is cache
-        self.templates = templates if shared else TemplateStage(atlas, cache, self.digest)
+        self.templates = templates if shared else TemplateStage(atlas, cache, self.digest, self.geometry_libraries)
 
     # --- keys (cheap: files are hashed, nothing is computed but timing windows) ---------------------
 

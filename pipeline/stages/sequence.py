@@ -352,6 +352,7 @@ def render_sequence(
     renderer: Renderer | None = None
     prepare_seconds = geometry_seconds = render_seconds = denoise_seconds = write_seconds = 0.0
     build_seconds = update_seconds = jit_seconds = 0.0
+    built = False  # whether the renderer has rendered (so built its scene) yet
     kernels: dict = {"launched": 0, "compiled": 0, "from_disk": 0, "compiled_at": []}
     skipped: list[int] = []
     failed: list[tuple[int, str]] = []
@@ -379,12 +380,12 @@ def render_sequence(
                     renderer = open_renderer(scene, produced, variant, resolution, spp, backend, threads, variance)
                     prepare_seconds += time.perf_counter() - began
                 seed = scene.frame_seed(number)
-                first_render = render_seconds == 0.0 and build_seconds == 0.0
                 frame = renderer.render(objects, t, seed)
-                if first_render:
-                    build_seconds += frame.build_seconds
-                else:
+                if built:
                     update_seconds += frame.build_seconds
+                else:  # the renderer's first frame built its whole scene
+                    build_seconds += frame.build_seconds
+                    built = True
                 jit_seconds += frame.kernels.compile_seconds
                 kernels["launched"] += frame.kernels.launched
                 kernels["compiled"] += frame.kernels.compiled

@@ -2,7 +2,7 @@
 
     .venv/bin/python tests/bench/bench_guides.py [scene.toml] [WxH ...] [--repeat N] [--guide-spp A,B,...]
     .venv/bin/python tests/bench/bench_guides.py --quality [scene.toml:frame ...] [--seeds N] [--reference-spp N]
-        [--guide-spp A,B,...] [--keep DIR]
+        [--guide-spp A,B,...]
 
 Per resolution and guide sample count, the scene's first frame rendered ``--repeat`` times (after
 one untimed render that compiles the kernels) with the layers a denoised render makes: the
@@ -14,8 +14,8 @@ beauty pass (interference on a shared machine only adds time; whole-render CPU t
 
 ``--quality``: the denoised frame at the scene's own settings, with guides from every sample (as
 before issue 34: ``guide_spp`` = the beauty's) and from the guide pass's fewer samples, over
-``--seeds`` seeds each, against one reference (two multijitter renders of ``--reference-spp``,
-kept in ``--keep DIR`` for the next run): mean LDR-FLIP, crack contrast kept (bench_quality's
+``--seeds`` seeds each, against one reference (bench_quality's: two multijitter renders of
+``--reference-spp``, kept under renders/bench/ for the next run): mean LDR-FLIP, crack contrast kept (bench_quality's
 measures) and the crack mask's overlap (IoU of mask > 0.5) with the reference's, their spread
 over the seeds being the noise the settings are compared within. ``--guide-spp`` lists the guide
 counts to compare (default: the beauty's and the default guide pass's).
@@ -41,22 +41,20 @@ from pipeline.stages.sequence import frame_layers  # noqa: E402
 
 
 def quality(argv: list[str]) -> None:
-    import dataclasses
 
     import numpy as np
-    from bench_quality import crack_contrast, flip_ldr
+    from bench_quality import crack_contrast, flip_ldr, reference
 
     from pipeline.render.denoise import denoise
     from pipeline.render.mitsuba_backend import guide_sample_count
 
-    options = {"--seeds": "4", "--reference-spp": "256", "--guide-spp": "", "--keep": ""}
+    options = {"--seeds": "4", "--reference-spp": "256", "--guide-spp": ""}
     for flag in options:
         if flag in argv:
             at = argv.index(flag)
             options[flag] = argv[at + 1]
             argv = argv[:at] + argv[at + 2 :]
     seeds, reference_spp = int(options["--seeds"]), int(options["--reference-spp"])
-    keep = Path(options["--keep"]) if options["--keep"] else None
     noisy = "--noisy-guides" in argv
     argv = [a for a in argv if a != "--noisy-guides"]
     targets = argv or [f"{REPO / 'scenes' / 'icefield.toml'}:12", f"{REPO / 'scenes' / 'vase.toml'}:0"]
@@ -67,21 +65,8 @@ def quality(argv: list[str]) -> None:
         variant = choose_variant(scene.render.variant)
         t = scene.frame_time(number)
         objects = frame_geometry(prepare(scene), t)
-        # The reference: multijitter without the denoiser, two seeds averaged (kept in --keep DIR).
-        kept_file = keep / f"reference-{scene.name}-{number}-{scene.digest}-{reference_spp}.npz" if keep else None
-        if kept_file is not None and kept_file.exists():
-            stored = np.load(kept_file)
-            ref_image, ref_mask = stored["image"], stored["mask"]
-        else:
-            plain = dataclasses.replace(scene, render=dataclasses.replace(scene.render, sampler="multijitter", denoise=False))
-            renderer = MitsubaRenderer(plain, ("crack",), variant, spp=reference_spp, guide_spp=reference_spp)
-            renders = [renderer.render(objects, t, seed) for seed in (1, 2)]
-            renderer.close()
-            ref_image = 0.5 * (renders[0].beauty[..., :3] + renders[1].beauty[..., :3])
-            ref_mask = 0.5 * (renders[0].layers["crack"] + renders[1].layers["crack"])[..., 0]
-            if kept_file is not None:
-                kept_file.parent.mkdir(parents=True, exist_ok=True)
-                np.savez(kept_file, image=ref_image, mask=ref_mask)
+        # bench_quality's reference: two multijitter renders averaged, kept under renders/bench/.
+        ref_image, ref_mask = reference(scene, number, variant, reference_spp)
         ref_contrast = crack_contrast(ref_image, ref_mask)
         spp = scene.render.spp
         counts = [int(c) for c in options["--guide-spp"].split(",") if c] or [spp, guide_sample_count(spp)]
