@@ -401,13 +401,26 @@ def matched_samples(start: ProfileCurve, end: ProfileCurve, count: int) -> tuple
         if np.sign(start.signed_area()) != np.sign(end.signed_area()):
             b = b[::-1]
         # The cyclic shift of b closest to a: the morph then neither twists nor folds.
-        b = np.roll(b, -best_cyclic_shift(a, b), axis=0)
+        b = rolled(b, best_cyclic_shift(a, b))
     return a, b
 
 
 def best_cyclic_shift(reference: np.ndarray, ring: np.ndarray) -> int:
     """The ``k`` for which ``np.roll(ring, -k, axis=0)`` is closest to ``reference`` (both ``(p, 2)``
     or ``(p, 3)``), in the sum of squared distances."""
-    p = len(ring)
-    index = (np.arange(p)[None, :] + np.arange(p)[:, None]) % p
+    index = _cyclic_index(len(ring))
     return int(np.argmin(np.sum((ring[index] - reference[None]) ** 2, axis=(1, 2))))
+
+
+def rolled(ring: np.ndarray, k: int) -> np.ndarray:
+    """``np.roll(ring, -k, axis=0)`` for a ``(p, ...)`` ring, by a cached index (a large template
+    rolls thousands of 16-point rings, where ``np.roll``'s own overhead was most of the cost)."""
+    return ring[_cyclic_index(len(ring))[k % len(ring)]] if len(ring) else ring.copy()
+
+
+@functools.lru_cache(maxsize=64)
+def _cyclic_index(p: int) -> np.ndarray:
+    """``(p, p)`` indices: row ``k`` is ``roll(arange(p), -k)``. Read-only (shared)."""
+    index = (np.arange(p)[None, :] + np.arange(p)[:, None]) % p
+    index.setflags(write=False)
+    return index

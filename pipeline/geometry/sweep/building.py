@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.crack.profile import best_cyclic_shift
+from pipeline.crack.profile import best_cyclic_shift, rolled
 from pipeline.crack.template import CrackTemplate
 from pipeline.geometry.skeleton import Skeleton
 from pipeline.geometry.sweep.chain import VIRTUAL_NODES, Chain, ChainSchedule
@@ -177,7 +177,7 @@ def chain_of(
         if closed and k > 0:
             # Start each arc's rings where the previous arc's end ring starts: no twist at the node.
             shift = best_cyclic_shift(ends[-1], a)
-            a, b = np.roll(a, -shift, axis=0), np.roll(b, -shift, axis=0)
+            a, b = rolled(a, shift), rolled(b, shift)
         starts.append(a)
         ends.append(b)
         lengths = np.concatenate([[0.0], np.cumsum(segment_lengths(arc.points))])
