@@ -13,7 +13,9 @@ The package's floors follow the data flow; a module imports only from its own fl
 * :mod:`pipeline.render`: renderers behind one interface (Mitsuba), EXR files; and
   :mod:`pipeline.preview` (pictures, contact sheets and movies of EXR frames).
 * :mod:`pipeline.stages`: the stages chained per crack, per frame, per sequence.
-* :mod:`pipeline.check`: frames against references (diff, reference sets, reports).
+* :mod:`pipeline.check`: frames against references (diff, reference sets, reports); and
+  :mod:`pipeline.edit` (``crackle edit``: the scene file's document and history, the editing
+  session over the stage graph, the browser page).
 * :mod:`pipeline.cli`: the ``crackle`` command.
 
 ``tests/test_codebase.py`` enforces these floors, imports inside functions included.

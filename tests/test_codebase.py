@@ -27,7 +27,7 @@ FLOORS = {
     "pipeline.scene": 3,
     "pipeline.render": 4, "pipeline.preview": 4,
     "pipeline.stages": 5,
-    "pipeline.check": 6,
+    "pipeline.check": 6, "pipeline.edit": 6,
     "pipeline.cli": 7,
 }  # fmt: skip
 

@@ -112,6 +112,26 @@ def read_scene(path: Path, atlas: Atlas | None = None, templates: TemplateLookup
         text, document = validation.read_toml(path, "scene")
     except ValueError as error:
         raise SceneError(str(error)) from None
+    return _reading(text, document, path, atlas, templates)
+
+
+def read_scene_text(text: str, path: Path, atlas: Atlas | None = None, templates: TemplateLookup | None = None) -> SceneReading:
+    """:func:`read_scene` of ``text`` as if it were the content of ``path`` (relative files resolve
+    from its folder, problems name it with the text's line numbers): how ``crackle edit``
+    validates an edited scene before it is saved over the file.
+
+    Raises:
+        SceneError: ``text`` is not TOML, or is empty.
+    """
+    path = Path(path)
+    try:
+        _, document = validation.parse_toml(path, text.encode("utf-8"), "scene")
+    except ValueError as error:
+        raise SceneError(str(error)) from None
+    return _reading(text, document, path, atlas, templates)
+
+
+def _reading(text: str, document: dict, path: Path, atlas: Atlas | None, templates: TemplateLookup | None) -> SceneReading:
     if not document:
         raise SceneError(f"{path}: the scene is empty; it needs at least `version = {VERSION}`, [camera] and [[objects]]")
     problems = Problems(str(path), text)

@@ -58,7 +58,7 @@ from pipeline.geometry.mesh_files import load_mesh
 from pipeline.geometry.object_frame import ObjectFrame
 from pipeline.geometry.primitives import primitive_mesh
 from pipeline.geometry.surface import SurfaceMesh
-from pipeline.scene.loader import read_scene
+from pipeline.scene.loader import read_scene, read_scene_text
 from pipeline.scene.model import CrackSpec, Scene, SceneError, SceneObject
 from pipeline.stages.cache import StageCache
 from pipeline.stages.cracking import DEFAULT_SCALE, GrowingCrack, crack_timing, prepare_crack
@@ -518,16 +518,29 @@ class SceneGraph:
         return posed
 
 
-def checked_scene(path: Path, atlas: Atlas, cache: StageCache, geometry: bool = False) -> Scene:
+def checked_scene(
+    path: Path,
+    atlas: Atlas,
+    cache: StageCache,
+    geometry: bool = False,
+    text: str | None = None,
+    templates: TemplateStage | None = None,
+) -> Scene:
     """Load a scene the way every command does: all of the file's problems, and with them (or with
     ``geometry``, as ``crackle validate`` asks) the geometry checks of every object that has no
     problem of its own, so one run reports everything, each problem in the same words.
 
+    Args:
+        text: the scene's text instead of the file's (an edit not saved yet), read as if it
+            were ``path``'s.
+        templates: the template stage to use (one an editor keeps: its parsed templates).
+
     Raises:
         SceneError: every problem, ordered by line.
     """
-    templates = TemplateStage(atlas, cache)
-    reading = read_scene(path, atlas, templates)
+    if templates is None or templates.cache is not cache:
+        templates = TemplateStage(atlas, cache)
+    reading = read_scene(path, atlas, templates) if text is None else read_scene_text(text, path, atlas, templates)
     problems = list(reading.problems)
     if reading.checkable is not None and (problems or geometry):
         try:
