@@ -164,10 +164,31 @@ def test_a_user_places_shapes_scrubs_previews_and_saves_a_crack(editor: Editor, 
     page.get_by_text("render the scene camera").click()
     wait_for(lambda: editor.preview_shown is not None, timeout=180, what="the preview")
 
+    # Closing the tab now would ask first (unsaved changes); after the save it would not.
+    closing = (
+        "() => { const e = new Event('beforeunload', {cancelable: true}); window.dispatchEvent(e); return e.defaultPrevented; }"
+    )
+    assert page.evaluate(closing) is True
+
     # Save: the file validates as crackle validate checks it and keeps its comments.
     page.get_by_text("save", exact=True).click()
     wait_for(lambda: not session.unsaved, what="the save")
+    wait_for(lambda: page.evaluate(closing) is False, what="the page to know it is saved")
     text = session.path.read_text()
     assert "# terracotta" in text and "# the right of the ball, seen from the camera" in text
     saved = checked_scene(session.path, session.atlas, StageCache(None), geometry=True)
     assert len(saved.objects[1].cracks) == 2 and saved.objects[1].cracks[1].depth == pytest.approx(0.08)
+
+
+def test_the_page_shows_the_templates_picture_and_edits_a_subtree(editor: Editor) -> None:
+    session = editor.session
+    assert editor.picture_worker.idle(60)
+    picture = editor.template_picture.image
+    assert picture.shape[2] == 3 and picture.shape[1] > 200 and picture.std() > 10  # a drawing, not the blank
+    editor.edit_node.value, editor.edit_delay.value, editor.edit_growth.value = 3, 0.25, 2.0
+    editor.edit_subtree()
+    assert session.crack_field(1, 0, "edits") == [{"node": 3, "delay": 0.25, "growth_scale": 2.0}]
+    assert session.problems == () and session.snapshot.scene.objects[1].cracks[0].edits
+    editor.edit_delay.value, editor.edit_growth.value = 0.0, 1.0
+    editor.edit_subtree()  # no change left: the edit goes
+    assert session.crack_field(1, 0, "edits") is None

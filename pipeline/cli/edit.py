@@ -45,6 +45,7 @@ def command_edit(arguments: argparse.Namespace) -> int:
     try:
         # Inside the try: a Ctrl-C right after the address is printed still stops cleanly.
         print(f"crackle edit: {path} at {url}{taken} (Ctrl-C stops; save from the page)", file=sys.stderr, flush=True)
+        print(f"crackle edit: the template editor at {editor.template_url()}", file=sys.stderr, flush=True)
         if not arguments.no_browser:
             import webbrowser
 

@@ -30,7 +30,14 @@ def _profile_samples(template: CrackTemplate, count: int = 4) -> list[tuple[str,
 
 
 def draw_template(template: CrackTemplate, path: Path) -> Path:
-    """Draw ``template`` to a PNG at ``path`` (written atomically) and return the path.
+    """Draw ``template`` to a PNG at ``path`` (written atomically) and return the path (see
+    :func:`template_png`)."""
+    write_atomically(Path(path), template_png(template))
+    return Path(path)
+
+
+def template_png(template: CrackTemplate, dpi: int = 110) -> bytes:
+    """``template`` drawn as PNG bytes, ``dpi`` dots per inch of a 13 x 6.2 inch figure.
 
     Left: the pattern laid out in the plane (tree arcs solid, closing arcs orange, nodes coloured
     by kind, the root starred). Right: profile curves at a few nodes, spline and control points,
@@ -89,7 +96,6 @@ def draw_template(template: CrackTemplate, path: Path) -> Path:
     ax_profile.set_title("profile curves (axes scaled independently)", fontsize=10)
     figure.tight_layout()
     buffer = io.BytesIO()
-    figure.savefig(buffer, format="png", dpi=110)
+    figure.savefig(buffer, format="png", dpi=dpi)
     plt.close(figure)
-    write_atomically(Path(path), buffer.getvalue())
-    return Path(path)
+    return buffer.getvalue()

@@ -30,7 +30,7 @@ import scipy.spatial
 from pipeline.crack.pattern import CrackPattern, LayoutGraph
 from pipeline.crack.profile import ProfileCurve
 from pipeline.crack.template import MATERIALS, CrackTemplate, NodeProfiles
-from pipeline.errors import CrackleError, SynthesisError
+from pipeline.errors import CrackleError, ProfileError, SynthesisError
 from pipeline.validation import is_int, is_number
 
 # --- per-material defaults --------------------------------------------------------------------
@@ -683,7 +683,8 @@ def synthesize(recipe: Mapping[str, Any]) -> CrackTemplate:
          "steps": [{"op": "perturb", "segment_length": 0.02}, {"op": "smooth", "iterations": 2}],
          "profile": "glass", "taper": 0.6}
 
-    ``profile`` names an entry of :data:`NAMED_PROFILES` (default: the material's), ``taper``
+    ``profile`` names an entry of :data:`NAMED_PROFILES` (default: the material's) or gives a
+    curve of its own (see :func:`recipe_profile`), ``taper``
     overrides the material's; perturb and smooth steps take the material's jaggedness,
     iterations and sharp angle unless they give their own.
 
@@ -729,10 +730,8 @@ def _synthesize(recipe: Mapping[str, Any]) -> CrackTemplate:
         else:
             raise SynthesisError(f"steps[{index - 1}].op: unknown step {op!r}; known: perturb, smooth")
     pattern = CrackPattern.from_layout(layout)
-    profile_name = recipe.get("profile", material)
-    if profile_name not in NAMED_PROFILES:
-        raise SynthesisError(f"profile: unknown profile {profile_name!r}; known: {', '.join(NAMED_PROFILES)}")
-    profiles = assign_profiles(pattern, NAMED_PROFILES[profile_name], recipe.get("taper", style.taper))
+    profile = recipe_profile(recipe.get("profile", material))
+    profiles = assign_profiles(pattern, profile, recipe.get("taper", style.taper))
     synthesis = {k: recipe[k] for k in ("seed", "generator", "parameters", "steps", "profile", "taper") if k in recipe}
     return CrackTemplate(
         name=str(recipe.get("name", "")),
@@ -742,6 +741,30 @@ def _synthesize(recipe: Mapping[str, Any]) -> CrackTemplate:
         description=str(recipe.get("description", "")),
         synthesis=synthesis,
     )
+
+
+def recipe_profile(value: Any) -> ProfileCurve:
+    """A recipe's ``profile``: a name of :data:`NAMED_PROFILES`, or a curve of its own
+    ``{ points = [[u, v], ...], closed = false, corners = [...] }`` (the template editor's).
+
+    Raises:
+        SynthesisError: an unknown name, an unknown field, or a curve that is not a valid profile.
+    """
+    if isinstance(value, Mapping):
+        unknown = sorted(set(value) - {"points", "closed", "corners"})
+        if unknown:
+            raise SynthesisError(f"profile: unknown field(s) {unknown}; known: points, closed, corners")
+        try:
+            return ProfileCurve(
+                np.asarray(value.get("points", []), dtype=np.float64),
+                bool(value.get("closed", False)),
+                tuple(value.get("corners", ())),
+            )
+        except (ProfileError, ValueError, TypeError) as error:
+            raise SynthesisError(f"profile.points: {error}") from None
+    if not isinstance(value, str) or value not in NAMED_PROFILES:
+        raise SynthesisError(f"profile: unknown profile {value!r}; known: {', '.join(NAMED_PROFILES)}, or a table of points")
+    return NAMED_PROFILES[value]
 
 
 def _call(function: Callable[..., LayoutGraph], where: str, *args: Any, **kwargs: Any) -> LayoutGraph:

@@ -35,6 +35,15 @@ PREVIEW_STEPS = (4, 16, 64)
 #: The preview's size (pixels): the issue's 480x270.
 PREVIEW_RESOLUTION = (480, 270)
 
+#: The page asks before a tab with unsaved changes closes. viser runs no script of ours, but it
+#: renders HTML as given, and an image that fails to load runs its ``onerror``: the handler asks
+#: whenever the status line reads "unsaved changes" (the server keeps the state either way).
+UNLOAD_GUARD = (
+    '<img alt="" style="display:none" src="data:," onerror="if(!window.crackleGuard){window.crackleGuard=1;'
+    "window.addEventListener('beforeunload',function(e){if(document.body.innerText.indexOf('unsaved changes')>=0)"
+    "{e.preventDefault();e.returnValue='';}});}\">"
+)
+
 #: Templates offered for a new crack before the user picks one.
 DEFAULT_TEMPLATE = "stone/branching"
 
@@ -117,12 +126,14 @@ class Editor:
         port: int = 8080,
         variant: str | None = None,
         preview_resolution: tuple[int, int] = PREVIEW_RESOLUTION,
+        template_editor: bool = True,
     ) -> None:
         import viser
 
         self.viser = viser
         self.session = session
         self.variant = variant
+        self.host = host
         self.preview_resolution = preview_resolution
         scene = session.snapshot.scene
         self.state = PageState(frame=scene.render.frames[0])
@@ -132,6 +143,8 @@ class Editor:
         self.server.scene.set_up_direction("+z")
         self.geometry_worker = LatestWins("crackle-edit-geometry", self._job_failed)
         self.preview_worker = LatestWins("crackle-edit-preview", self._job_failed)
+        self.picture_worker = LatestWins("crackle-edit-picture", self._job_failed)
+        self._pictures: dict[str, np.ndarray] = {}
         self._lock = threading.RLock()
         self._handles: dict[str, Any] = {}
         self._sizes: dict[int, float] = {}
@@ -142,6 +155,12 @@ class Editor:
         self.preview_shown: tuple[int, int] | None = None
         #: The objects last drawn (what the page shows; the render's frame geometry).
         self.last_objects: list = []
+        self.template_page = None
+        if template_editor:
+            from pipeline.edit.template_page import TemplatePage
+
+            # The template editor is a page of its own on the next port (viser serves one scene per server).
+            self.template_page = TemplatePage(session, host, self.server.get_port() + 1, use=self.use_template)
         self._build_gui()
         self.server.on_client_connect(self._client_connected)
         self.request_geometry()
@@ -152,7 +171,10 @@ class Editor:
         gui = self.server.gui
         scene = self.session.snapshot.scene
         gui.add_markdown(f"**crackle edit** · `{self.session.path.name}`")
+        if self.template_page is not None:
+            gui.add_markdown(f"[template editor]({self.template_url()}) (a second page)")
         self.status = gui.add_markdown("")
+        gui.add_html(UNLOAD_GUARD)
         with gui.add_folder("Crack"):
             self.crack_choice = gui.add_dropdown("crack", self._crack_labels(scene) or ("(none)",))
             self.crack_choice.on_update(lambda _: self._select_from_dropdown())
@@ -161,6 +183,7 @@ class Editor:
                 "template", keys, initial_value=DEFAULT_TEMPLATE if DEFAULT_TEMPLATE in keys else keys[0]
             )
             self.template_choice.on_update(lambda _: self._template_changed())
+            self.template_picture = gui.add_image(np.full((62, 130, 3), 255, np.uint8), label="the template")
             self.place_toggle = gui.add_checkbox("click adds a crack", False, hint="then click on an object")
             self.place_toggle.on_update(lambda _: setattr(self.state, "placing", bool(self.place_toggle.value)))
             size = self._object_size(scene)
@@ -183,6 +206,11 @@ class Editor:
             self.carrier.on_update(lambda _: self._field_changed("carrier"))
             self.toward.on_update(lambda _: self._field_changed("toward"))
             gui.add_button("remove this crack").on_click(lambda _: self._remove_crack())
+        with gui.add_folder("Subtree", expand_by_default=False):
+            self.edit_node = gui.add_number("node", 1, min=0, step=1, hint="a pattern node: it and everything beyond it")
+            self.edit_delay = gui.add_number("delay", 0.0, step=0.05, hint="seconds later (negative: earlier)")
+            self.edit_growth = gui.add_number("growth_scale", 1.0, min=0.01, step=0.1, hint="how much slower it grows")
+            gui.add_button("apply to the subtree").on_click(lambda _: self.edit_subtree())
         with gui.add_folder("Time"):
             first, last = scene.render.frames
             self.timeline = gui.add_slider("frame", first, max(last, first + 1), 1, first, disabled=last == first)
@@ -208,6 +236,7 @@ class Editor:
             gui.add_button("undo").on_click(lambda _: self._history(self.session.undo))
             gui.add_button("redo").on_click(lambda _: self._history(self.session.redo))
         self._refresh_controls()
+        self._show_template_picture(str(self.template_choice.value))
 
     def _cracks(self, scene: Scene) -> list[tuple[int, int]]:
         return [(i, k) for i, spec in enumerate(scene.objects) for k in range(len(spec.cracks))]
@@ -298,8 +327,40 @@ class Editor:
             value = float(handle.value)
         self.change(("objects", i, "cracks", k, name), value)
 
+    def edit_subtree(self) -> None:
+        """Delay or slow the selected crack's subtree from ``node`` (the scene's ``edits``)."""
+        if self.state.selected is None:
+            return
+        i, k = self.state.selected
+        node = int(self.edit_node.value)
+        edits = [e for e in self.session.crack_field(i, k, "edits", []) or [] if e.get("node") != node]
+        entry = {"node": node, "delay": float(self.edit_delay.value), "growth_scale": float(self.edit_growth.value)}
+        if entry["delay"] != 0.0 or entry["growth_scale"] != 1.0:
+            edits.append(entry)
+        self.change(("objects", i, "cracks", k, "edits"), edits or None)
+
+    def _show_template_picture(self, key: str) -> None:
+        """The template's picture (its pattern and profiles, as ``crackle atlas show`` draws them)."""
+
+        def draw(stale) -> None:
+            if key not in self._pictures:
+                import imageio.v3 as iio
+
+                from pipeline.crack.drawing import template_png
+
+                try:
+                    template = self.session.templates(key, None, None)
+                except CrackleError:
+                    return
+                self._pictures[key] = iio.imread(template_png(template, dpi=24))[..., :3]
+            if not stale():
+                self.template_picture.image = self._pictures[key]
+
+        self.picture_worker.submit(draw)
+
     def _template_changed(self) -> None:
         self.state.template = str(self.template_choice.value)
+        self._show_template_picture(self.state.template)
         if getattr(self, "_quiet", False) or self.state.selected is None or self.state.placing:
             return
         i, k = self.state.selected
@@ -440,6 +501,8 @@ class Editor:
         self.shown_event.set()
         if self.variant and self.preview_shown is not None:
             self.request_preview(None)
+        # While nothing else is asked for, the other frames: the timeline then reads them.
+        self.session.prefetch(snapshot, frame, stale)
 
     def _draw_volumes(self, views, snapshot: Snapshot) -> None:
         scene = self.server.scene
@@ -587,7 +650,28 @@ class Editor:
             self.preview_note.content = f"{spp} spp, {picture.seconds:.1f} s"
             self.preview_shown = (snapshot.version, spp)
 
+    def template_url(self) -> str:
+        host = self.host if self.host not in ("0.0.0.0", "::") else "127.0.0.1"
+        return f"http://{host}:{self.template_page.server.get_port()}" if self.template_page else ""
+
+    def use_template(self, key: str) -> None:
+        """Offer ``key`` (a template just saved into the atlas) and put it on the selected crack."""
+        options = tuple(self.session.atlas.keys())
+        self._quiet = True
+        try:
+            self.template_choice.options = options
+            self.template_choice.value = key
+        finally:
+            self._quiet = False
+        self.state.template = key
+        if self.state.selected is not None:
+            i, k = self.state.selected
+            self.change(("objects", i, "cracks", k, "template"), key)
+
     def close(self) -> None:
         self.geometry_worker.close()
         self.preview_worker.close()
+        self.picture_worker.close()
+        if self.template_page is not None:
+            self.template_page.close()
         self.server.stop()

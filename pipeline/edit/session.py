@@ -16,7 +16,7 @@ from __future__ import annotations
 import dataclasses
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -95,6 +95,11 @@ class EditSession:
         self._snapshot = Snapshot(scene, 0)
         self._version = 0
         self._views: dict[tuple[str, ...], list[CarvingView]] = {}
+        self._graph: tuple[int, SceneGraph] | None = None
+        self._solids: dict[str, Any] = {}
+        #: One computation at a time on a graph: the geometry and preview workers share its
+        #: per-crack sweep caches.
+        self.compute_lock = threading.Lock()
         #: The problems of the current state (empty when it is valid; the snapshot is then its scene).
         self.problems: tuple[str, ...] = ()
 
@@ -238,8 +243,14 @@ class EditSession:
     # --- what the page shows --------------------------------------------------------------------
 
     def graph(self, snapshot: Snapshot) -> SceneGraph:
-        """The render's stage graph of ``snapshot``, sharing this session's parsed templates."""
-        return SceneGraph(snapshot.scene, self.atlas, self.cache, templates=self.templates)
+        """The render's stage graph of ``snapshot`` (one per snapshot: the carving volumes and the
+        carved objects of a change share its mapped cracks), sharing this session's parsed
+        templates and object solids."""
+        with self.lock:
+            if self._graph is None or self._graph[0] != snapshot.version:
+                graph = SceneGraph(snapshot.scene, self.atlas, self.cache, templates=self.templates, solids=self._solids)
+                self._graph = (snapshot.version, graph)
+            return self._graph[1]
 
     def carving_views(self, snapshot: Snapshot, frame: int) -> list[CarvingView]:
         """Every crack's carving volume at ``frame`` (world space): the first thing a change shows.
@@ -255,6 +266,15 @@ class EditSession:
         with self.lock:
             if memo in self._views:
                 return self._views[memo]
+        with self.compute_lock:
+            views = self._views_of(graph, scene, seconds)
+        with self.lock:
+            self._views[memo] = views
+            while len(self._views) > VIEW_MEMO:
+                self._views.pop(next(iter(self._views)))
+        return views
+
+    def _views_of(self, graph: SceneGraph, scene: Scene, seconds: float) -> list[CarvingView]:
         views = []
         for index, spec in enumerate(scene.objects):
             if not spec.cracks:
@@ -273,20 +293,32 @@ class EditSession:
                         apply_transform(to_world, anchor[None])[0],
                     )
                 )
-        with self.lock:
-            self._views[memo] = views
-            while len(self._views) > VIEW_MEMO:
-                self._views.pop(next(iter(self._views)))
         return views
 
     def objects_at(self, snapshot: Snapshot, frame: int) -> list[ObjectFrame]:
         """Every object at ``frame``, carved: exactly what the renderer receives (stage cache)."""
-        return self.graph(snapshot).objects_at(frame)
+        with self.compute_lock:
+            return self.graph(snapshot).objects_at(frame)
+
+    def prefetch(self, snapshot: Snapshot, around: int, stale: Callable[[], bool] = lambda: False) -> int:
+        """Carve the snapshot's other frames, nearest to ``around`` first, until ``stale()``: a
+        timeline step then reads its frame from the cache. Returns the frames carved."""
+        first, last = snapshot.scene.render.frames
+        order = sorted(range(first, last + 1), key=lambda frame: (abs(frame - around), frame))
+        done = 0
+        for frame in order:
+            if stale():
+                break
+            if frame != around:
+                self.objects_at(snapshot, frame)
+                self.carving_views(snapshot, frame)
+                done += 1
+        return done
 
     def crack_anchor(self, snapshot: Snapshot, object_index: int, crack_index: int) -> np.ndarray:
         """Where crack ``crack_index`` of object ``object_index`` is anchored, world ``(3,)``."""
-        graph = self.graph(snapshot)
-        prepared = graph.prepared(object_index)
+        with self.compute_lock:
+            prepared = self.graph(snapshot).prepared(object_index)
         return apply_transform(prepared.to_world, prepared.cracks[crack_index].skeleton.nodes[0][None])[0]
 
 

@@ -36,9 +36,13 @@ class PreparedObject:
     last: dict = field(default_factory=dict)
 
 
-def prepared_object(spec: SceneObject, mesh: SurfaceMesh, cracks: tuple[GrowingCrack, ...]) -> PreparedObject:
-    """An object ready to be carved at any time: its mesh (object space), mapped cracks and solid."""
-    solid = object_solid(mesh) if cracks else None
+def prepared_object(
+    spec: SceneObject, mesh: SurfaceMesh, cracks: tuple[GrowingCrack, ...], solid: manifold3d.Manifold | None = None
+) -> PreparedObject:
+    """An object ready to be carved at any time: its mesh (object space), mapped cracks and solid
+    (``solid``: ``object_solid(mesh)`` made before, e.g. by an editor that keeps it)."""
+    if solid is None and cracks:
+        solid = object_solid(mesh)
     return PreparedObject(spec, mesh, spec.to_world(), solid, cracks, tuple(SweepCache() for _ in cracks))
 
 

@@ -54,6 +54,7 @@ from pipeline import __version__
 from pipeline.crack.atlas import Atlas, crack_template
 from pipeline.crack.template import CrackTemplate
 from pipeline.errors import CrackleError, CrackSetupError
+from pipeline.geometry.carve import object_solid
 from pipeline.geometry.mesh_files import load_mesh
 from pipeline.geometry.object_frame import ObjectFrame
 from pipeline.geometry.primitives import primitive_mesh
@@ -270,7 +271,13 @@ class SceneGraph:
     """
 
     def __init__(
-        self, scene: Scene, atlas: Atlas, cache: StageCache, fields: tuple[str, ...] = (), templates: TemplateStage | None = None
+        self,
+        scene: Scene,
+        atlas: Atlas,
+        cache: StageCache,
+        fields: tuple[str, ...] = (),
+        templates: TemplateStage | None = None,
+        solids: dict[str, Any] | None = None,
     ) -> None:
         self.scene = scene
         #: Each object's field in the scene file (``objects[7]``), where ``scene`` holds only some
@@ -284,6 +291,9 @@ class SceneGraph:
         # Looked up once: importlib.metadata reads package folders, milliseconds per call.
         self.geometry_libraries = library_versions(GEOMETRY_LIBRARIES)
         self.render_libraries = library_versions(GEOMETRY_LIBRARIES + RENDER_LIBRARIES)
+        #: Object solids by mesh key, shared by the graphs of one editing session (manifold's
+        #: results are immutable); None: each graph builds its own.
+        self.solids = solids
         shared = templates is not None and templates.cache is cache
         self.templates = templates if shared else TemplateStage(atlas, cache, self.digest, self.geometry_libraries)
 
@@ -458,7 +468,13 @@ class SceneGraph:
                 problems.extend(self.scene_problems(f"{self.fields[index]}.cracks[{k}].{error.field}", error.problems).problems)
         if problems:
             raise SceneError(problems)
-        return prepared_object(spec, mesh, tuple(cracks))
+        solid = None
+        if cracks and self.solids is not None:
+            key = self.mesh_key(index)
+            if key not in self.solids:
+                self.solids[key] = object_solid(mesh)
+            solid = self.solids[key]
+        return prepared_object(spec, mesh, tuple(cracks), solid)
 
     def validate(self) -> None:
         """Prepare every object (through the cache); raise every problem at once.

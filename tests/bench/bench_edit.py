@@ -7,7 +7,9 @@ glass's 6,670-node star is left out unless named: it is a pane's template, not a
 :class:`~pipeline.edit.session.EditSession` on a fresh stage cache, as the editor runs it. Per template,
 each kind of change is applied and timed to the carving volume (what the page shows first) and to
 the carved mesh: ``depth``, ``width``, ``material`` (the object's roughness), ``anchor`` (a new ray),
-``scale``, ``seed`` (templates with a recipe), and ``timeline`` (one frame on). Then the first
+``scale``, ``seed`` (templates with a recipe), and ``timeline``: one frame on before the editor
+has carved the other frames in the background (``timeline_uncached``), and one more after it has
+(``timeline``, what a scrub costs once the page has been idle for ``prefetch_seconds``). Then the first
 preview at 480x270 (4 spp, denoised), from a process that has rendered nothing yet.
 
 Goals (issue 35): depth, width, material within 0.5 s to the mesh; anchor, scale, seed within
@@ -102,7 +104,12 @@ def bench_template(folder: Path, template: str, atlas: Atlas) -> dict:
             row[kind] = timed(session, frame, change)
         except CrackleError as error:
             row[kind] = {"error": error.problems[0][-160:]}
-    row["timeline"] = timed(session, frame + 1, lambda: ())
+    row["timeline_uncached"] = timed(session, frame + 1, lambda: ())
+    # The editor carves the other frames while nothing else is asked for: a step then reads one.
+    started = time.perf_counter()
+    row["prefetched_frames"] = session.prefetch(session.snapshot, frame + 1)
+    row["prefetch_seconds"] = round(time.perf_counter() - started, 3)
+    row["timeline"] = timed(session, frame + 2, lambda: ())
     row["met"] = {
         kind: (row[kind].get("mesh", 1e9) <= goal and row[kind].get("volume", 1e9) <= goal / 2)
         for kind, goal in GOALS.items()
