@@ -260,3 +260,91 @@ def test_bad_recipes_are_rejected_with_their_name(change: dict, message: str) ->
 def test_recipe_keeps_its_provenance() -> None:
     template = synthesize(RECIPE)
     assert template.synthesis["generator"] == "radial_star" and template.synthesis["seed"] == 5
+
+
+# --- sections along the pattern: tips, variation, widening (issue 36) -----------------------------
+
+
+def shaped(**fields):
+    """A straight line with a side branch (a junction at x = 0.5), subdivided every 0.05."""
+    from pipeline.crack.synthesis import synthesize
+
+    recipe = {
+        "name": "shaped",
+        "material": "glass",
+        "seed": 4,
+        "generator": "coarse",
+        "parameters": {"points": [[0, 0], [0.5, 0], [1.0, 0], [0.5, 0.5]], "edges": [[0, 1], [1, 2], [1, 3]]},
+        "steps": [{"op": "perturb", "segment_length": 0.05, "jaggedness": 0.0}],
+        **fields,
+    }
+    return synthesize(recipe)
+
+
+def widths(template) -> np.ndarray:
+    return np.array([profiles.curves[0].width for profiles in template.profiles])
+
+
+@pytest.mark.parametrize("length, width", [(0.2, 0.05), (0.3, 0.1), (0.45, 0.5)])
+def test_sections_narrow_to_a_hairline_at_the_free_tips(length: float, width: float) -> None:
+    plain, tapered = shaped(), shaped(tips={"length": length, "width": width})
+    pattern = tapered.pattern
+    ratio = widths(tapered) / widths(plain)
+    positions = pattern.positions
+    # Along the main arc, from the junction (x = 0.5) to the tip (x = 1): non-increasing, the tip's share at the tip.
+    main = np.flatnonzero((positions[:, 0] >= 0.5 - 1e-9) & (np.abs(positions[:, 1]) < 1e-9))
+    main = main[np.argsort(positions[main, 0])]
+    assert np.all(np.diff(ratio[main]) <= 1e-12)
+    assert ratio[main[-1]] == pytest.approx(width)
+    far = main[positions[main, 0] < 1.0 - length - 1e-9]
+    assert np.allclose(ratio[far], 1.0)  # farther from the tip than the length: untouched
+    assert ratio[0] == pytest.approx(1.0)  # the root is no tip
+
+
+def test_the_variation_is_seeded_smooth_and_bounded() -> None:
+    plain = widths(shaped())
+    first, again = shaped(variation={"amplitude": 0.3, "length": 0.2}), shaped(variation={"amplitude": 0.3, "length": 0.2})
+    other = shaped(variation={"amplitude": 0.3, "length": 0.2}, seed=5)
+    assert template_to_toml(first) == template_to_toml(again)
+    ratio = widths(first) / plain
+    assert not np.allclose(ratio, widths(other) / widths(shaped(seed=5)))
+    assert np.all(np.abs(ratio - 1.0) <= 0.3 + 1e-12) and np.max(np.abs(ratio - 1.0)) == pytest.approx(0.3)
+    # Smooth: neighbours differ far less than the amplitude.
+    steps = [abs(ratio[a.tail] - ratio[a.head]) for a in first.pattern.arcs]
+    assert max(steps) < 0.3
+
+
+def test_the_material_sets_the_variations_amplitude() -> None:
+    from pipeline.crack.synthesis import MATERIAL_STYLES
+
+    ratio = widths(shaped(variation={})) / widths(shaped())
+    assert np.max(np.abs(ratio - 1.0)) == pytest.approx(MATERIAL_STYLES["glass"].variation)
+    assert MATERIAL_STYLES["glass"].variation < MATERIAL_STYLES["stone"].variation
+
+
+def test_junctions_and_the_root_widen() -> None:
+    plain, wide = shaped(), shaped(widen={"junctions": 0.5, "root": 1.0})
+    ratio = widths(wide) / widths(plain)
+    junction = np.flatnonzero(wide.pattern.degrees >= 3)
+    assert len(junction) == 1 and ratio[junction[0]] == pytest.approx(1.5)
+    assert ratio[0] == pytest.approx(2.0)
+    others = np.setdiff1d(np.arange(len(ratio)), np.append(junction, 0))
+    assert np.allclose(ratio[others], 1.0)
+
+
+@pytest.mark.parametrize(
+    "fields, message",
+    [
+        ({"tips": 3}, "tips: must be a table"),
+        ({"tips": {"long": 1}}, r"tips: unknown field\(s\) \['long'\]"),
+        ({"tips": {"length": -1}}, "tips.length: must be a number >= 0"),
+        ({"tips": {"length": 0.2, "width": 0}}, r"tips.width: must lie in \(0, 1\]"),
+        ({"variation": {"amplitude": 1.0}}, r"variation.amplitude: must lie in \[0, 1\)"),
+        ({"variation": {"length": 0}}, "variation.length: must be a number > 0"),
+        ({"widen": {"junctions": 5}}, r"widen.junctions: must lie in \[0, 4\]"),
+        ({"widen": {"root": "wide"}}, r"widen.root: must lie in \[0, 4\]"),
+    ],
+)
+def test_a_bad_section_shape_is_named(fields: dict, message: str) -> None:
+    with pytest.raises(SynthesisError, match=message):
+        shaped(**fields)

@@ -36,12 +36,36 @@ def tube_solid(vertices: np.ndarray, faces: np.ndarray) -> manifold3d.Manifold:
     return manifold3d.Manifold(manifold3d.Mesh64(np.array(vertices, order="C"), np.array(faces, dtype=np.uint64, order="C")))
 
 
-@pytest.mark.parametrize("key", ["glass/star", "ice/impact", "stone/eggshell", "wood/grain", "clay/network", "metal/branching"])
-def test_the_carving_volume_is_one_valid_closed_solid(key: str, shipped_templates: dict) -> None:
+SHAPED = {"tips": {"length": 0.35, "width": 0.08}, "variation": {"length": 0.2}, "widen": {"junctions": 0.2, "root": 0.5}}
+
+
+def shaped_template(key: str, shipped_templates: dict):
+    """``key`` synthesized again from its recipe with tapered tips, varied and widened sections (issue 36)."""
+    from pipeline.crack.synthesis import synthesize
+
+    template = shipped_templates[key]
+    return synthesize({**template.synthesis, **SHAPED, "name": template.name, "material": template.material})
+
+
+@pytest.mark.parametrize(
+    "key, shaped",
+    [
+        ("glass/star", False),
+        ("ice/impact", False),
+        ("stone/eggshell", False),
+        ("wood/grain", False),
+        ("clay/network", False),
+        ("metal/branching", False),
+        ("glass/star", True),
+        ("ice/impact", True),
+        ("stone/eggshell", True),
+    ],
+)
+def test_the_carving_volume_is_one_valid_closed_solid(key: str, shaped: bool, shipped_templates: dict) -> None:
     """Bodies and junction solids glued at shared rings: a closed, outward mesh whose parts are
     each closed there, that no triangle crosses (checked without manifold3d), and whose volume
-    manifold3d agrees with."""
-    template = shipped_templates[key]
+    manifold3d agrees with; with sections shaped along the pattern too."""
+    template = shaped_template(key, shipped_templates) if shaped else shipped_templates[key]
     mesh = sphere(3)
     skeleton = map_pattern(mesh, template.pattern, anchor_at(mesh, [0, 0, 1.0], tolerance=0.02), np.array([1.0, 0, 0]), 0.4)
     volume = carving_volume(skeleton, template, 0.4)

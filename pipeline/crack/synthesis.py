@@ -46,6 +46,8 @@ class MaterialStyle:
         jaggedness: default random displacement of :func:`perturb`, relative to segment length.
         smooth_iterations: default corner-cutting passes of :func:`smooth`.
         sharp_angle: default turn (degrees) above which :func:`smooth` keeps a corner.
+        variation: default amplitude of a recipe's ``variation`` of the sections' size along the
+            pattern (glass small, stone and clay large; see :class:`SectionShape`).
     """
 
     profile: ProfileCurve
@@ -53,6 +55,7 @@ class MaterialStyle:
     jaggedness: float
     smooth_iterations: int
     sharp_angle: float
+    variation: float = 0.2
 
 
 def _glass_profile() -> ProfileCurve:
@@ -67,13 +70,14 @@ def _glass_profile() -> ProfileCurve:
 
 
 MATERIAL_STYLES: dict[str, MaterialStyle] = {
-    "glass": MaterialStyle(_glass_profile(), taper=0.6, jaggedness=0.05, smooth_iterations=2, sharp_angle=35.0),
+    "glass": MaterialStyle(_glass_profile(), taper=0.6, jaggedness=0.05, smooth_iterations=2, sharp_angle=35.0, variation=0.08),
     "ice": MaterialStyle(
         ProfileCurve(np.array([[-2e-3, -4e-3], [2e-3, -4e-3], [6e-4, 4e-2], [-6e-4, 4e-2]]), closed=True, corners=(0, 1)),
         taper=0.35,
         jaggedness=0.12,
         smooth_iterations=1,
         sharp_angle=30.0,
+        variation=0.12,
     ),
     "stone": MaterialStyle(
         ProfileCurve(np.array([[-1.2e-2, 0.0], [-4e-3, 1.2e-2], [2e-3, 2.5e-2], [6e-3, 1e-2], [1.1e-2, 0.0]])),
@@ -81,6 +85,7 @@ MATERIAL_STYLES: dict[str, MaterialStyle] = {
         jaggedness=0.35,
         smooth_iterations=1,
         sharp_angle=25.0,
+        variation=0.35,
     ),
     "wood": MaterialStyle(
         ProfileCurve(np.array([[-8e-3, 0.0], [-3e-3, 2e-2], [0.0, 4.5e-2], [3e-3, 2e-2], [8e-3, 0.0]])),
@@ -88,6 +93,7 @@ MATERIAL_STYLES: dict[str, MaterialStyle] = {
         jaggedness=0.08,
         smooth_iterations=2,
         sharp_angle=40.0,
+        variation=0.25,
     ),
     "clay": MaterialStyle(
         ProfileCurve(np.array([[-6e-3, 0.0], [-5e-3, 8e-3], [0.0, 1.2e-2], [5e-3, 8e-3], [6e-3, 0.0]])),
@@ -95,6 +101,7 @@ MATERIAL_STYLES: dict[str, MaterialStyle] = {
         jaggedness=0.2,
         smooth_iterations=1,
         sharp_angle=30.0,
+        variation=0.4,
     ),
     "metal": MaterialStyle(
         ProfileCurve(np.array([[-1.5e-3, 0.0], [0.0, 4e-3], [1.5e-3, 0.0]])),
@@ -102,6 +109,7 @@ MATERIAL_STYLES: dict[str, MaterialStyle] = {
         jaggedness=0.1,
         smooth_iterations=1,
         sharp_angle=30.0,
+        variation=0.1,
     ),
 }
 
@@ -649,19 +657,139 @@ def smooth(layout: LayoutGraph, iterations: int = 2, sharp_angle: float = 35.0) 
 # --- profiles and recipes -------------------------------------------------------------------------
 
 
-def assign_profiles(pattern: CrackPattern, profile: ProfileCurve, taper: float) -> tuple[NodeProfiles, ...]:
-    """One profile per way through every node: ``profile`` scaled from 1 at the root down to
-    ``taper`` at the node farthest from it (by graph distance).
+@dataclass(frozen=True)
+class SectionShape:
+    """How a template's sections change along its pattern, beyond the taper from the root (a
+    recipe's ``tips``, ``variation`` and ``widen`` tables; issue 36). All off by default.
 
-    Args:
-        pattern: the pattern.
-        profile: cross section at the root.
-        taper: width factor at the farthest node, in (0, 1].
+    Attributes:
+        tip_length: pattern units before each free tip (a leaf) over which sections narrow
+            (0: no narrowing).
+        tip_width: the share of its size a section keeps at the tip itself, in (0, 1]: a hairline.
+        variation: amplitude of a seeded, smooth variation of the sections' size, in [0, 1): each
+            node's size is multiplied by ``1 + variation * n`` with ``n`` in [-1, 1].
+        variation_length: pattern units over which the variation is smooth (its correlation length).
+        junctions: how much wider sections are at nodes where three or more arcs meet (0: not).
+        root: how much wider sections are at the root, the impact node (0: not).
+    """
+
+    tip_length: float = 0.0
+    tip_width: float = 1.0
+    variation: float = 0.0
+    variation_length: float = 0.15
+    junctions: float = 0.0
+    root: float = 0.0
+
+
+def section_shape(recipe: Mapping[str, Any], style: MaterialStyle) -> SectionShape:
+    """A recipe's :class:`SectionShape`: ``tips = { length, width }``, ``variation = { amplitude,
+    length }`` (amplitude: the material's, :attr:`MaterialStyle.variation`, when not given) and
+    ``widen = { junctions, root }``.
+
+    Raises:
+        SynthesisError: an unknown field or a value out of range, named.
+    """
+
+    def table(name: str, known: tuple[str, ...]) -> dict[str, Any]:
+        value = recipe.get(name, {})
+        if not isinstance(value, Mapping):
+            raise SynthesisError(f"{name}: must be a table {{ {', '.join(known)} }}")
+        unknown = sorted(set(value) - set(known))
+        if unknown:
+            raise SynthesisError(f"{name}: unknown field(s) {unknown}; known: {', '.join(known)}")
+        return dict(value)
+
+    tips = table("tips", ("length", "width"))
+    variation = table("variation", ("amplitude", "length"))
+    widen = table("widen", ("junctions", "root"))
+    shape = SectionShape(
+        tip_length=tips.get("length", 0.0),
+        tip_width=tips.get("width", 0.05 if tips else 1.0),
+        variation=variation.get("amplitude", style.variation) if "variation" in recipe else 0.0,
+        variation_length=variation.get("length", 0.15),
+        junctions=widen.get("junctions", 0.0),
+        root=widen.get("root", 0.0),
+    )
+    _check(
+        is_number(shape.tip_length) and shape.tip_length >= 0, "tips.length", f"must be a number >= 0, got {shape.tip_length!r}"
+    )
+    _check(is_number(shape.tip_width) and 0 < shape.tip_width <= 1, "tips.width", f"must lie in (0, 1], got {shape.tip_width!r}")
+    _check(
+        is_number(shape.variation) and 0 <= shape.variation < 1,
+        "variation.amplitude",
+        f"must lie in [0, 1), got {shape.variation!r}",
+    )
+    _positive(shape.variation_length, "variation.length")
+    for name, value in (("widen.junctions", shape.junctions), ("widen.root", shape.root)):
+        _check(is_number(value) and 0 <= value <= 4, name, f"must lie in [0, 4], got {value!r}")
+    return shape
+
+
+def section_factors(pattern: CrackPattern, taper: float, shape: SectionShape = SectionShape(), seed: int = 0) -> np.ndarray:
+    """``(n,)`` the size of each node's sections relative to the root profile: the taper from the
+    root (1 at the root, ``taper`` at the farthest node), times the narrowing to each free tip, the
+    seeded variation and the widening at junctions and the root (see :class:`SectionShape`).
+
+    The tip narrowing follows the tree: a node's distance to a tip is the shortest way down its
+    subtree to a leaf, so a short branch beside the root does not narrow the root. It is smooth
+    (a cosine ramp) and reaches ``tip_width`` at the leaf. The variation is uniform noise per node
+    smoothed over the pattern's graph (neighbour averaging, as many passes as ``variation_length``
+    takes at the pattern's arc length) and rescaled to [-1, 1].
     """
     _check(is_number(taper) and 0 < taper <= 1, "taper", f"must lie in (0, 1], got {taper!r}")
     distance = pattern.distances_from(0)
     farthest = float(np.max(distance[np.isfinite(distance)])) or 1.0
     factors = 1.0 - (1.0 - taper) * distance / farthest
+    count = pattern.node_count
+    if shape.tip_length > 0 and count > 1:
+        to_tip = np.full(count, np.inf)
+        leaves = (pattern.degrees == 1) & (np.arange(count) > 0)
+        to_tip[leaves] = 0.0
+        for arc in reversed(pattern.arcs):  # tree arcs in traversal order: children after parents
+            if not arc.closing:
+                to_tip[arc.tail] = min(to_tip[arc.tail], to_tip[arc.head] + arc.length)
+        ramp = np.clip(to_tip / shape.tip_length, 0.0, 1.0)
+        narrowing = shape.tip_width + (1.0 - shape.tip_width) * 0.5 * (1.0 - np.cos(np.pi * ramp))
+        factors = factors * np.where(np.isfinite(to_tip), narrowing, 1.0)
+    if shape.variation > 0 and count > 1:
+        noise = np.random.default_rng(_step_seed(seed, 1_000)).uniform(-1.0, 1.0, count)
+        typical = float(np.median([a.length for a in pattern.arcs])) or 1.0
+        passes = int(min(200, max(1, round((shape.variation_length / typical) ** 2))))
+        tails = np.array([a.tail for a in pattern.arcs])
+        heads = np.array([a.head for a in pattern.arcs])
+        degree = np.bincount(np.concatenate([tails, heads]), minlength=count).astype(np.float64)
+        for _ in range(passes):
+            summed = noise.copy()
+            np.add.at(summed, tails, noise[heads])
+            np.add.at(summed, heads, noise[tails])
+            noise = summed / (degree + 1.0)
+        noise = noise - noise.mean()
+        peak = float(np.max(np.abs(noise)))
+        if peak > 0:
+            factors = factors * (1.0 + shape.variation * noise / peak)
+    if shape.junctions > 0:
+        factors = np.where(pattern.degrees >= 3, factors * (1.0 + shape.junctions), factors)
+    if shape.root > 0:
+        factors = factors.copy()
+        factors[0] *= 1.0 + shape.root
+    return factors
+
+
+def assign_profiles(
+    pattern: CrackPattern, profile: ProfileCurve, taper: float, shape: SectionShape = SectionShape(), seed: int = 0
+) -> tuple[NodeProfiles, ...]:
+    """One profile per way through every node: ``profile`` scaled by :func:`section_factors`
+    (from 1 at the root down to ``taper`` at the node farthest from it, by graph distance, and
+    shaped by ``shape``).
+
+    Args:
+        pattern: the pattern.
+        profile: cross section at the root.
+        taper: width factor at the farthest node, in (0, 1].
+        shape: tips, variation and widening (none by default).
+        seed: the variation's seed.
+    """
+    factors = section_factors(pattern, taper, shape, seed)
     return tuple(
         NodeProfiles.uniform(pattern.ways(node), profile if factors[node] == 1.0 else profile.scaled(float(factors[node])))
         for node in range(pattern.node_count)
@@ -699,7 +827,20 @@ def synthesize(recipe: Mapping[str, Any]) -> CrackTemplate:
 
 
 def _synthesize(recipe: Mapping[str, Any]) -> CrackTemplate:
-    known = {"name", "material", "description", "seed", "generator", "parameters", "steps", "profile", "taper"}
+    known = {
+        "name",
+        "material",
+        "description",
+        "seed",
+        "generator",
+        "parameters",
+        "steps",
+        "profile",
+        "taper",
+        "tips",
+        "variation",
+        "widen",
+    }
     unknown = sorted(set(recipe) - known)
     if unknown:
         raise SynthesisError(f"unknown recipe field(s) {unknown}; known: {sorted(known)}")
@@ -731,8 +872,12 @@ def _synthesize(recipe: Mapping[str, Any]) -> CrackTemplate:
             raise SynthesisError(f"steps[{index - 1}].op: unknown step {op!r}; known: perturb, smooth")
     pattern = CrackPattern.from_layout(layout)
     profile = recipe_profile(recipe.get("profile", material))
-    profiles = assign_profiles(pattern, profile, recipe.get("taper", style.taper))
-    synthesis = {k: recipe[k] for k in ("seed", "generator", "parameters", "steps", "profile", "taper") if k in recipe}
+    profiles = assign_profiles(pattern, profile, recipe.get("taper", style.taper), section_shape(recipe, style), seed)
+    synthesis = {
+        k: recipe[k]
+        for k in ("seed", "generator", "parameters", "steps", "profile", "taper", "tips", "variation", "widen")
+        if k in recipe
+    }
     return CrackTemplate(
         name=str(recipe.get("name", "")),
         material=material,
