@@ -614,3 +614,55 @@ def test_the_frames_on_disk_are_those_of_this_render(tmp_path: Path) -> None:
     assert frames_on_disk(graph, dataclasses.replace(request, spp=7)) == set()  # another render's frames
     (tmp_path / "tiny_ice.0002.exr").write_bytes((tmp_path / "tiny_ice.0002.exr").read_bytes()[:-100])  # truncated
     assert frames_on_disk(graph, request) == {1}
+
+
+@pytest.mark.parametrize(
+    "timing", [{"duration": 2.0}, {"start_time": 0.3}, {"growth_time": 0.1}, {"edits": ({"node": 3, "delay": 0.2},)}]
+)
+def test_a_timing_change_re_times_the_cached_sweep_instead_of_redoing_it(tmp_path: Path, timing: dict) -> None:
+    """Issue 35: start_time, duration, speed, growth_time and edits move nothing on the surface."""
+    from pipeline.scene.model import TimingEdit
+    from pipeline.stages.cracking import prepare_crack
+
+    scene = load_scene(REPO / "tests" / "data" / "scenes" / "tiny_ice.toml")
+    cache = StageCache(tmp_path / "cache")
+    atlas = Atlas(ATLAS_ROOT)
+    first = SceneGraph(scene, atlas, cache)
+    first.mapping(1, 0)
+    assert cache.stats.misses.get("mapping") == 1
+    spec = scene.objects[1]
+    fields = {k: tuple(TimingEdit(**e) for e in v) if k == "edits" else v for k, v in timing.items()}
+    if "duration" in fields:
+        fields["speed"] = None
+    changed = dataclasses.replace(spec.cracks[0], **fields)
+    retimed = dataclasses.replace(scene, objects=(scene.objects[0], dataclasses.replace(spec, cracks=(changed,))))
+    second = SceneGraph(retimed, atlas, cache)
+    crack = second.mapping(1, 0)
+    assert cache.stats.misses.get("mapping") == 1 and cache.stats.hits.get("mapping") == 1  # the sweep was reused
+    assert second.mapping_key(1, 0) != first.mapping_key(1, 0) and second.sweep_key(1, 0) == first.sweep_key(1, 0)
+    # Exactly what preparing the changed crack from scratch gives.
+    whole = prepare_crack(second.mesh(1), changed, atlas, np.linalg.inv(spec.to_world()), spec.scale)
+    np.testing.assert_array_equal(crack.timing.start, whole.timing.start)
+    assert crack.timing.end_time == whole.timing.end_time
+    assert (
+        not np.array_equal(crack.timing.start, first.mapping(1, 0).timing.start)
+        or crack.timing.end_time != first.mapping(1, 0).timing.end_time
+    )
+    for ours, theirs in zip(crack.chains, whole.chains):
+        np.testing.assert_array_equal(ours.points, theirs.points)
+        np.testing.assert_array_equal(ours.sections, theirs.sections)
+
+
+def test_a_bad_timing_is_still_reported_under_its_field(tmp_path: Path) -> None:
+    scene = load_scene(REPO / "tests" / "data" / "scenes" / "tiny_ice.toml")
+    spec = scene.objects[1]
+    from pipeline.scene.model import TimingEdit
+
+    bad = dataclasses.replace(spec.cracks[0], edits=(TimingEdit(node=99999, delay=0.5),))
+    graph = SceneGraph(
+        dataclasses.replace(scene, objects=(scene.objects[0], dataclasses.replace(spec, cracks=(bad,)))),
+        Atlas(ATLAS_ROOT),
+        StageCache(tmp_path / "cache"),
+    )
+    with pytest.raises(SceneError, match=r"objects\[1\]\.cracks\[0\]\.edits: node 99999 is not a node"):
+        graph.validate()

@@ -180,7 +180,10 @@ class Editor:
             self.crack_choice.on_update(lambda _: self._select_from_dropdown())
             keys = tuple(self.session.atlas.keys()) or (DEFAULT_TEMPLATE,)
             self.template_choice = gui.add_dropdown(
-                "template", keys, initial_value=DEFAULT_TEMPLATE if DEFAULT_TEMPLATE in keys else keys[0]
+                "template",
+                keys,
+                initial_value=DEFAULT_TEMPLATE if DEFAULT_TEMPLATE in keys else keys[0],
+                hint="the selected crack's; with 'click adds a crack' ticked, the next crack's",
             )
             self.template_choice.on_update(lambda _: self._template_changed())
             self.template_picture = gui.add_image(np.full((62, 130, 3), 255, np.uint8), label="the template")

@@ -213,6 +213,10 @@ def schedule_report(windows: list[CrackWindow], frames: tuple[int, int], fps: fl
     return lines, warnings
 
 
+#: A crack's timing fields at their defaults: what its map and sweep do not depend on.
+UNTIMED: dict[str, Any] = {"start_time": None, "duration": None, "speed": None, "growth_time": None, "edits": ()}
+
+
 class TemplateStage:
     """The template stage: a crack's template by its file's bytes and seed, from the stage cache
     (a pickle: a rerun parses no TOML; the pan glass's 4.4 MB template took 3.9 s to parse) or
@@ -313,9 +317,9 @@ class SceneGraph:
     def template_key(self, crack: CrackSpec) -> str:
         return self.templates.key(crack.template, crack.template_file, crack.seed)
 
-    def mapping_key(self, index: int, k: int) -> str:
+    def mapping_key(self, index: int, k: int, crack: CrackSpec | None = None) -> str:
         spec = self.scene.objects[index]
-        crack = spec.cracks[k]
+        crack = spec.cracks[k] if crack is None else crack
         fields = canonical(dataclasses.replace(crack, template=None, template_file=None), self.digest)
         return content_key(
             MAPPING,
@@ -328,6 +332,13 @@ class SceneGraph:
             },
             self.geometry_libraries,
         )
+
+    def sweep_key(self, index: int, k: int) -> str:
+        """The key of crack ``k``'s mapped and swept pattern: :meth:`mapping_key` without the
+        timing fields (start_time, duration, speed, growth_time, edits), which move nothing on
+        the surface: a change of timing re-times the sweep instead of redoing it."""
+        spec = self.scene.objects[index]
+        return self.mapping_key(index, k, dataclasses.replace(spec.cracks[k], **UNTIMED))
 
     def frame_key(self, index: int, time: float) -> str:
         spec = self.scene.objects[index]
@@ -433,15 +444,26 @@ class SceneGraph:
         return self.templates(crack.template, crack.template_file, crack.seed)
 
     def mapping(self, index: int, k: int) -> GrowingCrack:
+        """Crack ``k`` of object ``index`` mapped, swept and timed. The map and the sweep are cached
+        without the crack's timing (:meth:`sweep_key`), which is applied afterwards.
+
+        Raises:
+            CrackSetupError: as :func:`~pipeline.stages.cracking.prepare_crack`.
+        """
         spec = self.scene.objects[index]
         crack = spec.cracks[k]
-        return self._cached(
+        untimed = dataclasses.replace(crack, **UNTIMED)
+        swept = self._cached(
             MAPPING,
-            self.mapping_key(index, k),
+            self.sweep_key(index, k),
             lambda: prepare_crack(
-                self.mesh(index), crack, self.atlas, np.linalg.inv(spec.to_world()), spec.scale, self.template(crack)
+                self.mesh(index), untimed, self.atlas, np.linalg.inv(spec.to_world()), spec.scale, self.template(crack)
             ),
         )
+        if untimed == crack:
+            return swept
+        # The sweep's template is the crack's (depth and width applied): timed as prepare_crack times it.
+        return dataclasses.replace(swept, timing=crack_timing(swept.timing.template, crack, swept.scale, spec.scale))
 
     def _cached(self, stage: Stage, key: str, compute: Any) -> Any:
         memo = (stage.name, key)

@@ -7,7 +7,7 @@ glass's 6,670-node star is left out unless named: it is a pane's template, not a
 :class:`~pipeline.edit.session.EditSession` on a fresh stage cache, as the editor runs it. Per template,
 each kind of change is applied and timed to the carving volume (what the page shows first) and to
 the carved mesh: ``depth``, ``width``, ``material`` (the object's roughness), ``anchor`` (a new ray),
-``scale``, ``seed`` (templates with a recipe), and ``timeline``: one frame on before the editor
+``scale``, ``seed`` (templates with a recipe), ``duration`` (timing only), and ``timeline``: one frame on before the editor
 has carved the other frames in the background (``timeline_uncached``), and one more after it has
 (``timeline``, what a scrub costs once the page has been idle for ``prefetch_seconds``). Then the first
 preview at 480x270 (4 spp, denoised), from a process that has rendered nothing yet.
@@ -98,6 +98,8 @@ def bench_template(folder: Path, template: str, atlas: Atlas) -> dict:
         "anchor": lambda: session.change_crack(0, 0, "ray", [0.2, -2.0, 1.0, -0.1, 1.0, -0.5]),
         "scale": lambda: session.change_crack(0, 0, "scale", 0.22),
         "seed": lambda: session.change_crack(0, 0, "seed", 7),
+        # Not in the table: timing moves nothing on the surface, so the sweep is reused.
+        "duration": lambda: session.change_crack(0, 0, "duration", 1.1),
     }
     for kind, change in changes.items():
         try:
