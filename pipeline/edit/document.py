@@ -10,7 +10,10 @@ Nothing here knows about the browser or the renderer: the editor's server calls 
 
 from __future__ import annotations
 
+import copy
+import functools
 import math
+import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,9 +26,6 @@ from pipeline.errors import CrackleError
 
 #: A field's place in the document: keys and list indices, e.g. ``("objects", 1, "cracks", 0, "depth")``.
 FieldPath = tuple[str | int, ...]
-
-#: Crack fields the editor sets (all optional in the schema; ``None`` removes one).
-CRACK_FIELDS = ("scale", "depth", "width", "seed", "start_time", "duration", "carrier", "toward", "template")
 
 
 #: Fields that may name a table of presets (``material = "glass"``): setting one of their fields
@@ -112,15 +112,21 @@ class SceneDocument:
     def _parsed(self) -> tomlkit.TOMLDocument:
         return tomlkit.parse(self.text)
 
+    @functools.cached_property
+    def _plain_document(self) -> dict[str, Any]:
+        # Read once per state with the standard library: the page reads a dozen fields after every
+        # change, and a tomlkit parse (kept for edits, which must keep the layout) is ten times slower.
+        return tomllib.loads(self.text)
+
     def value(self, path: FieldPath, default: Any = None) -> Any:
-        """The plain value at ``path`` (``default`` when it is not there)."""
-        node: Any = self._parsed()
+        """The plain value at ``path`` (``default`` when it is not there); a copy."""
+        node: Any = self._plain_document
         for part in path:
             try:
                 node = node[part]
             except (KeyError, IndexError, TypeError):
                 return default
-        return node.unwrap() if hasattr(node, "unwrap") else node
+        return copy.deepcopy(node)
 
     def objects(self) -> list[dict[str, Any]]:
         """The ``[[objects]]`` tables, plain."""

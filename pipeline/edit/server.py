@@ -268,11 +268,12 @@ class Editor:
             self._quiet = True
             try:
                 scene = self.session.snapshot.scene
+                cracks = self._cracks(scene)
                 labels = self._crack_labels(scene) or ("(none)",)
                 self.crack_choice.options = labels
-                if self.state.selected is not None and self.state.selected in self._cracks(scene):
+                if self.state.selected is not None and self.state.selected in cracks:
                     i, k = self.state.selected
-                    self.crack_choice.value = labels[self._cracks(scene).index((i, k))]
+                    self.crack_choice.value = labels[cracks.index((i, k))]
                     read = self.session.crack_field
                     for name, handle in self.sliders.items():
                         handle.value = float(read(i, k, name, 0.0) or 0.0)
@@ -286,8 +287,7 @@ class Editor:
                     template = read(i, k, "template", None)
                     if template in self.template_choice.options:
                         self.template_choice.value = template
-                    material = self.session.snapshot.scene.objects[i].material
-                    crack_material = self.session.snapshot.scene.objects[i].crack_material
+                    material, crack_material = scene.objects[i].material, scene.objects[i].crack_material
                     self.material_sliders[("material", "roughness")].value = float(material.roughness or 0.0)
                     self.material_sliders[("material", "ior")].value = float(material.ior or 1.5)
                     self.material_sliders[("crack_material", "roughness")].value = float(crack_material.roughness or 0.0)
@@ -311,7 +311,7 @@ class Editor:
     # --- changes ------------------------------------------------------------------------------
 
     def _field_changed(self, name: str) -> None:
-        if getattr(self, "_quiet", False) or self.state.selected is None:
+        if self._quiet or self.state.selected is None:
             return
         i, k = self.state.selected
         handle = self.sliders.get(name) or self.numbers.get(name)
@@ -364,13 +364,13 @@ class Editor:
     def _template_changed(self) -> None:
         self.state.template = str(self.template_choice.value)
         self._show_template_picture(self.state.template)
-        if getattr(self, "_quiet", False) or self.state.selected is None or self.state.placing:
+        if self._quiet or self.state.selected is None or self.state.placing:
             return
         i, k = self.state.selected
         self.change(("objects", i, "cracks", k, "template"), self.state.template)
 
     def _material_changed(self, key: tuple[str, str], value: Any) -> None:
-        if getattr(self, "_quiet", False) or self.state.selected is None:
+        if self._quiet or self.state.selected is None:
             return
         i, _ = self.state.selected
         self.change(("objects", i, key[0], key[1]), value)
@@ -417,7 +417,7 @@ class Editor:
         self._after_change()
 
     def _select_from_dropdown(self) -> None:
-        if getattr(self, "_quiet", False):
+        if self._quiet:
             return
         scene = self.session.snapshot.scene
         labels = self._crack_labels(scene)
@@ -427,7 +427,7 @@ class Editor:
             self.request_geometry()
 
     def _frame_changed(self) -> None:
-        if getattr(self, "_quiet", False):
+        if self._quiet:
             return
         self.state.frame = int(self.timeline.value)
         self.request_geometry()
@@ -634,7 +634,6 @@ class Editor:
                 view.up_direction.tolist(),
                 horizontal_fov(view.fov, self.preview_resolution[0] / self.preview_resolution[1]),
             )
-        self._preview_camera = camera
         snapshot, frame = self.session.snapshot, self.state.frame
         self.preview_worker.submit(lambda stale: self._render_preview(snapshot, frame, camera, stale))
 

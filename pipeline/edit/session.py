@@ -25,8 +25,7 @@ import numpy as np
 
 from pipeline.atomic import write_atomically
 from pipeline.crack.atlas import Atlas
-from pipeline.edit.document import EditError, EditHistory, FieldPath, SceneDocument, field_name, ray_text
-from pipeline.errors import CrackleError
+from pipeline.edit.document import EditError, EditHistory, FieldPath, SceneDocument, ray_text
 from pipeline.geometry.object_frame import ObjectFrame, apply_transform
 from pipeline.scene.model import Camera, CameraKey, Scene, SceneError
 from pipeline.stages.cache import StageCache
@@ -281,6 +280,8 @@ class EditSession:
                 continue
             prepared = graph.prepared(index)
             for k, crack in enumerate(prepared.cracks):
+                # The frame the carve of this time continues (frames.object_at names it the same).
+                prepared.caches[k].next_frame(seconds)
                 volume = crack.volume_at(seconds, prepared.caches[k])
                 to_world = prepared.to_world
                 anchor = crack.skeleton.nodes[0]
@@ -383,14 +384,4 @@ def preview_picture(
     return PreviewPicture(to_8bit(view_rgb(rgb)), spp, time.perf_counter() - started)
 
 
-__all__ = [
-    "CarvingView",
-    "CrackleError",
-    "EditError",
-    "EditSession",
-    "PreviewPicture",
-    "Snapshot",
-    "field_name",
-    "preview_picture",
-    "view_camera",
-]
+__all__ = ["CarvingView", "EditSession", "PreviewPicture", "Snapshot", "preview_picture", "view_camera"]

@@ -272,8 +272,18 @@ class GrowingCrack:
         return grown_chains(self.chains, self.timing, t)
 
     def volume_at(self, t: float, cache: SweepCache | None = None) -> CarvingVolume:
-        """The carving volume at ``t``: contains every earlier time's (see :mod:`propagation`)."""
-        return joined_volume(self.chains_at(t), cache, self.folds, self.raw_folds)
+        """The carving volume at ``t``: contains every earlier time's (see :mod:`propagation`).
+
+        With ``cache``, a time asked for again within its frame (see :meth:`SweepCache.next_frame`)
+        gets the volume already joined (``crackle edit`` shows a change's volume, then carves with it)."""
+        if cache is None:
+            return joined_volume(self.chains_at(t), None, self.folds, self.raw_folds)
+        key = ("volume at", float(t))
+        volume = cache.get(key)
+        if volume is None:
+            volume = joined_volume(self.chains_at(t), cache, self.folds, self.raw_folds)
+            cache.put(key, volume)
+        return volume
 
 
 def growing_crack(

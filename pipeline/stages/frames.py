@@ -65,7 +65,7 @@ def object_at(item: PreparedObject, time: float) -> ObjectFrame:
     """One object at ``time`` (seconds), carved by its cracks as grown then, world space."""
     volumes = []
     for crack, cache in zip(item.cracks, item.caches):
-        cache.next_frame()
+        cache.next_frame(time)
         volume = crack.volume_at(time, cache)
         if len(volume.faces):
             volumes.append(volume)

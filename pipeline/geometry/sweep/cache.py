@@ -14,6 +14,7 @@ class SweepCache:
     def __init__(self) -> None:
         self._previous: dict = {}
         self._current: dict = {}
+        self._frame: object = None
 
     def get(self, key: tuple) -> object | None:
         value = self._current.get(key)
@@ -26,7 +27,13 @@ class SweepCache:
     def put(self, key: tuple, value: object) -> None:
         self._current[key] = value
 
-    def next_frame(self) -> None:
+    def next_frame(self, frame: object = None) -> None:
+        """Start a frame. ``frame`` names it (a time): naming the frame already started starts
+        nothing, so two passes over one time (``crackle edit`` shows a change's carving volume,
+        then carves) share that frame's entries; None always starts a new one."""
+        if frame is not None and frame == self._frame:
+            return
+        self._frame = frame
         self._previous, self._current = self._current, {}
 
     def __len__(self) -> int:
