@@ -35,6 +35,8 @@ class MaterialKind:
         conductor: the measured metal of a conductor (Mitsuba's names, e.g. ``Al``), else None.
         texture: default procedural texture (see :mod:`pipeline.scene.textures`), else None.
         atlas: the atlas has templates of this material.
+        relief: default strength of the relief on crack walls of this material (0: flat walls
+            unless a scene asks; glass and ice fracture faces carry Wallner lines and hackle).
     """
 
     name: str
@@ -46,14 +48,15 @@ class MaterialKind:
     conductor: str | None = None
     texture: str | None = None
     atlas: bool = False
+    relief: float = 0.0
 
 
 #: Every material kind, in the order the atlas lists its materials first.
 KINDS: dict[str, MaterialKind] = {
     kind.name: kind
     for kind in (
-        MaterialKind("glass", "dielectric", (1.0, 1.0, 1.0), ior=1.5, atlas=True),
-        MaterialKind("ice", "dielectric", (1.0, 1.0, 1.0), ior=1.31, atlas=True),
+        MaterialKind("glass", "dielectric", (1.0, 1.0, 1.0), ior=1.5, atlas=True, relief=0.3),
+        MaterialKind("ice", "dielectric", (1.0, 1.0, 1.0), ior=1.31, atlas=True, relief=0.45),
         MaterialKind("stone", "diffuse", (0.55, 0.53, 0.5), atlas=True),
         MaterialKind("wood", "diffuse", (0.5, 0.33, 0.18), atlas=True),
         MaterialKind("clay", "diffuse", (0.62, 0.38, 0.26), atlas=True),

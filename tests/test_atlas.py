@@ -28,7 +28,9 @@ def test_the_atlas_ships_at_least_twelve_templates_over_six_materials(shipped_te
 def test_glass_cracks_are_thinner_than_1e_4_of_the_pattern(shipped_templates: dict[str, CrackTemplate]) -> None:
     for template in (t for t in shipped_templates.values() if t.material == "glass"):
         size = float(np.ptp(template.pattern.positions, axis=0).max())
-        widest = max(c.width for p in template.profiles for c in p.curves)
+        # The gap across: a leaned blade is a parallelogram, as wide at every depth as its area
+        # over its height (its u extent also counts the lean).
+        widest = max(abs(c.signed_area()) / np.ptp(c.points[:, 1]) for p in template.profiles for c in p.curves)
         assert widest < 1e-4 * size, template.key
         assert all(c.closed and len(c.corners) == 4 for p in template.profiles for c in p.curves)
 

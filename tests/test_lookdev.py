@@ -228,7 +228,9 @@ def test_the_crack_mask_sees_through_glass(variant: str, tmp_path: Path) -> None
         masks[label] = renderer.render(objects, 0.0, 3).layers["crack"][..., 0]
         renderer.close()
     assert masks["glass"].max() == 1.0
-    assert (masks["glass"] > 0.5).mean() > 0.01  # the whole star, not a sliver
+    # The whole star, not a sliver: 1.14 % of the pixels before issue 36's hairline tips, 0.96 %
+    # with them (the walls narrow and grow shallow towards every tip); a sliver is a tenth of that.
+    assert (masks["glass"] > 0.5).mean() > 0.008
     assert masks["glass"].sum() > 1.5 * masks["opaque"].sum()
 
 
@@ -393,3 +395,185 @@ def test_the_shipped_scenes_denoise_and_keep_their_cracks(tmp_path: Path, varian
     assert crack.mean() > 0.005
     beauty = np.stack([channels[c] for c in "RGB"], -1).astype(np.float64)
     assert np.isfinite(beauty).all() and beauty.mean() > 0.02
+
+
+# --- relief on crack walls (issue 36, part 2) ---------------------------------------------------------
+
+PANE = """
+[[objects]]
+name = "pane"
+primitive = "pane"
+size = [2.0, 2.0, 0.2]
+material = {material}
+{crack_material}
+[[objects.cracks]]
+template = "glass/star"
+at = [0.0, 0.0, 0.1]
+toward = [1.0, 0.0, 0.0]
+scale = 0.8
+"""
+
+
+def pane_scene(tmp_path: Path, material: str = '"glass"', crack_material: str = "", width: int = 8, spp: int = 1):
+    path = tmp_path / "relief.toml"
+    path.write_text(
+        HEADER.format(width=width, height=width, spp=spp)
+        + PANE.format(material=material, crack_material=f"crack_material = {crack_material}" if crack_material else "")
+    )
+    return load_scene(path, Atlas(ATLAS_ROOT))
+
+
+@pytest.mark.parametrize(
+    "crack_material, expected",
+    [
+        ("", (0.1, KINDS["glass"].relief, 0)),  # glass walls carry the material's relief by default
+        ('{ type = "ice" }', (0.1, KINDS["ice"].relief, 0)),
+        ('{ type = "glass", relief = false }', None),
+        ('{ type = "stone" }', None),  # the other kinds: flat unless asked
+        ('{ type = "stone", relief = true }', (0.1, 0.35, 0)),
+        ('{ type = "glass", relief = { scale = 0.02, strength = 0.8, seed = 4 } }', (0.02, 0.8, 4)),
+    ],
+)
+def test_crack_walls_get_their_materials_relief(tmp_path: Path, crack_material: str, expected) -> None:
+    relief = pane_scene(tmp_path, crack_material=crack_material).objects[0].crack_material.relief
+    assert (None if relief is None else (relief.scale, relief.strength, relief.seed)) == expected
+
+
+@pytest.mark.parametrize(
+    "crack_material, message",
+    [
+        ('{ type = "glass", relief = 3 }', r"crack_material.relief: must be a table like true, false or"),
+        ('{ type = "glass", relief = { depth = 1 } }', r"crack_material.relief.depth: unknown field"),
+        (
+            '{ type = "glass", relief = { strength = 2.0 } }',
+            r"crack_material.relief.strength: must be a finite number > 0 and <= 1, got 2.0",
+        ),
+        ('{ type = "glass", relief = { scale = 0 } }', r"crack_material.relief.scale: must be a finite number > 0, got 0"),
+        (
+            '{ type = "glass", relief = { resolution = 4 } }',
+            r"crack_material.relief.resolution: must be a whole number in 16..4096, got 4",
+        ),
+    ],
+)
+def test_a_bad_relief_is_named(tmp_path: Path, crack_material: str, message: str) -> None:
+    from pipeline.scene.model import SceneError
+
+    with pytest.raises(SceneError, match=message):
+        pane_scene(tmp_path, crack_material=crack_material)
+
+
+def test_the_relief_map_tiles_is_seeded_and_leans_as_strong_as_asked() -> None:
+    first, again, other = (
+        procedural.relief_normals(64, 2, 0.4),
+        procedural.relief_normals(64, 2, 0.4),
+        procedural.relief_normals(64, 3, 0.4),
+    )
+    assert np.array_equal(first, again) and not np.array_equal(first, other)
+    normals = first.astype(np.float64) * 2.0 - 1.0
+    assert np.allclose(np.linalg.norm(normals, axis=-1), 1.0, atol=1e-6) and normals[..., 2].min() > 0
+    steepest = np.degrees(np.arccos(normals[..., 2].min()))
+    assert steepest == pytest.approx(np.degrees(np.arctan(2 * 0.4)), abs=0.01)
+    # It tiles: across the wrap the map changes no more than between neighbours inside it.
+    inside = np.abs(np.diff(first, axis=0)).mean()
+    assert np.abs(first[0] - first[-1]).mean() < 1.5 * inside
+    assert np.abs(first[:, 0] - first[:, -1]).mean() < 1.5 * np.abs(np.diff(first, axis=1)).mean()
+
+
+def test_the_relief_is_on_the_crack_walls_only(tmp_path: Path, variant: str) -> None:
+    """The walls' BSDF is a normal map over the material's and their mesh has texture coordinates;
+    the object's surface of the same material has neither. With relief off the walls are flat."""
+    glass = pane_scene(tmp_path).objects[0].material
+    assert bsdf_dict(glass, walls=True)["type"] == "normalmap" and bsdf_dict(glass)["type"] == "dielectric"
+    for crack_material, relieved in (("", True), ('{ type = "glass", relief = false }', False)):
+        scene = pane_scene(tmp_path, crack_material=crack_material)
+        objects = frame_geometry(prepare(scene, Atlas(ATLAS_ROOT)), 0.0)
+        pane = objects[0]
+        assert len(pane.crack.faces) > 0
+        assert (pane.crack.uvs is not None) == relieved and pane.surface.uvs is None
+        renderer = MitsubaRenderer(scene, (), variant)
+        renderer.render(objects, 0.0, 1)
+        shapes = {shape.id(): shape for shape in renderer._mi_scene.shapes()}
+        walls, surface = shapes["pane_crack"], shapes["pane_surface"]
+        assert ("normalmap" in str(walls.bsdf()).lower()) == relieved
+        assert "normalmap" not in str(surface.bsdf()).lower()
+        assert walls.has_vertex_texcoords() == relieved
+        renderer.close()
+
+
+def test_relief_changes_the_crack_walls_not_the_rest(tmp_path: Path, variant: str) -> None:
+    """Clear glass walls seen from above: the relief moves the crack's pixels only (the crack mask,
+    grown by a pixel for the reconstruction filter), and keeps the guides' mask as it was."""
+    looks = {}
+    for name, crack_material in (
+        ("flat", '{ type = "glass", relief = false }'),
+        ("relief", '{ type = "glass", relief = { strength = 0.8 } }'),
+    ):
+        scene = pane_scene(tmp_path, crack_material=crack_material, width=48, spp=16)
+        objects = frame_geometry(prepare(scene, Atlas(ATLAS_ROOT)), 0.0)
+        renderer = MitsubaRenderer(scene, ("crack",), variant, guide_spp=16)
+        frame = renderer.render(objects, 0.0, 1)
+        renderer.close()
+        looks[name] = (frame.beauty[..., :3].astype(np.float64), frame.layers["crack"][..., 0])
+    (flat, flat_mask), (relief, relief_mask) = looks["flat"], looks["relief"]
+    assert np.array_equal(flat_mask, relief_mask)
+    from scipy import ndimage
+
+    near = ndimage.binary_dilation(flat_mask > 0, iterations=1)
+    changed = np.abs(relief - flat).max(axis=-1) > 1e-6
+    assert changed[near].any()
+    assert not changed[~near].any()
+
+
+# --- scattering ice (issue 36, part 3) ----------------------------------------------------------------
+
+
+def test_a_scattering_dielectric_gets_a_scattering_medium(tmp_path: Path) -> None:
+    from pipeline.render.mitsuba_backend import medium_dict
+
+    ice = (
+        pane_scene(tmp_path, material='{ type = "ice", tint = [0.6, 0.8, 0.95], tint_distance = 0.3, scatter = 0.5 }')
+        .objects[0]
+        .material
+    )
+    assert ice.scatter == 0.5 and ice.has_medium
+    medium = medium_dict(ice)
+    sigma_a, sigma_s = np.array(ice.absorption()), np.full(3, 2.0)
+    sigma_t = np.array(medium["sigma_t"]["value"]) * medium["scale"]
+    assert np.allclose(sigma_t, sigma_a + sigma_s)
+    assert np.allclose(medium["albedo"]["value"], sigma_s / (sigma_a + sigma_s)) and medium["phase"]["g"] == 0.6
+    clear = pane_scene(tmp_path, material='{ type = "ice", scatter = 1.0 }').objects[0].material
+    assert clear.has_medium and not clear.absorbing and np.allclose(medium_dict(clear)["albedo"]["value"], 1.0)
+    tinted = pane_scene(tmp_path, material='{ type = "ice", tint = [0.6, 0.8, 0.95] }').objects[0].material
+    assert medium_dict(tinted)["albedo"] == 0.0 and "phase" not in medium_dict(tinted)  # absorption only, as before
+    assert medium_dict(pane_scene(tmp_path).objects[0].material) is None
+
+
+def test_only_glass_and_ice_scatter(tmp_path: Path) -> None:
+    from pipeline.scene.model import SceneError
+
+    with pytest.raises(SceneError, match=r"material.scatter: only glass and ice scatter light inside; stone is opaque"):
+        pane_scene(tmp_path, material='{ type = "stone", scatter = 0.5 }')
+    with pytest.raises(SceneError, match=r"material.scatter: must be a finite number > 0, got 0"):
+        pane_scene(tmp_path, material='{ type = "ice", scatter = 0 }')
+
+
+def test_scattering_ice_renders_with_volpath_and_lightens_its_depth(tmp_path: Path, variant: str) -> None:
+    """Seen from above over a dark floor, a scattering pane sends light back out of its depth: it
+    is brighter than the same pane clear, and the renderer uses volpath."""
+    looks = {}
+    for name, ice in (("clear", '{ type = "ice" }'), ("scatter", '{ type = "ice", scatter = 0.3 }')):
+        body = FLOOR.format(floor='{ type = "stone", color = [0.05, 0.05, 0.05] }') + PANE.format(material=ice, crack_material="")
+        path = tmp_path / f"{name}.toml"
+        path.write_text(
+            HEADER.format(width=16, height=16, spp=16)
+            + body.replace("translate = [0.0, 0.0, -0.1]", "translate = [0.0, 0.0, -0.3]")
+        )
+        scene = load_scene(path, Atlas(ATLAS_ROOT))
+        renderer = MitsubaRenderer(scene, (), variant)
+        looks[name] = (
+            renderer.render(frame_geometry(prepare(scene, Atlas(ATLAS_ROOT)), 0.0), 0.0, 1).beauty,
+            renderer.integrator_name,
+        )
+        renderer.close()
+    assert looks["scatter"][1] == "volpath" and looks["clear"][1] == "path"
+    assert luminance(looks["scatter"][0]).mean() > 1.2 * luminance(looks["clear"][0]).mean()

@@ -182,3 +182,50 @@ def test_profiles_are_immutable_and_comparable() -> None:
     assert V != V.scaled(2.0)
     assert hash(V) == hash(ProfileCurve(V.points.copy()))
     assert "ProfileCurve" in repr(V)
+
+
+def exactly_simple(points: list[tuple[int, int]], closed: bool) -> bool:
+    """An independent check in integers: no two non-adjacent edges meet (cross or touch), and no
+    two adjacent ones run back along each other."""
+
+    def orient(p, q, r) -> int:
+        return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
+
+    def on(p, q, r) -> bool:
+        return min(p[0], q[0]) <= r[0] <= max(p[0], q[0]) and min(p[1], q[1]) <= r[1] <= max(p[1], q[1])
+
+    def meet(a, b, c, d) -> bool:
+        o1, o2, o3, o4 = orient(a, b, c), orient(a, b, d), orient(c, d, a), orient(c, d, b)
+        if o1 * o2 < 0 and o3 * o4 < 0:
+            return True
+        return (o1 == 0 and on(a, b, c)) or (o2 == 0 and on(a, b, d)) or (o3 == 0 and on(c, d, a)) or (o4 == 0 and on(c, d, b))
+
+    edges = list(zip(points, points[1:] + points[:1])) if closed else list(zip(points, points[1:]))
+    m = len(edges)
+    for i in range(m):
+        for j in range(i + 1, m):
+            adjacent = j == i + 1 or (closed and i == 0 and j == m - 1)
+            (a, b), (c, d) = edges[i], edges[j]
+            if not adjacent and meet(a, b, c, d):
+                return False
+            if adjacent:
+                first, second = (edges[i], edges[j]) if j == i + 1 else (edges[j], edges[i])
+                u = (first[1][0] - first[0][0], first[1][1] - first[0][1])
+                v = (second[1][0] - second[0][0], second[1][1] - second[0][1])
+                if u[0] * v[1] - u[1] * v[0] == 0 and u[0] * v[0] + u[1] * v[1] < 0:
+                    return False
+    return True
+
+
+@settings(max_examples=80, deadline=None)
+@given(points=st.lists(st.tuples(st.integers(-3, 3), st.integers(-3, 3)), min_size=3, max_size=7), closed=st.booleans())
+def test_an_all_corner_profile_is_checked_as_its_control_polygon(points: list, closed: bool) -> None:
+    """With every point a corner the spline is its control polygon (issue 36: a leaned glass blade
+    is checked that way); on an integer grid the check agrees with an exact one."""
+    from pipeline.crack.profile import _shape_is_simple
+
+    steps = np.diff(np.array(points + points[:1] if closed else points), axis=0)
+    if np.any(np.all(steps == 0, axis=1)):
+        return  # a repeated point: refused before the check
+    unit = np.array(points, dtype=np.float64)
+    assert _shape_is_simple(unit.tobytes(), closed, tuple(range(len(points)))) == exactly_simple(points, closed)

@@ -343,8 +343,85 @@ def test_junctions_and_the_root_widen() -> None:
         ({"variation": {"length": 0}}, "variation.length: must be a number > 0"),
         ({"widen": {"junctions": 5}}, r"widen.junctions: must lie in \[0, 4\]"),
         ({"widen": {"root": "wide"}}, r"widen.root: must lie in \[0, 4\]"),
+        ({"roll": 12}, "roll: must be a table"),
+        ({"roll": {"angle": 3}}, r"roll: unknown field\(s\) \['angle'\]"),
+        ({"roll": {"amplitude": 50}}, r"roll.amplitude: must lie in \[0, 45\] degrees"),
+        ({"roll": {"twist": -91}}, r"roll.twist: must lie in \[-90, 90\] degrees"),
+        ({"roll": {"length": 0}}, "roll.length: must be a number > 0"),
     ],
 )
 def test_a_bad_section_shape_is_named(fields: dict, message: str) -> None:
     with pytest.raises(SynthesisError, match=message):
         shaped(**fields)
+
+
+# --- sections that lean and twist (issue 36, part 1) ------------------------------------------------
+
+
+def leans(template) -> np.ndarray:
+    """Each node's lean (degrees) of its first profile: how far its blade's centre line turns from
+    the depth axis (the deepest points' middle against the top's)."""
+    result = []
+    for profiles in template.profiles:
+        points = profiles.curves[0].points
+        top, bottom = points[points[:, 1] <= points[:, 1].min() + 1e-12], points[points[:, 1] >= points[:, 1].max() - 1e-12]
+        du = bottom[:, 0].mean() - top[:, 0].mean()
+        dv = bottom[:, 1].mean() - top[:, 1].mean()
+        result.append(np.degrees(np.arctan2(du, dv)))
+    return np.array(result)
+
+
+@pytest.mark.parametrize("twist", [-40.0, 25.0, 60.0])
+def test_sections_twist_as_asked(twist: float) -> None:
+    from pipeline.crack.synthesis import LEAN_SETTLE
+
+    template = shaped(roll={"amplitude": 0.0, "twist": twist})
+    pattern = template.pattern
+    lean = leans(template)
+    distance = pattern.distances_from(0)
+    meeting = np.flatnonzero(pattern.degrees >= 3)
+    to_meeting = np.min(np.abs(pattern.positions[:, None, :] - pattern.positions[meeting][None]).sum(axis=2), axis=1)
+    settled = (distance >= LEAN_SETTLE + 1e-9) & (to_meeting >= LEAN_SETTLE + 1e-9)
+    # Away from the root and the junction the lean is the twist times the distance from the root.
+    assert settled.sum() > 5
+    assert np.allclose(lean[settled], np.clip(twist * distance[settled], -60.0, 60.0), atol=1e-6)
+    assert lean[0] == 0.0 and np.all(lean[meeting] == 0.0)  # one section where chains meet
+    # The blade keeps its depth and its width across (a shear, not a rotation).
+    plain = shaped()
+    for leaned, straight in zip(template.profiles, plain.profiles):
+        a, b = leaned.curves[0], straight.curves[0]
+        assert np.array_equal(a.points[:, 1], b.points[:, 1])
+        assert a.signed_area() == pytest.approx(b.signed_area(), rel=1e-9)
+
+
+def test_the_lean_is_seeded_smooth_and_the_materials() -> None:
+    from pipeline.crack.synthesis import MATERIAL_STYLES
+
+    first, again, other = shaped(roll={}), shaped(roll={}), shaped(roll={}, seed=9)
+    assert template_to_toml(first) == template_to_toml(again)
+    lean = leans(first)
+    assert not np.allclose(lean, leans(other))
+    assert np.max(np.abs(lean)) <= MATERIAL_STYLES["glass"].roll + 1e-9
+    assert np.max(np.abs(lean)) > 0.3 * MATERIAL_STYLES["glass"].roll
+    steps = [abs(lean[a.tail] - lean[a.head]) for a in first.pattern.arcs]
+    assert max(steps) < 0.5 * MATERIAL_STYLES["glass"].roll  # smooth along the arcs
+    assert np.allclose(leans(shaped()), 0.0)  # off unless asked for
+
+
+@pytest.mark.parametrize("degrees", [-60.0, -14.0, 0.0, 7.5, 33.0, 60.0])
+def test_a_leaned_glass_blade_is_a_valid_profile(degrees: float) -> None:
+    from pipeline.crack.profile import ProfileCurve
+    from pipeline.crack.synthesis import MATERIAL_STYLES
+
+    for material in ("glass", "ice", "stone"):
+        profile = MATERIAL_STYLES[material].profile.scaled(0.37).leaned(np.radians(degrees))
+        checked = ProfileCurve(profile.points, profile.closed, profile.corners)  # the loader's checks
+        assert checked == profile
+
+
+def test_a_lean_of_ninety_degrees_is_refused() -> None:
+    from pipeline.crack.synthesis import MATERIAL_STYLES
+    from pipeline.errors import ProfileError
+
+    with pytest.raises(ProfileError, match="lean angle must be finite and within"):
+        MATERIAL_STYLES["glass"].profile.leaned(np.pi / 2)

@@ -124,6 +124,23 @@ class ProfileCurve:
             return ProfileCurve.point()
         return ProfileCurve._trusted(self.points * factor, self.closed, self.corners)
 
+    def leaned(self, angle: float) -> ProfileCurve:
+        """This profile tilted by ``angle`` (radians) about the skeleton vertex, the crack's plane
+        leaning towards ``+u`` as it goes down (paper, Section 3.2: sections live in local frames).
+
+        A shear ``u -> u + v tan(angle)`` rather than a rotation: every point keeps its depth, so
+        an open profile's ends stay on the surface (``v = 0``) and a section keeps its depth; for
+        a glass or ice blade (far deeper than wide) it is the rotation of its plane. Shearing the
+        control points shears the spline (Catmull-Rom is affine invariant), so a valid profile
+        stays valid.
+        """
+        if not np.isfinite(angle) or abs(angle) >= 0.5 * np.pi:
+            raise ProfileError(f"lean angle must be finite and within (-90, 90) degrees, got {np.degrees(angle)}")
+        if angle == 0.0 or self.is_point:
+            return self
+        shear = np.array([[1.0, 0.0], [np.tan(angle), 1.0]])  # (u, v) @ shear = (u + v tan, v)
+        return ProfileCurve._trusted(self.points @ shear, self.closed, self.corners)
+
     def mirrored(self) -> ProfileCurve:
         """The profile seen when travelling the other way along the crack (``u -> -u``)."""
         return ProfileCurve._trusted(self.points * np.array([-1.0, 1.0]), self.closed, self.corners)
@@ -176,7 +193,25 @@ def _shape_is_simple(normalized_points: bytes, closed: bool, corners: tuple[int,
     the tapered copies of one profile in a large pattern share the answer (a positive scale
     keeps a curve simple)."""
     points = np.frombuffer(normalized_points, dtype=np.float64).reshape(-1, 2)
+    if len(corners) == len(points):
+        # Every point a corner: each spline segment is the straight chord (zero end tangents), so
+        # the curve is its control polygon (a glass blade; leaned, every node's is another shape,
+        # and the dense check cost 1 ms each, 8 s over the pan glass's 6,670 nodes).
+        return polygon_is_simple(points, closed=closed) and not _folds_back(points, closed)
     return polygon_is_simple(catmull_rom(points, closed, DENSE_SAMPLES_PER_SEGMENT, corners), closed=closed)
+
+
+def _folds_back(points: np.ndarray, closed: bool) -> bool:
+    """Whether two consecutive edges of the polyline ``(m, 2)`` run back along each other (collinear,
+    opposite): they overlap, which :func:`polygon_is_simple` does not see between adjacent edges."""
+    edges = np.diff(np.vstack([points, points[:1]]) if closed else points, axis=0)
+    first, second = edges, np.roll(edges, -1, axis=0)
+    if not closed:
+        first, second = edges[:-1], edges[1:]
+    cross = first[:, 0] * second[:, 1] - first[:, 1] * second[:, 0]
+    dot = np.einsum("ij,ij->i", first, second)
+    scale = np.linalg.norm(first, axis=1) * np.linalg.norm(second, axis=1)
+    return bool(np.any((np.abs(cross) <= 64.0 * np.finfo(np.float64).eps * scale) & (dot < 0)))
 
 
 @functools.lru_cache(maxsize=4096)

@@ -48,6 +48,9 @@ class MaterialStyle:
         sharp_angle: default turn (degrees) above which :func:`smooth` keeps a corner.
         variation: default amplitude of a recipe's ``variation`` of the sections' size along the
             pattern (glass small, stone and clay large; see :class:`SectionShape`).
+        roll: default amplitude (degrees) of a recipe's ``roll``: how far the sections' planes
+            lean from the surface normal, varying smoothly along the pattern (fracture planes of
+            glass and ice tilt and twist; the open gaps of stone, wood and clay hardly).
     """
 
     profile: ProfileCurve
@@ -56,6 +59,7 @@ class MaterialStyle:
     smooth_iterations: int
     sharp_angle: float
     variation: float = 0.2
+    roll: float = 5.0
 
 
 def _glass_profile() -> ProfileCurve:
@@ -70,7 +74,9 @@ def _glass_profile() -> ProfileCurve:
 
 
 MATERIAL_STYLES: dict[str, MaterialStyle] = {
-    "glass": MaterialStyle(_glass_profile(), taper=0.6, jaggedness=0.05, smooth_iterations=2, sharp_angle=35.0, variation=0.08),
+    "glass": MaterialStyle(
+        _glass_profile(), taper=0.6, jaggedness=0.05, smooth_iterations=2, sharp_angle=35.0, variation=0.08, roll=14.0
+    ),
     "ice": MaterialStyle(
         ProfileCurve(np.array([[-2e-3, -4e-3], [2e-3, -4e-3], [6e-4, 4e-2], [-6e-4, 4e-2]]), closed=True, corners=(0, 1)),
         taper=0.35,
@@ -78,6 +84,7 @@ MATERIAL_STYLES: dict[str, MaterialStyle] = {
         smooth_iterations=1,
         sharp_angle=30.0,
         variation=0.12,
+        roll=18.0,
     ),
     "stone": MaterialStyle(
         ProfileCurve(np.array([[-1.2e-2, 0.0], [-4e-3, 1.2e-2], [2e-3, 2.5e-2], [6e-3, 1e-2], [1.1e-2, 0.0]])),
@@ -671,6 +678,11 @@ class SectionShape:
         variation_length: pattern units over which the variation is smooth (its correlation length).
         junctions: how much wider sections are at nodes where three or more arcs meet (0: not).
         root: how much wider sections are at the root, the impact node (0: not).
+        lean: amplitude (degrees) of a seeded, smooth lean of the sections' planes from the
+            surface normal (see :meth:`ProfileCurve.leaned`), in [0, 45].
+        twist: degrees the lean turns per pattern unit away from the root (twist hackle: a
+            fracture plane twists as the crack runs), in [-90, 90].
+        lean_length: pattern units over which the lean is smooth.
     """
 
     tip_length: float = 0.0
@@ -679,12 +691,27 @@ class SectionShape:
     variation_length: float = 0.15
     junctions: float = 0.0
     root: float = 0.0
+    lean: float = 0.0
+    twist: float = 0.0
+    lean_length: float = 0.3
+
+
+#: The largest lean (degrees) a twist may reach: the sections' planes stay well clear of lying
+#: along the surface (at 90 degrees a section would be a sheet under it).
+LEAN_LIMIT = 60.0
+
+#: Pattern units over which the lean returns to zero before a junction (three or more arcs) and
+#: the root. A leaned section is not symmetric about the normal, and the chains meeting at a node
+#: each place it in their own frame: with no lean there, they share one section, and a crack
+#: growing out of its root never leaves the first frame's crater behind.
+LEAN_SETTLE = 0.08
 
 
 def section_shape(recipe: Mapping[str, Any], style: MaterialStyle) -> SectionShape:
     """A recipe's :class:`SectionShape`: ``tips = { length, width }``, ``variation = { amplitude,
-    length }`` (amplitude: the material's, :attr:`MaterialStyle.variation`, when not given) and
-    ``widen = { junctions, root }``.
+    length }`` (amplitude: the material's, :attr:`MaterialStyle.variation`, when not given),
+    ``widen = { junctions, root }`` and ``roll = { amplitude, twist, length }`` (amplitude in
+    degrees: the material's, :attr:`MaterialStyle.roll`, when not given).
 
     Raises:
         SynthesisError: an unknown field or a value out of range, named.
@@ -702,6 +729,7 @@ def section_shape(recipe: Mapping[str, Any], style: MaterialStyle) -> SectionSha
     tips = table("tips", ("length", "width"))
     variation = table("variation", ("amplitude", "length"))
     widen = table("widen", ("junctions", "root"))
+    roll = table("roll", ("amplitude", "twist", "length"))
     shape = SectionShape(
         tip_length=tips.get("length", 0.0),
         tip_width=tips.get("width", 0.05 if tips else 1.0),
@@ -709,6 +737,9 @@ def section_shape(recipe: Mapping[str, Any], style: MaterialStyle) -> SectionSha
         variation_length=variation.get("length", 0.15),
         junctions=widen.get("junctions", 0.0),
         root=widen.get("root", 0.0),
+        lean=roll.get("amplitude", style.roll) if "roll" in recipe else 0.0,
+        twist=roll.get("twist", 0.0),
+        lean_length=roll.get("length", 0.3),
     )
     _check(
         is_number(shape.tip_length) and shape.tip_length >= 0, "tips.length", f"must be a number >= 0, got {shape.tip_length!r}"
@@ -722,6 +753,13 @@ def section_shape(recipe: Mapping[str, Any], style: MaterialStyle) -> SectionSha
     _positive(shape.variation_length, "variation.length")
     for name, value in (("widen.junctions", shape.junctions), ("widen.root", shape.root)):
         _check(is_number(value) and 0 <= value <= 4, name, f"must lie in [0, 4], got {value!r}")
+    _check(is_number(shape.lean) and 0 <= shape.lean <= 45, "roll.amplitude", f"must lie in [0, 45] degrees, got {shape.lean!r}")
+    _check(
+        is_number(shape.twist) and -90 <= shape.twist <= 90,
+        "roll.twist",
+        f"must lie in [-90, 90] degrees per pattern unit, got {shape.twist!r}",
+    )
+    _positive(shape.lean_length, "roll.length")
     return shape
 
 
@@ -752,21 +790,7 @@ def section_factors(pattern: CrackPattern, taper: float, shape: SectionShape = S
         narrowing = shape.tip_width + (1.0 - shape.tip_width) * 0.5 * (1.0 - np.cos(np.pi * ramp))
         factors = factors * np.where(np.isfinite(to_tip), narrowing, 1.0)
     if shape.variation > 0 and count > 1:
-        noise = np.random.default_rng(_step_seed(seed, 1_000)).uniform(-1.0, 1.0, count)
-        typical = float(np.median([a.length for a in pattern.arcs])) or 1.0
-        passes = int(min(200, max(1, round((shape.variation_length / typical) ** 2))))
-        tails = np.array([a.tail for a in pattern.arcs])
-        heads = np.array([a.head for a in pattern.arcs])
-        degree = np.bincount(np.concatenate([tails, heads]), minlength=count).astype(np.float64)
-        for _ in range(passes):
-            summed = noise.copy()
-            np.add.at(summed, tails, noise[heads])
-            np.add.at(summed, heads, noise[tails])
-            noise = summed / (degree + 1.0)
-        noise = noise - noise.mean()
-        peak = float(np.max(np.abs(noise)))
-        if peak > 0:
-            factors = factors * (1.0 + shape.variation * noise / peak)
+        factors = factors * (1.0 + shape.variation * smooth_noise(pattern, shape.variation_length, _step_seed(seed, 1_000)))
     if shape.junctions > 0:
         factors = np.where(pattern.degrees >= 3, factors * (1.0 + shape.junctions), factors)
     if shape.root > 0:
@@ -775,12 +799,62 @@ def section_factors(pattern: CrackPattern, taper: float, shape: SectionShape = S
     return factors
 
 
+def smooth_noise(pattern: CrackPattern, length: float, seed: int) -> np.ndarray:
+    """``(n,)`` seeded noise over the pattern's nodes, in [-1, 1] (zero mean, peak 1): uniform
+    noise per node smoothed by neighbour averaging over the graph, as many passes as ``length``
+    pattern units take at the pattern's median arc length (random-walk spread grows as the square
+    root of the passes)."""
+    count = pattern.node_count
+    noise = np.random.default_rng(seed).uniform(-1.0, 1.0, count)
+    typical = float(np.median([a.length for a in pattern.arcs])) or 1.0
+    passes = int(min(200, max(1, round((length / typical) ** 2))))
+    tails = np.array([a.tail for a in pattern.arcs])
+    heads = np.array([a.head for a in pattern.arcs])
+    degree = np.bincount(np.concatenate([tails, heads]), minlength=count).astype(np.float64)
+    for _ in range(passes):
+        summed = noise.copy()
+        np.add.at(summed, tails, noise[heads])
+        np.add.at(summed, heads, noise[tails])
+        noise = summed / (degree + 1.0)
+    noise = noise - noise.mean()
+    peak = float(np.max(np.abs(noise)))
+    return noise / peak if peak > 0 else noise
+
+
+def section_leans(pattern: CrackPattern, shape: SectionShape = SectionShape(), seed: int = 0) -> np.ndarray:
+    """``(n,)`` each node's lean (radians) of its sections' plane from the surface normal: a
+    seeded smooth variation of amplitude ``shape.lean`` (see :func:`smooth_noise`) plus
+    ``shape.twist`` degrees per pattern unit of graph distance from the root, held within
+    :data:`LEAN_LIMIT` and settled to zero at the root and the junctions (:data:`LEAN_SETTLE`).
+    Zeros when the shape asks for neither. The sweep blends sections between
+    nodes (paper, Section 3.2), so the plane turns smoothly along every arc."""
+    count = pattern.node_count
+    degrees = np.zeros(count)
+    if (shape.lean == 0 and shape.twist == 0) or count < 2:
+        return degrees
+    if shape.lean > 0:
+        degrees = degrees + shape.lean * smooth_noise(pattern, shape.lean_length, _step_seed(seed, 1_001))
+    if shape.twist != 0:
+        distance = pattern.distances_from(0)
+        degrees = degrees + shape.twist * np.where(np.isfinite(distance), distance, 0.0)
+    # Settled to zero at the root and the junctions (see LEAN_SETTLE), by a cosine ramp.
+    meeting = np.flatnonzero((pattern.degrees >= 3) | (np.arange(count) == 0))
+    tails = np.array([a.tail for a in pattern.arcs])
+    heads = np.array([a.head for a in pattern.arcs])
+    lengths = np.array([a.length for a in pattern.arcs])
+    graph = scipy.sparse.coo_matrix((lengths, (tails, heads)), shape=(count, count)).tocsr()
+    to_meeting = scipy.sparse.csgraph.dijkstra(graph, directed=False, indices=meeting, min_only=True)
+    ramp = np.clip(np.where(np.isfinite(to_meeting), to_meeting, np.inf) / LEAN_SETTLE, 0.0, 1.0)
+    degrees = degrees * 0.5 * (1.0 - np.cos(np.pi * ramp))
+    return np.radians(np.clip(degrees, -LEAN_LIMIT, LEAN_LIMIT))
+
+
 def assign_profiles(
     pattern: CrackPattern, profile: ProfileCurve, taper: float, shape: SectionShape = SectionShape(), seed: int = 0
 ) -> tuple[NodeProfiles, ...]:
     """One profile per way through every node: ``profile`` scaled by :func:`section_factors`
     (from 1 at the root down to ``taper`` at the node farthest from it, by graph distance, and
-    shaped by ``shape``).
+    shaped by ``shape``), leaned by :func:`section_leans`.
 
     Args:
         pattern: the pattern.
@@ -790,8 +864,12 @@ def assign_profiles(
         seed: the variation's seed.
     """
     factors = section_factors(pattern, taper, shape, seed)
+    leans = section_leans(pattern, shape, seed)
     return tuple(
-        NodeProfiles.uniform(pattern.ways(node), profile if factors[node] == 1.0 else profile.scaled(float(factors[node])))
+        NodeProfiles.uniform(
+            pattern.ways(node),
+            (profile if factors[node] == 1.0 else profile.scaled(float(factors[node]))).leaned(float(leans[node])),
+        )
         for node in range(pattern.node_count)
     )
 
@@ -840,6 +918,7 @@ def _synthesize(recipe: Mapping[str, Any]) -> CrackTemplate:
         "tips",
         "variation",
         "widen",
+        "roll",
     }
     unknown = sorted(set(recipe) - known)
     if unknown:
@@ -875,7 +954,7 @@ def _synthesize(recipe: Mapping[str, Any]) -> CrackTemplate:
     profiles = assign_profiles(pattern, profile, recipe.get("taper", style.taper), section_shape(recipe, style), seed)
     synthesis = {
         k: recipe[k]
-        for k in ("seed", "generator", "parameters", "steps", "profile", "taper", "tips", "variation", "widen")
+        for k in ("seed", "generator", "parameters", "steps", "profile", "taper", "tips", "variation", "widen", "roll")
         if k in recipe
     }
     return CrackTemplate(

@@ -87,10 +87,21 @@ def _rgb(value: Sequence[float]) -> dict:
     return {"type": "rgb", "value": [float(c) for c in value]}
 
 
-def bsdf_dict(material: Material) -> dict:
-    """A Mitsuba BSDF for a resolved scene material (textures as bitmaps, baked when procedural)."""
+def bsdf_dict(material: Material, walls: bool = False) -> dict:
+    """A Mitsuba BSDF for a resolved scene material (textures as bitmaps, baked when procedural);
+    on crack ``walls``, under the material's relief (a ``normalmap`` of the baked relief)."""
     bsdf = _one_sided_bsdf_dict(material)
+    if walls and material.relief is not None:
+        relief = material.relief
+        normals = procedural.relief_normals(relief.resolution, relief.seed, relief.strength)
+        texture = {"type": "bitmap", "bitmap": mi.Bitmap(normals), "raw": True, "filter_type": "bilinear", "wrap_mode": "repeat"}
+        bsdf = {"type": "normalmap", "normalmap": texture, "bsdf": bsdf}
     return {"type": "twosided", "bsdf": bsdf} if material.two_sided else bsdf
+
+
+def has_uvs(material: Material, walls: bool = False) -> bool:
+    """Whether a mesh of this material needs texture coordinates (a texture, or relief on walls)."""
+    return material.texture is not None or (walls and material.relief is not None)
 
 
 def _one_sided_bsdf_dict(material: Material) -> dict:
@@ -124,13 +135,26 @@ def _texture_dict(material: Material) -> dict | None:
 
 
 def medium_dict(material: Material) -> dict | None:
-    """An absorbing interior for a tinted dielectric (rendered with ``volpath``), else None."""
-    if not material.absorbing:
+    """The interior of a tinted or scattering dielectric (rendered with ``volpath``), else None:
+    absorption ``σ_a`` from the tint, scattering ``σ_s = 1 / scatter`` (grey, forward: HG g 0.6)."""
+    if not material.has_medium:
         return None
+    sigma_a = np.array(material.absorption())
+    sigma_s = np.full(3, 1.0 / material.scatter) if material.scatter is not None else np.zeros(3)
+    sigma_t = sigma_a + sigma_s
+    largest = float(sigma_t.max())
     # Mitsuba reads an RGB value as a reflectance (at most 1): give its shape and scale it.
-    sigma = np.array(material.absorption())
-    largest = float(sigma.max())
-    return {"type": "homogeneous", "albedo": 0.0, "sigma_t": _rgb(sigma / largest), "scale": largest}
+    medium = {
+        "type": "homogeneous",
+        "albedo": _rgb(sigma_s / np.where(sigma_t > 0, sigma_t, 1.0)),
+        "sigma_t": _rgb(sigma_t / largest),
+        "scale": largest,
+    }
+    if material.scatter is None:
+        medium["albedo"] = 0.0
+    else:
+        medium["phase"] = {"type": "hg", "g": 0.6}
+    return medium
 
 
 def _look_at(mi, origin: Sequence[float], target: Sequence[float]):
@@ -402,7 +426,7 @@ class MitsubaRenderer:
             self.guide_passes = sample_passes(self.guide_spp, stratified) if self.layers else ()
         finally:
             mi.set_log_level(level)
-        self.absorbing = any(o.material.absorbing or o.crack_material.absorbing for o in scene.objects)
+        self.absorbing = any(o.material.has_medium or o.crack_material.has_medium for o in scene.objects)
         self.integrator_name = "volpath" if self.absorbing else "path"
         self._inner = mi.load_dict({"type": self.integrator_name, "max_depth": settings.max_depth})
         self._textures: dict = {}
@@ -431,16 +455,16 @@ class MitsubaRenderer:
 
     # --- the scene description --------------------------------------------------------------------
 
-    def _bsdf(self, material: Material):
-        key = material
+    def _bsdf(self, material: Material, walls: bool = False):
+        key = (material, walls and material.relief is not None)
         if key not in self._textures:  # baked textures and BSDFs are made once per sequence
-            self._textures[key] = self.mi.load_dict(bsdf_dict(material))
+            self._textures[key] = self.mi.load_dict(bsdf_dict(material, walls))
         return self._textures[key]
 
-    def _mesh(self, name: str, shaded: ShadedMesh, material: Material, interior, smooth: bool, textured: bool):
+    def _mesh(self, name: str, shaded: ShadedMesh, material: Material, interior, smooth: bool, textured: bool, walls: bool):
         mi = self.mi
         props = mi.Properties()
-        props["bsdf"] = self._bsdf(material)
+        props["bsdf"] = self._bsdf(material, walls)
         if interior is not None:
             props["interior"] = interior
         vertices, faces, normals, uvs = _arrays(shaded, smooth, textured)
@@ -484,10 +508,10 @@ class MitsubaRenderer:
             interior_spec = medium_dict(spec.material)
             interior = mi.load_dict(interior_spec) if interior_spec else None
             scene[f"{item.name}_surface"] = self._mesh(
-                f"{item.name}_surface", item.surface, spec.material, interior, spec.smooth, spec.material.texture is not None
+                f"{item.name}_surface", item.surface, spec.material, interior, spec.smooth, has_uvs(spec.material), False
             )
             scene[f"{item.name}_crack"] = self._mesh(
-                f"{item.name}_crack", item.crack, spec.crack_material, interior, False, spec.crack_material.texture is not None
+                f"{item.name}_crack", item.crack, spec.crack_material, interior, False, has_uvs(spec.crack_material, True), True
             )
         return scene
 
@@ -536,8 +560,8 @@ class MitsubaRenderer:
         for item in objects:
             spec = specs[item.name]
             for part, shaded, smooth, textured in (
-                ("surface", item.surface, spec.smooth, spec.material.texture is not None),
-                ("crack", item.crack, False, spec.crack_material.texture is not None),
+                ("surface", item.surface, spec.smooth, has_uvs(spec.material)),
+                ("crack", item.crack, False, has_uvs(spec.crack_material, True)),
             ):
                 _assign(params, f"{item.name}_{part}.", *_arrays(shaded, smooth, textured))
         key = self.scene.camera.at(time)

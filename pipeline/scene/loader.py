@@ -47,6 +47,7 @@ from pipeline.scene.model import (
     Light,
     Material,
     PointLight,
+    Relief,
     RenderSettings,
     Scene,
     SceneError,
@@ -72,6 +73,7 @@ LIGHT_KEYS = {row.name: row.keys for row in SECTIONS["lights"].rows}
 OBJECT_KEYS = SECTIONS["objects"].keys()
 MATERIAL_KEYS = SECTIONS["material"].keys()
 TEXTURE_KEYS = SECTIONS["material"].row("texture").inner
+RELIEF_KEYS = SECTIONS["material"].row("relief").inner
 CRACK_KEYS = SECTIONS["crack"].keys()
 EDIT_KEYS = SECTIONS["crack"].row("edits").inner
 #: Full-frame sensor width (mm) for converting f-numbers to aperture radii.
@@ -628,7 +630,32 @@ def _material(problems: Problems, where: str, value: Any, scene_path: Path) -> M
     if two_sided and dielectric:
         problems.add(f"{where}.two_sided", f"{kind_name} lets light through both sides already; remove two_sided")
         two_sided = False
-    return Material(kind_name, color, roughness, ior, tint, distance, texture, two_sided)
+    relief = _relief(problems, f"{where}.relief", value.get("relief", kind.relief > 0), kind.relief)
+    scatter = validation.get(problems, where, value, "scatter", validation.number, None, above=0)
+    if scatter is not None and not dielectric:
+        problems.add(f"{where}.scatter", f"only glass and ice scatter light inside; {kind_name} is opaque (remove scatter)")
+        scatter = None
+    return Material(kind_name, color, roughness, ior, tint, distance, texture, two_sided, relief, scatter)
+
+
+def _relief(problems: Problems, where: str, value: Any, strength: float) -> Relief | None:
+    """A material's ``relief``: true (the material's own), false, or ``{ scale, strength, seed,
+    resolution }``."""
+    if value is False:
+        return None
+    if value is True:
+        value = {}
+    table = validation.table(problems, where, value, "true, false or { scale, strength, seed, resolution }")
+    if table is None:
+        return None
+    problems.unknown(where, table, RELIEF_KEYS)
+    base = Relief()
+    return Relief(
+        validation.get(problems, where, table, "scale", validation.number, base.scale, above=0),
+        validation.get(problems, where, table, "strength", validation.number, strength or base.strength, above=0, maximum=1),
+        validation.get(problems, where, table, "seed", validation.integer, base.seed, minimum=0),
+        validation.get(problems, where, table, "resolution", validation.integer, base.resolution, minimum=16, maximum=4096),
+    )
 
 
 def _texture(problems: Problems, where: str, value: Any, scene_path: Path) -> Texture | None:

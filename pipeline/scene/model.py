@@ -233,6 +233,24 @@ TEXTURE_KINDS = ("marble", "wood", "chessboard", "file")
 
 
 @dataclass(frozen=True)
+class Relief:
+    """Fine relief on crack walls (issue 36): a procedural normal map (Wallner lines, hackle) that
+    breaks their reflections up, in the walls' box-projected texture coordinates.
+
+    Attributes:
+        scale: world units one repeat of the relief covers (six ridges per repeat).
+        strength: how far the normals lean, in (0, 1] (the steepest ``atan(2 strength)``).
+        seed: the map's seed.
+        resolution: pixels per side of the baked map.
+    """
+
+    scale: float = 0.1
+    strength: float = 0.35
+    seed: int = 0
+    resolution: int = 256
+
+
+@dataclass(frozen=True)
 class Material:
     """A material with every default resolved (see :mod:`pipeline.materials`).
 
@@ -247,6 +265,11 @@ class Material:
         texture: a colour texture replacing ``color``, or None.
         two_sided: an opaque material reflects on both sides of its faces (crack walls inside a
             clear solid: white fracture planes of crushed ice seen through it).
+        relief: the relief crack walls of this material carry (None: flat walls); an object's
+            surface never does.
+        scatter: for a dielectric, the mean distance (world units) light travels inside before it
+            scatters (bubbles and flaws in ice: a homogeneous medium, forward scattering); None for
+            none.
     """
 
     type: str
@@ -257,10 +280,17 @@ class Material:
     tint_distance: float = 1.0
     texture: Texture | None = None
     two_sided: bool = False
+    relief: Relief | None = None
+    scatter: float | None = None
 
     @property
     def absorbing(self) -> bool:
         return self.tint is not None and any(c < 1.0 for c in self.tint)
+
+    @property
+    def has_medium(self) -> bool:
+        """Light is absorbed or scattered inside (rendered with a participating medium)."""
+        return self.absorbing or self.scatter is not None
 
     def absorption(self) -> tuple[float, float, float]:
         """``σ_a`` per world unit, RGB: ``exp(-σ_a d) = tint`` at ``d = tint_distance``."""

@@ -79,6 +79,28 @@ def wood(size: int, seed: int, color: tuple[float, float, float], rings: int = 1
     return np.clip(image, 0.0, 1.0).astype(np.float32)
 
 
+def relief_normals(size: int, seed: int, strength: float, ridges: int = 6) -> np.ndarray:
+    """A tiling normal map ``(size, size, 3)`` float32 of fracture-wall relief, encoded as Mitsuba's
+    ``normalmap`` reads it (``(n + 1) / 2`` in the wall's tangent frame).
+
+    The height is ``ridges`` wavy ridges per repeat running along ``u`` (Wallner lines and hackle
+    cross a crack's wall in bands; their phase wanders with turbulence) plus fine noise; its slope
+    is scaled so that the steepest normals lean ``atan(2 * strength)`` from the wall's (strength 0.5:
+    45 degrees), and the mean lean is about a third of that.
+    """
+    y = np.mgrid[0:size, 0:size][0] / size
+    wander = turbulence(size, seed, octaves=4, base_cells=4)
+    height = 0.65 * np.sin(2 * np.pi * ridges * y + 5.0 * wander)  # periodic: an integer ridge count, tiling noise
+    height = height + 0.35 * (2.0 * turbulence(size, seed + 1, octaves=4, base_cells=16) - 1.0)
+    # Slopes by central differences that wrap, so the map tiles.
+    du = 0.5 * (np.roll(height, -1, axis=1) - np.roll(height, 1, axis=1))
+    dv = 0.5 * (np.roll(height, -1, axis=0) - np.roll(height, 1, axis=0))
+    steepest = float(np.max(np.hypot(du, dv))) or 1.0
+    normals = np.stack([-du / steepest * 2.0 * strength, -dv / steepest * 2.0 * strength, np.ones_like(du)], axis=-1)
+    normals /= np.linalg.norm(normals, axis=-1, keepdims=True)
+    return (0.5 * (normals + 1.0)).astype(np.float32)
+
+
 def studio_environment(width: int = 512, height: int = 256) -> np.ndarray:
     """A studio lighting environment, latitude-longitude ``(height, width, 3)`` float32, +z up at
     the top row: a dim grey cyclorama (darker floor) lit by a large key soft box high front-left, a

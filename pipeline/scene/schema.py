@@ -264,6 +264,12 @@ SECTIONS: dict[str, Section] = {
                 ("tint", "tint_distance"),
             ),
             Row(
+                "`scatter`",
+                "",
+                "glass or ice only: light inside scatters once every `scatter` world units on average (bubbles and flaws: a homogeneous medium, forward scattering with Henyey-Greenstein g = 0.6), so depth reads as depth in ice; absent: none. Rendered with Mitsuba's `volpath`; it costs samples (see docs/lookdev)",
+                ("scatter",),
+            ),
+            Row(
                 "`two_sided`",
                 "",
                 "opaque materials only: reflect on both sides of every face (false); crack walls inside a clear solid, e.g. the white fracture planes of crushed ice seen through it. Glass and ice let light through both sides already",
@@ -275,6 +281,13 @@ SECTIONS: dict[str, Section] = {
                 '`"marble"`, `"wood"`, `"chessboard"` (8 x 8 marble squares per repeat), an image file, or `{ type = "marble" or "wood" or "chessboard" or "file", file, scale, seed, resolution }`: the colour comes from the texture (procedural ones are baked from `color` with `seed` at `resolution` pixels, 512, and tile); texture coordinates are box-projected in object space, one repeat per `scale` world units (1)',
                 ("texture",),
                 ("type", "file", "scale", "seed", "resolution"),
+            ),
+            Row(
+                "`relief`",
+                "",
+                "crack walls only (an object's surface never carries it): fine relief, a procedural normal map of wavy ridges (Wallner lines, hackle) and noise that breaks the walls' reflections up; `true` (glass and ice: the default, strength 0.3 and 0.45), `false` (flat walls; the default for the other kinds), or `{ scale, strength, seed, resolution }`: one repeat (six ridges) per `scale` world units (0.1) in the walls' box-projected coordinates (a textured crack material's repeat is its texture's `scale`), `strength` in (0, 1] (the steepest normals lean `atan(2 strength)`), baked at `resolution` pixels (256)",
+                ("relief",),
+                ("scale", "strength", "seed", "resolution"),
             ),
         ),
     ),

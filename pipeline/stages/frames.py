@@ -82,7 +82,7 @@ def object_at(item: PreparedObject, time: float) -> ObjectFrame:
         item.spec.smooth,
         item.spec.crease_angle,
         uv_scale(item.spec.material, item.spec.scale),
-        uv_scale(item.spec.crack_material, item.spec.scale),
+        uv_scale(item.spec.crack_material, item.spec.scale, walls=True),
     )
     item.last.update(identity=identity, posed=pose)
     return pose
@@ -93,6 +93,11 @@ def frame_geometry(prepared: tuple[PreparedObject, ...], time: float) -> list[Ob
     return [object_at(item, time) for item in prepared]
 
 
-def uv_scale(material: Material, object_scale: float) -> float | None:
-    """Object units per texture repeat of a textured material (None: no texture, no UVs)."""
-    return material.texture.scale / object_scale if material.texture is not None else None
+def uv_scale(material: Material, object_scale: float, walls: bool = False) -> float | None:
+    """Object units per texture repeat of a textured material, or on crack ``walls`` of a material
+    with relief (None: no texture, no UVs); a texture's repeat serves its relief too."""
+    if material.texture is not None:
+        return material.texture.scale / object_scale
+    if walls and material.relief is not None:
+        return material.relief.scale / object_scale
+    return None

@@ -347,7 +347,9 @@ class SceneGraph:
             "to_world": canonical(spec.to_world(), self.digest),
             "smooth": spec.smooth,
             "crease_angle": canonical(spec.crease_angle, self.digest),
-            "uv": canonical([uv_scale(spec.material, spec.scale), uv_scale(spec.crack_material, spec.scale)], self.digest),
+            "uv": canonical(
+                [uv_scale(spec.material, spec.scale), uv_scale(spec.crack_material, spec.scale, walls=True)], self.digest
+            ),
             "name": spec.name,
         }
         return content_key(
