@@ -333,15 +333,21 @@ class CrackPattern:
         summed arc lengths δ (paper, Section 2.1); arcs count in both directions."""
         if not 0 <= source < self.node_count:
             raise PatternError(f"node {source} does not exist (nodes are 0..{self.node_count - 1})")
+        return self.distances_from_nearest(np.array([source]))
+
+    def distances_from_nearest(self, sources: np.ndarray) -> np.ndarray:
+        """``(n,)`` graph distance from every node to the nearest of ``sources`` ``(k,)`` (node
+        indices; see :meth:`distances_from`)."""
+        sources = np.asarray(sources, dtype=np.int64)
         if not self.arcs:
             distances = np.full(self.node_count, np.inf)
-            distances[source] = 0.0
+            distances[sources] = 0.0
             return distances
         tails = np.array([a.tail for a in self.arcs])
         heads = np.array([a.head for a in self.arcs])
         lengths = np.array([a.length for a in self.arcs])
         graph = scipy.sparse.coo_matrix((lengths, (tails, heads)), shape=(self.node_count,) * 2).tocsr()
-        return scipy.sparse.csgraph.dijkstra(graph, directed=False, indices=source)
+        return scipy.sparse.csgraph.dijkstra(graph, directed=False, indices=sources, min_only=True)
 
     def distance(self, i: int, j: int) -> float:
         """Graph distance between nodes ``i`` and ``j``."""

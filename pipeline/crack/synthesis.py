@@ -838,12 +838,7 @@ def section_leans(pattern: CrackPattern, shape: SectionShape = SectionShape(), s
         distance = pattern.distances_from(0)
         degrees = degrees + shape.twist * np.where(np.isfinite(distance), distance, 0.0)
     # Settled to zero at the root and the junctions (see LEAN_SETTLE), by a cosine ramp.
-    meeting = np.flatnonzero((pattern.degrees >= 3) | (np.arange(count) == 0))
-    tails = np.array([a.tail for a in pattern.arcs])
-    heads = np.array([a.head for a in pattern.arcs])
-    lengths = np.array([a.length for a in pattern.arcs])
-    graph = scipy.sparse.coo_matrix((lengths, (tails, heads)), shape=(count, count)).tocsr()
-    to_meeting = scipy.sparse.csgraph.dijkstra(graph, directed=False, indices=meeting, min_only=True)
+    to_meeting = pattern.distances_from_nearest(np.flatnonzero((pattern.degrees >= 3) | (np.arange(count) == 0)))
     ramp = np.clip(np.where(np.isfinite(to_meeting), to_meeting, np.inf) / LEAN_SETTLE, 0.0, 1.0)
     degrees = degrees * 0.5 * (1.0 - np.cos(np.pi * ramp))
     return np.radians(np.clip(degrees, -LEAN_LIMIT, LEAN_LIMIT))

@@ -99,11 +99,6 @@ def bsdf_dict(material: Material, walls: bool = False) -> dict:
     return {"type": "twosided", "bsdf": bsdf} if material.two_sided else bsdf
 
 
-def has_uvs(material: Material, walls: bool = False) -> bool:
-    """Whether a mesh of this material needs texture coordinates (a texture, or relief on walls)."""
-    return material.texture is not None or (walls and material.relief is not None)
-
-
 def _one_sided_bsdf_dict(material: Material) -> dict:
     kind = KINDS[material.type]
     family = kind.family
@@ -140,20 +135,13 @@ def medium_dict(material: Material) -> dict | None:
     if not material.has_medium:
         return None
     sigma_a = np.array(material.absorption())
-    sigma_s = np.full(3, 1.0 / material.scatter) if material.scatter is not None else np.zeros(3)
+    sigma_s = np.full(3, 1.0 / material.scatter) if material.scatter is not None else np.zeros(3)  # sigma_t > 0 where it scatters
     sigma_t = sigma_a + sigma_s
     largest = float(sigma_t.max())
     # Mitsuba reads an RGB value as a reflectance (at most 1): give its shape and scale it.
-    medium = {
-        "type": "homogeneous",
-        "albedo": _rgb(sigma_s / np.where(sigma_t > 0, sigma_t, 1.0)),
-        "sigma_t": _rgb(sigma_t / largest),
-        "scale": largest,
-    }
-    if material.scatter is None:
-        medium["albedo"] = 0.0
-    else:
-        medium["phase"] = {"type": "hg", "g": 0.6}
+    medium = {"type": "homogeneous", "albedo": 0.0, "sigma_t": _rgb(sigma_t / largest), "scale": largest}
+    if material.scatter is not None:
+        medium.update(albedo=_rgb(sigma_s / sigma_t), phase={"type": "hg", "g": 0.6})
     return medium
 
 
@@ -508,10 +496,22 @@ class MitsubaRenderer:
             interior_spec = medium_dict(spec.material)
             interior = mi.load_dict(interior_spec) if interior_spec else None
             scene[f"{item.name}_surface"] = self._mesh(
-                f"{item.name}_surface", item.surface, spec.material, interior, spec.smooth, has_uvs(spec.material), False
+                f"{item.name}_surface",
+                item.surface,
+                spec.material,
+                interior,
+                spec.smooth,
+                spec.material.texture_repeat() is not None,
+                False,
             )
             scene[f"{item.name}_crack"] = self._mesh(
-                f"{item.name}_crack", item.crack, spec.crack_material, interior, False, has_uvs(spec.crack_material, True), True
+                f"{item.name}_crack",
+                item.crack,
+                spec.crack_material,
+                interior,
+                False,
+                spec.crack_material.texture_repeat(walls=True) is not None,
+                True,
             )
         return scene
 
@@ -560,8 +560,8 @@ class MitsubaRenderer:
         for item in objects:
             spec = specs[item.name]
             for part, shaded, smooth, textured in (
-                ("surface", item.surface, spec.smooth, has_uvs(spec.material)),
-                ("crack", item.crack, False, has_uvs(spec.crack_material, True)),
+                ("surface", item.surface, spec.smooth, spec.material.texture_repeat() is not None),
+                ("crack", item.crack, False, spec.crack_material.texture_repeat(walls=True) is not None),
             ):
                 _assign(params, f"{item.name}_{part}.", *_arrays(shaded, smooth, textured))
         key = self.scene.camera.at(time)

@@ -287,6 +287,16 @@ class Material:
     def absorbing(self) -> bool:
         return self.tint is not None and any(c < 1.0 for c in self.tint)
 
+    def texture_repeat(self, walls: bool = False) -> float | None:
+        """World units one texture repeat covers on this material's surfaces, or on its crack
+        ``walls`` (where its relief also needs texture coordinates; a texture's repeat serves the
+        relief too); None where the mesh needs no texture coordinates."""
+        if self.texture is not None:
+            return self.texture.scale
+        if walls and self.relief is not None:
+            return self.relief.scale
+        return None
+
     @property
     def has_medium(self) -> bool:
         """Light is absorbed or scattered inside (rendered with a participating medium)."""

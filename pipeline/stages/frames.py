@@ -94,10 +94,6 @@ def frame_geometry(prepared: tuple[PreparedObject, ...], time: float) -> list[Ob
 
 
 def uv_scale(material: Material, object_scale: float, walls: bool = False) -> float | None:
-    """Object units per texture repeat of a textured material, or on crack ``walls`` of a material
-    with relief (None: no texture, no UVs); a texture's repeat serves its relief too."""
-    if material.texture is not None:
-        return material.texture.scale / object_scale
-    if walls and material.relief is not None:
-        return material.relief.scale / object_scale
-    return None
+    """Object units per texture repeat (see :meth:`Material.texture_repeat`; None: no UVs)."""
+    repeat = material.texture_repeat(walls)
+    return repeat / object_scale if repeat is not None else None
