@@ -37,6 +37,10 @@ class MaterialKind:
         atlas: the atlas has templates of this material.
         relief: default strength of the relief on crack walls of this material (0: flat walls
             unless a scene asks; glass and ice fracture faces carry Wallner lines and hackle).
+        impact: for templates of this atlas material, the default crushed zone at the impact
+            node: ``(crushed, crater)`` radii as shares of the crack's scale (its pattern units);
+            ``(0, 0)``: none (stone, clay and wood open without being struck).
+        crushed_roughness: roughness of the crushed walls there (a dielectric crack material).
     """
 
     name: str
@@ -49,14 +53,18 @@ class MaterialKind:
     texture: str | None = None
     atlas: bool = False
     relief: float = 0.0
+    impact: tuple[float, float] = (0.0, 0.0)
+    crushed_roughness: float = 0.5
 
 
 #: Every material kind, in the order the atlas lists its materials first.
 KINDS: dict[str, MaterialKind] = {
     kind.name: kind
     for kind in (
-        MaterialKind("glass", "dielectric", (1.0, 1.0, 1.0), ior=1.5, atlas=True, relief=0.3),
-        MaterialKind("ice", "dielectric", (1.0, 1.0, 1.0), ior=1.31, atlas=True, relief=0.45),
+        MaterialKind("glass", "dielectric", (1.0, 1.0, 1.0), ior=1.5, atlas=True, relief=0.3, impact=(0.08, 0.025)),
+        MaterialKind(
+            "ice", "dielectric", (1.0, 1.0, 1.0), ior=1.31, atlas=True, relief=0.45, impact=(0.14, 0.05), crushed_roughness=0.6
+        ),
         MaterialKind("stone", "diffuse", (0.55, 0.53, 0.5), atlas=True),
         MaterialKind("wood", "diffuse", (0.5, 0.33, 0.18), atlas=True),
         MaterialKind("clay", "diffuse", (0.62, 0.38, 0.26), atlas=True),

@@ -107,7 +107,9 @@ def _carve_scene_frame(arguments: argparse.Namespace) -> int:
     scene_path = Path(arguments.mesh)
     given = [f"--{name.replace('_', '-')}" for name in CRACK_OPTIONS if getattr(arguments, name, None) is not None]
     given += [
-        f"--{name.replace('_', '-')}" for name in ("carrier", "repair", "no_resample", "check_volume") if getattr(arguments, name)
+        f"--{name.replace('_', '-')}"
+        for name in ("carrier", "repair", "no_resample", "no_impact", "check_volume")
+        if getattr(arguments, name)
     ]
     if given:
         raise CrackleError(

@@ -157,6 +157,11 @@ def crack_options(parser: argparse.ArgumentParser) -> None:
         "--repair", action="store_true", help="close an open mesh first: join rim points on one spot, cap holes with flat fans"
     )
     parser.add_argument("--no-resample", action="store_true", help="skip the adaptive resampling of the skeleton")
+    parser.add_argument(
+        "--no-impact",
+        action="store_true",
+        help="no crushed zone at the root (a glass or ice template's crater; a scene's impact = false)",
+    )
     timing = parser.add_mutually_exclusive_group()
     timing.add_argument(
         "--duration",
@@ -176,7 +181,7 @@ def crack_options(parser: argparse.ArgumentParser) -> None:
 def crack_spec(arguments: argparse.Namespace, grows: bool):  # -> CrackSpec
     """The crack ``carve`` and ``grow`` describe with their options: the same type a scene's
     ``[[objects.cracks]]`` table loads into, prepared by the same code."""
-    from pipeline.scene.model import CrackSpec
+    from pipeline.scene.model import NO_IMPACT, CrackSpec, Impact
 
     def triple(vector: np.ndarray | None) -> tuple[float, ...] | None:
         return None if vector is None else tuple(float(v) for v in vector)
@@ -198,6 +203,7 @@ def crack_spec(arguments: argparse.Namespace, grows: bool):  # -> CrackSpec
         depth=arguments.depth,
         width=arguments.width,
         duration=arguments.duration,
+        impact=NO_IMPACT if arguments.no_impact else Impact(),
     )
 
 

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from pipeline.geometry.carve import CrackedMesh
+from pipeline.geometry.impact import ImpactZone, crushed_weights
 from pipeline.geometry.shading import ShadedMesh, shaded
 
 
@@ -17,7 +18,8 @@ class ObjectFrame:
     Attributes:
         name: the scene object's name.
         surface: its outer surface, with smooth normals where the object is smooth.
-        crack: its crack walls (flat shaded); may have no faces.
+        crack: its crack walls (flat shaded), with ``crushed`` weights near an impact; may
+            have no faces.
     """
 
     name: str
@@ -38,6 +40,7 @@ def posed(
     crease_angle: float = 40.0,
     surface_uv_scale: float | None = None,
     crack_uv_scale: float | None = None,
+    impacts: tuple[ImpactZone, ...] = (),
 ) -> ObjectFrame:
     """The cracked mesh in world space, split into surface and crack walls, with shading attributes.
 
@@ -49,6 +52,8 @@ def posed(
         crease_angle: degrees.
         surface_uv_scale, crack_uv_scale: object units per texture repeat of box-projected texture
             coordinates (from object space, so a texture moves with its object); None for none.
+        impacts: the cracks' crushed zones (object space): the crack walls get
+            :attr:`ShadedMesh.crushed` weights where any has a crushed radius.
     """
     vertices = apply_transform(to_world, cracked.vertices)
     faces = cracked.faces[:, ::-1] if np.linalg.det(to_world[:3, :3]) < 0 else cracked.faces
@@ -59,4 +64,13 @@ def posed(
         compact = inverse.reshape(-1, 3)
         return shaded(vertices[used], compact, part_smooth, crease_angle, uv_scale, cracked.vertices[used])
 
-    return ObjectFrame(name, part(~cracked.crack, smooth, surface_uv_scale), part(cracked.crack, False, crack_uv_scale))
+    walls = part(cracked.crack, False, crack_uv_scale)
+    if any(zone.crushed_radius > 0 for zone in impacts) and len(walls.faces):
+        # World-space zones: the walls' vertices are world space (and split per projection).
+        stretch = float(abs(np.linalg.det(to_world[:3, :3]))) ** (1.0 / 3.0)
+        world = tuple(
+            replace(zone, centre=apply_transform(to_world, zone.centre[None])[0], crushed_radius=zone.crushed_radius * stretch)
+            for zone in impacts
+        )
+        walls = replace(walls, crushed=crushed_weights(walls.vertices, world))
+    return ObjectFrame(name, part(~cracked.crack, smooth, surface_uv_scale), walls)

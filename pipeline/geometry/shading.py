@@ -24,12 +24,15 @@ class ShadedMesh:
         faces: ``(m, 3)`` int64.
         normals: ``(n, 3)`` unit shading normals, or None for flat shading.
         uvs: ``(n, 2)`` texture coordinates, or None.
+        crushed: ``(n,)`` how crushed each vertex of a crack wall is, in [0, 1] (the impact's
+            frosted zone, :mod:`pipeline.geometry.impact`), or None where nothing is.
     """
 
     vertices: np.ndarray
     faces: np.ndarray
     normals: np.ndarray | None = None
     uvs: np.ndarray | None = None
+    crushed: np.ndarray | None = None
 
 
 def face_normals(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -9,7 +9,9 @@
   degenerate one-triangle placeholder. In scalar variants mesh sizes cannot change in place, so
   the scene is rebuilt per frame there.
 * Each object is two shapes with the same interior: its surface and its crack walls (one closed
-  dielectric split in two is still one solid for the light).
+  dielectric split in two is still one solid for the light); a glass or ice object whose crack
+  has an impact zone has its crushed crack walls in three more, one per step of roughness
+  (``<object>_crushed1_crack`` ... ``crushed3``), so the clear walls keep exactly their BSDF.
 * Every ``mi.render`` call passes the sample count: ``mi.render(spp=...)`` changes the sensor's
   sampler for all later calls, so an explicit count on every call is what keeps frame N of a
   sequence identical to frame N rendered alone.
@@ -32,6 +34,7 @@ import functools
 import os
 import time as clock
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -45,13 +48,24 @@ if "DRJIT_LIBLLVM_PATH" not in os.environ and Path(LLVM19).exists():
 import drjit as dr  # noqa: E402  (after the environment above)
 import mitsuba as mi  # noqa: E402
 
+from pipeline.geometry.impact import crushed_levels
 from pipeline.geometry.object_frame import ObjectFrame
 from pipeline.geometry.shading import ShadedMesh
 from pipeline.layers import LAYERS
 from pipeline.materials import KINDS
 from pipeline.render.backend import KernelStats, RenderedFrame, RenderError
 from pipeline.scene import procedural
-from pipeline.scene.model import AreaLight, DirectionalLight, Environment, Material, PointLight, Scene, SpotLight
+from pipeline.scene.model import (
+    NO_IMPACT,
+    AreaLight,
+    DirectionalLight,
+    Environment,
+    Material,
+    PointLight,
+    Scene,
+    SceneObject,
+    SpotLight,
+)
 
 #: Mesh parameter key names (Mitsuba's master renamed vertex_positions to positions): kept in one place.
 POSITIONS_KEY, FACES_KEY, NORMALS_KEY, UVS_KEY = "vertex_positions", "faces", "vertex_normals", "vertex_texcoords"
@@ -97,6 +111,40 @@ def bsdf_dict(material: Material, walls: bool = False) -> dict:
         texture = {"type": "bitmap", "bitmap": mi.Bitmap(normals), "raw": True, "filter_type": "bilinear", "wrap_mode": "repeat"}
         bsdf = {"type": "normalmap", "normalmap": texture, "bsdf": bsdf}
     return {"type": "twosided", "bsdf": bsdf} if material.two_sided else bsdf
+
+
+#: Roughness of the crushed walls at the zone's edge where the crack material is smooth: nearly a
+#: mirror, so the zone fades into the clear walls around it.
+CLEAR_EDGE_ROUGHNESS = 0.01
+#: Steps of roughness the crushed walls take from the zone's edge to the impact (one shape each).
+CRUSHED_LEVELS = 3
+
+
+def crushed_roughness(material: Material, weight: float) -> float:
+    """Roughness of crushed crack walls of ``weight`` in [0, 1]: from the crack material's own
+    (or nearly a mirror, :data:`CLEAR_EDGE_ROUGHNESS`, for a smooth one) at 0 to the kind's
+    ``crushed_roughness`` at 1 (GGX alpha)."""
+    edge = material.roughness if material.roughness is not None else CLEAR_EDGE_ROUGHNESS
+    crushed = max(edge, KINDS[material.type].crushed_roughness)
+    return float(edge + min(max(weight, 0.0), 1.0) * (crushed - edge))
+
+
+def crushed_bsdf_dict(material: Material, level: int) -> dict:
+    """The BSDF of the crushed crack walls of ``level`` (1..:data:`CRUSHED_LEVELS`): the crack
+    material, rough as :func:`crushed_roughness` at the level's middle weight, under its relief.
+
+    Steps of constant roughness, not one BSDF whose roughness (or ``blendbsdf`` weight) is a
+    per-vertex ``mesh_attribute``: under Mitsuba 3.9's ``volpath`` (tinted or scattering glass)
+    a ``mesh_attribute`` texture returns NaN samples (23 to 29 NaN pixels in four 96x54 renders of
+    256 spp of the vase's impact, measured; none under ``path``, none with constant roughness)."""
+    weight = (level - 0.5) / CRUSHED_LEVELS
+    return bsdf_dict(replace(material, roughness=crushed_roughness(material, weight)), walls=True)
+
+
+def crushable(spec: SceneObject) -> bool:
+    """Whether an object's crack walls can have a crushed zone (a glass or ice crack material and
+    a crack whose impact is not turned off): its frames then carry a third shape."""
+    return KINDS[spec.crack_material.type].family == "dielectric" and any(c.impact != NO_IMPACT for c in spec.cracks)
 
 
 def _one_sided_bsdf_dict(material: Material) -> dict:
@@ -443,16 +491,28 @@ class MitsubaRenderer:
 
     # --- the scene description --------------------------------------------------------------------
 
-    def _bsdf(self, material: Material, walls: bool = False):
-        key = (material, walls and material.relief is not None)
+    def _bsdf(self, material: Material, walls: bool = False, crushed: int = 0):
+        key = (material, walls and material.relief is not None, crushed)
         if key not in self._textures:  # baked textures and BSDFs are made once per sequence
-            self._textures[key] = self.mi.load_dict(bsdf_dict(material, walls))
+            self._textures[key] = self.mi.load_dict(
+                crushed_bsdf_dict(material, crushed) if crushed else bsdf_dict(material, walls)
+            )
         return self._textures[key]
 
-    def _mesh(self, name: str, shaded: ShadedMesh, material: Material, interior, smooth: bool, textured: bool, walls: bool):
+    def _mesh(
+        self,
+        name: str,
+        shaded: ShadedMesh,
+        material: Material,
+        interior,
+        smooth: bool,
+        textured: bool,
+        walls: bool,
+        crushed: int = 0,
+    ):
         mi = self.mi
         props = mi.Properties()
-        props["bsdf"] = self._bsdf(material, walls)
+        props["bsdf"] = self._bsdf(material, walls, crushed)
         if interior is not None:
             props["interior"] = interior
         vertices, faces, normals, uvs = _arrays(shaded, smooth, textured)
@@ -504,15 +564,17 @@ class MitsubaRenderer:
                 spec.material.texture_repeat() is not None,
                 False,
             )
-            scene[f"{item.name}_crack"] = self._mesh(
-                f"{item.name}_crack",
-                item.crack,
-                spec.crack_material,
-                interior,
-                False,
-                spec.crack_material.texture_repeat(walls=True) is not None,
-                True,
-            )
+            for part, walls, crushed in _wall_parts(spec, item.crack):
+                scene[f"{item.name}_{part}"] = self._mesh(
+                    f"{item.name}_{part}",
+                    walls,
+                    spec.crack_material,
+                    interior,
+                    False,
+                    spec.crack_material.texture_repeat(walls=True) is not None,
+                    True,
+                    crushed,
+                )
         return scene
 
     def _make_integrators(self):
@@ -530,7 +592,7 @@ class MitsubaRenderer:
         absorbers = []
         for name, spec in specs.items():
             if spec.material.absorbing:
-                for part in ("surface", "crack"):
+                for part in ("surface", "crack", *CRUSHED_PARTS):
                     if f"{name}_{part}" in shapes:
                         absorbers.append((shapes[f"{name}_{part}"], list(spec.material.absorption())))
         integrator_class = _auxiliary_integrator_class(self.variant)
@@ -559,11 +621,11 @@ class MitsubaRenderer:
         specs = {spec.name: spec for spec in self.scene.objects}
         for item in objects:
             spec = specs[item.name]
-            for part, shaded, smooth, textured in (
-                ("surface", item.surface, spec.smooth, spec.material.texture_repeat() is not None),
-                ("crack", item.crack, False, spec.crack_material.texture_repeat(walls=True) is not None),
-            ):
-                _assign(params, f"{item.name}_{part}.", *_arrays(shaded, smooth, textured))
+            surface_textured = spec.material.texture_repeat() is not None
+            _assign(params, f"{item.name}_surface.", *_arrays(item.surface, spec.smooth, surface_textured))
+            textured = spec.crack_material.texture_repeat(walls=True) is not None
+            for part, walls, _ in _wall_parts(spec, item.crack):
+                _assign(params, f"{item.name}_{part}.", *_arrays(walls, False, textured))
         key = self.scene.camera.at(time)
         params["sensor.to_world"] = mi.Transform4f(
             mi.ScalarTransform4f().look_at(origin=list(key.origin), target=list(key.target), up=list(key.up))
@@ -683,6 +745,21 @@ def pass_seed(seed: int, number: int) -> int:
 def sampling_text(sampler: str, passes: tuple[int, ...]) -> str:
     """How a frame was sampled, for its header: ``multijitter 30 + 2 (32 spp)``."""
     return f"{sampler} {' + '.join(map(str, passes))}" + (f" ({sum(passes)} spp)" if len(passes) > 1 else "")
+
+
+#: The shapes of an object's crushed crack walls, one per roughness step: ``<object>_crushed1_crack``
+#: ... (crack shapes too: their names end in ``_crack``).
+CRUSHED_PARTS = tuple(f"crushed{level}_crack" for level in range(1, CRUSHED_LEVELS + 1))
+
+
+def _wall_parts(spec: SceneObject, walls: ShadedMesh) -> list[tuple[str, ShadedMesh, int]]:
+    """An object's crack-wall shapes: ``(part, mesh, crushed level)`` (0: the clear walls); the
+    crushed steps only where the object can have them (:func:`crushable`), then always
+    (placeholders while nothing is crushed), so the scene keeps its shapes from frame to frame."""
+    if not crushable(spec):
+        return [("crack", walls, 0)]
+    clear, *steps = crushed_levels(walls, CRUSHED_LEVELS)
+    return [("crack", clear, 0)] + [(part, step, level) for level, (part, step) in enumerate(zip(CRUSHED_PARTS, steps), 1)]
 
 
 def _arrays(shaded: ShadedMesh, smooth: bool, textured: bool):

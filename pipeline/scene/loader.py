@@ -33,6 +33,7 @@ from pipeline.scene.model import (
     DENOISE_QUALITIES,
     ENVIRONMENT_TYPES,
     LIGHT_TYPES,
+    NO_IMPACT,
     PRIMITIVES,
     SAMPLERS,
     TEXTURE_KINDS,
@@ -44,6 +45,7 @@ from pipeline.scene.model import (
     CrackSpec,
     DirectionalLight,
     Environment,
+    Impact,
     Light,
     Material,
     PointLight,
@@ -76,6 +78,7 @@ TEXTURE_KEYS = SECTIONS["material"].row("texture").inner
 RELIEF_KEYS = SECTIONS["material"].row("relief").inner
 CRACK_KEYS = SECTIONS["crack"].keys()
 EDIT_KEYS = SECTIONS["crack"].row("edits").inner
+IMPACT_KEYS = SECTIONS["crack"].row("impact").inner
 #: Full-frame sensor width (mm) for converting f-numbers to aperture radii.
 SENSOR_WIDTH_MM = 36.0
 
@@ -840,6 +843,7 @@ def _cracks(items: Any, where: str, path: Path, problems: Problems, templates: T
             )
         start_time = validation.get(problems, at_where, item, "start_time", validation.number, None)
         carrier = validation.get(problems, at_where, item, "carrier", validation.boolean, False)
+        impact = _impact(problems, f"{at_where}.impact", item.get("impact", True))
         edits = []
         edit_items = item.get("edits", [])
         if not isinstance(edit_items, list):
@@ -880,6 +884,23 @@ def _cracks(items: Any, where: str, path: Path, problems: Problems, templates: T
                     values["depth"],
                     values["width"],
                     duration=values["duration"],
+                    impact=impact,
                 )
             )
     return tuple(cracks)
+
+
+def _impact(problems: Problems, where: str, value: Any) -> Impact:
+    """A crack's ``impact``: true (the template material's), false (none), or ``{ crushed, crater }``."""
+    if value is True:
+        return Impact()
+    if value is False:
+        return NO_IMPACT
+    table = validation.table(problems, where, value, "true, false or { crushed, crater }")
+    if table is None:
+        return Impact()
+    problems.unknown(where, table, IMPACT_KEYS)
+    return Impact(
+        validation.get(problems, where, table, "crushed", validation.number, None, minimum=0, maximum=1),
+        validation.get(problems, where, table, "crater", validation.number, None, minimum=0, maximum=0.5),
+    )

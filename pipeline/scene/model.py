@@ -17,6 +17,7 @@ import numpy as np
 
 from pipeline.errors import CrackleError
 from pipeline.geometry.primitives import PRIMITIVE_SIZES
+from pipeline.materials import KINDS
 
 VERSION = 1
 VARIANTS = ("auto", "cuda_ad_rgb", "llvm_ad_rgb", "scalar_rgb")
@@ -320,6 +321,33 @@ class TimingEdit:
 
 
 @dataclass(frozen=True)
+class Impact:
+    """The crushed zone at a crack's impact node (its root), in shares of the crack's ``scale``
+    (pattern units): where crack walls are frosted, and the crater's radius. A field left None
+    takes the template material's default (:attr:`pipeline.materials.MaterialKind.impact`).
+
+    Attributes:
+        crushed: radius of the frosted walls around the impact point (0: none).
+        crater: radius of the crater chipped out there (0: none).
+    """
+
+    crushed: float | None = None
+    crater: float | None = None
+
+    def resolved(self, material: str) -> tuple[float, float]:
+        """``(crushed, crater)`` for a template of atlas ``material``."""
+        default = KINDS[material].impact if material in KINDS else (0.0, 0.0)
+        return (
+            default[0] if self.crushed is None else float(self.crushed),
+            default[1] if self.crater is None else float(self.crater),
+        )
+
+
+#: No crushed zone, whatever the template's material.
+NO_IMPACT = Impact(0.0, 0.0)
+
+
+@dataclass(frozen=True)
 class CrackSpec:
     """One crack on an object, as the scene gives it.
 
@@ -353,6 +381,8 @@ class CrackSpec:
     resample: bool = True
     #: Seconds from ``start_time`` until the crack reaches its farthest node (the speed follows).
     duration: float | None = None
+    #: The crushed zone at the impact node (issue 36): the template material's by default.
+    impact: Impact = Impact()
 
     @property
     def grows(self) -> bool:

@@ -343,6 +343,13 @@ SECTIONS: dict[str, Section] = {
             ),
             Row("`carrier`", "bool", "map onto a smooth carrier surface (bumpy meshes)", ("carrier",)),
             Row(
+                "`impact`",
+                "bool or `{ crushed, crater }`",
+                "the crushed zone where the crack was struck (its root node): crack walls frosted within `crushed` and a chipped crater of radius `crater`, both in shares of the crack's `scale`; `true` (the default) gives the template material's (glass 0.08 and 0.025, ice 0.14 and 0.05; none for stone, clay, wood and metal), `false` none; the crater stays shallower than the crack, 0.3 of its radius and 0.3 of the object's thickness there, and both open with the root's cross section; only glass and ice crack materials frost",
+                ("impact",),
+                ("crushed", "crater"),
+            ),
+            Row(
                 "`edits`",
                 "list of `{ node, delay, growth_scale }`",
                 "delay (or advance) a subtree, slow down (or speed up) its growth",

@@ -24,10 +24,19 @@ from pipeline.geometry.carrier import carrier_surface, surface_gaps
 from pipeline.geometry.carve import CarveError, CrackedMesh, carve, object_solid, subtract, weld_safe_result
 from pipeline.geometry.cutter.solid import CarvingVolume
 from pipeline.geometry.cutter.volume import carving_volume, joined_volume
+from pipeline.geometry.impact import ImpactZone, crater_volume, impact_zone
 from pipeline.geometry.mesh_files import load_mesh
 from pipeline.geometry.object_frame import apply_transform
 from pipeline.geometry.placement import off_surface_message, ray_miss_message, toward_message, world_normal
-from pipeline.geometry.propagation import TimedTemplate, TimingError, grown_chains, instance, instance_skeleton, timed
+from pipeline.geometry.propagation import (
+    TimedTemplate,
+    TimingError,
+    grown_chains,
+    instance,
+    instance_skeleton,
+    node_growth,
+    timed,
+)
 from pipeline.geometry.skeleton import (
     ANCHOR_TOLERANCE,
     Skeleton,
@@ -257,6 +266,7 @@ class GrowingCrack:
         chains: ``F`` swept, every decision taken on the full-grown sections.
         folds, raw_folds: as :class:`CarvingVolume` records them.
         scale: object units per pattern unit.
+        impact: the crushed zone at the root node, full grown (None: none).
     """
 
     timing: TimedTemplate
@@ -266,6 +276,24 @@ class GrowingCrack:
     folds: int
     raw_folds: int
     scale: float
+    impact: ImpactZone | None = None
+
+    def impact_at(self, t: float) -> ImpactZone | None:
+        """The crushed zone at ``t``: opened as far as the root's cross section (None before the
+        crack starts, or without one)."""
+        if self.impact is None or t < self.timing.start[0]:
+            return None
+        return self.impact.grown(float(node_growth(self.timing, t)[0]))
+
+    def cutters_at(self, t: float, cache: SweepCache | None = None) -> list[CarvingVolume]:
+        """Everything carved at ``t``: the carving volume and the impact's crater, each a closed
+        solid (the empty ones left out)."""
+        volume = self.volume_at(t, cache)
+        if not len(volume.faces):
+            return []  # the crack has not begun: nor has its crater (the root opens with its sections)
+        zone = self.impact_at(t)
+        crater = crater_volume(zone) if zone is not None else None
+        return [volume] + ([crater] if crater is not None else [])
 
     def chains_at(self, t: float) -> list[Chain]:
         """The chains of the crack as grown at ``t`` seconds (none before it starts)."""
@@ -321,13 +349,23 @@ def swept_crack(
     toward: np.ndarray,
     scale: float,
     resample: bool = True,
+    impact: tuple[float, float] = (0.0, 0.0),
+    seed: int = 0,
 ) -> GrowingCrack:
     """:func:`growing_crack` on a surface already chosen: ``mesh`` itself, or its carrier
-    (``surface is not mesh``) with ``start`` on it."""
+    (``surface is not mesh``) with ``start`` on it; ``impact`` is ``(crushed, crater)`` radii in
+    pattern units (see :class:`pipeline.scene.model.Impact`), ``seed`` the crater's."""
     skeleton = map_pattern(surface, timing.template.pattern, start, toward, scale)
     gaps = surface_gaps(surface, mesh, skeleton) if surface is not mesh else None
     chains, raw_folds, folds = swept_chains(skeleton, timing.template, scale, resample, gaps=gaps, beneath=mesh)
-    return GrowingCrack(timing, surface, skeleton, tuple(chains), folds, raw_folds, scale)
+    zone = None
+    if max(impact) > 0:
+        # On the object itself (a carrier's root floats a little above it).
+        face, weights, _ = mesh.closest_point(skeleton.nodes[0])
+        depth = max(c.depth for c in timing.template.profiles[0].curves) * scale
+        centre = weights @ mesh.corners[face]
+        zone = impact_zone(mesh, centre, mesh.face_normals[face], impact[0] * scale, impact[1] * scale, depth, seed)
+    return GrowingCrack(timing, surface, skeleton, tuple(chains), folds, raw_folds, scale, zone)
 
 
 def grow(
@@ -366,8 +404,11 @@ def grown_frames(mesh: SurfaceMesh, crack: GrowingCrack, times: list[float]) -> 
         chains = crack.chains_at(t)
         cut = time.perf_counter()
         volume = joined_volume(chains, tubes_cache, crack.folds, crack.raw_folds)
+        zone = crack.impact_at(t) if len(volume.faces) else None
+        crater = crater_volume(zone) if zone is not None else None
         swept = time.perf_counter()
-        cracked = carve(mesh, volume, solid) if len(volume.faces) else untouched
+        cutters = [v for v in (volume, crater) if v is not None and len(v.faces)]
+        cracked = carve(mesh, cutters, solid) if len(volume.faces) else untouched
         done = time.perf_counter()
         yield GrowthFrame(
             t,
@@ -503,7 +544,9 @@ def prepare_crack(
         if not np.linalg.norm(along) > 1e-9 * max(np.linalg.norm(toward), 1e-300):
             raise MeshError(toward_message(spec.toward, world_normal(np.linalg.inv(to_object), normal)))
         field = anchor_field
-        return swept_crack(mesh, surface, start, timing, toward, scale, spec.resample)
+        return swept_crack(
+            mesh, surface, start, timing, toward, scale, spec.resample, spec.impact.resolved(template.material), spec.seed or 0
+        )
     except CrackSetupError:
         raise
     except CrackleError as error:
@@ -546,12 +589,13 @@ def crack_object(path: Path, spec: CrackSpec, atlas: Atlas, repair: bool = False
     mapped = time.perf_counter()
     at = crack.timing.end_time + 1.0 if time_s is None else time_s
     volume = crack.volume_at(at)
+    cutters = crack.cutters_at(at)
     swept = time.perf_counter()
     if not len(volume.faces):
         notices.append(f"at t = {time_s} s the crack has not started: the object is unchanged")
         return _untouched(loaded.mesh, time.perf_counter() - started, tuple(notices))
     solid = object_solid(loaded.mesh)
-    result = subtract(solid, volume)
+    result = subtract(solid, cutters)
     subtracted = time.perf_counter()
     cracked = weld_safe_result(result, solid, loaded.mesh)
     carved = time.perf_counter()

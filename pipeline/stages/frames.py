@@ -64,11 +64,13 @@ def prepare(scene: Scene, atlas: Atlas | None = None) -> tuple[PreparedObject, .
 def object_at(item: PreparedObject, time: float) -> ObjectFrame:
     """One object at ``time`` (seconds), carved by its cracks as grown then, world space."""
     volumes = []
+    zones = []
     for crack, cache in zip(item.cracks, item.caches):
         cache.next_frame(time)
-        volume = crack.volume_at(time, cache)
-        if len(volume.faces):
-            volumes.append(volume)
+        volumes.extend(crack.cutters_at(time, cache))
+        zone = crack.impact_at(time)
+        if zone is not None:
+            zones.append(zone)
     identity = tuple(hashlib.blake2b(v.vertices.tobytes() + v.faces.tobytes(), digest_size=16).digest() for v in volumes)
     if item.last.get("identity") == identity and "posed" in item.last:
         return item.last["posed"]  # nothing changed since the last frame
@@ -83,6 +85,7 @@ def object_at(item: PreparedObject, time: float) -> ObjectFrame:
         item.spec.crease_angle,
         uv_scale(item.spec.material, item.spec.scale),
         uv_scale(item.spec.crack_material, item.spec.scale, walls=True),
+        tuple(zones),
     )
     item.last.update(identity=identity, posed=pose)
     return pose

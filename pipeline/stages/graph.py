@@ -80,8 +80,8 @@ class Stage:
 
 MESH = Stage("mesh", 1, "the mesh file's bytes, or the primitive and its size", "SurfaceMesh")
 TEMPLATE = Stage("template", 1, "the template file's bytes and the seed", "CrackTemplate")
-MAPPING = Stage("mapping", 4, "mesh, template, the crack's fields, the object's transform", "GrowingCrack")
-FRAME_GEOMETRY = Stage("frame_geometry", 11, "mappings, transform, shading, the cracks' state at the frame", "ObjectFrame")
+MAPPING = Stage("mapping", 5, "mesh, template, the crack's fields, the object's transform", "GrowingCrack")
+FRAME_GEOMETRY = Stage("frame_geometry", 12, "mappings, transform, shading, the cracks' state at the frame", "ObjectFrame")
 RENDER = Stage(
     "render",
     2,  # 2: the auxiliary layers from a guide pass of their own (issue 34)

@@ -1,7 +1,7 @@
 """Look development sheet (issue 36): the glass and ice scenes from two views, one labelled contact sheet.
 
     .venv/bin/python tests/bench/bench_look.py OUT.png [--atlas DIR] [--label TEXT] [--spp N]
-        [--resolution 640x360] [scene.toml ...]
+        [--resolution 640x360] [--impact] [scene.toml ...]
 
 Each scene's last frame (its crack complete, or as grown then) is rendered at the resolution
 (640x360 by default) with the scene's own samples, denoiser and seed, from the scene's camera and
@@ -9,6 +9,10 @@ from it orbited 40 degrees about the vertical through its target. Rows: scenes; 
 views. Prints one JSON line per picture (seconds of geometry and render, the crack mask's share of
 the pixels) and writes the sheet. ``--atlas`` renders with another atlas: a worktree's
 ``atlas/`` gives the look before a change to the templates, the same code otherwise.
+``--impact`` replaces the orbited view by a close-up of the first crack's impact node (its
+root), 0.6 of the crack's scale across, seen from the camera's side: where the crushed zone and
+its crater are (this file needs nothing newer than the root node, so a copy of it renders the
+same close-up in a worktree of older code).
 
 Default scenes: the shipped vase, wine glass, pan glass and ice field, and docs/lookdev/scenes/
 (a glass knot, an ice block: meshes no shipped scene uses).
@@ -52,6 +56,28 @@ def orbited(key, degrees: float):
     return dataclasses.replace(key, origin=tuple(float(c) for c in target + turn @ offset))
 
 
+#: Width of the ``--impact`` close-up, as a share of the crack's scale (world units).
+IMPACT_VIEW = 0.6
+
+
+def impact_view(scene, atlas, key):
+    """A camera key looking at the first crack's root node from the side ``key`` sees it from,
+    ``IMPACT_VIEW`` of the crack's scale across (None for a scene without cracks)."""
+    from pipeline.geometry.object_frame import apply_transform
+    from pipeline.stages.frames import prepare
+
+    for spec, item in zip(scene.objects, prepare(scene, atlas)):
+        if item.cracks:
+            crack = item.cracks[0]
+            centre = apply_transform(item.to_world, crack.skeleton.nodes[0][None])[0]
+            across = IMPACT_VIEW * crack.scale * spec.scale
+            distance = 0.5 * across / math.tan(math.radians(0.5 * scene.camera.fov))
+            back = np.array(key.origin) - centre
+            origin = centre + back / np.linalg.norm(back) * distance
+            return dataclasses.replace(key, origin=tuple(map(float, origin)), target=tuple(map(float, centre)))
+    return None
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("out", type=Path)
@@ -60,6 +86,7 @@ def main() -> None:
     parser.add_argument("--label", default="")
     parser.add_argument("--spp", type=int, default=None)
     parser.add_argument("--resolution", default="640x360")
+    parser.add_argument("--impact", action="store_true", help="a close-up of the impact node instead of the orbit")
     arguments = parser.parse_args()
 
     from pipeline.crack.atlas import Atlas
@@ -81,7 +108,10 @@ def main() -> None:
             scene = load_scene(path, atlas)
             last = scene.render.frames[1]
             key = scene.camera.at(scene.frame_time(last))
-            for view, camera_key in (("camera", key), (f"orbit {ORBIT:.0f}", orbited(key, ORBIT))):
+            second = (
+                ("impact", impact_view(scene, atlas, key)) if arguments.impact else (f"orbit {ORBIT:.0f}", orbited(key, ORBIT))
+            )
+            for view, camera_key in (("camera", key), second):
                 camera = dataclasses.replace(scene.camera, keys=(dataclasses.replace(camera_key, time=0.0),))
                 posed = dataclasses.replace(scene, camera=camera)
                 out = Path(folder) / f"{scene.name}_{len(pictures)}"
