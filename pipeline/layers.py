@@ -9,6 +9,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+#: The Cryptomatte matte types a frame carries with ``cryptomatte`` (pipeline.render.cryptomatte),
+#: and the ID/coverage ranks of each (the specification's suggested 6: three RGBA layers).
+CRYPTO_TYPES: tuple[str, ...] = ("CryptoObject", "CryptoMaterial")
+CRYPTO_RANKS = 6
+
 
 @dataclass(frozen=True)
 class Layer:
@@ -65,6 +70,27 @@ LAYERS: dict[str, Layer] = {
             True,
             "share of samples whose path meets a crack wall on its specular chain, up to its first non-specular hit",
         ),
+        # A request only: the renderer hands over each name's coverage, the writer stores the
+        # ranked layers below (pipeline.render.cryptomatte).
+        Layer(
+            "cryptomatte",
+            (),
+            False,
+            True,
+            "Cryptomatte ID mattes (Psyop's specification 1.1.0): CryptoObject00-02 (names <object> and "
+            "<object>/crack) and CryptoMaterial00-02, ranked ID/coverage pairs, manifests in the header",
+        ),
+        *(
+            Layer(
+                f"{kind}{rank:02d}",
+                ("R", "G", "B", "A"),
+                False,
+                False,
+                f"{kind} ranks {2 * rank} and {2 * rank + 1}: ID (MurmurHash3 as float32), coverage, ID, coverage",
+            )
+            for kind in CRYPTO_TYPES
+            for rank in range(-(-CRYPTO_RANKS // 2))
+        ),
         # Reference renders only (``variance=True``): the noise each pixel's value carries, for
         # comparisons that tell Monte Carlo noise from change (pipeline.check.diff). Half floats:
         # a variance below half's range (6e-8) is far inside the comparison's tolerance anyway.
@@ -88,4 +114,6 @@ AOVS: tuple[str, ...] = tuple(name for name, layer in LAYERS.items() if layer.re
 DENOISER_GUIDES: tuple[str, ...] = ("albedo", "N")
 #: Layer -> the layer holding its variance (frames rendered with ``variance=True``); the beauty's
 #: variance is that of the raw render (``noisy`` when denoised).
-VARIANCE_OF: dict[str, str] = {"beauty": "variance", **{name: f"variance.{name}" for name in AOVS}}
+VARIANCE_OF: dict[str, str] = {"beauty": "variance", **{name: f"variance.{name}" for name in AOVS if LAYERS[name].channels}}
+#: Requestable layers that are no per-pixel mean of one value per sample (no moments, no variance).
+RANKED: tuple[str, ...] = ("cryptomatte",)

@@ -51,7 +51,7 @@ import mitsuba as mi  # noqa: E402
 from pipeline.geometry.impact import crushed_levels
 from pipeline.geometry.object_frame import ObjectFrame
 from pipeline.geometry.shading import ShadedMesh
-from pipeline.layers import LAYERS
+from pipeline.layers import LAYERS, RANKED
 from pipeline.materials import KINDS
 from pipeline.render.backend import KernelStats, RenderedFrame, RenderError
 from pipeline.scene import procedural
@@ -69,6 +69,10 @@ from pipeline.scene.model import (
 
 #: Mesh parameter key names (Mitsuba's master renamed vertex_positions to positions): kept in one place.
 POSITIONS_KEY, FACES_KEY, NORMALS_KEY, UVS_KEY = "vertex_positions", "faces", "vertex_normals", "vertex_texcoords"
+#: The film layers of the Cryptomatte parts' coverage: ``crypto0000.Y``, ``crypto0001.Y`` ...
+CRYPTO_PREFIX = "crypto"
+#: The Cryptomatte part of a sample that hit nothing (the environment: ID 0).
+NO_PART = 2**32 - 1
 #: Longest specular chain the auxiliary layers follow.
 MAX_SPECULAR_CHAIN = 8
 #: Which normal the N layer (and the denoiser) gets: the first non-specular hit's, or the first hit's.
@@ -264,8 +268,11 @@ def _auxiliary_integrator_class(variant: str):
 
         Args:
             inner: the beauty integrator (``path`` or ``volpath``).
-            layers: which of albedo, N, depth, crack to produce.
+            layers: which of albedo, N, depth, crack, cryptomatte to produce.
             crack_shapes: the crack-wall shapes.
+            parts: the shapes of each Cryptomatte part (:func:`pipeline.render.cryptomatte.part_names`
+                order: an object's surface, then its crack walls); the ``cryptomatte`` layer is
+                one coverage channel per part.
             absorbers: ``(shape, σ_a RGB)`` of the shapes of absorbing objects.
             normal_mode: one of :data:`NORMAL_MODES`.
             scalar: a scalar variant (one sample at a time).
@@ -283,6 +290,7 @@ def _auxiliary_integrator_class(variant: str):
             layers: tuple[str, ...],
             crack_shapes: list,
             absorbers: list,
+            parts: list,
             normal_mode: str,
             scalar: bool,
             clamp: float = 0.0,
@@ -296,17 +304,41 @@ def _auxiliary_integrator_class(variant: str):
             self.clamp = clamp
             self.layers = layers
             self.crack_shapes = crack_shapes
+            self.parts = parts
             self.absorbers = absorbers
             self.normal_mode = normal_mode
             self.scalar = scalar
 
         def aov_names(self) -> list[str]:
-            names = [name for layer in self.layers for name in LAYERS[layer].channel_names()]
+            names = [name for layer in self.layers for name in self._channel_names(layer)]
             if self.moments and self.beauty:
                 names += [f"{MOMENT_PREFIX}beauty.{c}" for c in ("R", "G", "B")]
             if self.moments:
-                names += [f"{MOMENT_PREFIX}{layer}.{c}" for layer in self.layers for c in LAYERS[layer].channels]
+                names += [f"{MOMENT_PREFIX}{layer}.{c}" for layer in self._averaged() for c in LAYERS[layer].channels]
             return names
+
+        def _channel_names(self, layer: str) -> list[str]:
+            if layer == "cryptomatte":
+                # One single-channel layer per part: Bitmap.split() reorders the channels of one
+                # layer named cryptomatte.0000 ... (measured: 0, 5, 4, 3, 2, 1 for six).
+                return [f"{CRYPTO_PREFIX}{k:04d}.Y" for k in range(len(self.parts))]
+            return list(LAYERS[layer].channel_names())
+
+        def _averaged(self) -> list[str]:
+            """The layers that are per-pixel means with second moments (not the ranked ones)."""
+            return [layer for layer in self.layers if layer not in RANKED]
+
+        def _part(self, si):
+            """The Cryptomatte part ``si`` lies on (:data:`NO_PART` where it hit nothing)."""
+            if self.scalar:
+                if not bool(si.is_valid()):
+                    return NO_PART
+                return next((k for k, shapes in enumerate(self.parts) if any(si.shape == s for s in shapes)), NO_PART)
+            part = mi.UInt32(NO_PART)
+            for k, shapes in enumerate(self.parts):
+                for shape in shapes:
+                    part = dr.select(si.shape == mi.ShapePtr(shape), mi.UInt32(k), part)
+            return dr.select(si.is_valid(), part, mi.UInt32(NO_PART))
 
         def _is_crack(self, si):
             if self.scalar:
@@ -333,7 +365,7 @@ def _auxiliary_integrator_class(variant: str):
                 values = self._auxiliary(scene, sampler, ray, active)
                 aovs = [value for layer in self.layers for value in values[layer]]
                 if self.moments:
-                    aovs += [value * value for value in aovs]
+                    aovs += [value * value for layer in self._averaged() for value in values[layer]]
                 return mi.Spectrum(0.0), mi.Bool(active), aovs
             L, valid, _ = self.inner.sample(scene, sampler, ray, medium, active)
             if self.clamp > 0:
@@ -355,6 +387,11 @@ def _auxiliary_integrator_class(variant: str):
             albedo = mi.Spectrum(0.0)
             normal = mi.Vector3f(0.0)
             crack = mi.Bool(False)
+            ranked = "cryptomatte" in self.layers
+            first_part = mi.UInt32(NO_PART)
+            if ranked:
+                first_part = self._part(si)
+            crack_part = mi.UInt32(NO_PART)
             alive = mi.Bool(active)
             bounce = mi.UInt32(0)
             environment = scene.environment()
@@ -363,7 +400,11 @@ def _auxiliary_integrator_class(variant: str):
                 u1 = sampler.next_1d()
                 u2 = sampler.next_2d()
                 if si.is_valid():
-                    crack |= self._is_crack(si)
+                    on_crack = self._is_crack(si)
+                    if ranked:
+                        # The first crack wall the chain meets claims the sample (the crack mask's rule).
+                        crack_part = dr.select(on_crack & ~crack, self._part(si), crack_part)
+                    crack |= on_crack
                     tint *= dr.exp(-self._absorption(si, ray.d) * si.t)
                     bsdf = si.bsdf(ray)
                     stop = mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth) | (bounce >= MAX_SPECULAR_CHAIN - 1)
@@ -398,7 +439,9 @@ def _auxiliary_integrator_class(variant: str):
                     alive = mi.Bool(False)
             if self.normal_mode == "first":
                 normal = first_normal
+            part = dr.select(crack, crack_part, first_part)
             return {
+                "cryptomatte": [dr.select(part == mi.UInt32(k), 1.0, 0.0) for k in range(len(self.parts))],
                 "albedo": [albedo[0], albedo[1], albedo[2]],
                 "N": [normal[0], normal[1], normal[2]],
                 "depth": [depth],
@@ -457,7 +500,10 @@ class MitsubaRenderer:
             # A render asked for its noise (a reference set's) takes every sample for the layers:
             # the check's crack-mask test is only as sharp as the mask (with a quarter of them, a
             # different crack passed as noise on the tiny ice field).
-            chosen = int(guide_spp or settings.guide_spp or (self.spp if moments else guide_sample_count(self.spp)))
+            # Cryptomatte coverage is a share of samples too: with a quarter of them an edge pixel
+            # could only be 0, 1/4, 1/2 ... covered, too coarse a matte.
+            every = moments or "cryptomatte" in self.layers
+            chosen = int(guide_spp or settings.guide_spp or (self.spp if every else guide_sample_count(self.spp)))
             self.guide_spp = min(chosen, self.spp) if self.layers else 0
             self.guide_passes = sample_passes(self.guide_spp, stratified) if self.layers else ()
         finally:
@@ -589,6 +635,11 @@ class MitsubaRenderer:
         shapes = {shape.id(): shape for shape in self._mi_scene.shapes()}
         specs = {spec.name: spec for spec in self.scene.objects}
         crack_shapes = [shape for key, shape in shapes.items() if key.endswith("_crack")]
+        parts = [
+            [shapes[key] for key in names if key in shapes]
+            for spec in self.scene.objects
+            for names in ((f"{spec.name}_surface",), (f"{spec.name}_crack", *(f"{spec.name}_{p}" for p in CRUSHED_PARTS)))
+        ]
         absorbers = []
         for name, spec in specs.items():
             if spec.material.absorbing:
@@ -601,6 +652,7 @@ class MitsubaRenderer:
             layers,
             crack_shapes,
             absorbers,
+            parts,
             self.normal_mode,
             self.variant.startswith("scalar"),
             self.scene.render.clamp,
@@ -667,10 +719,15 @@ class MitsubaRenderer:
         height, width = beauty.shape[:2]
         layers: dict[str, np.ndarray] = {}
         for layer in self.layers:
-            values = parts[layer]
+            if layer == "cryptomatte":
+                count = 2 * len(self.scene.objects)
+                values = np.stack([parts[f"{CRYPTO_PREFIX}{k:04d}"].reshape(height, width) for k in range(count)], axis=-1)
+            else:
+                values = parts[layer]
             layers[layer] = values.reshape(height, width, -1)
+        averaged = tuple(layer for layer in self.layers if layer not in RANKED)
         moments = {
-            name: parts[f"{MOMENT_PREFIX}{name}"].reshape(height, width, -1) for name in ("beauty",) + self.layers if self.moments
+            name: parts[f"{MOMENT_PREFIX}{name}"].reshape(height, width, -1) for name in ("beauty",) + averaged if self.moments
         }
         seconds = clock.perf_counter() - started
         # Meshes change size every frame: Dr.Jit's allocation cache would keep every size it saw.

@@ -113,7 +113,12 @@ SECTIONS: dict[str, Section] = {
             ),
             Row("`fps`", "number", "frames per second (24)", ("fps",)),
             Row("`variant`", "string", "`auto` (cuda_ad_rgb, else llvm_ad_rgb, else scalar_rgb), or one of those", ("variant",)),
-            Row("`aovs`", "list", "of `albedo`, `N`, `depth`, `crack` (all by default); see Output", ("aovs",)),
+            Row(
+                "`aovs`",
+                "list",
+                "of `albedo`, `N`, `depth`, `crack` (all by default) and `cryptomatte` (ID mattes); see Output",
+                ("aovs",),
+            ),
             Row(
                 "`clamp`",
                 "number",

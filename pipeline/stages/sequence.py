@@ -20,8 +20,9 @@ import numpy as np
 from pipeline import __version__
 from pipeline.atomic import OutputError, remove_stale_temporaries
 from pipeline.crack.atlas import Atlas
-from pipeline.layers import DENOISER_GUIDES, VARIANCE_OF
+from pipeline.layers import DENOISER_GUIDES, RANKED, VARIANCE_OF
 from pipeline.render.backend import RenderedFrame, Renderer, RenderError, film_memory_problem, open_renderer
+from pipeline.render.cryptomatte import frame_mattes
 from pipeline.render.denoise import denoise, denoiser_description
 from pipeline.render.exr import verified_frame, write_exr
 from pipeline.scene.model import Scene, SceneError
@@ -240,7 +241,11 @@ def finish_frame(
             for the layers the file carries.
     """
     _, written = frame_layers(scene, denoised)
-    layers: dict[str, np.ndarray] = {name: rendered.layers[name] for name in written}
+    layers: dict[str, np.ndarray] = {name: rendered.layers[name] for name in written if name not in RANKED}
+    mattes: dict[str, str] = {}
+    if "cryptomatte" in written:
+        crypto_layers, mattes = frame_mattes(scene, rendered.layers["cryptomatte"])
+        layers.update(crypto_layers)
     for name in ("beauty",) + tuple(written):
         if variances and VARIANCE_OF.get(name) in variances:
             layers[VARIANCE_OF[name]] = variances[VARIANCE_OF[name]]
@@ -266,6 +271,7 @@ def finish_frame(
         + "".join(f"; {name}" for name in written),
     }
     attributes.update(renderer.settings())
+    attributes.update(mattes)
     if variances:
         attributes["variance"] = (
             "variance.* = variance of each pixel's mean from its samples' second moments, (E[x^2] - E[x]^2) / (spp - 1)"
