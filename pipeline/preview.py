@@ -4,9 +4,11 @@ The last stage of the data flow (... -> EXR -> preview), numpy, imageio and Pill
 layer becomes an 8-bit picture through a documented view:
 
 * ``beauty`` and ``noisy``: linear RGB times ``2^exposure``, then the **view transform**:
-  ``srgb`` (clip to [0, 1], the sRGB transfer curve: what ``crackle diff`` shows) or ``filmic``
-  (Narkowicz's fit of the ACES filmic tone curve, then sRGB: highlights roll off instead of
-  clipping up to ~6 times white, for looking at bright glass and sun-lit ice);
+  ``srgb`` (clip to [0, 1], the sRGB transfer curve: what ``crackle diff`` shows) or ``aces2``
+  (OpenColorIO's built-in ACES 2.0 config, its SDR 100-nit Rec.709 view of the sRGB display:
+  highlights roll off instead of clipping, for looking at bright glass and sun-lit ice);
+  ``filmic`` is that view too (it was a fit of the ACES 1 tone curve typed here). A frame written
+  in ACEScg (its ``colorSpace`` header) is brought back to linear Rec.709 first;
 * ``albedo``: reflectance in [0, 1], sRGB-encoded (exposure and view do not apply);
 * ``N``: ``0.5 + 0.5 N`` per channel, the usual normal-map colours (black: nothing hit);
 * ``depth``: white near, dark far, over the depth range of the first frame's hits (1st to 99th
@@ -27,9 +29,10 @@ import numpy as np
 
 from pipeline.atomic import replacing
 from pipeline.errors import CrackleError
+from pipeline.render.color import COLOR_SPACES, RENDERED, converted, displayed
 from pipeline.render.exr import read_exr
 
-VIEWS = ("srgb", "filmic")
+VIEWS = ("srgb", "aces2", "filmic")
 PREVIEW_LAYERS = ("beauty", "noisy", "albedo", "N", "depth", "crack")
 SUFFIXES = (".png", ".gif", ".mp4")
 LAYER_CHANNELS = {
@@ -84,12 +87,6 @@ def srgb_encode(linear: np.ndarray) -> np.ndarray:
     return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
 
 
-def filmic(linear: np.ndarray) -> np.ndarray:
-    """Narkowicz's ACES filmic fit: ``x (2.51 x + 0.03) / (x (2.43 x + 0.59) + 0.14)``, in [0, 1]."""
-    x = np.maximum(linear, 0.0)
-    return np.clip(x * (2.51 * x + 0.03) / (x * (2.43 * x + 0.59) + 0.14), 0.0, 1.0)
-
-
 def to_8bit(values: np.ndarray) -> np.ndarray:
     return np.round(np.clip(values, 0.0, 1.0) * 255).astype(np.uint8)
 
@@ -97,13 +94,20 @@ def to_8bit(values: np.ndarray) -> np.ndarray:
 def view_rgb(rgb: np.ndarray, exposure: float = 0.0, view: str = "srgb") -> np.ndarray:
     """Linear RGB ``(h, w, 3)`` as an 8-bit display picture through the view transform."""
     scaled = np.nan_to_num(np.asarray(rgb, dtype=np.float64), nan=0.0, posinf=1e6, neginf=0.0) * 2.0**exposure
-    return to_8bit(srgb_encode(filmic(scaled) if view == "filmic" else scaled))
+    if view in ("aces2", "filmic"):
+        return to_8bit(displayed(scaled))  # already encoded for the display
+    return to_8bit(srgb_encode(scaled))
 
 
 def layer_picture(
-    channels: dict[str, np.ndarray], settings: PreviewSettings, depth_range: tuple[float, float] | None, path: Path
+    channels: dict[str, np.ndarray],
+    settings: PreviewSettings,
+    depth_range: tuple[float, float] | None,
+    path: Path,
+    color_space: str = RENDERED,
 ) -> np.ndarray:
-    """One frame's layer (see the module docstring) as an 8-bit ``(h, w, 3)`` picture.
+    """One frame's layer (see the module docstring) as an 8-bit ``(h, w, 3)`` picture;
+    ``color_space`` is the frame's (a key of :data:`pipeline.render.color.COLOR_SPACES`).
 
     Raises:
         PreviewError: the frame lacks the layer.
@@ -117,6 +121,8 @@ def layer_picture(
         )
         raise PreviewError(f"{path}: has no {settings.layer} layer ({', '.join(names)}); {hint}")
     values = np.stack([np.asarray(channels[name], dtype=np.float64) for name in names], axis=-1)
+    if settings.layer in ("beauty", "noisy", "albedo") and color_space != RENDERED:
+        values = converted(values, RENDERED, color_space).astype(np.float64)
     if settings.layer in ("beauty", "noisy"):
         return view_rgb(values, settings.exposure, settings.view)
     if settings.layer == "albedo":
@@ -171,6 +177,12 @@ def _read(path: Path) -> tuple[dict[str, np.ndarray], dict]:
         return read_exr(path)
     except Exception as error:  # OpenEXR raises plain exceptions for unreadable files
         raise PreviewError(f"{path}: cannot read it as an EXR frame ({error})") from None
+
+
+def frame_color_space(header: dict) -> str:
+    """The colour space a frame's header names (``colorSpace``; linear Rec.709 without one)."""
+    named = {space.name: key for key, space in COLOR_SPACES.items()}
+    return named.get(str(header.get("colorSpace", "")), RENDERED)
 
 
 def labelled(picture: np.ndarray, label: str) -> np.ndarray:
@@ -339,7 +351,7 @@ def preview(
             depth_range = depth_range_of(channels)
         if fps is None:
             fps = header_fps(header, path) if kind == "movie" else None
-        pictures.append(layer_picture(channels, settings, depth_range, path))
+        pictures.append(layer_picture(channels, settings, depth_range, path, frame_color_space(header)))
         labels.append(f"frame {number}" if number is not None else path.stem)
         if progress:
             progress(done, len(listed), f"read {path.name}")

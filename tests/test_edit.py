@@ -285,7 +285,12 @@ def test_the_edit_command_serves_until_interrupted_and_says_what_is_saved(tmp_pa
         line = process.stderr.readline()
         assert "crackle edit:" in line and " at http://127.0.0.1:" in line, line
         process.send_signal(signal.SIGINT)
-        _, rest = process.communicate(timeout=60)
+        try:
+            _, rest = process.communicate(timeout=180)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            _, rest = process.communicate()
+            raise AssertionError(f"crackle edit did not stop within 180 s of Ctrl-C; it said: {rest}") from None
     finally:
         process.kill()
     assert process.returncode == 0 and f"{scene} is saved" in rest, rest

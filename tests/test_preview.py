@@ -10,7 +10,7 @@ import pytest
 from conftest import REPO
 
 from pipeline.cli import main as crackle
-from pipeline.preview import PreviewSettings, filmic, layer_picture, srgb_encode, view_rgb
+from pipeline.preview import PreviewSettings, layer_picture, srgb_encode, view_rgb
 
 ICEFIELD = REPO / "scenes" / "references" / "icefield"  # two denoised frames with every layer
 TINY = REPO / "tests" / "data" / "references" / "tiny_ice" / "tiny_ice.0003.exr"  # one raw frame
@@ -19,11 +19,12 @@ TINY = REPO / "tests" / "data" / "references" / "tiny_ice" / "tiny_ice.0003.exr"
 def test_the_view_transforms() -> None:
     assert view_rgb(np.full((1, 1, 3), 0.5))[0, 0, 0] == round(255 * srgb_encode(np.array(0.5)))  # 188
     assert view_rgb(np.full((1, 1, 3), 0.25), exposure=1.0)[0, 0, 0] == view_rgb(np.full((1, 1, 3), 0.5))[0, 0, 0]
-    values = np.linspace(0, 5, 200)
-    curve = filmic(values)
-    assert np.all(np.diff(curve) >= 0) and curve[-1] < 1.0 and curve[0] == 0.0  # rolls off: white only above ~6
+    # OpenColorIO's ACES 2.0 SDR view: grey ramps up monotonically and rolls off below white.
+    ramp = view_rgb(np.linspace(0, 8, 200)[None, :, None].repeat(3, axis=2), view="aces2")[0, :, 0].astype(int)
+    assert np.all(np.diff(ramp) >= 0) and ramp[0] == 0 and ramp[-1] < 255
     assert view_rgb(np.full((1, 1, 3), 4.0), view="srgb")[0, 0, 0] == 255
-    assert view_rgb(np.full((1, 1, 3), 4.0), view="filmic")[0, 0, 0] < 255
+    assert view_rgb(np.full((1, 1, 3), 4.0), view="aces2")[0, 0, 0] < 255
+    assert np.array_equal(view_rgb(np.full((1, 1, 3), 0.18), view="filmic"), view_rgb(np.full((1, 1, 3), 0.18), view="aces2"))
 
 
 def test_the_data_layers_are_shown_as_documented() -> None:

@@ -45,9 +45,9 @@ def register(commands: argparse._SubParsersAction) -> None:
     look.add_argument("--exposure", type=finite, default=0.0, metavar="EV", help="stops up (+) or down (-) (default 0)")
     look.add_argument(
         "--view",
-        choices=("srgb", "filmic"),
+        choices=("srgb", "aces2", "filmic"),
         default="srgb",
-        help="view transform: srgb (clip, sRGB curve; default) or filmic (ACES-like roll-off, then sRGB)",
+        help="view transform: srgb (clip, sRGB curve; default) or aces2 (OpenColorIO's ACES 2.0 SDR view; filmic: the same)",
     )
     look.add_argument(
         "--layer",

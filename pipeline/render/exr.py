@@ -22,6 +22,7 @@ import OpenEXR
 from pipeline.atomic import OutputError, replacing
 from pipeline.errors import CrackleError
 from pipeline.layers import LAYERS
+from pipeline.render.color import COLOR_SPACES, RENDERED
 from pipeline.validation import image_size, input_problem
 
 #: The header attribute holding :func:`pixel_digest` of the frame's channels.
@@ -91,24 +92,31 @@ def exr_channels(layers: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     return channels
 
 
-def write_exr(path: Path, layers: dict[str, np.ndarray], attributes: dict[str, int | float | str]) -> Path:
+def _header_value(value: int | float | str | tuple[float, ...]) -> int | float | str | tuple[float, ...]:
+    """A header attribute as OpenEXR takes it: strings, floats, ints, and tuples of floats (the
+    ``chromaticities``: eight floats)."""
+    if isinstance(value, str):
+        return value
+    if isinstance(value, tuple):
+        return tuple(float(v) for v in value)
+    return float(value) if isinstance(value, float) else int(value)
+
+
+def write_exr(path: Path, layers: dict[str, np.ndarray], attributes: dict[str, int | float | str | tuple[float, ...]]) -> Path:
     """Write one frame.
 
     Args:
         path: the ``.exr`` file.
         layers: layer name (a key of :data:`pipeline.layers.LAYERS`; ``beauty`` is required) ->
             ``(h, w, c)`` float array.
-        attributes: extra header attributes (plain ints, floats, strings).
+        attributes: extra header attributes (plain ints, floats, strings, tuples of floats); a
+            frame without ``chromaticities`` gets linear Rec.709's (what the renderer makes).
     """
     if "beauty" not in layers:
         raise ValueError("a frame needs its beauty layer")
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-    header.update(
-        {
-            key: (value if isinstance(value, str) else float(value) if isinstance(value, float) else int(value))
-            for key, value in attributes.items()
-        }
-    )
+    header["chromaticities"] = COLOR_SPACES[RENDERED].chromaticities
+    header.update({key: _header_value(value) for key, value in attributes.items()})
     channels = exr_channels(layers)
     header[CHECKSUM] = pixel_digest(channels)
     path = Path(path)

@@ -30,6 +30,7 @@ from pipeline.geometry.primitives import PRIMITIVE_SIZES, primitive_size_problem
 from pipeline.layers import AOVS, LAYERS
 from pipeline.materials import KINDS
 from pipeline.scene.model import (
+    COLOR_SPACE_NAMES,
     DENOISE_QUALITIES,
     ENVIRONMENT_TYPES,
     LIGHT_TYPES,
@@ -356,6 +357,16 @@ def _render(value: Any, problems: Problems) -> RenderSettings | None:
             "give at most spp, or 0 for the default (a quarter of spp, at least 4)",
         )
         guide_spp = defaults.guide_spp
+    color_space = validation.get(
+        problems,
+        "render",
+        table,
+        "color_space",
+        validation.choice,
+        defaults.color_space,
+        choices=COLOR_SPACE_NAMES,
+        what="colour space",
+    )
     problem = film_problem(resolution[0], resolution[1], aovs)
     if problem:
         problems.add("render.resolution", problem)
@@ -372,6 +383,7 @@ def _render(value: Any, problems: Problems) -> RenderSettings | None:
         quality,
         clamp,
         guide_spp,
+        color_space,
     )
 
 

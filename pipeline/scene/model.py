@@ -33,6 +33,10 @@ class SceneError(CrackleError):
     """A scene description is invalid."""
 
 
+#: ``render.color_space`` values (pipeline.render.color converts between them).
+COLOR_SPACE_NAMES = ("rec709", "acescg")
+
+
 @dataclass(frozen=True)
 class RenderSettings:
     """How frames are rendered.
@@ -53,6 +57,9 @@ class RenderSettings:
         guide_spp: samples per pixel of the auxiliary layers' own pass (albedo, N, depth,
             crack); 0: a quarter of ``spp``, at least 4, at most ``spp`` (see
             :func:`pipeline.render.mitsuba_backend.guide_sample_count`).
+        color_space: the colour space frames are written in (a key of
+            :data:`pipeline.render.color.COLOR_SPACES`: ``rec709``, what the renderer makes, or
+            ``acescg``).
     """
 
     resolution: tuple[int, int] = (480, 270)
@@ -67,6 +74,7 @@ class RenderSettings:
     denoise_quality: str = "high"
     clamp: float = 0.0
     guide_spp: int = 0
+    color_space: str = "rec709"
 
 
 @dataclass(frozen=True)

@@ -131,6 +131,14 @@ SECTIONS: dict[str, Section] = {
                 "samples per pixel of the auxiliary layers' own pass (albedo, N, depth, crack): 0, the default, takes a quarter of `spp`, at least 4 and at most `spp` (reference sets take all of `spp`); up to `spp` for a crack mask as finely antialiased as the beauty",
                 ("guide_spp",),
             ),
+            Row(
+                "`color_space`",
+                "string",
+                "the colour space frames are written in: `rec709` (linear Rec.709, D65: what the renderer makes; default) or "
+                "`acescg` (ACES AP1, converted by OpenColorIO's built-in ACES 2.0 config); every EXR carries its "
+                "`chromaticities` and `colorSpace`",
+                ("color_space",),
+            ),
         ),
     ),
     "camera": Section(

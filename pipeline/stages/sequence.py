@@ -22,6 +22,7 @@ from pipeline.atomic import OutputError, remove_stale_temporaries
 from pipeline.crack.atlas import Atlas
 from pipeline.layers import DENOISER_GUIDES, RANKED, VARIANCE_OF
 from pipeline.render.backend import RenderedFrame, Renderer, RenderError, film_memory_problem, open_renderer
+from pipeline.render.color import COLOR_SPACES, RENDERED, conversion_matrix, converted
 from pipeline.render.cryptomatte import frame_mattes
 from pipeline.render.denoise import denoise, denoiser_description
 from pipeline.render.exr import verified_frame, write_exr
@@ -258,7 +259,10 @@ def finish_frame(
         layers["noisy"] = rendered.beauty
     else:
         layers["beauty"] = rendered.beauty
-    attributes: dict[str, int | float | str] = {
+    space = scene.render.color_space
+    if space != RENDERED:
+        layers = in_color_space(layers, space)
+    attributes: dict[str, int | float | str | tuple[float, ...]] = {
         "frame": number,
         "fps": float(scene.render.fps),
         "time": float(time_s),
@@ -272,11 +276,35 @@ def finish_frame(
     }
     attributes.update(renderer.settings())
     attributes.update(mattes)
+    attributes["colorSpace"] = COLOR_SPACES[space].name
+    attributes["chromaticities"] = COLOR_SPACES[space].chromaticities
     if variances:
         attributes["variance"] = (
             "variance.* = variance of each pixel's mean from its samples' second moments, (E[x^2] - E[x]^2) / (spp - 1)"
         )
     return layers, attributes, seconds
+
+
+#: The layers that hold colours (RGB first), converted to a frame's colour space; the others are data.
+COLOUR_LAYERS = ("beauty", "noisy", "albedo")
+
+
+def in_color_space(layers: dict[str, np.ndarray], space: str) -> dict[str, np.ndarray]:
+    """A frame's layers with its colours in ``space`` (a key of :data:`COLOR_SPACES`; the
+    renderer's are linear Rec.709): the colour layers' RGB converted by OpenColorIO, alpha kept,
+    their variances through the squared matrix (exact for independent channels); data layers
+    (normals, depth, masks, mattes) as they are."""
+    converted_layers = dict(layers)
+    squared = conversion_matrix(space) ** 2
+    for name in COLOUR_LAYERS:
+        if name in layers:
+            values = layers[name]
+            rgb = converted(values[..., :3], space)
+            converted_layers[name] = np.concatenate([rgb, values[..., 3:]], axis=-1) if values.shape[-1] > 3 else rgb
+        noise = VARIANCE_OF.get(name)
+        if noise in layers and name != "noisy":
+            converted_layers[noise] = (layers[noise].astype(np.float64) @ squared.T).astype(np.float32)
+    return converted_layers
 
 
 def render_key_settings(
