@@ -280,17 +280,20 @@ def test_the_edit_command_serves_until_interrupted_and_says_what_is_saved(tmp_pa
         stderr=subprocess.PIPE,
         text=True,
         env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)},
+        # Started with SIGINT ignored, as a background job or a test worker may start it: Ctrl-C
+        # must stop it all the same (it hung so under pytest-xdist after some other test).
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
     )
     try:
         line = process.stderr.readline()
         assert "crackle edit:" in line and " at http://127.0.0.1:" in line, line
         process.send_signal(signal.SIGINT)
         try:
-            _, rest = process.communicate(timeout=180)
+            _, rest = process.communicate(timeout=60)
         except subprocess.TimeoutExpired:
             process.kill()
             _, rest = process.communicate()
-            raise AssertionError(f"crackle edit did not stop within 180 s of Ctrl-C; it said: {rest}") from None
+            raise AssertionError(f"crackle edit did not stop within 60 s of Ctrl-C; it said: {rest}") from None
     finally:
         process.kill()
     assert process.returncode == 0 and f"{scene} is saved" in rest, rest

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import time
 from pathlib import Path
@@ -42,6 +43,10 @@ def command_edit(arguments: argparse.Namespace) -> int:
     url = f"http://{arguments.host if arguments.host != '0.0.0.0' else '127.0.0.1'}:{port}"
     # viser moves on to the next free port when the one asked for is taken: say so.
     taken = f" (port {arguments.port} was taken)" if arguments.port and port != arguments.port else ""
+    # Ctrl-C stops the editor even where it was started with SIGINT ignored (a background job of
+    # a script, a test runner's worker): Python keeps an ignored SIGINT ignored, and then nothing
+    # would stop it but a kill, which saves nothing.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         # Inside the try: a Ctrl-C right after the address is printed still stops cleanly.
         print(f"crackle edit: {path} at {url}{taken} (Ctrl-C stops; save from the page)", file=sys.stderr, flush=True)
