@@ -15,6 +15,11 @@ CRYPTO_TYPES: tuple[str, ...] = ("CryptoObject", "CryptoMaterial")
 CRYPTO_RANKS = 6
 
 
+def crypto_layer_names(type_name: str, ranks: int = CRYPTO_RANKS) -> tuple[str, ...]:
+    """``<type>00``, ``<type>01``, ...: the RGBA layers of ``ranks`` ID/coverage pairs."""
+    return tuple(f"{type_name}{k:02d}" for k in range(-(-ranks // 2)))
+
+
 @dataclass(frozen=True)
 class Layer:
     """One layer of a frame.
@@ -82,14 +87,14 @@ LAYERS: dict[str, Layer] = {
         ),
         *(
             Layer(
-                f"{kind}{rank:02d}",
+                name,
                 ("R", "G", "B", "A"),
                 False,
                 False,
                 f"{kind} ranks {2 * rank} and {2 * rank + 1}: ID (MurmurHash3 as float32), coverage, ID, coverage",
             )
             for kind in CRYPTO_TYPES
-            for rank in range(-(-CRYPTO_RANKS // 2))
+            for rank, name in enumerate(crypto_layer_names(kind))
         ),
         # Reference renders only (``variance=True``): the noise each pixel's value carries, for
         # comparisons that tell Monte Carlo noise from change (pipeline.check.diff). Half floats:

@@ -23,7 +23,7 @@ from collections.abc import Sequence
 import mmh3
 import numpy as np
 
-from pipeline.layers import CRYPTO_RANKS, CRYPTO_TYPES
+from pipeline.layers import CRYPTO_RANKS, CRYPTO_TYPES, crypto_layer_names
 from pipeline.scene.model import Material, Scene
 
 #: ID/coverage pairs per pixel: three RGBA layers.
@@ -70,11 +70,6 @@ def header_attributes(type_name: str, names: Sequence[str]) -> dict[str, str]:
     }
 
 
-def layer_names(type_name: str, ranks: int = RANKS) -> tuple[str, ...]:
-    """``<type>00``, ``<type>01``, ...: the RGBA layers of ``ranks`` ID/coverage pairs."""
-    return tuple(f"{type_name}{k:02d}" for k in range(-(-ranks // 2)))
-
-
 def ranked_layers(type_name: str, coverage: np.ndarray, names: Sequence[str], ranks: int = RANKS) -> dict[str, np.ndarray]:
     """The ranked ID/coverage layers of one matte type.
 
@@ -100,11 +95,12 @@ def ranked_layers(type_name: str, coverage: np.ndarray, names: Sequence[str], ra
     order = np.argsort(-shares, axis=-1, kind="stable")[..., :ranks]
     kept = np.take_along_axis(shares, order, axis=-1)
     kept_ids = np.where(kept > 0, ids[order], np.float32(0.0))
-    pad = 2 * len(layer_names(type_name, ranks)) - order.shape[-1]
+    names_out = crypto_layer_names(type_name, ranks)
+    pad = 2 * len(names_out) - order.shape[-1]
     pairs = np.stack([kept_ids, kept.astype(np.float32)], axis=-1).reshape(height, width, -1)
     if pad:
         pairs = np.concatenate([pairs, np.zeros((height, width, 2 * pad), np.float32)], axis=-1)
-    return {name: np.ascontiguousarray(pairs[..., 4 * k : 4 * k + 4]) for k, name in enumerate(layer_names(type_name, ranks))}
+    return {name: np.ascontiguousarray(pairs[..., 4 * k : 4 * k + 4]) for k, name in enumerate(names_out)}
 
 
 def part_names(scene: Scene) -> list[str]:

@@ -71,6 +71,13 @@ from pipeline.scene.model import (
 POSITIONS_KEY, FACES_KEY, NORMALS_KEY, UVS_KEY = "vertex_positions", "faces", "vertex_normals", "vertex_texcoords"
 #: The film layers of the Cryptomatte parts' coverage: ``crypto0000.Y``, ``crypto0001.Y`` ...
 CRYPTO_PREFIX = "crypto"
+
+
+def crypto_film_layer(part: int) -> str:
+    """The film layer of Cryptomatte part ``part``'s coverage (one channel, ``Y``)."""
+    return f"{CRYPTO_PREFIX}{part:04d}"
+
+
 #: The Cryptomatte part of a sample that hit nothing (the environment: ID 0).
 NO_PART = 2**32 - 1
 #: Longest specular chain the auxiliary layers follow.
@@ -321,7 +328,7 @@ def _auxiliary_integrator_class(variant: str):
             if layer == "cryptomatte":
                 # One single-channel layer per part: Bitmap.split() reorders the channels of one
                 # layer named cryptomatte.0000 ... (measured: 0, 5, 4, 3, 2, 1 for six).
-                return [f"{CRYPTO_PREFIX}{k:04d}.Y" for k in range(len(self.parts))]
+                return [f"{crypto_film_layer(k)}.Y" for k in range(len(self.parts))]
             return list(LAYERS[layer].channel_names())
 
         def _averaged(self) -> list[str]:
@@ -638,12 +645,12 @@ class MitsubaRenderer:
         parts = [
             [shapes[key] for key in names if key in shapes]
             for spec in self.scene.objects
-            for names in ((f"{spec.name}_surface",), (f"{spec.name}_crack", *(f"{spec.name}_{p}" for p in CRUSHED_PARTS)))
+            for names in ((f"{spec.name}_surface",), tuple(f"{spec.name}_{p}" for p in WALL_PARTS))
         ]
         absorbers = []
         for name, spec in specs.items():
             if spec.material.absorbing:
-                for part in ("surface", "crack", *CRUSHED_PARTS):
+                for part in ("surface", *WALL_PARTS):
                     if f"{name}_{part}" in shapes:
                         absorbers.append((shapes[f"{name}_{part}"], list(spec.material.absorption())))
         integrator_class = _auxiliary_integrator_class(self.variant)
@@ -720,8 +727,8 @@ class MitsubaRenderer:
         layers: dict[str, np.ndarray] = {}
         for layer in self.layers:
             if layer == "cryptomatte":
-                count = 2 * len(self.scene.objects)
-                values = np.stack([parts[f"{CRYPTO_PREFIX}{k:04d}"].reshape(height, width) for k in range(count)], axis=-1)
+                count = len(self._guide_integrator.parts)
+                values = np.stack([parts[crypto_film_layer(k)].reshape(height, width) for k in range(count)], axis=-1)
             else:
                 values = parts[layer]
             layers[layer] = values.reshape(height, width, -1)
@@ -807,6 +814,8 @@ def sampling_text(sampler: str, passes: tuple[int, ...]) -> str:
 #: The shapes of an object's crushed crack walls, one per roughness step: ``<object>_crushed1_crack``
 #: ... (crack shapes too: their names end in ``_crack``).
 CRUSHED_PARTS = tuple(f"crushed{level}_crack" for level in range(1, CRUSHED_LEVELS + 1))
+#: Every crack-wall shape an object may have: the clear walls, then the crushed steps.
+WALL_PARTS = ("crack", *CRUSHED_PARTS)
 
 
 def _wall_parts(spec: SceneObject, walls: ShadedMesh) -> list[tuple[str, ShadedMesh, int]]:

@@ -288,7 +288,11 @@ class GrowingCrack:
     def cutters_at(self, t: float, cache: SweepCache | None = None) -> list[CarvingVolume]:
         """Everything carved at ``t``: the carving volume and the impact's crater, each a closed
         solid (the empty ones left out)."""
-        volume = self.volume_at(t, cache)
+        return self.with_crater(self.volume_at(t, cache), t)
+
+    def with_crater(self, volume: CarvingVolume, t: float) -> list[CarvingVolume]:
+        """``volume`` (this crack's carving volume at ``t``, however it was joined) and the
+        impact's crater then: what is carved (nothing while the volume has no face)."""
         if not len(volume.faces):
             return []  # the crack has not begun: nor has its crater (the root opens with its sections)
         zone = self.impact_at(t)
@@ -404,11 +408,9 @@ def grown_frames(mesh: SurfaceMesh, crack: GrowingCrack, times: list[float]) -> 
         chains = crack.chains_at(t)
         cut = time.perf_counter()
         volume = joined_volume(chains, tubes_cache, crack.folds, crack.raw_folds)
-        zone = crack.impact_at(t) if len(volume.faces) else None
-        crater = crater_volume(zone) if zone is not None else None
+        cutters = crack.with_crater(volume, t)
         swept = time.perf_counter()
-        cutters = [v for v in (volume, crater) if v is not None and len(v.faces)]
-        cracked = carve(mesh, cutters, solid) if len(volume.faces) else untouched
+        cracked = carve(mesh, cutters, solid) if cutters else untouched
         done = time.perf_counter()
         yield GrowthFrame(
             t,
@@ -589,7 +591,7 @@ def crack_object(path: Path, spec: CrackSpec, atlas: Atlas, repair: bool = False
     mapped = time.perf_counter()
     at = crack.timing.end_time + 1.0 if time_s is None else time_s
     volume = crack.volume_at(at)
-    cutters = crack.cutters_at(at)
+    cutters = crack.with_crater(volume, at)
     swept = time.perf_counter()
     if not len(volume.faces):
         notices.append(f"at t = {time_s} s the crack has not started: the object is unchanged")
