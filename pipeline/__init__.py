@@ -10,8 +10,9 @@ The package's floors follow the data flow; a module imports only from its own fl
 * :mod:`pipeline.geometry`: cracks on objects (Sections 3-4): surfaces, skeletons, carving
   volumes, carriers, the Boolean, mesh files, propagation, primitives (numpy, no renderer).
 * :mod:`pipeline.scene`: the renderer-agnostic scene model and its loader.
-* :mod:`pipeline.render`: renderers behind one interface (Mitsuba), EXR files; and
-  :mod:`pipeline.preview` (pictures, contact sheets and movies of EXR frames).
+* :mod:`pipeline.render`: renderers behind one interface (Mitsuba), EXR files;
+  :mod:`pipeline.preview` (pictures, contact sheets and movies of EXR frames); and
+  :mod:`pipeline.export` (what the frames render, as a USD stage or per-frame meshes).
 * :mod:`pipeline.stages`: the stages chained per crack, per frame, per sequence.
 * :mod:`pipeline.check`: frames against references (diff, reference sets, reports); and
   :mod:`pipeline.edit` (``crackle edit``: the scene file's document and history, the editing

@@ -122,3 +122,65 @@ DENOISER_GUIDES: tuple[str, ...] = ("albedo", "N")
 VARIANCE_OF: dict[str, str] = {"beauty": "variance", **{name: f"variance.{name}" for name in AOVS if LAYERS[name].channels}}
 #: Requestable layers that are no per-pixel mean of one value per sample (no moments, no variance).
 RANKED: tuple[str, ...] = ("cryptomatte",)
+
+
+#: The header attributes crackle writes into every frame (beside OpenEXR's own), and what each says.
+HEADER_ATTRIBUTES: dict[str, str] = {
+    "frame": "the frame number",
+    "fps": "frames per second of the sequence",
+    "time": "the frame's time, seconds (frame / fps): the time the cracks were grown to",
+    "software": "crackle and its version",
+    "seed": "the sampler seed of the frame (from the scene's seed and the frame number)",
+    "scene": "the scene's name",
+    "sceneHash": "digest of the scene file's content",
+    "denoiser": "the denoiser and its quality, or none",
+    "layers": "the layers the file holds and what its RGBA is (denoised beauty or raw render)",
+    "renderer": "the renderer and its version",
+    "variant": "the Mitsuba variant that rendered the frame",
+    "sampler": "the sample generator",
+    "spp": "samples per pixel of the beauty",
+    "sampling": "how the samples were drawn (passes of the sampler)",
+    "guideSpp": "samples per pixel of the guide pass (albedo, N, depth, crack, mattes)",
+    "guideSampling": "how the guide pass's samples were drawn",
+    "integrator": "the integrator of the beauty",
+    "maxDepth": "longest light path, bounces",
+    "auxNormal": "which normal the N layer holds (the specular chain's first non-specular hit, or the first hit)",
+    "clamp": "largest sample value kept (0: none)",
+    "colorSpace": "the colour space of the colour layers (OpenColorIO's name); normals, depth, masks and mattes are data",
+    "chromaticities": "the colour space's primaries and white point (OpenEXR's standard attribute)",
+    "variance": "present in reference frames: how the variance.* layers were computed",
+    "renderKey": "the stage cache's key of the frame: the same key, the same pixels",
+    "pixelsSha256": "SHA-256 of the pixels, so a damaged or truncated frame is found",
+    "cryptomatte/<key>/name": "a Cryptomatte type's name (CryptoObject, CryptoMaterial); <key>: its hash's first 7 hex digits",
+    "cryptomatte/<key>/hash": "MurmurHash3_32",
+    "cryptomatte/<key>/conversion": "uint32_to_float32",
+    "cryptomatte/<key>/manifest": "JSON: every name of the type and its ID as 8 hex digits",
+}
+
+
+def reference() -> str:
+    """``docs/reference/exr-layers.md``: every layer and header attribute, from this registry."""
+    lines = [
+        "# EXR layers and header attributes",
+        "",
+        "Generated from `pipeline/layers.py` (`.venv/bin/python -m pipeline.layers > docs/reference/exr-layers.md`).",
+        "A frame is one multi-layer OpenEXR file (`renders/<scene>/<scene>.<frame>.exr`), ZIP-compressed scan lines;",
+        "channel names follow VFX conventions (`layer.channel`, the beauty unprefixed). `render.aovs` asks for the",
+        "requestable ones.",
+        "",
+        "| layer | channels | stored as | in `render.aovs` | meaning |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for name, layer in LAYERS.items():
+        channels = (
+            ", ".join(f"`{channel}`" for channel in layer.channel_names()) or "(the CryptoObject and CryptoMaterial layers)"
+        )
+        kind = "half" if layer.half else "float"
+        lines.append(f"| `{name}` | {channels} | {kind} | {'yes' if layer.requestable else 'no'} | {layer.meaning} |")
+    lines += ["", "| header attribute | meaning |", "| --- | --- |"]
+    lines += [f"| `{name}` | {meaning} |" for name, meaning in HEADER_ATTRIBUTES.items()]
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    print(reference(), end="")

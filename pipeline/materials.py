@@ -77,3 +77,16 @@ KINDS: dict[str, MaterialKind] = {
 
 #: The materials the atlas files templates under, in atlas order.
 ATLAS_MATERIALS: tuple[str, ...] = tuple(name for name, kind in KINDS.items() if kind.atlas)
+
+
+def kind_names(materials) -> dict:
+    """A name for each distinct key of ``materials`` (``(key, kind)`` pairs, in order): the first
+    of a kind is named by the kind (``glass``), the next ones by the kind and a number
+    (``glass_2``), as Cryptomatte's material mattes and an export's materials are named."""
+    names: dict = {}
+    taken: dict[str, int] = {}
+    for key, kind in materials:
+        if key not in names:
+            taken[kind] = taken.get(kind, 0) + 1
+            names[key] = kind if taken[kind] == 1 else f"{kind}_{taken[kind]}"
+    return names

@@ -25,7 +25,7 @@ FLOORS = {
     "pipeline.crack": 1,
     "pipeline.geometry": 2,
     "pipeline.scene": 3,
-    "pipeline.render": 4, "pipeline.preview": 4,
+    "pipeline.render": 4, "pipeline.preview": 4, "pipeline.export": 4,
     "pipeline.stages": 5,
     "pipeline.check": 6, "pipeline.edit": 6,
     "pipeline.cli": 7,
@@ -64,15 +64,24 @@ def test_every_import_is_from_the_modules_floor_or_below(path: Path) -> None:
     assert above == []
 
 
-def test_mitsuba_is_imported_by_the_render_backend_only() -> None:
+def importers_of(libraries: tuple[str, ...]) -> list[str]:
     importers = []
     for path in SOURCES:
         for node in ast.walk(ast.parse(path.read_text())):
             names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
                 [node.module or ""] if isinstance(node, ast.ImportFrom) else []  # fmt: skip
-            if any(name.split(".")[0] in ("mitsuba", "drjit") for name in names):
+            if any(name.split(".")[0] in libraries for name in names):
                 importers.append(module_name(path))
-    assert sorted(set(importers)) == ["pipeline.render.mitsuba_backend"]
+    return sorted(set(importers))
+
+
+def test_mitsuba_is_imported_by_the_render_backend_only() -> None:
+    assert importers_of(("mitsuba", "drjit")) == ["pipeline.render.mitsuba_backend"]
+
+
+@pytest.mark.parametrize(("library", "module"), [("pxr", "pipeline.export.usd"), ("mujoco", "pipeline.geometry.rigid_bodies")])
+def test_usd_and_mujoco_each_have_one_module(library: str, module: str) -> None:
+    assert importers_of((library,)) == [module]
 
 
 def all_errors() -> list[type[CrackleError]]:
@@ -129,6 +138,13 @@ def test_the_cli_reference_is_current() -> None:
 
     written = (REPO / "docs" / "reference" / "cli.md").read_text()
     assert written == cli_reference(), "regenerate it: .venv/bin/python -m pipeline.cli.docs > docs/reference/cli.md"
+
+
+def test_the_exr_layer_reference_is_current() -> None:
+    from pipeline.layers import reference
+
+    written = (REPO / "docs" / "reference" / "exr-layers.md").read_text()
+    assert written == reference(), "regenerate it: .venv/bin/python -m pipeline.layers > docs/reference/exr-layers.md"
 
 
 def test_every_option_of_every_command_says_what_it_does() -> None:

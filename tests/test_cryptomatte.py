@@ -207,6 +207,18 @@ def test_a_frames_mattes_decode_to_every_name_and_sum_to_its_alpha(tmp_path: Pat
     assert sorted(material_names) == ["clay", "glass", "stone"]
     assert all(f"CryptoObject{k:02d}.{c}" in channels for k in range(3) for c in "RGBA")
     assert int(header["guideSpp"]) == int(header["spp"]) == 16  # coverage from every sample
+    # Every attribute crackle writes is in the EXR reference (docs/reference/exr-layers.md).
+    from pipeline.layers import HEADER_ATTRIBUTES
+
+    openexr = {"channels", "compression", "dataWindow", "displayWindow", "lineOrder", "pixelAspectRatio"}
+    openexr |= {"screenWindowCenter", "screenWindowWidth", "type"}
+    documented = {
+        name.replace("<key>", key.split("/")[1]) if key.startswith("cryptomatte/") else name
+        for name in HEADER_ATTRIBUTES
+        for key in header
+    }
+    undocumented = sorted(key for key in header if key not in openexr and key not in documented)
+    assert undocumented == [], f"add them to pipeline.layers.HEADER_ATTRIBUTES: {undocumented}"
     # Every sample is an object's or the environment's (ID 0): the ranks' coverages sum to alpha.
     coverage = sum(channels[f"CryptoObject{k:02d}.{c}"] for k in range(3) for c in "GA")
     assert np.allclose(coverage, channels["A"], atol=1e-5)

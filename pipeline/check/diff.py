@@ -757,9 +757,9 @@ def diff(
 
 def display(rgb: np.ndarray) -> np.ndarray:
     """Linear RGB ``(h, w, 3)`` as 8-bit sRGB for a picture (the comparison's view: exposure 0)."""
-    linear = ldr_view(rgb)
-    encoded = np.where(linear <= 0.0031308, 12.92 * linear, 1.055 * np.power(linear, 1 / 2.4) - 0.055)
-    return np.round(encoded * 255).astype(np.uint8)
+    from pipeline.preview import srgb_encode, to_8bit
+
+    return to_8bit(srgb_encode(ldr_view(rgb)))
 
 
 def heat(error: np.ndarray) -> np.ndarray:

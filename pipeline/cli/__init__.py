@@ -12,7 +12,7 @@ import sys
 from collections.abc import Sequence
 
 from pipeline import __version__
-from pipeline.cli import atlas, cache, carve, diff, edit, grow, preview, reference, render, wedge
+from pipeline.cli import atlas, cache, carve, diff, edit, export, grow, preview, reference, render, wedge
 from pipeline.cli.options import join_negative_vectors
 from pipeline.cli.output import Progress
 from pipeline.errors import CrackleError
@@ -20,7 +20,7 @@ from pipeline.errors import CrackleError
 __all__ = ["Progress", "build_parser", "main"]
 
 #: The commands in the order ``crackle --help`` lists them.
-COMMANDS = (atlas, carve, grow, render, edit, diff, reference, preview, wedge, cache)
+COMMANDS = (atlas, carve, grow, render, export, edit, diff, reference, preview, wedge, cache)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -75,6 +75,21 @@ def command_carve(arguments: argparse.Namespace) -> int:
     for line in result.notices:
         print(f"crackle: {line}", file=sys.stderr)
     write_mesh(output, result.cracked.vertices, result.cracked.faces, result.cracked.crack)
+    pieces_written = None
+    if arguments.pieces:
+        from pipeline.geometry.pieces import face_pieces, pieces_of
+
+        cracked = result.cracked
+        pieces = pieces_of(cracked.vertices, cracked.faces, cracked.crack)
+        pieces_written = write_pieces(
+            Path(arguments.pieces),
+            "",
+            cracked.vertices,
+            cracked.faces,
+            cracked.crack,
+            face_pieces(pieces, len(cracked.faces)),
+            pieces,
+        )
     if arguments.volume_out and len(result.volume.faces):
         # Exactly the mesh that was subtracted (one closed mesh, junction solids included).
         vertices, faces = result.volume_mesh()
@@ -83,6 +98,8 @@ def command_carve(arguments: argparse.Namespace) -> int:
         vertices, faces = result.skeleton_mesh()
         write_mesh(Path(arguments.skeleton_out), vertices, faces)
     summary = {"command": "carve", "output": str(output), **result.summary()}
+    if pieces_written is not None:
+        summary["pieces"] = pieces_written
     status = 0
     if arguments.check_volume:
         from pipeline.stages.cracking import check_carve
@@ -145,6 +162,10 @@ def _carve_scene_frame(arguments: argparse.Namespace) -> int:
     if arguments.object_space:
         vertices = apply_transform(np.linalg.inv(scene.objects[index].to_world()), vertices)
     write_mesh(output, vertices, faces, flags)
+    pieces_written = None
+    if arguments.pieces:
+        labels, pieces = _frame_pieces(graph, index, frame, posed)
+        pieces_written = write_pieces(Path(arguments.pieces), arguments.scene_object, vertices, faces, flags, labels, pieces)
     cache.record_run("carve", graph.cache.stats.as_dict())
     stats = graph.cache.stats.as_dict().get("frame_geometry", {})
     print(
@@ -160,10 +181,50 @@ def _carve_scene_frame(arguments: argparse.Namespace) -> int:
                 "triangles": int(len(faces)),
                 "crack_triangles": int(len(crack.faces)),
                 "from_cache": bool(stats.get("hits", 0)) and not stats.get("misses", 0),
+                **({"pieces": pieces_written} if pieces_written is not None else {}),
             }
         )
     )
     return 0
+
+
+def _frame_pieces(graph, index: int, frame: int, posed) -> tuple[np.ndarray, tuple]:
+    """Per-face piece ids of the frame's mesh (surface faces, then crack walls) and the pieces,
+    named as every frame names them (:mod:`pipeline.geometry.pieces`)."""
+    if posed.surface_pieces is not None:
+        return np.concatenate([posed.surface_pieces, posed.crack_pieces]), posed.pieces
+    from pipeline.stages.frames import carved_at, piece_state
+
+    item = graph.prepared(index)
+    state = piece_state(item, carved_at(item, graph.scene.frame_time(frame)))
+    walls = state.cracked.crack  # the frame's surface faces, then its crack walls, each in the carve's order
+    return np.concatenate([state.labels[~walls], state.labels[walls]]), state.pieces
+
+
+def write_pieces(
+    folder: Path, name: str, vertices: np.ndarray, faces: np.ndarray, crack: np.ndarray, labels: np.ndarray, pieces: tuple
+) -> dict:
+    """Each piece as ``<folder>/[<name>.]piece_<id>.ply`` (its faces, crack walls flagged) and the
+    table of them as ``<folder>/[<name>.]pieces.json``; returns what was written."""
+    import json as json_module
+
+    from pipeline.atomic import write_atomically
+    from pipeline.cli.output import check_writable_folder
+    from pipeline.geometry.mesh_files import write_mesh
+
+    check_writable_folder(folder, "--pieces")
+    prefix = f"{name}." if name else ""
+    files = []
+    for piece in pieces:
+        chosen = labels == piece.id
+        used, inverse = np.unique(faces[chosen].ravel(), return_inverse=True)
+        path = folder / f"{prefix}piece_{piece.id}.ply"
+        write_mesh(path, vertices[used], inverse.reshape(-1, 3), crack[chosen])
+        files.append(str(path))
+    table = {"object": name or None, "pieces": [piece.summary() for piece in pieces]}
+    listing = folder / f"{prefix}pieces.json"
+    write_atomically(listing, json_module.dumps(table, indent=1) + "\n")
+    return {"folder": str(folder), "count": len(pieces), "table": str(listing), "ids": [piece.id for piece in pieces]}
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -200,6 +261,12 @@ def register(commands: argparse._SubParsersAction) -> None:
         "independent of the Boolean engine); reported in the JSON line, exit 1 if any",
     )
     carve.add_argument("--skeleton-out", metavar="FILE", help="also write the skeleton (as thin ribbons)")
+    carve.add_argument(
+        "--pieces",
+        metavar="DIR",
+        help="also write each piece (connected component) as DIR/[<object>.]piece_<id>.ply and their ids, "
+        "volumes, centroids and bounds as DIR/[<object>.]pieces.json",
+    )
     carve.add_argument(
         "--json", action="store_true", help="the summary is always one JSON line; accepted for symmetry with render and grow"
     )

@@ -338,17 +338,11 @@ def shell_problems(mesh: SurfaceMesh) -> list[str]:
     or a shell wound inside out on its own. A cavity, a shell inside another wound inward, is a
     valid solid (a hollow object). The test: the winding number of the whole mesh is 0 or 1 just
     outside and just inside every shell, and no two shells' triangles cross."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
     from pipeline.geometry.solid_check import crossing_pairs, winding_numbers
+    from pipeline.geometry.surface import face_components
 
     faces = mesh.faces
-    n = len(mesh.vertices)
-    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]]])
-    graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
-    vertex_shell = connected_components(graph, directed=False)[1]
-    _, face_shell = np.unique(vertex_shell[faces[:, 0]], return_inverse=True)
+    face_shell = face_components(faces, len(mesh.vertices))
     shells = int(face_shell.max()) + 1
     if shells < 2:
         return []

@@ -20,11 +20,17 @@ class ObjectFrame:
         surface: its outer surface, with smooth normals where the object is smooth.
         crack: its crack walls (flat shaded), with ``crushed`` weights near an impact; may
             have no faces.
+        surface_pieces, crack_pieces: ``(m,)`` int64 the piece id of each face of ``surface`` and
+            ``crack`` (:mod:`pipeline.geometry.pieces`), where the object's pieces are known.
+        pieces: those pieces (object space, as carved).
     """
 
     name: str
     surface: ShadedMesh
     crack: ShadedMesh
+    surface_pieces: np.ndarray | None = None
+    crack_pieces: np.ndarray | None = None
+    pieces: tuple = ()
 
 
 def apply_transform(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -41,6 +47,8 @@ def posed(
     surface_uv_scale: float | None = None,
     crack_uv_scale: float | None = None,
     impacts: tuple[ImpactZone, ...] = (),
+    face_pieces: np.ndarray | None = None,
+    pieces: tuple = (),
 ) -> ObjectFrame:
     """The cracked mesh in world space, split into surface and crack walls, with shading attributes.
 
@@ -54,6 +62,8 @@ def posed(
             coordinates (from object space, so a texture moves with its object); None for none.
         impacts: the cracks' crushed zones (object space): the crack walls get
             :attr:`ShadedMesh.crushed` weights where any has a crushed radius.
+        face_pieces: ``(m,)`` the piece id of each face of ``cracked``, or None.
+        pieces: the pieces those ids name.
     """
     vertices = apply_transform(to_world, cracked.vertices)
     faces = cracked.faces[:, ::-1] if np.linalg.det(to_world[:3, :3]) < 0 else cracked.faces
@@ -73,4 +83,28 @@ def posed(
             for zone in impacts
         )
         walls = replace(walls, crushed=crushed_weights(walls.vertices, world))
-    return ObjectFrame(name, part(~cracked.crack, smooth, surface_uv_scale), walls)
+    surface = part(~cracked.crack, smooth, surface_uv_scale)
+    if face_pieces is None:
+        return ObjectFrame(name, surface, walls)
+    return ObjectFrame(name, surface, walls, face_pieces[~cracked.crack], face_pieces[cracked.crack], tuple(pieces))
+
+
+def moved(frame: ObjectFrame, transforms: dict[int, np.ndarray]) -> ObjectFrame:
+    """``frame`` with each piece ``transforms`` names moved by its ``(4, 4)`` world transform
+    (positions and normals; texture coordinates and crushed weights stay on the piece)."""
+
+    def move(mesh: ShadedMesh, labels: np.ndarray | None) -> ShadedMesh:
+        if labels is None or not len(mesh.faces):
+            return mesh
+        vertex_piece = np.full(len(mesh.vertices), -1, dtype=np.int64)
+        vertex_piece[mesh.faces.ravel()] = np.repeat(labels, 3)
+        vertices = mesh.vertices.copy()
+        normals = None if mesh.normals is None else mesh.normals.copy()
+        for piece, transform in transforms.items():
+            chosen = vertex_piece == piece
+            vertices[chosen] = vertices[chosen] @ transform[:3, :3].T + transform[:3, 3]
+            if normals is not None:
+                normals[chosen] = normals[chosen] @ transform[:3, :3].T
+        return replace(mesh, vertices=vertices, normals=normals)
+
+    return replace(frame, surface=move(frame.surface, frame.surface_pieces), crack=move(frame.crack, frame.crack_pieces))

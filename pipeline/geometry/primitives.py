@@ -27,7 +27,7 @@ PRIMITIVE_SIZES: dict[str, tuple[str, tuple[float, ...]]] = {
     "sphere": ("[radius]", (1.0,)),
     "vase": ("[radius, height, wall]", (0.5, 1.2, 0.04)),
     "wineglass": ("[radius, height, wall]", (0.4, 1.0, 0.02)),
-    "egg": ("[radius, height]", (0.35, 1.0)),
+    "egg": ("[radius, height] or [radius, height, wall] (a shell)", (0.35, 1.0)),
     "mushroom": ("[cap radius, height, stem radius]", (0.5, 0.8, 0.12)),
 }
 
@@ -35,6 +35,12 @@ PRIMITIVE_SIZES: dict[str, tuple[str, tuple[float, ...]]] = {
 def primitive_size_problem(kind: str, size: tuple[float, ...]) -> str | None:
     """What is wrong with ``size`` for primitive ``kind`` (None when it makes a valid solid)."""
     what, default = PRIMITIVE_SIZES[kind]
+    if kind == "egg" and len(size) == 3:
+        if any(not (value > 0) for value in size):
+            return f"an egg's sizes must be > 0, got {list(size)}"
+        if not size[2] < 0.25 * min(size[0], size[1]):
+            return f"the eggshell's wall ({size[2]:g}) must be thinner than a quarter of its radius ({0.25 * size[0]:g})"
+        return None
     if size and len(size) != len(default):
         return f"a {kind} takes size = {what} ({len(default)} number(s)), got {len(size)}"
     if any(not (value > 0) for value in size):
@@ -167,6 +173,15 @@ def primitive_mesh(kind: str, size: tuple[float, ...]) -> SurfaceMesh:
         mesh = trimesh.creation.box(extents=size)
     elif kind == "sphere":
         mesh = trimesh.creation.icosphere(subdivisions=4, radius=size[0])
+    elif kind == "egg" and len(size) == 3:
+        # A shell: the egg, and inside it a smaller egg turned inside out (the cavity).
+        radius, height, wall = size
+        outer = turned(*egg_outline(radius, height))
+        inner = turned(*egg_outline(radius - wall, height - 2 * wall))
+        inner.apply_translation([0.0, 0.0, wall])
+        vertices = np.vstack([outer.vertices, inner.vertices])
+        faces = np.vstack([outer.faces, inner.faces[:, ::-1] + len(outer.vertices)])
+        return SurfaceMesh(vertices, faces)
     else:
         outline, corners = {
             "vase": vase_outline,

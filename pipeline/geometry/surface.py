@@ -399,6 +399,30 @@ def _test(
         distances[batch] = best
 
 
+def face_components(faces: np.ndarray, vertex_count: int) -> np.ndarray:
+    """``(m,)`` int64 the connected component (faces sharing a vertex) of each face, numbered
+    0, 1, ... in the order of each component's lowest vertex."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    if not len(faces):
+        return np.zeros(0, dtype=np.int64)
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]]])
+    graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(vertex_count, vertex_count))
+    vertex_component = connected_components(graph, directed=False)[1]
+    _, labels = np.unique(vertex_component[faces[:, 0]], return_inverse=True)
+    return labels.astype(np.int64)
+
+
+def closed_and_oriented(faces: np.ndarray, vertex_count: int) -> bool:
+    """Every edge shared by exactly two faces, running opposite ways."""
+    a = faces.ravel()
+    b = np.roll(faces, -1, axis=1).ravel()
+    key = a * (vertex_count + 1) + b
+    twin = b * (vertex_count + 1) + a
+    return len(distinct(key)) == len(key) and bool(np.isin(key, twin).all())
+
+
 def distinct(values: np.ndarray) -> np.ndarray:
     """The sorted distinct values of a 1-D array.
 

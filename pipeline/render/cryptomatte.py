@@ -24,7 +24,8 @@ import mmh3
 import numpy as np
 
 from pipeline.layers import CRYPTO_RANKS, CRYPTO_TYPES, crypto_layer_names
-from pipeline.scene.model import Material, Scene
+from pipeline.materials import kind_names
+from pipeline.scene.model import Scene
 
 #: ID/coverage pairs per pixel: three RGBA layers.
 RANKS = CRYPTO_RANKS
@@ -113,17 +114,9 @@ def part_materials(scene: Scene) -> list[str]:
     """The material name of each part of :func:`part_names`: scenes give materials by kind, so a
     material is named by its kind (``glass``), and a second, different one of the same kind by
     its kind and a number (``glass_2``), in the order the parts come."""
-    named: dict[Material, str] = {}
-    taken: dict[str, int] = {}
-    names = []
-    for spec in scene.objects:
-        for material in (spec.material, spec.crack_material):
-            if material not in named:
-                taken[material.type] = taken.get(material.type, 0) + 1
-                count = taken[material.type]
-                named[material] = material.type if count == 1 else f"{material.type}_{count}"
-            names.append(named[material])
-    return names
+    parts = [material for spec in scene.objects for material in (spec.material, spec.crack_material)]
+    named = kind_names((material, material.type) for material in parts)
+    return [named[material] for material in parts]
 
 
 def frame_mattes(scene: Scene, coverage: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, str]]:

@@ -183,8 +183,7 @@ def _texture_dict(material: Material) -> dict | None:
         return None
     if texture.kind == "file":
         return {"type": "bitmap", "filename": str(texture.file), "filter_type": "bilinear", "wrap_mode": "repeat"}
-    bake = {"marble": procedural.marble, "wood": procedural.wood, "chessboard": procedural.chessboard}[texture.kind]
-    image = bake(texture.resolution, texture.seed, material.color)
+    image = procedural.baked_texture(texture.kind, texture.resolution, texture.seed, material.color)
     return {"type": "bitmap", "bitmap": mi.Bitmap(image), "raw": True, "filter_type": "bilinear", "wrap_mode": "repeat"}
 
 
@@ -263,6 +262,32 @@ def environment_dict(mi, environment: Environment) -> dict:
             "albedo": environment.albedo,
         }
     return {"type": "constant", "radiance": _rgb(environment.radiance)}
+
+
+def environment_map(environment: Environment, variant: str, width: int, height: int, samples: int = 4) -> np.ndarray:
+    """The environment as a latitude-longitude map ``(height, width, 3)`` float32 of radiance, for
+    a renderer that takes an image (a USD ``DomeLight``) where the scene has a sky: each pixel the
+    mean of ``samples x samples`` directions over it (the sun is about a pixel wide at 1024 x 512,
+    so sampling one direction per pixel would lose it or double it). The map's own axes are the
+    OpenEXR convention (pole +y, centre column +z, Mitsuba's envmap too), turned into the world by
+    :func:`pipeline.export.shot.environment_frame` of rotation 0."""
+    from pipeline.export.shot import environment_frame
+
+    mi.set_variant(variant)
+    emitter = mi.load_dict(environment_dict(mi, environment))
+    rows, columns, sub_row, sub_column = np.meshgrid(
+        np.arange(height), np.arange(width), np.arange(samples), np.arange(samples), indexing="ij"
+    )
+    u = (columns + (sub_column + 0.5) / samples) / width
+    v = (rows + (sub_row + 0.5) / samples) / height
+    theta, phi = np.pi * v.ravel(), 2.0 * np.pi * u.ravel()
+    local = np.stack([np.sin(phi) * np.sin(theta), np.cos(theta), -np.cos(phi) * np.sin(theta)], axis=1)
+    world = local @ environment_frame(0.0)[:3, :3].T
+    interaction = dr.zeros(mi.SurfaceInteraction3f, len(world))
+    interaction.wi = mi.Vector3f(*[mi.Float(np.ascontiguousarray(-world[:, k], dtype=np.float32)) for k in range(3)])
+    radiance = emitter.eval(interaction)
+    values = np.stack([np.asarray(radiance[k]) for k in range(3)], axis=1)
+    return values.reshape(height, width, samples * samples, 3).mean(axis=2).astype(np.float32)
 
 
 @functools.cache

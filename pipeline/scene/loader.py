@@ -41,6 +41,7 @@ from pipeline.scene.model import (
     VARIANTS,
     VERSION,
     AreaLight,
+    Break,
     Camera,
     CameraKey,
     CrackSpec,
@@ -49,6 +50,8 @@ from pipeline.scene.model import (
     Impact,
     Light,
     Material,
+    Pieces,
+    PieceSelector,
     PointLight,
     Relief,
     RenderSettings,
@@ -80,6 +83,11 @@ RELIEF_KEYS = SECTIONS["material"].row("relief").inner
 CRACK_KEYS = SECTIONS["crack"].keys()
 EDIT_KEYS = SECTIONS["crack"].row("edits").inner
 IMPACT_KEYS = SECTIONS["crack"].row("impact").inner
+PIECES_KEYS = SECTIONS["objects"].row("pieces").inner
+BREAK_KEYS = SECTIONS["objects"].row("break").inner
+SELECTOR_KEYS = ("ids", "smallest", "largest", "containing", "within")
+IMPULSE_KEYS = ("point", "strength")
+WITHIN_KEYS = ("center", "radius")
 #: Full-frame sensor width (mm) for converting f-numbers to aperture radii.
 SENSOR_WIDTH_MM = 36.0
 
@@ -781,6 +789,13 @@ def _objects(value: Any, path: Path, problems: Problems, templates: TemplateLook
         if repair and mesh is None:
             problems.add(f"{where}.repair", "only a mesh file can be repaired; a primitive is closed already (remove repair)")
         cracks = _cracks(item.get("cracks", []), f"{where}.cracks", path, problems, templates)
+        pieces = _pieces(problems, f"{where}.pieces", item["pieces"]) if "pieces" in item else None
+        breaking = _break(problems, f"{where}.break", item["break"]) if "break" in item else None
+        if (pieces is not None or breaking is not None) and not cracks:
+            problems.add(
+                f"{where}.{'pieces' if pieces is not None else 'break'}",
+                "the object has no crack to split it; add [[objects.cracks]]",
+            )
         if material and crack_material:
             objects.append(
                 (
@@ -799,6 +814,8 @@ def _objects(value: Any, path: Path, problems: Problems, templates: TemplateLook
                         smooth,
                         crease,
                         bool(repair),
+                        pieces,
+                        breaking,
                     ),
                     len(problems.items) == before,
                 )
@@ -900,6 +917,102 @@ def _cracks(items: Any, where: str, path: Path, problems: Problems, templates: T
                 )
             )
     return tuple(cracks)
+
+
+def _selector(problems: Problems, where: str, value: Any, every: bool = False) -> PieceSelector | None:
+    """Pieces named by a list of ids or ``{ ids, smallest, largest, containing, within }``
+    (``"all"`` where ``every``)."""
+    if every and value == "all":
+        return PieceSelector(every=True)
+    if isinstance(value, list):
+        value = {"ids": value}
+    shape = "[ids], { ids, smallest, largest, containing, within }" + (' or "all"' if every else "")
+    table = validation.table(problems, where, value, shape)
+    if table is None:
+        return None
+    problems.unknown(where, table, SELECTOR_KEYS)
+    ids: tuple[int, ...] = ()
+    if "ids" in table:
+        raw = table["ids"]
+        if isinstance(raw, list) and all(validation.is_int(v) and 0 <= v <= 100000 for v in raw):
+            ids = tuple(int(v) for v in raw)
+        else:
+            problems.add(f"{where}.ids", f"must be a list of piece ids (whole numbers 0..100000), got {validation.shown(raw)}")
+    containing: tuple = ()
+    if "containing" in table:
+        raw = table["containing"]
+        points = [raw] if isinstance(raw, list) and raw and not isinstance(raw[0], list) else raw
+        if isinstance(points, list) and points:
+            read = [validation.vector(problems, f"{where}.containing", point) for point in points]
+            containing = tuple(point for point in read if point is not None)
+        else:
+            problems.add(f"{where}.containing", f"must be a point [x, y, z] or a list of them, got {validation.shown(raw)}")
+    within = None
+    if "within" in table:
+        sphere = validation.table(problems, f"{where}.within", table["within"], "{ center = [x, y, z], radius = r }")
+        if sphere is not None:
+            problems.unknown(f"{where}.within", sphere, WITHIN_KEYS)
+            centre = validation.get(problems, f"{where}.within", sphere, "center", validation.vector, None)
+            radius = validation.get(problems, f"{where}.within", sphere, "radius", validation.number, None, above=0)
+            if centre is None or radius is None:
+                if "center" not in sphere or "radius" not in sphere:
+                    problems.add(f"{where}.within", "needs center = [x, y, z] and radius")
+            else:
+                within = (centre, radius)
+    return PieceSelector(
+        ids,
+        validation.get(problems, where, table, "smallest", validation.integer, 0, minimum=0, maximum=100000),
+        validation.get(problems, where, table, "largest", validation.integer, 0, minimum=0, maximum=100000),
+        containing,
+        within,
+    )
+
+
+def _pieces(problems: Problems, where: str, value: Any) -> Pieces | None:
+    table = validation.table(problems, where, value, "{ remove, keep, min_share, small }")
+    if table is None:
+        return None
+    problems.unknown(where, table, PIECES_KEYS)
+    if "remove" in table and "keep" in table:
+        problems.add(where, "give remove or keep, not both (keep names what stays, remove what goes)")
+    remove = _selector(problems, f"{where}.remove", table["remove"]) if "remove" in table else None
+    keep = _selector(problems, f"{where}.keep", table["keep"]) if "keep" in table else None
+    return Pieces(
+        remove,
+        keep,
+        validation.get(problems, where, table, "min_share", validation.number, 1e-3, minimum=0, below=1),
+        validation.get(problems, where, table, "small", validation.choice, "merge", choices=("merge", "drop"), what="policy"),
+    )
+
+
+def _break(problems: Problems, where: str, value: Any) -> Break | None:
+    table = validation.table(problems, where, value, "{ time, pieces, impulse = { point, strength }, gravity }")
+    if table is None:
+        return None
+    problems.unknown(where, table, BREAK_KEYS)
+    if "time" not in table:
+        problems.add(where, "needs time (seconds: when the pieces start to fall)")
+    time = validation.get(problems, where, table, "time", validation.number, 0.0, minimum=0)
+    pieces = _selector(problems, f"{where}.pieces", table["pieces"], every=True) if "pieces" in table else None
+    point, strength = None, 0.0
+    if "impulse" in table:
+        impulse = validation.table(problems, f"{where}.impulse", table["impulse"], "{ point = [x, y, z], strength = m/s }")
+        if impulse is not None:
+            problems.unknown(f"{where}.impulse", impulse, IMPULSE_KEYS)
+            point = validation.get(problems, f"{where}.impulse", impulse, "point", validation.vector, None)
+            strength = validation.get(
+                problems, f"{where}.impulse", impulse, "strength", validation.number, 0.0, minimum=0, maximum=100
+            )
+            if point is None and "point" not in impulse:
+                problems.add(f"{where}.impulse", "needs point = [x, y, z] (where the blow comes from)")
+    return Break(
+        time,
+        pieces,
+        point,
+        strength,
+        validation.get(problems, where, table, "gravity", validation.vector, (0.0, 0.0, -9.81)),
+        validation.get(problems, where, table, "substeps", validation.integer, 64, minimum=1, maximum=1000),
+    )
 
 
 def _impact(problems: Problems, where: str, value: Any) -> Impact:

@@ -399,6 +399,69 @@ class CrackSpec:
 
 
 @dataclass(frozen=True)
+class PieceSelector:
+    """Which pieces of a broken object (issue 38): the union of what each field names.
+
+    Attributes:
+        ids: pieces by id (:mod:`pipeline.geometry.pieces`: 0 is the largest once every crack has
+            fully grown).
+        smallest: the ``smallest`` pieces by volume at the frame.
+        largest: the ``largest`` pieces by volume at the frame.
+        containing: world points; the pieces that hold any of them.
+        within: ``(centre, radius)`` world: the pieces whose centre of mass lies within.
+        every: every piece.
+    """
+
+    ids: tuple[int, ...] = ()
+    smallest: int = 0
+    largest: int = 0
+    containing: tuple[tuple[float, float, float], ...] = ()
+    within: tuple[tuple[float, float, float], float] | None = None
+    every: bool = False
+
+
+@dataclass(frozen=True)
+class Pieces:
+    """What an object's pieces become (issue 38).
+
+    Attributes:
+        remove: the pieces left out of the frame (a hole: the eggshell's missing shards), or None.
+        keep: only these pieces stay (the rest are removed), or None.
+        min_share: a component below this share of the object's volume is dust, no piece.
+        small: dust is ``merge``d into the nearest piece (kept, moving with it) or ``drop``ped.
+    """
+
+    remove: PieceSelector | None = None
+    keep: PieceSelector | None = None
+    min_share: float = 1e-3
+    small: str = "merge"
+
+
+@dataclass(frozen=True)
+class Break:
+    """From ``time`` the chosen pieces of an object fall as rigid bodies (issue 38).
+
+    Attributes:
+        time: seconds; before it the cracks grow as they do without a break, after it they are
+            as they were then.
+        pieces: which pieces move (None: every piece but the largest, which stays put, as a
+            pane's frame does).
+        impulse_point: world point the blow comes from, or None for none.
+        impulse_strength: speed (m/s) given to a piece at the point, falling off with distance
+            as ``exp(-d / falloff)``, ``falloff`` a quarter of the object's size, away from it.
+        gravity: m/s^2, world (+z up).
+        substeps: simulation steps per frame.
+    """
+
+    time: float
+    pieces: PieceSelector | None = None
+    impulse_point: tuple[float, float, float] | None = None
+    impulse_strength: float = 0.0
+    gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
+    substeps: int = 64
+
+
+@dataclass(frozen=True)
 class SceneObject:
     """One object.
 
@@ -406,6 +469,8 @@ class SceneObject:
         smooth: shade the object's surface with smooth normals (crack walls stay flat).
         crease_angle: degrees; edges between faces turning more than this stay hard.
         repair: close the mesh file's holes before cracking it (``crackle carve --repair``).
+        pieces: what its pieces become (None: one mesh, as carved).
+        breaking: when its pieces fall (the scene's ``break``), or None.
     """
 
     name: str
@@ -421,6 +486,8 @@ class SceneObject:
     smooth: bool = True
     crease_angle: float = 40.0
     repair: bool = False
+    pieces: Pieces | None = None
+    breaking: Break | None = None
 
     def to_world(self) -> np.ndarray:
         """``(4, 4)`` object-to-world matrix: scale, then rotate X, Y, Z (degrees), then translate."""

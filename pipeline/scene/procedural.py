@@ -79,6 +79,12 @@ def wood(size: int, seed: int, color: tuple[float, float, float], rings: int = 1
     return np.clip(image, 0.0, 1.0).astype(np.float32)
 
 
+def baked_texture(kind: str, size: int, seed: int, color: tuple[float, float, float]) -> np.ndarray:
+    """A procedural texture of ``kind`` (``marble``, ``wood``, ``chessboard``) baked at ``size``
+    pixels from ``color`` with ``seed``: what a renderer and an export both take."""
+    return {"marble": marble, "wood": wood, "chessboard": chessboard}[kind](size, seed, color)
+
+
 def relief_normals(size: int, seed: int, strength: float, ridges: int = 6) -> np.ndarray:
     """A tiling normal map ``(size, size, 3)`` float32 of fracture-wall relief, encoded as Mitsuba's
     ``normalmap`` reads it (``(n + 1) / 2`` in the wall's tangent frame).

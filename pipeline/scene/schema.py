@@ -249,6 +249,20 @@ SECTIONS: dict[str, Section] = {
                 "`cracks`", "list of `[[objects.cracks]]` tables", "the object's cracks (none by default); see below", ("cracks",)
             ),
             Row(
+                "`pieces`",
+                "`{ remove, keep, min_share, small }`",
+                'a crack that goes through the object splits it into pieces (its connected components; ids by volume, 0 the largest once every crack has grown, and a piece keeps its id as the crack grows until it splits, the part holding its largest final piece keeping it; `crackle carve SCENE --object NAME --pieces DIR` lists them): `remove` leaves the pieces a selector names out of the frame, `keep` only those; a selector is a list of ids or `{ ids, smallest, largest, containing = [[x, y, z], ...], within = { center, radius } }` (world; the union); a component below `min_share` of the object\'s volume (0.001) is dust: `small = "merge"` (default: it stays, part of the piece nearest it) or `"drop"`',
+                ("pieces",),
+                ("remove", "keep", "min_share", "small"),
+            ),
+            Row(
+                "`break`",
+                "`{ time, pieces, impulse = { point, strength }, gravity, substeps }`",
+                "from `time` (seconds) the chosen pieces (a selector, or `\"all\"`; default every piece but the largest, which stays put) fall as rigid bodies (MuJoCo, colliding by convex hulls with each other and the scene's other objects) and come to rest; before it the cracks grow as without it. `impulse` throws pieces away from `point` (world) at `strength` m/s there, falling off over a quarter of the object's size; `gravity` (`[0, 0, -9.81]`), `substeps` per frame (64: a step of 0.65 ms at 24 fps, so a shard landing at 1.5 m/s sinks under 1 mm). The simulation is a cached stage",
+                ("break",),
+                ("time", "pieces", "impulse", "gravity", "substeps"),
+            ),
+            Row(
                 "`material`, `crack_material`",
                 "name or table",
                 "see Materials; `crack_material` defaults to `material` (give it its own colour for dirt in stone cracks, frosted for glass fracture faces)",

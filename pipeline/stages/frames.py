@@ -9,17 +9,21 @@ gives it at one time. :mod:`pipeline.stages.graph` runs these as cached stages;
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import manifold3d
 import numpy as np
 
 from pipeline.crack.atlas import Atlas
 from pipeline.geometry.carve import CrackedMesh, carve, cutter_solid, object_solid
-from pipeline.geometry.object_frame import ObjectFrame, posed
+from pipeline.geometry.object_frame import ObjectFrame, apply_transform, posed
+from pipeline.geometry.pieces import Piece, face_pieces, pieces_of, settle_dust
+from pipeline.geometry.pieces import final_markers as markers_of
+from pipeline.geometry.rigid_bodies import Body
+from pipeline.geometry.solid_check import winding_numbers
 from pipeline.geometry.surface import SurfaceMesh
 from pipeline.geometry.sweep.cache import SweepCache
-from pipeline.scene.model import Material, Scene, SceneObject
+from pipeline.scene.model import Break, Material, Pieces, PieceSelector, Scene, SceneObject
 from pipeline.stages.cracking import GrowingCrack
 
 
@@ -74,9 +78,11 @@ def object_at(item: PreparedObject, time: float) -> ObjectFrame:
     identity = tuple(hashlib.blake2b(v.vertices.tobytes() + v.faces.tobytes(), digest_size=16).digest() for v in volumes)
     if item.last.get("identity") == identity and "posed" in item.last:
         return item.last["posed"]  # nothing changed since the last frame
-    cracked = (
-        carve(item.mesh, volumes, item.solid, [cutter_solid(v) for v in volumes]) if volumes else CrackedMesh.untouched(item.mesh)
-    )
+    cracked = _carved(item, volumes)
+    face_labels, pieces = None, ()
+    if item.spec.pieces is not None or item.spec.breaking is not None:
+        state = piece_state(item, cracked)
+        cracked, face_labels, pieces = state.cracked, state.labels, state.pieces
     pose = posed(
         item.spec.name,
         cracked,
@@ -86,6 +92,8 @@ def object_at(item: PreparedObject, time: float) -> ObjectFrame:
         uv_scale(item.spec.material, item.spec.scale),
         uv_scale(item.spec.crack_material, item.spec.scale, walls=True),
         tuple(zones),
+        face_pieces=face_labels,
+        pieces=pieces,
     )
     item.last.update(identity=identity, posed=pose)
     return pose
@@ -100,3 +108,170 @@ def uv_scale(material: Material, object_scale: float, walls: bool = False) -> fl
     """Object units per texture repeat (see :meth:`Material.texture_repeat`; None: no UVs)."""
     repeat = material.texture_repeat(walls)
     return repeat / object_scale if repeat is not None else None
+
+
+# --- pieces and breaking (issue 38) -------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class PieceState:
+    """An object's carved mesh at one time, split into its pieces, after its ``pieces`` table.
+
+    Attributes:
+        cracked: the carved mesh without dropped dust and removed pieces (object space).
+        labels: ``(m,)`` int64 the piece id of each of its faces.
+        pieces: the pieces that remain, by id (their ``faces`` index ``cracked``).
+    """
+
+    cracked: CrackedMesh
+    labels: np.ndarray
+    pieces: tuple[Piece, ...]
+
+
+def _carved(item: PreparedObject, volumes: list) -> CrackedMesh:
+    """The object with ``volumes`` carved out (object space); as it is without any."""
+    if not volumes:
+        return CrackedMesh.untouched(item.mesh)
+    return carve(item.mesh, volumes, item.solid, [cutter_solid(v) for v in volumes])
+
+
+def carved_at(item: PreparedObject, time: float) -> CrackedMesh:
+    """The object carved by its cracks as grown at ``time`` (object space), without the frame
+    caches (for the pieces' final state and a break)."""
+    return _carved(item, [volume for crack in item.cracks for volume in crack.cutters_at(time, SweepCache())])
+
+
+#: A time by which every crack has fully grown (seconds): the final pieces' state.
+FOREVER = 1e12
+
+
+def final_markers(item: PreparedObject) -> tuple[tuple[np.ndarray, float], ...]:
+    """The inside points of the object's final pieces (every crack fully grown), by id: what
+    names its pieces at every time (:func:`pipeline.geometry.pieces.pieces_of`). Made once per
+    prepared object."""
+    if "final_markers" not in item.last:
+        final = carved_at(item, FOREVER)
+        pieces = pieces_of(final.vertices, final.faces, final.crack)
+        item.last["final_markers"] = markers_of(final.vertices, final.faces, pieces)
+    return item.last["final_markers"]
+
+
+def selected(selector: PieceSelector | None, pieces: tuple[Piece, ...], cracked: CrackedMesh, to_world: np.ndarray) -> set[int]:
+    """The ids of the pieces ``selector`` names (world-space points and spheres)."""
+    if selector is None:
+        return set()
+    if selector.every:
+        return {piece.id for piece in pieces}
+    chosen = {piece.id for piece in pieces if piece.id in selector.ids}
+    by_volume = sorted(pieces, key=lambda piece: (piece.volume, piece.id))
+    chosen |= {piece.id for piece in by_volume[: selector.smallest]}
+    chosen |= {piece.id for piece in by_volume[::-1][: selector.largest]}
+    if selector.containing:
+        to_object = np.linalg.inv(to_world)
+        points = apply_transform(to_object, np.array(selector.containing, dtype=np.float64))
+        for piece in pieces:
+            if (winding_numbers(cracked.vertices, cracked.faces[piece.faces], points) > 0.5).any():
+                chosen.add(piece.id)
+    if selector.within is not None:
+        centre, radius = selector.within
+        for piece in pieces:
+            world = apply_transform(to_world, piece.centroid[None])[0]
+            if np.linalg.norm(world - np.asarray(centre)) <= radius:
+                chosen.add(piece.id)
+    return chosen
+
+
+def piece_state(item: PreparedObject, cracked: CrackedMesh) -> PieceState:
+    """``cracked`` split into pieces named by the object's final pieces, its dust settled and its
+    ``pieces`` table's removals made."""
+    table = item.spec.pieces or Pieces()
+    pieces = pieces_of(cracked.vertices, cracked.faces, cracked.crack, final_markers(item))
+    pieces, dropped = settle_dust(pieces, cracked.volume, table.min_share, table.small)
+    if table.keep is not None:
+        removed = {piece.id for piece in pieces} - selected(table.keep, pieces, cracked, item.to_world)
+    else:
+        removed = selected(table.remove, pieces, cracked, item.to_world)
+    kept = tuple(piece for piece in pieces if piece.id not in removed)
+    labels = face_pieces(kept, len(cracked.faces))
+    keep = labels >= 0
+    keep[dropped] = False
+    index = np.cumsum(keep) - 1  # old face -> new face
+    renumbered = tuple(replace(piece, faces=index[piece.faces]) for piece in kept)
+    volume = float(sum(piece.volume for piece in kept))
+    trimmed = CrackedMesh(cracked.vertices, cracked.faces[keep], cracked.crack[keep], volume)
+    return PieceState(trimmed, labels[keep], renumbered)
+
+
+def break_state(item: PreparedObject) -> PieceState:
+    """The object's pieces at its break: the one carve that both the frame at the break and the
+    simulation start from. Made once per prepared object."""
+    if "break_state" not in item.last:
+        item.last["break_state"] = piece_state(item, carved_at(item, item.spec.breaking.time))
+    return item.last["break_state"]
+
+
+def blast(points: np.ndarray, breaking: Break, size: float) -> np.ndarray:
+    """``(n, 3)`` m/s the blow gives ``points`` (world): away from its point, ``strength`` there,
+    falling off as ``exp(-d / falloff)`` with ``falloff`` a quarter of the object's ``size``."""
+    if breaking.impulse_point is None or breaking.impulse_strength <= 0:
+        return np.zeros_like(points)
+    away = points - np.asarray(breaking.impulse_point, dtype=np.float64)
+    distance = np.maximum(np.linalg.norm(away, axis=1, keepdims=True), 1e-12)
+    falloff = max(0.25 * size, 1e-9)
+    return breaking.impulse_strength * np.exp(-distance / falloff) * away / distance
+
+
+def impulse_motion(points: np.ndarray, centroid: np.ndarray, breaking: Break, size: float) -> tuple[np.ndarray, np.ndarray]:
+    """The rigid motion nearest the blow's velocities over a piece's ``points``: ``(velocity at
+    the centroid, angular velocity)``, so a shard nearer the blow at one end tumbles."""
+    field_at = blast(points, breaking, size)
+    velocity = blast(centroid[None], breaking, size)[0]
+    arms = points - centroid
+    # omega x r = v - v_c for every point, least squares: -[r]x omega = v - v_c.
+    skew = np.zeros((len(points), 3, 3))
+    skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -arms[:, 2], arms[:, 1], -arms[:, 0]
+    skew[:, 1, 0], skew[:, 2, 0], skew[:, 2, 1] = arms[:, 2], -arms[:, 1], arms[:, 0]
+    spin, *_ = np.linalg.lstsq(skew.reshape(-1, 3), (field_at - velocity).ravel(), rcond=None)
+    return velocity, spin
+
+
+def moving_pieces(item: PreparedObject, state: PieceState) -> tuple[int, ...]:
+    """The ids of the pieces that fall: the break's selector, or every piece but the largest."""
+    breaking = item.spec.breaking
+    if breaking.pieces is None:
+        largest = max(state.pieces, key=lambda piece: (piece.volume, -piece.id)) if state.pieces else None
+        return tuple(piece.id for piece in state.pieces if piece is not largest)
+    return tuple(sorted(selected(breaking.pieces, state.pieces, state.cracked, item.to_world)))
+
+
+def bodies_of(item: PreparedObject, state: PieceState, moving: tuple[int, ...]) -> list[Body]:
+    """The moving pieces as rigid bodies (world space) with the blow's velocities."""
+    world = apply_transform(item.to_world, state.cracked.vertices)
+    size = float(np.linalg.norm(np.ptp(world, axis=0)))
+    bodies = []
+    for piece in state.pieces:
+        if piece.id not in moving:
+            continue
+        points = world[np.unique(state.cracked.faces[piece.faces])]
+        centroid = apply_transform(item.to_world, piece.centroid[None])[0]
+        bodies.append(Body(points, centroid, *impulse_motion(points, centroid, item.spec.breaking, size)))
+    return bodies
+
+
+def rest_frame(item: PreparedObject) -> ObjectFrame:
+    """The object at its break, split into its pieces (the frame every later one moves)."""
+    time = item.spec.breaking.time
+    state = break_state(item)
+    zones = tuple(zone for zone in (crack.impact_at(time) for crack in item.cracks) if zone is not None)
+    return posed(
+        item.spec.name,
+        state.cracked,
+        item.to_world,
+        item.spec.smooth,
+        item.spec.crease_angle,
+        uv_scale(item.spec.material, item.spec.scale),
+        uv_scale(item.spec.crack_material, item.spec.scale, walls=True),
+        zones,
+        face_pieces=state.labels,
+        pieces=state.pieces,
+    )

@@ -56,14 +56,24 @@ from pipeline.crack.template import CrackTemplate
 from pipeline.errors import CrackleError, CrackSetupError
 from pipeline.geometry.carve import object_solid
 from pipeline.geometry.mesh_files import load_mesh
-from pipeline.geometry.object_frame import ObjectFrame
+from pipeline.geometry.object_frame import ObjectFrame, moved
 from pipeline.geometry.primitives import primitive_mesh
+from pipeline.geometry.rigid_bodies import Simulation, simulate
 from pipeline.geometry.surface import SurfaceMesh
 from pipeline.scene.loader import read_scene, read_scene_text
 from pipeline.scene.model import CrackSpec, Scene, SceneError, SceneObject
 from pipeline.stages.cache import StageCache
 from pipeline.stages.cracking import DEFAULT_SCALE, GrowingCrack, crack_timing, prepare_crack
-from pipeline.stages.frames import PreparedObject, object_at, prepared_object, uv_scale
+from pipeline.stages.frames import (
+    PreparedObject,
+    bodies_of,
+    break_state,
+    moving_pieces,
+    object_at,
+    prepared_object,
+    rest_frame,
+    uv_scale,
+)
 from pipeline.validation import Problems
 
 
@@ -81,15 +91,32 @@ class Stage:
 MESH = Stage("mesh", 1, "the mesh file's bytes, or the primitive and its size", "SurfaceMesh")
 TEMPLATE = Stage("template", 1, "the template file's bytes and the seed", "CrackTemplate")
 MAPPING = Stage("mapping", 5, "mesh, template, the crack's fields, the object's transform", "GrowingCrack")
-FRAME_GEOMETRY = Stage("frame_geometry", 12, "mappings, transform, shading, the cracks' state at the frame", "ObjectFrame")
+FRAME_GEOMETRY = Stage(
+    "frame_geometry",
+    13,  # 13: ObjectFrame carries its pieces (issue 38)
+    "mappings, transform, shading, the cracks' state at the frame, pieces and break",
+    "ObjectFrame",
+)
 RENDER = Stage(
     "render",
     2,  # 2: the auxiliary layers from a guide pass of their own (issue 34)
     "frame geometry keys, scene (camera, lights, materials, settings), frame, variant",
     "the frame's EXR (renderKey in its header)",
 )
+ENVIRONMENT_MAP = Stage(
+    "environment_map",
+    1,
+    "the environment's fields, the map's size, variant",
+    "(h, w, 3) float32 latitude-longitude radiance (a sky baked for an export)",
+)
+SIMULATION = Stage(
+    "simulation",
+    1,
+    "the object's pieces at its break, the break's settings, the other objects then, the frames after it",
+    "BreakMotion (each moving piece's pose per frame)",
+)
 #: In data-flow order.
-STAGES: tuple[Stage, ...] = (MESH, TEMPLATE, MAPPING, FRAME_GEOMETRY, RENDER)
+STAGES: tuple[Stage, ...] = (MESH, TEMPLATE, MAPPING, FRAME_GEOMETRY, SIMULATION, RENDER, ENVIRONMENT_MAP)
 
 #: Libraries whose version can change a stage's bytes.
 GEOMETRY_LIBRARIES = ("numpy", "scipy", "trimesh", "manifold3d")
@@ -342,6 +369,17 @@ class SceneGraph:
 
     def frame_key(self, index: int, time: float) -> str:
         spec = self.scene.objects[index]
+        if spec.breaking is not None and time >= spec.breaking.time:
+            frame = self.sample_frame(index, time)
+            return content_key(
+                FRAME_GEOMETRY,
+                {"rest": self._unbroken_key(index, spec.breaking.time), "simulation": self.simulation_key(index), "frame": frame},
+                self.geometry_libraries,
+            )
+        return self._unbroken_key(index, time)
+
+    def _unbroken_key(self, index: int, time: float) -> str:
+        spec = self.scene.objects[index]
         state = [self._crack_state(index, k, time) for k in range(len(spec.cracks))]
         shading = {
             "to_world": canonical(spec.to_world(), self.digest),
@@ -352,9 +390,78 @@ class SceneGraph:
             ),
             "name": spec.name,
         }
+        parts = {"mesh": self.mesh_key(index), "cracks": state, "shading": shading}
+        if spec.pieces is not None or spec.breaking is not None:
+            # Only objects that ask for pieces carry them: every other key is as it was.
+            parts["pieces"] = canonical(spec.pieces, self.digest)
+            parts["split"] = True
+        return content_key(FRAME_GEOMETRY, parts, self.geometry_libraries)
+
+    # --- breaking (issue 38) ------------------------------------------------------------------------
+
+    def sample_frames(self, index: int) -> list[int]:
+        """The scene frames after object ``index``'s break, the first at or after it."""
+        breaking = self.scene.objects[index].breaking
+        fps = self.scene.render.fps
+        first = max(int(math.ceil(breaking.time * fps - 1e-9)), 0)
+        return list(range(first, max(first, self.scene.render.frames[1]) + 1))
+
+    def sample_frame(self, index: int, time: float) -> int:
+        """The simulated frame that ``time`` shows (held at the last one after the scene's end)."""
+        frames = self.sample_frames(index)
+        return min(max(int(round(time * self.scene.render.fps)), frames[0]), frames[-1])
+
+    def simulation_key(self, index: int) -> str:
+        spec = self.scene.objects[index]
+        breaking = spec.breaking
+        others = [self._unbroken_key(j, breaking.time) for j in range(len(self.scene.objects)) if j != index]
         return content_key(
-            FRAME_GEOMETRY, {"mesh": self.mesh_key(index), "cracks": state, "shading": shading}, self.geometry_libraries
+            SIMULATION,
+            {
+                "rest": self._unbroken_key(index, breaking.time),
+                "break": canonical(breaking, self.digest),
+                "colliders": others,
+                "fps": canonical(float(self.scene.render.fps), self.digest),
+                "frames": self.sample_frames(index),
+            },
+            {**self.geometry_libraries, **library_versions(("mujoco",))},
         )
+
+    def rest_frame(self, index: int) -> ObjectFrame:
+        """Object ``index`` at its break, split into pieces: what every later frame moves."""
+        spec = self.scene.objects[index]
+        key = self._unbroken_key(index, spec.breaking.time)
+        return self.cache.get_or_compute(FRAME_GEOMETRY.name, key, lambda: rest_frame(self.prepared(index)))
+
+    def simulation(self, index: int) -> BreakMotion:
+        """Object ``index``'s falling pieces, simulated once per key (a cached stage)."""
+        return self._cached(SIMULATION, self.simulation_key(index), lambda: self._simulate(index))
+
+    def _simulate(self, index: int) -> BreakMotion:
+        spec = self.scene.objects[index]
+        breaking = spec.breaking
+        item = self.prepared(index)
+        state = break_state(item)
+        moving = moving_pieces(item, state)
+        bodies = bodies_of(item, state, moving)
+        colliders = []
+        for j in range(len(self.scene.objects)):
+            if j == index:
+                continue
+            # As it is at the break, unbroken (through the cache: a frame there may have made it).
+            other = self.cache.get_or_compute(
+                FRAME_GEOMETRY.name, self._unbroken_key(j, breaking.time), lambda j=j: object_at(self.prepared(j), breaking.time)
+            )
+            colliders.append(np.concatenate([other.surface.vertices, other.crack.vertices]))
+        fps = float(self.scene.render.fps)
+        times = [frame / fps - breaking.time for frame in self.sample_frames(index)]
+        motion = simulate(bodies, colliders, breaking.gravity, times, 1.0 / (fps * breaking.substeps))
+        centroids = tuple(body.centroid for body in bodies)
+        return BreakMotion(moving, centroids, tuple(self.sample_frames(index)), motion)
+
+    def _broken_at(self, index: int, time: float) -> ObjectFrame:
+        motion = self.simulation(index)
+        return moved(self.rest_frame(index), motion.transforms(self.sample_frame(index, time)))
 
     def _crack_state(self, index: int, k: int, time: float) -> list[str]:
         start, end = self._window(index, k)
@@ -405,6 +512,23 @@ class SceneGraph:
             },
             self.render_libraries,
         )
+
+    def environment_map(self, variant: str, size: tuple[int, int]) -> Any:
+        """The scene's environment baked into a ``size`` (width, height) latitude-longitude map
+        by the renderer (:func:`pipeline.render.mitsuba_backend.environment_map`), through the
+        cache: an export after the first does not bake its sky again."""
+        key = content_key(
+            ENVIRONMENT_MAP,
+            {"environment": canonical(self.scene.environment, self.digest), "size": list(size), "variant": variant},
+            self.render_libraries,
+        )
+
+        def bake() -> Any:
+            from pipeline.render.mitsuba_backend import environment_map
+
+            return environment_map(self.scene.environment, variant, *size)
+
+        return self.cache.get_or_compute(ENVIRONMENT_MAP.name, key, bake)
 
     def _scene_without_cracks(self) -> Any:
         """The scene, canonical, but for what frame keys carry (crack geometry), once per graph."""
@@ -553,9 +677,29 @@ class SceneGraph:
         last = self._last_frames.get(index)
         if last is not None and last[0] == key:
             return last[1]  # nothing changed since the last frame
-        posed = self.cache.get_or_compute(FRAME_GEOMETRY.name, key, lambda: object_at(self.prepared(index), time))
+        spec = self.scene.objects[index]
+        if spec.breaking is not None and time >= spec.breaking.time:
+            posed = self.cache.get_or_compute(FRAME_GEOMETRY.name, key, lambda: self._broken_at(index, time))
+        else:
+            posed = self.cache.get_or_compute(FRAME_GEOMETRY.name, key, lambda: object_at(self.prepared(index), time))
         self._last_frames[index] = (key, posed)
         return posed
+
+
+@dataclass(frozen=True)
+class BreakMotion:
+    """An object's falling pieces: their ids, centres of mass at the break (world), the frames
+    simulated and the simulation (:class:`pipeline.geometry.rigid_bodies.Simulation`)."""
+
+    moving: tuple[int, ...]
+    centroids: tuple[np.ndarray, ...]
+    frames: tuple[int, ...]
+    simulation: Simulation
+
+    def transforms(self, frame: int) -> dict[int, np.ndarray]:
+        """Each moving piece's ``(4, 4)`` world transform from the break to ``frame``."""
+        k = self.frames.index(frame)
+        return {piece: self.simulation.transform(k, b, self.centroids[b]) for b, piece in enumerate(self.moving)}
 
 
 def checked_scene(

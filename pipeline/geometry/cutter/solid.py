@@ -80,15 +80,6 @@ def tube_solid(tube: TubeMesh, part: int, what: str) -> manifold3d.Manifold:
     return solid
 
 
-def _closed_edges(faces: np.ndarray, vertex_count: int) -> bool:
-    """Every edge shared by exactly two faces, running opposite ways."""
-    a = faces.ravel()
-    b = np.roll(faces, -1, axis=1).ravel()
-    key = a * (vertex_count + 1) + b
-    twin = b * (vertex_count + 1) + a
-    return len(distinct(key)) == len(key) and bool(np.isin(key, twin).all())
-
-
 def unclosed_parts(faces: np.ndarray, vertex_count: int, parts: np.ndarray) -> list[int]:
     """The parts with an edge that is not shared by exactly two faces running opposite ways."""
     if len(faces) == 0:
