@@ -289,3 +289,48 @@ def test_a_crack_without_timing_is_complete_in_a_still_and_one_with_timing_grows
         crack_faces.append(sum(len(o.crack.faces) for o in objects))
     assert crack_faces[0] > 0  # the still shows the whole crack at frame 0
     assert crack_faces[1] == 0  # a growing crack starts at t = 0 with nothing yet
+
+
+def _resting_contacts(scene) -> list[str]:
+    """Clear objects whose bounding box lies flat on another object's (a glass on a table): the
+    contact faces are coplanar, and through the glass the renderer sees whichever one float
+    rounding picks, which differs between CPUs (the vase's reference failed on an AVX-512 machine)."""
+    from pipeline.geometry.object_frame import apply_transform
+    from pipeline.materials import KINDS
+    from pipeline.stages.cache import StageCache
+    from pipeline.stages.graph import SceneGraph
+
+    graph = SceneGraph(scene, Atlas(ATLAS_ROOT), StageCache(None))
+    boxes = []
+    for index, spec in enumerate(scene.objects):
+        points = apply_transform(spec.to_world(), graph.mesh(index).vertices)
+        boxes.append((spec, points.min(axis=0), points.max(axis=0)))
+    contacts = []
+    for spec, low, high in boxes:
+        if KINDS[spec.material.type].family != "dielectric":
+            continue
+        for other, other_low, other_high in boxes:
+            for axis in range(3):
+                rest = [k for k in range(3) if k != axis]
+                overlaps = np.all(low[rest] < other_high[rest]) and np.all(high[rest] > other_low[rest])
+                for side, other_side in ((low, other_high), (high, other_low)):
+                    if other is not spec and overlaps and abs(side[axis] - other_side[axis]) < 1e-7:
+                        contacts.append(f"{spec.name} lies on {other.name} (axis {axis} at {side[axis]:.6g})")
+    return contacts
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_no_clear_object_lies_flat_on_another(name: str) -> None:
+    scene = load_scene(REPO / "scenes" / name, Atlas(ATLAS_ROOT))
+    assert _resting_contacts(scene) == [], "leave a gap of about 0.5 mm (see scenes/vase.toml's table)"
+
+
+def test_the_contact_check_finds_a_glass_on_a_table() -> None:
+    import dataclasses
+
+    scene = load_scene(REPO / "scenes" / "vase.toml", Atlas(ATLAS_ROOT))
+    table = scene.objects[0]
+    touching = dataclasses.replace(table, translate=(0.0, 0.0, -0.05))
+    assert _resting_contacts(dataclasses.replace(scene, objects=(touching, *scene.objects[1:]))) == [
+        "vase lies on table (axis 2 at 0)"
+    ]

@@ -35,12 +35,17 @@ class KernelStats:
         compiled: kernels compiled from scratch (not in memory, not in the on-disk kernel cache).
         from_disk: kernels loaded from the on-disk kernel cache (``~/.drjit``).
         compile_seconds: time spent making them: code generation plus the backend's compile or load.
+        render_compiled: of ``compiled``, the render kernels (one launch per sample pass, the
+            beauty's and the guides', thousands of operations and seconds to compile); the rest
+            are the small kernels of a scene update (milliseconds), which a frame may compile the
+            first time it changes something.
     """
 
     launched: int = 0
     compiled: int = 0
     from_disk: int = 0
     compile_seconds: float = 0.0
+    render_compiled: int = 0
 
 
 @dataclass(frozen=True)

@@ -775,7 +775,11 @@ class MitsubaRenderer:
         milliseconds = sum(entry.get("codegen_time", 0.0) for entry in compiled) + sum(
             entry.get("backend_time", 0.0) for entry in compiled + from_disk
         )
-        return KernelStats(len(jit), len(compiled), len(from_disk), milliseconds / 1000.0)
+        # A render kernel runs one lane per camera sample of its pass.
+        width, height = self.resolution
+        launches = {width * height * count for count in self.passes + self.guide_passes}
+        rendering = [entry for entry in compiled if entry.get("size") in launches]
+        return KernelStats(len(jit), len(compiled), len(from_disk), milliseconds / 1000.0, len(rendering))
 
     def _render_passes(
         self, integrator, passes: tuple[int, ...], seed: int, time: float, with_root: bool = True

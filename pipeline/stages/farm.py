@@ -278,7 +278,9 @@ def _client(workers: int | None, scheduler: str | None, connect_timeout: str):
             threads_per_worker=1,
             processes=True,
             dashboard_address=None,
-            silence_logs=logging.ERROR,
+            # Workers log a heartbeat that races the cluster's close at ERROR, with a traceback;
+            # a chunk's own errors come back through its future.
+            silence_logs=logging.CRITICAL,
             env={"OMP_NUM_THREADS": "1"},
         )
         return Client(cluster), cluster

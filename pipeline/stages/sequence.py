@@ -49,7 +49,8 @@ class SequenceSummary:
             ``render_seconds``.
         kernels: ``launched``, ``compiled``, ``from_disk`` (kernel counts, see
             :class:`pipeline.render.backend.KernelStats`) and ``compiled_at`` (the frames that
-            compiled a kernel from scratch).
+            compiled a render kernel from scratch: the costly ones; a scene update's small kernels
+            count in ``compiled`` only).
     """
 
     paths: tuple[Path, ...]
@@ -424,7 +425,7 @@ def render_sequence(
                 kernels["launched"] += frame.kernels.launched
                 kernels["compiled"] += frame.kernels.compiled
                 kernels["from_disk"] += frame.kernels.from_disk
-                if frame.kernels.compiled:
+                if frame.kernels.render_compiled:
                     kernels["compiled_at"].append(number)
                 variances = moment_variances(frame, *_sample_counts(renderer)) if variance else None
                 render_seconds += frame.seconds
