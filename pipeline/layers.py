@@ -83,7 +83,8 @@ LAYERS: dict[str, Layer] = {
             False,
             True,
             "Cryptomatte ID mattes (Psyop's specification 1.1.0): CryptoObject00-02 (names <object> and "
-            "<object>/crack) and CryptoMaterial00-02, ranked ID/coverage pairs, manifests in the header",
+            "<object>/crack; <object>/piece_<id> and <object>/piece_<id>/crack for an object in pieces) and "
+            "CryptoMaterial00-02, ranked ID/coverage pairs, manifests in the header",
         ),
         *(
             Layer(

@@ -324,3 +324,78 @@ def test_a_reference_render_with_mattes_keeps_moments_for_the_averaged_layers(tm
     assert set(frame.moments) == {"beauty", "crack"}
     coverage = frame.layers["cryptomatte"]
     assert coverage.shape == (8, 8, 6) and np.all(coverage.sum(axis=-1) <= 1.0 + 1e-6)
+
+
+PIECES = """
+[[objects]]
+name = "sheet"
+primitive = "pane"
+size = [0.9, 0.9, 0.01]
+translate = [0.0, 0.0, 0.5]
+material = {{ type = "clay" }}
+{pieces}
+[[objects.cracks]]
+template = "glass/star"
+at = [0.0, 0.0, 0.505]
+toward = [1.0, 0.0, 0.0]
+scale = 0.45
+width = 0.02
+depth = 0.05
+"""
+
+
+def _render_pieces(tmp_path: Path, variant: str, pieces: str):
+    from pipeline.render.exr import read_exr
+    from pipeline.scene.loader import load_scene
+    from pipeline.stages.cache import StageCache
+    from pipeline.stages.graph import SceneGraph
+    from pipeline.stages.request import RenderRequest
+    from pipeline.stages.sequence import render_sequence
+
+    folder = tmp_path / ("pieces" if pieces else "whole")
+    folder.mkdir()
+    head = SCENE.split("[[objects]]")[0].format(width=48, spp=4)
+    (folder / "sheet.toml").write_text(head + PIECES.format(pieces=pieces))
+    atlas = Atlas(ATLAS_ROOT)
+    scene = load_scene(folder / "sheet.toml", atlas)
+    cache = StageCache(None)
+    summary = render_sequence(scene, RenderRequest((0, 0), folder / "out", variant), atlas, cache)
+    channels, header = read_exr(summary.paths[0])
+    return scene, channels, header, SceneGraph(scene, atlas, cache).objects_at(0)[0]
+
+
+def test_each_piece_has_its_own_matte(tmp_path: Path, variant: str) -> None:
+    """Issue 38: an object split into pieces names each (``<object>/piece_<id>``, as export names
+    its prim) and its crack walls; the pieces' mattes add up to the object's matte without pieces
+    (the same samples), and each lies where its piece is."""
+    from pipeline.geometry.object_frame import apply_transform
+
+    scene, channels, header, sheet = _render_pieces(tmp_path, variant, 'pieces = { small = "merge" }')
+    _, whole_channels, whole_header, _ = _render_pieces(tmp_path, variant, "")
+    mattes, names = decode(channels, header, "CryptoObject")
+    whole, _ = decode(whole_channels, whole_header, "CryptoObject")
+    ids = sheet.named_pieces
+    assert len(ids) >= 3 and set(sheet.surface_pieces.tolist()) <= set(ids)
+    assert {f"sheet/piece_{i}" for i in ids} | {f"sheet/piece_{i}/crack" for i in ids} <= set(names)
+    pieces = sum(mattes.get(f"sheet/piece_{i}", 0.0) for i in ids)
+    walls = sum(mattes.get(f"sheet/piece_{i}/crack", 0.0) for i in ids)
+    assert np.allclose(pieces + mattes.get("sheet", 0.0), whole["sheet"], atol=1e-6)
+    assert np.allclose(walls + mattes.get("sheet/crack", 0.0), whole["sheet/crack"], atol=1e-6)
+    assert not mattes.get("sheet", np.zeros(1)).any()  # every face is a named piece's
+    # Seen from straight above: a piece's matte centre is its centroid's pixel (pinhole).
+    distance, half_fov, width = 4.0 - 0.51, np.radians(20.0), 48
+    rows, columns = np.mgrid[0:width, 0:width] + 0.5
+    seen = 0
+    for piece in sheet.pieces:
+        matte = mattes.get(f"sheet/piece_{piece.id}")
+        if matte is None or matte.sum() < 4.0:
+            continue
+        x, y = apply_transform(scene.objects[0].to_world(), piece.centroid[None])[0, :2]
+        expected = 0.5 * width * (1.0 + np.array([x, -y]) / (distance * np.tan(half_fov)))
+        found = np.array([(matte * columns).sum(), (matte * rows).sum()]) / matte.sum()
+        assert np.linalg.norm(found - expected) < 1.5, (piece.id, found, expected)
+        seen += 1
+    assert seen >= 3
+    # Materials stay by kind: every piece of the clay sheet is clay.
+    materials, _ = decode(channels, header, "CryptoMaterial")
+    assert np.allclose(materials["clay"], pieces + walls, atol=1e-6)

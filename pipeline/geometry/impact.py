@@ -154,12 +154,18 @@ def crushed_levels(walls: ShadedMesh, levels: int) -> tuple[ShadedMesh, ...]:
         ``levels + 1`` meshes, every face of ``walls`` in exactly one.
     """
     weights = walls.crushed if walls.crushed is not None else np.zeros(len(walls.vertices))
-    if not len(walls.faces):
-        return tuple(_subset(walls, np.zeros(0, dtype=bool), weights) for _ in range(levels + 1))
-    corner = weights[walls.faces]
+    level = crushed_face_levels(walls, levels)
+    return tuple(_subset(walls, level == k, weights) for k in range(levels + 1))
+
+
+def crushed_face_levels(walls: ShadedMesh, levels: int) -> np.ndarray:
+    """``(m,)`` int64 the part of :func:`crushed_levels` each face of ``walls`` goes to (0: clear)."""
+    if walls.crushed is None or not len(walls.faces):
+        return np.zeros(len(walls.faces), dtype=np.int64)
+    corner = walls.crushed[walls.faces]
     level = np.clip(np.ceil(corner.mean(axis=1) * levels), 1, levels).astype(np.int64)
     level[corner.max(axis=1) <= 0] = 0
-    return tuple(_subset(walls, level == k, weights) for k in range(levels + 1))
+    return level
 
 
 def _subset(walls: ShadedMesh, chosen: np.ndarray, weights: np.ndarray) -> ShadedMesh:

@@ -23,6 +23,9 @@ class ObjectFrame:
         surface_pieces, crack_pieces: ``(m,)`` int64 the piece id of each face of ``surface`` and
             ``crack`` (:mod:`pipeline.geometry.pieces`), where the object's pieces are known.
         pieces: those pieces (object space, as carved).
+        named_pieces: the ids of the pieces the object has over its whole sequence, the same
+            at every frame (its pieces at its break, or with every crack grown): what ID mattes
+            name (a renderer's parts stay fixed while a crack splits the object).
     """
 
     name: str
@@ -31,6 +34,7 @@ class ObjectFrame:
     surface_pieces: np.ndarray | None = None
     crack_pieces: np.ndarray | None = None
     pieces: tuple = ()
+    named_pieces: tuple[int, ...] = ()
 
 
 def apply_transform(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -49,6 +53,7 @@ def posed(
     impacts: tuple[ImpactZone, ...] = (),
     face_pieces: np.ndarray | None = None,
     pieces: tuple = (),
+    named_pieces: tuple[int, ...] = (),
 ) -> ObjectFrame:
     """The cracked mesh in world space, split into surface and crack walls, with shading attributes.
 
@@ -64,6 +69,7 @@ def posed(
             :attr:`ShadedMesh.crushed` weights where any has a crushed radius.
         face_pieces: ``(m,)`` the piece id of each face of ``cracked``, or None.
         pieces: the pieces those ids name.
+        named_pieces: see :attr:`ObjectFrame.named_pieces`.
     """
     vertices = apply_transform(to_world, cracked.vertices)
     faces = cracked.faces[:, ::-1] if np.linalg.det(to_world[:3, :3]) < 0 else cracked.faces
@@ -86,7 +92,9 @@ def posed(
     surface = part(~cracked.crack, smooth, surface_uv_scale)
     if face_pieces is None:
         return ObjectFrame(name, surface, walls)
-    return ObjectFrame(name, surface, walls, face_pieces[~cracked.crack], face_pieces[cracked.crack], tuple(pieces))
+    return ObjectFrame(
+        name, surface, walls, face_pieces[~cracked.crack], face_pieces[cracked.crack], tuple(pieces), tuple(named_pieces)
+    )
 
 
 def moved(frame: ObjectFrame, transforms: dict[int, np.ndarray]) -> ObjectFrame:

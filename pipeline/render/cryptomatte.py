@@ -18,11 +18,12 @@ metadata a compositor's Cryptomatte reader expects:
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Iterable, Mapping, Sequence
 
 import mmh3
 import numpy as np
 
+from pipeline.geometry.object_frame import ObjectFrame
 from pipeline.layers import CRYPTO_RANKS, CRYPTO_TYPES, crypto_layer_names
 from pipeline.materials import kind_names
 from pipeline.scene.model import Scene
@@ -104,33 +105,79 @@ def ranked_layers(type_name: str, coverage: np.ndarray, names: Sequence[str], ra
     return {name: np.ascontiguousarray(pairs[..., 4 * k : 4 * k + 4]) for k, name in enumerate(names_out)}
 
 
-def part_names(scene: Scene) -> list[str]:
-    """The names of the parts a renderer tells apart, in its order: each object's surface
-    (``<object>``), then its crack walls (``<object>/crack``), object by object."""
-    return [name for spec in scene.objects for name in (spec.name, f"{spec.name}/crack")]
+def named_pieces(objects: Iterable[ObjectFrame]) -> dict[str, tuple[int, ...]]:
+    """Object name -> the ids of the pieces its mattes name (:attr:`ObjectFrame.named_pieces`),
+    for the objects that have pieces."""
+    return {item.name: tuple(item.named_pieces) for item in objects if item.named_pieces}
 
 
-def part_materials(scene: Scene) -> list[str]:
+def piece_name(object_name: str, piece: int) -> str:
+    """A piece's matte name, as export names its prim: ``<object>/piece_<id>``."""
+    return f"{object_name}/piece_{piece}"
+
+
+def part_names(scene: Scene, pieces: Mapping[str, Sequence[int]] | None = None) -> list[str]:
+    """The names of the parts a renderer tells apart, in its order, object by object: the
+    object's surface (``<object>``), its crack walls (``<object>/crack``), then, for an object
+    split into ``pieces`` (object name -> ids, :func:`named_pieces`), each piece's surface
+    (``<object>/piece_<id>``) and crack walls (``<object>/piece_<id>/crack``). A piece's faces
+    are the piece's; ``<object>`` keeps only faces of a piece no id names (none, as a rule)."""
+    pieces = pieces or {}
+    names = []
+    for spec in scene.objects:
+        names += [spec.name, f"{spec.name}/crack"]
+        for piece in pieces.get(spec.name, ()):
+            names += [piece_name(spec.name, piece), f"{piece_name(spec.name, piece)}/crack"]
+    return names
+
+
+def part_materials(scene: Scene, pieces: Mapping[str, Sequence[int]] | None = None) -> list[str]:
     """The material name of each part of :func:`part_names`: scenes give materials by kind, so a
     material is named by its kind (``glass``), and a second, different one of the same kind by
     its kind and a number (``glass_2``), in the order the parts come."""
-    parts = [material for spec in scene.objects for material in (spec.material, spec.crack_material)]
+    pieces = pieces or {}
+    parts = [
+        material
+        for spec in scene.objects
+        for _ in range(1 + len(pieces.get(spec.name, ())))
+        for material in (spec.material, spec.crack_material)
+    ]
     named = kind_names((material, material.type) for material in parts)
     return [named[material] for material in parts]
 
 
-def frame_mattes(scene: Scene, coverage: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, str]]:
+def face_parts(names: Sequence[str], object_name: str, labels: np.ndarray | None, crack: bool, faces: int) -> np.ndarray:
+    """``(faces,)`` uint32 the index in ``names`` (:func:`part_names`) of the part each face of
+    one of an object's meshes belongs to: its surface (``crack`` False) or crack walls.
+
+    Args:
+        labels: ``(faces,)`` the piece id of each face, or None for an object without pieces.
+    """
+    suffix = "/crack" if crack else ""
+    index = {name: k for k, name in enumerate(names)}
+    whole = index[object_name + suffix]
+    if labels is None or not len(labels):
+        return np.full(faces, whole, dtype=np.uint32)
+    ids, inverse = np.unique(np.asarray(labels), return_inverse=True)
+    slots = np.array([index.get(piece_name(object_name, int(piece)) + suffix, whole) for piece in ids], dtype=np.uint32)
+    return slots[inverse.ravel()]
+
+
+def frame_mattes(
+    scene: Scene, coverage: np.ndarray, pieces: Mapping[str, Sequence[int]] | None = None
+) -> tuple[dict[str, np.ndarray], dict[str, str]]:
     """The Cryptomatte layers and header attributes of one frame.
 
     Args:
-        coverage: ``(h, w, 2 n)`` each part's share of each pixel's samples (:func:`part_names`
-            order, ``n`` objects), as the renderer's ``cryptomatte`` layer holds it.
+        coverage: ``(h, w, p)`` each part's share of each pixel's samples (:func:`part_names`
+            order), as the renderer's ``cryptomatte`` layer holds it.
+        pieces: the objects' named pieces (:func:`named_pieces` of the frame's objects).
 
     Returns:
         ``(layers, header)``: ``CryptoObject00`` ... and ``CryptoMaterial00`` ... -> ``(h, w, 4)``,
         and both types' metadata.
     """
-    objects, materials = part_names(scene), part_materials(scene)
+    objects, materials = part_names(scene, pieces), part_materials(scene, pieces)
     coverage = np.asarray(coverage, dtype=np.float64)
     distinct = list(dict.fromkeys(materials))
     by_material = np.zeros((len(objects), len(distinct)))

@@ -48,12 +48,13 @@ if "DRJIT_LIBLLVM_PATH" not in os.environ and Path(LLVM19).exists():
 import drjit as dr  # noqa: E402  (after the environment above)
 import mitsuba as mi  # noqa: E402
 
-from pipeline.geometry.impact import crushed_levels
+from pipeline.geometry.impact import crushed_face_levels, crushed_levels
 from pipeline.geometry.object_frame import ObjectFrame
 from pipeline.geometry.shading import ShadedMesh
 from pipeline.layers import LAYERS, RANKED
 from pipeline.materials import KINDS
 from pipeline.render.backend import KernelStats, RenderedFrame, RenderError
+from pipeline.render.cryptomatte import face_parts, named_pieces, part_names
 from pipeline.scene import procedural
 from pipeline.scene.model import (
     NO_IMPACT,
@@ -302,9 +303,11 @@ def _auxiliary_integrator_class(variant: str):
             inner: the beauty integrator (``path`` or ``volpath``).
             layers: which of albedo, N, depth, crack, cryptomatte to produce.
             crack_shapes: the crack-wall shapes.
-            parts: the shapes of each Cryptomatte part (:func:`pipeline.render.cryptomatte.part_names`
-                order: an object's surface, then its crack walls); the ``cryptomatte`` layer is
-                one coverage channel per part.
+            parts: the Cryptomatte parts' names (:func:`pipeline.render.cryptomatte.part_names`);
+                the ``cryptomatte`` layer is one coverage channel per part.
+            shape_parts: ``(shape, part index)`` of the shapes wholly in one part.
+            split_shapes: ``(shape, name)`` of the shapes whose faces lie in several parts (an
+                object's pieces): :meth:`set_face_parts` gives each face's part, every frame.
             absorbers: ``(shape, σ_a RGB)`` of the shapes of absorbing objects.
             normal_mode: one of :data:`NORMAL_MODES`.
             scalar: a scalar variant (one sample at a time).
@@ -323,6 +326,8 @@ def _auxiliary_integrator_class(variant: str):
             crack_shapes: list,
             absorbers: list,
             parts: list,
+            shape_parts: list,
+            split_shapes: list,
             normal_mode: str,
             scalar: bool,
             clamp: float = 0.0,
@@ -337,6 +342,9 @@ def _auxiliary_integrator_class(variant: str):
             self.layers = layers
             self.crack_shapes = crack_shapes
             self.parts = parts
+            self.shape_parts = shape_parts
+            self.split_shapes = split_shapes
+            self.face_parts: dict = {}
             self.absorbers = absorbers
             self.normal_mode = normal_mode
             self.scalar = scalar
@@ -360,16 +368,28 @@ def _auxiliary_integrator_class(variant: str):
             """The layers that are per-pixel means with second moments (not the ranked ones)."""
             return [layer for layer in self.layers if layer not in RANKED]
 
+        def set_face_parts(self, buffers: dict[str, np.ndarray]) -> None:
+            """Each split shape's ``(faces,)`` uint32 part index per face, for this frame."""
+            self.face_parts = {
+                name: (values if self.scalar else mi.UInt32(aligned(values, np.uint32))) for name, values in buffers.items()
+            }
+
         def _part(self, si):
             """The Cryptomatte part ``si`` lies on (:data:`NO_PART` where it hit nothing)."""
             if self.scalar:
                 if not bool(si.is_valid()):
                     return NO_PART
-                return next((k for k, shapes in enumerate(self.parts) if any(si.shape == s for s in shapes)), NO_PART)
+                held = next((k for shape, k in self.shape_parts if si.shape == shape), None)
+                if held is not None:
+                    return held
+                name = next((name for shape, name in self.split_shapes if si.shape == shape), None)
+                return NO_PART if name is None else int(self.face_parts[name][int(si.prim_index)])
             part = mi.UInt32(NO_PART)
-            for k, shapes in enumerate(self.parts):
-                for shape in shapes:
-                    part = dr.select(si.shape == mi.ShapePtr(shape), mi.UInt32(k), part)
+            for shape, k in self.shape_parts:
+                part = dr.select(si.shape == mi.ShapePtr(shape), mi.UInt32(k), part)
+            for shape, name in self.split_shapes:
+                here = si.shape == mi.ShapePtr(shape)
+                part = dr.select(here, dr.gather(mi.UInt32, self.face_parts[name], si.prim_index, here), part)
             return dr.select(si.is_valid(), part, mi.UInt32(NO_PART))
 
         def _is_crack(self, si):
@@ -545,6 +565,7 @@ class MitsubaRenderer:
         self._inner = mi.load_dict({"type": self.integrator_name, "max_depth": settings.max_depth})
         self._textures: dict = {}
         self._mi_scene = None
+        self._pieces: dict[str, tuple[int, ...]] = {}
         self._params = None
         self._integrator = None
         self._guide_integrator = None
@@ -642,7 +663,7 @@ class MitsubaRenderer:
                 spec.material.texture_repeat() is not None,
                 False,
             )
-            for part, walls, crushed in _wall_parts(spec, item.crack):
+            for part, walls, crushed, _ in _wall_parts(spec, item.crack):
                 scene[f"{item.name}_{part}"] = self._mesh(
                     f"{item.name}_{part}",
                     walls,
@@ -667,11 +688,18 @@ class MitsubaRenderer:
         shapes = {shape.id(): shape for shape in self._mi_scene.shapes()}
         specs = {spec.name: spec for spec in self.scene.objects}
         crack_shapes = [shape for key, shape in shapes.items() if key.endswith("_crack")]
-        parts = [
-            [shapes[key] for key in names if key in shapes]
-            for spec in self.scene.objects
-            for names in ((f"{spec.name}_surface",), tuple(f"{spec.name}_{p}" for p in WALL_PARTS))
-        ]
+        parts = part_names(self.scene, self._pieces)
+        index = {name: k for k, name in enumerate(parts)}
+        shape_parts, split_shapes = [], []
+        for spec in self.scene.objects:
+            for part in ("surface", *WALL_PARTS):
+                key = f"{spec.name}_{part}"
+                if key not in shapes:
+                    continue
+                if spec.name in self._pieces:
+                    split_shapes.append((shapes[key], key))
+                else:
+                    shape_parts.append((shapes[key], index[spec.name if part == "surface" else f"{spec.name}/crack"]))
         absorbers = []
         for name, spec in specs.items():
             if spec.material.absorbing:
@@ -685,6 +713,8 @@ class MitsubaRenderer:
             crack_shapes,
             absorbers,
             parts,
+            shape_parts,
+            split_shapes,
             self.normal_mode,
             self.variant.startswith("scalar"),
             self.scene.render.clamp,
@@ -696,10 +726,15 @@ class MitsubaRenderer:
 
     def _update(self, objects: Sequence[ObjectFrame], time: float) -> None:
         mi = self.mi
+        if self._mi_scene is None:
+            # The parts the ID mattes tell apart stay those of the first frame (named pieces are
+            # the same at every frame of a sequence).
+            self._pieces = named_pieces(objects)
         if self._mi_scene is None or self.variant.startswith("scalar"):
             self._mi_scene = mi.load_dict(self._scene_dict(objects, time))
             self._params = mi.traverse(self._mi_scene)
             self._integrator, self._guide_integrator = self._make_integrators()
+            self._set_face_parts(objects)
             return
         params = self._params
         specs = {spec.name: spec for spec in self.scene.objects}
@@ -708,7 +743,7 @@ class MitsubaRenderer:
             surface_textured = spec.material.texture_repeat() is not None
             _assign(params, f"{item.name}_surface.", *_arrays(item.surface, spec.smooth, surface_textured))
             textured = spec.crack_material.texture_repeat(walls=True) is not None
-            for part, walls, _ in _wall_parts(spec, item.crack):
+            for part, walls, _, _ in _wall_parts(spec, item.crack):
                 _assign(params, f"{item.name}_{part}.", *_arrays(walls, False, textured))
         key = self.scene.camera.at(time)
         params["sensor.to_world"] = mi.Transform4f(
@@ -718,6 +753,28 @@ class MitsubaRenderer:
             params["sensor.aperture_radius"] = max(key.aperture_radius, 1e-9)
             params["sensor.focus_distance"] = key.focus_distance
         params.update()
+        self._set_face_parts(objects)
+
+    def _set_face_parts(self, objects: Sequence[ObjectFrame]) -> None:
+        """Hand the guide pass each split shape's part per face (objects with pieces)."""
+        if self._guide_integrator is None or "cryptomatte" not in self.layers or not self._pieces:
+            return
+        parts = self._guide_integrator.parts
+        buffers = {}
+        for item in objects:
+            if item.name not in self._pieces:
+                continue
+            spec = next(spec for spec in self.scene.objects if spec.name == item.name)
+            buffers[f"{item.name}_surface"] = face_parts(parts, item.name, item.surface_pieces, False, len(item.surface.faces))
+            walls = face_parts(parts, item.name, item.crack_pieces, True, len(item.crack.faces))
+            for part, _, _, chosen in _wall_parts(spec, item.crack):
+                buffers[f"{item.name}_{part}"] = walls[chosen]
+        for name, values in buffers.items():
+            # An empty mesh renders as a one-triangle placeholder; two entries keep every buffer
+            # a real array (Dr.Jit may fold a gather from one element into another kernel).
+            if len(values) < 2:
+                buffers[name] = np.concatenate([values, np.full(2 - len(values), NO_PART, dtype=np.uint32)])
+        self._guide_integrator.set_face_parts(buffers)
 
     def render(self, objects: Sequence[ObjectFrame], time: float, seed: int) -> RenderedFrame:
         """Render one frame of ``objects`` at ``time`` with sampler seed ``seed``."""
@@ -847,14 +904,17 @@ CRUSHED_PARTS = tuple(f"crushed{level}_crack" for level in range(1, CRUSHED_LEVE
 WALL_PARTS = ("crack", *CRUSHED_PARTS)
 
 
-def _wall_parts(spec: SceneObject, walls: ShadedMesh) -> list[tuple[str, ShadedMesh, int]]:
-    """An object's crack-wall shapes: ``(part, mesh, crushed level)`` (0: the clear walls); the
-    crushed steps only where the object can have them (:func:`crushable`), then always
-    (placeholders while nothing is crushed), so the scene keeps its shapes from frame to frame."""
+def _wall_parts(spec: SceneObject, walls: ShadedMesh) -> list[tuple[str, ShadedMesh, int, np.ndarray]]:
+    """An object's crack-wall shapes: ``(part, mesh, crushed level, faces)`` (level 0: the clear
+    walls; ``faces`` the indices of ``walls``' faces the mesh holds, in its order); the crushed
+    steps only where the object can have them (:func:`crushable`), then always (placeholders
+    while nothing is crushed), so the scene keeps its shapes from frame to frame."""
     if not crushable(spec):
-        return [("crack", walls, 0)]
-    clear, *steps = crushed_levels(walls, CRUSHED_LEVELS)
-    return [("crack", clear, 0)] + [(part, step, level) for level, (part, step) in enumerate(zip(CRUSHED_PARTS, steps), 1)]
+        return [("crack", walls, 0, np.arange(len(walls.faces)))]
+    meshes = crushed_levels(walls, CRUSHED_LEVELS)
+    levels = crushed_face_levels(walls, CRUSHED_LEVELS)
+    names = ("crack", *CRUSHED_PARTS)
+    return [(names[level], mesh, level, np.flatnonzero(levels == level)) for level, mesh in enumerate(meshes)]
 
 
 def _arrays(shaded: ShadedMesh, smooth: bool, textured: bool):

@@ -94,6 +94,7 @@ def object_at(item: PreparedObject, time: float) -> ObjectFrame:
         tuple(zones),
         face_pieces=face_labels,
         pieces=pieces,
+        named_pieces=named_pieces(item) if face_labels is not None else (),
     )
     item.last.update(identity=identity, posed=pose)
     return pose
@@ -145,15 +146,35 @@ def carved_at(item: PreparedObject, time: float) -> CrackedMesh:
 FOREVER = 1e12
 
 
+def _final_carve(item: PreparedObject) -> CrackedMesh:
+    """The object with every crack fully grown. Made once per prepared object."""
+    if "final_carve" not in item.last:
+        item.last["final_carve"] = carved_at(item, FOREVER)
+    return item.last["final_carve"]
+
+
 def final_markers(item: PreparedObject) -> tuple[tuple[np.ndarray, float], ...]:
     """The inside points of the object's final pieces (every crack fully grown), by id: what
     names its pieces at every time (:func:`pipeline.geometry.pieces.pieces_of`). Made once per
     prepared object."""
     if "final_markers" not in item.last:
-        final = carved_at(item, FOREVER)
+        final = _final_carve(item)
         pieces = pieces_of(final.vertices, final.faces, final.crack)
         item.last["final_markers"] = markers_of(final.vertices, final.faces, pieces)
     return item.last["final_markers"]
+
+
+def named_pieces(item: PreparedObject) -> tuple[int, ...]:
+    """The ids of the pieces the object has over its sequence (:attr:`ObjectFrame.named_pieces`):
+    those of its break, or of every crack grown, after its pieces table. An earlier piece is a
+    union of these, named by the largest it holds, so its id is one of them. Made once."""
+    if "named_pieces" not in item.last:
+        if item.spec.breaking is not None:
+            state = break_state(item)
+        else:
+            state = piece_state(item, _final_carve(item))
+        item.last["named_pieces"] = tuple(piece.id for piece in state.pieces)
+    return item.last["named_pieces"]
 
 
 def selected(selector: PieceSelector | None, pieces: tuple[Piece, ...], cracked: CrackedMesh, to_world: np.ndarray) -> set[int]:
@@ -274,4 +295,5 @@ def rest_frame(item: PreparedObject) -> ObjectFrame:
         zones,
         face_pieces=state.labels,
         pieces=state.pieces,
+        named_pieces=named_pieces(item),
     )

@@ -93,7 +93,7 @@ TEMPLATE = Stage("template", 1, "the template file's bytes and the seed", "Crack
 MAPPING = Stage("mapping", 5, "mesh, template, the crack's fields, the object's transform", "GrowingCrack")
 FRAME_GEOMETRY = Stage(
     "frame_geometry",
-    13,  # 13: ObjectFrame carries its pieces (issue 38)
+    14,  # 13: ObjectFrame carries its pieces (issue 38); 14: and the ids its mattes name
     "mappings, transform, shading, the cracks' state at the frame, pieces and break",
     "ObjectFrame",
 )

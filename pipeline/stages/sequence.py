@@ -23,7 +23,7 @@ from pipeline.crack.atlas import Atlas
 from pipeline.layers import DENOISER_GUIDES, RANKED, VARIANCE_OF
 from pipeline.render.backend import RenderedFrame, Renderer, RenderError, film_memory_problem, open_renderer
 from pipeline.render.color import COLOR_SPACES, RENDERED, conversion_matrix, converted
-from pipeline.render.cryptomatte import frame_mattes
+from pipeline.render.cryptomatte import frame_mattes, named_pieces
 from pipeline.render.denoise import denoise, denoiser_description
 from pipeline.render.exr import verified_frame, write_exr
 from pipeline.scene.model import Scene, SceneError
@@ -235,18 +235,21 @@ def finish_frame(
     seed: int,
     denoised: bool,
     variances: dict[str, np.ndarray] | None = None,
+    pieces: dict[str, tuple[int, ...]] | None = None,
 ) -> tuple[dict[str, np.ndarray], dict[str, int | float | str], float]:
     """The layers and header of one rendered frame (denoising it when asked), and the denoise seconds.
 
     Args:
         variances: the frame's noise from :func:`moment_variances` (reference renders), written
             for the layers the file carries.
+        pieces: the frame's objects' named pieces (:func:`pipeline.render.cryptomatte.named_pieces`),
+            which the ID mattes name.
     """
     _, written = frame_layers(scene, denoised)
     layers: dict[str, np.ndarray] = {name: rendered.layers[name] for name in written if name not in RANKED}
     mattes: dict[str, str] = {}
     if "cryptomatte" in written:
-        crypto_layers, mattes = frame_mattes(scene, rendered.layers["cryptomatte"])
+        crypto_layers, mattes = frame_mattes(scene, rendered.layers["cryptomatte"], pieces)
         layers.update(crypto_layers)
     for name in ("beauty",) + tuple(written):
         if variances and VARIANCE_OF.get(name) in variances:
@@ -429,7 +432,9 @@ def render_sequence(
                     kernels["compiled_at"].append(number)
                 variances = moment_variances(frame, *_sample_counts(renderer)) if variance else None
                 render_seconds += frame.seconds
-                layers, attributes, seconds = finish_frame(scene, renderer, frame, number, t, seed, denoised, variances)
+                layers, attributes, seconds = finish_frame(
+                    scene, renderer, frame, number, t, seed, denoised, variances, named_pieces(objects)
+                )
                 attributes["renderKey"] = key
                 denoise_seconds += seconds
                 wrote = time.perf_counter()
