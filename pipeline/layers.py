@@ -128,6 +128,10 @@ RANKED: tuple[str, ...] = ("cryptomatte",)
 #: The header attributes crackle writes into every frame (beside OpenEXR's own), and what each says.
 HEADER_ATTRIBUTES: dict[str, str] = {
     "frame": "the frame number",
+    "crackLod": (
+        "how each crack of an object that may draw maps was drawn in this frame: JSON, `<object>.cracks[k]` -> "
+        '"geometry" (carved) or "maps" (issue 39; see `lod` in scenes/README.md); absent where every crack is carved'
+    ),
     "fps": "frames per second of the sequence",
     "time": "the frame's time, seconds (frame / fps): the time the cracks were grown to",
     "software": "crackle and its version",

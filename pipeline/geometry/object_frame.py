@@ -7,8 +7,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from pipeline.geometry.carve import CrackedMesh
+from pipeline.geometry.crack_maps import CrackMaps
 from pipeline.geometry.impact import ImpactZone, crushed_weights
 from pipeline.geometry.shading import ShadedMesh, shaded
+from pipeline.geometry.uv_atlas import UVAtlas, transferred_uvs
 
 
 @dataclass(frozen=True)
@@ -26,6 +28,10 @@ class ObjectFrame:
         named_pieces: the ids of the pieces the object has over its whole sequence, the same
             at every frame (its pieces at its break, or with every crack grown): what ID mattes
             name (a renderer's parts stay fixed while a crack splits the object).
+        maps: the cracks drawn as maps on ``surface`` (issue 39; its ``uvs`` are then the atlas's
+            the maps lie on), or None for an object whose cracks are all carved.
+        drawn: how each of its cracks is drawn at this frame (``geometry`` or ``maps``), for an
+            object with maps.
     """
 
     name: str
@@ -35,6 +41,8 @@ class ObjectFrame:
     crack_pieces: np.ndarray | None = None
     pieces: tuple = ()
     named_pieces: tuple[int, ...] = ()
+    maps: CrackMaps | None = None
+    drawn: tuple[str, ...] = ()
 
 
 def apply_transform(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -54,6 +62,7 @@ def posed(
     face_pieces: np.ndarray | None = None,
     pieces: tuple = (),
     named_pieces: tuple[int, ...] = (),
+    atlas: tuple[np.ndarray, np.ndarray, UVAtlas] | None = None,
 ) -> ObjectFrame:
     """The cracked mesh in world space, split into surface and crack walls, with shading attributes.
 
@@ -70,15 +79,20 @@ def posed(
         face_pieces: ``(m,)`` the piece id of each face of ``cracked``, or None.
         pieces: the pieces those ids name.
         named_pieces: see :attr:`ObjectFrame.named_pieces`.
+        atlas: ``(vertices, faces, atlas)`` of the object's mesh (object space): the surface's
+            texture coordinates are then the atlas's (crack maps), not box-projected.
     """
     vertices = apply_transform(to_world, cracked.vertices)
     faces = cracked.faces[:, ::-1] if np.linalg.det(to_world[:3, :3]) < 0 else cracked.faces
 
-    def part(mask: np.ndarray, part_smooth: bool, uv_scale: float | None) -> ShadedMesh:
+    def part(mask: np.ndarray, part_smooth: bool, uv_scale: float | None, mapped: bool = False) -> ShadedMesh:
         chosen = faces[mask]
         used, inverse = np.unique(chosen.ravel(), return_inverse=True)
         compact = inverse.reshape(-1, 3)
-        return shaded(vertices[used], compact, part_smooth, crease_angle, uv_scale, cracked.vertices[used])
+        corners = None
+        if mapped:
+            corners = transferred_uvs(atlas[0], atlas[1], atlas[2], cracked.vertices[used], compact)
+        return shaded(vertices[used], compact, part_smooth, crease_angle, uv_scale, cracked.vertices[used], corners)
 
     walls = part(cracked.crack, False, crack_uv_scale)
     if any(zone.crushed_radius > 0 for zone in impacts) and len(walls.faces):
@@ -89,7 +103,7 @@ def posed(
             for zone in impacts
         )
         walls = replace(walls, crushed=crushed_weights(walls.vertices, world))
-    surface = part(~cracked.crack, smooth, surface_uv_scale)
+    surface = part(~cracked.crack, smooth, surface_uv_scale, atlas is not None)
     if face_pieces is None:
         return ObjectFrame(name, surface, walls)
     return ObjectFrame(

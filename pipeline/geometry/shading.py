@@ -149,6 +149,7 @@ def shaded(
     crease_angle: float = 40.0,
     uv_scale: float | None = None,
     uv_vertices: np.ndarray | None = None,
+    corner_uvs: np.ndarray | None = None,
 ) -> ShadedMesh:
     """A mesh with the shading attributes asked for.
 
@@ -160,22 +161,34 @@ def shaded(
         uv_scale: box-project texture coordinates with this many units per repeat (None: no UVs).
         uv_vertices: ``(n, 3)`` positions to project UVs from (object space, so a texture moves
             with its object); default ``vertices``.
+        corner_uvs: ``(m, 3, 2)`` texture coordinates per face corner (a UV atlas's), instead of
+            box-projected ones (``uv_scale`` is then ignored).
     """
-    if len(faces) == 0 or (not smooth and uv_scale is None):
+    textured = uv_scale is not None or corner_uvs is not None
+    if len(faces) == 0 or (not smooth and not textured):
         return ShadedMesh(vertices, faces)
     attributes = []
     labels = np.zeros(faces.shape, dtype=np.int64)
-    if uv_scale is not None:
+    sides = 6  # box projections: labels 0..5
+    if corner_uvs is not None:
+        uvs = np.asarray(corner_uvs, dtype=np.float64)
+        # Corners of one vertex share a label where their coordinates agree (a chart seam splits).
+        key = np.concatenate([faces.reshape(-1, 1).astype(np.float64), np.round(uvs.reshape(-1, 2), 9)], axis=1)
+        _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+        rank = inverse.ravel() - np.searchsorted(key[first][:, 0], key[first][inverse.ravel(), 0])
+        labels = rank.reshape(faces.shape).astype(np.int64)
+        sides = int(labels.max()) + 1
+    elif uv_scale is not None:
         uvs, labels = box_uvs(vertices if uv_vertices is None else uv_vertices, faces, uv_scale)
     if smooth:
         normals, normal_labels = crease_normals(vertices, faces, crease_angle)
         attributes.append(normals)
-        labels = labels + 6 * normal_labels  # six projections: the two labels combine uniquely
-    if uv_scale is not None:
+        labels = labels + sides * normal_labels  # the two labels combine uniquely
+    if textured:
         attributes.append(uvs)
     new_vertices, new_faces, values = split_corners(vertices, faces, labels, *attributes)
     normals = values.pop(0) if smooth else None
     if normals is not None:
         normals = normals / lengths(normals, keepdims=True)
-    uvs = values.pop(0) if uv_scale is not None else None
+    uvs = values.pop(0) if textured else None
     return ShadedMesh(new_vertices, new_faces, normals, uvs)

@@ -51,6 +51,7 @@ import mitsuba as mi  # noqa: E402
 from pipeline.geometry.impact import crushed_face_levels, crushed_levels
 from pipeline.geometry.object_frame import ObjectFrame
 from pipeline.geometry.shading import ShadedMesh
+from pipeline.geometry.uv_atlas import box_texture_on_atlas
 from pipeline.layers import LAYERS, RANKED
 from pipeline.materials import KINDS
 from pipeline.render.backend import KernelStats, RenderedFrame, RenderError
@@ -159,14 +160,14 @@ def crushable(spec: SceneObject) -> bool:
     return KINDS[spec.crack_material.type].family == "dielectric" and any(c.impact != NO_IMPACT for c in spec.cracks)
 
 
-def _one_sided_bsdf_dict(material: Material) -> dict:
+def _one_sided_bsdf_dict(material: Material, colour: dict | None = None) -> dict:
     kind = KINDS[material.type]
     family = kind.family
     if family == "dielectric":
         if material.roughness is not None:
             return {"type": "roughdielectric", "int_ior": material.ior, "ext_ior": 1.0, "alpha": material.roughness}
         return {"type": "dielectric", "int_ior": material.ior, "ext_ior": 1.0}
-    colour = _texture_dict(material) or _rgb(material.color)
+    colour = colour or _texture_dict(material) or _rgb(material.color)
     if family == "conductor":
         if material.roughness is None:
             return {"type": "conductor", "material": kind.conductor, "specular_reflectance": colour}
@@ -176,6 +177,33 @@ def _one_sided_bsdf_dict(material: Material) -> dict:
             return {"type": "plastic", "int_ior": material.ior, "diffuse_reflectance": colour}
         return {"type": "roughplastic", "int_ior": material.ior, "alpha": material.roughness, "diffuse_reflectance": colour}
     return {"type": "diffuse", "reflectance": colour}
+
+
+def texture_tile(material: Material) -> np.ndarray | None:
+    """``(h, w, 3)`` the material's texture as one repeat (a file's pixels, or the procedural
+    texture baked), None without one."""
+    texture = material.texture
+    if texture is None:
+        return None
+    if texture.kind == "file":
+        return np.array(mi.Bitmap(str(texture.file)).convert(mi.Bitmap.PixelFormat.RGB, mi.Struct.Type.Float32, False))
+    return procedural.baked_texture(texture.kind, texture.resolution, texture.seed, material.color)
+
+
+def map_bsdf_dict(material: Material, crack_material: Material, mask, height, colour: dict | None = None) -> dict:
+    """The BSDF of a surface whose cracks are drawn as maps (issue 39): the crack material where
+    ``mask`` (a texture over the surface's atlas) is 1, the surface's where it is 0, under a
+    bump map of ``height`` (world units). ``colour`` replaces the surface material's texture (its
+    box-projected one moved into the atlas)."""
+    surface = _one_sided_bsdf_dict(material, colour)
+    crack = _one_sided_bsdf_dict(replace(crack_material, texture=None))
+    bsdf = {
+        "type": "bumpmap",
+        "arg": height,
+        "scale": 1.0,
+        "bsdf": {"type": "blendbsdf", "weight": mask, "bsdf_0": surface, "bsdf_1": crack},
+    }
+    return {"type": "twosided", "bsdf": bsdf} if material.two_sided else bsdf
 
 
 def _texture_dict(material: Material) -> dict | None:
@@ -308,6 +336,8 @@ def _auxiliary_integrator_class(variant: str):
             shape_parts: ``(shape, part index)`` of the shapes wholly in one part.
             split_shapes: ``(shape, name)`` of the shapes whose faces lie in several parts (an
                 object's pieces): :meth:`set_face_parts` gives each face's part, every frame.
+            map_shapes: ``(shape, mask texture, crack part index)`` of surfaces with cracks drawn
+                as maps: where the mask is over one half, a sample is on the crack (mask, mattes).
             absorbers: ``(shape, σ_a RGB)`` of the shapes of absorbing objects.
             normal_mode: one of :data:`NORMAL_MODES`.
             scalar: a scalar variant (one sample at a time).
@@ -328,6 +358,7 @@ def _auxiliary_integrator_class(variant: str):
             parts: list,
             shape_parts: list,
             split_shapes: list,
+            map_shapes: list,
             normal_mode: str,
             scalar: bool,
             clamp: float = 0.0,
@@ -344,6 +375,7 @@ def _auxiliary_integrator_class(variant: str):
             self.parts = parts
             self.shape_parts = shape_parts
             self.split_shapes = split_shapes
+            self.map_shapes = map_shapes
             self.face_parts: dict = {}
             self.absorbers = absorbers
             self.normal_mode = normal_mode
@@ -380,6 +412,9 @@ def _auxiliary_integrator_class(variant: str):
                 if not bool(si.is_valid()):
                     return NO_PART
                 held = next((k for shape, k in self.shape_parts if si.shape == shape), None)
+                for shape, mask, crack_part in self.map_shapes:
+                    if si.shape == shape and mask.eval_1(si) > 0.5:
+                        held = crack_part
                 if held is not None:
                     return held
                 name = next((name for shape, name in self.split_shapes if si.shape == shape), None)
@@ -390,14 +425,23 @@ def _auxiliary_integrator_class(variant: str):
             for shape, name in self.split_shapes:
                 here = si.shape == mi.ShapePtr(shape)
                 part = dr.select(here, dr.gather(mi.UInt32, self.face_parts[name], si.prim_index, here), part)
+            for shape, mask, crack_part in self.map_shapes:
+                here = si.shape == mi.ShapePtr(shape)
+                part = dr.select(here & (mask.eval_1(si, here) > 0.5), mi.UInt32(crack_part), part)
             return dr.select(si.is_valid(), part, mi.UInt32(NO_PART))
 
         def _is_crack(self, si):
             if self.scalar:
-                return bool(si.is_valid()) and any(si.shape == shape for shape in self.crack_shapes)
+                if not bool(si.is_valid()):
+                    return False
+                on_map = any(si.shape == shape and mask.eval_1(si) > 0.5 for shape, mask, _ in self.map_shapes)
+                return on_map or any(si.shape == shape for shape in self.crack_shapes)
             hit = mi.Bool(False)
             for shape in self.crack_shapes:
                 hit |= si.shape == mi.ShapePtr(shape)
+            for shape, mask, _ in self.map_shapes:
+                here = si.shape == mi.ShapePtr(shape)
+                hit |= here & (mask.eval_1(si, here) > 0.5)
             return hit & si.is_valid()
 
         def _absorption(self, si, direction):
@@ -566,6 +610,8 @@ class MitsubaRenderer:
         self._textures: dict = {}
         self._mi_scene = None
         self._pieces: dict[str, tuple[int, ...]] = {}
+        self._map_textures: dict = {}
+        self._map_sources: dict = {}
         self._params = None
         self._integrator = None
         self._guide_integrator = None
@@ -608,10 +654,11 @@ class MitsubaRenderer:
         textured: bool,
         walls: bool,
         crushed: int = 0,
+        bsdf=None,
     ):
         mi = self.mi
         props = mi.Properties()
-        props["bsdf"] = self._bsdf(material, walls, crushed)
+        props["bsdf"] = bsdf if bsdf is not None else self._bsdf(material, walls, crushed)
         if interior is not None:
             props["interior"] = interior
         vertices, faces, normals, uvs = _arrays(shaded, smooth, textured)
@@ -620,6 +667,46 @@ class MitsubaRenderer:
         _assign(params, "", vertices, faces, normals, uvs)
         params.update()
         return mesh
+
+    def _map_bsdf(self, item: ObjectFrame, spec: SceneObject):
+        """The surface BSDF of an object with crack maps; its mask and height textures are kept
+        (:attr:`_map_textures`) so later frames hand over new maps without a new scene."""
+        mi = self.mi
+
+        def bitmap(values: np.ndarray):
+            return mi.load_dict(
+                {"type": "bitmap", "bitmap": mi.Bitmap(values), "raw": True, "filter_type": "bilinear", "wrap_mode": "clamp"}
+            )
+
+        maps = item.maps
+        mask, height = bitmap(_map_image(maps.mask)), bitmap(_map_image(maps.height * _world_scale(spec)))
+        colour = None
+        tile = texture_tile(spec.material)
+        if tile is not None:
+            key = ("atlas colour", item.name, maps.resolution)
+            if key not in self._textures:
+                to_object = np.linalg.inv(spec.to_world())
+                vertices = item.surface.vertices @ to_object[:3, :3].T + to_object[:3, 3]
+                repeat = spec.material.texture_repeat() / spec.scale
+                image = box_texture_on_atlas(vertices, item.surface.faces, item.surface.uvs, maps.resolution, repeat, tile)
+                self._textures[key] = {"type": "bitmap", "bitmap": mi.Bitmap(image), "raw": True, "filter_type": "bilinear"}
+            colour = self._textures[key]
+        self._map_textures[item.name] = (mask, height, _world_scale(spec))
+        self._map_sources[item.name] = maps
+        return mi.load_dict(map_bsdf_dict(spec.material, spec.crack_material, mask, height, colour))
+
+    def _update_maps(self, item: ObjectFrame) -> None:
+        """Hand an object's crack maps of this frame to its textures (not when they are the
+        frame before's: a finished crack's maps are megabytes to upload for nothing)."""
+        before = self._map_sources.get(item.name)
+        if before is not None and _same_maps(before, item.maps):
+            return
+        self._map_sources[item.name] = item.maps
+        mask, height, scale = self._map_textures[item.name]
+        for texture, values in ((mask, item.maps.mask), (height, item.maps.height * scale)):
+            params = self.mi.traverse(texture)
+            params["data"] = self.mi.TensorXf(_map_image(values))
+            params.update()
 
     def _sensor(self, time: float) -> dict:
         width, height = self.resolution
@@ -660,8 +747,9 @@ class MitsubaRenderer:
                 spec.material,
                 interior,
                 spec.smooth,
-                spec.material.texture_repeat() is not None,
+                spec.material.texture_repeat() is not None or item.maps is not None,
                 False,
+                bsdf=self._map_bsdf(item, spec) if item.maps is not None else None,
             )
             for part, walls, crushed, _ in _wall_parts(spec, item.crack):
                 scene[f"{item.name}_{part}"] = self._mesh(
@@ -700,6 +788,9 @@ class MitsubaRenderer:
                     split_shapes.append((shapes[key], key))
                 else:
                     shape_parts.append((shapes[key], index[spec.name if part == "surface" else f"{spec.name}/crack"]))
+        map_shapes = [
+            (shapes[f"{name}_surface"], textures[0], index[f"{name}/crack"]) for name, textures in self._map_textures.items()
+        ]
         absorbers = []
         for name, spec in specs.items():
             if spec.material.absorbing:
@@ -715,6 +806,7 @@ class MitsubaRenderer:
             parts,
             shape_parts,
             split_shapes,
+            map_shapes,
             self.normal_mode,
             self.variant.startswith("scalar"),
             self.scene.render.clamp,
@@ -740,8 +832,10 @@ class MitsubaRenderer:
         specs = {spec.name: spec for spec in self.scene.objects}
         for item in objects:
             spec = specs[item.name]
-            surface_textured = spec.material.texture_repeat() is not None
+            surface_textured = spec.material.texture_repeat() is not None or item.maps is not None
             _assign(params, f"{item.name}_surface.", *_arrays(item.surface, spec.smooth, surface_textured))
+            if item.maps is not None:
+                self._update_maps(item)
             textured = spec.crack_material.texture_repeat(walls=True) is not None
             for part, walls, _, _ in _wall_parts(spec, item.crack):
                 _assign(params, f"{item.name}_{part}.", *_arrays(walls, False, textured))
@@ -864,6 +958,8 @@ class MitsubaRenderer:
     def close(self) -> None:
         self._mi_scene = self._params = self._integrator = self._guide_integrator = None
         self._textures.clear()
+        self._map_textures.clear()
+        self._map_sources.clear()
 
 
 def sample_passes(spp: int, stratified_count: Callable[[int], int]) -> tuple[int, ...]:
@@ -971,3 +1067,24 @@ def _assign(
         put(NORMALS_KEY, normals, np.float32)
     if uvs is not None:
         put(UVS_KEY, uvs, np.float32)
+
+
+def _world_scale(spec: SceneObject) -> float:
+    """World units per object unit (the cube root of the object's scale matrix's determinant)."""
+    return float(abs(np.linalg.det(spec.to_world()[:3, :3]))) ** (1.0 / 3.0)
+
+
+def _map_image(values: np.ndarray) -> np.ndarray:
+    """A single-channel crack map as a Mitsuba bitmap's ``(r, r, 1)`` float32 (64-byte aligned)."""
+    flat = aligned(values, np.float32)
+    return flat.reshape(values.shape[0], values.shape[1], 1)
+
+
+def _same_maps(first, second) -> bool:
+    """Whether two :class:`pipeline.geometry.crack_maps.CrackMaps` hold the same maps (they are
+    sparse: comparing them costs little)."""
+    if first is second:
+        return True
+    return first.resolution == second.resolution and all(
+        np.array_equal(getattr(first, name), getattr(second, name)) for name in ("rows", "columns", "heights", "masks")
+    )

@@ -34,6 +34,7 @@ from pipeline.scene.model import (
     DENOISE_QUALITIES,
     ENVIRONMENT_TYPES,
     LIGHT_TYPES,
+    LODS,
     NO_IMPACT,
     PRIMITIVES,
     SAMPLERS,
@@ -375,6 +376,7 @@ def _render(value: Any, problems: Problems) -> RenderSettings | None:
         choices=COLOR_SPACE_NAMES,
         what="colour space",
     )
+    lod_pixels = validation.get(problems, "render", table, "lod_pixels", validation.number, defaults.lod_pixels, above=0)
     problem = film_problem(resolution[0], resolution[1], aovs)
     if problem:
         problems.add("render.resolution", problem)
@@ -392,6 +394,7 @@ def _render(value: Any, problems: Problems) -> RenderSettings | None:
         clamp,
         guide_spp,
         color_space,
+        float(lod_pixels),
     )
 
 
@@ -796,6 +799,14 @@ def _objects(value: Any, path: Path, problems: Problems, templates: TemplateLook
                 f"{where}.{'pieces' if pieces is not None else 'break'}",
                 "the object has no crack to split it; add [[objects.cracks]]",
             )
+        if pieces is not None or breaking is not None:
+            for c, crack in enumerate(cracks):
+                if crack.lod != "geometry":
+                    problems.add(
+                        f"{where}.cracks[{c}].lod",
+                        f"{crack.lod!r}: an object in pieces (pieces or break) is split by its carved cracks; "
+                        'remove lod (or give "geometry"), or remove pieces and break',
+                    )
         if material and crack_material:
             objects.append(
                 (
@@ -873,6 +884,7 @@ def _cracks(items: Any, where: str, path: Path, problems: Problems, templates: T
         start_time = validation.get(problems, at_where, item, "start_time", validation.number, None)
         carrier = validation.get(problems, at_where, item, "carrier", validation.boolean, False)
         impact = _impact(problems, f"{at_where}.impact", item.get("impact", True))
+        lod = validation.get(problems, at_where, item, "lod", validation.choice, "geometry", choices=LODS, what="level of detail")
         edits = []
         edit_items = item.get("edits", [])
         if not isinstance(edit_items, list):
@@ -914,6 +926,7 @@ def _cracks(items: Any, where: str, path: Path, problems: Problems, templates: T
                     values["width"],
                     duration=values["duration"],
                     impact=impact,
+                    lod=lod,
                 )
             )
     return tuple(cracks)

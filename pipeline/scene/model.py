@@ -23,6 +23,8 @@ VERSION = 1
 VARIANTS = ("auto", "cuda_ad_rgb", "llvm_ad_rgb", "scalar_rgb")
 #: Samplers a scene may choose; multijitter (stratified, unbiased) is the default. A count it cannot
 #: stratify in one pass is rendered in passes it can (32: 30 + 2); EXR headers record the passes.
+#: How a crack is drawn (:attr:`CrackSpec.lod`).
+LODS = ("geometry", "maps", "auto")
 SAMPLERS = ("multijitter", "stratified", "independent")
 DENOISE_QUALITIES = ("high", "balanced", "fast")
 #: Built-in meshes (the one table of them is :data:`pipeline.geometry.primitives.PRIMITIVE_SIZES`).
@@ -60,6 +62,9 @@ class RenderSettings:
         color_space: the colour space frames are written in (a key of
             :data:`pipeline.render.color.COLOR_SPACES`: ``rec709``, what the renderer makes, or
             ``acescg``).
+        lod_pixels: a crack whose ``lod`` is ``auto`` is drawn as maps in a frame where its widest
+            cross section spans fewer pixels than this on screen, as geometry where it spans more
+            than :data:`pipeline.stages.lod.BAND` times this (in between, as in the frame before).
     """
 
     resolution: tuple[int, int] = (480, 270)
@@ -75,6 +80,7 @@ class RenderSettings:
     clamp: float = 0.0
     guide_spp: int = 0
     color_space: str = "rec709"
+    lod_pixels: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -391,6 +397,9 @@ class CrackSpec:
     duration: float | None = None
     #: The crushed zone at the impact node (issue 36): the template material's by default.
     impact: Impact = Impact()
+    #: How the crack is drawn (issue 39): ``geometry`` (carved), ``maps`` (a bump map and a mask
+    #: on the uncarved surface) or ``auto`` (by its width on screen, frame by frame).
+    lod: str = "geometry"
 
     @property
     def grows(self) -> bool:

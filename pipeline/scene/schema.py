@@ -126,6 +126,12 @@ SECTIONS: dict[str, Section] = {
                 ("clamp",),
             ),
             Row(
+                "`lod_pixels`",
+                "number",
+                'a crack with `lod = "auto"` is drawn as maps in a frame where its widest cross section spans fewer pixels than this (2), as carved geometry where it spans more than 1.5 times this; in between it stays as it was in the frame before, so a camera move does not flicker between the two',
+                ("lod_pixels",),
+            ),
+            Row(
                 "`guide_spp`",
                 "int",
                 "samples per pixel of the auxiliary layers' own pass (albedo, N, depth, crack): 0, the default, takes a quarter of `spp`, at least 4 and at most `spp` (reference sets take all of `spp`); up to `spp` for a crack mask as finely antialiased as the beauty",
@@ -375,6 +381,12 @@ SECTIONS: dict[str, Section] = {
                 "the crushed zone where the crack was struck (its root node): crack walls frosted within `crushed` and a chipped crater of radius `crater`, both in shares of the crack's `scale`; `true` (the default) gives the template material's (glass 0.08 and 0.025, ice 0.14 and 0.05; none for stone, clay, wood and metal), `false` none; the crater stays shallower than the crack, 0.3 of its radius and 0.3 of the object's thickness there, and both open with the root's cross section; only glass and ice crack materials frost",
                 ("impact",),
                 ("crushed", "crater"),
+            ),
+            Row(
+                "`lod`",
+                "string",
+                "how the crack is drawn (the paper's closing suggestion): `geometry` (the default: carved), `maps` (a bump map of its cross sections' depth and a mask that blends in the crack material, baked over a UV atlas of the uncarved surface: far cheaper, right where the crack is a few pixels wide) or `auto` (by its width on screen, per frame; see `render.lod_pixels`)",
+                ("lod",),
             ),
             Row(
                 "`edits`",

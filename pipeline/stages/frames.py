@@ -9,6 +9,7 @@ gives it at one time. :mod:`pipeline.stages.graph` runs these as cached stages;
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import manifold3d
@@ -16,6 +17,7 @@ import numpy as np
 
 from pipeline.crack.atlas import Atlas
 from pipeline.geometry.carve import CrackedMesh, carve, cutter_solid, object_solid
+from pipeline.geometry.crack_maps import DEFAULT_MAP_RESOLUTION, CrackMaps, MapSurface, bake, texel_size
 from pipeline.geometry.object_frame import ObjectFrame, apply_transform, posed
 from pipeline.geometry.pieces import Piece, face_pieces, pieces_of, settle_dust
 from pipeline.geometry.pieces import final_markers as markers_of
@@ -23,6 +25,7 @@ from pipeline.geometry.rigid_bodies import Body
 from pipeline.geometry.solid_check import winding_numbers
 from pipeline.geometry.surface import SurfaceMesh
 from pipeline.geometry.sweep.cache import SweepCache
+from pipeline.geometry.uv_atlas import PACK_PADDING, PACK_RESOLUTION, UVAtlas, texel_points, uv_atlas
 from pipeline.scene.model import Break, Material, Pieces, PieceSelector, Scene, SceneObject
 from pipeline.stages.cracking import GrowingCrack
 
@@ -65,17 +68,82 @@ def prepare(scene: Scene, atlas: Atlas | None = None) -> tuple[PreparedObject, .
     return tuple(graph.prepared(index) for index in range(len(scene.objects)))
 
 
-def object_at(item: PreparedObject, time: float) -> ObjectFrame:
-    """One object at ``time`` (seconds), carved by its cracks as grown then, world space."""
+def drawn_as(item: PreparedObject, lods: tuple[str, ...] | None) -> tuple[str, ...]:
+    """How each of the object's cracks is drawn at a frame: ``lods`` (a plan's, see
+    :mod:`pipeline.stages.lod`), else each crack's own ``lod`` (``auto`` as geometry: without a
+    camera there is no width on screen to choose by)."""
+    if lods is not None:
+        return tuple(lods)
+    return tuple("maps" if crack.lod == "maps" else "geometry" for crack in item.spec.cracks)
+
+
+def has_maps(spec: SceneObject) -> bool:
+    """Whether any of the object's cracks may be drawn as maps: its surface then carries an
+    atlas and crack maps at every frame (empty ones where none is), so its renderer scene keeps
+    one structure through the sequence."""
+    return any(crack.lod != "geometry" for crack in spec.cracks)
+
+
+def object_atlas(item: PreparedObject) -> UVAtlas:
+    """The UV atlas of the object's mesh (made once per prepared object)."""
+    if "atlas" not in item.last:
+        item.last["atlas"] = uv_atlas(item.mesh.vertices, item.mesh.faces)
+    return item.last["atlas"]
+
+
+def map_surface(item: PreparedObject, resolution: int) -> MapSurface:
+    """The object's atlas and the texels at ``resolution`` its cracks may reach (those near any
+    crack's full-grown skeleton that may be drawn as maps: a wall's atlas has millions, a crack
+    covers thousands). Made once per resolution."""
+    key = ("map surface", int(resolution))
+    if key not in item.last:
+        atlas = object_atlas(item)
+        vertices = item.mesh.vertices[atlas.source]
+        size = texel_size(vertices, atlas.faces, atlas.uvs, atlas.faces, resolution)
+        chains = [chain for crack, spec in zip(item.cracks, item.spec.cracks) if spec.lod != "geometry" for chain in crack.chains]
+        region = None
+        if chains:
+            points = np.concatenate([chain.points for chain in chains])
+            widest = max(float(np.abs(chain.sections).max()) for chain in chains)
+            # Past the widest section, room for the bake's antialiasing and its spread into gutters.
+            margin = widest + (8 + PACK_PADDING * resolution / PACK_RESOLUTION) * size
+            region = (points.min(axis=0) - margin, points.max(axis=0) + margin)
+        texels = texel_points(atlas.uvs, atlas.faces, resolution, region, vertices)
+        item.last[key] = MapSurface(atlas, texels, texels.points(vertices, atlas.faces), size)
+    return item.last[key]
+
+
+def object_at(
+    item: PreparedObject,
+    time: float,
+    lods: tuple[str, ...] | None = None,
+    map_resolution: int = DEFAULT_MAP_RESOLUTION,
+    cached_maps: Callable[[Callable[[], CrackMaps]], CrackMaps] | None = None,
+) -> ObjectFrame:
+    """One object at ``time`` (seconds), carved by its cracks as grown then, world space.
+
+    Args:
+        lods: how each crack is drawn at this frame (see :func:`drawn_as`): ``maps`` cracks are
+            baked into the surface's crack maps instead of carved.
+        map_resolution: texels per side of those maps (:func:`pipeline.stages.lod.map_resolution`).
+        cached_maps: takes the bake (a function of nothing) and gives its maps, e.g. through the
+            stage cache (:data:`pipeline.stages.graph.CRACK_MAPS`); None: bake here.
+    """
+    drawn = drawn_as(item, lods)
     volumes = []
     zones = []
-    for crack, cache in zip(item.cracks, item.caches):
+    mapped = []
+    for crack, cache, how in zip(item.cracks, item.caches, drawn):
         cache.next_frame(time)
+        if how == "maps":
+            mapped.extend(crack.chains_at(time))
+            continue
         volumes.extend(crack.cutters_at(time, cache))
         zone = crack.impact_at(time)
         if zone is not None:
             zones.append(zone)
     identity = tuple(hashlib.blake2b(v.vertices.tobytes() + v.faces.tobytes(), digest_size=16).digest() for v in volumes)
+    identity += (drawn, float(time) if mapped else None, int(map_resolution))
     if item.last.get("identity") == identity and "posed" in item.last:
         return item.last["posed"]  # nothing changed since the last frame
     cracked = _carved(item, volumes)
@@ -83,19 +151,33 @@ def object_at(item: PreparedObject, time: float) -> ObjectFrame:
     if item.spec.pieces is not None or item.spec.breaking is not None:
         state = piece_state(item, cracked)
         cracked, face_labels, pieces = state.cracked, state.labels, state.pieces
-    pose = posed(
-        item.spec.name,
-        cracked,
-        item.to_world,
-        item.spec.smooth,
-        item.spec.crease_angle,
-        uv_scale(item.spec.material, item.spec.scale),
-        uv_scale(item.spec.crack_material, item.spec.scale, walls=True),
-        tuple(zones),
-        face_pieces=face_labels,
-        pieces=pieces,
-        named_pieces=named_pieces(item) if face_labels is not None else (),
-    )
+    uncarved = has_maps(item.spec) and not volumes
+    if uncarved and "uncarved pose" in item.last:
+        pose = item.last["uncarved pose"]  # every crack drawn as maps: the surface of every such frame
+    else:
+        pose = posed(
+            item.spec.name,
+            cracked,
+            item.to_world,
+            item.spec.smooth,
+            item.spec.crease_angle,
+            uv_scale(item.spec.material, item.spec.scale),
+            uv_scale(item.spec.crack_material, item.spec.scale, walls=True),
+            tuple(zones),
+            face_pieces=face_labels,
+            pieces=pieces,
+            named_pieces=named_pieces(item) if face_labels is not None else (),
+            atlas=(item.mesh.vertices, item.mesh.faces, object_atlas(item)) if has_maps(item.spec) else None,
+        )
+        if uncarved:
+            item.last["uncarved pose"] = pose
+    if has_maps(item.spec):
+
+        def baked() -> CrackMaps:
+            surface = map_surface(item, map_resolution)
+            return bake(surface.texels, surface.points, mapped, surface.texel)
+
+        pose = replace(pose, maps=baked() if cached_maps is None else cached_maps(baked), drawn=drawn)
     item.last.update(identity=identity, posed=pose)
     return pose
 

@@ -55,11 +55,13 @@ from pipeline.crack.atlas import Atlas, crack_template
 from pipeline.crack.template import CrackTemplate
 from pipeline.errors import CrackleError, CrackSetupError
 from pipeline.geometry.carve import object_solid
+from pipeline.geometry.crack_maps import DEFAULT_MAP_RESOLUTION
 from pipeline.geometry.mesh_files import load_mesh
 from pipeline.geometry.object_frame import ObjectFrame, moved
 from pipeline.geometry.primitives import primitive_mesh
 from pipeline.geometry.rigid_bodies import Simulation, simulate
 from pipeline.geometry.surface import SurfaceMesh
+from pipeline.geometry.uv_atlas import uv_coverage
 from pipeline.scene.loader import read_scene, read_scene_text
 from pipeline.scene.model import CrackSpec, Scene, SceneError, SceneObject
 from pipeline.stages.cache import StageCache
@@ -68,12 +70,17 @@ from pipeline.stages.frames import (
     PreparedObject,
     bodies_of,
     break_state,
+    has_maps,
     moving_pieces,
     object_at,
+    object_atlas,
     prepared_object,
     rest_frame,
     uv_scale,
 )
+from pipeline.stages.lod import CrackExtent, crack_extent
+from pipeline.stages.lod import map_resolution as lod_map_resolution
+from pipeline.stages.lod import plan as lod_plan
 from pipeline.validation import Problems
 
 
@@ -91,10 +98,16 @@ class Stage:
 MESH = Stage("mesh", 1, "the mesh file's bytes, or the primitive and its size", "SurfaceMesh")
 TEMPLATE = Stage("template", 1, "the template file's bytes and the seed", "CrackTemplate")
 MAPPING = Stage("mapping", 5, "mesh, template, the crack's fields, the object's transform", "GrowingCrack")
+CRACK_MAPS = Stage(
+    "crack_maps",
+    1,
+    "mesh, the mappings and states of the cracks drawn as maps at the frame, the maps' resolution",
+    "CrackMaps (a height map and a mask over the mesh's atlas)",
+)
 FRAME_GEOMETRY = Stage(
     "frame_geometry",
     14,  # 13: ObjectFrame carries its pieces (issue 38); 14: and the ids its mattes name
-    "mappings, transform, shading, the cracks' state at the frame, pieces and break",
+    "mappings, transform, shading, the cracks' state at the frame and how each is drawn, maps, pieces and break",
     "ObjectFrame",
 )
 RENDER = Stage(
@@ -116,10 +129,12 @@ SIMULATION = Stage(
     "BreakMotion (each moving piece's pose per frame)",
 )
 #: In data-flow order.
-STAGES: tuple[Stage, ...] = (MESH, TEMPLATE, MAPPING, FRAME_GEOMETRY, SIMULATION, RENDER, ENVIRONMENT_MAP)
+STAGES: tuple[Stage, ...] = (MESH, TEMPLATE, MAPPING, CRACK_MAPS, FRAME_GEOMETRY, SIMULATION, RENDER, ENVIRONMENT_MAP)
 
 #: Libraries whose version can change a stage's bytes.
 GEOMETRY_LIBRARIES = ("numpy", "scipy", "trimesh", "manifold3d")
+#: What crack maps depend on besides (in the keys of objects that may draw maps only).
+MAP_LIBRARIES = ("xatlas",)
 RENDER_LIBRARIES = ("mitsuba", "drjit", "OpenEXR", "pyoidn")
 
 
@@ -391,6 +406,12 @@ class SceneGraph:
             "name": spec.name,
         }
         parts = {"mesh": self.mesh_key(index), "cracks": state, "shading": shading}
+        lods, resolution = self.drawn(index, time)
+        if lods is not None:
+            # Only objects with cracks that may be maps carry these: every other key is as it was.
+            parts["lod"] = list(lods)
+            parts["map_resolution"] = resolution
+            parts["map_libraries"] = library_versions(MAP_LIBRARIES)
         if spec.pieces is not None or spec.breaking is not None:
             # Only objects that ask for pieces carry them: every other key is as it was.
             parts["pieces"] = canonical(spec.pieces, self.digest)
@@ -450,7 +471,7 @@ class SceneGraph:
                 continue
             # As it is at the break, unbroken (through the cache: a frame there may have made it).
             other = self.cache.get_or_compute(
-                FRAME_GEOMETRY.name, self._unbroken_key(j, breaking.time), lambda j=j: object_at(self.prepared(j), breaking.time)
+                FRAME_GEOMETRY.name, self._unbroken_key(j, breaking.time), lambda j=j: self._geometry_at(j, breaking.time)
             )
             colliders.append(np.concatenate([other.surface.vertices, other.crack.vertices]))
         fps = float(self.scene.render.fps)
@@ -681,9 +702,86 @@ class SceneGraph:
         if spec.breaking is not None and time >= spec.breaking.time:
             posed = self.cache.get_or_compute(FRAME_GEOMETRY.name, key, lambda: self._broken_at(index, time))
         else:
-            posed = self.cache.get_or_compute(FRAME_GEOMETRY.name, key, lambda: object_at(self.prepared(index), time))
+            posed = self.cache.get_or_compute(FRAME_GEOMETRY.name, key, lambda: self._geometry_at(index, time))
         self._last_frames[index] = (key, posed)
         return posed
+
+    def _geometry_at(self, index: int, time: float) -> ObjectFrame:
+        lods, resolution = self.drawn(index, time)
+        if lods is None:
+            return object_at(self.prepared(index), time)
+
+        def baked(compute):
+            return self.cache.get_or_compute(CRACK_MAPS.name, self.maps_key(index, time), compute)
+
+        return object_at(self.prepared(index), time, lods, resolution, baked)
+
+    def maps_key(self, index: int, time: float) -> str:
+        """The key of object ``index``'s crack maps at ``time``: what the maps are made of, not
+        the camera (a camera move that keeps the choices and the resolution bakes nothing)."""
+        spec = self.scene.objects[index]
+        lods, resolution = self.drawn(index, time)
+        cracks = [self._crack_state(index, k, time) for k in range(len(spec.cracks)) if lods[k] == "maps"]
+        parts = {
+            "mesh": self.mesh_key(index),
+            "cracks": cracks,
+            "resolution": resolution,
+            "xatlas": library_versions(MAP_LIBRARIES),
+        }
+        return content_key(CRACK_MAPS, parts, self.geometry_libraries)
+
+    # --- cracks as maps (issue 39) ------------------------------------------------------------------
+
+    def drawn(self, index: int, time: float) -> tuple[tuple[str, ...] | None, int]:
+        """How object ``index``'s cracks are drawn at ``time`` (None: all carved, as ever) and the
+        texels per side of its crack maps (:mod:`pipeline.stages.lod`)."""
+        spec = self.scene.objects[index]
+        if not has_maps(spec):
+            return None, DEFAULT_MAP_RESOLUTION
+        row = self._lod_row(round(time * self.scene.render.fps))
+        return tuple(row[(index, k)] for k in range(len(spec.cracks))), self.map_resolution(index)
+
+    def crack_extents(self) -> dict[tuple[int, int], CrackExtent]:
+        """Where each crack of an object that may draw maps is, and how wide (world space)."""
+        memo = ("crack extents",)
+        if memo not in self._memo:
+            self._memo[memo] = {
+                (index, k): crack_extent(self.prepared(index).cracks[k].chains, spec.to_world())
+                for index, spec in enumerate(self.scene.objects)
+                if has_maps(spec)
+                for k in range(len(spec.cracks))
+            }
+        return self._memo[memo]
+
+    def _lod_row(self, frame: int) -> dict[tuple[int, int], str]:
+        first, last = self.scene.render.frames
+        memo = ("lod plan", min(first, frame), max(last, frame))
+        if memo not in self._memo:
+            self._memo[memo] = lod_plan(self.scene, self.crack_extents(), memo[1], memo[2])
+        return self._memo[memo][frame]
+
+    def map_resolution(self, index: int) -> int:
+        """Texels per side of object ``index``'s crack maps: fine enough at the nearest frame of
+        the scene's range that draws one of its cracks as maps (:func:`pipeline.stages.lod.map_resolution`)."""
+        memo = ("map resolution", index)
+        if memo not in self._memo:
+            spec = self.scene.objects[index]
+            first, last = self.scene.render.frames
+            cracks = [k for k in range(len(spec.cracks))]
+            frames = {
+                n: "maps" if any(self._lod_row(n)[(index, k)] == "maps" for k in cracks) else "geometry"
+                for n in range(first, last + 1)
+            }
+            chains = [chain for crack in self.prepared(index).cracks for chain in crack.chains]
+            extent = crack_extent(chains, spec.to_world())
+            atlas = object_atlas(self.prepared(index))
+            mesh = self.mesh(index)
+            stretch = float(abs(np.linalg.det(spec.to_world()[:3, :3]))) ** (2.0 / 3.0)
+            times = {n: self.scene.frame_time(n) for n in frames}
+            self._memo[memo] = lod_map_resolution(
+                self.scene, frames, extent, float(mesh.face_areas.sum()) * stretch, uv_coverage(atlas), times
+            )
+        return self._memo[memo]
 
 
 @dataclass(frozen=True)

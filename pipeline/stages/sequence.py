@@ -9,8 +9,9 @@ integrator), the denoiser (or ``none``) and which layer holds which image.
 from __future__ import annotations
 
 import ctypes
+import json
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,6 +21,7 @@ import numpy as np
 from pipeline import __version__
 from pipeline.atomic import OutputError, remove_stale_temporaries
 from pipeline.crack.atlas import Atlas
+from pipeline.geometry.object_frame import ObjectFrame
 from pipeline.layers import DENOISER_GUIDES, RANKED, VARIANCE_OF
 from pipeline.render.backend import RenderedFrame, Renderer, RenderError, film_memory_problem, open_renderer
 from pipeline.render.color import COLOR_SPACES, RENDERED, conversion_matrix, converted
@@ -236,6 +238,7 @@ def finish_frame(
     denoised: bool,
     variances: dict[str, np.ndarray] | None = None,
     pieces: dict[str, tuple[int, ...]] | None = None,
+    drawn: dict[str, str] | None = None,
 ) -> tuple[dict[str, np.ndarray], dict[str, int | float | str], float]:
     """The layers and header of one rendered frame (denoising it when asked), and the denoise seconds.
 
@@ -244,6 +247,7 @@ def finish_frame(
             for the layers the file carries.
         pieces: the frame's objects' named pieces (:func:`pipeline.render.cryptomatte.named_pieces`),
             which the ID mattes name.
+        drawn: how each crack of the objects that may draw maps was drawn (:func:`drawn_cracks`).
     """
     _, written = frame_layers(scene, denoised)
     layers: dict[str, np.ndarray] = {name: rendered.layers[name] for name in written if name not in RANKED}
@@ -280,6 +284,8 @@ def finish_frame(
     }
     attributes.update(renderer.settings())
     attributes.update(mattes)
+    if drawn:
+        attributes["crackLod"] = json.dumps(drawn, sort_keys=True, separators=(",", ":"))
     attributes["colorSpace"] = COLOR_SPACES[space].name
     attributes["chromaticities"] = COLOR_SPACES[space].chromaticities
     if variances:
@@ -287,6 +293,12 @@ def finish_frame(
             "variance.* = variance of each pixel's mean from its samples' second moments, (E[x^2] - E[x]^2) / (spp - 1)"
         )
     return layers, attributes, seconds
+
+
+def drawn_cracks(objects: Sequence[ObjectFrame]) -> dict[str, str]:
+    """``<object>.cracks[k]`` -> ``geometry`` or ``maps``: how each crack of the frame's objects
+    that may draw maps was drawn (issue 39; the EXR header's ``crackLod``)."""
+    return {f"{item.name}.cracks[{k}]": how for item in objects for k, how in enumerate(item.drawn)}
 
 
 #: The layers that hold colours (RGB first), converted to a frame's colour space; the others are data.
@@ -433,7 +445,7 @@ def render_sequence(
                 variances = moment_variances(frame, *_sample_counts(renderer)) if variance else None
                 render_seconds += frame.seconds
                 layers, attributes, seconds = finish_frame(
-                    scene, renderer, frame, number, t, seed, denoised, variances, named_pieces(objects)
+                    scene, renderer, frame, number, t, seed, denoised, variances, named_pieces(objects), drawn_cracks(objects)
                 )
                 attributes["renderKey"] = key
                 denoise_seconds += seconds
