@@ -268,3 +268,32 @@ def test_a_sequence_compiles_its_kernel_once(variant: str, tmp_path: Path) -> No
         pytest.fail("scalar variants compile no kernels; this test needs llvm_ad_rgb or cuda_ad_rgb")
     assert kernels["launched"] >= 2 * 8, kernels  # the beauty's and the guides' kernel in every frame
     assert set(kernels["compiled_at"]) <= {0}, kernels
+
+
+def test_the_scalar_fallback_renders_clamped_frames_with_mattes_and_maps(tmp_path: Path) -> None:
+    """A clamp (a sample of zero radiance divided by nothing) and the Cryptomatte guide (a mask
+    negated on a Python bool) once broke scalar variants; a crack drawn as maps renders there too."""
+    import dataclasses
+
+    from pipeline.stages.graph import SceneGraph
+
+    scene = load_scene(REPO / "scenes" / "ramp.toml", Atlas(ATLAS_ROOT))
+    wall = scene.objects[1]
+    wall = dataclasses.replace(wall, cracks=tuple(dataclasses.replace(c, lod="maps") for c in wall.cracks))
+    scene = dataclasses.replace(scene, objects=(scene.objects[0], wall, scene.objects[2]))
+    assert scene.render.clamp > 0
+    from pipeline.render.cryptomatte import part_names
+    from pipeline.render.mitsuba_backend import MitsubaRenderer
+    from pipeline.stages.cache import StageCache
+
+    renderer = MitsubaRenderer(scene, ("crack", "cryptomatte"), "scalar_rgb", (32, 18), 2, guide_spp=2)
+    try:
+        frame = renderer.render(SceneGraph(scene, Atlas(ATLAS_ROOT), StageCache(None)).objects_at(0), 0.0, 1)
+    finally:
+        renderer.close()
+    assert np.isfinite(frame.beauty).all() and frame.beauty[..., :3].max() > 0
+    names = part_names(scene)
+    coverage = frame.layers["cryptomatte"]
+    assert coverage.shape == (18, 32, len(names)) and np.all(coverage.sum(axis=-1) <= 1.0 + 1e-6)
+    walls = coverage[..., names.index("wall/crack")] + coverage[..., names.index("ramp/crack")]
+    assert np.allclose(walls, frame.layers["crack"][..., 0], atol=1e-6)

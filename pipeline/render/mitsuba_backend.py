@@ -466,7 +466,8 @@ def _auxiliary_integrator_class(variant: str):
             L, valid, _ = self.inner.sample(scene, sampler, ray, medium, active)
             if self.clamp > 0:
                 peak = dr.max(L)
-                L = L * dr.select(peak > self.clamp, self.clamp / peak, 1.0)
+                # Both sides are evaluated (eagerly on scalar variants): never divide by a zero peak.
+                L = L * dr.select(peak > self.clamp, self.clamp / dr.maximum(peak, 1e-30), 1.0)
             if not self.moments:
                 return L, valid, []
             return L, valid, [L[0] * L[0], L[1] * L[1], L[2] * L[2]]
@@ -499,7 +500,7 @@ def _auxiliary_integrator_class(variant: str):
                     on_crack = self._is_crack(si)
                     if ranked:
                         # The first crack wall the chain meets claims the sample (the crack mask's rule).
-                        crack_part = dr.select(on_crack & ~crack, self._part(si), crack_part)
+                        crack_part = dr.select(on_crack & _negated(crack), self._part(si), crack_part)
                     crack |= on_crack
                     tint *= dr.exp(-self._absorption(si, ray.d) * si.t)
                     bsdf = si.bsdf(ray)
@@ -1088,3 +1089,9 @@ def _same_maps(first, second) -> bool:
     return first.resolution == second.resolution and all(
         np.array_equal(getattr(first, name), getattr(second, name)) for name in ("rows", "columns", "heights", "masks")
     )
+
+
+def _negated(mask):
+    """Logical not of a mask: ``~`` on a Dr.Jit mask, ``not`` on a scalar variant's Python bool
+    (where ``~True`` is the integer -2)."""
+    return (not mask) if isinstance(mask, bool) else ~mask
