@@ -68,7 +68,7 @@ def test_a_depth_profile_reads_the_deepest_point_on_each_line() -> None:
     assert opening(_v_section(0.2, 0.1) + [0.0, 1.0], 0.0) == (0.0, 0.0)
 
 
-@pytest.mark.parametrize("name", ["bunny00.off", "fandisk.off", "knot1.off"])
+@pytest.mark.parametrize("name", ["eight.off", "fandisk.off", "knot1.off"])  # the bunny: 35 s an atlas
 def test_an_atlas_has_no_overlaps_and_its_texels_lie_on_the_surface(name: str) -> None:
     mesh = load_mesh(DATA / name).mesh
     atlas = uv_atlas(mesh.vertices, mesh.faces)
@@ -285,6 +285,7 @@ def test_a_camera_move_that_keeps_the_choices_bakes_nothing(tmp_path: Path) -> N
     again = StageCache(tmp_path / "cache")
     SceneGraph(nudged, Atlas(ATLAS_ROOT), again).object_at(1, 0)
     assert again.stats.misses.get("crack_maps", 0) == 0 and again.stats.misses.get("frame_geometry", 0) == 0
+    assert cache.stats.misses.get("uv_atlas", 0) == 1 and again.stats.misses.get("uv_atlas", 0) == 0  # xatlas once
     # A change of the crack's timing makes new maps.
     wall = scene.objects[1]
     later = dataclasses.replace(wall, cracks=(dataclasses.replace(wall.cracks[0], start_time=-1.5),))

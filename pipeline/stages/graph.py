@@ -61,7 +61,7 @@ from pipeline.geometry.object_frame import ObjectFrame, moved
 from pipeline.geometry.primitives import primitive_mesh
 from pipeline.geometry.rigid_bodies import Simulation, simulate
 from pipeline.geometry.surface import SurfaceMesh
-from pipeline.geometry.uv_atlas import uv_coverage
+from pipeline.geometry.uv_atlas import UVAtlas, uv_atlas, uv_coverage
 from pipeline.scene.loader import read_scene, read_scene_text
 from pipeline.scene.model import CrackSpec, Scene, SceneError, SceneObject
 from pipeline.stages.cache import StageCache
@@ -73,7 +73,6 @@ from pipeline.stages.frames import (
     has_maps,
     moving_pieces,
     object_at,
-    object_atlas,
     prepared_object,
     rest_frame,
     uv_scale,
@@ -98,6 +97,12 @@ class Stage:
 MESH = Stage("mesh", 1, "the mesh file's bytes, or the primitive and its size", "SurfaceMesh")
 TEMPLATE = Stage("template", 1, "the template file's bytes and the seed", "CrackTemplate")
 MAPPING = Stage("mapping", 5, "mesh, template, the crack's fields, the object's transform", "GrowingCrack")
+UV_ATLAS = Stage(
+    "uv_atlas",
+    1,
+    "the mesh, xatlas's version",
+    "UVAtlas (the mesh's charts, packed: xatlas takes tens of seconds on a 75k-triangle mesh)",
+)
 CRACK_MAPS = Stage(
     "crack_maps",
     1,
@@ -129,7 +134,7 @@ SIMULATION = Stage(
     "BreakMotion (each moving piece's pose per frame)",
 )
 #: In data-flow order.
-STAGES: tuple[Stage, ...] = (MESH, TEMPLATE, MAPPING, CRACK_MAPS, FRAME_GEOMETRY, SIMULATION, RENDER, ENVIRONMENT_MAP)
+STAGES: tuple[Stage, ...] = (MESH, TEMPLATE, MAPPING, UV_ATLAS, CRACK_MAPS, FRAME_GEOMETRY, SIMULATION, RENDER, ENVIRONMENT_MAP)
 
 #: Libraries whose version can change a stage's bytes.
 GEOMETRY_LIBRARIES = ("numpy", "scipy", "trimesh", "manifold3d")
@@ -710,6 +715,7 @@ class SceneGraph:
         lods, resolution = self.drawn(index, time)
         if lods is None:
             return object_at(self.prepared(index), time)
+        self.prepared(index).last.setdefault("atlas", self.surface_atlas(index))
 
         def baked(compute):
             return self.cache.get_or_compute(CRACK_MAPS.name, self.maps_key(index, time), compute)
@@ -731,6 +737,17 @@ class SceneGraph:
         return content_key(CRACK_MAPS, parts, self.geometry_libraries)
 
     # --- cracks as maps (issue 39) ------------------------------------------------------------------
+
+    def surface_atlas(self, index: int) -> UVAtlas:
+        """Object ``index``'s UV atlas, through the stage cache (and handed to its prepared object)."""
+        memo = ("uv atlas", index)
+        if memo not in self._memo:
+            key = content_key(
+                UV_ATLAS, {"mesh": self.mesh_key(index), "xatlas": library_versions(MAP_LIBRARIES)}, self.geometry_libraries
+            )
+            mesh = self.mesh(index)
+            self._memo[memo] = self.cache.get_or_compute(UV_ATLAS.name, key, lambda: uv_atlas(mesh.vertices, mesh.faces))
+        return self._memo[memo]
 
     def drawn(self, index: int, time: float) -> tuple[tuple[str, ...] | None, int]:
         """How object ``index``'s cracks are drawn at ``time`` (None: all carved, as ever) and the
@@ -774,7 +791,7 @@ class SceneGraph:
             }
             chains = [chain for crack in self.prepared(index).cracks for chain in crack.chains]
             extent = crack_extent(chains, spec.to_world())
-            atlas = object_atlas(self.prepared(index))
+            atlas = self.surface_atlas(index)
             mesh = self.mesh(index)
             stretch = float(abs(np.linalg.det(spec.to_world()[:3, :3]))) ** (2.0 / 3.0)
             times = {n: self.scene.frame_time(n) for n in frames}

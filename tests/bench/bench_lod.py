@@ -15,7 +15,8 @@ cracks on ``auto`` and all carved (``lod = "geometry"``), at its own settings (`
 4 spp): seconds in all, of geometry and of rendering, and the triangles of its last frame.
 
 ``heavy``: the statue (the bunny, 70k triangles) with its crack carved and as maps, one frame:
-geometry seconds (cold, and a frame whose crack changed), triangles, render seconds, FLIP.
+geometry seconds (the atlas by xatlas, once per mesh and then from the stage cache; the first
+frame; a frame whose crack changed), triangles, render seconds, FLIP.
 Measured in one run; not a unit test (timings on a shared machine are noisy).
 """
 
@@ -161,6 +162,11 @@ def heavy(variant: str, spp: int) -> dict:
         graph = SceneGraph(scene, atlas, StageCache(None))
         index = next(k for k, spec in enumerate(scene.objects) if spec.cracks)
         prepared = graph.prepared(index)
+        atlas_seconds = None
+        if lod == "maps":
+            began = time.perf_counter()
+            prepared.last["atlas"] = graph.surface_atlas(index)  # xatlas, once per mesh (then from the stage cache)
+            atlas_seconds = time.perf_counter() - began
         lods, resolution = graph.drawn(index, 0.0)
         began = time.perf_counter()
         item = object_at(prepared, 0.0, lods, resolution)
@@ -184,7 +190,7 @@ def heavy(variant: str, spp: int) -> dict:
             "geometry_s": round(warm, 3),
             "triangles": int(len(item.surface.faces) + len(item.crack.faces)),
             "render_s": round(render, 3),
-            **({"maps_resolution": resolution} if lod == "maps" else {}),
+            **({"maps_resolution": resolution, "atlas_s": round(atlas_seconds, 3)} if lod == "maps" else {}),
         }
         print(json.dumps({lod: out[lod]}), file=sys.stderr)
     geometry, maps = frames["geometry"], frames["maps"]
