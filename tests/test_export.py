@@ -586,3 +586,35 @@ def test_the_shipped_scene_exports_with_its_textures(tmp_path: Path) -> None:
     assert validation_errors(out) == []
     assert (tmp_path / "chess_textures").is_dir()
     shutil.rmtree(tmp_path / "chess_textures")
+
+
+def test_cracks_drawn_as_maps_export_as_an_atlas_colour_per_frame(tmp_path: Path) -> None:
+    """Issue 39: the wall's crack drawn as maps is not carved; the stage binds the wall to a
+    material whose colour is a texture over its atlas, written where the maps change, and dark
+    where the crack is (the crack material's colour), the marble around it."""
+    import imageio.v3 as iio
+    from pxr import UsdShade
+
+    from pipeline.export.usd import validation_errors
+
+    text = (REPO / "scenes" / "ramp.toml").read_text()
+    scene = tmp_path / "ramp.toml"
+    scene.write_text(text.replace('template = "stone/branching"', 'template = "stone/branching"\nlod = "maps"', 1))
+    out = tmp_path / "ramp.usda"
+    assert main(["export", str(scene), "-o", str(out), "--no-cache", "-q", "--atlas", str(ATLAS_ROOT)]) == 0
+    assert validation_errors(out) == []
+    stage = open_stage(out)
+    wall = stage.GetPrimAtPath("/World/Objects/wall")
+    bound, _ = UsdShade.MaterialBindingAPI(wall).ComputeBoundMaterial()
+    assert bound.GetPath().name == "wall_maps"
+    file_input = UsdShade.Shader(stage.GetPrimAtPath("/World/Looks/wall_maps/crack_maps")).GetInput("file")
+    samples = file_input.GetAttr().GetTimeSamples()
+    assert samples == [0.0]  # one frame, one picture
+    picture = iio.imread(tmp_path / file_input.GetAttr().Get(0).path)
+    assert picture.shape[0] == picture.shape[1] >= 256
+    dark = picture[..., :3].max(axis=2) < 120  # the crack material, [0.12, 0.11, 0.1]: 97 in sRGB
+    assert 0 < dark.mean() < 0.01 and np.median(picture[..., :3]) > 150  # a crack on marble
+    # Nothing was carved: the wall is its box.
+    from pxr import UsdGeom
+
+    assert len(UsdGeom.Mesh(wall).GetFaceVertexCountsAttr().Get(0)) == 12

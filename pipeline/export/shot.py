@@ -195,3 +195,53 @@ def write_mesh_frame(folder: Path, object_name: str, frame: int, mesh_format: st
     # Doubles from the float32 positions: the file holds what the renderer received, exactly.
     write_mesh(path, mesh.points.astype(np.float64), mesh.faces.astype(np.int64), mesh.crack_mask)
     return path
+
+
+def material_tile(material) -> np.ndarray | None:
+    """``(h, w, 3)`` linear reflectance of one repeat of a material's texture (its file read and
+    decoded from sRGB where it is 8-bit, or the procedural texture baked); None without one."""
+    texture = material.texture
+    if texture is None:
+        return None
+    if texture.kind != "file":
+        from pipeline.scene.procedural import baked_texture
+
+        return baked_texture(texture.kind, texture.resolution, texture.seed, material.color)
+    import imageio.v3 as iio
+
+    pixels = np.asarray(iio.imread(texture.file))
+    if pixels.ndim == 2:
+        pixels = np.repeat(pixels[..., None], 3, axis=2)
+    values = pixels[..., :3].astype(np.float64)
+    if np.issubdtype(pixels.dtype, np.integer):
+        values /= float(np.iinfo(pixels.dtype).max)
+        values = np.where(values <= 0.04045, values / 12.92, ((values + 0.055) / 1.055) ** 2.4)
+    return values
+
+
+def mapped_colour(item: ObjectFrame, spec, base: np.ndarray | None = None) -> np.ndarray:
+    """``(r, r, 3)`` linear colour of an object whose cracks are drawn as maps, over its atlas: its
+    surface's (``base``, its texture moved into the atlas, or its flat colour) where the mask is 0,
+    its crack material's where it is 1 (row 0 at ``v`` = 0, as the maps). What an exchange format
+    without a blend of two materials can carry of them (the relief is not)."""
+    maps = item.maps
+    size = maps.resolution
+    surface = np.broadcast_to(np.asarray(spec.material.color, dtype=np.float64), (size, size, 3)) if base is None else base
+    crack = np.asarray(spec.crack_material.color, dtype=np.float64)
+    mask = maps.mask[..., None].astype(np.float64)
+    return surface * (1.0 - mask) + crack * mask
+
+
+def mapped_base(item: ObjectFrame, spec) -> np.ndarray | None:
+    """The object's surface texture moved into its atlas at its maps' resolution (None: untextured)."""
+    from pipeline.geometry.uv_atlas import box_texture_on_atlas
+
+    tile = material_tile(spec.material)
+    if tile is None or item.maps is None:
+        return None
+    to_object = np.linalg.inv(spec.to_world())
+    vertices = item.surface.vertices @ to_object[:3, :3].T + to_object[:3, 3]
+    repeat = spec.material.texture_repeat() / spec.scale
+    return box_texture_on_atlas(vertices, item.surface.faces, item.surface.uvs, item.maps.resolution, repeat, tile).astype(
+        np.float64
+    )

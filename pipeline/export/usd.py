@@ -27,7 +27,7 @@ import math
 import shutil
 import tempfile
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -44,8 +44,11 @@ from pipeline.export.shot import (
     focal_length_mm,
     light_up,
     look_frame,
+    mapped_base,
+    mapped_colour,
     split_pieces,
 )
+from pipeline.geometry.crack_maps import same_maps
 from pipeline.geometry.object_frame import ObjectFrame
 from pipeline.materials import KINDS, kind_names
 from pipeline.scene import procedural
@@ -158,8 +161,9 @@ class _Looks:
             self.key(m, walls) for spec in scene.objects for m, walls in ((spec.material, False), (spec.crack_material, True))
         ]
         self.names = kind_names((key, key[0].type) for key in keys)
-        self.defined: dict[tuple[Material, bool], UsdShade.Material] = {}
+        self.defined: dict[tuple, UsdShade.Material] = {}
         self.files: list[Path] = []
+        self.map_state: dict[str, dict] = {}
         UsdGeom.Scope.Define(stage, "/World/Looks")
 
     @staticmethod
@@ -171,6 +175,50 @@ class _Looks:
         if key not in self.defined:
             self.defined[key] = self._define(Tf.MakeValidIdentifier(self.names[key]), material, key[1])
         return self.defined[key]
+
+    def mapped(self, spec) -> UsdShade.Material:
+        """The surface material of an object whose cracks are drawn as maps (issue 39): its own
+        material's settings, the colour from a texture over the object's atlas that changes with
+        the frames (:meth:`map_frame`), the crack material's colour where the crack is."""
+        key = ("maps", spec.name)
+        if key not in self.defined:
+            name = Tf.MakeValidIdentifier(f"{spec.name}_maps")
+            look = self._define(name, replace(spec.material, texture=None), False)
+            path = look.GetPath()
+            reader = UsdShade.Shader.Define(self.stage, path.AppendChild("st"))
+            reader.CreateIdAttr("UsdPrimvarReader_float2")
+            reader.CreateInput("varname", Sdf.ValueTypeNames.String).Set("st")
+            st = reader.CreateOutput("result", Sdf.ValueTypeNames.Float2)
+            texture = UsdShade.Shader.Define(self.stage, path.AppendChild("crack_maps"))
+            texture.CreateIdAttr("UsdUVTexture")
+            texture.CreateInput("sourceColorSpace", Sdf.ValueTypeNames.Token).Set("sRGB")
+            for wrap in ("wrapS", "wrapT"):
+                texture.CreateInput(wrap, Sdf.ValueTypeNames.Token).Set("clamp")  # an atlas does not tile
+            texture.CreateInput("st", Sdf.ValueTypeNames.Float2).ConnectToSource(st)
+            colour = texture.CreateOutput("rgb", Sdf.ValueTypeNames.Float3)
+            preview = UsdShade.Shader(self.stage.GetPrimAtPath(path.AppendChild("preview")))
+            preview.GetInput("diffuseColor").ConnectToSource(colour)
+            _custom(look.GetPrim(), "crackMaps", "the crack drawn as maps: colour only, its relief is not exported")
+            self.defined[key] = look
+            self.map_state[spec.name] = {
+                "file": texture.CreateInput("file", Sdf.ValueTypeNames.Asset),
+                "maps": None,
+                "base": None,
+            }
+        return self.defined[key]
+
+    def map_frame(self, spec, item: ObjectFrame, frame: int) -> None:
+        """Write the object's maps colour at ``frame`` where its maps changed since the last
+        written (an asset path is held, not interpolated, between samples)."""
+        state = self.map_state[spec.name]
+        if state["maps"] is not None and same_maps(state["maps"], item.maps):
+            return
+        if state["base"] is None or state["base"][0] != item.maps.resolution:
+            state["base"] = (item.maps.resolution, mapped_base(item, spec))
+        name = Tf.MakeValidIdentifier(f"{spec.name}_maps") + f".{frame:04d}"
+        asset = self._image(name, np.clip(mapped_colour(item, spec, state["base"][1]), 0.0, 1.0), srgb=True)
+        state["file"].Set(Sdf.AssetPath(asset), Usd.TimeCode(frame))
+        state["maps"] = item.maps
 
     def _image(self, name: str, pixels: np.ndarray, srgb: bool) -> str:
         import imageio.v3 as iio
@@ -307,7 +355,7 @@ class _MeshPrim:
     and then the last value again at the frame before, where that one was not written: USD
     interpolates points and matrices linearly between samples, so a held value needs a step."""
 
-    def __init__(self, stage: Usd.Stage, path: str, spec, looks: _Looks) -> None:
+    def __init__(self, stage: Usd.Stage, path: str, spec, looks: _Looks, mapped: bool = False) -> None:
         self.stage = stage
         self.mesh = UsdGeom.Mesh.Define(stage, path)
         self.mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)  # triangles as they are, no subdivision
@@ -316,7 +364,7 @@ class _MeshPrim:
         self.mesh.CreateDoubleSidedAttr(bool(spec.material.two_sided))
         # The mesh's own binding is the surface material; the subsets say it again per face, so
         # an importer that reads subsets only (Blender) gives every face its material.
-        surface_look = looks.material(spec.material, walls=False)
+        surface_look = looks.mapped(spec) if mapped else looks.material(spec.material, walls=False)
         UsdShade.MaterialBindingAPI.Apply(self.mesh.GetPrim()).Bind(surface_look)
         pair = []
         for part, look in (("surface", surface_look), ("crack", looks.material(spec.crack_material, walls=True))):
@@ -380,7 +428,9 @@ class _ObjectWriter:
     def __init__(self, stage: Usd.Stage, path: str, spec, looks: _Looks) -> None:
         self.stage, self.path, self.spec, self.looks = stage, path, spec, looks
         self.split = spec.pieces is not None or spec.breaking is not None
-        self.single = None if self.split else _MeshPrim(stage, path, spec, looks)
+        # Cracks drawn as maps: the colour they carry, on opaque surfaces (glass keeps its own).
+        self.mapped = any(crack.lod != "geometry" for crack in spec.cracks) and KINDS[spec.material.type].family != "dielectric"
+        self.single = None if self.split else _MeshPrim(stage, path, spec, looks, self.mapped)
         if self.split:
             UsdGeom.Xform.Define(stage, path)
         _custom(stage.GetPrimAtPath(path), "name", spec.name)
@@ -395,6 +445,8 @@ class _ObjectWriter:
         if self.single is not None:
             shape = export_mesh(item)
             self.single.write(shape, frame)
+            if self.mapped and item.maps is not None:
+                self.looks.map_frame(self.spec, item, frame)
             return int(len(shape.faces))
         parts = split_pieces(item)
         for piece, part in parts.items():

@@ -262,3 +262,12 @@ def texel_size(vertices: np.ndarray, faces: np.ndarray, uvs: np.ndarray, atlas_f
         ).sum()
     )
     return float(np.sqrt(area / max(uv_area, 1e-30)))
+
+
+def same_maps(first: CrackMaps, second: CrackMaps) -> bool:
+    """Whether two crack maps are the same (they are sparse: comparing them costs little)."""
+    if first is second:
+        return True
+    return first.resolution == second.resolution and all(
+        np.array_equal(getattr(first, name), getattr(second, name)) for name in ("rows", "columns", "heights", "masks")
+    )

@@ -48,6 +48,7 @@ if "DRJIT_LIBLLVM_PATH" not in os.environ and Path(LLVM19).exists():
 import drjit as dr  # noqa: E402  (after the environment above)
 import mitsuba as mi  # noqa: E402
 
+from pipeline.geometry.crack_maps import same_maps
 from pipeline.geometry.impact import crushed_face_levels, crushed_levels
 from pipeline.geometry.object_frame import ObjectFrame
 from pipeline.geometry.shading import ShadedMesh
@@ -700,7 +701,7 @@ class MitsubaRenderer:
         """Hand an object's crack maps of this frame to its textures (not when they are the
         frame before's: a finished crack's maps are megabytes to upload for nothing)."""
         before = self._map_sources.get(item.name)
-        if before is not None and _same_maps(before, item.maps):
+        if before is not None and same_maps(before, item.maps):
             return
         self._map_sources[item.name] = item.maps
         mask, height, scale = self._map_textures[item.name]
@@ -1079,16 +1080,6 @@ def _map_image(values: np.ndarray) -> np.ndarray:
     """A single-channel crack map as a Mitsuba bitmap's ``(r, r, 1)`` float32 (64-byte aligned)."""
     flat = aligned(values, np.float32)
     return flat.reshape(values.shape[0], values.shape[1], 1)
-
-
-def _same_maps(first, second) -> bool:
-    """Whether two :class:`pipeline.geometry.crack_maps.CrackMaps` hold the same maps (they are
-    sparse: comparing them costs little)."""
-    if first is second:
-        return True
-    return first.resolution == second.resolution and all(
-        np.array_equal(getattr(first, name), getattr(second, name)) for name in ("rows", "columns", "heights", "masks")
-    )
 
 
 def _negated(mask):
