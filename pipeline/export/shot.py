@@ -239,9 +239,7 @@ def mapped_base(item: ObjectFrame, spec) -> np.ndarray | None:
     tile = material_tile(spec.material)
     if tile is None or item.maps is None:
         return None
-    to_object = np.linalg.inv(spec.to_world())
-    vertices = item.surface.vertices @ to_object[:3, :3].T + to_object[:3, 3]
     repeat = spec.material.texture_repeat() / spec.scale
-    return box_texture_on_atlas(vertices, item.surface.faces, item.surface.uvs, item.maps.resolution, repeat, tile).astype(
+    return box_texture_on_atlas(item.surface, np.linalg.inv(spec.to_world()), repeat, item.maps.resolution, tile).astype(
         np.float64
     )

@@ -185,26 +185,14 @@ class _Looks:
             name = Tf.MakeValidIdentifier(f"{spec.name}_maps")
             look = self._define(name, replace(spec.material, texture=None), False)
             path = look.GetPath()
-            reader = UsdShade.Shader.Define(self.stage, path.AppendChild("st"))
-            reader.CreateIdAttr("UsdPrimvarReader_float2")
-            reader.CreateInput("varname", Sdf.ValueTypeNames.String).Set("st")
-            st = reader.CreateOutput("result", Sdf.ValueTypeNames.Float2)
-            texture = UsdShade.Shader.Define(self.stage, path.AppendChild("crack_maps"))
-            texture.CreateIdAttr("UsdUVTexture")
-            texture.CreateInput("sourceColorSpace", Sdf.ValueTypeNames.Token).Set("sRGB")
-            for wrap in ("wrapS", "wrapT"):
-                texture.CreateInput(wrap, Sdf.ValueTypeNames.Token).Set("clamp")  # an atlas does not tile
-            texture.CreateInput("st", Sdf.ValueTypeNames.Float2).ConnectToSource(st)
+            # The file is time-sampled by map_frame; an atlas does not tile.
+            texture = self._texture(path, "crack_maps", None, "sRGB", self._st_reader(path), wrap="clamp")
             colour = texture.CreateOutput("rgb", Sdf.ValueTypeNames.Float3)
             preview = UsdShade.Shader(self.stage.GetPrimAtPath(path.AppendChild("preview")))
             preview.GetInput("diffuseColor").ConnectToSource(colour)
             _custom(look.GetPrim(), "crackMaps", "the crack drawn as maps: colour only, its relief is not exported")
             self.defined[key] = look
-            self.map_state[spec.name] = {
-                "file": texture.CreateInput("file", Sdf.ValueTypeNames.Asset),
-                "maps": None,
-                "base": None,
-            }
+            self.map_state[spec.name] = {"file": texture.GetInput("file"), "maps": None, "base": None}
         return self.defined[key]
 
     def map_frame(self, spec, item: ObjectFrame, frame: int) -> None:
@@ -232,15 +220,27 @@ class _Looks:
         self.files.append(path)
         return f"{self.relative}/{path.name}"
 
-    def _texture(self, looks: Sdf.Path, name: str, asset: str, color_space: str, st) -> UsdShade.Shader:
+    def _texture(
+        self, looks: Sdf.Path, name: str, asset: str | None, color_space: str, st, wrap: str = "repeat"
+    ) -> UsdShade.Shader:
+        """A ``UsdUVTexture`` of ``asset`` (None: its file input made, its value set later)."""
         texture = UsdShade.Shader.Define(self.stage, looks.AppendChild(name))
         texture.CreateIdAttr("UsdUVTexture")
-        texture.CreateInput("file", Sdf.ValueTypeNames.Asset).Set(asset)
+        file_input = texture.CreateInput("file", Sdf.ValueTypeNames.Asset)
+        if asset is not None:
+            file_input.Set(asset)
         texture.CreateInput("sourceColorSpace", Sdf.ValueTypeNames.Token).Set(color_space)
-        texture.CreateInput("wrapS", Sdf.ValueTypeNames.Token).Set("repeat")
-        texture.CreateInput("wrapT", Sdf.ValueTypeNames.Token).Set("repeat")
+        texture.CreateInput("wrapS", Sdf.ValueTypeNames.Token).Set(wrap)
+        texture.CreateInput("wrapT", Sdf.ValueTypeNames.Token).Set(wrap)
         texture.CreateInput("st", Sdf.ValueTypeNames.Float2).ConnectToSource(st)
         return texture
+
+    def _st_reader(self, looks: Sdf.Path):
+        """The material's reader of the mesh's ``st`` primvar: its output."""
+        reader = UsdShade.Shader.Define(self.stage, looks.AppendChild("st"))
+        reader.CreateIdAttr("UsdPrimvarReader_float2")
+        reader.CreateInput("varname", Sdf.ValueTypeNames.String).Set("st")
+        return reader.CreateOutput("result", Sdf.ValueTypeNames.Float2)
 
     def _define(self, name: str, material: Material, relief: bool) -> UsdShade.Material:
         path = Sdf.Path("/World/Looks").AppendChild(name)
@@ -262,12 +262,7 @@ class _Looks:
             surface("diffuseColor", Sdf.ValueTypeNames.Color3f).Set(Gf.Vec3f(*material.color))
         if material.ior is not None:
             surface("ior", Sdf.ValueTypeNames.Float).Set(float(material.ior))
-        st = None
-        if material.texture is not None or relief:
-            reader = UsdShade.Shader.Define(self.stage, path.AppendChild("st"))
-            reader.CreateIdAttr("UsdPrimvarReader_float2")
-            reader.CreateInput("varname", Sdf.ValueTypeNames.String).Set("st")
-            st = reader.CreateOutput("result", Sdf.ValueTypeNames.Float2)
+        st = self._st_reader(path) if material.texture is not None or relief else None
         if material.texture is not None and family != "dielectric":
             texture = material.texture
             if texture.kind == "file":
@@ -429,7 +424,7 @@ class _ObjectWriter:
         self.stage, self.path, self.spec, self.looks = stage, path, spec, looks
         self.split = spec.pieces is not None or spec.breaking is not None
         # Cracks drawn as maps: the colour they carry, on opaque surfaces (glass keeps its own).
-        self.mapped = any(crack.lod != "geometry" for crack in spec.cracks) and KINDS[spec.material.type].family != "dielectric"
+        self.mapped = spec.has_maps and KINDS[spec.material.type].family != "dielectric"
         self.single = None if self.split else _MeshPrim(stage, path, spec, looks, self.mapped)
         if self.split:
             UsdGeom.Xform.Define(stage, path)

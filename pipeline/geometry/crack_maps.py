@@ -23,11 +23,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from pipeline.geometry.sweep.chain import Chain
-from pipeline.geometry.uv_atlas import PACK_PADDING, PACK_RESOLUTION, Texels, UVAtlas
+from pipeline.geometry.uv_atlas import Texels, UVAtlas, gutter_texels, spread_into_gutters
 
 #: Points of each section's depth profile across its opening (linear between them).
 PROFILE_SAMPLES = 33
@@ -220,7 +219,7 @@ def bake(texels: Texels, points: np.ndarray, chains: Sequence[Chain], texel: flo
         return CrackMaps(size, empty, empty, np.zeros(0, np.float32), np.zeros(0, np.float32), float(texel))
     # Spread into the gutters only round the crack's texels (a full-size distance transform of a
     # 4096-texel map costs seconds): a box of them and a margin wider than any gutter.
-    margin = 2 + int(np.ceil(PACK_PADDING * size / PACK_RESOLUTION))
+    margin = 2 + int(np.ceil(gutter_texels(size)))
     top = max(int(texels.rows[marked].min()) - margin, 0)
     bottom = min(int(texels.rows[marked].max()) + margin + 1, size)
     left = max(int(texels.columns[marked].min()) - margin, 0)
@@ -234,10 +233,7 @@ def bake(texels: Texels, points: np.ndarray, chains: Sequence[Chain], texel: flo
         image = np.zeros(covered.shape, dtype=np.float32)
         image[rows, columns] = values[inside]
         images.append(image)
-    if not covered.all():
-        _, (near_rows, near_columns) = ndimage.distance_transform_edt(~covered, return_indices=True)
-        images = [image[near_rows, near_columns] for image in images]
-    height_image, mask_image = images
+    height_image, mask_image = spread_into_gutters(images, covered)
     found_rows, found_columns = np.nonzero((height_image != 0) | (mask_image != 0))
     return CrackMaps(
         size,

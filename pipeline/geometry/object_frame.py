@@ -50,6 +50,12 @@ def apply_transform(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
     return points @ matrix[:3, :3].T + matrix[:3, 3]
 
 
+def world_scale(to_world: np.ndarray) -> float:
+    """World units per object unit of ``to_world (4, 4)``: the cube root of its linear part's
+    determinant (its uniform scale)."""
+    return float(abs(np.linalg.det(to_world[:3, :3]))) ** (1.0 / 3.0)
+
+
 def posed(
     name: str,
     cracked: CrackedMesh,
@@ -97,7 +103,7 @@ def posed(
     walls = part(cracked.crack, False, crack_uv_scale)
     if any(zone.crushed_radius > 0 for zone in impacts) and len(walls.faces):
         # World-space zones: the walls' vertices are world space (and split per projection).
-        stretch = float(abs(np.linalg.det(to_world[:3, :3]))) ** (1.0 / 3.0)
+        stretch = world_scale(to_world)
         world = tuple(
             replace(zone, centre=apply_transform(to_world, zone.centre[None])[0], crushed_radius=zone.crushed_radius * stretch)
             for zone in impacts

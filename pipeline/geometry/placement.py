@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from pipeline.geometry.object_frame import apply_transform
+from pipeline.geometry.object_frame import apply_transform, world_scale
 from pipeline.geometry.surface import SurfaceMesh
 from pipeline.geometry.vectors import lengths
 
@@ -114,7 +114,7 @@ def off_surface_message(
         distance, tolerance: object units (converted to world units here).
     """
     decimals = max(typed_decimals(point), 2)
-    scale = float(np.cbrt(abs(np.linalg.det(to_world[:3, :3]))))
+    scale = world_scale(to_world)
     to_object = np.linalg.inv(to_world)
     face, weights, _ = mesh.closest_point(apply_transform(to_object, np.asarray(point, dtype=np.float64)))
     nearest = apply_transform(to_world, weights @ mesh.vertices[mesh.faces[face]])

@@ -249,29 +249,44 @@ def _barycentric(point: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray)
     return np.stack([1.0 - w1 - w2, w1, w2], axis=-1)
 
 
-def box_texture_on_atlas(
-    vertices: np.ndarray, faces: np.ndarray, uvs: np.ndarray, resolution: int, uv_scale: float, tile: np.ndarray
-) -> np.ndarray:
+def gutter_texels(resolution: int) -> float:
+    """Texels of the gutter round each chart at ``resolution`` (:data:`PACK_PADDING` at
+    :data:`PACK_RESOLUTION`, in proportion elsewhere)."""
+    return PACK_PADDING * resolution / PACK_RESOLUTION
+
+
+def spread_into_gutters(images: list[np.ndarray], covered: np.ndarray) -> list[np.ndarray]:
+    """``images`` (each ``(h, w, ...)``) with every texel ``covered (h, w)`` does not mark given
+    its nearest covered texel's value, so a bilinear lookup at a chart's edge reads the chart's own."""
+    if not covered.any() or covered.all():
+        return images
+    from scipy import ndimage
+
+    _, (rows, columns) = ndimage.distance_transform_edt(~covered, return_indices=True)
+    return [image[rows, columns] for image in images]
+
+
+def box_texture_on_atlas(surface, to_object: np.ndarray, uv_scale: float, resolution: int, tile: np.ndarray) -> np.ndarray:
     """A repeating texture as box projection lays it on a surface, moved into the surface's atlas:
     what a material's texture becomes on an object whose texture coordinates are its atlas's.
 
     Args:
-        vertices: ``(n, 3)`` the surface's vertices, object space (where the box projection is
-            made, :func:`pipeline.geometry.shading.box_uvs`).
-        faces: ``(m, 3)``; uvs: ``(n, 2)`` its atlas coordinates.
-        resolution: texels per side of the result.
+        surface: the surface (:class:`pipeline.geometry.shading.ShadedMesh`, world space, its
+            ``uvs`` the atlas's).
+        to_object: ``(4, 4)`` world to object space, where the box projection is made
+            (:func:`pipeline.geometry.shading.box_uvs`).
         uv_scale: object units per repeat of ``tile``.
+        resolution: texels per side of the result.
         tile: ``(h, w, c)`` the texture (row 0 at ``v`` = 0, as Mitsuba reads a bitmap).
 
     Returns:
         ``(resolution, resolution, c)`` float32 (texels no chart covers: their nearest's value).
     """
-    from scipy import ndimage
-
     from pipeline.geometry.shading import box_uvs
 
-    texels = texel_points(uvs, faces, resolution)
-    corner_uvs, _ = box_uvs(vertices, faces, uv_scale)
+    vertices = surface.vertices @ to_object[:3, :3].T + to_object[:3, 3]
+    texels = texel_points(surface.uvs, surface.faces, resolution)
+    corner_uvs, _ = box_uvs(vertices, surface.faces, uv_scale)
     uv = np.einsum("tk,tkd->td", texels.barycentric, corner_uvs[texels.faces])
     height, width = tile.shape[:2]
     # Bilinear, repeating: texel centres at (i + 0.5) / size.
@@ -288,10 +303,7 @@ def box_texture_on_atlas(
     covered = np.zeros((resolution, resolution), dtype=bool)
     image[texels.rows, texels.columns] = values
     covered[texels.rows, texels.columns] = True
-    if covered.any() and not covered.all():
-        _, (rows, columns) = ndimage.distance_transform_edt(~covered, return_indices=True)
-        image = image[rows, columns]
-    return image
+    return spread_into_gutters([image], covered)[0]
 
 
 def uv_coverage(atlas: UVAtlas) -> float:

@@ -50,7 +50,7 @@ import mitsuba as mi  # noqa: E402
 
 from pipeline.geometry.crack_maps import same_maps
 from pipeline.geometry.impact import crushed_face_levels, crushed_levels
-from pipeline.geometry.object_frame import ObjectFrame
+from pipeline.geometry.object_frame import ObjectFrame, world_scale
 from pipeline.geometry.shading import ShadedMesh
 from pipeline.geometry.uv_atlas import box_texture_on_atlas
 from pipeline.layers import LAYERS, RANKED
@@ -681,19 +681,18 @@ class MitsubaRenderer:
             )
 
         maps = item.maps
-        mask, height = bitmap(_map_image(maps.mask)), bitmap(_map_image(maps.height * _world_scale(spec)))
+        scale = world_scale(spec.to_world())
+        mask, height = bitmap(_map_image(maps.mask)), bitmap(_map_image(maps.height * scale))
         colour = None
         tile = texture_tile(spec.material)
         if tile is not None:
             key = ("atlas colour", item.name, maps.resolution)
             if key not in self._textures:
-                to_object = np.linalg.inv(spec.to_world())
-                vertices = item.surface.vertices @ to_object[:3, :3].T + to_object[:3, 3]
                 repeat = spec.material.texture_repeat() / spec.scale
-                image = box_texture_on_atlas(vertices, item.surface.faces, item.surface.uvs, maps.resolution, repeat, tile)
+                image = box_texture_on_atlas(item.surface, np.linalg.inv(spec.to_world()), repeat, maps.resolution, tile)
                 self._textures[key] = {"type": "bitmap", "bitmap": mi.Bitmap(image), "raw": True, "filter_type": "bilinear"}
             colour = self._textures[key]
-        self._map_textures[item.name] = (mask, height, _world_scale(spec))
+        self._map_textures[item.name] = (mask, height, scale)
         self._map_sources[item.name] = maps
         return mi.load_dict(map_bsdf_dict(spec.material, spec.crack_material, mask, height, colour))
 
@@ -1069,11 +1068,6 @@ def _assign(
         put(NORMALS_KEY, normals, np.float32)
     if uvs is not None:
         put(UVS_KEY, uvs, np.float32)
-
-
-def _world_scale(spec: SceneObject) -> float:
-    """World units per object unit (the cube root of the object's scale matrix's determinant)."""
-    return float(abs(np.linalg.det(spec.to_world()[:3, :3]))) ** (1.0 / 3.0)
 
 
 def _map_image(values: np.ndarray) -> np.ndarray:

@@ -498,6 +498,13 @@ class SceneObject:
     pieces: Pieces | None = None
     breaking: Break | None = None
 
+    @property
+    def has_maps(self) -> bool:
+        """Whether any of the object's cracks may be drawn as maps (issue 39): its surface then
+        carries an atlas and crack maps at every frame (empty ones where none is), so its renderer
+        scene keeps one structure through the sequence."""
+        return any(crack.lod != "geometry" for crack in self.cracks)
+
     def to_world(self) -> np.ndarray:
         """``(4, 4)`` object-to-world matrix: scale, then rotate X, Y, Z (degrees), then translate."""
         rx, ry, rz = (math.radians(a) for a in self.rotate)

@@ -25,7 +25,7 @@ from pipeline.geometry.rigid_bodies import Body
 from pipeline.geometry.solid_check import winding_numbers
 from pipeline.geometry.surface import SurfaceMesh
 from pipeline.geometry.sweep.cache import SweepCache
-from pipeline.geometry.uv_atlas import PACK_PADDING, PACK_RESOLUTION, UVAtlas, texel_points, uv_atlas
+from pipeline.geometry.uv_atlas import UVAtlas, gutter_texels, texel_points, uv_atlas
 from pipeline.scene.model import Break, Material, Pieces, PieceSelector, Scene, SceneObject
 from pipeline.stages.cracking import GrowingCrack
 
@@ -77,13 +77,6 @@ def drawn_as(item: PreparedObject, lods: tuple[str, ...] | None) -> tuple[str, .
     return tuple("maps" if crack.lod == "maps" else "geometry" for crack in item.spec.cracks)
 
 
-def has_maps(spec: SceneObject) -> bool:
-    """Whether any of the object's cracks may be drawn as maps: its surface then carries an
-    atlas and crack maps at every frame (empty ones where none is), so its renderer scene keeps
-    one structure through the sequence."""
-    return any(crack.lod != "geometry" for crack in spec.cracks)
-
-
 def object_atlas(item: PreparedObject) -> UVAtlas:
     """The UV atlas of the object's mesh (made once per prepared object)."""
     if "atlas" not in item.last:
@@ -106,7 +99,7 @@ def map_surface(item: PreparedObject, resolution: int) -> MapSurface:
             points = np.concatenate([chain.points for chain in chains])
             widest = max(float(np.abs(chain.sections).max()) for chain in chains)
             # Past the widest section, room for the bake's antialiasing and its spread into gutters.
-            margin = widest + (8 + PACK_PADDING * resolution / PACK_RESOLUTION) * size
+            margin = widest + (8 + gutter_texels(resolution)) * size
             region = (points.min(axis=0) - margin, points.max(axis=0) + margin)
         texels = texel_points(atlas.uvs, atlas.faces, resolution, region, vertices)
         item.last[key] = MapSurface(atlas, texels, texels.points(vertices, atlas.faces), size)
@@ -151,7 +144,7 @@ def object_at(
     if item.spec.pieces is not None or item.spec.breaking is not None:
         state = piece_state(item, cracked)
         cracked, face_labels, pieces = state.cracked, state.labels, state.pieces
-    uncarved = has_maps(item.spec) and not volumes
+    uncarved = item.spec.has_maps and not volumes
     if uncarved and "uncarved pose" in item.last:
         pose = item.last["uncarved pose"]  # every crack drawn as maps: the surface of every such frame
     else:
@@ -167,11 +160,11 @@ def object_at(
             face_pieces=face_labels,
             pieces=pieces,
             named_pieces=named_pieces(item) if face_labels is not None else (),
-            atlas=(item.mesh.vertices, item.mesh.faces, object_atlas(item)) if has_maps(item.spec) else None,
+            atlas=(item.mesh.vertices, item.mesh.faces, object_atlas(item)) if item.spec.has_maps else None,
         )
         if uncarved:
             item.last["uncarved pose"] = pose
-    if has_maps(item.spec):
+    if item.spec.has_maps:
 
         def baked() -> CrackMaps:
             surface = map_surface(item, map_resolution)

@@ -57,7 +57,7 @@ from pipeline.errors import CrackleError, CrackSetupError
 from pipeline.geometry.carve import object_solid
 from pipeline.geometry.crack_maps import DEFAULT_MAP_RESOLUTION
 from pipeline.geometry.mesh_files import load_mesh
-from pipeline.geometry.object_frame import ObjectFrame, moved
+from pipeline.geometry.object_frame import ObjectFrame, moved, world_scale
 from pipeline.geometry.primitives import primitive_mesh
 from pipeline.geometry.rigid_bodies import Simulation, simulate
 from pipeline.geometry.surface import SurfaceMesh
@@ -70,7 +70,6 @@ from pipeline.stages.frames import (
     PreparedObject,
     bodies_of,
     break_state,
-    has_maps,
     moving_pieces,
     object_at,
     prepared_object,
@@ -753,7 +752,7 @@ class SceneGraph:
         """How object ``index``'s cracks are drawn at ``time`` (None: all carved, as ever) and the
         texels per side of its crack maps (:mod:`pipeline.stages.lod`)."""
         spec = self.scene.objects[index]
-        if not has_maps(spec):
+        if not spec.has_maps:
             return None, DEFAULT_MAP_RESOLUTION
         row = self._lod_row(round(time * self.scene.render.fps))
         return tuple(row[(index, k)] for k in range(len(spec.cracks))), self.map_resolution(index)
@@ -765,17 +764,22 @@ class SceneGraph:
             self._memo[memo] = {
                 (index, k): crack_extent(self.prepared(index).cracks[k].chains, spec.to_world())
                 for index, spec in enumerate(self.scene.objects)
-                if has_maps(spec)
+                if spec.has_maps
                 for k in range(len(spec.cracks))
             }
         return self._memo[memo]
 
     def _lod_row(self, frame: int) -> dict[tuple[int, int], str]:
         first, last = self.scene.render.frames
-        memo = ("lod plan", min(first, frame), max(last, frame))
-        if memo not in self._memo:
-            self._memo[memo] = lod_plan(self.scene, self.crack_extents(), memo[1], memo[2])
-        return self._memo[memo][frame]
+        low = min(first, frame)
+        memo = ("lod plan", low)
+        # The plan runs on from ``low``: a longer one agrees with a shorter on their common frames,
+        # so a frame past it plans again to twice as far (not once more per frame).
+        planned = self._memo.get(memo)
+        if planned is None or frame not in planned:
+            end = max(last, frame) if planned is None else max(frame, low + 2 * (max(planned) - low) + 1)
+            planned = self._memo[memo] = lod_plan(self.scene, self.crack_extents(), low, end)
+        return planned[frame]
 
     def map_resolution(self, index: int) -> int:
         """Texels per side of object ``index``'s crack maps: fine enough at the nearest frame of
@@ -784,16 +788,15 @@ class SceneGraph:
         if memo not in self._memo:
             spec = self.scene.objects[index]
             first, last = self.scene.render.frames
-            cracks = [k for k in range(len(spec.cracks))]
             frames = {
-                n: "maps" if any(self._lod_row(n)[(index, k)] == "maps" for k in cracks) else "geometry"
+                n: "maps" if any(self._lod_row(n)[(index, k)] == "maps" for k in range(len(spec.cracks))) else "geometry"
                 for n in range(first, last + 1)
             }
             chains = [chain for crack in self.prepared(index).cracks for chain in crack.chains]
             extent = crack_extent(chains, spec.to_world())
             atlas = self.surface_atlas(index)
             mesh = self.mesh(index)
-            stretch = float(abs(np.linalg.det(spec.to_world()[:3, :3]))) ** (2.0 / 3.0)
+            stretch = world_scale(spec.to_world()) ** 2
             times = {n: self.scene.frame_time(n) for n in frames}
             self._memo[memo] = lod_map_resolution(
                 self.scene, frames, extent, float(mesh.face_areas.sum()) * stretch, uv_coverage(atlas), times

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.geometry.crack_maps import opening
-from pipeline.geometry.object_frame import apply_transform
+from pipeline.geometry.object_frame import apply_transform, world_scale
 from pipeline.scene.model import Scene
 
 #: Above ``lod_pixels`` times this, an ``auto`` crack drawn as maps becomes geometry.
@@ -49,7 +49,7 @@ class CrackExtent:
 
 def crack_extent(chains: Sequence, to_world: np.ndarray) -> CrackExtent:
     """The extent of a crack's chains (object space, full grown) placed by ``to_world``."""
-    scale = float(abs(np.linalg.det(to_world[:3, :3]))) ** (1.0 / 3.0)
+    scale = world_scale(to_world)
     points = np.concatenate([chain.points for chain in chains]) if chains else np.zeros((1, 3))
     world = apply_transform(to_world, points)
     centre = 0.5 * (world.min(axis=0) + world.max(axis=0))
