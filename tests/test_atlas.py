@@ -18,6 +18,7 @@ from pipeline.crack.profile import polygon_is_simple
 from pipeline.crack.synthesis import synthesize
 from pipeline.crack.template import MATERIALS, CrackTemplate
 from pipeline.errors import AtlasError
+from pipeline.geometry.sweep.sections import axis_leans
 
 
 def test_the_atlas_ships_at_least_twelve_templates_over_six_materials(shipped_templates: dict[str, CrackTemplate]) -> None:
@@ -126,7 +127,26 @@ def test_round_trip_of_a_synthesized_template(tmp_path: Path) -> None:
 def test_every_shipped_profile_is_simple(shipped_templates: dict[str, CrackTemplate]) -> None:
     for template in shipped_templates.values():
         for curve in {c for p in template.profiles for c in p.curves}:
-            assert polygon_is_simple(curve.polyline(), curve.closed)
+            # A curve whose every point is a corner (a glass or ice blade) is its control polygon;
+            # densely sampled, a leaned blade's straight edges are runs of collinear samples.
+            polygon = curve.points if len(curve.corners) == len(curve.points) else curve.polyline()
+            assert polygon_is_simple(polygon, curve.closed)
+
+
+@pytest.mark.parametrize("key", ["glass/star", "glass/wine", "glass/pan", "ice/impact", "ice/shatter", "stone/branching"])
+def test_the_shipped_glass_and_ice_sections_lean_and_twist(shipped_templates: dict[str, CrackTemplate], key: str) -> None:
+    """Issue 36: glass and ice cracks' planes lean from the surface normal and twist along the
+    crack (twist hackle), upright at the impact and at junctions; other materials stay upright."""
+    template = shipped_templates[key]
+    leans = np.degrees(
+        np.arctan([axis_leans(curve.resample(16)[None])[0] for profile in template.profiles for curve in profile.curves[:1]])
+    )
+    if template.material not in ("glass", "ice"):
+        assert not leans.any()
+        return
+    assert leans[0] == 0.0  # the root
+    assert np.abs(leans).max() > 8.0 and np.std(leans) > 2.0
+    assert (leans > 1.0).any() and (leans < -1.0).any()
 
 
 # --- validation -------------------------------------------------------------------------------

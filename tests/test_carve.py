@@ -13,7 +13,7 @@ import trimesh
 from conftest import ATLAS_ROOT, REPO
 from helpers.cli import run_crackle
 from helpers.meshes import icosphere, solid_of, torus
-from helpers.templates import STRESS_TEMPLATES
+from helpers.templates import STRESS_TEMPLATES, unrolled
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -97,8 +97,10 @@ def test_thin_glass_cracks_carve_cleanly(meshes: dict[str, SurfaceMesh], shipped
     template = shipped_templates["glass/star"]
     result = crack_mesh(mesh, template, anchor_at(mesh, [0.0, 0.0, 1.0]), np.array([1.0, 0, 0]), 0.8)
     assert_valid_crack(mesh, result)
-    width = max(c.width for p in template.profiles for c in p.curves) * 0.8
-    assert width < 1e-4 * mesh.scale
+    # The blade's thickness (its area over its height), not its extent across: a leaned blade
+    # (roll) reaches across by its depth times the lean's tangent.
+    thickness = max(abs(c.signed_area()) / np.ptp(c.polyline()[:, 1]) for p in template.profiles for c in p.curves) * 0.8
+    assert thickness < 1e-4 * mesh.scale
     assert result.cracked.crack.sum() > 1000
 
 
@@ -489,7 +491,7 @@ def test_no_frame_is_set_back_through_a_strip(
     meet where a frame was set back have tubes that do not cross; without the cut the set-backs are
     there and their tubes cross."""
     mesh = meshes["bunny00"]
-    template = shipped_templates["glass/star"]
+    template = unrolled(shipped_templates["glass/star"])
     scale = DEFAULT_SCALE * mesh.scale
     skeleton = map_pattern(mesh, template.pattern, anchor_at(mesh, three_anchors(mesh)[1]), np.array([0.3, 1.0, 0.0]), scale)
 
@@ -521,7 +523,7 @@ def test_a_tube_that_folds_at_the_bunnys_tail_is_swept_as_hulls(
     carving volume, the last of the tail's). Swept as the union of its steps' hulls, the carving
     volume has no crossing at all; built as its tube, it crosses itself there."""
     mesh = meshes["bunny00"]
-    template = shipped_templates["glass/star"]
+    template = unrolled(shipped_templates["glass/star"])
     scale = DEFAULT_SCALE * mesh.scale
     skeleton = map_pattern(mesh, template.pattern, anchor_at(mesh, three_anchors(mesh)[1]), np.array([0.3, 1.0, 0.0]), scale)
     chains, _, _ = swept_chains(skeleton, template, scale)

@@ -394,6 +394,26 @@ def test_sections_twist_as_asked(twist: float) -> None:
         assert a.signed_area() == pytest.approx(b.signed_area(), rel=1e-9)
 
 
+@pytest.mark.parametrize("across,down", [(300.0, 2.7), (1.0, 0.4), (0.5, 1.0)])
+def test_a_scaled_template_keeps_its_leans(across: float, down: float) -> None:
+    """A crack's ``width`` and ``depth`` scale its sections' upright shape: the wine glass's blade
+    made 300 times wider and 2.7 times deeper keeps its lean (scaled as it stood, a 14-degree lean
+    became 88 degrees and the sweep merged the crack into three chains)."""
+    template = shaped(roll={"twist": 10.0})
+    assert np.allclose(np.degrees(template.section_leans()), leans(template), atol=1e-9)
+    scaled = template.with_profiles_scaled(across, down)
+    assert np.allclose(leans(scaled), leans(template), atol=1e-9)
+    for before, after in zip(template.profiles, scaled.profiles):
+        a, b = before.curves[0], after.curves[0]
+        assert np.allclose(b.points[:, 1], a.points[:, 1] * down)
+        assert b.signed_area() == pytest.approx(a.signed_area() * across * down, rel=1e-9)
+    # Upright, the scale is the plain one, to the bit.
+    plain = shaped()
+    assert not plain.section_leans().any()
+    for before, after in zip(plain.profiles, plain.with_profiles_scaled(across, down).profiles):
+        assert np.array_equal(after.curves[0].points, before.curves[0].points * [across, down])
+
+
 def test_the_lean_is_seeded_smooth_and_the_materials() -> None:
     from pipeline.crack.synthesis import MATERIAL_STYLES
 

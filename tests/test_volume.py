@@ -10,8 +10,11 @@ import pytest
 from conftest import V_PROFILE
 from helpers.meshes import grid, sphere
 from helpers.templates import sharp_turn, uniform_template
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import pipeline.geometry.cutter.folding as cutter_folding
+import pipeline.geometry.sweep.tubes as tubes
 from pipeline.crack.pattern import Arc, CrackPattern
 from pipeline.crack.profile import ProfileCurve
 from pipeline.crack.template import CrackTemplate, NodeProfiles
@@ -28,6 +31,7 @@ from pipeline.geometry.sweep.chain import Chain, releveled
 from pipeline.geometry.sweep.cuts import ROLL_CUT, ends_on_own_side, segment_rolls, split_at_rolls
 from pipeline.geometry.sweep.folds import folded_segments
 from pipeline.geometry.sweep.resampling import resample_chain
+from pipeline.geometry.sweep.sections import axis_leans, fold_lean, raised
 from pipeline.geometry.sweep.swept import DEGENERATE_SHARE, contracted, split_where_it_returns
 from pipeline.geometry.sweep.tubes import chain_tube, convex_pieces, tube_mesh
 
@@ -318,9 +322,10 @@ def test_the_surface_trace_runs_inside_the_tube_at_the_surface(loop: bool) -> No
         end=0 if loop else 1,
         levels=np.full(len(points), 0.002),
     )
-    trace, normals = chain.surface_trace(0.01)
+    trace, normals, spans = chain.surface_trace(0.01)
     steps = np.linalg.norm(np.diff(trace, axis=0), axis=1)
     assert steps.max() <= 0.0101 and np.allclose(normals, z)
+    assert np.allclose(np.linalg.norm(spans, axis=1), 0.02)  # its width where it crosses the surface
     assert np.allclose(trace[:, 2], -0.002)
     # u = 0.02 to the left of travel: radius 1 - 0.02, shrunk a little by the chords.
     radius = np.linalg.norm(trace[:, :2], axis=1)
@@ -661,3 +666,84 @@ def test_the_hulls_of_a_straight_sweep_of_a_hollow_section_are_its_tube() -> Non
     hulls = hull_tube(chain, "flat", "flat")
     assert abs(signed_volume(hulls.vertices, hulls.faces) / signed_volume(tube.vertices, tube.faces) - 1) < 1e-9
     assert crossing_pairs(hulls.vertices, hulls.faces).valid
+
+
+# --- leaned sections (issue 36: roll) ---------------------------------------------------------
+
+
+def leaned_blade_chain(degrees: float, aspect: float = 400.0, rings: int = 6, turn: float = 0.0) -> Chain:
+    """A chain along x (turning ``turn`` degrees in the tangent plane over its length) of a blade
+    ``aspect`` times deeper than wide, each section sheared ``u -> u + v tan(degrees)``."""
+    depth = 0.3
+    blade = walled_section(depth / aspect, -0.02, depth, 8) @ np.array([[1.0, 0.0], [np.tan(np.radians(degrees)), 1.0]])
+    angles = np.radians(turn) * np.linspace(0.0, 1.0, rings)
+    radius = 1.0 if turn else np.inf
+    if turn:
+        points = radius * np.column_stack([np.sin(angles), 1.0 - np.cos(angles), np.zeros(rings)])
+    else:
+        points = np.outer(np.linspace(0.0, 1.0, rings), [1.0, 0.0, 0.0])
+    headings = np.column_stack([np.cos(angles), np.sin(angles), np.zeros(rings)])
+    return Chain(points, np.tile([0.0, 0.0, 1.0], (rings, 1)), headings, np.tile(blade, (rings, 1, 1)), start=0, end=1)
+
+
+@pytest.mark.parametrize("section", [walled_section(0.3 / 400, -0.02, 0.3, 8), V_PROFILE.resample(16)])
+def test_an_upright_section_keeps_the_papers_axis(section: np.ndarray) -> None:
+    """Upright and symmetric (a glass blade, the V): lean 0 exactly, so its end volume and lid are
+    the paper's, bit for bit."""
+    assert fold_lean(section) == 0.0
+    assert axis_leans(np.stack([section, section * 2.0])).tolist() == [0.0, 0.0]
+
+
+@given(degrees=st.floats(-40.0, 40.0).filter(lambda d: abs(d) > 0.5), aspect=st.sampled_from([20.0, 400.0]))
+@settings(max_examples=30, deadline=None)
+def test_a_leaned_blade_has_its_lean_as_its_axis(degrees: float, aspect: float) -> None:
+    """Its lean exactly, once the lean takes its deep end more than its own width off the upright
+    axis (the axis then leaves the blade); the upright axis while it stays inside."""
+    section = leaned_blade_chain(degrees, aspect).sections[0]
+    lean = np.tan(np.radians(degrees))
+    height, width = 0.32, 0.3 / aspect
+    if abs(lean) * height > 1.001 * width:
+        assert fold_lean(section) == pytest.approx(lean, rel=1e-9)
+    elif abs(lean) * height < 0.999 * width:
+        assert fold_lean(section) == 0.0
+
+
+@pytest.mark.parametrize("degrees", [-14.0, 6.0, 18.0, 30.0])
+@pytest.mark.parametrize("turn", [0.0, 40.0])
+def test_a_leaned_blades_end_volumes_do_not_cross(degrees: float, turn: float, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The end volume folds a leaned blade about its own mid-line. Folded about the vertex's normal
+    (the paper's upright axis), the fold cuts the blade obliquely and its strips cross."""
+    chain = leaned_blade_chain(degrees, turn=turn)
+    tube = tube_mesh(chain)
+    assert tube.faces.shape[0] > 0 and crossing_pairs(tube.vertices, tube.faces).valid
+    assert tube_solid(tube.vertices, tube.faces).volume() > 0
+    monkeypatch.setattr(tubes, "fold_lean", lambda section: 0.0)
+    upright_fold = tube_mesh(chain)
+    assert not crossing_pairs(upright_fold.vertices, upright_fold.faces).valid
+
+
+@pytest.mark.parametrize("degrees", [-18.0, 14.0])
+def test_a_leaned_blade_is_raised_along_its_axis(degrees: float) -> None:
+    """Raised to clear the surface, a leaned blade's part above it is stretched along the lean: one
+    straight axis runs inside the whole blade (the end volume folds about it)."""
+    sections = leaned_blade_chain(degrees).sections
+    lifted = raised(sections, np.full(len(sections), 0.2))
+    assert lifted[..., 1].min() == pytest.approx(-0.2)
+    assert axis_leans(lifted) == pytest.approx(np.tan(np.radians(degrees)), rel=1e-9)
+    below = sections[..., 1] >= 0
+    assert np.array_equal(lifted[below], sections[below])
+
+
+@pytest.mark.parametrize("degrees", [-14.0, 18.0])
+def test_the_surface_trace_of_a_leaned_blade_runs_down_its_slit(degrees: float) -> None:
+    """Where a leaned blade crosses the surface (not the middle of its whole extent, half its depth
+    down the lean), and looking down its axis: every point below on that line is in the blade."""
+    chain = leaned_blade_chain(degrees)
+    trace, axes, spans = chain.surface_trace(0.05)
+    assert np.allclose(trace[:, 2], 0.0) and np.allclose(np.abs(trace[:, 1]), 0.0, atol=1e-12)
+    lean = np.tan(np.radians(degrees))
+    assert np.allclose(axes, np.array([0.0, -lean, 1.0]) / np.hypot(1.0, lean))  # binormal n x d = +y
+    vertices, faces = chain_tube(chain)
+    along = trace[1:-1][:, None] - np.linspace(-0.01, 0.25, 12)[None, :, None] * axes[1:-1][:, None]
+    assert (winding_numbers(vertices, faces, along.reshape(-1, 3)) > 0.5).all()
+    assert np.allclose(np.linalg.norm(spans, axis=1), 0.3 / 400)

@@ -220,6 +220,13 @@ def _unit_resample(normalized_points: bytes, closed: bool, corners: tuple[int, .
     # Corners are samples: resampled evenly round a thin rectangle, the samples miss its short
     # sides and each end of the ring becomes a 1-degree sliver that any twist of the sweep folds
     # over (glass blades on the eight: the wall and end strips crossed).
+    if len(corners) == len(points):
+        # Every point a corner: the curve is its control polygon (see _shape_is_simple). A leaned
+        # blade is another shape at every node, so this is done per node: 6,670 dense evaluations
+        # cost the pan glass's sweep 2 s.
+        samples = resample_polyline(points, count, closed, tuple(range(len(points))))
+        samples.setflags(write=False)
+        return samples
     keep = tuple(int(c) * DENSE_SAMPLES_PER_SEGMENT for c in corners)
     samples = resample_polyline(catmull_rom(points, closed, DENSE_SAMPLES_PER_SEGMENT, corners), count, closed, keep)
     samples.setflags(write=False)
@@ -228,9 +235,10 @@ def _unit_resample(normalized_points: bytes, closed: bool, corners: tuple[int, .
 
 @functools.lru_cache(maxsize=4096)
 def _unit_area(normalized_points: bytes, corners: tuple[int, ...]) -> float:
-    return polygon_area(
-        catmull_rom(np.frombuffer(normalized_points, dtype=np.float64).reshape(-1, 2), True, DENSE_SAMPLES_PER_SEGMENT, corners)
-    )
+    points = np.frombuffer(normalized_points, dtype=np.float64).reshape(-1, 2)
+    if len(corners) == len(points):
+        return float(polygon_area(points))  # its control polygon
+    return polygon_area(catmull_rom(points, True, DENSE_SAMPLES_PER_SEGMENT, corners))
 
 
 def polygon_area(ring: np.ndarray) -> np.ndarray | float:

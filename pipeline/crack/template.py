@@ -6,6 +6,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from pipeline.crack.pattern import CrackPattern
 from pipeline.crack.profile import ProfileCurve
 from pipeline.errors import TemplateError
@@ -158,20 +160,45 @@ class CrackTemplate:
         arc = self.pattern.arcs[arc_index]
         return self.profiles[arc.tail].leaving_to(arc.head), self.profiles[arc.head].arriving_from(arc.tail)
 
+    def section_leans(self) -> np.ndarray:
+        """``(n,)`` the lean (radians) each node's sections were made with: the recipe's ``roll``
+        (:func:`~pipeline.crack.synthesis.section_leans`, the same seeded values again), zeros for
+        a template made without one."""
+        if "roll" not in self.synthesis:
+            return np.zeros(self.pattern.node_count)
+        from pipeline.crack.synthesis import MATERIAL_STYLES, section_leans, section_shape  # synthesis builds templates
+
+        shape = section_shape(self.synthesis, MATERIAL_STYLES[self.material])
+        return section_leans(self.pattern, shape, self.synthesis.get("seed", 0))
+
     def with_profiles_scaled(self, across: float = 1.0, down: float = 1.0) -> CrackTemplate:
         """The template with every profile's width (``u``) multiplied by ``across`` > 0 and its
-        depth (``v``) by ``down`` > 0."""
+        depth (``v``) by ``down`` > 0. A leaned section keeps its lean: its upright shape is scaled
+        and leaned again (scaled as it stands, a glass blade made 300 times wider and 3 times deeper,
+        as the wine glass's ``width`` and ``depth`` ask, leaned 88 degrees instead of 14)."""
+        tangents = np.tan(self.section_leans())
         scaled = tuple(
             NodeProfiles(
                 p.ways,
                 tuple(
-                    c if c.is_point else ProfileCurve._trusted(c.points * [across, down], c.closed, c.corners) for c in p.curves
+                    c if c.is_point else ProfileCurve._trusted(_scaled_points(c.points, across, down, lean), c.closed, c.corners)
+                    for c in p.curves
                 ),
             )
-            for p in self.profiles
+            for p, lean in zip(self.profiles, tangents)
         )
         return CrackTemplate(self.name, self.material, self.pattern, scaled, self.description, self.synthesis)
 
     def max_radius(self) -> float:
         """Largest profile radius in the template (pattern units)."""
         return max(c.radius for p in self.profiles for c in p.curves)
+
+
+def _scaled_points(points: np.ndarray, across: float, down: float, lean: float) -> np.ndarray:
+    """Profile points ``(m, 2)`` leaned by ``lean`` (``du/dv``) scaled ``across`` in ``u`` and
+    ``down`` in ``v`` about their upright shape, and leaned by ``lean`` again."""
+    if lean == 0.0:
+        return points * [across, down]
+    upright_u = points[:, 0] - lean * points[:, 1]
+    depth = points[:, 1] * down
+    return np.column_stack([upright_u * across + lean * depth, depth])

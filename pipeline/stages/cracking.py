@@ -62,6 +62,12 @@ FOLD_NOTICE_FRACTION = 0.05
 #: object's size: close enough that no other part of the object lies between, far enough to
 #: pass through a crack's depth.
 OPENED_ABOVE, OPENED_REACH = 5e-3, 0.2
+
+
+#: Where :meth:`CrackResult.opened_share` looks again for a thin blade's opening when the ray at
+#: the middle of its section misses: these shares of the section's width to either side.
+OPENED_ACROSS = (-0.5, 0.5, -1.0, 1.0)
+
 #: Share of the object's volume above which a crack's removal is reported (a crack is thin).
 REMOVED_NOTICE_FRACTION = 0.25
 #: Deepest a crack may be, in sizes (bounding-box diagonals) of its object: deeper, it cuts through
@@ -104,19 +110,35 @@ class CrackResult:
         first, not the object's surface (:func:`opened_fraction`). It starts
         :data:`OPENED_ABOVE` of the object's size above, or lower where another part of the
         object hangs over the point (:func:`free_heights`); a ray that reaches a point under the
-        surface before it meets a face went in through an opening.
+        surface before it meets a face went in through an opening. A ray that misses looks again
+        half and one of the section's widths to either side (:data:`OPENED_ACROSS`): a thin
+        blade's walls bow off the straight blend of its rings by a fraction of its width.
         """
         spacing = self.mesh.scale / 2000 if spacing is None else spacing
         traces = [chain.surface_trace(spacing) for chain in self.volume.chains]
         points = np.concatenate([np.zeros((0, 3))] + [t[0] for t in traces])
         normals = np.concatenate([np.zeros((0, 3))] + [t[1] for t in traces])
+        spans = np.concatenate([np.zeros((0, 3))] + [t[2] for t in traces])
         if len(points) == 0:
             return 0.0
         cracked = self.cracked
+        reach = OPENED_REACH * self.mesh.scale
         above, depths = free_heights(self.mesh.corners, points, normals, OPENED_ABOVE * self.mesh.scale, self.mesh.face_bounds)
-        opened = opened_fraction(
-            cracked.vertices, cracked.faces, cracked.crack, points, normals, above, OPENED_REACH * self.mesh.scale, depths
-        )
+        opened = opened_fraction(cracked.vertices, cracked.faces, cracked.crack, points, normals, above, reach, depths)
+        for share in OPENED_ACROSS:
+            missed = np.flatnonzero(~opened)
+            if len(missed) == 0:
+                break
+            opened[missed] = opened_fraction(
+                cracked.vertices,
+                cracked.faces,
+                cracked.crack,
+                points[missed] + share * spans[missed],
+                normals[missed],
+                above[missed],
+                reach,
+                depths[missed],
+            )
         return float(opened.mean())
 
     def volume_mesh(self) -> tuple[np.ndarray, np.ndarray]:

@@ -29,3 +29,14 @@ def sharp_turn() -> tuple:
     mesh = sphere(4)
     skeleton = map_pattern(mesh, pattern, anchor_at(mesh, [0, 0, 1.0], tolerance=0.01), np.array([1.0, 0, 0]), 1.0)
     return skeleton, template
+
+
+def unrolled(template: CrackTemplate) -> CrackTemplate:
+    """``template`` synthesized again from its recipe without ``roll``: its sections upright.
+
+    For the tests that pinned a sweep mechanism (a frame set back, a tube folding) on a case found
+    with upright glass blades before the shipped glass templates leaned theirs (issue 36)."""
+    from pipeline.crack.synthesis import synthesize
+
+    recipe = {key: value for key, value in template.synthesis.items() if key != "roll"}
+    return synthesize({**recipe, "name": template.name, "material": template.material})

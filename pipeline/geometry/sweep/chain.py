@@ -8,6 +8,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from pipeline.geometry.sweep.sections import axis_leans
 from pipeline.geometry.vectors import cross, lengths, segment_lengths
 
 #: Node keys from here on name the places where chains are cut at sharp turns (pattern nodes are
@@ -117,35 +118,67 @@ class Chain:
     def binormals(self) -> np.ndarray:
         return cross(self.normals, self.directions)
 
-    def surface_trace(self, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    def surface_trace(self, spacing: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Points where the middle of each section meets the object's surface, at most
         ``spacing`` apart along every segment (midpoints of equal steps, so no point falls on a
-        ring), with their normals: ``(j, 3)`` and ``(j, 3)``.
+        ring), with the directions up each section's axis there and the section's span across it
+        there: ``(j, 3)`` each. The axis is the normal, or a leaned section's mid-line
+        (:func:`~pipeline.geometry.sweep.sections.axis_leans`), so that a ray down it from above
+        stays inside a leaned blade wherever the surface is; the span is the binormal times the
+        section's width where it crosses the surface.
 
         Between two vertices a tube is the straight blend of their rings, so these points lie
-        inside the tube however thin it is (a glass crack is 4e-5 of its scale wide).
+        inside the tube however thin it is (a glass crack is 4e-5 of its scale wide), up to how
+        far its walls' triangles bow off that blend (a fraction of its width; see
+        :func:`~pipeline.geometry.sweep.frames.steady_frames`).
         """
-        u = self.sections[..., 0]
-        middle = 0.5 * (u.min(axis=1) + u.max(axis=1))
-        base = self.points + middle[:, None] * self.binormals - self.levels[:, None] * self.normals
+        low, high = surface_crossings(self.sections, self.levels)
+        base = self.points + (0.5 * (low + high))[:, None] * self.binormals - self.levels[:, None] * self.normals
+        leans = axis_leans(self.sections)
+        axes = self.normals - leans[:, None] * self.binormals if leans.any() else self.normals
+        widths, across = (high - low)[:, None], self.binormals
         if self.loop and len(base) > 1:
-            base, normals = np.concatenate([base, base[:1]]), np.concatenate([self.normals, self.normals[:1]])
-        else:
-            normals = self.normals
+            base, axes, widths, across = (np.concatenate([a, a[:1]]) for a in (base, axes, widths, across))
         if len(base) < 2:
-            return np.zeros((0, 3)), np.zeros((0, 3))
+            return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3))
         steps = np.maximum(np.ceil(segment_lengths(base) / spacing).astype(np.int64), 1)
         segment, rank = segment_steps(steps)
         t = ((rank + 0.5) / steps[segment])[:, None]
         points = (1 - t) * base[segment] + t * base[segment + 1]
-        blended = (1 - t) * normals[segment] + t * normals[segment + 1]
-        length = lengths(blended, keepdims=True)
-        return points, blended / np.where(length > 0, length, 1.0)
+        return (
+            points,
+            _unit_blend(axes, segment, t),
+            _unit_blend(across, segment, t) * ((1 - t) * widths[segment] + t * widths[segment + 1]),
+        )
 
     def rings(self) -> np.ndarray:
         """``(k, p, 3)`` the sections placed in their frames."""
         u, v = self.sections[..., :1], self.sections[..., 1:]
         return self.points[:, None, :] + u * self.binormals[:, None, :] - v * self.normals[:, None, :]
+
+
+def _unit_blend(vectors: np.ndarray, segment: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """``(j, 3)`` unit blends of ``vectors[segment]`` and ``vectors[segment + 1]`` by ``t`` ``(j, 1)``."""
+    blended = (1 - t) * vectors[segment] + t * vectors[segment + 1]
+    length = lengths(blended, keepdims=True)
+    return blended / np.where(length > 0, length, 1.0)
+
+
+def surface_crossings(sections: np.ndarray, levels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(k,)`` and ``(k,)``: the least and greatest ``u`` where each closed section ``(k, p, 2)``
+    crosses its surface line ``v = levels`` ``(k,)``; its whole ``u`` extent where it does not cross.
+
+    A leaned blade (``roll``) crosses the surface 40 of its widths from the middle of its extent,
+    which lies half its depth down the lean: a ray down from there misses the blade."""
+    u, v = sections[..., 0], sections[..., 1] - levels[:, None]
+    u_next, v_next = np.roll(u, -1, axis=1), np.roll(v, -1, axis=1)
+    crosses = (v * v_next <= 0) & (v != v_next)
+    t = np.where(crosses, v / np.where(crosses, v - v_next, 1.0), 0.0)
+    at = u + t * (u_next - u)
+    found = crosses.any(axis=1)
+    low = np.where(found, np.where(crosses, at, np.inf).min(axis=1), u.min(axis=1))
+    high = np.where(found, np.where(crosses, at, -np.inf).max(axis=1), u.max(axis=1))
+    return low, high
 
 
 def releveled(chain: Chain, levels: np.ndarray) -> Chain:

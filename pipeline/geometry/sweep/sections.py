@@ -37,6 +37,36 @@ def closed_samples(start: ProfileCurve, end: ProfileCurve, count: int) -> tuple[
     return a, b, closed
 
 
+def axis_leans(sections: np.ndarray) -> np.ndarray:
+    """``(k,)`` the slope ``du/dv`` of each closed section's axis ``(k, p, 2)``: the line an end
+    volume folds it about (:func:`fold_lean`), along which its part
+    above the surface is raised (:func:`raised`), and down which
+    :meth:`~pipeline.geometry.sweep.chain.Chain.surface_trace` looks for its opening.
+
+    0 (the vertex's normal axis, paper Fig. 6) unless the section leans off that axis by more than
+    its own mean width, as a leaned glass or ice blade does (``roll``,
+    :meth:`~pipeline.crack.profile.ProfileCurve.leaned`); then its mid-line, the least-squares fit
+    of ``u`` against ``v``. A section that keeps the axis inside it keeps the paper's end volume
+    and lid, bit for bit."""
+    u, v = sections[..., 0], sections[..., 1]
+    height = v.max(axis=-1) - v.min(axis=-1)
+    dv = v - v.mean(axis=-1, keepdims=True)
+    spread = np.einsum("...p,...p->...", dv, dv)
+    lean = np.einsum("...p,...p->...", u - u.mean(axis=-1, keepdims=True), dv) / np.where(spread > 0, spread, 1.0)
+    mean_width = np.abs(polygon_area(sections)) / np.where(height > 0, height, 1.0)
+    leaned = (height > 0) & (np.abs(lean) * height > np.maximum(mean_width, 1e-9 * height))
+    return np.where(leaned, lean, 0.0)
+
+
+def fold_lean(section: np.ndarray) -> float:
+    """:func:`axis_leans` of one section ``(p, 2)``.
+
+    Folded about the normal axis, a blade 400 times deeper than wide leaned by 6 degrees is cut
+    obliquely by the fold (its deep part lies 40 widths to one side), and the end volume's strips
+    cross each other: 58 crossing pairs at the tips of glass/star on issue 9's sphere."""
+    return float(axis_leans(section[None])[0])
+
+
 def with_lid(sections: np.ndarray, clearance: np.ndarray | None = None) -> np.ndarray:
     """Close the open sections ``(k, p, 2)`` of a chain with two points above the surface,
     counter-clockwise in ``(u, v)``: :data:`LID_HEIGHT` of the radius high, or ``clearance``
@@ -72,6 +102,13 @@ def raised(sections: np.ndarray, clearance: np.ndarray, level: np.ndarray | None
     raised = sections.copy()
     above = raised[..., 1] < level[:, None]
     raised[..., 1] = np.where(above, level[:, None] + (raised[..., 1] - level[:, None]) * stretch[:, None], raised[..., 1])
+    leans = axis_leans(sections)
+    if leans.any():
+        # A leaned blade is raised along its own axis: stretched straight up, its part above the
+        # surface would lean less than the rest, and no one line would run inside it.
+        rows = leans != 0
+        moved = raised[rows, :, 1] - sections[rows, :, 1]
+        raised[rows, :, 0] = sections[rows, :, 0] + moved * leans[rows, None]
     return raised
 
 

@@ -10,6 +10,7 @@ import manifold3d
 import numpy as np
 
 from pipeline.geometry.sweep.chain import Chain
+from pipeline.geometry.sweep.sections import fold_lean
 from pipeline.geometry.vectors import cross, segment_lengths
 
 #: Rings of each end dome.
@@ -47,22 +48,36 @@ def _dome(point: np.ndarray, normal: np.ndarray, direction: np.ndarray, section:
     """Rings of the end volume beyond a chain end, ordered away from the chain: ``(p, 3)`` each.
 
     The section keeps the end ring's frame (``normal``, ``direction``) and is swept ``forward``
-    (+1 beyond the end, -1 before the start) along ``direction``."""
+    (+1 beyond the end, -1 before the start) along ``direction``, folded about the line
+    ``u = lean v`` (:func:`fold_lean`)."""
     across = cross(normal, direction)
     u, v = section[:, 0], section[:, 1]
-    reach = np.abs(u)
+    lean = fold_lean(section)
+    base = u - lean * v if lean else u
+    reach = np.abs(base)
     sweep = forward * direction
     rings = []
     for j in range(1, DOME_RINGS + 1):
         phi = np.radians(DOME_ANGLE) * j / DOME_RINGS
-        rings.append(point + np.outer(u * np.cos(phi), across) - np.outer(v, normal) + np.outer(reach * np.sin(phi), sweep))
+        folded = base * np.cos(phi) + lean * v if lean else u * np.cos(phi)
+        rings.append(point + np.outer(folded, across) - np.outer(v, normal) + np.outer(reach * np.sin(phi), sweep))
     return rings
 
 
 def _cap(section: np.ndarray, phi: float) -> np.ndarray:
-    """Triangles ``(t, 3)`` over a ring's points, counter-clockwise in its (u, v) plane."""
-    flat = np.column_stack([section[:, 0] * np.cos(phi), section[:, 1]])
+    """Triangles ``(t, 3)`` over a ring's points, counter-clockwise in its (u, v) plane (as
+    :func:`_dome` folded it by ``phi``)."""
+    lean = fold_lean(section) if phi else 0.0
+    u, v = section[:, 0], section[:, 1]
+    folded = (u - lean * v) * np.cos(phi) + lean * v if lean else u * np.cos(phi)
+    flat = np.column_stack([folded, v])
     return np.asarray(manifold3d.triangulate([flat]), dtype=np.int64).reshape(-1, 3)
+
+
+def _fold_reach(section: np.ndarray) -> float:
+    """How far an end volume reaches beyond its ring: the section's largest distance from its fold line."""
+    lean = fold_lean(section)
+    return float(np.abs(section[:, 0] - lean * section[:, 1] if lean else section[:, 0]).max())
 
 
 def end_kind(chain: Chain, at_start: bool) -> str:
@@ -149,9 +164,7 @@ def _tube_layout(chain: Chain, start: str | None, end: str | None) -> _TubeLayou
     if not chain.loop and (start == "dome" or end == "dome"):
         # A piece shorter than its end volumes reach would fold them into each other: flat ends.
         length = float(segment_lengths(chain.points).sum())
-        reach = math.sin(math.radians(DOME_ANGLE)) * (
-            np.abs(chain.sections[0, :, 0]).max() + np.abs(chain.sections[-1, :, 0]).max()
-        )
+        reach = math.sin(math.radians(DOME_ANGLE)) * (_fold_reach(chain.sections[0]) + _fold_reach(chain.sections[-1]))
         if length < 1.5 * reach:
             start, end = ("flat" if start == "dome" else start), ("flat" if end == "dome" else end)
     # An open end is built as a cap (so the piece is closed and its orientation can be decided by
