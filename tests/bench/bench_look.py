@@ -12,7 +12,8 @@ the pixels) and writes the sheet. ``--atlas`` renders with another atlas: a work
 ``--impact`` replaces the orbited view by a close-up of the first crack's impact node (its
 root), 0.6 of the crack's scale across, seen from the camera's side: where the crushed zone and
 its crater are (this file needs nothing newer than the root node, so a copy of it renders the
-same close-up in a worktree of older code).
+same close-up in a worktree of older code). ``--along`` looks instead at the binary node nearest
+to 0.5 pattern units from the root, 0.3 of the crack's scale across: where a section leans.
 
 Default scenes: the shipped vase, wine glass, pan glass and ice field, and docs/lookdev/scenes/
 (a glass knot, an ice block: meshes no shipped scene uses).
@@ -60,17 +61,31 @@ def orbited(key, degrees: float):
 IMPACT_VIEW = 0.6
 
 
-def impact_view(scene, atlas, key):
-    """A camera key looking at the first crack's root node from the side ``key`` sees it from,
-    ``IMPACT_VIEW`` of the crack's scale across (None for a scene without cracks)."""
+#: Graph distance from the root (pattern units) of the node ``--along`` looks at, and the view's width.
+ALONG_DISTANCE, ALONG_VIEW = 0.5, 0.3
+
+
+def along_node(pattern) -> int:
+    """The binary node nearest to :data:`ALONG_DISTANCE` from the root: the pattern's, so the same
+    node before and after a change to the sections."""
+    distance = pattern.distances_from(0)
+    score = np.where((pattern.degrees == 2) & np.isfinite(distance), np.abs(distance - ALONG_DISTANCE), np.inf)
+    return int(np.argmin(score))
+
+
+def impact_view(scene, atlas, key, along: bool = False):
+    """A camera key looking at the first crack's root node (``along``: a node half way out,
+    :func:`along_node`) from the side ``key`` sees it from, ``IMPACT_VIEW`` (``ALONG_VIEW``) of
+    the crack's scale across (None for a scene without cracks)."""
     from pipeline.geometry.object_frame import apply_transform
     from pipeline.stages.frames import prepare
 
     for spec, item in zip(scene.objects, prepare(scene, atlas)):
         if item.cracks:
             crack = item.cracks[0]
-            centre = apply_transform(item.to_world, crack.skeleton.nodes[0][None])[0]
-            across = IMPACT_VIEW * crack.scale * spec.scale
+            node = along_node(crack.timing.template.pattern) if along else 0
+            centre = apply_transform(item.to_world, crack.skeleton.nodes[node][None])[0]
+            across = (ALONG_VIEW if along else IMPACT_VIEW) * crack.scale * spec.scale
             distance = 0.5 * across / math.tan(math.radians(0.5 * scene.camera.fov))
             back = np.array(key.origin) - centre
             origin = centre + back / np.linalg.norm(back) * distance
@@ -87,6 +102,7 @@ def main() -> None:
     parser.add_argument("--spp", type=int, default=None)
     parser.add_argument("--resolution", default="640x360")
     parser.add_argument("--impact", action="store_true", help="a close-up of the impact node instead of the orbit")
+    parser.add_argument("--along", action="store_true", help="a close-up of a node half way out instead of the orbit")
     arguments = parser.parse_args()
 
     from pipeline.crack.atlas import Atlas
@@ -108,9 +124,10 @@ def main() -> None:
             scene = load_scene(path, atlas)
             last = scene.render.frames[1]
             key = scene.camera.at(scene.frame_time(last))
-            second = (
-                ("impact", impact_view(scene, atlas, key)) if arguments.impact else (f"orbit {ORBIT:.0f}", orbited(key, ORBIT))
-            )
+            if arguments.impact or arguments.along:
+                second = ("along" if arguments.along else "impact", impact_view(scene, atlas, key, arguments.along))
+            else:
+                second = (f"orbit {ORBIT:.0f}", orbited(key, ORBIT))
             for view, camera_key in (("camera", key), second):
                 camera = dataclasses.replace(scene.camera, keys=(dataclasses.replace(camera_key, time=0.0),))
                 posed = dataclasses.replace(scene, camera=camera)
