@@ -229,3 +229,43 @@ def test_an_all_corner_profile_is_checked_as_its_control_polygon(points: list, c
         return  # a repeated point: refused before the check
     unit = np.array(points, dtype=np.float64)
     assert _shape_is_simple(unit.tobytes(), closed, tuple(range(len(points)))) == exactly_simple(points, closed)
+
+
+def _kept_targets_by_numpy(cum: np.ndarray, count: int, closed: bool, keep: tuple[int, ...]) -> np.ndarray | None:
+    """The kept-vertex resampling's arc-length targets as first written, in numpy: the oracle."""
+    last = len(cum) - 1
+    marks = sorted({0, last} | {int(k) for k in keep if 0 <= int(k) <= last})
+    stops = cum[marks]
+    lengths = np.diff(stops)
+    steps = count if closed else count - 1
+    real = lengths > 0
+    if int(real.sum()) > steps:
+        return None
+    shares = real.astype(np.int64)
+    for _ in range(steps - int(shares.sum())):
+        shares[int(np.argmax(np.where(real, lengths / np.maximum(shares, 1), -1.0)))] += 1
+    targets = [stops[j] + lengths[j] * np.arange(shares[j]) / shares[j] for j in range(len(lengths)) if shares[j]]
+    if not closed:
+        targets.append(stops[-1:])
+    return np.concatenate(targets)
+
+
+@given(
+    segments=st.lists(st.one_of(st.just(0.0), st.floats(1e-7, 50.0)), min_size=1, max_size=12),
+    count=st.integers(2, 40),
+    closed=st.booleans(),
+    keep_seed=st.integers(0, 2**32 - 1),
+)
+@settings(max_examples=300, deadline=None)
+def test_kept_targets_are_the_numpy_ones_to_the_bit(segments: list[float], count: int, closed: bool, keep_seed: int) -> None:
+    """The greedy share of steps between kept vertices, in plain Python (4 times faster per
+    resample: issue 36's leaned blades resample every node), gives the same bytes as numpy did."""
+    from pipeline.crack.profile import _kept_targets
+
+    cum = np.concatenate([[0.0], np.cumsum(segments)])
+    rng = np.random.default_rng(keep_seed)
+    keep = tuple(int(k) for k in rng.choice(len(cum), size=int(rng.integers(0, len(cum) + 1)), replace=False))
+    ours, oracle = _kept_targets(cum, count, closed, keep), _kept_targets_by_numpy(cum, count, closed, keep)
+    assert (ours is None) == (oracle is None)
+    if oracle is not None:
+        assert ours.dtype == oracle.dtype and ours.tobytes() == oracle.tobytes()

@@ -342,14 +342,23 @@ def _kept_targets(cum: np.ndarray, count: int, closed: bool, keep: tuple[int, ..
     real = lengths > 0
     if int(real.sum()) > steps:
         return None
-    # Greedy: each further step to the stretch whose steps are longest (ties: the first).
-    shares = real.astype(np.int64)
-    for _ in range(steps - int(shares.sum())):
-        shares[int(np.argmax(np.where(real, lengths / np.maximum(shares, 1), -1.0)))] += 1
-    targets = [stops[j] + lengths[j] * np.arange(shares[j]) / shares[j] for j in range(len(lengths)) if shares[j]]
+    # Greedy: each further step to the stretch whose steps are longest (ties: the first). In plain
+    # Python over a handful of stretches: numpy's per-call overhead was 60 % of a resample, paid
+    # once per node where every node's section is its own shape (a leaned glass blade).
+    spans = [float(x) for x in lengths]
+    counts = [1 if x > 0 else 0 for x in spans]
+    for _ in range(steps - sum(counts)):
+        best, best_step = 0, -2.0
+        for j, (span, n) in enumerate(zip(spans, counts)):
+            step = span / (n if n > 1 else 1) if span > 0 else -1.0
+            if step > best_step:
+                best, best_step = j, step
+        counts[best] += 1
+    starts = [float(x) for x in stops]
+    targets = [start + span * k / n for start, span, n in zip(starts, spans, counts) for k in range(n)]
     if not closed:
-        targets.append(stops[-1:])
-    return np.concatenate(targets)
+        targets.append(starts[-1])
+    return np.array(targets)
 
 
 def polygon_is_simple(polygon: np.ndarray, closed: bool) -> bool:
