@@ -297,3 +297,44 @@ def test_the_edit_command_serves_until_interrupted_and_says_what_is_saved(tmp_pa
     finally:
         process.kill()
     assert process.returncode == 0 and f"{scene} is saved" in rest, rest
+
+
+#: ``tgkill`` by machine (Linux): a signal to one thread of another process.
+TGKILL = {"x86_64": 234, "aarch64": 131}
+
+
+def test_ctrl_c_taken_by_another_thread_stops_the_editor(tmp_path: Path) -> None:
+    """The kernel hands a process's SIGINT to any of its threads. Sent to one of the server's own
+    threads, Ctrl-C stopped the editor only when its main thread woke from an hour's sleep (the
+    cause of the hang above, about once in 60 runs); it now stops within a second or so."""
+    import ctypes
+    import os
+    import platform
+    import signal
+    import subprocess
+    import sys
+
+    assert platform.machine() in TGKILL, f"no tgkill number known for {platform.machine()}: add it to TGKILL"
+    scene = tmp_path / "edit_ball.toml"
+    shutil.copy(SCENE, scene)
+    process = subprocess.Popen(
+        [sys.executable, "-m", "pipeline.cli", "edit", "--no-browser", "--no-preview", "--port", "0", str(scene)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)},
+    )
+    try:
+        assert "crackle edit:" in process.stderr.readline()
+        assert "template editor" in process.stderr.readline()
+        others = sorted(int(tid) for tid in os.listdir(f"/proc/{process.pid}/task") if int(tid) != process.pid)
+        assert others, "the editor runs no thread besides its main one"
+        libc = ctypes.CDLL(None, use_errno=True)
+        assert libc.syscall(TGKILL[platform.machine()], process.pid, others[-1], signal.SIGINT) == 0, ctypes.get_errno()
+        try:
+            _, rest = process.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            raise AssertionError("crackle edit did not stop within 30 s of a Ctrl-C taken by another thread") from None
+    finally:
+        process.kill()
+    assert process.returncode == 0 and f"{scene} is saved" in rest, rest

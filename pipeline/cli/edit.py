@@ -23,6 +23,10 @@ def _port(text: str) -> int:
     return port
 
 
+#: How often the editor's main thread wakes to take a Ctrl-C delivered to another thread (seconds).
+WAKE_SECONDS = 0.25
+
+
 def command_edit(arguments: argparse.Namespace) -> int:
     from pipeline.edit.session import EditSession
 
@@ -56,7 +60,10 @@ def command_edit(arguments: argparse.Namespace) -> int:
 
             webbrowser.open(url)
         while True:
-            time.sleep(3600)
+            # Short sleeps: the kernel may hand Ctrl-C's SIGINT to any of the server's threads, and
+            # Python then raises KeyboardInterrupt here only when the main thread next wakes (a
+            # 3600 s sleep kept the editor running: the Ctrl-C test hung about once in 60 runs).
+            time.sleep(WAKE_SECONDS)
     except KeyboardInterrupt:
         pass
     finally:
