@@ -5,6 +5,7 @@ from __future__ import annotations
 import shutil
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -266,7 +267,9 @@ def test_the_edit_command_refuses_what_it_cannot_serve(arguments: list[str], mes
     assert result.returncode == 2 and message in result.stderr, result.stderr
 
 
-def test_the_edit_command_serves_until_interrupted_and_says_what_is_saved(tmp_path: Path) -> None:
+def stop_the_editor(tmp_path: Path, interrupt: Callable, timeout: float, what: str, ignore_sigint: bool = False) -> None:
+    """Serve a copy of the edit scene with ``crackle edit``, ``interrupt(process)`` once it says
+    its address, and check that it stops within ``timeout`` seconds saying the scene is saved."""
     import os
     import signal
     import subprocess
@@ -280,23 +283,29 @@ def test_the_edit_command_serves_until_interrupted_and_says_what_is_saved(tmp_pa
         stderr=subprocess.PIPE,
         text=True,
         env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)},
-        # Started with SIGINT ignored, as a background job or a test worker may start it: Ctrl-C
-        # must stop it all the same (it hung so under pytest-xdist after some other test).
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
+        preexec_fn=(lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)) if ignore_sigint else None,
     )
     try:
         line = process.stderr.readline()
         assert "crackle edit:" in line and " at http://127.0.0.1:" in line, line
-        process.send_signal(signal.SIGINT)
+        interrupt(process)
         try:
-            _, rest = process.communicate(timeout=60)
+            _, rest = process.communicate(timeout=timeout)
         except subprocess.TimeoutExpired:
             process.kill()
             _, rest = process.communicate()
-            raise AssertionError(f"crackle edit did not stop within 60 s of Ctrl-C; it said: {rest}") from None
+            raise AssertionError(f"crackle edit did not stop within {timeout:g} s of {what}; it said: {rest}") from None
     finally:
         process.kill()
     assert process.returncode == 0 and f"{scene} is saved" in rest, rest
+
+
+def test_the_edit_command_serves_until_interrupted_and_says_what_is_saved(tmp_path: Path) -> None:
+    import signal
+
+    # Started with SIGINT ignored, as a background job or a test worker may start it: Ctrl-C
+    # must stop it all the same (it hung so under pytest-xdist after some other test).
+    stop_the_editor(tmp_path, lambda process: process.send_signal(signal.SIGINT), 60, "Ctrl-C", ignore_sigint=True)
 
 
 #: ``tgkill`` by machine (Linux): a signal to one thread of another process.
@@ -311,30 +320,14 @@ def test_ctrl_c_taken_by_another_thread_stops_the_editor(tmp_path: Path) -> None
     import os
     import platform
     import signal
-    import subprocess
-    import sys
 
     assert platform.machine() in TGKILL, f"no tgkill number known for {platform.machine()}: add it to TGKILL"
-    scene = tmp_path / "edit_ball.toml"
-    shutil.copy(SCENE, scene)
-    process = subprocess.Popen(
-        [sys.executable, "-m", "pipeline.cli", "edit", "--no-browser", "--no-preview", "--port", "0", str(scene)],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "CRACKLE_ATLAS": str(ATLAS_ROOT)},
-    )
-    try:
-        assert "crackle edit:" in process.stderr.readline()
+
+    def to_another_thread(process) -> None:
         assert "template editor" in process.stderr.readline()
         others = sorted(int(tid) for tid in os.listdir(f"/proc/{process.pid}/task") if int(tid) != process.pid)
         assert others, "the editor runs no thread besides its main one"
         libc = ctypes.CDLL(None, use_errno=True)
         assert libc.syscall(TGKILL[platform.machine()], process.pid, others[-1], signal.SIGINT) == 0, ctypes.get_errno()
-        try:
-            _, rest = process.communicate(timeout=30)
-        except subprocess.TimeoutExpired:
-            raise AssertionError("crackle edit did not stop within 30 s of a Ctrl-C taken by another thread") from None
-    finally:
-        process.kill()
-    assert process.returncode == 0 and f"{scene} is saved" in rest, rest
+
+    stop_the_editor(tmp_path, to_another_thread, 30, "a Ctrl-C taken by another thread")

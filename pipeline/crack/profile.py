@@ -337,16 +337,14 @@ def _kept_targets(cum: np.ndarray, count: int, closed: bool, keep: tuple[int, ..
     last = len(cum) - 1
     marks = sorted({0, last} | {int(k) for k in keep if 0 <= int(k) <= last})
     stops = cum[marks]
-    lengths = np.diff(stops)
     steps = count if closed else count - 1
-    real = lengths > 0
-    if int(real.sum()) > steps:
-        return None
     # Greedy: each further step to the stretch whose steps are longest (ties: the first). In plain
     # Python over a handful of stretches: numpy's per-call overhead was 60 % of a resample, paid
     # once per node where every node's section is its own shape (a leaned glass blade).
-    spans = [float(x) for x in lengths]
+    spans = [float(x) for x in np.diff(stops)]
     counts = [1 if x > 0 else 0 for x in spans]
+    if sum(counts) > steps:
+        return None
     for _ in range(steps - sum(counts)):
         best, best_step = 0, -2.0
         for j, (span, n) in enumerate(zip(spans, counts)):

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from pipeline.geometry.sweep.chain import Chain
+from pipeline.geometry.sweep.chain import Chain, surface_crossings
 from pipeline.geometry.uv_atlas import Texels, UVAtlas, gutter_texels, spread_into_gutters
 
 #: Points of each section's depth profile across its opening (linear between them).
@@ -84,14 +84,8 @@ class CrackMaps:
 def opening(section: np.ndarray, level: float) -> tuple[float, float]:
     """Where a section ``(p, 2)`` crosses the surface ``v = level``: its ``(u_min, u_max)``
     there (equal when it does not reach the surface)."""
-    u, v = section[:, 0], section[:, 1] - level
-    nu, nv = np.roll(u, -1), np.roll(v, -1)
-    crossing = (v <= 0) != (nv <= 0)
-    if not crossing.any():
-        return 0.0, 0.0
-    t = v[crossing] / np.where(v[crossing] != nv[crossing], v[crossing] - nv[crossing], 1.0)
-    at = u[crossing] + t * (nu[crossing] - u[crossing])
-    return float(at.min()), float(at.max())
+    low, high, found = surface_crossings(section[None], np.array([float(level)]))
+    return (float(low[0]), float(high[0])) if found[0] else (0.0, 0.0)
 
 
 def depth_profile(section: np.ndarray, level: float, samples: int = PROFILE_SAMPLES) -> tuple[float, float, np.ndarray]:

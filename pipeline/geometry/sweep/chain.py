@@ -132,7 +132,9 @@ class Chain:
         far its walls' triangles bow off that blend (a fraction of its width; see
         :func:`~pipeline.geometry.sweep.frames.steady_frames`).
         """
-        low, high = surface_crossings(self.sections, self.levels)
+        low, high, found = surface_crossings(self.sections, self.levels)
+        u = self.sections[..., 0]
+        low, high = np.where(found, low, u.min(axis=1)), np.where(found, high, u.max(axis=1))  # not reached: its extent
         base = self.points + (0.5 * (low + high))[:, None] * self.binormals - self.levels[:, None] * self.normals
         leans = axis_leans(self.sections)
         axes = self.normals - leans[:, None] * self.binormals if leans.any() else self.normals
@@ -164,21 +166,22 @@ def _unit_blend(vectors: np.ndarray, segment: np.ndarray, t: np.ndarray) -> np.n
     return blended / np.where(length > 0, length, 1.0)
 
 
-def surface_crossings(sections: np.ndarray, levels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(k,)`` and ``(k,)``: the least and greatest ``u`` where each closed section ``(k, p, 2)``
-    crosses its surface line ``v = levels`` ``(k,)``; its whole ``u`` extent where it does not cross.
+def surface_crossings(sections: np.ndarray, levels: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where each closed section ``(k, p, 2)`` crosses its surface line ``v = levels`` ``(k,)``:
+    the least and the greatest ``u`` there and whether it crosses at all, ``(k,)`` each (``inf``
+    and ``-inf`` where it does not). An edge crosses when one end is at or above the line and the
+    other below it, so a vertex that only touches the line is no crossing.
 
     A leaned blade (``roll``) crosses the surface 40 of its widths from the middle of its extent,
     which lies half its depth down the lean: a ray down from there misses the blade."""
     u, v = sections[..., 0], sections[..., 1] - levels[:, None]
-    u_next, v_next = np.roll(u, -1, axis=1), np.roll(v, -1, axis=1)
-    crosses = (v * v_next <= 0) & (v != v_next)
+    u_next, v_next = np.roll(u, -1, axis=-1), np.roll(v, -1, axis=-1)
+    crosses = (v <= 0) != (v_next <= 0)
     t = np.where(crosses, v / np.where(crosses, v - v_next, 1.0), 0.0)
     at = u + t * (u_next - u)
-    found = crosses.any(axis=1)
-    low = np.where(found, np.where(crosses, at, np.inf).min(axis=1), u.min(axis=1))
-    high = np.where(found, np.where(crosses, at, -np.inf).max(axis=1), u.max(axis=1))
-    return low, high
+    low = np.where(crosses, at, np.inf).min(axis=-1)
+    high = np.where(crosses, at, -np.inf).max(axis=-1)
+    return low, high, crosses.any(axis=-1)
 
 
 def releveled(chain: Chain, levels: np.ndarray) -> Chain:

@@ -44,15 +44,16 @@ class TubeMesh:
     rings: tuple[np.ndarray, np.ndarray]
 
 
-def _dome(point: np.ndarray, normal: np.ndarray, direction: np.ndarray, section: np.ndarray, forward: float) -> list[np.ndarray]:
+def _dome(
+    point: np.ndarray, normal: np.ndarray, direction: np.ndarray, section: np.ndarray, forward: float, lean: float
+) -> list[np.ndarray]:
     """Rings of the end volume beyond a chain end, ordered away from the chain: ``(p, 3)`` each.
 
     The section keeps the end ring's frame (``normal``, ``direction``) and is swept ``forward``
     (+1 beyond the end, -1 before the start) along ``direction``, folded about the line
-    ``u = lean v`` (:func:`fold_lean`)."""
+    ``u = lean v`` (the section's :func:`fold_lean`)."""
     across = cross(normal, direction)
     u, v = section[:, 0], section[:, 1]
-    lean = fold_lean(section)
     base = u - lean * v if lean else u
     reach = np.abs(base)
     sweep = forward * direction
@@ -64,19 +65,19 @@ def _dome(point: np.ndarray, normal: np.ndarray, direction: np.ndarray, section:
     return rings
 
 
-def _cap(section: np.ndarray, phi: float) -> np.ndarray:
+def _cap(section: np.ndarray, phi: float, lean: float) -> np.ndarray:
     """Triangles ``(t, 3)`` over a ring's points, counter-clockwise in its (u, v) plane (as
-    :func:`_dome` folded it by ``phi``)."""
-    lean = fold_lean(section) if phi else 0.0
+    :func:`_dome` folded it by ``phi`` about ``u = lean v``; unfolded when ``phi`` is 0)."""
+    lean = lean if phi else 0.0
     u, v = section[:, 0], section[:, 1]
     folded = (u - lean * v) * np.cos(phi) + lean * v if lean else u * np.cos(phi)
     flat = np.column_stack([folded, v])
     return np.asarray(manifold3d.triangulate([flat]), dtype=np.int64).reshape(-1, 3)
 
 
-def _fold_reach(section: np.ndarray) -> float:
-    """How far an end volume reaches beyond its ring: the section's largest distance from its fold line."""
-    lean = fold_lean(section)
+def _fold_reach(section: np.ndarray, lean: float) -> float:
+    """How far an end volume reaches beyond its ring: the section's largest distance from its fold
+    line ``u = lean v``."""
     return float(np.abs(section[:, 0] - lean * section[:, 1] if lean else section[:, 0]).max())
 
 
@@ -135,6 +136,7 @@ class _TubeLayout:
         body_span: the chain's rings among them.
         apexes: ``(3,)`` the point each end closes on where it is an ``apex`` (its section has no
             width), else None.
+        leans: the :func:`fold_lean` of the first and the last section (0 for a loop).
     """
 
     start: str
@@ -145,6 +147,7 @@ class _TubeLayout:
     end_rings: int
     body_span: slice
     apexes: tuple[np.ndarray | None, np.ndarray | None]
+    leans: tuple[float, float]
 
     def sections(self, chain: Chain) -> np.ndarray:
         """``(c, p, 2)`` the section each ring was placed from (an end volume's: its end's)."""
@@ -161,10 +164,13 @@ def _tube_layout(chain: Chain, start: str | None, end: str | None) -> _TubeLayou
     """The rings and ends of ``chain``'s tube with the ends asked for (see :func:`tube_mesh`)."""
     start = start or end_kind(chain, True)
     end = end or end_kind(chain, False)
+    leans = (0.0, 0.0) if chain.loop else (fold_lean(chain.sections[0]), fold_lean(chain.sections[-1]))
     if not chain.loop and (start == "dome" or end == "dome"):
         # A piece shorter than its end volumes reach would fold them into each other: flat ends.
         length = float(segment_lengths(chain.points).sum())
-        reach = math.sin(math.radians(DOME_ANGLE)) * (_fold_reach(chain.sections[0]) + _fold_reach(chain.sections[-1]))
+        reach = math.sin(math.radians(DOME_ANGLE)) * (
+            _fold_reach(chain.sections[0], leans[0]) + _fold_reach(chain.sections[-1], leans[1])
+        )
         if length < 1.5 * reach:
             start, end = ("flat" if start == "dome" else start), ("flat" if end == "dome" else end)
     # An open end is built as a cap (so the piece is closed and its orientation can be decided by
@@ -176,9 +182,9 @@ def _tube_layout(chain: Chain, start: str | None, end: str | None) -> _TubeLayou
     end_rings: list[np.ndarray] = []
     if not chain.loop:
         if start == "dome":
-            start_rings = _dome(chain.points[0], chain.normals[0], chain.directions[0], chain.sections[0], -1.0)[::-1]
+            start_rings = _dome(chain.points[0], chain.normals[0], chain.directions[0], chain.sections[0], -1.0, leans[0])[::-1]
         if end == "dome":
-            end_rings = _dome(chain.points[-1], chain.normals[-1], chain.directions[-1], chain.sections[-1], 1.0)
+            end_rings = _dome(chain.points[-1], chain.normals[-1], chain.directions[-1], chain.sections[-1], 1.0, leans[1])
     apex_start = not chain.loop and start == "apex"
     apex_end = not chain.loop and end == "apex"
     body_span = slice(1 if apex_start else 0, len(rings) - (1 if apex_end else 0))
@@ -187,7 +193,7 @@ def _tube_layout(chain: Chain, start: str | None, end: str | None) -> _TubeLayou
         chain.points[0] - chain.sections[0, 0, 1] * chain.normals[0] if apex_start else None,
         chain.points[-1] - chain.sections[-1, 0, 1] * chain.normals[-1] if apex_end else None,
     )
-    return _TubeLayout(start, end, dropped, np.stack(all_rings), len(start_rings), len(end_rings), body_span, apexes)
+    return _TubeLayout(start, end, dropped, np.stack(all_rings), len(start_rings), len(end_rings), body_span, apexes, leans)
 
 
 def tube_mesh(chain: Chain, start: str | None = None, end: str | None = None) -> TubeMesh:
@@ -225,7 +231,7 @@ def tube_mesh(chain: Chain, start: str | None = None, end: str | None = None) ->
             caps.append(np.zeros(p, dtype=np.int8))
             extra += 1
         elif start in ("dome", "cap", "flat"):
-            cap = _cap(chain.sections[0], phi if start == "dome" else 0.0)
+            cap = _cap(chain.sections[0], phi if start == "dome" else 0.0, layout.leans[0])
             faces.append(cap)
             caps.append(np.full(len(cap), 2 if dropped[0] else (1 if start == "cap" else 0)))
         if apex_end:
@@ -233,7 +239,7 @@ def tube_mesh(chain: Chain, start: str | None = None, end: str | None = None) ->
             faces.append(np.column_stack([np.full(p, extra), last + j, last + i]))
             caps.append(np.zeros(p, dtype=np.int8))
         elif end in ("dome", "cap", "flat"):
-            cap = _cap(chain.sections[-1], phi if end == "dome" else 0.0)[:, ::-1] + last
+            cap = _cap(chain.sections[-1], phi if end == "dome" else 0.0, layout.leans[1])[:, ::-1] + last
             faces.append(cap)
             caps.append(np.full(len(cap), 2 if dropped[1] else (1 if end == "cap" else 0)))
     vertices_all, faces_all, tags = np.concatenate(vertices), np.concatenate(faces), np.concatenate(caps)
